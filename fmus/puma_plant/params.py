@@ -1,0 +1,104 @@
+"""PUMA 600 parameters loaded from ``puma600.toml``: the only place model numbers live."""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+DATA_FILE = Path(__file__).with_name("puma600.toml")
+
+# The closed-form dynamics are derived for this DH structure (alpha in degrees; d1, a1, d3, a3 zero).
+_EXPECTED_ALPHA_DEG = (-90.0, 0.0, 90.0)
+
+
+@dataclass(frozen=True)
+class Link:
+    """One link in standard DH: lengths in m, angles in rad, inertial data in its own frame."""
+
+    d: float
+    a: float
+    alpha: float
+    q_min: float
+    q_max: float
+    mass: float
+    com: tuple[float, float, float]
+    second_moments: tuple[float, float, float]  # (int x^2 dm, int y^2 dm, int z^2 dm) about the origin
+
+
+@dataclass(frozen=True)
+class Payload:
+    """A point mass (kg) on the forearm axis z3, ``offset`` m from the frame-3 origin."""
+
+    mass: float = 0.0
+    offset: float = 0.433
+
+
+@dataclass(frozen=True)
+class Puma600:
+    """Everything the dynamics need, plus the actuator limits and the paper's full load."""
+
+    links: tuple[Link, Link, Link]
+    gravity: float
+    payload: Payload
+    full_load_mass: float
+    u_max: tuple[float, float, float]
+
+    @property
+    def q_min(self) -> tuple[float, float, float]:
+        return tuple(link.q_min for link in self.links)  # type: ignore[return-value]
+
+    @property
+    def q_max(self) -> tuple[float, float, float]:
+        return tuple(link.q_max for link in self.links)  # type: ignore[return-value]
+
+    def with_payload(self, mass: float, offset: float | None = None) -> Puma600:
+        """The same arm carrying another payload (kg, m)."""
+        if not (math.isfinite(mass) and mass >= 0.0):
+            raise ValueError(f"payload mass must be finite and >= 0 kg, got {mass!r}")
+        off = self.payload.offset if offset is None else offset
+        if not math.isfinite(off):
+            raise ValueError(f"payload offset must be finite, got {off!r}")
+        return replace(self, payload=Payload(mass=float(mass), offset=float(off)))
+
+
+def _triple(values: list, name: str) -> tuple[float, float, float]:
+    if len(values) != 3:
+        raise ValueError(f"{name} must have 3 entries, got {len(values)}")
+    return tuple(float(v) for v in values)  # type: ignore[return-value]
+
+
+def load_puma600(path: Path | str = DATA_FILE) -> Puma600:
+    """Read the TOML data file into frozen dataclasses (SI, radians)."""
+    with open(path, "rb") as f:
+        raw = tomllib.load(f)
+    if len(raw["link"]) != 3:
+        raise ValueError(f"{path}: expected 3 links, got {len(raw['link'])}")
+    links = []
+    for i, (row, alpha_deg) in enumerate(zip(raw["link"], _EXPECTED_ALPHA_DEG, strict=True), start=1):
+        if float(row["alpha_deg"]) != alpha_deg:
+            raise ValueError(f"{path}: link {i} alpha_deg must be {alpha_deg} for the closed-form dynamics")
+        if i != 2 and (row["d"] != 0.0 or row["a"] != 0.0):
+            raise ValueError(f"{path}: link {i} must have d = a = 0 for the closed-form dynamics")
+        lo, hi = (math.radians(v) for v in row["range_deg"])
+        links.append(
+            Link(
+                d=float(row["d"]),
+                a=float(row["a"]),
+                alpha=math.radians(float(row["alpha_deg"])),
+                q_min=lo,
+                q_max=hi,
+                mass=float(row["mass"]),
+                com=_triple(row["com"], f"link {i} com"),
+                second_moments=_triple(row["second_moments"], f"link {i} second_moments"),
+            )
+        )
+    pay = raw["payload"]
+    return Puma600(
+        links=tuple(links),  # type: ignore[arg-type]
+        gravity=float(raw["gravity"]),
+        payload=Payload(mass=float(pay["mass"]), offset=float(pay["offset"])),
+        full_load_mass=float(pay["full_load_mass"]),
+        u_max=_triple(raw["actuators"]["u_max"], "actuators.u_max"),
+    )

@@ -1,0 +1,1 @@
+"""Co-simulation master, scenarios and the ``nmtf`` command line."""
