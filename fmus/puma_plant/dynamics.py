@@ -117,7 +117,8 @@ def _terms(m: ArmModel, q2: float, q3: float, w1: float, w2: float, w3: float) -
     return d11, d12, d13, d22, d23, m.f1, h1, h2 + g2, h3 + g3
 
 
-def _inverse(d: Sym3) -> Sym3:
+def invert_symmetric(d: Sym3) -> Sym3:
+    """Inverse of a symmetric 3x3 matrix given and returned as its upper triangle."""
     d11, d12, d13, d22, d23, d33 = d
     a11 = d22 * d33 - d23 * d23
     a12 = d13 * d23 - d12 * d33
@@ -140,7 +141,7 @@ def mass_matrix(m: ArmModel, q: Vec3) -> Sym3:
 
 def inverse_mass_matrix(m: ArmModel, q: Vec3) -> Sym3:
     """Upper triangle of D(q)^-1."""
-    return _inverse(mass_matrix(m, q))
+    return invert_symmetric(mass_matrix(m, q))
 
 
 def gravity(m: ArmModel, q: Vec3) -> Vec3:

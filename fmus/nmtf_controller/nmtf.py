@@ -1,0 +1,214 @@
+"""The near-minimum time-fuel controller of Kim & Shin (1985), Section II-B to II-D, as pure functions.
+
+At every sample k the controller (Fig. 5):
+1. computes D(q)^-1 and f = g + h from the plant's own dynamics code (``puma_plant.dynamics``);
+2. per joint, alpha_j = (D^-1)_jj and beta_j = sum_{i != j} (D^-1)_ji u_i(k-1) - sum_i (D^-1)_ji f_i (eq. 12);
+3. averages them with the final-state values (eq. 20, footnote 3): p = eta p(k) + (1 - eta) p(f), where
+   p(f) is computed once at (q_f, q_f') with the holding torque g(q_f) as the input;
+4. at the first sample (and every ``sync_every`` samples if asked) synchronises the final times: T_j from
+   the exact arc plan, T = max T_j, and lambda_j of the other joints by bisection on T_j(lambda_j) = T;
+5. applies the sampled switching law, or, once |e_p| < b_p and |e_v| < b_v (latched per joint), the PI stage.
+
+Everything is plain floats; :class:`NmtfState` is immutable and holds every bit of hidden state, so an FMU
+can save, restore and serialise it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+from puma_plant import dynamics
+
+from . import switching
+from .pi import PIGains, pi_output, pi_update
+
+Vec3 = tuple[float, float, float]
+
+NMTF, PI = 0, 1  # values of the mode signal
+
+
+@dataclass(frozen=True, slots=True)
+class ControllerConfig:
+    """Settings of one controller (SI units). ``gains`` must be set (see ``pi.default_gains``)."""
+
+    q_target: Vec3
+    u_min: Vec3
+    u_max: Vec3
+    b_p: Vec3
+    b_v: Vec3
+    gains: PIGains
+    qd_target: Vec3 = (0.0, 0.0, 0.0)
+    lam: float = 100.0
+    eta: float = 0.5
+    sample_period: float = 1e-3
+    sync: bool = True
+    sync_every: int = 0  # 0: synchronise once, at the first sample (the paper's practice)
+    lambda_min_ratio: float = 1e-3  # lambda_j is never driven below lam * this
+    variant: str = "stated"  # or "paper": the printed law (see switching.py)
+
+
+@dataclass(frozen=True, slots=True)
+class JointParams:
+    """alpha (rad/s^2 per N m) and beta (rad/s^2) of each joint."""
+
+    alpha: Vec3
+    beta: Vec3
+
+
+@dataclass(frozen=True, slots=True)
+class NmtfState:
+    """All hidden state of the controller between samples."""
+
+    k: int = 0  # samples taken
+    u_prev: Vec3 = (0.0, 0.0, 0.0)  # u(k-1), N m
+    mode: tuple[int, int, int] = (NMTF, NMTF, NMTF)
+    integ: Vec3 = (0.0, 0.0, 0.0)  # PI integrators, N m
+    lambdas: Vec3 = (math.nan, math.nan, math.nan)  # lambda_j, N m (nan before the first sample)
+    t_sync: float = math.nan  # synchronised final time T, s
+    sync_ok: tuple[bool, bool, bool] = (True, True, True)  # False where T_j(lambda_j) = T has no root
+    no_authority: tuple[bool, bool, bool] = (False, False, False)  # drift beat the bound at the last sample
+
+
+def joint_params(model: dynamics.ArmModel, q: Vec3, qd: Vec3, u_prev: Vec3) -> JointParams:
+    """alpha_j, beta_j of eq. (12) at (q, q') with the other joints' previous torques."""
+    (d11, d12, d13, d22, d23, d33), f = dynamics.mass_and_bias(model, q, qd)
+    inv = dynamics.invert_symmetric((d11, d12, d13, d22, d23, d33))
+    rows = ((inv[0], inv[1], inv[2]), (inv[1], inv[3], inv[4]), (inv[2], inv[4], inv[5]))
+    alpha, beta = [], []
+    for j, r in enumerate(rows):
+        coupling = sum(r[i] * u_prev[i] for i in range(3) if i != j)
+        alpha.append(r[j])
+        beta.append(coupling - (r[0] * f[0] + r[1] * f[1] + r[2] * f[2]))
+    return JointParams(tuple(alpha), tuple(beta))  # type: ignore[arg-type]
+
+
+def final_params(model: dynamics.ArmModel, cfg: ControllerConfig) -> JointParams:
+    """p_j(f): the parameters at the target with the static holding torque g(q_f) as input."""
+    return joint_params(model, cfg.q_target, cfg.qd_target, dynamics.gravity(model, cfg.q_target))
+
+
+def averaged(p_now: JointParams, p_final: JointParams, eta: float) -> JointParams:
+    """p = eta p(k) + (1 - eta) p(f) (eq. 20 with footnote 3)."""
+    mix = tuple(eta * a + (1.0 - eta) * b for a, b in zip(p_now.alpha, p_final.alpha, strict=True))
+    drift = tuple(eta * a + (1.0 - eta) * b for a, b in zip(p_now.beta, p_final.beta, strict=True))
+    return JointParams(mix, drift)  # type: ignore[arg-type]
+
+
+def _problem(cfg: ControllerConfig, p: JointParams, j: int, lam: float) -> switching.JointProblem:
+    return switching.JointProblem(p.alpha[j], p.beta[j], cfg.u_min[j], cfg.u_max[j], lam, cfg.variant)
+
+
+def _errors(cfg: ControllerConfig, q: Vec3, qd: Vec3, j: int) -> tuple[float, float]:
+    """(z_p, z_v) = (q - q_f, q' - q_f') of joint j."""
+    return q[j] - cfg.q_target[j], qd[j] - cfg.qd_target[j]
+
+
+def final_time(cfg: ControllerConfig, p: JointParams, q: Vec3, qd: Vec3, j: int, lam: float) -> float:
+    """T_j(lambda_j) from the exact arc plan (inf when the drift beats the bound)."""
+    z_p, z_v = _errors(cfg, q, qd, j)
+    try:
+        return switching.plan(z_p, z_v, _problem(cfg, p, j, lam)).final_time
+    except switching.NoAuthorityError:
+        return math.inf
+
+
+def synchronise(
+    cfg: ControllerConfig, p: JointParams, q: Vec3, qd: Vec3
+) -> tuple[Vec3, float, tuple[bool, bool, bool]]:
+    """lambda_j giving every joint the slowest joint's final time T (Section II-C).
+
+    T_j is non-increasing in lambda_j, so each lambda_j in [lam * lambda_min_ratio, lam] is found by
+    bisection on log(lambda_j). Where even the smallest lambda_j leaves T_j < T (a joint riding a strong
+    drift, cases B/C, where T_j(lambda_j) is flat) there is no root: lambda_j stays at that floor and the
+    joint is reported (sync_ok False). Joints with no authority keep lam.
+    """
+    times = [final_time(cfg, p, q, qd, j, cfg.lam) for j in range(3)]
+    finite = [t for t in times if math.isfinite(t)]
+    t_sync = max(finite) if finite else math.nan
+    lambdas, ok = [], []
+    lo_lam = cfg.lam * cfg.lambda_min_ratio
+    for j, t_j in enumerate(times):
+        if not math.isfinite(t_j) or t_j >= t_sync or t_sync <= 0.0:
+            lambdas.append(cfg.lam)
+            ok.append(math.isfinite(t_j))
+            continue
+        if final_time(cfg, p, q, qd, j, lo_lam) < t_sync:
+            knee = abs(p.beta[j]) / p.alpha[j] if cfg.variant == "stated" else abs(p.beta[j])
+            lambdas.append(min(max(lo_lam, knee), cfg.lam))
+            ok.append(False)
+            continue
+        lo, hi = math.log(lo_lam), math.log(cfg.lam)
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            if final_time(cfg, p, q, qd, j, math.exp(mid)) >= t_sync:
+                lo = mid
+            else:
+                hi = mid
+            if hi - lo < 1e-10:
+                break
+        lambdas.append(math.exp(lo))
+        ok.append(True)
+    return tuple(lambdas), t_sync, tuple(ok)  # type: ignore[return-value]
+
+
+def initial_state(model: dynamics.ArmModel, q0: Vec3) -> NmtfState:
+    """State before the first sample: the arm is taken to have been held, u(-1) = g(q0)."""
+    return NmtfState(u_prev=dynamics.gravity(model, q0))
+
+
+def step(
+    model: dynamics.ArmModel,
+    cfg: ControllerConfig,
+    p_final: JointParams,
+    state: NmtfState,
+    q: Vec3,
+    qd: Vec3,
+) -> tuple[Vec3, NmtfState]:
+    """One sample of the controller: the torque to hold over the next sample and the next state."""
+    p = averaged(joint_params(model, q, qd, state.u_prev), p_final, cfg.eta)
+    lambdas, t_sync, sync_ok = state.lambdas, state.t_sync, state.sync_ok
+    resync = cfg.sync_every > 0 and state.k % cfg.sync_every == 0
+    if state.k == 0 or resync:
+        if cfg.sync:
+            lambdas, t_sync, sync_ok = synchronise(cfg, p, q, qd)
+        else:
+            lambdas = (cfg.lam,) * 3
+            t_sync = max(final_time(cfg, p, q, qd, j, cfg.lam) for j in range(3))
+    u, mode, integ, no_auth = [], list(state.mode), list(state.integ), []
+    g_final = None
+    for j in range(3):
+        z_p, z_v = _errors(cfg, q, qd, j)
+        if mode[j] == NMTF and abs(z_p) < cfg.b_p[j] and abs(z_v) < cfg.b_v[j]:
+            mode[j] = PI
+            if g_final is None:
+                g_final = dynamics.gravity(model, cfg.q_target)
+            integ[j] = g_final[j]  # bumpless: start from the holding torque, not the last bang
+        if mode[j] == PI:
+            e_p, e_v = -z_p, -z_v
+            raw = pi_output(j, cfg.gains, e_p, e_v, integ[j])
+            u_j, integ[j] = pi_update(
+                j, cfg.gains, e_p, e_v, integ[j], raw, cfg.u_min[j], cfg.u_max[j], cfg.sample_period
+            )
+            no_auth.append(False)
+        else:
+            prob = _problem(cfg, p, j, lambdas[j])
+            try:
+                u_j = switching.sampled_control(z_p, z_v, prob, cfg.sample_period)
+                no_auth.append(False)
+            except switching.NoAuthorityError:
+                u_j = cfg.u_min[j] if p.beta[j] > 0.0 else cfg.u_max[j]  # fight the drift with all we have
+                no_auth.append(True)
+        u.append(u_j)
+    new = replace(
+        state,
+        k=state.k + 1,
+        u_prev=tuple(u),
+        mode=tuple(mode),
+        integ=tuple(integ),
+        lambdas=lambdas,
+        t_sync=t_sync,
+        sync_ok=sync_ok,
+        no_authority=tuple(no_auth),
+    )
+    return new.u_prev, new

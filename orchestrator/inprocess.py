@@ -1,0 +1,55 @@
+"""The closed loop of controller and plant in one process, without FMI: the reference for the co-simulation.
+
+At t_k = k dt the controller reads the plant's q, q' and its torque is held over [t_k, t_k + dt]
+(the paper's sampled-data loop, no added delay).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from nmtf_controller import nmtf
+from puma_plant import dynamics
+from puma_plant.params import Puma600
+
+
+@dataclass(frozen=True)
+class Record:
+    """Samples at t_k: q, qd (rad, rad/s) at t_k; u (N m) and mode held over [t_k, t_k+1]."""
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    u: np.ndarray
+    mode: np.ndarray
+    final_state: nmtf.NmtfState
+
+
+def run_inprocess(
+    plant: Puma600,
+    believed: Puma600,
+    cfg: nmtf.ControllerConfig,
+    q0: tuple[float, float, float],
+    qd0: tuple[float, float, float],
+    t_end: float,
+    max_step: float = 1e-3,
+) -> Record:
+    """Simulate the sampled closed loop to t_end; ``believed`` is the controller's model of the arm."""
+    plant_model = dynamics.ArmModel.from_params(plant)
+    ctrl_model = dynamics.ArmModel.from_params(believed)
+    p_final = nmtf.final_params(ctrl_model, cfg)
+    state = nmtf.initial_state(ctrl_model, q0)
+    dt = cfg.sample_period
+    n = round(t_end / dt) + 1
+    x = (*q0, *qd0)
+    t = np.arange(n) * dt
+    q, qd, u, mode = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3), dtype=int)
+    for k in range(n):
+        qk, qdk = x[:3], x[3:]
+        uk, state = nmtf.step(ctrl_model, cfg, p_final, state, qk, qdk)
+        q[k], qd[k], u[k], mode[k] = qk, qdk, uk, state.mode
+        held = tuple(min(max(v, -m), m) for v, m in zip(uk, plant.u_max, strict=True))
+        x = dynamics.integrate(plant_model, x, held, dt, max_step)
+        x, _ = dynamics.clamp_to_range(x, plant.q_min, plant.q_max)
+    return Record(t, q, qd, u, mode, state)

@@ -1,0 +1,97 @@
+"""Performance figures of a recorded point-to-point move (the paper defines none; ours are in NOTES.md).
+
+A trajectory is sampled at t_k = k h: q[k], qd[k] at t_k and u[k] held over [t_k, t_k + h], so the
+integrals of |u| are exact sums.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+REST_ANGLE = math.radians(0.05)  # rad: "at rest" means every |e| <= 0.05 deg ...
+REST_SPEED = 0.01  # rad/s: ... and every |q'| <= 0.01 rad/s
+
+
+@dataclass(frozen=True)
+class MoveMetrics:
+    """Per-joint lists are indexed by joint (0-based inside, reported as joints 1..3)."""
+
+    overshoot_pct: list[float]
+    settling_time_2pct: float  # s; nan if never settled
+    settling_time_half_deg: float  # s
+    time_to_rest: float  # s; nan if never at rest for good
+    fuel: float  # int sum |u| dt to the end of the record, N m s
+    cost_to_rest: float  # J = int (lam + sum |u|) dt up to time_to_rest, N m s
+    peak_torque_ratio: list[float]  # max |u_j| / u_max_j
+    handoff_time: list[float]  # s; nan where a joint never handed off to PI
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def overshoot_pct(q: np.ndarray, q0: np.ndarray, qf: np.ndarray) -> list[float]:
+    """Max excursion past the target in the direction of motion, in % of the move |q_f - q_0|."""
+    out = []
+    for j in range(q.shape[1]):
+        move = qf[j] - q0[j]
+        if move == 0.0:
+            out.append(0.0)
+            continue
+        past = (q[:, j] - qf[j]) * math.copysign(1.0, move)
+        out.append(100.0 * max(0.0, float(past.max())) / abs(move))
+    return out
+
+
+def first_time_for_good(t: np.ndarray, inside: np.ndarray) -> float:
+    """The first sample time after which ``inside`` holds to the end of the record (nan if never)."""
+    if not inside[-1]:
+        return math.nan
+    outside = np.flatnonzero(~inside)
+    return float(t[0] if outside.size == 0 else t[outside[-1] + 1])
+
+
+def move_metrics(
+    t: np.ndarray,
+    q: np.ndarray,
+    qd: np.ndarray,
+    u: np.ndarray,
+    q_target: np.ndarray,
+    lam: float,
+    u_max: np.ndarray,
+    mode: np.ndarray | None = None,
+) -> MoveMetrics:
+    """Metrics of a move from q[0] to q_target; arrays are (n_samples,) and (n_samples, 3)."""
+    q0 = q[0]
+    err = q - q_target
+    move = np.abs(q_target - q0)
+    band2 = np.all(np.abs(err) <= np.maximum(0.02 * move, 1e-12), axis=1)
+    band_half = np.all(np.abs(err) <= math.radians(0.5), axis=1)
+    rest = np.all(np.abs(err) <= REST_ANGLE, axis=1) & np.all(np.abs(qd) <= REST_SPEED, axis=1)
+    t_rest = first_time_for_good(t, rest)
+    h = np.diff(t)
+    h = np.append(h, h[-1] if h.size else 0.0)
+    abs_u = np.abs(u).sum(axis=1)
+    fuel = float((abs_u * h).sum())
+    if math.isnan(t_rest):
+        cost = math.nan
+    else:
+        before = t < t_rest - 1e-12
+        cost = float(((lam + abs_u[before]) * h[before]).sum())
+    handoff = [math.nan] * 3
+    if mode is not None:
+        for j in range(3):
+            idx = np.flatnonzero(mode[:, j] > 0)
+            handoff[j] = float(t[idx[0]]) if idx.size else math.nan
+    return MoveMetrics(
+        overshoot_pct=overshoot_pct(q, q0, q_target),
+        settling_time_2pct=first_time_for_good(t, band2),
+        settling_time_half_deg=first_time_for_good(t, band_half),
+        time_to_rest=t_rest,
+        fuel=fuel,
+        cost_to_rest=cost,
+        peak_torque_ratio=[float(v) for v in (np.abs(u).max(axis=0) / u_max)],
+        handoff_time=handoff,
+    )
