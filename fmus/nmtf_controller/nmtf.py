@@ -19,13 +19,19 @@ import math
 from dataclasses import dataclass, replace
 
 from puma_plant import dynamics
+from puma_plant.params import Puma600
 
 from . import switching
-from .pi import PIGains, pi_output, pi_update
+from .pi import PIGains, default_gains, pi_output, pi_update
 
 Vec3 = tuple[float, float, float]
 
 NMTF, PI = 0, 1  # values of the mode signal
+
+# Hand-off box of Section II-D (the paper gives no values). b_v must exceed the sampled law's velocity
+# chatter near the target, about alpha u_max dt (0.3 rad/s at 1 ms for joint 3), or PI is never entered.
+DEFAULT_B_P = 0.02  # rad
+DEFAULT_B_V = 0.3  # rad/s
 
 
 @dataclass(frozen=True, slots=True)
@@ -150,6 +156,26 @@ def synchronise(
         lambdas.append(math.exp(lo))
         ok.append(True)
     return tuple(lambdas), t_sync, tuple(ok)  # type: ignore[return-value]
+
+
+def default_config(arm: Puma600, q_target: Vec3, sample_period: float = 1e-3, **settings) -> ControllerConfig:
+    """A configuration with the arm's torque bounds, the default hand-off box and default PI gains.
+
+    ``settings`` override any other ControllerConfig field (lam, eta, sync, variant, gains, ...).
+    """
+    model = dynamics.ArmModel.from_params(arm)
+    fields = {
+        "q_target": tuple(q_target),
+        "u_min": tuple(-u for u in arm.u_max),
+        "u_max": arm.u_max,
+        "b_p": (DEFAULT_B_P,) * 3,
+        "b_v": (DEFAULT_B_V,) * 3,
+        "sample_period": sample_period,
+        **settings,
+    }
+    if "gains" not in fields:
+        fields["gains"] = default_gains(model, fields["q_target"], sample_period)
+    return ControllerConfig(**fields)
 
 
 def initial_state(model: dynamics.ArmModel, q0: Vec3) -> NmtfState:

@@ -6,13 +6,14 @@ Per joint: u = sat(kp e_p + kd e_v + I), I' = ki_p e_p + ki_v e_v, with e_p = q_
 (anti-windup) while the output saturates in the direction of the error.
 
 The default gain rule (used when no gains are given) places each joint's three poles at -omega for its
-own inertia D_jj(q_f) and gravity stiffness dg_j/dq_j(q_f), then shrinks omega until the *coupled*
-linearised plant, sampled with a zero-order hold at the sample period under the same discrete PI,
-is stable with margin (spectral radius <= 0.999). It needs numpy and scipy only.
+own inertia D_jj(q_f) and gravity stiffness dg_j/dq_j(q_f), and picks omega from the *coupled*
+linearised plant sampled with a zero-order hold at the sample period under the same discrete PI
+(see ``default_gains``). It needs numpy and scipy only.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -85,26 +86,46 @@ def spectral_radius(m: np.ndarray) -> float:
     return float(max(abs(np.linalg.eigvals(m))))
 
 
-def triple_pole_gains(model: dynamics.ArmModel, q_target: Vec3, omega: float) -> PIGains:
-    """Per-joint gains placing the decoupled joint's poles at -omega (triple)."""
+def triple_pole_gains(model: dynamics.ArmModel, q_target: Vec3, omega: float | Vec3) -> PIGains:
+    """Per-joint gains placing each decoupled joint's three poles at -omega_j (rad/s).
+
+    The joint model is D_jj(q_f) e'' + dg_j/dq_j(q_f) e = u: inertia with the other joints locked.
+    """
+    omegas = (omega,) * 3 if isinstance(omega, int | float) else tuple(omega)
     d = dynamics.mass_matrix(model, q_target)
     inertia = (d[0], d[3], d[5])
     G = gravity_stiffness(model, q_target)
-    kd = tuple(3.0 * m * omega for m in inertia)
-    kp = tuple(3.0 * m * omega**2 - G[j, j] for j, m in enumerate(inertia))
-    ki = tuple(m * omega**3 for m in inertia)
+    kd = tuple(float(3.0 * m * w) for m, w in zip(inertia, omegas, strict=True))
+    kp = tuple(float(3.0 * m * w**2 - G[j, j]) for j, (m, w) in enumerate(zip(inertia, omegas, strict=True)))
+    ki = tuple(float(m * w**3) for m, w in zip(inertia, omegas, strict=True))
     return PIGains(kp=kp, ki_p=ki, ki_v=(0.0, 0.0, 0.0), kd=kd)  # type: ignore[arg-type]
 
 
+_RATIOS = tuple(itertools.product((0.5, 0.7, 1.0), repeat=3))
+_MARGIN = 1.15  # the chosen bandwidths must stay stable when scaled by this factor up and down
+
+
 def default_gains(model: dynamics.ArmModel, q_target: Vec3, sample_period: float) -> PIGains:
-    """Gains by the documented rule: omega = min(60 rad/s, 0.08/dt), shrunk until the sampled loop is stable."""
-    omega = min(60.0, 0.08 / sample_period)
-    for _ in range(60):
-        g = triple_pole_gains(model, q_target, omega)
-        if spectral_radius(sampled_closed_loop(model, q_target, g, sample_period)) <= 0.999:
-            return g
-        omega *= 0.85
+    """Gains by the documented rule (module docstring): triple poles at -omega_j for D_jj(q_f).
+
+    Candidates omega_j = omega r_j, omega on a geometric grid up to min(100 rad/s, 0.1 / sample_period),
+    r_j in {0.5, 0.7, 1}. The fastest candidate (largest product of the omega_j) whose coupled, sampled
+    loop is stable, with every omega_j scaled by 1.15 and by 1 / 1.15 as well, is taken.
+    Raises ValueError when no candidate passes.
+    """
+
+    def stable(omegas: tuple[float, ...]) -> bool:
+        gains = triple_pole_gains(model, q_target, omegas)  # type: ignore[arg-type]
+        return spectral_radius(sampled_closed_loop(model, q_target, gains, sample_period)) < 1.0
+
+    cap = min(100.0, 0.1 / sample_period)
+    candidates = {
+        tuple(float(omega) * k for k in r) for omega in np.geomspace(cap / 50.0, cap, 20) for r in _RATIOS
+    }
+    for omegas in sorted(candidates, key=lambda w: (-math.prod(w), w)):
+        if stable(omegas) and all(stable(tuple(w * f for w in omegas)) for f in (_MARGIN, 1.0 / _MARGIN)):
+            return triple_pole_gains(model, q_target, omegas)  # type: ignore[arg-type]
     raise ValueError(
-        f"no stable default PI gains at q_target = {[round(math.degrees(v), 3) for v in q_target]} deg "
+        f"no stable default PI gains with margin at q_target = {[round(math.degrees(v), 3) for v in q_target]} deg "
         f"and sample_period = {sample_period} s"
     )
