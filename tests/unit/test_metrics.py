@@ -1,0 +1,49 @@
+"""Move metrics on signals whose answers are known by construction."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from orchestrator.metrics import first_time_for_good, move_metrics, overshoot_pct
+
+
+def _move(t: np.ndarray, q0: float, qf: float, overshoot: float, tau: float) -> np.ndarray:
+    """A damped response from q0 to qf whose first peak passes qf by `overshoot` (fraction of the move)."""
+    zeta = -math.log(overshoot) / math.sqrt(math.pi**2 + math.log(overshoot) ** 2)
+    wn = 1.0 / tau
+    wd = wn * math.sqrt(1 - zeta**2)
+    y = 1 - np.exp(-zeta * wn * t) * (np.cos(wd * t) + zeta / math.sqrt(1 - zeta**2) * np.sin(wd * t))
+    return q0 + (qf - q0) * y
+
+
+def test_overshoot_is_measured_in_the_direction_of_motion():
+    t = np.linspace(0, 2, 20001)
+    q = np.column_stack([_move(t, 1.0, 0.0, 0.05, 0.05), _move(t, -1.0, 0.5, 0.10, 0.05), np.full_like(t, 0.3)])
+    os_ = overshoot_pct(q, q[0], np.array([0.0, 0.5, 0.3]))
+    assert os_ == pytest.approx([5.0, 10.0, 0.0], abs=1e-3)
+
+
+def test_first_time_for_good_ignores_early_visits():
+    t = np.arange(6) * 0.1
+    assert first_time_for_good(t, np.array([0, 1, 0, 1, 1, 1], dtype=bool)) == pytest.approx(0.3)
+    assert math.isnan(first_time_for_good(t, np.array([1, 1, 1, 1, 1, 0], dtype=bool)))
+    assert first_time_for_good(t, np.ones(6, dtype=bool)) == 0.0
+
+
+def test_costs_are_exact_sums_of_held_torques():
+    h = 1e-3
+    t = np.arange(1001) * h
+    q = np.zeros((t.size, 3))
+    q[:, 0] = np.where(t < 0.2, 0.1 * (1 - t / 0.2), 0.0)
+    qd = np.zeros_like(q)
+    u = np.zeros_like(q)
+    u[:100, 0], u[100:200, 0] = 50.0, -30.0
+    m = move_metrics(t, q, qd, u, np.zeros(3), lam=100.0, u_max=np.array([100.0, 100.0, 100.0]))
+    assert m.fuel == pytest.approx(0.1 * 50 + 0.1 * 30)
+    assert m.time_to_rest == pytest.approx(0.2 - h, abs=2 * h)
+    assert m.cost_to_rest == pytest.approx(100.0 * m.time_to_rest + 8.0 - 30.0 * (0.2 - m.time_to_rest), rel=1e-9)
+    assert m.peak_torque_ratio == pytest.approx([0.5, 0.0, 0.0])
+    assert all(math.isnan(x) for x in m.handoff_time)

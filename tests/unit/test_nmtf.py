@@ -1,0 +1,159 @@
+"""The NMTF controller's pieces against independent facts: eq. (12), eq. (20), Section II-C and II-D."""
+
+from __future__ import annotations
+
+import math
+import random
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from nmtf_controller import nmtf, switching
+from puma_plant import dynamics
+from puma_plant.params import load_puma600
+
+ARM = load_puma600()
+MODEL = dynamics.ArmModel.from_params(ARM)
+CASE_II_Q0 = tuple(math.radians(v) for v in (45.0, -30.0, 150.0))
+CASE_II_QF = tuple(math.radians(v) for v in (0.0, -60.0, 210.0))
+
+
+def _full(s):
+    a, b, c, d, e, f = s
+    return np.array([[a, b, c], [b, d, e], [c, e, f]])
+
+
+def _random_state(rng: random.Random):
+    q = tuple(rng.uniform(lo, hi) for lo, hi in zip(ARM.q_min, ARM.q_max, strict=True))
+    qd = tuple(rng.uniform(-3, 3) for _ in range(3))
+    u = tuple(rng.uniform(-m, m) for m in ARM.u_max)
+    return q, qd, u
+
+
+def test_joint_model_is_exact_when_the_coupling_torques_are_current():
+    """q''_j = alpha_j u_j + beta_j(u) reproduces the full forward dynamics for any u (eq. 12)."""
+    rng = random.Random(3)
+    for _ in range(200):
+        q, qd, u = _random_state(rng)
+        p = nmtf.joint_params(MODEL, q, qd, u)
+        qdd = dynamics.forward_dynamics(MODEL, q, qd, u)
+        for j in range(3):
+            assert p.alpha[j] * u[j] + p.beta[j] == pytest.approx(qdd[j], rel=1e-10, abs=1e-9)
+
+
+def test_alpha_is_the_diagonal_of_the_inverse_not_the_inverse_of_the_diagonal():
+    rng = random.Random(4)
+    q, qd, u = _random_state(rng)
+    p = nmtf.joint_params(MODEL, q, qd, u)
+    dinv = np.linalg.inv(_full(dynamics.mass_matrix(MODEL, q)))
+    np.testing.assert_allclose(p.alpha, np.diag(dinv), rtol=1e-12)
+    assert not np.allclose(p.alpha, 1.0 / np.diag(_full(dynamics.mass_matrix(MODEL, q))), rtol=1e-3)
+
+
+def test_final_parameters_use_the_holding_torque():
+    """At rest at q_f with u = g(q_f), the joint model predicts no acceleration; beta_f = -alpha_f g_j."""
+    cfg = nmtf.default_config(ARM, CASE_II_QF)
+    pf = nmtf.final_params(MODEL, cfg)
+    g = dynamics.gravity(MODEL, CASE_II_QF)
+    for j in range(3):
+        assert pf.alpha[j] * g[j] + pf.beta[j] == pytest.approx(0.0, abs=1e-9)
+        assert pf.beta[j] == pytest.approx(-pf.alpha[j] * g[j], rel=1e-12, abs=1e-12)
+
+
+@pytest.mark.parametrize("eta", [0.0, 0.25, 0.5, 1.0])
+def test_averaged_parameters_follow_footnote_3(eta):
+    now = nmtf.JointParams((1.0, 2.0, 3.0), (-4.0, 5.0, 6.0))
+    final = nmtf.JointParams((3.0, 2.0, 1.0), (4.0, -5.0, 0.0))
+    p = nmtf.averaged(now, final, eta)
+    for j in range(3):
+        assert p.alpha[j] == pytest.approx(eta * now.alpha[j] + (1 - eta) * final.alpha[j])
+        assert p.beta[j] == pytest.approx(eta * now.beta[j] + (1 - eta) * final.beta[j])
+
+
+@pytest.mark.parametrize(
+    "q0_deg, qf_deg",
+    [((60, -80, 80), (40, -90, 90)), ((45, -30, 150), (0, -60, 210)), ((-45, 45, 60), (0, -45, 150))],
+)
+def test_synchronisation_equalises_final_times_or_reports_why_not(q0_deg, qf_deg):
+    q0 = tuple(math.radians(v) for v in q0_deg)
+    cfg = nmtf.default_config(ARM, tuple(math.radians(v) for v in qf_deg))
+    p = nmtf.averaged(nmtf.joint_params(MODEL, q0, (0, 0, 0), dynamics.gravity(MODEL, q0)),
+                      nmtf.final_params(MODEL, cfg), cfg.eta)
+    lambdas, t_sync, ok = nmtf.synchronise(cfg, p, q0, (0.0, 0.0, 0.0))
+    times = [nmtf.final_time(cfg, p, q0, (0, 0, 0), j, cfg.lam) for j in range(3)]
+    assert t_sync == pytest.approx(max(times))
+    for j in range(3):
+        assert cfg.lam * cfg.lambda_min_ratio <= lambdas[j] <= cfg.lam
+        t_j = nmtf.final_time(cfg, p, q0, (0, 0, 0), j, lambdas[j])
+        if ok[j]:
+            assert t_j == pytest.approx(t_sync, rel=1e-6)
+        else:  # no root: even the smallest lambda_j leaves the joint early, and it is said
+            floor = nmtf.final_time(cfg, p, q0, (0, 0, 0), j, cfg.lam * cfg.lambda_min_ratio)
+            assert floor < t_sync
+            assert t_j <= t_sync
+
+
+def test_case_ii_reports_joints_that_cannot_be_slowed():
+    """Case II: joints 2 and 3 ride gravity (cases B/C); T_j(lambda_j) is flat below T: reported, not hidden."""
+    cfg = nmtf.default_config(ARM, CASE_II_QF)
+    _, state = nmtf.step(MODEL, cfg, nmtf.final_params(MODEL, cfg), nmtf.initial_state(MODEL, CASE_II_Q0),
+                         CASE_II_Q0, (0.0, 0.0, 0.0))
+    assert state.sync_ok[0]
+    assert not all(state.sync_ok)
+    assert all(lam > 0.0 for lam in state.lambdas)
+
+
+def test_handoff_is_latched_and_bumpless():
+    cfg = nmtf.default_config(ARM, CASE_II_QF)
+    pf = nmtf.final_params(MODEL, cfg)
+    state = replace(nmtf.initial_state(MODEL, CASE_II_QF), k=5, lambdas=(cfg.lam,) * 3, t_sync=0.1)
+    inside = tuple(qf + 0.5 * bp for qf, bp in zip(CASE_II_QF, cfg.b_p, strict=True))
+    u, state = nmtf.step(MODEL, cfg, pf, state, inside, (0.0, 0.0, 0.0))
+    assert state.mode == (nmtf.PI,) * 3
+    g = dynamics.gravity(MODEL, CASE_II_QF)
+    for j in range(3):  # output = holding torque + P on the error: no jump to a bang value
+        e_p = CASE_II_QF[j] - inside[j]
+        assert u[j] == pytest.approx(min(max(g[j] + cfg.gains.kp[j] * e_p, cfg.u_min[j]), cfg.u_max[j]))
+    far = tuple(qf + 0.3 for qf in CASE_II_QF)
+    _, state = nmtf.step(MODEL, cfg, pf, state, far, (1.0, 1.0, 1.0))
+    assert state.mode == (nmtf.PI,) * 3  # latched
+
+
+def test_torques_stay_within_asymmetric_bounds():
+    cfg = nmtf.default_config(ARM, CASE_II_QF, u_min=(-120.0, -250.0, -60.0), u_max=(280.0, 90.0, 150.0))
+    pf = nmtf.final_params(MODEL, cfg)
+    state = nmtf.initial_state(MODEL, CASE_II_Q0)
+    rng = random.Random(7)
+    for _ in range(300):
+        q, qd, _ = _random_state(rng)
+        u, state = nmtf.step(MODEL, cfg, pf, state, q, qd)
+        for j in range(3):
+            assert cfg.u_min[j] <= u[j] <= cfg.u_max[j]
+
+
+def _coast_switches(law, p: switching.JointProblem, z: float, v: float, dt: float, n: int) -> tuple[int, float, float]:
+    """Sample a constant-parameter joint with a held torque; count torque changes."""
+    switches, u_prev = 0, None
+    for _ in range(n):
+        u = law(z, v, p, dt)
+        if u_prev is not None and u != u_prev:
+            switches += 1
+        u_prev = u
+        a = p.alpha * u + p.beta
+        z, v = z + v * dt + 0.5 * a * dt * dt, v + a * dt
+    return switches, z, v
+
+
+def test_sampled_law_does_not_chatter_on_the_drift_curve():
+    """Case B: the optimum slides along z = v^2 / (2 beta) with u = 0. The pure law, sampled, flips
+    between u_max and u_min around the curve; the sampled rule coasts."""
+    p = switching.JointProblem(alpha=0.8, beta=40.0, u_min=-200.0, u_max=200.0, lam=10.0)
+    assert switching.case(p) == "B"
+    v0 = -4.0
+    z0 = v0 * v0 / (2 * p.beta) + 1e-4  # just right of the drift curve
+    n = int(-v0 / p.beta / 1e-3)
+    sampled = _coast_switches(switching.sampled_control, p, z0, v0, 1e-3, n)
+    pure = _coast_switches(lambda z, v, pp, dt: switching.control(z, v, pp), p, z0, v0, 1e-3, n)
+    assert sampled[0] <= 2
+    assert pure[0] >= 10 * max(sampled[0], 1)
+    assert abs(sampled[1]) < 1e-3 and abs(sampled[2]) < 0.1

@@ -1,0 +1,100 @@
+"""The PI stage and its default gain rule: the linear check must predict what the nonlinear arm does."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from nmtf_controller import nmtf, pi
+from puma_plant import dynamics
+from puma_plant.params import load_puma600
+
+from orchestrator.inprocess import run_inprocess
+
+TARGETS_DEG = {"case-i": (40.0, -90.0, 90.0), "case-ii": (0.0, -60.0, 210.0), "case-iii": (0.0, -45.0, 150.0)}
+
+
+def _rad(v):
+    return tuple(math.radians(x) for x in v)
+
+
+@pytest.mark.parametrize("dt", [1e-3, 2e-3, 5e-3])
+@pytest.mark.parametrize("payload", [0.0, 2.25])
+@pytest.mark.parametrize("target", list(TARGETS_DEG))
+def test_default_gains_stabilise_the_coupled_sampled_loop(target, payload, dt):
+    model = dynamics.ArmModel.from_params(load_puma600().with_payload(payload))
+    qf = _rad(TARGETS_DEG[target])
+    g = pi.default_gains(model, qf, dt)
+    assert pi.spectral_radius(pi.sampled_closed_loop(model, qf, g, dt)) < 1.0
+
+
+def test_gravity_stiffness_matches_the_closed_form_gradient():
+    model = dynamics.ArmModel.from_params(load_puma600())
+    q = _rad((10.0, -30.0, 60.0))
+    G = pi.gravity_stiffness(model, q)
+    assert np.allclose(G, G.T, atol=1e-6)  # g is a gradient (of the potential energy)
+    assert np.all(G[0] == 0.0) and np.all(G[:, 0] == 0.0)  # no gravity torque on or from the waist
+
+
+def _start_in_box(payload: float, gains: pi.PIGains | None, t_end: float, fraction: float = 0.8):
+    """Start at rest at fraction * b_p from case I's near-upright target: every joint hands off at once."""
+    arm = load_puma600().with_payload(payload)
+    qf = _rad(TARGETS_DEG["case-i"])
+    settings = {} if gains is None else {"gains": gains}
+    cfg = nmtf.default_config(arm, qf, **settings)
+    q0 = tuple(q + fraction * b for q, b in zip(qf, cfg.b_p, strict=True))
+    rec = run_inprocess(arm, arm, cfg, q0, (0.0, 0.0, 0.0), t_end)
+    return cfg, rec
+
+
+@pytest.mark.parametrize("payload", [0.0, 2.25])
+def test_nonlinear_arm_started_in_the_box_comes_to_rest(payload):
+    """With the default box and gains the PI may saturate right after the hand-off (it is saturated by
+    design, Section II-D); it must still bring the arm to rest."""
+    cfg, rec = _start_in_box(payload, None, 1.0)
+    assert np.all(rec.mode == nmtf.PI)
+    tail = rec.t > 0.8
+    assert np.all(np.abs(rec.q[tail] - np.array(cfg.q_target)) < math.radians(0.01))
+    assert np.all(np.abs(rec.qd[tail]) < 1e-3)
+
+
+def test_a_bad_gain_set_is_reported_unstable_and_is():
+    """The check can fail: gains far beyond what a 1 ms sample tolerates."""
+    model = dynamics.ArmModel.from_params(load_puma600())
+    qf = _rad(TARGETS_DEG["case-i"])
+    bad = pi.triple_pole_gains(model, qf, 400.0)
+    assert pi.spectral_radius(pi.sampled_closed_loop(model, qf, bad, 1e-3)) > 1.0
+    # a small start keeps the loop linear (no saturation): there the unstable mode must grow
+    cfg, rec = _start_in_box(0.0, bad, 0.1, fraction=1e-3)
+    err = np.abs(rec.q - np.array(cfg.q_target)).max(axis=1)
+    assert err[-10:].max() > 10 * err[0]
+    cfg, rec = _start_in_box(0.0, None, 0.1, fraction=1e-3)
+    err = np.abs(rec.q - np.array(cfg.q_target)).max(axis=1)
+    assert err[-10:].max() < err[0]
+
+
+def test_anti_windup_holds_the_integrator_while_saturated():
+    g = pi.PIGains(kp=(1e4,) * 3, ki_p=(1e5,) * 3, ki_v=(0.0,) * 3, kd=(0.0,) * 3)
+    raw = pi.pi_output(0, g, 0.1, 0.0, 50.0)
+    u, integ = pi.pi_update(0, g, 0.1, 0.0, 50.0, raw, -300.0, 300.0, 1e-3)
+    assert u == 300.0 and integ == 50.0  # saturated high, error still positive: no integration
+    u, integ = pi.pi_update(0, g, -0.001, 0.0, 50.0, pi.pi_output(0, g, -0.001, 0.0, 50.0), -300.0, 300.0, 1e-3)
+    assert integ == pytest.approx(50.0 - 1e-3 * 1e5 * 0.001)  # unsaturated: integrates
+
+
+def test_no_stable_design_is_refused():
+    model = dynamics.ArmModel.from_params(load_puma600())
+    with pytest.raises(ValueError, match="no stable default PI gains"):
+        pi.default_gains(model, _rad(TARGETS_DEG["case-i"]), 0.2)
+
+
+def test_integrator_starts_at_the_holding_torque_not_the_last_bang():
+    arm = load_puma600()
+    model = dynamics.ArmModel.from_params(arm)
+    qf = _rad(TARGETS_DEG["case-ii"])
+    cfg = nmtf.default_config(arm, qf)
+    state = replace(nmtf.initial_state(model, qf), k=3, u_prev=(300.0, -400.0, 200.0), lambdas=(100.0,) * 3)
+    _, state = nmtf.step(model, cfg, nmtf.final_params(model, cfg), state, qf, (0.0, 0.0, 0.0))
+    assert state.integ == pytest.approx(dynamics.gravity(model, qf))
