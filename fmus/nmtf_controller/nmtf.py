@@ -101,7 +101,8 @@ def averaged(p_now: JointParams, p_final: JointParams, eta: float) -> JointParam
     return JointParams(mix, drift)  # type: ignore[arg-type]
 
 
-def _problem(cfg: ControllerConfig, p: JointParams, j: int, lam: float) -> switching.JointProblem:
+def joint_problem(cfg: ControllerConfig, p: JointParams, j: int, lam: float) -> switching.JointProblem:
+    """Joint j's constant-parameter problem (Problem 2) for the parameters p and weight lam."""
     return switching.JointProblem(p.alpha[j], p.beta[j], cfg.u_min[j], cfg.u_max[j], lam, cfg.variant)
 
 
@@ -114,7 +115,7 @@ def final_time(cfg: ControllerConfig, p: JointParams, q: Vec3, qd: Vec3, j: int,
     """T_j(lambda_j) from the exact arc plan (inf when the drift beats the bound)."""
     z_p, z_v = _errors(cfg, q, qd, j)
     try:
-        return switching.plan(z_p, z_v, _problem(cfg, p, j, lam)).final_time
+        return switching.plan(z_p, z_v, joint_problem(cfg, p, j, lam)).final_time
     except switching.NoAuthorityError:
         return math.inf
 
@@ -218,7 +219,7 @@ def step(
             )
             no_auth.append(False)
         else:
-            prob = _problem(cfg, p, j, lambdas[j])
+            prob = joint_problem(cfg, p, j, lambdas[j])
             try:
                 u_j = switching.sampled_control(z_p, z_v, prob, cfg.sample_period)
                 no_auth.append(False)

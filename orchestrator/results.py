@@ -1,0 +1,50 @@
+"""Writers for run results: time series as CSV (FMI cross-check style) and metrics as JSON."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+
+
+def write_timeseries(path: Path, t: np.ndarray, columns: Mapping[str, np.ndarray]) -> Path:
+    """CSV with a quoted header ("time", then the variable names as in the model descriptions), no units row."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    names = list(columns)
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f, quoting=csv.QUOTE_NONNUMERIC, lineterminator="\n")
+        w.writerow(["time", *names])
+        data = np.column_stack([t, *(np.asarray(columns[n], dtype=float) for n in names)])
+        for row in data:
+            w.writerow([float(x) for x in row])
+    return path
+
+
+def read_timeseries(path: Path) -> tuple[list[str], np.ndarray]:
+    """Header names and the data matrix of a CSV written by :func:`write_timeseries`."""
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f, quoting=csv.QUOTE_NONNUMERIC))
+    return [str(n) for n in rows[0]], np.array(rows[1:], dtype=float)
+
+
+def _clean(value):
+    """JSON has no NaN: write null there; numpy scalars become floats."""
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_clean(v) for v in value]
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def write_json(path: Path, data: Mapping) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(_clean(dict(data)), indent=2) + "\n")
+    return path
