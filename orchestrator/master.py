@@ -1,0 +1,201 @@
+"""The co-simulation master: PumaPlant and NmtfController FMUs on fmpy, closed at the sampling interval.
+
+Ordering at every sample t_k = k h (h = the controller's sample period):
+
+- ``gauss-seidel`` (default, the paper's sampled-data loop): read the plant's q, q' at t_k, give them to the
+  controller, step the controller over [t_k, t_k + h] (it samples at t_k), read its u and hold it on the plant
+  over the same interval (in ``plant_steps`` equal communication steps). No delay is added.
+- ``jacobi``: both FMUs step in parallel over [t_k, t_k + h]; the plant holds the u the controller output at
+  the end of the previous step, so the loop has one sample of delay (what a parallel master such as
+  libcosim's fixed-step algorithm does).
+
+Nothing here prints; the FMUs' log messages go to the ``orchestrator.fmu`` logger.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+from collections.abc import Mapping
+from ctypes import byref
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+from fmpy.logging import addLoggerProxy
+
+from .metrics import REST_ANGLE, REST_SPEED
+
+LOG = logging.getLogger("orchestrator.fmu")
+_LEVELS = {0: logging.INFO, 1: logging.WARNING, 2: logging.WARNING, 3: logging.ERROR, 4: logging.CRITICAL}
+STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
+
+PLANT_OUT = [f"q[{j}]" for j in (1, 2, 3)] + [f"qd[{j}]" for j in (1, 2, 3)]
+CTRL_OUT_REAL = [f"u[{j}]" for j in (1, 2, 3)] + [f"lambda_j[{j}]" for j in (1, 2, 3)] + ["T_sync"]
+CTRL_OUT_INT = [f"mode[{j}]" for j in (1, 2, 3)]
+
+
+class CoSimError(RuntimeError):
+    """An FMU refused a call: names the FMU, the simulation time and the FMU's own logged reason."""
+
+
+@dataclass
+class _Fmu:
+    """One FMU instance with its value references and its log."""
+
+    label: str
+    path: Path
+    messages: list[tuple[int, str]] = field(default_factory=list)
+
+    def open(self, tmp: Path) -> None:
+        self.unzipdir = extract(str(self.path), unzipdir=str(tmp / self.label))
+        md = read_model_description(self.unzipdir)
+        self.vr = {v.name: v.valueReference for v in md.modelVariables}
+        self.types = {v.name: v.type for v in md.modelVariables}
+        self._callbacks = fmi2CallbackFunctions()  # must outlive the instance
+        self._callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
+        self._callbacks.allocateMemory = defaultCallbacks.allocateMemory
+        self._callbacks.freeMemory = defaultCallbacks.freeMemory
+        addLoggerProxy(byref(self._callbacks))
+        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=self.unzipdir,
+                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=self.label)
+        self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
+
+    def _log(self, _env, _name, status: int, _category, message: bytes) -> None:
+        text = message.decode("utf-8", "replace")
+        self.messages.append((status, text))
+        LOG.log(_LEVELS.get(status, logging.ERROR), "%s: %s", self.label, text)
+
+    def refs(self, names: list[str]) -> list[int]:
+        missing = [n for n in names if n not in self.vr]
+        if missing:
+            raise CoSimError(f"{self.label} ({self.path.name}) has no variable {', '.join(missing)}")
+        return [self.vr[n] for n in names]
+
+    def set_values(self, values: Mapping[str, float | int | bool]) -> None:
+        """Set parameters by name, batched per type."""
+        by_type: dict[str, tuple[list[int], list]] = {}
+        for name, value in values.items():
+            kind = self.types.get(name)
+            if kind is None:
+                raise CoSimError(f"{self.label} ({self.path.name}) has no variable {name}")
+            refs, vals = by_type.setdefault(kind, ([], []))
+            refs.append(self.vr[name])
+            vals.append(value)
+        for kind, (refs, vals) in by_type.items():
+            setter = {"Real": self.fmu.setReal, "Integer": self.fmu.setInteger, "Boolean": self.fmu.setBoolean}[kind]
+            setter(refs, vals)
+
+    def reason(self) -> str:
+        errors = [m for s, m in self.messages if s >= 2]
+        return errors[-1] if errors else "no message logged"
+
+    def close(self) -> None:
+        with contextlib.suppress(FMICallException):
+            self.fmu.terminate()
+        self.fmu.freeInstance()
+
+
+@dataclass(frozen=True)
+class CoSimSetup:
+    plant_fmu: Path
+    controller_fmu: Path
+    plant_params: Mapping[str, float | int | bool]
+    controller_params: Mapping[str, float | int | bool]
+    sample_period: float  # s: the loop's communication interval
+    end_time: float  # s
+    coupling: str = "gauss-seidel"
+    plant_steps: int = 1
+    rest_hold: float = 0.0  # s; > 0: stop once every joint is at rest at q_target for this long
+    q_target: tuple[float, float, float] | None = None  # rad, for the rest test
+
+
+@dataclass
+class Recording:
+    """Samples at t_k: plant outputs at t_k, controller outputs held over [t_k, t_k+1]."""
+
+    t: np.ndarray
+    columns: dict[str, np.ndarray]
+    error: str | None = None
+
+    def column_block(self, base: str) -> np.ndarray:
+        return np.column_stack([self.columns[f"{base}[{j}]"] for j in (1, 2, 3)])
+
+
+def run(setup: CoSimSetup, workdir: Path) -> Recording:
+    """Run the closed loop; an FMU that refuses a call ends the run with the data recorded so far."""
+    if setup.coupling not in ("gauss-seidel", "jacobi"):
+        raise ValueError(f"coupling must be gauss-seidel or jacobi, got {setup.coupling!r}")
+    h = setup.sample_period
+    n = math.floor(setup.end_time / h + 1e-9) + 1
+    plant, ctrl = _Fmu("plant", Path(setup.plant_fmu)), _Fmu("controller", Path(setup.controller_fmu))
+    rows: list[list[float]] = []
+    error = None
+    opened: list[_Fmu] = []
+    current, t = plant, 0.0  # the FMU being called and the time, for the error message
+    try:
+        for f in (plant, ctrl):
+            current = f
+            f.open(workdir)
+            opened.append(f)
+            _initialise(f, setup.plant_params if f is plant else setup.controller_params)
+        y_ref, u_ref = plant.refs(PLANT_OUT), plant.refs(["u[1]", "u[2]", "u[3]"])
+        cin_ref, cout_ref, cmode_ref = ctrl.refs(PLANT_OUT), ctrl.refs(CTRL_OUT_REAL), ctrl.refs(CTRL_OUT_INT)
+        sub = h / setup.plant_steps
+        held = list(ctrl.fmu.getReal(cout_ref[:3]))  # jacobi: what the plant holds over the first sample
+        rest_since = None
+        for k in range(n):
+            t = k * h
+            current = plant
+            y = plant.fmu.getReal(y_ref)
+            current = ctrl
+            ctrl.fmu.setReal(cin_ref, y)
+            if setup.coupling == "jacobi":
+                plant.fmu.setReal(u_ref, held)
+            ctrl.fmu.doStep(t, h)
+            out = ctrl.fmu.getReal(cout_ref)
+            mode = ctrl.fmu.getInteger(cmode_ref)
+            u = out[:3] if setup.coupling == "gauss-seidel" else held
+            rows.append([t, *y, *u, *mode, *out[3:]])
+            current = plant
+            if setup.coupling == "gauss-seidel":
+                plant.fmu.setReal(u_ref, u)
+            for i in range(setup.plant_steps):
+                plant.fmu.doStep(t + i * sub, sub)
+            held = list(out[:3])
+            if setup.rest_hold > 0 and setup.q_target is not None:
+                at_rest = _at_rest(y, setup.q_target)
+                rest_since = (rest_since if rest_since is not None else t) if at_rest else None
+                if rest_since is not None and t - rest_since >= setup.rest_hold:
+                    break
+    except FMICallException as exc:
+        status = STATUS.get(getattr(exc, "status", 3), "Error")
+        error = (f"{current.label} FMU ({current.path.name}) refused {exc.function} at t = {t:.6g} s "
+                 f"(status {status}): {current.reason()}")
+    finally:
+        for f in opened:
+            f.close()
+    return _recording(rows, error)
+
+
+def _initialise(f: _Fmu, params: Mapping[str, float | int | bool]) -> None:
+    f.fmu.setupExperiment(startTime=0.0)
+    f.fmu.enterInitializationMode()
+    if params:
+        f.set_values(params)
+    f.fmu.exitInitializationMode()
+
+
+def _at_rest(y: list[float], q_target: tuple[float, float, float]) -> bool:
+    return all(abs(y[j] - q_target[j]) <= REST_ANGLE and abs(y[3 + j]) <= REST_SPEED for j in range(3))
+
+
+def _recording(rows: list[list[float]], error: str | None) -> Recording:
+    names = [*PLANT_OUT, "u[1]", "u[2]", "u[3]", *CTRL_OUT_INT, *CTRL_OUT_REAL[3:]]
+    data = np.array(rows, dtype=float).reshape(-1, 1 + len(names))
+    columns = {name: data[:, i + 1] for i, name in enumerate(names)}
+    return Recording(t=data[:, 0], columns=columns, error=error)
