@@ -1,0 +1,345 @@
+"""``TableSlave``: a pythonfmu ``Fmi2Slave`` driven by a variable table, with complete and exact FMU state.
+
+A subclass declares, as class attributes:
+
+- ``variables``: the :class:`~nmtf_fmi.variables.Variable` table (registered in table order);
+- ``state_attributes``: every instance attribute that is state (parameters, inputs, the integrator state,
+  logged-once flags, ...). Get/set/serialize FMU state saves exactly these, plus the base class's own;
+- ``derived_attributes``: caches and constants rebuilt by :meth:`state_restored`; not saved;
+- ``shipped_modules``: packages (and the script module) whose imported copy must be the shipped one;
+- ``capabilities``: CoSimulation attributes for the model description;
+
+and implements :meth:`step` (the communication step) and :meth:`initialize` (exit of initialization mode).
+The subclass ``__init__`` calls ``super().__init__(**kwargs)`` first and ``self.register_table()`` last.
+An instance attribute that is in none of the lists makes :meth:`to_xml` (the build) fail, and
+``fmi2GetFMUstate`` log an error, so hidden state cannot be forgotten silently.
+
+pythonfmu 0.7 status mapping (its C++ wrapper, read and checked by experiment): ``do_step`` returning False
+is fmi2Discard; return values of every other callback are ignored (fmi2OK); any exception is fmi2Fatal
+with the text "unknown error", *and* the wrapper then drops a reference to the slave class, the instance
+and its log queue, so a few exceptions later the process segfaults. Hence nothing here raises out of a
+callback. A refused value (bad parameter, output written, fixed parameter changed after initialization,
+unreadable FMU state) is logged as an error naming the variable, is not stored, and stays *pending*: every
+doStep returns fmi2Discard with the reason until the variable is set to an acceptable value (or fmi2Reset).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from abc import abstractmethod
+from collections.abc import Callable
+from typing import Any, ClassVar
+from xml.etree.ElementTree import Element
+
+from pythonfmu import Fmi2Slave
+from pythonfmu.enums import Fmi2Status
+from pythonfmu.variables import Boolean, Integer, Real, ScalarVariable, String
+
+from .description import complete_model_description
+from .shipping import shipped_code_problem
+from .state import dump_state, load_state
+from .variables import Causality, Scalar, Variability, Variable, bounds_problem, expand
+
+_TYPES: dict[str, type[ScalarVariable]] = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
+_CONVERT: dict[str, Callable[[Any], Any]] = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
+_UNREADABLE: dict[str, Any] = {"Real": math.nan, "Integer": 0, "Boolean": False, "String": ""}
+_BASE_STATE = ("_initialized", "_time", "_logged", "_pending")
+
+
+class TableSlave(Fmi2Slave):
+    """Base class for our FMUs; see the module docstring for what a subclass declares."""
+
+    variables: ClassVar[tuple[Variable, ...]] = ()
+    state_attributes: ClassVar[tuple[str, ...]] = ()
+    derived_attributes: ClassVar[tuple[str, ...]] = ()
+    state_classes: ClassVar[tuple[type, ...]] = ()  # classes allowed inside a serialized state
+    shipped_modules: ClassVar[tuple[str, ...]] = ()
+    capabilities: ClassVar[dict[str, bool]] = {
+        "canHandleVariableCommunicationStepSize": True,
+        "canGetAndSetFMUstate": True,
+        "canSerializeFMUstate": True,
+    }
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self._initialized = False
+        self._time = 0.0
+        self._logged: set[str] = set()
+        self._pending: dict[str, str] = {}  # refused values: key (FMI name) -> message
+        self._scalars: tuple[Scalar, ...] = tuple(expand(self.variables))
+        self._getters: dict[str, dict[int, Callable[[], Any]]] = {t: {} for t in _TYPES}  # type -> vr -> getter
+        self._setters: dict[str, dict[int, Callable[[Any], None]]] = {t: {} for t in _TYPES}
+        self._real_get, self._real_set = self._getters["Real"], self._setters["Real"]
+        self._refusal: str | None = None
+        self._own = frozenset(vars(self)) | {"_own"}
+
+    # ---- registration ------------------------------------------------------------------------------------
+
+    def register_table(self) -> None:
+        """Register every scalar of ``variables``; call at the end of the subclass ``__init__``."""
+        for s in self._scalars:
+            row = s.row
+            if row.start is not None:
+                self._store(s)(row.start if s.index is None or not _is_seq(row.start) else row.start[s.index])
+            getter, setter = self._getter(s), self._setter(s)
+            var = _TYPES[row.type](s.name, causality=row.causality, variability=row.variability,
+                                   initial=row.fmi_initial, description=s.description, getter=getter, setter=setter)
+            self.register_variable(var, nested=False)
+            self._getters[row.type][var.value_reference] = getter
+            self._setters[row.type][var.value_reference] = setter
+        try:
+            self._refusal = shipped_code_problem(self.resources, (*self.shipped_modules, type(self).__module__))
+        except Exception as exc:
+            self._refusal = f"cannot compare the imported code with the shipped code: {type(exc).__name__}: {exc}"
+        if self._refusal is not None:
+            self.log(self._refusal, Fmi2Status.error)
+
+    def _getter(self, s: Scalar) -> Callable[[], Any]:
+        row, k = s.row, s.position
+        if row.get is not None:
+            return lambda: row.get(self, k)
+        attr = row.attr
+        if s.index is None:
+            return lambda: getattr(self, attr)
+        k += row.offset
+        return lambda: getattr(self, attr)[k]
+
+    def _store(self, s: Scalar) -> Callable[[Any], None]:
+        attr = s.row.attr
+        if s.index is None:
+            return lambda v: setattr(self, attr, v)
+        k = s.row.offset + s.index
+
+        def store(v: Any) -> None:
+            getattr(self, attr)[k] = v
+
+        return store
+
+    def _setter(self, s: Scalar) -> Callable[[Any], None]:
+        row = s.row
+        if row.causality not in (Causality.input, Causality.parameter) or row.variability == Variability.constant:
+            return lambda v: self.reject(s.name, f"{s.name} = {v!r} refused: {s.name} is {row.causality.name} "
+                                         "and cannot be set")
+        store = self._store(s)
+        if row.causality == Causality.input:
+            return store  # inputs are checked where they are used (doStep), not here: the hot path
+
+        def set_parameter(v: Any) -> None:
+            try:
+                problem = self._parameter_problem(s, v)
+                if problem:
+                    self.reject(s.name, f"{s.name} = {v!r} refused: {problem}; it keeps its value {self._get(s)!r}")
+                    return
+                store(v)
+                self._pending.pop(s.name, None)
+                if row.on_set is not None:
+                    row.on_set(self)
+            except Exception as exc:  # never let an exception reach pythonfmu (see the module docstring)
+                self.reject(s.name, f"setting {s.name} = {v!r} failed: {type(exc).__name__}: {exc}")
+
+        return set_parameter
+
+    def _parameter_problem(self, s: Scalar, v: Any) -> str | None:
+        if s.row.variability == Variability.fixed and self._initialized:
+            return "a fixed parameter cannot be changed after initialization"
+        return bounds_problem(s, v) or (s.row.check(self, s.position, v) if s.row.check else None)
+
+    def _get(self, s: Scalar) -> Any:
+        return self._getter(s)()
+
+    # ---- fast batched access (pythonfmu loops over vrs in Python; this skips its per-variable checks) -----
+
+    def get_real(self, vrs: list[int]) -> list[float]:
+        """Values of Real variables ``vrs`` (NaN, with an error logged, for anything unreadable)."""
+        get = self._real_get
+        try:
+            return [get[vr]() for vr in vrs]
+        except Exception:
+            return [self._get_one("Real", vr) for vr in vrs]
+
+    def set_real(self, vrs: list[int], values: list[float]) -> None:
+        """Set Real variables ``vrs`` to ``values`` (an unknown reference is refused, see :meth:`reject`)."""
+        self._set_many("Real", vrs, values)
+
+    def get_integer(self, vrs: list[int]) -> list[int]:
+        """Values of Integer variables ``vrs``."""
+        return [self._get_one("Integer", vr) for vr in vrs]
+
+    def set_integer(self, vrs: list[int], values: list[int]) -> None:
+        """Set Integer variables."""
+        self._set_many("Integer", vrs, values)
+
+    def get_boolean(self, vrs: list[int]) -> list[bool]:
+        """Values of Boolean variables ``vrs``."""
+        return [self._get_one("Boolean", vr) for vr in vrs]
+
+    def set_boolean(self, vrs: list[int], values: list[bool]) -> None:
+        """Set Boolean variables."""
+        self._set_many("Boolean", vrs, values)
+
+    def get_string(self, vrs: list[int]) -> list[str]:
+        """Values of String variables ``vrs``."""
+        return [self._get_one("String", vr) for vr in vrs]
+
+    def set_string(self, vrs: list[int], values: list[str]) -> None:
+        """Set String variables."""
+        self._set_many("String", vrs, values)
+
+    def _get_one(self, kind: str, vr: int) -> Any:
+        convert = _CONVERT[kind]
+        try:
+            return convert(self._getters[kind][vr]())
+        except KeyError:
+            self.log(f"get{kind}: value reference {vr} is not a {kind} variable of this FMU", Fmi2Status.error)
+        except Exception as exc:
+            self.log(f"get{kind} of {self.vars[vr].name} failed: {type(exc).__name__}: {exc}", Fmi2Status.error)
+        return _UNREADABLE[kind]
+
+    def _set_many(self, kind: str, vrs: list[int], values: list[Any]) -> None:
+        put = self._setters[kind]
+        for vr, v in zip(vrs, values, strict=False):
+            setter = put.get(vr)
+            if setter is None:
+                self.reject(f"vr {vr}", f"set{kind}: value reference {vr} is not a {kind} variable of this FMU")
+                continue
+            try:
+                setter(v)
+            except Exception as exc:
+                name = self.vars[vr].name
+                self.reject(name, f"set{kind} of {name} failed: {type(exc).__name__}: {exc}")
+
+    # ---- lifecycle -----------------------------------------------------------------------------------------
+
+    def setup_experiment(self, start_time: float, stop_time: float | None = None,
+                         tolerance: float | None = None) -> None:
+        """Remember the start time."""
+        self._time = float(start_time)
+
+    def enter_initialization_mode(self) -> None:
+        """Log again if the imported code is not the shipped code (doStep will refuse)."""
+        if self._refusal is not None:
+            self.log(self._refusal, Fmi2Status.error)
+
+    def exit_initialization_mode(self) -> None:
+        """Run :meth:`initialize` unless a value was refused; problems are logged and make doStep refuse."""
+        if self._refusal is not None or self._pending:
+            self.log(f"initialization refused: {self._why_not()}", Fmi2Status.error)
+            return
+        try:
+            self.initialize()
+        except Exception as exc:
+            self.log(f"initialization failed: {type(exc).__name__}: {exc}; call fmi2Reset", Fmi2Status.error)
+            return
+        self._initialized = True
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        """Validate the step, run :meth:`step`; False (fmi2Discard) with a logged reason if refused."""
+        if not 0.0 < step_size < math.inf:  # also False for NaN
+            return self.refuse(f"communication step size must be finite and > 0 s, got {step_size!r} s "
+                               f"at t = {current_time!r} s; step refused, state unchanged")
+        if self._pending or not self._initialized or self._refusal is not None:
+            return self.refuse(f"doStep at t = {current_time!r} s refused: {self._why_not()}")
+        try:
+            ok = self.step(current_time, step_size)
+        except Exception as exc:
+            return self.refuse(f"doStep at t = {current_time!r} s failed: {type(exc).__name__}: {exc}")
+        if ok:
+            self._time = current_time + step_size
+        return ok
+
+    def _why_not(self) -> str:
+        if self._refusal is not None:
+            return self._refusal
+        if self._pending:
+            return "; ".join(self._pending.values())
+        return "the FMU is not initialized (exitInitializationMode did not complete; see the log)"
+
+    @abstractmethod
+    def initialize(self) -> None:
+        """Build the run-time state from the parameters (called on exitInitializationMode)."""
+
+    @abstractmethod
+    def step(self, current_time: float, step_size: float) -> bool:
+        """Advance from ``current_time`` by ``step_size`` (> 0, finite) s; return False to refuse."""
+
+    def state_restored(self) -> None:
+        """Rebuild ``derived_attributes`` after an FMU state was set; override if there are any."""
+
+    # ---- logging helpers -----------------------------------------------------------------------------------
+
+    def refuse(self, message: str) -> bool:
+        """Log ``message`` as an error and return False (doStep: fmi2Discard)."""
+        self.log(message, Fmi2Status.error)
+        return False
+
+    def reject(self, key: str, message: str) -> None:
+        """Log ``message`` as an error and keep it pending under ``key`` (doStep refuses until it is cleared)."""
+        self._pending[key] = message
+        self.log(message, Fmi2Status.error)
+
+    def log_once(self, key: str, message: str, status: Fmi2Status = Fmi2Status.warning) -> None:
+        """Log ``message`` the first time ``key`` is seen in this run (the set of keys is FMU state)."""
+        if key not in self._logged:
+            self._logged.add(key)
+            self.log(message, status)
+
+    # ---- FMU state -----------------------------------------------------------------------------------------
+
+    def _state_names(self) -> tuple[str, ...]:
+        return (*_BASE_STATE, *self.state_attributes)
+
+    def unclassified_attributes(self) -> set[str]:
+        """Instance attributes that are neither base-class, state nor derived: should be empty."""
+        return set(vars(self)) - self._own - set(self._state_names()) - set(self.derived_attributes)
+
+    def _get_fmu_state(self) -> bytes:
+        """The state as bytes; on failure an error is logged and ``b""`` (which setFMUstate refuses) returned."""
+        try:
+            stray = self.unclassified_attributes()
+            if stray:
+                raise TypeError(f"attributes {sorted(stray)} are neither state_attributes nor derived_attributes")
+            return dump_state(type(self).__qualname__, {n: getattr(self, n) for n in self._state_names()})
+        except Exception as exc:
+            self.log(f"getFMUstate failed: {type(exc).__name__}: {exc}", Fmi2Status.error)
+            return b""
+
+    def _set_fmu_state(self, state: bytes) -> None:
+        """Restore a state from :meth:`_get_fmu_state`; a bad one is refused (logged, pending)."""
+        current = {n: getattr(self, n) for n in self._state_names()}
+        try:
+            values = load_state(state, type(self).__qualname__, self._state_names(), self.state_classes)
+            for name, value in values.items():
+                setattr(self, name, value)
+            self.state_restored()
+        except Exception as exc:
+            for name, value in current.items():
+                setattr(self, name, value)
+            with contextlib.suppress(Exception):
+                self.state_restored()
+            self.reject("FMU state", f"setFMUstate refused, state unchanged: {type(exc).__name__}: {exc}")
+
+    @staticmethod
+    def _fmu_state_to_bytes(state: bytes) -> bytes:
+        return state if isinstance(state, bytes) else b""  # never raise here: there is no instance to log to
+
+    @staticmethod
+    def _fmu_state_from_bytes(state: bytes) -> bytes:
+        return state if isinstance(state, bytes) else b""
+
+    # ---- model description -----------------------------------------------------------------------------------
+
+    def to_xml(self, model_options: dict[str, Any] | None = None) -> Element:
+        """pythonfmu's model description completed with units, bounds and ModelStructure dependencies."""
+        stray = self.unclassified_attributes()
+        if stray:
+            raise TypeError(f"{type(self).__name__}: attributes {sorted(stray)} are neither state_attributes "
+                            "nor derived_attributes: declare them so that FMU state is complete")
+        load_state(self._get_fmu_state(), type(self).__qualname__, self._state_names(), self.state_classes)
+        root = super().to_xml({**self.capabilities, **(model_options or {})})
+        starts = {s.name: self._get(s) for s in self._scalars if s.row.attr is not None and s.row.type == "Real"}
+        return complete_model_description(root, self._scalars, starts)
+
+
+def _is_seq(x: Any) -> bool:
+    return isinstance(x, list | tuple)

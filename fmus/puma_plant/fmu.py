@@ -1,0 +1,197 @@
+"""PumaPlant: PUMA 600 joints 1-3 as an FMI 2.0 co-simulation slave, a thin wrapper over :mod:`.dynamics`.
+
+Each doStep holds the (saturated) torque over the step and integrates with ``dynamics.integrate``
+(equal RK4 substeps <= ``integrator.max_step``); a joint past its range stops at the limit
+(``dynamics.clamp_to_range``). See ``readme.md`` for the equations and the variable table.
+"""
+
+from __future__ import annotations
+
+import math
+
+from nmtf_fmi import (
+    Causality,
+    DefaultExperiment,
+    Fmi2Status,
+    TableSlave,
+    Variability,
+    Variable,
+    fmi_index,
+    fmi_name,
+)
+
+import puma_plant
+from puma_plant.dynamics import (
+    ArmModel,
+    clamp_to_range,
+    forward_dynamics,
+    integrate,
+    kinetic_energy,
+    potential_energy,
+)
+from puma_plant.params import load_puma600
+
+PARAMS = load_puma600()
+START_POSE_DEG = (45.0, -30.0, 150.0)  # Kim & Shin, case II start: an in-range pose, the default q0
+_Q_MIN, _Q_MAX = PARAMS.q_min, PARAMS.q_max
+_isfinite = math.isfinite
+
+_IN, _OUT, _PAR = Causality.input, Causality.output, Causality.parameter
+_CONT, _FIXED = Variability.continuous, Variability.fixed
+_ARM = ("q0", "qd0", "payload.mass", "payload.offset")  # what the arm's motion at t0 depends on
+
+
+def _positive(_slave: object, _j: int, value: float) -> str | None:
+    return None if value > 0.0 else "must be > 0"
+
+
+VARIABLES = (
+    Variable("q", _OUT, _CONT, "joint {j} angle", unit="rad", display_unit="deg", size=3, attr="_x",
+             min=_Q_MIN, max=_Q_MAX, initial_depends_on=("q0[j]",)),
+    Variable("qd", _OUT, _CONT, "joint {j} angular velocity", unit="rad/s", display_unit="deg/s", size=3,
+             attr="_x", offset=3, initial_depends_on=("qd0[j]",)),
+    Variable("u", _IN, _CONT, "joint {j} actuator torque command (saturated to +-u_max[{j}])", unit="N.m",
+             size=3, attr="_u", start=0.0),
+    Variable("qdd", _OUT, _CONT, "joint {j} angular acceleration under the torque u_applied", unit="rad/s2",
+             display_unit="deg/s2", size=3, get=lambda s, j: s.acceleration()[j],
+             initial_depends_on=(*_ARM, "u", "u_max")),
+    Variable("u_applied", _OUT, _CONT, "joint {j} torque held over the last step: u[{j}] saturated to "
+             "+-u_max[{j}]", unit="N.m", size=3, get=lambda s, j: s.applied_torque()[j],
+             initial_depends_on=("u[j]", "u_max[j]")),
+    Variable("energy.kinetic", _OUT, _CONT, "kinetic energy 1/2 qd' D(q) qd", unit="J",
+             get=lambda s, _: kinetic_energy(s.arm(), s._x[:3], s._x[3:]), initial_depends_on=_ARM),
+    Variable("energy.potential", _OUT, _CONT, "gravitational potential energy: sum of m g z, z measured "
+             "from the shoulder height", unit="J", get=lambda s, _: potential_energy(s.arm(), s._x[:3]),
+             initial_depends_on=("q0", "payload.mass", "payload.offset")),
+    Variable("q0", _PAR, _FIXED, "initial angle of joint {j}, within its range", unit="rad", display_unit="deg",
+             size=3, attr="_q0", min=_Q_MIN, max=_Q_MAX, on_set=lambda s: s.sync_start()),
+    Variable("qd0", _PAR, _FIXED, "initial angular velocity of joint {j}", unit="rad/s", display_unit="deg/s",
+             size=3, attr="_qd0", on_set=lambda s: s.sync_start()),
+    Variable("payload.mass", _PAR, _FIXED, "point mass carried on the forearm axis z3", unit="kg",
+             attr="_payload_mass", min=0.0, on_set=lambda s: s.payload_changed()),
+    Variable("payload.offset", _PAR, _FIXED, "payload position along z3 from the frame-3 origin", unit="m",
+             attr="_payload_offset", on_set=lambda s: s.payload_changed()),
+    Variable("u_max", _PAR, _FIXED, "actuator limit of joint {j}: |u_applied[{j}]| <= u_max[{j}]", unit="N.m",
+             size=3, attr="_u_max", min=0.0, check=_positive),
+    Variable("integrator.max_step", _PAR, _FIXED, "longest internal RK4 substep; a communication step is "
+             "split into equal substeps no longer than this", unit="s", attr="_max_step", min=0.0, check=_positive),
+)
+
+
+class PumaPlant(TableSlave):
+    """PUMA 600 arm, joints 1-3: torque in, joint angles and velocities out (no direct feedthrough)."""
+
+    author = "puma-nmtf"
+    description = "PUMA 600 joints 1-3 (Kim & Shin 1985, Tables II-III): saturated torque in, q and qd out"
+    version = puma_plant.__version__
+    license = "MIT"
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=1e-3)
+
+    variables = VARIABLES
+    shipped_modules = ("puma_plant", "nmtf_fmi")
+    state_attributes = ("_q0", "_qd0", "_payload_mass", "_payload_offset", "_u_max", "_max_step",
+                        "_u", "_x", "_u_held", "_pinned")
+    derived_attributes = ("_model", "_qdd_cache")
+
+    def __init__(self, **kwargs: object) -> None:
+        super().__init__(**kwargs)
+        self._q0 = [math.radians(a) for a in START_POSE_DEG]
+        self._qd0 = [0.0, 0.0, 0.0]
+        self._payload_mass = PARAMS.payload.mass
+        self._payload_offset = PARAMS.payload.offset
+        self._u_max = list(PARAMS.u_max)
+        self._max_step = 1e-3
+        self._u = [0.0, 0.0, 0.0]
+        self._x = (*self._q0, *self._qd0)  # (q1, q2, q3, qd1, qd2, qd3)
+        self._u_held = (0.0, 0.0, 0.0)  # torque applied over the last step
+        self._pinned: tuple[int, ...] = ()  # joints (0-based) stopped at a limit in the last step
+        self._model: ArmModel | None = None
+        self._qdd_cache: tuple | None = None
+        self.register_table()
+
+    # ---- FMI callbacks -------------------------------------------------------------------------------------
+
+    def initialize(self) -> None:
+        """Start at (q0, qd0) with the arm model for the chosen payload."""
+        self._x = (*self._q0, *self._qd0)
+        self._model = self.arm()
+        self._u_held = self._saturated(log=False)
+
+    def step(self, current_time: float, step_size: float) -> bool:
+        """Hold the saturated torque over the step, integrate, stop joints at their limits."""
+        u1, u2, u3 = self._u
+        if not (_isfinite(u1) and _isfinite(u2) and _isfinite(u3)):
+            return self._refuse_torque(current_time)
+        m1, m2, m3 = self._u_max
+        within = -m1 <= u1 <= m1 and -m2 <= u2 <= m2 and -m3 <= u3 <= m3
+        u = (u1, u2, u3) if within else self._saturated(log=True)
+        x = integrate(self._model, self._x, u, step_size, self._max_step)
+        if not _isfinite(x[0] + x[1] + x[2] + x[3] + x[4] + x[5]):
+            return self.refuse(f"integrating from t = {current_time!r} s over {step_size!r} s gave a non-finite "
+                               "state; step refused, state unchanged (try a smaller integrator.max_step)")
+        x, hit = clamp_to_range(x, _Q_MIN, _Q_MAX)
+        if hit or self._pinned:
+            self._note_limits(hit, x, current_time + step_size)
+        self._x = x
+        self._u_held = u
+        return True
+
+    def state_restored(self) -> None:
+        """Rebuild the arm model and drop the acceleration cache."""
+        self._model = None
+        self._model = self.arm()
+        self._qdd_cache = None
+
+    # ---- values for the outputs and setters ------------------------------------------------------------------
+
+    def arm(self) -> ArmModel:
+        """The lumped arm model for the current payload (built once, rebuilt after a payload change)."""
+        if self._model is None:
+            self._model = ArmModel.from_params(PARAMS.with_payload(self._payload_mass, self._payload_offset))
+        return self._model
+
+    def applied_torque(self) -> tuple[float, float, float]:
+        """Torque held over the last step; before initialization, the saturated current input."""
+        return self._u_held if self._initialized else self._saturated(log=False)
+
+    def acceleration(self) -> tuple[float, float, float]:
+        """qdd at the current state under :meth:`applied_torque` (cached per step)."""
+        x, u, c = self._x, self.applied_torque(), self._qdd_cache
+        if c is None or c[0] is not x or c[1] is not u:
+            c = self._qdd_cache = (x, u, forward_dynamics(self.arm(), x[:3], x[3:], u))
+        return c[2]
+
+    def sync_start(self) -> None:
+        """Before initialization the outputs show the start state (q0, qd0)."""
+        if not self._initialized:
+            self._x = (*self._q0, *self._qd0)
+
+    def payload_changed(self) -> None:
+        """Forget the arm model: the next use rebuilds it with the new payload."""
+        self._model = None
+
+    # ---- helpers ---------------------------------------------------------------------------------------------
+
+    def _saturated(self, log: bool) -> tuple[float, float, float]:
+        out = []
+        for j, (v, lim) in enumerate(zip(self._u, self._u_max, strict=True)):
+            if v > lim or v < -lim:
+                if log:
+                    self.log_once(f"saturated:{j}", f"{fmi_name('u', j)} = {v!r} N.m exceeds "
+                                  f"{fmi_name('u_max', j)} = {lim!r} N.m: saturated (logged once per joint)")
+                v = lim if v > 0.0 else -lim
+            out.append(v)
+        return out[0], out[1], out[2]
+
+    def _refuse_torque(self, t: float) -> bool:
+        bad = ", ".join(f"{fmi_name('u', j)} = {v!r}" for j, v in enumerate(self._u) if not _isfinite(v))
+        return self.refuse(f"torque input {bad} N.m is not finite: step from t = {t!r} s refused, state unchanged")
+
+    def _note_limits(self, hit: tuple[int, ...], x: tuple[float, ...], t: float) -> None:
+        for j in hit:
+            if j not in self._pinned:
+                side = "upper" if x[j] == _Q_MAX[j] else "lower"
+                self.log(f"joint {fmi_index(j)} reached its {side} limit by t = {t!r} s: {fmi_name('q', j)} stopped at "
+                         f"{math.degrees(x[j]):g} deg, {fmi_name('qd', j)} = 0 (range "
+                         f"{math.degrees(_Q_MIN[j]):g} .. {math.degrees(_Q_MAX[j]):g} deg)", Fmi2Status.warning)
+        self._pinned = hit

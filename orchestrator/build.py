@@ -1,0 +1,147 @@
+"""Build the FMUs with pythonfmu's ``FmuBuilder``: stage each FMU script and the packages it ships, then build.
+
+pythonfmu imports the script from its own folder, so each FMU is staged in a temporary folder::
+
+    <stage>/<module>.py      the FMU script (fmus/<package>/fmu.py), under a name unique to this FMU
+    <stage>/<package>/ ...   every package it ships, copied whole (no caches)
+
+and everything in ``<stage>`` ends up in the FMU's ``resources/``. The script gets a unique module name
+because all pythonfmu FMUs in one process share ``sys.modules`` (two scripts called ``fmu`` would collide).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib.util
+import shutil
+import sys
+import tempfile
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+_IGNORE = shutil.ignore_patterns("__pycache__", "*.pyc", "*.pyo")
+
+
+@dataclass(frozen=True)
+class FmuSpec:
+    """How to build one FMU: its script (``<package>/<script>``), staged module name and shipped packages."""
+
+    key: str
+    package: str
+    class_name: str
+    module: str
+    ships: tuple[str, ...]
+    script: str = "fmu.py"
+    readme: str = "readme.md"
+
+    def package_dir(self, name: str | None = None) -> Path:
+        """Folder of an importable package (default: the one holding the script), found without importing it."""
+        name = name or self.package
+        spec = importlib.util.find_spec(name)
+        if spec is None or not spec.submodule_search_locations:
+            raise FileNotFoundError(f"package {name!r} (needed by the {self.key} FMU) is not importable")
+        return Path(next(iter(spec.submodule_search_locations)))
+
+    def script_path(self) -> Path:
+        """The FMU script, e.g. fmus/puma_plant/fmu.py."""
+        return self.package_dir() / self.script
+
+    def available(self) -> bool:
+        """True when the FMU script exists (the controller FMU is written later)."""
+        try:
+            return self.script_path().is_file()
+        except FileNotFoundError:
+            return False
+
+
+FMUS: dict[str, FmuSpec] = {
+    s.key: s
+    for s in (
+        FmuSpec("plant", "puma_plant", "PumaPlant", "puma_plant_fmu", ("puma_plant", "nmtf_fmi")),
+        FmuSpec("controller", "nmtf_controller", "NmtfController", "nmtf_controller_fmu",
+                ("puma_plant", "nmtf_controller", "nmtf_fmi")),
+    )
+}
+
+
+def available_fmus() -> tuple[str, ...]:
+    """Keys of the FMUs whose scripts exist, in table order."""
+    return tuple(k for k, s in FMUS.items() if s.available())
+
+
+def build_fmus(out_dir: Path, which: Iterable[str] = ("plant",)) -> list[Path]:
+    """Build the FMUs named in ``which`` (keys of :data:`FMUS`) into ``out_dir``; return the ``.fmu`` paths.
+
+    Raises ``ValueError`` for an unknown key and ``FileNotFoundError`` for an FMU whose script does not
+    exist yet.
+    """
+    specs = [_spec(key) for key in which]
+    out_dir = Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise NotADirectoryError(f"output path {out_dir} exists and is not a folder")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    return [build_one(spec, out_dir) for spec in specs]
+
+
+def _spec(key: str) -> FmuSpec:
+    if key not in FMUS:
+        raise ValueError(f"unknown FMU {key!r}; known: {', '.join(FMUS)}")
+    spec = FMUS[key]
+    if not spec.available():
+        raise FileNotFoundError(f"the {key} FMU cannot be built yet: {spec.package}/{spec.script} does not exist")
+    return spec
+
+
+def build_one(spec: FmuSpec, out_dir: Path) -> Path:
+    """Stage and build one FMU into ``out_dir`` (named ``<class_name>.fmu``)."""
+    from pythonfmu import FmuBuilder  # imported here: `nmtf --help` should not pay for it
+
+    with tempfile.TemporaryDirectory(prefix=f"nmtf_{spec.key}_") as tmp:
+        stage = Path(tmp)
+        script = _stage(spec, stage)
+        with _restored_imports(stage):
+            built = FmuBuilder.build_FMU(
+                script,
+                dest=out_dir / f"{spec.class_name}.fmu",
+                project_files=[stage / name for name in spec.ships],
+                documentation_folder=_documentation(spec, stage),
+            )
+    return Path(built)
+
+
+def _stage(spec: FmuSpec, stage: Path) -> Path:
+    script = stage / f"{spec.module}.py"
+    shutil.copy2(spec.script_path(), script)
+    for name in spec.ships:
+        shutil.copytree(spec.package_dir(name), stage / name, ignore=_IGNORE)
+    return script
+
+
+def _documentation(spec: FmuSpec, stage: Path) -> Path | None:
+    readme = spec.package_dir() / spec.readme
+    if not readme.is_file():
+        return None
+    doc = stage / "_documentation"  # inside the stage, but not shipped in resources/
+    doc.mkdir()
+    shutil.copy2(readme, doc / readme.name)
+    return doc
+
+
+@contextlib.contextmanager
+def _restored_imports(stage: Path) -> Iterator[None]:
+    """Undo what pythonfmu's build leaves behind: ``sys.path`` entries and modules imported from ``stage``.
+
+    Otherwise a later ``import puma_plant`` in this process could resolve to the deleted staging copy.
+    """
+    path_before, modules_before = list(sys.path), set(sys.modules)
+    try:
+        yield
+    finally:
+        sys.path[:] = path_before
+        roots = (str(stage), str(stage.resolve()))
+        for name in set(sys.modules) - modules_before:
+            file = getattr(sys.modules[name], "__file__", None) or ""
+            if file.startswith(roots) or name in {s.module for s in FMUS.values()}:
+                del sys.modules[name]
+        importlib.invalidate_caches()

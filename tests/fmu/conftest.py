@@ -1,0 +1,110 @@
+"""Fixtures for the FMU tests: FMUs built once per session, and a harness around ``fmpy.fmi2.FMU2Slave``."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from ctypes import byref
+from pathlib import Path
+
+import pytest
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+from fmpy.logging import addLoggerProxy
+from fmpy.model_description import ModelDescription
+
+from orchestrator.build import build_fmus
+
+
+class FmuHarness:
+    """One FMU instance driven with FMU2Slave; the FMU's log messages are kept in ``messages``."""
+
+    def __init__(self, unzipdir: Path, md: ModelDescription, instance_name: str):
+        self.md = md
+        self.vr = {v.name: v.valueReference for v in md.modelVariables}
+        self.messages: list[tuple[int, str]] = []
+        self._callbacks = fmi2CallbackFunctions()  # kept alive as long as the instance
+        self._callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
+        self._callbacks.allocateMemory = defaultCallbacks.allocateMemory
+        self._callbacks.freeMemory = defaultCallbacks.freeMemory
+        addLoggerProxy(byref(self._callbacks))
+        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(unzipdir),
+                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=instance_name)
+        self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
+        self.freed = False
+
+    def _log(self, _env: object, _name: bytes, status: int, _category: bytes, message: bytes) -> None:
+        self.messages.append((status, message.decode("utf-8")))
+
+    def initialize(self, params: Mapping[str, float] | None = None, start_time: float = 0.0) -> None:
+        """setupExperiment, enterInitializationMode, set ``params``, exitInitializationMode."""
+        self.fmu.setupExperiment(startTime=start_time)
+        self.fmu.enterInitializationMode()
+        if params:
+            self.set(params)
+        self.fmu.exitInitializationMode()
+
+    def set(self, values: Mapping[str, float]) -> None:
+        """One batched setReal."""
+        self.fmu.setReal([self.vr[n] for n in values], list(values.values()))
+
+    def get(self, names: Sequence[str]) -> list[float]:
+        """One batched getReal."""
+        return self.fmu.getReal([self.vr[n] for n in names])
+
+    def logged(self, status: int) -> list[str]:
+        """Messages logged with exactly ``status``."""
+        return [m for s, m in self.messages if s == status]
+
+    def free(self) -> None:
+        """Terminate (if possible) and free the instance."""
+        if not self.freed:
+            self.freed = True
+            self.fmu.freeInstance()
+
+
+@pytest.fixture(scope="session")
+def built_fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """Every FMU this suite tests, built once with ``orchestrator.build``: key -> .fmu path."""
+    out = tmp_path_factory.mktemp("fmus")
+    (plant,) = build_fmus(out, which=("plant",))
+    return {"plant": plant}
+
+
+@pytest.fixture(scope="session")
+def plant_fmu(built_fmus: dict[str, Path]) -> Path:
+    """The built PumaPlant.fmu."""
+    return built_fmus["plant"]
+
+
+@pytest.fixture(scope="session")
+def plant_dir(plant_fmu: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """PumaPlant.fmu extracted once."""
+    return Path(extract(str(plant_fmu), unzipdir=str(tmp_path_factory.mktemp("plant"))))
+
+
+@pytest.fixture(scope="session")
+def plant_md(plant_dir: Path) -> ModelDescription:
+    """PumaPlant's model description as fmpy reads it."""
+    return read_model_description(str(plant_dir))
+
+
+@pytest.fixture
+def make_fmu() -> Iterator[Callable[[Path, ModelDescription, str], FmuHarness]]:
+    """Factory of instantiated (not yet initialized) FMU instances, all freed after the test."""
+    made: list[FmuHarness] = []
+
+    def make(unzipdir: Path, md: ModelDescription, name: str) -> FmuHarness:
+        h = FmuHarness(unzipdir, md, f"{name}{len(made)}")
+        made.append(h)
+        return h
+
+    yield make
+    for h in made:
+        h.free()
+
+
+@pytest.fixture
+def make_plant(make_fmu: Callable[..., FmuHarness], plant_dir: Path,
+               plant_md: ModelDescription) -> Callable[[], FmuHarness]:
+    """Factory of instantiated (not yet initialized) PumaPlant instances."""
+    return lambda: make_fmu(plant_dir, plant_md, "plant")
