@@ -16,9 +16,15 @@ from typing import NoReturn
 PROG = "nmtf"
 EXAMPLES = """\
 examples:
+  nmtf list                                   the scenarios shipped
+  nmtf run case-ii                            paper case II -> results/case-ii/ (CSV, JSON, PNG)
+  nmtf run my-move.toml --out results/mine    your own scenario file
+  nmtf sweep lambda-sweep --workers 2         Table V's lambda sweep, resumable
+  nmtf paper all                              Tables IV-VI beside the paper's numbers
   nmtf build-fmus --out build/fmus            build every FMU whose script exists
-  nmtf build-fmus --out build/fmus --fmu plant build the PUMA 600 plant FMU only
   nmtf --version
+
+exit status: 0 success, 1 a run or input failed (one line on stderr), 2 usage error
 """
 
 
@@ -60,8 +66,163 @@ def cmd_build_fmus(args: argparse.Namespace) -> int:
     return 0
 
 
+# ---- list, run, sweep, paper ---------------------------------------------------------------------------------
+
+def add_list(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    return sub.add_parser("list", help="list the scenarios shipped", description="List the shipped scenarios.")
+
+
+def cmd_list(_args: argparse.Namespace) -> int:
+    from .scenario import shipped
+
+    for name, description in shipped().items():
+        print(f"{name:20s} {description}")
+    return 0
+
+
+def _scenario_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", metavar="SCENARIO", help="a shipped scenario name (see 'nmtf list') or a .toml file")
+
+
+def _fmus(args: argparse.Namespace, tmp: Path) -> dict[str, Path]:
+    """FMUs from --fmus DIR if given, else freshly built into tmp."""
+    from .runner import build_fmus_into
+
+    if args.fmus:
+        found = {"plant": args.fmus / "PumaPlant.fmu", "controller": args.fmus / "NmtfController.fmu"}
+        missing = [str(p) for p in found.values() if not p.is_file()]
+        if missing:
+            raise FileNotFoundError(f"no FMU at {', '.join(missing)} (build them with 'nmtf build-fmus')")
+        return found
+    return build_fmus_into(tmp)
+
+
+def _fmus_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--fmus", type=Path, metavar="DIR", help="use the FMUs in DIR instead of building them")
+
+
+def add_run(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    p = sub.add_parser("run", help="co-simulate one scenario and write its results",
+                       description="Co-simulate one scenario: time series (CSV), metrics (JSON), figures (PNG).")
+    _scenario_arg(p)
+    p.add_argument("--out", type=Path, metavar="DIR", help="results folder (default: results/<scenario>)")
+    _fmus_arg(p)
+    return p
+
+
+def _metrics_lines(m) -> list[str]:
+    def f(v: float, unit: str = "") -> str:
+        return "-" if v != v else f"{v:.4g}{unit}"
+
+    return [
+        "overshoot (%)         " + "  ".join(f(v) for v in m.overshoot_pct),
+        f"settling 2 % band     {f(m.settling_time_2pct, ' s')}   0.5 deg band {f(m.settling_time_half_deg, ' s')}",
+        f"time to rest          {f(m.time_to_rest, ' s')}",
+        f"fuel, J to rest       {f(m.fuel, ' N m s')}, {f(m.cost_to_rest, ' N m s')}",
+        "peak |u|/u_max        " + "  ".join(f(v) for v in m.peak_torque_ratio),
+        "hand-off to PI (s)    " + "  ".join(f(v) for v in m.handoff_time),
+    ]
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    import tempfile
+
+    from .runner import run_scenario
+    from .scenario import load
+
+    s = load(args.scenario)
+    if s.sweep:
+        raise ValueError(f"{s.name} is a sweep: use 'nmtf sweep {args.scenario}'")
+    out = args.out or Path("results") / s.name
+    with tempfile.TemporaryDirectory(prefix="nmtf_") as tmp:
+        result = run_scenario(s, out, _fmus(args, Path(tmp)))
+    print(f"{s.name}: {s.description}")
+    if result.metrics:
+        print("\n".join(_metrics_lines(result.metrics)))
+    for path in result.files:
+        print(f"wrote {path}")
+    if result.recording.error:
+        print(f"{PROG} run: error: {result.recording.error}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _progress(done: int, total: int, label: str) -> None:
+    width = 30
+    filled = int(width * done / max(total, 1))
+    print(f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{total} {label[:40]:40s}", end="", file=sys.stderr)
+    if done == total:
+        print(file=sys.stderr)
+
+
+def _workers_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--workers", type=int, metavar="N", help="parallel worker processes (default: all cores)")
+
+
+def add_sweep(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    p = sub.add_parser("sweep", help="run every point of a sweep scenario in parallel; resumable",
+                       description="Run every point of a scenario's [sweep] in parallel and write one table. "
+                       "Rerunning into the same folder resumes: finished points are kept.")
+    _scenario_arg(p)
+    p.add_argument("--out", type=Path, metavar="DIR", help="results folder (default: results/<scenario>)")
+    _workers_arg(p)
+    _fmus_arg(p)
+    return p
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    import tempfile
+
+    from .scenario import load
+    from .sweep import run_sweep, write_table
+
+    s = load(args.scenario)
+    out = args.out or Path("results") / s.name
+    with tempfile.TemporaryDirectory(prefix="nmtf_") as tmp:
+        summaries = run_sweep(s, out, _fmus(args, Path(tmp)), args.workers, _progress)
+    for path in write_table(out, s.name, summaries):
+        print(f"wrote {path}")
+    failed = [x for x in summaries if x["error"]]
+    for x in failed:
+        print(f"{PROG} sweep: error: {x['label']}: {x['error']}", file=sys.stderr)
+    return 1 if failed else 0
+
+
+def add_paper(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    from .paper import TABLES
+
+    p = sub.add_parser("paper", help="reproduce the paper's Tables IV-VI beside its numbers",
+                       description="Reproduce the paper's tables by co-simulation; Markdown and CSV with the "
+                       "paper's numbers, ours and the differences.")
+    p.add_argument("table", nargs="?", default="all", choices=[*TABLES, "all"], help="which table (default: all)")
+    p.add_argument("--out", type=Path, default=Path("results") / "paper", metavar="DIR",
+                   help="results folder (default: results/paper)")
+    _workers_arg(p)
+    _fmus_arg(p)
+    return p
+
+
+def cmd_paper(args: argparse.Namespace) -> int:
+    import tempfile
+
+    from .paper import BUILDERS, TABLES
+
+    which = TABLES if args.table == "all" else (args.table,)
+    with tempfile.TemporaryDirectory(prefix="nmtf_") as tmp:
+        fmus = _fmus(args, Path(tmp))
+        for name in which:
+            csv_path, md_path = BUILDERS[name](args.out, fmus, args.workers, _progress)
+            print(md_path.read_text())
+            print(f"wrote {md_path}\nwrote {csv_path}")
+    return 0
+
+
 SUBCOMMANDS: tuple[tuple[Callable[[argparse._SubParsersAction], argparse.ArgumentParser],
                          Callable[[argparse.Namespace], int]], ...] = (
+    (add_list, cmd_list),
+    (add_run, cmd_run),
+    (add_sweep, cmd_sweep),
+    (add_paper, cmd_paper),
     (add_build_fmus, cmd_build_fmus),
 )
 

@@ -1,0 +1,151 @@
+"""From a scenario to results on disk: FMU parameters, the co-simulation, metrics, CSV/JSON and figures.
+
+No printing here: the CLI formats what :func:`run_scenario` returns.
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from nmtf_controller import nmtf
+from puma_plant import dynamics
+from puma_plant.params import load_puma600
+
+from . import master, plots, results
+from .metrics import MoveMetrics, move_metrics
+from .scenario import Scenario
+
+VARIANT_CODE = {"stated": 0, "paper": 1}
+
+
+def _indexed(base: str, values) -> dict[str, float]:
+    return {f"{base}[{j + 1}]": float(v) for j, v in enumerate(values)}
+
+
+def plant_parameters(s: Scenario) -> dict[str, float]:
+    """The plant FMU's parameters for a scenario."""
+    return {
+        **_indexed("q0", s.move.q0),
+        **_indexed("qd0", s.move.qd0),
+        "payload.mass": s.plant.payload_mass,
+        "payload.offset": s.plant.payload_offset,
+        "integrator.max_step": s.plant.max_step,
+    }
+
+
+def controller_parameters(s: Scenario, gains: nmtf.PIGains | None = None) -> dict[str, float | int | bool]:
+    """The controller FMU's parameters for a scenario (gains left unset: the FMU derives its own)."""
+    c = s.controller
+    out: dict[str, float | int | bool] = {
+        **_indexed("q_target", s.move.q_target),
+        "lambda": c.lam,
+        "eta": c.eta,
+        "sample_period": c.sample_period,
+        "sync": c.sync,
+        "sync_every": c.sync_every,
+        "variant": VARIANT_CODE[c.variant],
+        "model.payload_mass": c.model_payload_mass,
+        "model.payload_offset": c.model_payload_offset,
+    }
+    if c.b_p is not None:
+        out.update(_indexed("b_p", c.b_p))
+    if c.b_v is not None:
+        out.update(_indexed("b_v", c.b_v))
+    if gains is not None:
+        for name in ("kp", "ki_p", "ki_v", "kd"):
+            out.update(_indexed(name, getattr(gains, name)))
+    return out
+
+
+def setup_for(s: Scenario, fmus: dict[str, Path], gains: nmtf.PIGains | None = None) -> master.CoSimSetup:
+    return master.CoSimSetup(
+        plant_fmu=fmus["plant"],
+        controller_fmu=fmus["controller"],
+        plant_params=plant_parameters(s),
+        controller_params=controller_parameters(s, gains),
+        sample_period=s.controller.sample_period,
+        end_time=s.run.end_time,
+        coupling=s.run.coupling,
+        plant_steps=s.run.plant_steps_per_sample,
+        rest_hold=s.run.rest_hold,
+        q_target=s.move.q_target,
+    )
+
+
+@dataclass(frozen=True)
+class RunResult:
+    scenario: Scenario
+    recording: master.Recording
+    metrics: MoveMetrics | None
+    files: tuple[Path, ...]
+
+
+def build_fmus_into(folder: Path) -> dict[str, Path]:
+    from .build import build_fmus
+
+    plant, controller = build_fmus(folder, ("plant", "controller"))
+    return {"plant": plant, "controller": controller}
+
+
+def compute_metrics(s: Scenario, rec: master.Recording) -> MoveMetrics | None:
+    if rec.t.size < 2:
+        return None
+    arm = load_puma600()
+    return move_metrics(
+        rec.t, rec.column_block("q"), rec.column_block("qd"), rec.column_block("u"),
+        np.array(s.move.q_target), s.controller.lam, np.array(arm.u_max), rec.column_block("mode"),
+    )
+
+
+def first_sample_problems(s: Scenario, lambdas: tuple[float, float, float]):
+    """Each joint's constant-parameter problem at the first sample, as the controller saw it."""
+    arm = load_puma600().with_payload(s.controller.model_payload_mass, s.controller.model_payload_offset)
+    model = dynamics.ArmModel.from_params(arm)
+    cfg = nmtf.default_config(arm, s.move.q_target, s.controller.sample_period, lam=s.controller.lam,
+                              eta=s.controller.eta, variant=s.controller.variant)
+    state = nmtf.initial_state(model, s.move.q0)
+    p = nmtf.averaged(nmtf.joint_params(model, s.move.q0, s.move.qd0, state.u_prev),
+                      nmtf.final_params(model, cfg), cfg.eta)
+    return [nmtf.joint_problem(cfg, p, j, lambdas[j]) for j in range(3)]
+
+
+def _phase_figure(s: Scenario, rec: master.Recording, out_dir: Path) -> list[Path]:
+    lambdas = tuple(float(rec.columns[f"lambda_j[{j}]"][0]) for j in (1, 2, 3))
+    if not all(math.isfinite(v) and v > 0 for v in lambdas):
+        return []
+    try:
+        problems = first_sample_problems(s, lambdas)
+    except ValueError:  # no default PI design at this target and sample period: no controller config
+        return []
+    z_p = rec.column_block("q") - np.array(s.move.q_target)
+    return [plots.phase_plane_figure(out_dir / f"{s.name}_phase.png", problems, z_p, rec.column_block("qd"), s.name)]
+
+
+def run_scenario(
+    s: Scenario, out_dir: Path | None, fmus: dict[str, Path] | None = None, figures: bool = True,
+    gains: nmtf.PIGains | None = None,
+) -> RunResult:
+    """Co-simulate one scenario (no sweep); write CSV, metrics JSON and figures into out_dir if given."""
+    with tempfile.TemporaryDirectory(prefix="nmtf_run_") as tmp:
+        tmp_path = Path(tmp)
+        fmus = fmus or build_fmus_into(tmp_path / "fmus")
+        rec = master.run(setup_for(s, fmus, gains), tmp_path / "work")
+    m = compute_metrics(s, rec)
+    files: list[Path] = []
+    if out_dir is not None:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        files.append(results.write_timeseries(out_dir / f"{s.name}.csv", rec.t, rec.columns))
+        summary = {"scenario": s.name, "description": s.description, "error": rec.error,
+                   "metrics": m.as_dict() if m else None,
+                   "lambda_j": [float(rec.columns[f"lambda_j[{j}]"][0]) for j in (1, 2, 3)] if rec.t.size else None,
+                   "T_sync": float(rec.columns["T_sync"][0]) if rec.t.size else None}
+        files.append(results.write_json(out_dir / f"{s.name}_metrics.json", summary))
+        if figures and m is not None:
+            files.append(plots.response_figure(out_dir / f"{s.name}.png", rec.t, rec.column_block("q"),
+                                               rec.column_block("u"), s.move.q_target, m.handoff_time, s.name))
+            files.extend(_phase_figure(s, rec, out_dir))
+    return RunResult(s, rec, m, tuple(files))

@@ -1,0 +1,143 @@
+"""Sweeps: every point of a scenario's sweep in parallel worker processes, resumable, one table at the end.
+
+Each finished point is written at once to ``<out>/points/point-NNN.json`` (with its assignment), so an
+interrupted sweep keeps what it finished and a rerun into the same folder only runs what is missing.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from pathlib import Path
+from typing import Any
+
+from . import results
+from .scenario import Scenario
+
+ProgressFn = Callable[[int, int, str], None]  # (done, total, label)
+
+
+def _label(assignment: dict[str, Any]) -> str:
+    return ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in assignment.items()) or "base"
+
+
+def _summary(assignment: dict[str, Any], result) -> dict[str, Any]:
+    m = result.metrics
+    return {
+        "assignment": assignment,
+        "label": _label(assignment),
+        "error": result.recording.error,
+        "metrics": m.as_dict() if m else None,
+    }
+
+
+def _run_point(point: Scenario, assignment: dict[str, Any], fmus: dict[str, Path], out: Path) -> dict[str, Any]:
+    from .runner import run_scenario  # imported in the worker
+
+    return _summary(assignment, run_scenario(point, out, fmus, figures=False))
+
+
+def _point_file(out_dir: Path, index: int) -> Path:
+    return out_dir / "points" / f"point-{index:03d}.json"
+
+
+def load_done(out_dir: Path, index: int, assignment: dict[str, Any]) -> dict[str, Any] | None:
+    """A finished point from an earlier run, if it is the same assignment and ended without error."""
+    path = _point_file(out_dir, index)
+    if not path.is_file():
+        return None
+    try:
+        done = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    same = done.get("assignment") == json.loads(json.dumps(assignment))
+    return done if same and done.get("error") is None else None
+
+
+def run_sweep(
+    s: Scenario, out_dir: Path, fmus: dict[str, Path], workers: int | None = None,
+    progress: ProgressFn | None = None,
+) -> list[dict[str, Any]]:
+    """Run (or resume) every point; return one summary per point in sweep order."""
+    points = s.points()
+    summaries: list[dict[str, Any] | None] = [load_done(out_dir, i, a) for i, (a, _) in enumerate(points)]
+    todo = [i for i, done in enumerate(summaries) if done is None]
+    total, finished = len(points), len(points) - len(todo)
+    if progress:
+        progress(finished, total, "resumed" if finished else "start")
+    if todo:
+        n_workers = max(1, min(workers or os.cpu_count() or 1, len(todo)))
+        with ProcessPoolExecutor(max_workers=n_workers) as pool:
+            futures = {
+                pool.submit(_run_point, points[i][1], points[i][0], fmus, out_dir / "points" / f"point-{i:03d}"): i
+                for i in todo
+            }
+            try:
+                pending = set(futures)
+                while pending:
+                    done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                    for fut in done:
+                        i = futures[fut]
+                        summary = fut.result()
+                        results.write_json(_point_file(out_dir, i), summary)
+                        summaries[i] = summary
+                        finished += 1
+                        if progress:
+                            progress(finished, total, summary["label"])
+            except BaseException:
+                pool.shutdown(wait=False, cancel_futures=True)
+                raise
+    return [x for x in summaries if x is not None]
+
+
+TABLE_COLUMNS = (
+    ("overshoot j1 (%)", lambda m: m["overshoot_pct"][0]),
+    ("overshoot j2 (%)", lambda m: m["overshoot_pct"][1]),
+    ("overshoot j3 (%)", lambda m: m["overshoot_pct"][2]),
+    ("settling 2% (s)", lambda m: m["settling_time_2pct"]),
+    ("settling 0.5 deg (s)", lambda m: m["settling_time_half_deg"]),
+    ("time to rest (s)", lambda m: m["time_to_rest"]),
+    ("fuel (N m s)", lambda m: m["fuel"]),
+    ("J to rest (N m s)", lambda m: m["cost_to_rest"]),
+    ("peak |u|/u_max", lambda m: max(m["peak_torque_ratio"])),
+)
+
+
+def _fmt(v: Any) -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "-"
+    return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+
+def table_rows(summaries: list[dict[str, Any]]) -> tuple[list[str], list[list[Any]]]:
+    header = ["point", *(name for name, _ in TABLE_COLUMNS), "error"]
+    rows = []
+    for s in summaries:
+        m = s["metrics"]
+        rows.append([s["label"], *((f(m) if m else None) for _, f in TABLE_COLUMNS), s["error"] or ""])
+    return header, rows
+
+
+def write_table(out_dir: Path, name: str, summaries: list[dict[str, Any]]) -> tuple[Path, Path]:
+    """The sweep's table as CSV and Markdown."""
+    header, rows = table_rows(summaries)
+    return write_markdown_csv(out_dir, f"{name}_table", header, rows)
+
+
+def write_markdown_csv(out_dir: Path, stem: str, header: list[str], rows: list[list[Any]]) -> tuple[Path, Path]:
+    import csv
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    csv_path, md_path = out_dir / f"{stem}.csv", out_dir / f"{stem}.md"
+    with open(csv_path, "w", newline="") as f:
+        w = csv.writer(f, lineterminator="\n")
+        w.writerow(header)
+        for r in rows:
+            w.writerow(["" if v is None else v for v in r])
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(_fmt(v) for v in r) + " |" for r in rows]
+    md_path.write_text("\n".join(lines) + "\n")
+    return csv_path, md_path
