@@ -1,0 +1,84 @@
+"""Scenario files: the shipped ones load, bad ones are refused with the key and the file named."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from orchestrator import scenario
+from orchestrator.scenario import ScenarioError
+
+GOOD = """
+name = "mine"
+description = "a test move"
+[move]
+q0_deg = [10.0, -20.0, 30.0]
+q_target_deg = [0.0, -30.0, 40.0]
+"""
+
+
+def _write(tmp_path, text: str):
+    path = tmp_path / "s.toml"
+    path.write_text(text)
+    return path
+
+
+def test_every_shipped_scenario_loads():
+    names = scenario.shipped()
+    for required in ("case-i", "case-ii", "case-iii", "case-ii-full-load", "lambda-sweep", "dt-sweep"):
+        assert required in names
+        assert scenario.load(required).name == required
+
+
+def test_degrees_at_the_edge_radians_inside(tmp_path):
+    s = scenario.load(_write(tmp_path, GOOD))
+    assert s.move.q0 == pytest.approx(tuple(math.radians(v) for v in (10.0, -20.0, 30.0)))
+    assert s.controller.lam == 100.0 and s.run.coupling == "gauss-seidel"
+
+
+def test_sweeps_expand_to_every_combination(tmp_path):
+    text = GOOD + '[sweep]\n"controller.lam" = [10.0, 100.0]\n"controller.eta" = [0.0, 0.5, 1.0]\n'
+    points = scenario.load(_write(tmp_path, text)).points()
+    assert len(points) == 6
+    assert {(p.controller.lam, p.controller.eta) for _, p in points} == {
+        (lam, eta) for lam in (10.0, 100.0) for eta in (0.0, 0.5, 1.0)}
+    assert all(not p.sweep for _, p in points)
+
+
+def test_the_paper_sweeps_hold_the_papers_values():
+    assert [a["controller.lam"] for a, _ in scenario.load("lambda-sweep").points()] == [10.0, 100.0, 1000.0, 1e5]
+    assert [a["controller.sample_period"] for a, _ in scenario.load("dt-sweep").points()] == [
+        0.001, 0.002, 0.005, 0.01, 0.02]
+
+
+@pytest.mark.parametrize("edit, message", [
+    ('\n[controller]\nlamda = 5.0\n', "unknown key controller.lamda"),
+    ('\nextra = 1\n', "unknown key move.extra"),
+    ('\n[controller]\nlam = "big"\n', "controller.lam: expected a finite number"),
+    ('\n[controller]\nlam = -1.0\n', "controller.lam must be > 0"),
+    ('\n[controller]\neta = 1.5\n', "controller.eta must be in [0, 1]"),
+    ('\n[controller]\nsync = 1\n', "controller.sync: expected bool"),
+    ('\n[run]\ncoupling = "sideways"\n', "run.coupling must be one of"),
+    ('\n[plant]\npayload_mass = -2.0\n', "plant.payload_mass must be >= 0"),
+    ('\n[run]\nplant_steps_per_sample = 0\n', "run.plant_steps_per_sample must be >= 1"),
+    ('\n[sweep]\n"controller.lam" = [10.0, -1.0]\n', "controller.lam must be > 0"),
+    ('\n[sweep]\n"move.q0_deg" = [1.0]\n', "not a sweepable key"),
+])
+def test_bad_files_are_refused_naming_key_and_file(tmp_path, edit, message):
+    path = _write(tmp_path, GOOD + edit)
+    with pytest.raises(ScenarioError) as err:
+        scenario.load(path)
+    assert message in str(err.value)
+    assert str(path) in str(err.value)
+
+
+def test_missing_keys_and_bad_toml_and_unknown_names(tmp_path):
+    with pytest.raises(ScenarioError, match="missing key move.q_target_deg"):
+        scenario.load(_write(tmp_path, GOOD.replace("q_target_deg", "# q_target_deg")))
+    with pytest.raises(ScenarioError, match="not valid TOML"):
+        scenario.load(_write(tmp_path, "name = [unclosed"))
+    with pytest.raises(ScenarioError, match="unknown scenario 'nope'"):
+        scenario.load("nope")
+    with pytest.raises(ScenarioError, match="q0_deg: expected a list of 3 numbers"):
+        scenario.load(_write(tmp_path, GOOD.replace("[10.0, -20.0, 30.0]", "[10.0, -20.0]")))
