@@ -16,7 +16,7 @@ can save, restore and serialise it.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 from puma_plant import dynamics
 from puma_plant.params import Puma600
@@ -77,16 +77,16 @@ class NmtfState:
 
 
 def joint_params(model: dynamics.ArmModel, q: Vec3, qd: Vec3, u_prev: Vec3) -> JointParams:
-    """alpha_j, beta_j of eq. (12) at (q, q') with the other joints' previous torques."""
-    (d11, d12, d13, d22, d23, d33), f = dynamics.mass_and_bias(model, q, qd)
-    inv = dynamics.invert_symmetric((d11, d12, d13, d22, d23, d33))
-    rows = ((inv[0], inv[1], inv[2]), (inv[1], inv[3], inv[4]), (inv[2], inv[4], inv[5]))
-    alpha, beta = [], []
-    for j, r in enumerate(rows):
-        coupling = sum(r[i] * u_prev[i] for i in range(3) if i != j)
-        alpha.append(r[j])
-        beta.append(coupling - (r[0] * f[0] + r[1] * f[1] + r[2] * f[2]))
-    return JointParams(tuple(alpha), tuple(beta))  # type: ignore[arg-type]
+    """alpha_j, beta_j of eq. (12) at (q, q') with the other joints' previous torques (hot path: written out)."""
+    d, (f1, f2, f3) = dynamics.mass_and_bias(model, q, qd)
+    a11, a12, a13, a22, a23, a33 = dynamics.invert_symmetric(d)
+    u1, u2, u3 = u_prev
+    return JointParams(
+        (a11, a22, a33),
+        (a12 * u2 + a13 * u3 - (a11 * f1 + a12 * f2 + a13 * f3),
+         a12 * u1 + a23 * u3 - (a12 * f1 + a22 * f2 + a23 * f3),
+         a13 * u1 + a23 * u2 - (a13 * f1 + a23 * f2 + a33 * f3)),
+    )
 
 
 def final_params(model: dynamics.ArmModel, cfg: ControllerConfig) -> JointParams:
@@ -96,9 +96,12 @@ def final_params(model: dynamics.ArmModel, cfg: ControllerConfig) -> JointParams
 
 def averaged(p_now: JointParams, p_final: JointParams, eta: float) -> JointParams:
     """p = eta p(k) + (1 - eta) p(f) (eq. 20 with footnote 3)."""
-    mix = tuple(eta * a + (1.0 - eta) * b for a, b in zip(p_now.alpha, p_final.alpha, strict=True))
-    drift = tuple(eta * a + (1.0 - eta) * b for a, b in zip(p_now.beta, p_final.beta, strict=True))
-    return JointParams(mix, drift)  # type: ignore[arg-type]
+    a, b, c = p_now.alpha, p_final.alpha, 1.0 - eta
+    x, y = p_now.beta, p_final.beta
+    return JointParams(
+        (eta * a[0] + c * b[0], eta * a[1] + c * b[1], eta * a[2] + c * b[2]),
+        (eta * x[0] + c * y[0], eta * x[1] + c * y[1], eta * x[2] + c * y[2]),
+    )
 
 
 def joint_problem(cfg: ControllerConfig, p: JointParams, j: int, lam: float) -> switching.JointProblem:
@@ -227,15 +230,8 @@ def step(
                 u_j = cfg.u_min[j] if p.beta[j] > 0.0 else cfg.u_max[j]  # fight the drift with all we have
                 no_auth.append(True)
         u.append(u_j)
-    new = replace(
-        state,
-        k=state.k + 1,
-        u_prev=tuple(u),
-        mode=tuple(mode),
-        integ=tuple(integ),
-        lambdas=lambdas,
-        t_sync=t_sync,
-        sync_ok=sync_ok,
-        no_authority=tuple(no_auth),
-    )
-    return new.u_prev, new
+    u_out = (u[0], u[1], u[2])
+    new = NmtfState(k=state.k + 1, u_prev=u_out, mode=(mode[0], mode[1], mode[2]),
+                    integ=(integ[0], integ[1], integ[2]), lambdas=lambdas, t_sync=t_sync, sync_ok=sync_ok,
+                    no_authority=(no_auth[0], no_auth[1], no_auth[2]))
+    return u_out, new

@@ -232,15 +232,21 @@ def sampled_control(z_p: float, z_v: float, p: JointProblem, sample_period: floa
     """The law for a controller that can change u only every ``sample_period`` s.
 
     It applies the torque the exact plan prescribes at the middle of the coming sample, i.e. it moves a
-    switching instant to the nearer sample. On the curves where the optimum slides (the drift curve of
-    cases B and C, and every curve into the target) the pure feedback law would flip between the two
-    neighbouring regions at every sample; this rule coasts instead, and it is exact whenever no switch
-    falls inside the sample. Near the target (the whole plan shorter than half a sample) it coasts too.
+    switching instant to the nearer sample; it is exact whenever no switch falls inside the sample. One
+    exception, where the optimum slides along the drift curve z = v^2 / (2 beta) into the target (cases B
+    and C): a correction onto that curve shorter than a whole sample is skipped and the joint coasts. The
+    pure law, sampled there, flips between u_min and u_max at every sample, and even the nearer-sample rule
+    can sustain a limit cycle across the curve when the correction rates on its two sides differ; coasting
+    keeps the offset from the curve constant (coast trajectories are parallel to it) and below one sample's
+    worth of correction. Near the target (the whole plan shorter than half a sample) the joint coasts too.
     """
-    half = 0.5 * sample_period
-    elapsed = 0.0
-    for arc in plan(z_p, z_v, p).arcs:
-        elapsed += arc.duration
+    c = _canon(p)
+    arcs = [a for a in _canonical_arcs(c.sign * z_p, c.sign * z_v, c) if a[1] > 0.0]
+    if len(arcs) == 2 and arcs[0][0] != 0 and arcs[1][0] == 0 and arcs[0][1] < sample_period:
+        return 0.0  # a short correction onto the drift curve: coast along it instead
+    half, elapsed = 0.5 * sample_period, 0.0
+    for k, duration in arcs:
+        elapsed += duration
         if elapsed > half:
-            return arc.u
+            return _torque(k, c)
     return 0.0

@@ -74,7 +74,7 @@ def test_bad_files_are_refused_naming_key_and_file(tmp_path, edit, message):
 
 
 def test_missing_keys_and_bad_toml_and_unknown_names(tmp_path):
-    with pytest.raises(ScenarioError, match="missing key move.q_target_deg"):
+    with pytest.raises(ScenarioError, match=r"missing key move\.q_target_deg"):
         scenario.load(_write(tmp_path, GOOD.replace("q_target_deg", "# q_target_deg")))
     with pytest.raises(ScenarioError, match="not valid TOML"):
         scenario.load(_write(tmp_path, "name = [unclosed"))

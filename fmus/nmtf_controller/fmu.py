@@ -1,0 +1,297 @@
+"""NmtfController: Kim & Shin's NMTF controller as an FMI 2.0 co-simulation slave, a thin wrapper over :mod:`.nmtf`.
+
+The law runs at the sample instants t_s = k * sample_period (absolute simulation time): a doStep(t, h) takes
+one ``nmtf.step`` for every sample instant in [t, t + h), on the inputs held over the step, and its outputs
+are those of the last sample taken (u is held until the next sample). The controller's model of the arm is
+``puma_plant.dynamics.ArmModel`` for ``load_puma600().with_payload(model.payload_mass, model.payload_offset)``.
+See ``readme.md`` for the variable table and the rules (sampling, unset PI gains, refusals).
+"""
+
+from __future__ import annotations
+
+import math
+
+from nmtf_fmi import (
+    Causality,
+    DefaultExperiment,
+    Fmi2Status,
+    TableSlave,
+    Variability,
+    Variable,
+    fmi_index,
+    fmi_name,
+)
+from puma_plant.dynamics import ArmModel, gravity
+from puma_plant.params import load_puma600
+
+import nmtf_controller
+from nmtf_controller import nmtf, pi
+
+PARAMS = load_puma600()
+START_POSE_DEG = (45.0, -30.0, 150.0)  # Kim & Shin, case II start: the default measured q before any input
+TARGET_DEG = (0.0, -60.0, 210.0)  # Kim & Shin, case II target: the default q_target
+VARIANTS = ("stated", "paper")  # values 0 and 1 of the `variant` parameter
+SAMPLE_TOLERANCE = 1e-9  # in units of sample_period: how close to k * sample_period an instant counts as on it
+_Q_MIN, _Q_MAX = PARAMS.q_min, PARAMS.q_max
+_isfinite, _floor = math.isfinite, math.floor
+_step = nmtf.step
+
+_IN, _OUT, _PAR = Causality.input, Causality.output, Causality.parameter
+_CONT, _DISC, _FIXED = Variability.continuous, Variability.discrete, Variability.fixed
+_MEASURED = ("q", "qd")  # direct feedthrough of every sampled output
+_MODEL = ("model.payload_mass", "model.payload_offset")
+_GAIN_RULE = ("left unset (no PI gain set before exitInitializationMode): derived at initialization by "
+              "pi.default_gains, the fastest decentralised triple-pole bandwidths for which the coupled "
+              "linearised plant sampled at sample_period is stable with a 15 % margin, and written here; "
+              "if any PI gain is set, every gain is used as set (unset ones stay 0)")
+
+
+def _positive(_slave: object, _j: int, value: float) -> str | None:
+    return None if value > 0.0 else "must be > 0"
+
+
+def _below_zero(_slave: object, j: int, value: float) -> str | None:
+    return None if value < 0.0 else f"must be < 0 N.m (the law needs u_min[{fmi_index(j)}] < 0 < u_max[{fmi_index(j)}])"
+
+
+def _above_zero(_slave: object, j: int, value: float) -> str | None:
+    return None if value > 0.0 else f"must be > 0 N.m (the law needs u_min[{fmi_index(j)}] < 0 < u_max[{fmi_index(j)}])"
+
+
+def _non_negative_int(_slave: object, _j: int, value: int) -> str | None:
+    return None if value >= 0 else "must be >= 0"
+
+
+def _variant_code(_slave: object, _j: int, value: int) -> str | None:
+    return None if value in (0, 1) else "must be 0 (stated) or 1 (paper)"
+
+
+def _gain(name: str, unit: str, what: str) -> Variable:
+    return Variable(name, _PAR, _FIXED, f"PI stage {what} gain of joint {{j}}, >= 0; {_GAIN_RULE}", unit=unit,
+                    size=3, attr=f"_{name}", start=[0.0, 0.0, 0.0], min=0.0, on_set=lambda s: s.gain_set())
+
+
+VARIABLES = (
+    Variable("q", _IN, _CONT, "measured angle of joint {j}, read at each sample instant (held over the "
+             "communication step)", unit="rad", display_unit="deg", size=3, attr="_q",
+             start=[math.radians(a) for a in START_POSE_DEG]),
+    Variable("qd", _IN, _CONT, "measured angular velocity of joint {j}, read at each sample instant",
+             unit="rad/s", display_unit="deg/s", size=3, attr="_qd", start=[0.0, 0.0, 0.0]),
+    Variable("u", _OUT, _DISC, "torque command of joint {j} from the last sample, held until the next sample "
+             "(before the first sample: the holding torque g(q) of the q measured at initialization)",
+             unit="N.m", size=3, get=lambda s, j: s.torque(j), depends_on=_MEASURED,
+             initial_depends_on=("q", *_MODEL)),
+    Variable("mode", _OUT, _DISC, "law of joint {j} at the last sample: 0 NMTF, 1 PI (latched once "
+             "|q - q_target| < b_p and |qd - qd_target| < b_v); 0 before the first sample", type="Integer",
+             size=3, get=lambda s, j: s._state.mode[j], min=0, max=1, depends_on=_MEASURED,
+             initial_depends_on=()),
+    Variable("lambda_j", _OUT, _DISC, "weight of time of joint {j} after synchronisation (lambda where it is "
+             "the slowest joint or sync is false); NaN before the first sample", unit="N.m", size=3,
+             get=lambda s, j: s._state.lambdas[j], depends_on=_MEASURED, initial_depends_on=()),
+    Variable("T_sync", _OUT, _DISC, "synchronised final time T from the last synchronisation (the slowest "
+             "joint's T_j), measured from that sample; NaN before the first sample", unit="s",
+             get=lambda s, _: s._state.t_sync, depends_on=_MEASURED, initial_depends_on=()),
+    Variable("sync_ok", _OUT, _DISC, "false where joint {j}'s final time could not be matched to T_sync "
+             "(lambda_j left at its floor) or the joint has no authority; true before the first sample",
+             type="Boolean", size=3, get=lambda s, j: s._state.sync_ok[j], depends_on=_MEASURED,
+             initial_depends_on=()),
+    Variable("samples", _OUT, _DISC, "number of samples taken so far", type="Integer",
+             get=lambda s, _: s._state.k, min=0, depends_on=(), initial_depends_on=()),
+    Variable("q_target", _PAR, _FIXED, "target angle of joint {j}, within its range", unit="rad",
+             display_unit="deg", size=3, attr="_q_target", start=[math.radians(a) for a in TARGET_DEG],
+             min=_Q_MIN, max=_Q_MAX),
+    Variable("qd_target", _PAR, _FIXED, "target angular velocity of joint {j}", unit="rad/s",
+             display_unit="deg/s", size=3, attr="_qd_target", start=[0.0, 0.0, 0.0]),
+    Variable("lambda", _PAR, _FIXED, "weight of time in the cost integral of (lambda + |u|) dt, > 0",
+             unit="N.m", attr="_lam", start=100.0, check=_positive),
+    Variable("eta", _PAR, _FIXED, "averaging weight: p = eta p(k) + (1 - eta) p(final), in [0, 1]", unit="1",
+             attr="_eta", start=0.5, min=0.0, max=1.0),
+    Variable("sample_period", _PAR, _FIXED, "the law updates u only at t = k * sample_period, whatever the "
+             "communication step; > 0", unit="s", attr="_sample_period", start=1e-3, check=_positive),
+    Variable("u_min", _PAR, _FIXED, "lower torque bound of joint {j} used by the law, < 0", unit="N.m",
+             size=3, attr="_u_min", start=[-v for v in PARAMS.u_max], check=_below_zero),
+    Variable("u_max", _PAR, _FIXED, "upper torque bound of joint {j} used by the law, > 0", unit="N.m",
+             size=3, attr="_u_max", start=list(PARAMS.u_max), check=_above_zero),
+    Variable("b_p", _PAR, _FIXED, "hand-off box of joint {j}: PI once |q - q_target| < b_p (and the velocity "
+             "test); > 0", unit="rad", display_unit="deg", size=3, attr="_b_p", start=[nmtf.DEFAULT_B_P] * 3,
+             check=_positive),
+    Variable("b_v", _PAR, _FIXED, "hand-off box of joint {j}: PI once |qd - qd_target| < b_v (and the angle "
+             "test); > 0", unit="rad/s", display_unit="deg/s", size=3, attr="_b_v",
+             start=[nmtf.DEFAULT_B_V] * 3, check=_positive),
+    _gain("kp", "N.m/rad", "proportional (position error)"),
+    _gain("ki_p", "N.m/(rad.s)", "integral (position error)"),
+    _gain("ki_v", "N.m/rad", "integral (velocity error)"),
+    _gain("kd", "N.m.s/rad", "derivative (velocity error)"),
+    Variable("model.payload_mass", _PAR, _FIXED, "payload the controller's arm model assumes on the forearm "
+             "axis z3, >= 0", unit="kg", attr="_payload_mass", start=0.0, min=0.0,
+             on_set=lambda s: s.payload_changed()),
+    Variable("model.payload_offset", _PAR, _FIXED, "position along z3 of the assumed payload", unit="m",
+             attr="_payload_offset", start=PARAMS.payload.offset, on_set=lambda s: s.payload_changed()),
+    Variable("sync", _PAR, _FIXED, "synchronise the joints' final times (Section II-C); false: every joint "
+             "uses lambda", type="Boolean", attr="_sync", start=True),
+    Variable("sync_every", _PAR, _FIXED, "0: synchronise once, at the first sample; n > 0: also every n "
+             "samples", type="Integer", attr="_sync_every", start=0, min=0, check=_non_negative_int),
+    Variable("variant", _PAR, _FIXED, "switching law: 0 stated (optimal for the stated cost, alpha lambda), "
+             "1 paper (the law as printed, lambda)", type="Integer", attr="_variant", start=0, min=0, max=1,
+             check=_variant_code),
+)
+
+
+class NmtfController(TableSlave):
+    """Kim & Shin's near-minimum time-fuel controller for PUMA joints 1-3: q, qd in, sampled torque out."""
+
+    author = "puma-nmtf"
+    description = ("Kim & Shin 1985 near-minimum time-fuel controller with PI hand-off for PUMA 600 joints 1-3, "
+                   "sampled at sample_period")
+    version = nmtf_controller.__version__
+    license = "MIT"
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=1e-3)
+
+    variables = VARIABLES
+    shipped_modules = ("puma_plant", "nmtf_controller", "nmtf_fmi")
+    state_attributes = ("_q", "_qd", "_q_target", "_qd_target", "_lam", "_eta", "_sample_period", "_u_min",
+                        "_u_max", "_b_p", "_b_v", "_kp", "_ki_p", "_ki_v", "_kd", "_payload_mass",
+                        "_payload_offset", "_sync", "_sync_every", "_variant", "_gains_set", "_gains_derived",
+                        "_cfg", "_state")
+    derived_attributes = ("_model", "_p_final")
+    state_classes = (nmtf.ControllerConfig, nmtf.NmtfState, pi.PIGains)
+
+    def __init__(self, **kwargs: object) -> None:
+        super().__init__(**kwargs)
+        nan3 = [math.nan] * 3  # every row has a start value: register_table fills these in
+        self._q, self._qd, self._q_target, self._qd_target = list(nan3), list(nan3), list(nan3), list(nan3)
+        self._lam = self._eta = self._sample_period = math.nan
+        self._u_min, self._u_max, self._b_p, self._b_v = list(nan3), list(nan3), list(nan3), list(nan3)
+        self._kp, self._ki_p, self._ki_v, self._kd = list(nan3), list(nan3), list(nan3), list(nan3)
+        self._payload_mass = self._payload_offset = math.nan
+        self._sync = True
+        self._sync_every = 0
+        self._variant = 0
+        self._gains_set = False  # some PI gain was set explicitly: use the table as given
+        self._gains_derived = False  # the gains were derived by pi.default_gains at initialization
+        self._cfg: nmtf.ControllerConfig | None = None  # built at initialization
+        self._state = nmtf.NmtfState()  # every bit of the law's hidden state
+        self._model: ArmModel | None = None
+        self._p_final: nmtf.JointParams | None = None
+        self.register_table()
+
+    # ---- FMI callbacks -------------------------------------------------------------------------------------
+
+    def initialize(self) -> None:
+        """Build the configuration (deriving unset PI gains), p(final) and the state before the first sample."""
+        self._model = None
+        model = self.arm()
+        q = (self._q[0], self._q[1], self._q[2])
+        bad = [f"{fmi_name('q', j)} = {v!r} rad" for j, v in enumerate(q) if not _isfinite(v)]
+        if bad:
+            raise ValueError(f"measured input {', '.join(bad)} is not finite at exitInitializationMode "
+                             "(the output before the first sample is the holding torque g(q))")
+        self._state = nmtf.initial_state(model, q)
+        gains = self._gains(model)
+        if gains is None:
+            return  # refused: every doStep says why
+        self._cfg = nmtf.ControllerConfig(
+            q_target=_vec(self._q_target), u_min=_vec(self._u_min), u_max=_vec(self._u_max), b_p=_vec(self._b_p),
+            b_v=_vec(self._b_v), gains=gains, qd_target=_vec(self._qd_target), lam=self._lam, eta=self._eta,
+            sample_period=self._sample_period, sync=bool(self._sync), sync_every=int(self._sync_every),
+            variant=VARIANTS[self._variant])
+        self._p_final = nmtf.final_params(model, self._cfg)
+
+    def step(self, current_time: float, step_size: float) -> bool:
+        """One ``nmtf.step`` per sample instant in [t, t + h), on the held inputs; the last sample's outputs."""
+        q1, q2, q3 = self._q
+        w1, w2, w3 = self._qd
+        if not (_isfinite(q1) and _isfinite(q2) and _isfinite(q3) and _isfinite(w1) and _isfinite(w2)
+                and _isfinite(w3)):
+            return self._refuse_measurement(current_time)
+        ts = self._sample_period
+        r = current_time / ts
+        k = round(r)
+        first = k if abs(r - k) <= SAMPLE_TOLERANCE else _floor(r) + 1
+        r = (current_time + step_size) / ts
+        k = round(r)
+        n = (k if abs(r - k) <= SAMPLE_TOLERANCE else _floor(r) + 1) - first
+        if n <= 0:
+            return True  # no sample instant in this step: u stays held
+        q, qd = (q1, q2, q3), (w1, w2, w3)
+        old = state = self._state
+        model, cfg, p_final = self._model, self._cfg, self._p_final
+        for _ in range(n):
+            u, state = _step(model, cfg, p_final, state, q, qd)
+        if not (_isfinite(u[0]) and _isfinite(u[1]) and _isfinite(u[2])):
+            return self.refuse(f"the law gave a non-finite torque u = {list(u)!r} N.m at t = {first * ts!r} s from "
+                               f"q = {list(q)!r} rad, qd = {list(qd)!r} rad/s; step refused, state unchanged")
+        self._state = state
+        if state.mode != old.mode or state.sync_ok is not old.sync_ok or state.no_authority != old.no_authority:
+            self._note(old, state, (first + n - 1) * ts)
+        return True
+
+    def state_restored(self) -> None:
+        """Rebuild the arm model and p(final) from the restored parameters and configuration."""
+        self._model = None
+        self._p_final = None if self._cfg is None else nmtf.final_params(self.arm(), self._cfg)
+
+    # ---- values for the outputs and setters ------------------------------------------------------------------
+
+    def arm(self) -> ArmModel:
+        """The controller's arm model for the assumed payload (built once, rebuilt after a payload change)."""
+        if self._model is None:
+            self._model = ArmModel.from_params(PARAMS.with_payload(self._payload_mass, self._payload_offset))
+        return self._model
+
+    def torque(self, j: int) -> float:
+        """u[j]: the last sample's torque; before initialization the holding torque of the current input q."""
+        if self._initialized:
+            return self._state.u_prev[j]
+        return gravity(self.arm(), _vec(self._q))[j]
+
+    def gain_set(self) -> None:
+        """A PI gain was set explicitly: all gains are then used as set."""
+        self._gains_set = True
+
+    def payload_changed(self) -> None:
+        """Forget the arm model: the next use rebuilds it with the new payload."""
+        self._model = None
+
+    # ---- helpers ---------------------------------------------------------------------------------------------
+
+    def _gains(self, model: ArmModel) -> pi.PIGains | None:
+        """The gains as set, or (none set) derived and written into kp..kd; None (and refused) if no design."""
+        if self._gains_set:
+            self._gains_derived = False
+            return pi.PIGains(_vec(self._kp), _vec(self._ki_p), _vec(self._ki_v), _vec(self._kd))
+        try:
+            gains = pi.default_gains(model, _vec(self._q_target), self._sample_period)
+        except Exception as exc:  # ValueError: no stable design; anything else is reported the same way
+            self.reject("PI gains", f"no PI gain was set and none could be derived: {exc} ({type(exc).__name__}); "
+                        "every doStep is refused. Set kp, ki_p, ki_v and kd explicitly, or use a shorter "
+                        "sample_period or another q_target, after fmi2Reset")
+            return None
+        self._kp, self._ki_p, self._ki_v, self._kd = (list(gains.kp), list(gains.ki_p), list(gains.ki_v),
+                                                      list(gains.kd))
+        self._gains_derived = True
+        return gains
+
+    def _refuse_measurement(self, t: float) -> bool:
+        bad = [f"{fmi_name('q', j)} = {v!r} rad" for j, v in enumerate(self._q) if not _isfinite(v)]
+        bad += [f"{fmi_name('qd', j)} = {v!r} rad/s" for j, v in enumerate(self._qd) if not _isfinite(v)]
+        return self.refuse(f"measured input {', '.join(bad)} is not finite: doStep from t = {t!r} s refused, "
+                           "state unchanged")
+
+    def _note(self, old: nmtf.NmtfState, new: nmtf.NmtfState, t: float) -> None:
+        """Log hand-offs, synchronisation failures and loss of authority (each at most once per joint and run)."""
+        for j in range(3):
+            if new.mode[j] != old.mode[j]:
+                self.log(f"joint {fmi_index(j)} handed over to the PI stage at the sample t = {t!r} s "
+                         f"({fmi_name('mode', j)} = 1)", Fmi2Status.ok)
+            if not new.sync_ok[j] and new.sync_ok is not old.sync_ok:
+                self.log_once(f"sync:{j}", f"joint {fmi_index(j)}: its final time cannot be matched to T_sync = "
+                              f"{new.t_sync!r} s at t = {t!r} s; {fmi_name('lambda_j', j)} = {new.lambdas[j]!r} N.m "
+                              f"({fmi_name('sync_ok', j)} = false; logged once per joint)")
+            if new.no_authority[j] and not old.no_authority[j]:
+                self.log_once(f"authority:{j}", f"joint {fmi_index(j)}: the drift beats the torque bound opposing "
+                              f"it at t = {t!r} s; {fmi_name('u', j)} is held at the bound (logged once per joint)")
+
+
+def _vec(v: list[float]) -> tuple[float, float, float]:
+    return v[0], v[1], v[2]
