@@ -72,7 +72,11 @@ def authority_ok(p: JointProblem) -> bool:
 
 def time_weight(p: JointProblem) -> float:
     """Lambda in rad/s^2: alpha lam for the stated cost, lam for the paper-literal law."""
-    return p.alpha * p.lam if p.variant == "stated" else p.lam
+    if p.variant == "stated":
+        return p.alpha * p.lam
+    if p.variant == "paper":
+        return p.lam
+    raise ValueError(f"variant must be 'stated' or 'paper', got {p.variant!r}")
 
 
 def case(p: JointProblem) -> str:

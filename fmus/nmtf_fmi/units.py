@@ -32,6 +32,7 @@ UNITS: dict[str, Unit] = {
     "Hz": Unit((("s", -1),)),
     "N.m.s/rad": Unit((("kg", 1), ("m", 2), ("s", -1), ("rad", -1))),
     "N.m/rad": Unit((("kg", 1), ("m", 2), ("s", -2), ("rad", -1))),
+    "N.m/(rad.s)": Unit((("kg", 1), ("m", 2), ("s", -3), ("rad", -1))),
 }
 
 

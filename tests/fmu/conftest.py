@@ -21,6 +21,7 @@ class FmuHarness:
     def __init__(self, unzipdir: Path, md: ModelDescription, instance_name: str):
         self.md = md
         self.vr = {v.name: v.valueReference for v in md.modelVariables}
+        self.types = {v.name: v.type for v in md.modelVariables}
         self.messages: list[tuple[int, str]] = []
         self._callbacks = fmi2CallbackFunctions()  # kept alive as long as the instance
         self._callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
@@ -35,17 +36,29 @@ class FmuHarness:
     def _log(self, _env: object, _name: bytes, status: int, _category: bytes, message: bytes) -> None:
         self.messages.append((status, message.decode("utf-8")))
 
-    def initialize(self, params: Mapping[str, float] | None = None, start_time: float = 0.0) -> None:
-        """setupExperiment, enterInitializationMode, set ``params``, exitInitializationMode."""
+    def initialize(self, params: Mapping[str, float | int | bool] | None = None, start_time: float = 0.0) -> None:
+        """setupExperiment, enterInitializationMode, set ``params`` (any type), exitInitializationMode."""
         self.fmu.setupExperiment(startTime=start_time)
         self.fmu.enterInitializationMode()
         if params:
-            self.set(params)
+            self.set_any(params)
         self.fmu.exitInitializationMode()
 
     def set(self, values: Mapping[str, float]) -> None:
         """One batched setReal."""
         self.fmu.setReal([self.vr[n] for n in values], list(values.values()))
+
+    def set_any(self, values: Mapping[str, float | int | bool]) -> None:
+        """Set variables of any type, one batched call per type (in the order the types first appear)."""
+        batches: dict[str, tuple[list[int], list[float | int | bool]]] = {}
+        for name, value in values.items():
+            refs, vals = batches.setdefault(self.types[name], ([], []))
+            refs.append(self.vr[name])
+            vals.append(value)
+        setters = {"Real": self.fmu.setReal, "Integer": self.fmu.setInteger, "Boolean": self.fmu.setBoolean,
+                   "String": self.fmu.setString}
+        for kind, (refs, vals) in batches.items():
+            setters[kind](refs, vals)
 
     def get(self, names: Sequence[str]) -> list[float]:
         """One batched getReal."""
@@ -66,8 +79,8 @@ class FmuHarness:
 def built_fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """Every FMU this suite tests, built once with ``orchestrator.build``: key -> .fmu path."""
     out = tmp_path_factory.mktemp("fmus")
-    (plant,) = build_fmus(out, which=("plant",))
-    return {"plant": plant}
+    plant, controller = build_fmus(out, which=("plant", "controller"))
+    return {"plant": plant, "controller": controller}
 
 
 @pytest.fixture(scope="session")
@@ -108,3 +121,28 @@ def make_plant(make_fmu: Callable[..., FmuHarness], plant_dir: Path,
                plant_md: ModelDescription) -> Callable[[], FmuHarness]:
     """Factory of instantiated (not yet initialized) PumaPlant instances."""
     return lambda: make_fmu(plant_dir, plant_md, "plant")
+
+
+@pytest.fixture(scope="session")
+def controller_fmu(built_fmus: dict[str, Path]) -> Path:
+    """The built NmtfController.fmu."""
+    return built_fmus["controller"]
+
+
+@pytest.fixture(scope="session")
+def controller_dir(controller_fmu: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """NmtfController.fmu extracted once."""
+    return Path(extract(str(controller_fmu), unzipdir=str(tmp_path_factory.mktemp("controller"))))
+
+
+@pytest.fixture(scope="session")
+def controller_md(controller_dir: Path) -> ModelDescription:
+    """NmtfController's model description as fmpy reads it."""
+    return read_model_description(str(controller_dir))
+
+
+@pytest.fixture
+def make_controller(make_fmu: Callable[..., FmuHarness], controller_dir: Path,
+                    controller_md: ModelDescription) -> Callable[[], FmuHarness]:
+    """Factory of instantiated (not yet initialized) NmtfController instances."""
+    return lambda: make_fmu(controller_dir, controller_md, "controller")

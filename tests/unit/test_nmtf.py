@@ -157,3 +157,8 @@ def test_sampled_law_does_not_chatter_on_the_drift_curve():
     assert sampled[0] <= 2
     assert pure[0] >= 10 * max(sampled[0], 1)
     assert abs(sampled[1]) < 1e-3 and abs(sampled[2]) < 0.1
+
+
+def test_an_unknown_variant_is_refused():
+    with pytest.raises(ValueError, match="variant must be 'stated' or 'paper'"):
+        switching.control(0.1, 0.0, switching.JointProblem(1.0, 0.0, -1.0, 1.0, 1.0, "Stated"))
