@@ -151,8 +151,7 @@ class NmtfController(TableSlave):
     shipped_modules = ("puma_plant", "nmtf_controller", "nmtf_fmi")
     state_attributes = ("_q", "_qd", "_q_target", "_qd_target", "_lam", "_eta", "_sample_period", "_u_min",
                         "_u_max", "_b_p", "_b_v", "_kp", "_ki_p", "_ki_v", "_kd", "_payload_mass",
-                        "_payload_offset", "_sync", "_sync_every", "_variant", "_gains_set", "_gains_derived",
-                        "_cfg", "_state")
+                        "_payload_offset", "_sync", "_sync_every", "_variant", "_gains_set", "_cfg", "_state")
     derived_attributes = ("_model", "_p_final")
     state_classes = (nmtf.ControllerConfig, nmtf.NmtfState, pi.PIGains)
 
@@ -168,7 +167,6 @@ class NmtfController(TableSlave):
         self._sync_every = 0
         self._variant = 0
         self._gains_set = False  # some PI gain was set explicitly: use the table as given
-        self._gains_derived = False  # the gains were derived by pi.default_gains at initialization
         self._cfg: nmtf.ControllerConfig | None = None  # built at initialization
         self._state = nmtf.NmtfState()  # every bit of the law's hidden state
         self._model: ArmModel | None = None
@@ -214,16 +212,21 @@ class NmtfController(TableSlave):
         if n <= 0:
             return True  # no sample instant in this step: u stays held
         q, qd = (q1, q2, q3), (w1, w2, w3)
-        old = state = self._state
+        state = self._state
         model, cfg, p_final = self._model, self._cfg, self._p_final
-        for _ in range(n):
-            u, state = _step(model, cfg, p_final, state, q, qd)
+        events = None
+        for i in range(n):
+            u, new = _step(model, cfg, p_final, state, q, qd)
+            if new.mode != state.mode or new.sync_ok is not state.sync_ok or new.no_authority != state.no_authority:
+                events = [*(events or ()), (state, new, (first + i) * ts)]
+            state = new
         if not (_isfinite(u[0]) and _isfinite(u[1]) and _isfinite(u[2])):
-            return self.refuse(f"the law gave a non-finite torque u = {list(u)!r} N.m at t = {first * ts!r} s from "
-                               f"q = {list(q)!r} rad, qd = {list(qd)!r} rad/s; step refused, state unchanged")
+            return self.refuse(f"the law gave a non-finite torque u = {list(u)!r} N.m at t = {(first + n - 1) * ts!r} "
+                               f"s from q = {list(q)!r} rad, qd = {list(qd)!r} rad/s; step refused, state unchanged")
         self._state = state
-        if state.mode != old.mode or state.sync_ok is not old.sync_ok or state.no_authority != old.no_authority:
-            self._note(old, state, (first + n - 1) * ts)
+        if events:
+            for old, new, t in events:
+                self._note(old, new, t)
         return True
 
     def state_restored(self) -> None:
@@ -258,7 +261,6 @@ class NmtfController(TableSlave):
     def _gains(self, model: ArmModel) -> pi.PIGains | None:
         """The gains as set, or (none set) derived and written into kp..kd; None (and refused) if no design."""
         if self._gains_set:
-            self._gains_derived = False
             return pi.PIGains(_vec(self._kp), _vec(self._ki_p), _vec(self._ki_v), _vec(self._kd))
         try:
             gains = pi.default_gains(model, _vec(self._q_target), self._sample_period)
@@ -269,7 +271,6 @@ class NmtfController(TableSlave):
             return None
         self._kp, self._ki_p, self._ki_v, self._kd = (list(gains.kp), list(gains.ki_p), list(gains.ki_v),
                                                       list(gains.kd))
-        self._gains_derived = True
         return gains
 
     def _refuse_measurement(self, t: float) -> bool:

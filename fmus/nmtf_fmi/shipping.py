@@ -18,6 +18,10 @@ from types import ModuleType
 
 _HASHED_SUFFIXES = (".py", ".toml")
 _VERSION = re.compile(r"""^__version__\s*=\s*["']([^"']+)["']""", re.MULTILINE)
+# (module name, folder or file it was imported from) -> digest of those files, taken while they existed: an
+# importer may delete its unpacked FMU (libcosim does, and so does a master extracting into a temporary
+# folder) while the module stays imported, and a later instance must still be able to compare.
+_IMPORTED_DIGESTS: dict[tuple[str, str], str] = {}
 
 
 def shipped_code_problem(resources: str | Path | None, names: Iterable[str]) -> str | None:
@@ -40,16 +44,21 @@ def shipped_code_problem(resources: str | Path | None, names: Iterable[str]) -> 
 def _module_problem(root: Path, name: str) -> str | None:
     module = sys.modules.get(name) or importlib.import_module(name)
     loaded = _module_path(module)
-    shipped = root / name if loaded.is_dir() else root / f"{name}.py"
+    shipped = root / name if hasattr(module, "__path__") else root / f"{name}.py"
     if not shipped.exists():
         return f"module {name!r} is not shipped in this FMU's resources ({shipped} is missing)"
     if loaded.resolve() == shipped.resolve():
+        _imported_digest(name, loaded)
         return None
     theirs, ours = getattr(module, "__version__", None), _shipped_version(shipped)
     if theirs != ours:
         return (f"this process already imported {name} {theirs} from {loaded}, but this FMU ships {name} {ours}; "
                 "FMUs that ship different versions of one package cannot run in one process")
-    if _digest(loaded) != _digest(shipped):
+    imported = _imported_digest(name, loaded)
+    if imported is None:
+        return (f"this process already imported {name} from {loaded}, which no longer exists and was never "
+                "compared with this FMU's copy; FMUs that ship this module cannot be verified in this process")
+    if imported != _digest(shipped):
         return (f"this process already imported {name} from {loaded}, which differs from the copy this FMU "
                 f"ships (same version {ours}); rebuild the FMUs from one source tree")
     return None
@@ -59,6 +68,16 @@ def _module_path(module: ModuleType) -> Path:
     """The package folder of a package, else the module's file."""
     file = Path(module.__file__ or "")
     return file.parent if file.name == "__init__.py" else file
+
+
+def _imported_digest(name: str, loaded: Path) -> str | None:
+    """Digest of the files ``name`` was imported from: remembered from the first look, else None if gone."""
+    key = (name, str(loaded))
+    if key not in _IMPORTED_DIGESTS:
+        if not loaded.exists():
+            return None
+        _IMPORTED_DIGESTS[key] = _digest(loaded)
+    return _IMPORTED_DIGESTS[key]
 
 
 def _shipped_version(shipped: Path) -> str | None:
