@@ -24,13 +24,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 _DELTA_CAP = 1e100  # delta- is infinite at beta = Lambda exactly; a huge finite value keeps 0 * delta = 0
 
 
-@dataclass(frozen=True, slots=True)
-class JointProblem:
-    """One joint's constant-parameter problem.
+class JointProblem(NamedTuple):
+    """One joint's constant-parameter problem (an immutable tuple: built three times per sample).
 
     alpha: rad/s^2 per N m (> 0); beta: rad/s^2; u_min < 0 < u_max: N m; lam: N m (> 0), weight of time
     in ``int (lam + |u|) dt``; variant: "stated" (optimal for that cost) or "paper" (the printed law).
@@ -89,8 +89,7 @@ def case(p: JointProblem) -> str:
     return "A"
 
 
-@dataclass(frozen=True, slots=True)
-class _Canon:
+class _Canon(NamedTuple):
     """The problem mirrored so that beta >= 0, with its accelerations and curve factors."""
 
     sign: float  # +1, or -1 when mirrored
@@ -170,6 +169,20 @@ def _sqrt0(x: float) -> float:
     return math.sqrt(x) if x > 0.0 else 0.0
 
 
+def _coast_to_cm(z0: float, v0: float, b: float, gm: float) -> list[tuple[int, float]]:
+    """Coast onto c- (v > 0 there), then u_minus into the origin."""
+    vb = _sqrt0((v0 * v0 - 2.0 * b * z0) / (1.0 - b / gm))
+    zb = vb * vb / (2.0 * gm)
+    return [(0, _coast_time(z0, v0, zb, vb, b)), (-1, -vb / gm)]
+
+
+def _coast_to_cp(z0: float, v0: float, b: float, gp: float) -> list[tuple[int, float]]:
+    """Coast onto c+ (v < 0 there), then u_plus into the origin (case A only)."""
+    vb = -_sqrt0((v0 * v0 - 2.0 * b * z0) / (1.0 - b / gp))
+    zb = vb * vb / (2.0 * gp)
+    return [(0, _coast_time(z0, v0, zb, vb, b)), (1, -vb / gp)]
+
+
 def _canonical_arcs(z: float, v: float, c: _Canon) -> list[tuple[int, float]]:
     """Arcs (direction, duration) of the optimal constant-parameter trajectory to the origin."""
     gp, gm, b = c.gp, c.gm, c.beta
@@ -177,28 +190,16 @@ def _canonical_arcs(z: float, v: float, c: _Canon) -> list[tuple[int, float]]:
     if z == 0.0 and v == 0.0:
         return []
 
-    def coast_to_cm(z0: float, v0: float) -> list[tuple[int, float]]:
-        """Coast onto c- (v > 0 there), then u_minus into the origin."""
-        vb = _sqrt0((v0 * v0 - 2.0 * b * z0) / (1.0 - b / gm))
-        zb = vb * vb / (2.0 * gm)
-        return [(0, _coast_time(z0, v0, zb, vb, b)), (-1, -vb / gm)]
-
-    def coast_to_cp(z0: float, v0: float) -> list[tuple[int, float]]:
-        """Coast onto c+ (v < 0 there), then u_plus into the origin (case A only)."""
-        vb = -_sqrt0((v0 * v0 - 2.0 * b * z0) / (1.0 - b / gp))
-        zb = vb * vb / (2.0 * gp)
-        return [(0, _coast_time(z0, v0, zb, vb, b)), (1, -vb / gp)]
-
     if not c.drift_wins:  # case A
         if k > 0:  # u_plus to the delta- curve (v_A >= 0), coast, u_minus
             va = _sqrt0((v * v / (2.0 * gp) - z) / (1.0 / (2.0 * gp) - c.dm / (2.0 * gm)))
             za = c.dm * va * va / (2.0 * gm)
-            return [(1, (va - v) / gp), *coast_to_cm(za, va)]
+            return [(1, (va - v) / gp), *_coast_to_cm(za, va, b, gm)]
         if k < 0:  # u_minus to the delta+ curve (v_A <= 0), coast, u_plus
             va = -_sqrt0((z - v * v / (2.0 * gm)) / (c.dp / (2.0 * gp) - 1.0 / (2.0 * gm)))
             za = c.dp * va * va / (2.0 * gp)
-            return [(-1, (va - v) / gm), *coast_to_cp(za, va)]
-        return coast_to_cm(z, v) if v >= 0.0 else coast_to_cp(z, v)
+            return [(-1, (va - v) / gm), *_coast_to_cp(za, va, b, gp)]
+        return _coast_to_cm(z, v, b, gm) if v >= 0.0 else _coast_to_cp(z, v, b, gp)
     # case B
     if k < 0:  # u_minus onto the drift curve d (v_A < 0), coast into the origin
         va = -_sqrt0((z - v * v / (2.0 * gm)) / (1.0 / (2.0 * b) - 1.0 / (2.0 * gm)))
@@ -206,13 +207,13 @@ def _canonical_arcs(z: float, v: float, c: _Canon) -> list[tuple[int, float]]:
     if k == 0:
         if v < 0.0 and z >= v * v / (2.0 * gp):  # on the drift curve
             return [(0, -v / b)]
-        return coast_to_cm(z, v)
+        return _coast_to_cm(z, v, b, gm)
     # k > 0, v < 0: u_plus to the delta- curve (then coast, u_minus) or to the drift curve (then coast);
     # the separator is c+, the u_plus arc straight into the origin
     if z <= v * v / (2.0 * gp):
         va = -_sqrt0((v * v / (2.0 * gp) - z) / (1.0 / (2.0 * gp) - c.dm / (2.0 * gm)))
         za = c.dm * va * va / (2.0 * gm)
-        return [(1, (va - v) / gp), *coast_to_cm(za, va)]
+        return [(1, (va - v) / gp), *_coast_to_cm(za, va, b, gm)]
     va = -_sqrt0((z - v * v / (2.0 * gp)) / (1.0 / (2.0 * b) - 1.0 / (2.0 * gp)))
     return [(1, (va - v) / gp), (0, -va / b)]
 

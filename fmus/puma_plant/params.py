@@ -69,8 +69,19 @@ def _triple(values: list, name: str) -> tuple[float, float, float]:
     return tuple(float(v) for v in values)  # type: ignore[return-value]
 
 
-def load_puma600(path: Path | str = DATA_FILE) -> Puma600:
-    """Read the TOML data file into frozen dataclasses (SI, radians)."""
+def load_puma600(path: Path | str | None = None) -> Puma600:
+    """Read the TOML data file into frozen dataclasses (SI, radians); default: the shipped ``puma600.toml``.
+
+    The shipped file is read once, when this module is imported, and the same frozen object is returned after:
+    pythonfmu re-runs an FMU's script for every instance, and by then the folder this module was imported
+    from may be gone (a deleted unpacked FMU).
+    """
+    if path is None:
+        return _SHIPPED
+    return _read(Path(path))
+
+
+def _read(path: Path) -> Puma600:
     with open(path, "rb") as f:
         raw = tomllib.load(f)
     if len(raw["link"]) != 3:
@@ -102,3 +113,6 @@ def load_puma600(path: Path | str = DATA_FILE) -> Puma600:
         full_load_mass=float(pay["full_load_mass"]),
         u_max=_triple(raw["actuators"]["u_max"], "actuators.u_max"),
     )
+
+
+_SHIPPED = _read(DATA_FILE)

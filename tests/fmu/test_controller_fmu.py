@@ -583,10 +583,9 @@ def test_a_second_run_in_one_process_after_the_first_folder_was_deleted(plant_fm
                                            "ok 1 NmtfController"]
 
 
-@pytest.mark.xfail(strict=True, reason="known: pythonfmu 0.7 re-runs the FMU script for every instance, and the "
-                   "script's load_puma600() then reads puma_plant.params.DATA_FILE inside the deleted first folder "
-                   "(FileNotFoundError, which pythonfmu turns into a segfault); fix in puma_plant.params")
 def test_a_second_run_when_puma_plant_was_first_imported_from_a_deleted_folder(plant_fmu: Path) -> None:
+    # pythonfmu 0.7 re-runs the FMU script for every instance; load_puma600() must not read the data file
+    # beside a puma_plant imported from a folder since deleted (it used to: FileNotFoundError -> segfault)
     done = _sequential_runs("plain", plant_fmu)
     assert done.returncode == 0, done.stderr[-2000:]
 
