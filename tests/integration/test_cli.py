@@ -1,0 +1,86 @@
+"""The nmtf command line end to end (in-process main(), the FMUs built once)."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import pytest
+
+from orchestrator.cli import main
+from orchestrator.results import read_timeseries
+
+
+def _fmu_dir(fmus) -> str:
+    return str(fmus["plant"].parent)
+
+
+def test_run_writes_series_metrics_and_figures(fmus, tmp_path, capsys):
+    out = tmp_path / "case-ii"
+    assert main(["run", "case-ii", "--out", str(out), "--fmus", _fmu_dir(fmus)]) == 0
+    printed = capsys.readouterr().out
+    assert "settling 2 % band" in printed and "hand-off to PI" in printed
+    names, data = read_timeseries(out / "case-ii.csv")
+    assert names[:4] == ["time", "q[1]", "q[2]", "q[3]"] and "mode[3]" in names and "T_sync" in names
+    assert data[1, 0] == pytest.approx(1e-3)
+    metrics = json.loads((out / "case-ii_metrics.json").read_text())
+    assert metrics["error"] is None and metrics["metrics"]["time_to_rest"] > 0
+    assert (out / "case-ii.png").stat().st_size > 10_000 and (out / "case-ii_phase.png").stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("argv, expected", [
+    (["run", "nope"], "unknown scenario 'nope'"),
+    (["run", "missing.toml"], "no such scenario file"),
+    (["run", "lambda-sweep"], "is a sweep"),
+])
+def test_bad_input_exits_nonzero_with_one_line(argv, expected, capsys):
+    assert main(argv) == 1
+    err = capsys.readouterr().err
+    assert expected in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+def test_bad_scenario_file_names_key_and_file(tmp_path, capsys):
+    path = tmp_path / "bad.toml"
+    path.write_text('name = "x"\ndescription = "y"\n[move]\nq0_deg = [0.0, 0.0, 0.0]\nq_target_deg = [1.0, 1.0, 1.0]\n'
+                    '[controller]\nlamda = 3.0\n')
+    assert main(["run", str(path)]) == 1
+    err = capsys.readouterr().err
+    assert "unknown key controller.lamda" in err and str(path) in err
+
+
+def test_usage_errors_exit_2(capsys):
+    assert main(["frobnicate"]) == 2
+    assert main([]) == 2
+    assert main(["--version"]) == 0
+    assert "nmtf" in capsys.readouterr().out
+
+
+def test_list_names_every_shipped_scenario(capsys):
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    for name in ("case-i", "case-ii", "case-iii", "case-ii-full-load", "lambda-sweep", "dt-sweep"):
+        assert name in out
+
+
+def test_sweep_runs_in_parallel_and_resumes(fmus, tmp_path, capsys):
+    out = tmp_path / "sweep"
+    assert main(["sweep", "lambda-sweep", "--out", str(out), "--workers", "2", "--fmus", _fmu_dir(fmus)]) == 0
+    table = (out / "lambda-sweep_table.md").read_text()
+    assert table.count("controller.lam=") == 4
+    points = sorted((out / "points").glob("point-*.json"))
+    assert len(points) == 4
+    kept = points[0].stat().st_mtime_ns
+    os.remove(points[2])  # as if interrupted before that point finished
+    assert main(["sweep", "lambda-sweep", "--out", str(out), "--workers", "1", "--fmus", _fmu_dir(fmus)]) == 0
+    assert points[0].stat().st_mtime_ns == kept  # finished points are not run again
+    assert points[2].is_file()
+    assert "resumed" in capsys.readouterr().err
+
+
+def test_paper_table_iv_puts_the_papers_numbers_beside_ours(fmus, tmp_path, capsys):
+    assert main(["paper", "table-iv", "--out", str(tmp_path), "--fmus", _fmu_dir(fmus)]) == 0
+    md = (tmp_path / "table-iv.md").read_text()
+    for case, paper_ts in (("case-i", "0.11"), ("case-ii", "0.19"), ("case-iii", "0.31")):
+        row = next(line for line in md.splitlines() if line.startswith(f"| {case} "))
+        assert f"| {paper_ts} |" in row
+    assert (tmp_path / "table-iv.csv").is_file()

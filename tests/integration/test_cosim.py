@@ -1,0 +1,82 @@
+"""The fmpy co-simulation of the two FMUs against the in-process loop of the same math."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from nmtf_controller import nmtf
+from puma_plant.params import load_puma600
+
+from orchestrator import master, scenario
+from orchestrator.inprocess import run_inprocess
+from orchestrator.runner import run_scenario, setup_for
+
+
+def _inprocess(s: scenario.Scenario):
+    plant = load_puma600().with_payload(s.plant.payload_mass, s.plant.payload_offset)
+    believed = load_puma600().with_payload(s.controller.model_payload_mass, s.controller.model_payload_offset)
+    cfg = nmtf.default_config(believed, s.move.q_target, s.controller.sample_period, lam=s.controller.lam,
+                              eta=s.controller.eta, variant=s.controller.variant)
+    return run_inprocess(plant, believed, cfg, s.move.q0, s.move.qd0, s.run.end_time, s.plant.max_step)
+
+
+@pytest.mark.parametrize("name", ["case-ii", "case-ii-full-load"])
+def test_cosimulation_reproduces_the_inprocess_loop(name, fmus, tmp_path):
+    s = replace(scenario.load(name), run=replace(scenario.load(name).run, end_time=0.6))
+    rec = master.run(setup_for(s, fmus), tmp_path)
+    ref = _inprocess(s)
+    assert rec.error is None
+    assert rec.t.size == ref.t.size
+    np.testing.assert_allclose(rec.column_block("q"), ref.q, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(rec.column_block("qd"), ref.qd, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(rec.column_block("u"), ref.u, rtol=0, atol=1e-9)
+    assert np.array_equal(rec.column_block("mode"), ref.mode)
+
+
+def test_jacobi_coupling_adds_one_sample_of_delay(fmus, tmp_path):
+    s = scenario.load("case-ii")
+    s = replace(s, run=replace(s.run, end_time=0.05, coupling="jacobi"))
+    jac = master.run(setup_for(s, fmus), tmp_path / "j")
+    gs = master.run(setup_for(replace(s, run=replace(s.run, coupling="gauss-seidel")), fmus), tmp_path / "g")
+    assert jac.error is None and gs.error is None
+    # the first sample's torque under Jacobi is the controller's initial output (the holding torque g(q0))
+    from puma_plant import dynamics
+
+    g0 = dynamics.gravity(dynamics.ArmModel.from_params(load_puma600()), s.move.q0)
+    np.testing.assert_allclose(jac.column_block("u")[0], g0, atol=1e-9)
+    np.testing.assert_allclose(jac.column_block("u")[1], gs.column_block("u")[0], atol=1e-9)
+    assert not np.allclose(jac.column_block("q")[-1], gs.column_block("q")[-1], atol=1e-6)
+
+
+def test_plant_steps_per_sample_change_nothing_but_the_integration_grid(fmus, tmp_path):
+    s = scenario.load("case-ii")
+    base = replace(s, run=replace(s.run, end_time=0.1))
+    one = master.run(setup_for(base, fmus), tmp_path / "one")
+    four = master.run(setup_for(replace(base, run=replace(base.run, plant_steps_per_sample=4)), fmus), tmp_path / "f")
+    # same torques held, finer RK4 substeps: trajectories agree to the integrator's accuracy
+    np.testing.assert_allclose(one.column_block("q"), four.column_block("q"), atol=1e-7)
+
+
+def test_a_refused_step_ends_the_run_with_a_clear_error_and_keeps_the_data(fmus, tmp_path):
+    s = scenario.load("case-ii")
+    s = replace(s, run=replace(s.run, end_time=0.3))
+    setup = setup_for(s, fmus)
+    # an impossible controller parameter: the controller refuses its first doStep, naming the variable
+    bad = replace(setup, controller_params={**setup.controller_params, "eta": 2.0})
+    rec = master.run(bad, tmp_path / "bad")
+    assert rec.error is not None
+    assert "controller FMU" in rec.error and "eta" in rec.error and "t = 0" in rec.error
+    assert rec.t.size == 0
+
+
+def test_stop_once_at_rest(fmus, tmp_path):
+    s = scenario.load("case-ii")
+    s = replace(s, run=replace(s.run, end_time=2.0, rest_hold=0.05))
+    result = run_scenario(s, tmp_path / "out", fmus)
+    assert result.recording.t[-1] < 1.0
+    assert math.isclose(result.recording.t[-1] - result.metrics.time_to_rest, 0.05, abs_tol=2e-3)
+    assert {p.name for p in result.files} == {"case-ii.csv", "case-ii_metrics.json", "case-ii.png",
+                                               "case-ii_phase.png"}
