@@ -142,9 +142,14 @@ def run(setup: CoSimSetup, workdir: Path) -> Recording:
             current = f
             f.open(workdir)
             opened.append(f)
-            _initialise(f, setup.plant_params if f is plant else setup.controller_params)
         y_ref, u_ref = plant.refs(PLANT_OUT), plant.refs(["u[1]", "u[2]", "u[3]"])
         cin_ref, cout_ref, cmode_ref = ctrl.refs(PLANT_OUT), ctrl.refs(CTRL_OUT_REAL), ctrl.refs(CTRL_OUT_INT)
+        # initialise the plant first, then the controller with the plant's initial outputs as its inputs
+        current = plant
+        _initialise(plant, setup.plant_params)
+        current = ctrl
+        _initialise(ctrl, {**dict(zip(PLANT_OUT, plant.fmu.getReal(y_ref), strict=True)),
+                           **setup.controller_params})
         sub = h / setup.plant_steps
         held = list(ctrl.fmu.getReal(cout_ref[:3]))  # jacobi: what the plant holds over the first sample
         rest_since = None

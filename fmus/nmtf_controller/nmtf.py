@@ -183,7 +183,8 @@ def default_config(arm: Puma600, q_target: Vec3, sample_period: float = 1e-3, **
 
 
 def initial_state(model: dynamics.ArmModel, q0: Vec3) -> NmtfState:
-    """State before the first sample: the arm is taken to have been held, u(-1) = g(q0)."""
+    """State before the first sample, output u = g(q0) (a host that reads u before the first sample gets the
+    holding torque); the first sample itself takes u(-1) = g(q) at the q it measures."""
     return NmtfState(u_prev=dynamics.gravity(model, q0))
 
 
@@ -196,7 +197,9 @@ def step(
     qd: Vec3,
 ) -> tuple[Vec3, NmtfState]:
     """One sample of the controller: the torque to hold over the next sample and the next state."""
-    p = averaged(joint_params(model, q, qd, state.u_prev), p_final, cfg.eta)
+    # u(k-1) at the first sample: the arm is taken to have been held where it is measured now
+    u_prev = dynamics.gravity(model, q) if state.k == 0 else state.u_prev
+    p = averaged(joint_params(model, q, qd, u_prev), p_final, cfg.eta)
     lambdas, t_sync, sync_ok = state.lambdas, state.t_sync, state.sync_ok
     resync = cfg.sync_every > 0 and state.k % cfg.sync_every == 0
     if state.k == 0 or resync:

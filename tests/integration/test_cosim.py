@@ -23,7 +23,7 @@ def _inprocess(s: scenario.Scenario):
     return run_inprocess(plant, believed, cfg, s.move.q0, s.move.qd0, s.run.end_time, s.plant.max_step)
 
 
-@pytest.mark.parametrize("name", ["case-ii", "case-ii-full-load"])
+@pytest.mark.parametrize("name", ["case-i", "case-ii", "case-iii", "case-ii-full-load"])
 def test_cosimulation_reproduces_the_inprocess_loop(name, fmus, tmp_path):
     s = replace(scenario.load(name), run=replace(scenario.load(name).run, end_time=0.6))
     rec = master.run(setup_for(s, fmus), tmp_path)

@@ -162,3 +162,13 @@ def test_sampled_law_does_not_chatter_on_the_drift_curve():
 def test_an_unknown_variant_is_refused():
     with pytest.raises(ValueError, match="variant must be 'stated' or 'paper'"):
         switching.control(0.1, 0.0, switching.JointProblem(1.0, 0.0, -1.0, 1.0, 1.0, "Stated"))
+
+
+def test_the_first_sample_takes_the_holding_torque_where_it_measures():
+    """u(k-1) at the first sample is g(q) of the first measurement, whatever the state was built from."""
+    cfg = nmtf.default_config(ARM, CASE_II_QF)
+    pf = nmtf.final_params(MODEL, cfg)
+    q = tuple(math.radians(v) for v in (60.0, -80.0, 80.0))
+    u_a, s_a = nmtf.step(MODEL, cfg, pf, nmtf.initial_state(MODEL, q), q, (0.0, 0.0, 0.0))
+    u_b, s_b = nmtf.step(MODEL, cfg, pf, nmtf.initial_state(MODEL, CASE_II_Q0), q, (0.0, 0.0, 0.0))
+    assert u_a == u_b and s_a == s_b
