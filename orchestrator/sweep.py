@@ -1,11 +1,14 @@
 """Sweeps: every point of a scenario's sweep in parallel worker processes, resumable, one table at the end.
 
-Each finished point is written at once to ``<out>/points/point-NNN.json`` (with its assignment), so an
-interrupted sweep keeps what it finished and a rerun into the same folder only runs what is missing.
+Each finished point is written at once to ``<out>/points/point-NNN.json`` (with its assignment and a
+fingerprint of the point's scenario and of the code that ran it), so an interrupted sweep keeps what it
+finished and a rerun into the same folder only runs what is missing; a point run with other settings or
+other code is run again.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -40,12 +43,31 @@ def _run_point(point: Scenario, assignment: dict[str, Any], fmus: dict[str, Path
     return _summary(assignment, run_scenario(point, out, fmus, figures=False))
 
 
+def code_digest() -> str:
+    """sha256 over the sources of the packages that make up the FMUs and the loop."""
+    import importlib.util
+
+    h = hashlib.sha256()
+    for package in ("puma_plant", "nmtf_controller", "nmtf_fmi", "orchestrator"):
+        spec = importlib.util.find_spec(package)
+        root = Path(next(iter(spec.submodule_search_locations)))  # type: ignore[union-attr]
+        for path in sorted(root.rglob("*")):
+            if path.suffix in (".py", ".toml") and "__pycache__" not in path.parts:
+                h.update(str(path.relative_to(root)).encode())
+                h.update(path.read_bytes())
+    return h.hexdigest()
+
+
+def fingerprint(point: Scenario, code: str) -> str:
+    return hashlib.sha256(f"{point!r}|{code}".encode()).hexdigest()
+
+
 def _point_file(out_dir: Path, index: int) -> Path:
     return out_dir / "points" / f"point-{index:03d}.json"
 
 
-def load_done(out_dir: Path, index: int, assignment: dict[str, Any]) -> dict[str, Any] | None:
-    """A finished point from an earlier run, if it is the same assignment and ended without error."""
+def load_done(out_dir: Path, index: int, assignment: dict[str, Any], print_: str) -> dict[str, Any] | None:
+    """A finished point from an earlier run, if it is the same point, ran the same code and had no error."""
     path = _point_file(out_dir, index)
     if not path.is_file():
         return None
@@ -53,7 +75,7 @@ def load_done(out_dir: Path, index: int, assignment: dict[str, Any]) -> dict[str
         done = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError):
         return None
-    same = done.get("assignment") == json.loads(json.dumps(assignment))
+    same = done.get("assignment") == json.loads(json.dumps(assignment)) and done.get("fingerprint") == print_
     return done if same and done.get("error") is None else None
 
 
@@ -63,7 +85,9 @@ def run_sweep(
 ) -> list[dict[str, Any]]:
     """Run (or resume) every point; return one summary per point in sweep order."""
     points = s.points()
-    summaries: list[dict[str, Any] | None] = [load_done(out_dir, i, a) for i, (a, _) in enumerate(points)]
+    code = code_digest()
+    prints = [fingerprint(p, code) for _, p in points]
+    summaries: list[dict[str, Any] | None] = [load_done(out_dir, i, a, prints[i]) for i, (a, _) in enumerate(points)]
     todo = [i for i, done in enumerate(summaries) if done is None]
     total, finished = len(points), len(points) - len(todo)
     if progress:
@@ -81,7 +105,7 @@ def run_sweep(
                     done, pending = wait(pending, return_when=FIRST_COMPLETED)
                     for fut in done:
                         i = futures[fut]
-                        summary = fut.result()
+                        summary = {**fut.result(), "fingerprint": prints[i]}
                         results.write_json(_point_file(out_dir, i), summary)
                         summaries[i] = summary
                         finished += 1

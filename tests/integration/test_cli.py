@@ -84,3 +84,14 @@ def test_paper_table_iv_puts_the_papers_numbers_beside_ours(fmus, tmp_path, caps
         row = next(line for line in md.splitlines() if line.startswith(f"| {case} "))
         assert f"| {paper_ts} |" in row
     assert (tmp_path / "table-iv.csv").is_file()
+
+
+def test_a_sweep_point_run_with_other_settings_is_run_again(fmus, tmp_path):
+    from dataclasses import replace
+
+    from orchestrator import scenario, sweep
+
+    s = scenario.load("lambda-sweep")
+    first = sweep.run_sweep(s, tmp_path, fmus, workers=1)
+    changed = sweep.run_sweep(replace(s, run=replace(s.run, end_time=0.5)), tmp_path, fmus, workers=1)
+    assert [p["metrics"]["fuel"] for p in first] != [p["metrics"]["fuel"] for p in changed]
