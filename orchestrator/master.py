@@ -18,7 +18,7 @@ import contextlib
 import logging
 import math
 from collections.abc import Mapping
-from ctypes import byref
+from ctypes import byref, c_double, c_int, c_uint
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -37,6 +37,7 @@ STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pendi
 PLANT_OUT = [f"q[{j}]" for j in (1, 2, 3)] + [f"qd[{j}]" for j in (1, 2, 3)]
 CTRL_OUT_REAL = [f"u[{j}]" for j in (1, 2, 3)] + [f"lambda_j[{j}]" for j in (1, 2, 3)] + ["T_sync"]
 CTRL_OUT_INT = [f"mode[{j}]" for j in (1, 2, 3)]
+COLUMNS = [*PLANT_OUT, "u[1]", "u[2]", "u[3]", *CTRL_OUT_INT, *CTRL_OUT_REAL[3:]]  # recorded after "time"
 
 
 class CoSimError(RuntimeError):
@@ -126,6 +127,44 @@ class Recording:
         return np.column_stack([self.columns[f"{base}[{j}]"] for j in (1, 2, 3)])
 
 
+class _Port:
+    """Raw fmi2 calls on preallocated ctypes buffers: the hot loop's get/set/doStep, batched per FMU.
+
+    fmpy's list API allocates ctypes arrays and logs on every call; here value references and buffers are
+    made once and the status is checked inline (the functions are fmpy's own loaded ctypes functions).
+    """
+
+    def __init__(self, f: _Fmu, refs: list[int], kind: type = c_double):
+        self.f, self.n = f, len(refs)
+        self.vr = (c_uint * self.n)(*refs)
+        self.values = (kind * self.n)()
+        functions, self.c = f.fmu._functions, f.fmu.component
+        name = "Real" if kind is c_double else "Integer"
+        self._get, self._set = functions[f"fmi2Get{name}"], functions[f"fmi2Set{name}"]
+
+    def get(self):
+        status = self._get(self.c, self.vr, self.n, self.values)
+        if status > 1:
+            raise FMICallException("fmi2GetReal" if self.values._type_ is c_double else "fmi2GetInteger", status)
+        return self.values
+
+    def set(self, values) -> None:
+        status = self._set(self.c, self.vr, self.n, values)
+        if status > 1:
+            raise FMICallException("fmi2SetReal", status)
+
+
+def _stepper(f: _Fmu):
+    do_step, c = f.fmu._functions["fmi2DoStep"], f.fmu.component
+
+    def step(t: float, h: float) -> None:
+        status = do_step(c, t, h, 1)
+        if status > 1:
+            raise FMICallException("fmi2DoStep", status)
+
+    return step
+
+
 def run(setup: CoSimSetup, workdir: Path) -> Recording:
     """Run the closed loop; an FMU that refuses a call ends the run with the data recorded so far."""
     if setup.coupling not in ("gauss-seidel", "jacobi"):
@@ -133,7 +172,8 @@ def run(setup: CoSimSetup, workdir: Path) -> Recording:
     h = setup.sample_period
     n = math.floor(setup.end_time / h + 1e-9) + 1
     plant, ctrl = _Fmu("plant", Path(setup.plant_fmu)), _Fmu("controller", Path(setup.controller_fmu))
-    rows: list[list[float]] = []
+    data = np.full((n, 1 + len(COLUMNS)), np.nan)
+    rows = 0
     error = None
     opened: list[_Fmu] = []
     current, t = plant, 0.0  # the FMU being called and the time, for the error message
@@ -142,39 +182,44 @@ def run(setup: CoSimSetup, workdir: Path) -> Recording:
             current = f
             f.open(workdir)
             opened.append(f)
-        y_ref, u_ref = plant.refs(PLANT_OUT), plant.refs(["u[1]", "u[2]", "u[3]"])
-        cin_ref, cout_ref, cmode_ref = ctrl.refs(PLANT_OUT), ctrl.refs(CTRL_OUT_REAL), ctrl.refs(CTRL_OUT_INT)
+        y, u_in = _Port(plant, plant.refs(PLANT_OUT)), _Port(plant, plant.refs(["u[1]", "u[2]", "u[3]"]))
+        c_in, c_out = _Port(ctrl, ctrl.refs(PLANT_OUT)), _Port(ctrl, ctrl.refs(CTRL_OUT_REAL))
+        c_mode = _Port(ctrl, ctrl.refs(CTRL_OUT_INT), c_int)
+        plant_step, ctrl_step = _stepper(plant), _stepper(ctrl)
         # initialise the plant first, then the controller with the plant's initial outputs as its inputs
         current = plant
         _initialise(plant, setup.plant_params)
         current = ctrl
-        _initialise(ctrl, {**dict(zip(PLANT_OUT, plant.fmu.getReal(y_ref), strict=True)),
-                           **setup.controller_params})
-        sub = h / setup.plant_steps
-        held = list(ctrl.fmu.getReal(cout_ref[:3]))  # jacobi: what the plant holds over the first sample
+        _initialise(ctrl, {**dict(zip(PLANT_OUT, y.get(), strict=True)), **setup.controller_params})
+        u_view = (c_double * 3).from_buffer(c_out.values)  # u[1..3]: the first three controller outputs
+        held = (c_double * 3)(*c_out.get()[:3])  # jacobi: what the plant holds over the first sample
+        gauss_seidel, sub, m = setup.coupling == "gauss-seidel", h / setup.plant_steps, setup.plant_steps
         rest_since = None
         for k in range(n):
             t = k * h
             current = plant
-            y = plant.fmu.getReal(y_ref)
+            measured = y.get()
             current = ctrl
-            ctrl.fmu.setReal(cin_ref, y)
-            if setup.coupling == "jacobi":
-                plant.fmu.setReal(u_ref, held)
-            ctrl.fmu.doStep(t, h)
-            out = ctrl.fmu.getReal(cout_ref)
-            mode = ctrl.fmu.getInteger(cmode_ref)
-            u = out[:3] if setup.coupling == "gauss-seidel" else held
-            rows.append([t, *y, *u, *mode, *out[3:]])
+            c_in.set(measured)
+            ctrl_step(t, h)
+            out, mode = c_out.get(), c_mode.get()
+            applied = u_view if gauss_seidel else held
+            row = data[k]
+            row[0] = t
+            row[1:7] = measured
+            row[7:10] = applied
+            row[10:13] = mode
+            row[13:17] = out[3:]
+            rows = k + 1
             current = plant
-            if setup.coupling == "gauss-seidel":
-                plant.fmu.setReal(u_ref, u)
-            for i in range(setup.plant_steps):
-                plant.fmu.doStep(t + i * sub, sub)
-            held = list(out[:3])
+            u_in.set(applied)
+            for i in range(m):
+                plant_step(t + i * sub, sub)
+            if not gauss_seidel:
+                held[:] = u_view
             if setup.rest_hold > 0 and setup.q_target is not None:
-                at_rest = _at_rest(y, setup.q_target)
-                rest_since = (rest_since if rest_since is not None else t) if at_rest else None
+                rest_since = (rest_since if rest_since is not None else t) if _at_rest(measured, setup.q_target) \
+                    else None
                 if rest_since is not None and t - rest_since >= setup.rest_hold:
                     break
     except FMICallException as exc:
@@ -184,7 +229,8 @@ def run(setup: CoSimSetup, workdir: Path) -> Recording:
     finally:
         for f in opened:
             f.close()
-    return _recording(rows, error)
+    data = data[:rows]
+    return Recording(t=data[:, 0], columns={name: data[:, i + 1] for i, name in enumerate(COLUMNS)}, error=error)
 
 
 def _initialise(f: _Fmu, params: Mapping[str, float | int | bool]) -> None:
@@ -197,10 +243,3 @@ def _initialise(f: _Fmu, params: Mapping[str, float | int | bool]) -> None:
 
 def _at_rest(y: list[float], q_target: tuple[float, float, float]) -> bool:
     return all(abs(y[j] - q_target[j]) <= REST_ANGLE and abs(y[3 + j]) <= REST_SPEED for j in range(3))
-
-
-def _recording(rows: list[list[float]], error: str | None) -> Recording:
-    names = [*PLANT_OUT, "u[1]", "u[2]", "u[3]", *CTRL_OUT_INT, *CTRL_OUT_REAL[3:]]
-    data = np.array(rows, dtype=float).reshape(-1, 1 + len(names))
-    columns = {name: data[:, i + 1] for i, name in enumerate(names)}
-    return Recording(t=data[:, 0], columns=columns, error=error)

@@ -1,0 +1,86 @@
+"""Time the closed loop: case II through fmpy against the same loop in-process, and a sweep on 1 and 2 workers.
+
+Case II (both FMUs, 1 ms) runs to rest plus 0.2 s. Printed: the real-time factor (simulated seconds per wall
+second) of the whole co-simulation and of its stepping loop alone (without unpacking and instantiating the
+FMUs), the ratio co-simulation / in-process wall time, and the lambda sweep's wall time on 1 and 2 workers.
+Medians over repeated runs, interleaved; no pass/fail.
+
+    python benchmarks/bench_cosim.py [--repeats 7]
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import statistics
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from nmtf_controller import nmtf
+from puma_plant.params import load_puma600
+
+from orchestrator import master, scenario
+from orchestrator.inprocess import run_inprocess
+from orchestrator.runner import build_fmus_into, setup_for
+from orchestrator.sweep import run_sweep
+
+
+def _timed_open(times: dict[str, float]):
+    original = master._Fmu.open
+
+    def open_(self, tmp):
+        t0 = time.perf_counter()
+        original(self, tmp)
+        times["open"] += time.perf_counter() - t0
+
+    return open_
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=7)
+    args = parser.parse_args()
+    logging.disable(logging.WARNING)
+    with tempfile.TemporaryDirectory() as tmp:
+        work = Path(tmp)
+        fmus = build_fmus_into(work / "fmus")
+        s = scenario.load("case-ii")
+        s = replace(s, run=replace(s.run, end_time=5.0, rest_hold=0.2))
+        arm = load_puma600()
+        cfg = nmtf.default_config(arm, s.move.q_target)
+        times = {"open": 0.0}
+        master._Fmu.open = _timed_open(times)
+        cosim, loop, inproc = [], [], []
+        for r in range(args.repeats):
+            times["open"] = 0.0
+            t0 = time.perf_counter()
+            rec = master.run(setup_for(s, fmus), work / f"run{r}")
+            cosim.append(time.perf_counter() - t0)
+            loop.append(cosim[-1] - times["open"])
+            simulated = float(rec.t[-1])
+            t0 = time.perf_counter()
+            run_inprocess(arm, arm, cfg, s.move.q0, s.move.qd0, simulated)
+            inproc.append(time.perf_counter() - t0)
+        med = statistics.median
+        print(f"case II to rest + 0.2 s: {simulated:.3f} s simulated, {len(rec.t)} samples, {args.repeats} runs")
+        for label, wall in (("co-simulation (fmpy, both FMUs)", cosim), ("... its stepping loop alone", loop),
+                            ("in-process loop (no FMI)", inproc)):
+            print(f"  {label:34s} {med(wall) * 1e3:8.1f} ms   real-time factor {simulated / med(wall):6.1f}")
+        ratio, ratio_loop = med(cosim) / med(inproc), med(loop) / med(inproc)
+        print(f"  co-simulation / in-process         {ratio:8.2f} x  (loop alone {ratio_loop:.2f} x)")
+        sweep = scenario.load("lambda-sweep")
+        walls: dict[int, list[float]] = {1: [], 2: []}
+        for r in range(2):
+            for workers in (1, 2):
+                t0 = time.perf_counter()
+                run_sweep(sweep, work / f"sweep{workers}-{r}", fmus, workers)
+                walls[workers].append(time.perf_counter() - t0)
+        one, two = min(walls[1]), min(walls[2])
+        print(f"lambda sweep ({len(sweep.points())} points): 1 worker {one:.2f} s, 2 workers {two:.2f} s, "
+              f"speed-up {one / two:.2f} x (best of 2)")
+
+
+if __name__ == "__main__":
+    main()
