@@ -233,6 +233,7 @@ def make_parser() -> argparse.ArgumentParser:
                      "time-fuel controller (FMI 2.0).", epilog=EXAMPLES,
                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--version", action="version", version=f"{PROG} {_version()}")
+    parser.add_argument("--debug", action="store_true", help="show the traceback when a command fails")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for add, cmd in SUBCOMMANDS:
         add(sub).set_defaults(func=cmd)
@@ -252,10 +253,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return args.func(args)
     except Exception as exc:
-        if os.environ.get("NMTF_TRACEBACK"):
+        if args.debug or os.environ.get("NMTF_TRACEBACK"):
             raise
         first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
-        print(f"{PROG} {args.command}: error: {first} (NMTF_TRACEBACK=1 shows the traceback)", file=sys.stderr)
+        print(f"{PROG} {args.command}: error: {first} (--debug shows the traceback)", file=sys.stderr)
         return 1
 
 
