@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import importlib.util
+import logging
 import shutil
 import sys
 import tempfile
@@ -107,7 +108,18 @@ def build_one(spec: FmuSpec, out_dir: Path) -> Path:
                 project_files=[stage / name for name in spec.ships],
                 documentation_folder=_documentation(spec, stage),
             )
+    _add_native_loader(Path(built), spec.class_name)
     return Path(built)
+
+
+def _add_native_loader(fmu: Path, model_identifier: str) -> None:
+    """Make the FMU loadable by non-Python hosts on this machine (see :mod:`.native_loader`); warn if not."""
+    from .native_loader import add_native_loader
+
+    why = add_native_loader(fmu, model_identifier)
+    if why is not None:
+        logging.getLogger(__name__).warning("%s: no native loader (%s); a C/C++ host needs LD_PRELOAD, see "
+                                            "README 'Using the FMUs in another tool'", fmu.name, why)
 
 
 def _stage(spec: FmuSpec, stage: Path) -> Path:

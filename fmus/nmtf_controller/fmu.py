@@ -123,10 +123,11 @@ VARIABLES = (
     _gain("ki_v", "N.m/rad", "integral (velocity error)"),
     _gain("kd", "N.m.s/rad", "derivative (velocity error)"),
     Variable("model.payload_mass", _PAR, _FIXED, "payload the controller's arm model assumes on the forearm "
-             "axis z3, >= 0", unit="kg", attr="_payload_mass", start=0.0, min=0.0,
+             "axis z3", unit="kg", attr="_payload_mass", start=0.0, min=0.0, max=PARAMS.payload_mass_max,
              on_set=lambda s: s.payload_changed()),
     Variable("model.payload_offset", _PAR, _FIXED, "position along z3 of the assumed payload", unit="m",
-             attr="_payload_offset", start=PARAMS.payload.offset, on_set=lambda s: s.payload_changed()),
+             attr="_payload_offset", start=PARAMS.payload.offset, min=PARAMS.payload_offset_range[0],
+             max=PARAMS.payload_offset_range[1], on_set=lambda s: s.payload_changed()),
     Variable("sync", _PAR, _FIXED, "synchronise the joints' final times (Section II-C); false: every joint "
              "uses lambda", type="Boolean", attr="_sync", start=True),
     Variable("sync_every", _PAR, _FIXED, "0: synchronise once, at the first sample; n > 0: also every n "

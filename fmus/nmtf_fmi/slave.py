@@ -44,7 +44,7 @@ from .variables import Causality, Scalar, Variability, Variable, bounds_problem,
 _TYPES: dict[str, type[ScalarVariable]] = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 _CONVERT: dict[str, Callable[[Any], Any]] = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
 _UNREADABLE: dict[str, Any] = {"Real": math.nan, "Integer": 0, "Boolean": False, "String": ""}
-_BASE_STATE = ("_initialized", "_time", "_logged", "_pending")
+_BASE_STATE = ("_initialized", "_time", "_logged", "_pending", "_terminated")
 
 
 class TableSlave(Fmi2Slave):
@@ -64,6 +64,7 @@ class TableSlave(Fmi2Slave):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self._initialized = False
+        self._terminated = False  # fmi2Terminate was called: doStep refuses until fmi2Reset
         self._time = 0.0
         self._logged: set[str] = set()
         self._pending: dict[str, str] = {}  # refused values: key (FMI name) -> message
@@ -238,7 +239,7 @@ class TableSlave(Fmi2Slave):
         if not 0.0 < step_size < math.inf:  # also False for NaN
             return self.refuse(f"communication step size must be finite and > 0 s, got {step_size!r} s "
                                f"at t = {current_time!r} s; step refused, state unchanged")
-        if self._pending or not self._initialized or self._refusal is not None:
+        if self._pending or not self._initialized or self._terminated or self._refusal is not None:
             return self.refuse(f"doStep at t = {current_time!r} s refused: {self._why_not()}")
         try:
             ok = self.step(current_time, step_size)
@@ -248,9 +249,15 @@ class TableSlave(Fmi2Slave):
             self._time = current_time + step_size
         return ok
 
+    def terminate(self) -> None:
+        """fmi2Terminate: the outputs stay readable; every later doStep is refused until fmi2Reset."""
+        self._terminated = True
+
     def _why_not(self) -> str:
         if self._refusal is not None:
             return self._refusal
+        if self._terminated:
+            return "the FMU was terminated (fmi2Terminate); call fmi2Reset to run it again"
         if self._pending:
             return "; ".join(self._pending.values())
         return "the FMU is not initialized (exitInitializationMode did not complete; see the log)"

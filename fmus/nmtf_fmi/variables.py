@@ -178,8 +178,9 @@ def bounds_problem(s: Scalar, value: Any) -> str | None:
     if row.finite and not math.isfinite(value):
         return "must be finite"
     lo, hi = s.bound("min"), s.bound("max")
+    unit = "" if row.unit in (None, "1") else f" {row.unit}"
     if lo is not None and not value >= lo:
-        return f"must be >= {lo!r} {row.unit}"
+        return f"must be >= {lo!r}{unit}"
     if hi is not None and not value <= hi:
-        return f"must be <= {hi!r} {row.unit}"
+        return f"must be <= {hi!r}{unit}"
     return None

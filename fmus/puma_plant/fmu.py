@@ -68,9 +68,10 @@ VARIABLES = (
     Variable("qd0", _PAR, _FIXED, "initial angular velocity of joint {j}", unit="rad/s", display_unit="deg/s",
              size=3, attr="_qd0", on_set=lambda s: s.sync_start()),
     Variable("payload.mass", _PAR, _FIXED, "point mass carried on the forearm axis z3", unit="kg",
-             attr="_payload_mass", min=0.0, on_set=lambda s: s.payload_changed()),
+             attr="_payload_mass", min=0.0, max=PARAMS.payload_mass_max, on_set=lambda s: s.payload_changed()),
     Variable("payload.offset", _PAR, _FIXED, "payload position along z3 from the frame-3 origin", unit="m",
-             attr="_payload_offset", on_set=lambda s: s.payload_changed()),
+             attr="_payload_offset", min=PARAMS.payload_offset_range[0], max=PARAMS.payload_offset_range[1],
+             on_set=lambda s: s.payload_changed()),
     Variable("u_max", _PAR, _FIXED, "actuator limit of joint {j}: |u_applied[{j}]| <= u_max[{j}]", unit="N.m",
              size=3, attr="_u_max", min=0.0, check=_positive),
     Variable("integrator.max_step", _PAR, _FIXED, "longest internal RK4 substep; a communication step is "

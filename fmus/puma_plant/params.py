@@ -43,6 +43,8 @@ class Puma600:
     gravity: float
     payload: Payload
     full_load_mass: float
+    payload_mass_max: float  # kg: the largest payload accepted
+    payload_offset_range: tuple[float, float]  # m: accepted positions along z3
     u_max: tuple[float, float, float]
 
     @property
@@ -55,11 +57,12 @@ class Puma600:
 
     def with_payload(self, mass: float, offset: float | None = None) -> Puma600:
         """The same arm carrying another payload (kg, m)."""
-        if not (math.isfinite(mass) and mass >= 0.0):
-            raise ValueError(f"payload mass must be finite and >= 0 kg, got {mass!r}")
+        if not (math.isfinite(mass) and 0.0 <= mass <= self.payload_mass_max):
+            raise ValueError(f"payload mass must be in [0, {self.payload_mass_max}] kg, got {mass!r}")
         off = self.payload.offset if offset is None else offset
-        if not math.isfinite(off):
-            raise ValueError(f"payload offset must be finite, got {off!r}")
+        lo, hi = self.payload_offset_range
+        if not (math.isfinite(off) and lo <= off <= hi):
+            raise ValueError(f"payload offset must be in [{lo}, {hi}] m, got {off!r}")
         return replace(self, payload=Payload(mass=float(mass), offset=float(off)))
 
 
@@ -111,6 +114,8 @@ def _read(path: Path) -> Puma600:
         gravity=float(raw["gravity"]),
         payload=Payload(mass=float(pay["mass"]), offset=float(pay["offset"])),
         full_load_mass=float(pay["full_load_mass"]),
+        payload_mass_max=float(pay["max_mass"]),
+        payload_offset_range=(float(pay["offset_range"][0]), float(pay["offset_range"][1])),
         u_max=_triple(raw["actuators"]["u_max"], "actuators.u_max"),
     )
 
