@@ -21,7 +21,10 @@ examples:
   nmtf run my-move.toml --out results/mine    your own scenario file
   nmtf sweep lambda-sweep --workers 2         Table V's lambda sweep, resumable
   nmtf paper all                              Tables IV-VI beside the paper's numbers
+  nmtf design-pi case-i --sample-period 0.005  PI gains, poles, margins and a verdict (JSON too)
+  nmtf bench --doc docs/benchmarks.md         NMTF against the optimum, TOPP-RA, Ruckig, trapezoid
   nmtf build-fmus --out build/fmus            build every FMU whose script exists
+  nmtf export-ssp case-ii --out loop.ssp      the closed loop as one SSP archive (libcosim runs it)
   nmtf --version
 
 exit status: 0 success, 1 a run or input failed (one line on stderr), 2 usage error
@@ -53,16 +56,52 @@ def add_build_fmus(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, type=Path, metavar="DIR", help="folder for the .fmu files")
     p.add_argument("--fmu", action="append", choices=list(FMUS), metavar="NAME",
                    help=f"FMU to build, repeatable ({', '.join(FMUS)}); default: every FMU whose script exists")
+    p.add_argument("--cross-check", type=Path, metavar="DIR", dest="cross_check",
+                   help="also write FMI Cross-Check files per FMU: DIR/<Model>/<Model>{.fmu,_in.csv,_ref.csv,_ref.opt}")
     return p
 
 
 def cmd_build_fmus(args: argparse.Namespace) -> int:
-    """Build the FMUs and print one path per line."""
+    """Build the FMUs and print one path per line (then the cross-check files, if asked for)."""
     from .build import available_fmus, build_fmus
 
     which = args.fmu or available_fmus()
-    for path in build_fmus(args.out, which):
+    built = build_fmus(args.out, which)
+    for path in built:
         print(path)
+    if args.cross_check:
+        from .crosscheck import write_cross_check
+
+        for path in write_cross_check(dict(zip(which, built, strict=True)), args.cross_check):
+            print(path)
+    return 0
+
+
+# ---- export-ssp --------------------------------------------------------------------------------------------
+
+def add_export_ssp(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Parser of ``nmtf export-ssp``."""
+    p = sub.add_parser("export-ssp", help="write the closed loop of a scenario as an SSP 1.0 archive (.ssp)",
+                       description="Write one scenario's closed loop as an SSP 1.0 archive: both FMUs, connectors "
+                       "with units, connections, the scenario's parameters and the designed PI gains as parameter "
+                       "bindings, a DefaultExperiment and the OSP fixed-step annotation (libcosim runs it as is).")
+    _scenario_arg(p)
+    p.add_argument("--out", required=True, type=Path, metavar="FILE", help="the .ssp file to write")
+    p.add_argument("--no-design", action="store_true",
+                   help="bind no PI gains: the controller FMU derives its default gains at initialization")
+    _fmus_arg(p)
+    return p
+
+
+def cmd_export_ssp(args: argparse.Namespace) -> int:
+    import tempfile
+
+    from .scenario import load
+    from .ssp import export_ssp
+
+    s = load(args.scenario)
+    with tempfile.TemporaryDirectory(prefix="nmtf_") as tmp:
+        print(export_ssp(s, args.out, _fmus(args, Path(tmp)), design=not args.no_design))
     return 0
 
 
@@ -106,6 +145,8 @@ def add_run(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                        description="Co-simulate one scenario: time series (CSV), metrics (JSON), figures (PNG).")
     _scenario_arg(p)
     p.add_argument("--out", type=Path, metavar="DIR", help="results folder (default: results/<scenario>)")
+    p.add_argument("--force", action="store_true",
+                   help="run even if the PI design fails its stability check (loudly; see 'nmtf design-pi')")
     _fmus_arg(p)
     return p
 
@@ -127,6 +168,7 @@ def _metrics_lines(m) -> list[str]:
 def cmd_run(args: argparse.Namespace) -> int:
     import tempfile
 
+    from .design import design_for_scenario
     from .runner import run_scenario
     from .scenario import load
 
@@ -134,9 +176,20 @@ def cmd_run(args: argparse.Namespace) -> int:
     if s.sweep:
         raise ValueError(f"{s.name} is a sweep: use 'nmtf sweep {args.scenario}'")
     out = args.out or Path("results") / s.name
+    pi = design_for_scenario(s)  # designed and checked before every run (README "PI design")
+    if not pi.ok and not args.force:
+        raise ValueError(f"PI check failed, run refused (--force runs it anyway): {pi.verdict()}")
+    if not pi.ok:
+        print(f"{PROG} run: WARNING: --force: running with PI gains that FAILED the stability check: "
+              f"{pi.verdict()}", file=sys.stderr)
     with tempfile.TemporaryDirectory(prefix="nmtf_") as tmp:
-        result = run_scenario(s, out, _fmus(args, Path(tmp)))
+        result = run_scenario(s, out, _fmus(args, Path(tmp)), pi_design=pi, force=args.force)
+    out.mkdir(parents=True, exist_ok=True)
+    design_file = _write_design(out / f"{s.name}_pi_design.json", pi)
     print(f"{s.name}: {s.description}")
+    print(f"PI design: omega {', '.join(f'{w:.3g}' for w in pi.omega)} rad/s, box b_p "
+          f"{', '.join(f'{b:.3g}' for b in pi.b_p)} rad; {'check passed' if pi.ok else 'CHECK FAILED (forced)'}")
+    print(f"wrote {design_file}")
     if result.metrics:
         print("\n".join(_metrics_lines(result.metrics)))
     for path in result.files:
@@ -145,6 +198,55 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"{PROG} run: error: {result.recording.error}", file=sys.stderr)
         return 1
     return 0
+
+
+# ---- design-pi -------------------------------------------------------------------------------------------------
+
+def _write_design(path: Path, design) -> Path:
+    from .results import write_json
+
+    return write_json(path, design.as_dict())
+
+
+def add_design_pi(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Parser of ``nmtf design-pi``."""
+    p = sub.add_parser("design-pi", help="design the hand-off PI gains and check the sampled coupled loop",
+                       description="Design the decentralised PI gains (and hand-off box) for a scenario's target "
+                       "and check them on the coupled linearised plant sampled at the sample period, with the "
+                       "scenario's coupling; print gains, poles, margins and a verdict, and write them as JSON. "
+                       "Exit status 1 when no design passes the check.")
+    _scenario_arg(p)
+    p.add_argument("--sample-period", type=float, metavar="S", dest="sample_period",
+                   help="sample period in s (default: the scenario's; every point of a sweep otherwise)")
+    p.add_argument("--out", type=Path, metavar="DIR", help="results folder (default: results/<scenario>)")
+    return p
+
+
+def cmd_design_pi(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from .design import design_for_scenario, report_lines
+    from .scenario import load
+
+    s = load(args.scenario)
+    if args.sample_period is not None and not args.sample_period > 0:
+        raise ValueError(f"--sample-period must be > 0 s, got {args.sample_period!r}")
+    points = [({}, replace(s, sweep={}))] if args.sample_period is not None else s.points()
+    out = args.out or Path("results") / s.name
+    out.mkdir(parents=True, exist_ok=True)
+    refused = []
+    for i, (assignment, point) in enumerate(points, start=1):
+        label = ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in assignment.items())
+        d = design_for_scenario(point, args.sample_period)
+        name = f"{s.name}_pi_design.json" if len(points) == 1 else f"{s.name}_pi_design_{i:02d}.json"
+        print(f"{s.name}" + (f" ({label})" if label else "") + ":")
+        print("\n".join("  " + line for line in report_lines(d)))
+        print(f"wrote {_write_design(out / name, d)}")
+        if not d.ok:
+            refused.append((label or s.name, d.verdict()))
+    for label, verdict in refused:
+        print(f"{PROG} design-pi: error: {label}: {verdict}", file=sys.stderr)
+    return 1 if refused else 0
 
 
 def _progress(done: int, total: int, label: str) -> None:
@@ -217,13 +319,65 @@ def cmd_paper(args: argparse.Namespace) -> int:
     return 0
 
 
+# ---- bench ---------------------------------------------------------------------------------------------------
+
+def add_bench(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Parser of ``nmtf bench``."""
+    from .bench.report import DEFAULT_CASES, DEFAULT_GRID
+
+    p = sub.add_parser("bench", help="NMTF against the true optimum and the planners users pick (a report, "
+                       "no pass/fail)",
+                       description="Benchmark NMTF against the coupled optimum (CasADi + IPOPT, extra 'optimal'), "
+                       "the minimum time, and computed-torque tracking of a global-bound trapezoid, TOPP-RA and "
+                       "Ruckig (extra 'peers'); writes bench.md and bench.json. Parts whose extra is missing are "
+                       "left out with a note.")
+    p.add_argument("cases", nargs="*", metavar="SCENARIO",
+                   help="shipped name or .toml file, NAME@LAM overrides lambda, sweeps give one case per point "
+                   f"(default: {' '.join(DEFAULT_CASES)})")
+    p.add_argument("--out", type=Path, default=Path("results") / "bench", metavar="DIR",
+                   help="results folder (default: results/bench)")
+    p.add_argument("--doc", type=Path, metavar="FILE",
+                   help="also replace the generated region of FILE (docs/benchmarks.md)")
+    p.add_argument("--grid", type=int, default=DEFAULT_GRID, metavar="N",
+                   help=f"intervals of the optimum's coarse grid; the fine grid is 2N (default {DEFAULT_GRID})")
+    p.add_argument("--no-optimum", action="store_true", help="leave out the optimum and the minimum time")
+    p.add_argument("--no-timing", action="store_true", help="leave out the online-cost measurements")
+    p.add_argument("--episodes", type=int, default=5, metavar="N", help="timed episodes per measurement (default 5)")
+    _fmus_arg(p)
+    return p
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from .bench.report import DEFAULT_GRID, run_bench
+
+    if args.grid < 4 or args.episodes < 1:
+        raise ValueError("--grid must be >= 4 and --episodes >= 1")
+    fmu = None
+    if args.fmus and not args.no_timing:
+        fmu = args.fmus / "NmtfController.fmu"
+        if not fmu.is_file():
+            raise FileNotFoundError(f"no FMU at {fmu} (build it with 'nmtf build-fmus')")
+    options = [*(["--doc", str(args.doc)] if args.doc else []), *(["--grid", str(args.grid)]
+                                                                   if args.grid != DEFAULT_GRID else [])]
+    command = " ".join(["nmtf bench", *args.cases, *options])
+    text, files = run_bench(args.cases, args.out, args.doc, args.grid, not args.no_optimum, not args.no_timing,
+                            fmu, args.episodes, command, log=lambda m: print(m, file=sys.stderr))
+    print(text)
+    for path in files:
+        print(f"wrote {path}")
+    return 0
+
+
 SUBCOMMANDS: tuple[tuple[Callable[[argparse._SubParsersAction], argparse.ArgumentParser],
                          Callable[[argparse.Namespace], int]], ...] = (
     (add_list, cmd_list),
     (add_run, cmd_run),
     (add_sweep, cmd_sweep),
     (add_paper, cmd_paper),
+    (add_bench, cmd_bench),
+    (add_design_pi, cmd_design_pi),
     (add_build_fmus, cmd_build_fmus),
+    (add_export_ssp, cmd_export_ssp),
 )
 
 

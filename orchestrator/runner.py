@@ -16,10 +16,12 @@ from puma_plant import dynamics
 from puma_plant.params import load_puma600
 
 from . import master, plots, results
+from .design import Design, design_for_scenario
 from .metrics import MoveMetrics, move_metrics
 from .scenario import Scenario
 
 VARIANT_CODE = {"stated": 0, "paper": 1}
+Vec3 = tuple[float, float, float]
 
 
 def _indexed(base: str, values) -> dict[str, float]:
@@ -37,8 +39,10 @@ def plant_parameters(s: Scenario) -> dict[str, float]:
     }
 
 
-def controller_parameters(s: Scenario, gains: nmtf.PIGains | None = None) -> dict[str, float | int | bool]:
-    """The controller FMU's parameters for a scenario (gains left unset: the FMU derives its own)."""
+def controller_parameters(s: Scenario, gains: nmtf.PIGains | None = None,
+                          box: tuple[Vec3, Vec3] | None = None) -> dict[str, float | int | bool]:
+    """The controller FMU's parameters for a scenario (gains left unset: the FMU derives its own; ``box``,
+    (b_p, b_v) as designed, replaces the scenario's hand-off box)."""
     c = s.controller
     out: dict[str, float | int | bool] = {
         **_indexed("q_target", s.move.q_target),
@@ -55,18 +59,21 @@ def controller_parameters(s: Scenario, gains: nmtf.PIGains | None = None) -> dic
         out.update(_indexed("b_p", c.b_p))
     if c.b_v is not None:
         out.update(_indexed("b_v", c.b_v))
+    if box is not None:
+        out.update({**_indexed("b_p", box[0]), **_indexed("b_v", box[1])})
     if gains is not None:
         for name in ("kp", "ki_p", "ki_v", "kd"):
             out.update(_indexed(name, getattr(gains, name)))
     return out
 
 
-def setup_for(s: Scenario, fmus: dict[str, Path], gains: nmtf.PIGains | None = None) -> master.CoSimSetup:
+def setup_for(s: Scenario, fmus: dict[str, Path], gains: nmtf.PIGains | None = None,
+              box: tuple[Vec3, Vec3] | None = None) -> master.CoSimSetup:
     return master.CoSimSetup(
         plant_fmu=fmus["plant"],
         controller_fmu=fmus["controller"],
         plant_params=plant_parameters(s),
-        controller_params=controller_parameters(s, gains),
+        controller_params=controller_parameters(s, gains, box),
         sample_period=s.controller.sample_period,
         end_time=s.run.end_time,
         coupling=s.run.coupling,
@@ -82,6 +89,7 @@ class RunResult:
     recording: master.Recording
     metrics: MoveMetrics | None
     files: tuple[Path, ...]
+    pi_design: Design | None = None  # the PI design the run used (None: gains given, or the FMU's default rule)
 
 
 def build_fmus_into(folder: Path) -> dict[str, Path]:
@@ -127,13 +135,25 @@ def _phase_figure(s: Scenario, rec: master.Recording, out_dir: Path) -> list[Pat
 
 def run_scenario(
     s: Scenario, out_dir: Path | None, fmus: dict[str, Path] | None = None, figures: bool = True,
-    gains: nmtf.PIGains | None = None,
+    gains: nmtf.PIGains | None = None, pi_design: Design | None = None, design: bool = True, force: bool = False,
 ) -> RunResult:
-    """Co-simulate one scenario (no sweep); write CSV, metrics JSON and figures into out_dir if given."""
+    """Co-simulate one scenario (no sweep); write CSV, metrics JSON and figures into out_dir if given.
+
+    Unless ``gains`` are given (or ``design`` is False: the FMU's default rule), the PI stage is designed and
+    checked first (``orchestrator.design``, or ``pi_design`` if given) and its gains and hand-off box are set on
+    the controller FMU; a design that fails its check refuses the run (the result's recording holds only the
+    error, nothing is simulated) unless ``force``.
+    """
+    box = None
+    if gains is None and design:
+        pi_design = pi_design or design_for_scenario(s)
+        if not pi_design.ok and not force:
+            return _refused(s, out_dir, pi_design)
+        gains, box = pi_design.gains, (pi_design.b_p, pi_design.b_v)
     with tempfile.TemporaryDirectory(prefix="nmtf_run_") as tmp:
         tmp_path = Path(tmp)
         fmus = fmus or build_fmus_into(tmp_path / "fmus")
-        rec = master.run(setup_for(s, fmus, gains), tmp_path / "work")
+        rec = master.run(setup_for(s, fmus, gains, box), tmp_path / "work")
     m = compute_metrics(s, rec)
     files: list[Path] = []
     if out_dir is not None:
@@ -142,10 +162,28 @@ def run_scenario(
         summary = {"scenario": s.name, "description": s.description, "error": rec.error,
                    "metrics": m.as_dict() if m else None,
                    "lambda_j": [float(rec.columns[f"lambda_j[{j}]"][0]) for j in (1, 2, 3)] if rec.t.size else None,
-                   "T_sync": float(rec.columns["T_sync"][0]) if rec.t.size else None}
+                   "T_sync": float(rec.columns["T_sync"][0]) if rec.t.size else None,
+                   "pi_design": _design_summary(pi_design) if box is not None else None}
         files.append(results.write_json(out_dir / f"{s.name}_metrics.json", summary))
         if figures and m is not None:
             files.append(plots.response_figure(out_dir / f"{s.name}.png", rec.t, rec.column_block("q"),
                                                rec.column_block("u"), s.move.q_target, m.handoff_time, s.name))
             files.extend(_phase_figure(s, rec, out_dir))
-    return RunResult(s, rec, m, tuple(files))
+    return RunResult(s, rec, m, tuple(files), pi_design if box is not None else None)
+
+
+def _design_summary(d: Design) -> dict:
+    return {"ok": d.ok, "verdict": d.verdict(), "omega_rad_s": list(d.omega), "parameters": d.parameter_lists()}
+
+
+def _refused(s: Scenario, out_dir: Path | None, d: Design) -> RunResult:
+    """The result of a run refused because its PI design failed the check: the error, no simulation."""
+    error = f"PI check failed, run refused (--force runs it anyway): {d.verdict()}"
+    rec = master.Recording(t=np.zeros(0), columns={}, error=error)
+    files: list[Path] = []
+    if out_dir is not None:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        summary = {"scenario": s.name, "description": s.description, "error": error, "metrics": None,
+                   "lambda_j": None, "T_sync": None, "pi_design": _design_summary(d)}
+        files.append(results.write_json(out_dir / f"{s.name}_metrics.json", summary))
+    return RunResult(s, rec, None, tuple(files), d)

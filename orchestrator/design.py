@@ -1,0 +1,754 @@
+"""PI design for the hand-off (Section II-D) and its stability check on the loop that actually runs.
+
+The paper hands off to a decentralised P + I + D stage near the target but gives no gains and no stability
+argument. This module designs the gains (and the hand-off box they need) and checks them; it needs numpy and
+python-control only (no FMI).
+
+**Linearisation.** The plant x = (q, q'), x' = (q', D(q)^-1 (u - h(q, q') - g(q))) at the target
+(q_f, 0, u = g(q_f)) is A = [[0, I], [-D^-1 G, 0]], B = [[0], [D^-1]] with the full coupled inertia D(q_f)
+and the gravity gradient G = dg/dq(q_f) (the Coriolis terms are quadratic in q' and u - g(q_f) = 0, so nothing
+else survives). :func:`linearise` gives this analytic Jacobian; :func:`linearise_with_control` gets the same
+from python-control's ``nlsys`` + ``linearize`` (finite differences of ``puma_plant.dynamics``); the tests hold
+them together. Everything is linearised for the payload the controller believes in; the check also applies the
+same gains to the plant with no payload and with the full load.
+
+**Design** (decentralised, the paper's structure: kp, ki_p, ki_v, kd per joint). Joint j alone, the others
+locked: D_jj e'' + G_jj e = u, sampled with a zero-order hold at the sample period (closed form, equal to
+``control.c2d``) and augmented with the controller's own forward-Euler integrator of e_p. Its three poles are
+placed at z = exp(-omega_j dT) (a triple pole: a critically damped joint of bandwidth omega_j, rad/s) by
+Ackermann's formula (``control.acker``; ``control.place`` cannot place a repeated pole with one input; the
+search evaluates the same formula vectorised). ki_v = 0: in the sampled PI the integral of e_v is e_p up to a
+constant, so ki_v duplicates kp and is not used.
+
+**Bandwidth rule.** omega_j = r_j omega with r_j in {0.5, 0.7, 1} and omega on a geometric grid from
+min(100 rad/s, 0.1 / dT) (at least ten samples per closed-loop time constant) down to 1/50 of that. The
+candidates are tried fastest slowest closed-loop mode first (decay rates within 2 % count as equal, then the
+larger product of the omega_j first); the first whose box fits and whose check passes is the design. When
+none passes, no decentralised design exists: the least unstable candidate is returned with ``ok`` False and
+the reasons (``verdict()``), and the runner refuses to run it.
+
+**Hand-off box.** In the box (|e_p| <= b_p, |e_v| <= b_v) the PI's first torque is kp e_p + kd e_v + g_j(q_f)
+(the integrator starts at the holding torque), so the largest torque it can ask for there is exactly
+(|kp| + |ki_v|) b_p + |kd| b_v + |g_j(q_f)| (ki_v counted like kp). b_v is kept as given (the NMTF phase must
+get below it: its velocity chatter is about alpha u_max dT); b_p is shrunk per joint, where needed, so that
+this torque is at most 90 % of u_max,j. b_p is never made smaller than 3 b_v dT (the distance covered in three
+samples at the box's edge speed, so the sampled trajectory cannot jump across the box); when that floor does
+not fit, the bandwidth is lowered.
+
+**Check** (:func:`check_gains`). The loop that runs: the plant linearised at the target, ZOH-sampled at dT,
+under the discrete PI of ``nmtf_controller.pi`` with every joint closed; with ``coupling = "jacobi"`` the plant
+holds the torque one sample late (a delay state per joint). Reported: closed-loop poles, spectral radius,
+damping of every pole (z = exp(s dT)), and per loop, with the other two closed: the gain margins (the factors
+by which that joint's gains may be scaled down and up before the coupled loop goes unstable, found from the
+closed-loop eigenvalues by bisection: exact) and the phase margin (from the loop's frequency response on the
+unit circle, crossings refined). It passes when, for the believed payload, the loop is stable with every gain
+margin at least 2 (6 dB) upwards and downwards and every phase margin at least 30 deg; the same gains keep the
+loop stable with no payload and with the full load; and the box torque is within u_max for every joint.
+Also reported, not required (``TRANSIENT_BOX`` makes it one): the worst torque over the linear transient from
+anywhere in the box with all joints in PI at once, which can exceed the hand-off torque at case I.
+
+python-control's ``stability_margins`` is not used for the margins: its polynomial method is numerically wrong
+on these 9- to 12-state discrete loops (margins below 1 for a loop that tolerates a gain of 5) and its FRD
+method misses the phase crossover at the Nyquist frequency where a loop without delay loses its upper margin.
+"""
+
+from __future__ import annotations
+
+import functools
+import itertools
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+
+import control as ct
+import numpy as np
+from nmtf_controller import nmtf
+from nmtf_controller.pi import PIGains
+from puma_plant import dynamics
+from puma_plant.params import Puma600, load_puma600
+
+Vec3 = tuple[float, float, float]
+
+OMEGA_MAX = 100.0  # rad/s: no joint bandwidth above this
+SAMPLING_RULE = 0.1  # omega dT at most this
+OMEGA_GRID = 48  # common bandwidths on a geometric grid from the cap down to OMEGA_MIN_RATIO times it
+OMEGA_MIN_RATIO = 0.02  # the smallest candidate is this times the cap
+RATIOS = tuple(itertools.product((0.5, 0.7, 1.0), repeat=3))  # per-joint bandwidth ratios omega_j / omega
+RATE_BIN = 0.02  # decay rates within 2 % count as equal (then the larger product of the omega_j wins)
+GAIN_MARGIN = 2.0  # required per loop, both ways (6 dB)
+PHASE_MARGIN_DEG = 30.0  # required per loop
+TORQUE_USE = 0.9  # the designed box asks for at most this fraction of u_max
+BOX_SAMPLES = 3.0
+TRANSIENT_BOX = False  # True: also shrink b_p until the linear transient's peak fits (stricter, slower loops)
+SCREEN_CHUNK = 16  # candidates screened per batch  # b_p >= BOX_SAMPLES * b_v * dT
+COUPLINGS = ("gauss-seidel", "jacobi")
+
+
+# ---- the linearised plant ------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Linearisation:
+    """The plant linearised at (q_f, 0, g(q_f)): x = (dq, dq'), u = torque deviation from g(q_f)."""
+
+    q_target: Vec3
+    inertia: np.ndarray  # D(q_f), kg m^2
+    gravity_gradient: np.ndarray  # G = dg/dq(q_f), N m/rad
+    holding_torque: np.ndarray  # g(q_f), N m
+    A: np.ndarray  # 6 x 6
+    B: np.ndarray  # 6 x 3
+
+
+def _full(s: Sequence[float]) -> np.ndarray:
+    a, b, c, d, e, f = s
+    return np.array([[a, b, c], [b, d, e], [c, e, f]])
+
+
+def gravity_gradient(model: dynamics.ArmModel, q: Sequence[float]) -> np.ndarray:
+    """G = dg/dq (N m/rad), analytic from the closed form g2 = g2c c2 + g2s s2 + g3, g3 = g3c c23 + g3s s23."""
+    s2, c2 = math.sin(q[1]), math.cos(q[1])
+    s23, c23 = math.sin(q[1] + q[2]), math.cos(q[1] + q[2])
+    p3 = -model.g3c * s23 + model.g3s * c23
+    p2 = -model.g2c * s2 + model.g2s * c2 + p3
+    return np.array([[0.0, 0.0, 0.0], [0.0, p2, p3], [0.0, p3, p3]])
+
+
+def linearise(model: dynamics.ArmModel, q_target: Sequence[float]) -> Linearisation:
+    """The analytic Jacobian of the dynamics at the target at rest under its holding torque."""
+    q = tuple(float(v) for v in q_target)
+    D = _full(dynamics.mass_matrix(model, q))
+    G = gravity_gradient(model, q)
+    Dinv = np.linalg.inv(D)
+    A = np.block([[np.zeros((3, 3)), np.eye(3)], [-Dinv @ G, np.zeros((3, 3))]])
+    B = np.vstack([np.zeros((3, 3)), Dinv])
+    return Linearisation(q, D, G, np.array(dynamics.gravity(model, q)), A, B)  # type: ignore[arg-type]
+
+
+def plant_system(model: dynamics.ArmModel) -> ct.NonlinearIOSystem:
+    """The arm as a python-control ``nlsys``: states (q, q'), inputs u, outputs the states."""
+
+    def update(_t, x, u, _params):
+        return np.array([x[3], x[4], x[5], *dynamics.forward_dynamics(model, tuple(x[:3]), tuple(x[3:]), tuple(u))])
+
+    return ct.nlsys(update, None, states=[f"q{j}" for j in (1, 2, 3)] + [f"qd{j}" for j in (1, 2, 3)],
+                    inputs=[f"u{j}" for j in (1, 2, 3)], outputs=6, name="puma")
+
+
+def linearise_with_control(model: dynamics.ArmModel, q_target: Sequence[float], eps: float = 1e-7) -> ct.StateSpace:
+    """python-control's own linearisation (forward differences of step ``eps``) at (q_f, 0, g(q_f))."""
+    xeq = np.array([*q_target, 0.0, 0.0, 0.0])
+    ueq = np.array(dynamics.gravity(model, tuple(q_target)))
+    return ct.linearize(plant_system(model), xeq, ueq, eps=eps)
+
+
+# ---- the design -------------------------------------------------------------------------------------------
+
+def joint_zoh(inertia: float, stiffness: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact ZOH sampling of inertia e'' + stiffness e = u (state (e, e')), closed form (equal to ``control.c2d``,
+    which the tests check; scipy's expm is needlessly slow on 3 x 3 matrices, and this runs in the design loop)."""
+    a, b = stiffness / inertia, 1.0 / inertia
+    if abs(a) * dt * dt < 1e-10:
+        return np.array([[1.0, dt], [0.0, 1.0]]), np.array([[b * dt * dt / 2.0], [b * dt]])
+    w = math.sqrt(abs(a))
+    if a > 0.0:
+        c, s = math.cos(w * dt), math.sin(w * dt)
+        phi = np.array([[c, s / w], [-w * s, c]])
+    else:
+        c, s = math.cosh(w * dt), math.sinh(w * dt)
+        phi = np.array([[c, s / w], [w * s, c]])
+    return phi, np.array([[b * (1.0 - c) / a], [b * s / w]])
+
+
+def joint_gains(inertia: float, stiffness: float, dt: float, omega: float) -> tuple[float, float, float]:
+    """(kp, ki_p, kd) placing joint j's three sampled poles at exp(-omega dt).
+
+    Joint model inertia e'' + stiffness e = u, ZOH at dt; the discrete PI u_k = -kp x_k - kd v_k - ki_p s_k with
+    s_{k+1} = s_k + dt x_k (x = -e_p: the controller's integrator is I_k = g - ki_p s_k).
+    """
+    ad, bd = joint_zoh(inertia, stiffness, dt)
+    phi = np.block([[ad, np.zeros((2, 1))], [np.array([[dt, 0.0]]), np.ones((1, 1))]])
+    gamma = np.vstack([bd, [[0.0]]])
+    kp, kd, ki = np.asarray(ct.acker(phi, gamma, [math.exp(-omega * dt)] * 3)).ravel()
+    return float(kp), float(ki), float(kd)
+
+
+def _joint_gains_batch(inertia: float, stiffness: float, dt: float, omegas: np.ndarray) -> np.ndarray:
+    """:func:`joint_gains` for many bandwidths at once, rows (kp, ki_p, kd): Ackermann's formula written out,
+    K = e3' C^-1 phi(Phi) with phi(z) = (z - p)^3, p = exp(-omega dt) (the tests hold it to ``control.acker``)."""
+    ad, bd = joint_zoh(inertia, stiffness, dt)
+    phi = np.block([[ad, np.zeros((2, 1))], [np.array([[dt, 0.0]]), np.ones((1, 1))]])
+    gamma = np.vstack([bd, [[0.0]]])
+    ctrb = np.hstack([gamma, phi @ gamma, phi @ phi @ gamma])
+    r0 = np.linalg.solve(ctrb.T, np.array([0.0, 0.0, 1.0]))  # e3' C^-1
+    r1, r2, r3 = r0 @ phi, r0 @ phi @ phi, r0 @ phi @ phi @ phi
+    p = np.exp(-np.asarray(omegas, dtype=float) * dt)[:, None]
+    K = r3 - 3.0 * p * r2 + 3.0 * p**2 * r1 - p**3 * r0  # (N, 3): kp, kd, ki_p
+    return np.stack([K[:, 0], K[:, 2], K[:, 1]], axis=1)
+
+
+def design_gains(lin: Linearisation, dt: float, omega: Sequence[float]) -> PIGains:
+    """Decentralised gains for per-joint bandwidths omega (rad/s) on the joints' locked-others models."""
+    kp, ki, kd = zip(*(joint_gains(lin.inertia[j, j], lin.gravity_gradient[j, j], dt, omega[j]) for j in range(3)),
+                     strict=True)
+    return PIGains(kp=kp, ki_p=ki, ki_v=(0.0, 0.0, 0.0), kd=kd)  # type: ignore[arg-type]
+
+
+# ---- the loop that runs -----------------------------------------------------------------------------------
+
+def _sampled_plant(lin: Linearisation, dt: float) -> ct.StateSpace:
+    """The linearised plant under a zero-order hold at dt (states and outputs (dq, dq'))."""
+    return _sampled_cached(lin.A.tobytes(), lin.B.tobytes(), float(dt))
+
+
+@functools.lru_cache(maxsize=256)
+def _sampled_cached(a: bytes, b: bytes, dt: float) -> ct.StateSpace:
+    A, B = np.frombuffer(a).reshape(6, 6), np.frombuffer(b).reshape(6, 3)
+    return ct.c2d(ct.ss(A, B, np.eye(6), np.zeros((6, 3))), dt, method="zoh")
+
+
+def controller_system(gains: PIGains, dt: float) -> ct.StateSpace:
+    """The discrete PI of ``nmtf_controller.pi`` (unsaturated) on y = (dq, dq'): state I - g(q_f), output u - g."""
+    K = np.hstack([np.diag(gains.kp), np.diag(gains.kd)])
+    Ki = np.hstack([np.diag(gains.ki_p), np.diag(gains.ki_v)])
+    return ct.ss(np.eye(3), -dt * Ki, np.eye(3), -K, dt)
+
+
+def closed_loop(lin: Linearisation, gains: PIGains, dt: float, coupling: str = "gauss-seidel") -> ct.StateSpace:
+    """The sampled coupled loop as python-control builds it: states (dq, dq', I) (+ the held u for jacobi)."""
+    if coupling not in COUPLINGS:
+        raise ValueError(f"coupling must be one of {', '.join(COUPLINGS)}, got {coupling!r}")
+    plant = _sampled_plant(lin, dt)
+    if coupling == "jacobi":
+        plant = plant * ct.ss(np.zeros((3, 3)), np.eye(3), np.eye(3), np.zeros((3, 3)), dt)  # u held a sample late
+    return ct.feedback(plant, controller_system(gains, dt), sign=1)
+
+
+def loop_matrix(lin: Linearisation, gains: PIGains, dt: float, coupling: str = "gauss-seidel",
+                scale: Sequence[complex] = (1.0, 1.0, 1.0)) -> np.ndarray:
+    """Closed-loop matrix with joint j's controller output multiplied by scale[j] (gain or phase perturbation).
+
+    States (dq, dq', I) and, for jacobi, the torque deviation the plant holds (the output of the last sample).
+    """
+    sampled = _sampled_plant(lin, dt)
+    return _loop_matrix(sampled.A, sampled.B, gains, dt, coupling, scale)
+
+
+def _loop_matrix(Ad, Bd, gains: PIGains, dt: float, coupling: str, scale: Sequence[complex]) -> np.ndarray:
+    K = np.zeros((3, 6))
+    K[:, :3], K[:, 3:] = np.diag(gains.kp), np.diag(gains.kd)
+    Ki = np.zeros((3, 6))
+    Ki[:, :3], Ki[:, 3:] = np.diag(gains.ki_p), np.diag(gains.ki_v)
+    sc = np.asarray(scale)
+    n = 9 if coupling == "gauss-seidel" else 12
+    M = np.zeros((n, n), dtype=complex if np.iscomplexobj(sc) else float)
+    BS = Bd * sc  # Bd @ diag(scale)
+    if coupling == "gauss-seidel":
+        M[:6, :6] = Ad - BS @ K
+        M[:6, 6:9] = BS
+    else:
+        M[:6, :6] = Ad
+        M[:6, 9:12] = Bd
+        M[9:12, :6] = -(sc[:, None] * K)
+        M[9:12, 6:9] = np.diag(sc)
+    M[6:9, :6] = -dt * Ki
+    M[6:9, 6:9] = np.eye(3)
+    return M
+
+
+def _rho(m: np.ndarray) -> float:
+    return float(np.max(np.abs(np.linalg.eigvals(m))))
+
+
+def _loop_transfer(Ad, Bd, gains: PIGains, dt: float, coupling: str, j: int) -> ct.StateSpace:
+    """L_j(z): broken at joint j's torque, the other loops closed; the loop closes as 1 + L_j = 0."""
+    open_j = [1.0, 1.0, 1.0]
+    open_j[j] = 0.0
+    A = _loop_matrix(Ad, Bd, gains, dt, coupling, open_j)
+    K = np.hstack([np.diag(gains.kp), np.diag(gains.kd)])
+    e = np.eye(3)[:, [j]]
+    if coupling == "gauss-seidel":
+        B = np.vstack([Bd @ e, np.zeros((3, 1))])
+        C = np.hstack([-K[[j], :], e.T])
+    else:
+        B = np.vstack([np.zeros((9, 1)), e])
+        C = np.hstack([-K[[j], :], e.T, np.zeros((1, 3))])
+    return ct.ss(A, B, -C, 0.0, dt)
+
+
+@dataclass(frozen=True)
+class LoopMargins:
+    """Joint j's loop with the other two closed (gain factors: the loop is stable strictly between them)."""
+
+    gain_down: float  # largest factor < 1 at which the coupled loop is unstable (0: none)
+    gain_up: float  # smallest factor > 1 at which it is unstable (inf: none up to 1e3)
+    phase_deg: float  # phase margin, deg (inf: |L| never crosses 1)
+    crossover: float  # rad/s of the crossing that sets the phase margin (nan if none)
+
+    def as_dict(self) -> dict:
+        return {"gain_margin_down": self.gain_down, "gain_margin_up": self.gain_up,
+                "gain_margin_down_dB": 20 * math.log10(self.gain_down) if self.gain_down > 0 else -math.inf,
+                "gain_margin_up_dB": 20 * math.log10(self.gain_up) if math.isfinite(self.gain_up) else math.inf,
+                "phase_margin_deg": self.phase_deg, "crossover_rad_s": self.crossover}
+
+
+def _gain_margin(stable, up: bool) -> float:
+    """Smallest factor > 1 (up) or largest < 1 (down) at which ``stable`` (vectorised over factors) fails: scan on
+    a geometric grid, then refine the bracket 16-fold per round (relative precision ~1e-9)."""
+    grid = np.geomspace(1.0, 1e3 if up else 1e-3, 32)
+    ok = stable(grid[1:])
+    if ok.all():
+        return math.inf if up else 0.0
+    i = int(np.argmin(ok)) + 1  # first unstable factor in grid
+    lo, hi = math.log(grid[i - 1]), math.log(grid[i])  # stable at lo, unstable at hi
+    for _ in range(8):
+        pts = np.linspace(lo, hi, 18)[1:-1]
+        ok = stable(np.exp(pts))
+        bad = np.flatnonzero(~ok)
+        k = int(bad[0]) if bad.size else pts.size
+        lo, hi = (pts[k - 1] if k > 0 else lo), (pts[k] if k < pts.size else hi)
+    return float(np.exp(hi))
+
+
+def _frequency_response(L: ct.StateSpace, w: np.ndarray, dt: float) -> np.ndarray:
+    """L(exp(j w dt)) for a SISO discrete state-space system, batched (same values as ct.frequency_response)."""
+    A, B, C, D = (np.asarray(m) for m in (L.A, L.B, L.C, L.D))
+    z = np.exp(1j * np.asarray(w, dtype=float) * dt)
+    M = z[:, None, None] * np.eye(A.shape[0]) - A
+    x = np.linalg.solve(M, np.broadcast_to(B.astype(complex), (z.size, *B.shape)))
+    return (C @ x)[:, 0, 0] + D[0, 0]
+
+
+def _phase_margin(L: ct.StateSpace, dt: float) -> tuple[float, float]:
+    """Smallest phase margin over the gain crossovers |L| = 1 on the unit circle, and its frequency (rad/s)."""
+    nyquist = math.pi / dt
+    w = np.concatenate([np.geomspace(1e-3, nyquist, 1000)[:-1], [nyquist]])
+    mag = np.abs(_frequency_response(L, w, dt)) - 1.0
+    best, at = math.inf, math.nan
+    for i in np.flatnonzero(np.sign(mag[:-1]) != np.sign(mag[1:])):
+        lo, hi = float(w[i]), float(w[i + 1])
+        for _ in range(4):  # refine the bracket 32x per round on a fine grid
+            ww = np.linspace(lo, hi, 33)
+            mm = np.abs(_frequency_response(L, ww, dt)) - 1.0
+            k = int(np.flatnonzero(np.sign(mm[:-1]) != np.sign(mm[1:]))[0])
+            lo, hi = float(ww[k]), float(ww[k + 1])
+        wc = 0.5 * (lo + hi)
+        pm = 180.0 - abs(math.degrees(float(np.angle(_frequency_response(L, np.array([wc]), dt)[0]))))
+        if pm < best:
+            best, at = pm, wc
+    return best, at
+
+
+def loop_margins(lin: Linearisation, gains: PIGains, dt: float, coupling: str = "gauss-seidel") -> list[LoopMargins]:
+    """Gain and phase margins of each joint's loop with the other loops closed."""
+    sampled = _sampled_plant(lin, dt)
+    Ad, Bd = sampled.A, sampled.B
+    out = []
+    kp, ki_p, ki_v, kd = _gain_arrays([gains])
+    for j in range(3):
+        def stable(ks: np.ndarray, j: int = j) -> np.ndarray:
+            scale = np.ones((ks.size, 3))
+            scale[:, j] = ks
+            rep = (np.repeat(a, ks.size, axis=0) for a in (kp, ki_p, ki_v, kd))
+            return _batch_rho(_batch_matrices(Ad, Bd, *rep, dt, coupling, scale)) < 1.0
+
+        pm, wc = _phase_margin(_loop_transfer(Ad, Bd, gains, dt, coupling, j), dt)
+        out.append(LoopMargins(_gain_margin(stable, False), _gain_margin(stable, True), pm, wc))
+    return out
+
+
+def box_torque(gains: PIGains, b_p: Sequence[float], b_v: Sequence[float], holding: Sequence[float]) -> list[float]:
+    """The largest |u_j| the PI asks for at the hand-off from anywhere in the box (exact: see module docstring)."""
+    return [(abs(gains.kp[j]) + abs(gains.ki_v[j])) * b_p[j] + abs(gains.kd[j]) * b_v[j] + abs(holding[j])
+            for j in range(3)]
+
+
+def _peak_responses(M: np.ndarray, gains: PIGains) -> np.ndarray:
+    """|u deviation at sample k| per unit initial (dq, dq'), stacked over k: shape (steps, 3, 6)."""
+    rho = _rho(M)
+    K = np.hstack([np.diag(gains.kp), np.diag(gains.kd)])
+    n = M.shape[0]
+    Cu = np.zeros((3, n))
+    Cu[:, :6], Cu[:, 6:9] = -K, np.eye(3)  # the controller's output deviation (what the plant gets, maybe later)
+    steps = min(20000, math.ceil(math.log(1e-4) / math.log(max(rho, 1e-12))) + 10)
+    out = np.empty((steps, 3, 6))
+    P = np.eye(n)[:, :6]
+    for k in range(steps):
+        out[k] = np.abs(Cu @ P)
+        P = M @ P
+    return out
+
+
+def transient_peak(lin: Linearisation, gains: PIGains, dt: float, coupling: str, b_p: Sequence[float],
+                   b_v: Sequence[float]) -> list[float]:
+    """Worst |u_j - g_j(q_f)| over the linear transient with every joint in PI from anywhere in the box (|dq_j| <=
+    b_p, |dq'_j| <= b_v, integrators at the holding torque): exact for the linear loop; inf if it is unstable."""
+    M = loop_matrix(lin, gains, dt, coupling)
+    if _rho(M) >= 1.0:
+        return [math.inf] * 3
+    box = np.array([*b_p, *b_v])
+    return [float(v) for v in (_peak_responses(M, gains) @ box).max(axis=0)]
+
+
+# ---- the check ----------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class LoopCheck:
+    """The sampled coupled loop for one plant (payload) under one gain set."""
+
+    payload: float  # kg, the plant's
+    poles: np.ndarray  # closed-loop eigenvalues (z plane)
+    spectral_radius: float
+    damping: np.ndarray  # zeta of each pole, from s = log(z) / dT
+    margins: list[LoopMargins] | None  # per joint; None when not computed (or the loop is unstable)
+
+    @property
+    def stable(self) -> bool:
+        return self.spectral_radius < 1.0
+
+    @property
+    def min_damping(self) -> float:
+        return float(np.min(self.damping))
+
+    def as_dict(self) -> dict:
+        return {"payload_kg": self.payload, "stable": self.stable, "spectral_radius": self.spectral_radius,
+                "min_damping": self.min_damping,
+                "poles": [[float(p.real), float(p.imag)] for p in self.poles],
+                "damping": [float(z) for z in self.damping],
+                "margins": None if self.margins is None else [m.as_dict() for m in self.margins]}
+
+
+def check_loop(lin: Linearisation, gains: PIGains, dt: float, coupling: str, payload: float,
+               margins: bool = True) -> LoopCheck:
+    cl = closed_loop(lin, gains, dt, coupling)
+    _, zeta, poles = ct.damp(cl, doprint=False)
+    rho = float(np.max(np.abs(poles)))
+    return LoopCheck(payload, np.asarray(poles), rho, np.asarray(zeta),
+                     loop_margins(lin, gains, dt, coupling) if margins and rho < 1.0 else None)
+
+
+@dataclass(frozen=True)
+class Check:
+    """Everything the verdict rests on, for one gain set and box."""
+
+    sample_period: float
+    coupling: str
+    believed: LoopCheck
+    extremes: tuple[LoopCheck, ...]  # the same gains on the plant with no payload and the full load (the ones
+    # that differ from the believed payload)
+    box_torque: list[float]  # N m, at the hand-off
+    transient_peak: list[float]  # N m, incl. |g_j|: the worst over the linear transient (reported only)
+    u_max: Vec3
+    problems: tuple[str, ...]
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+    def as_dict(self) -> dict:
+        return {"ok": self.ok, "problems": list(self.problems), "sample_period": self.sample_period,
+                "coupling": self.coupling, "believed": self.believed.as_dict(),
+                "extremes": [c.as_dict() for c in self.extremes],
+                "box_torque": {"hand_off_N_m": self.box_torque, "transient_peak_N_m": self.transient_peak,
+                               "u_max_N_m": list(self.u_max)}}
+
+
+def _payload_models(arm: Puma600) -> list[tuple[float, dynamics.ArmModel]]:
+    return [(m, dynamics.ArmModel.from_params(arm.with_payload(m))) for m in (0.0, arm.full_load_mass)]
+
+
+def check_gains(arm: Puma600, q_target: Sequence[float], gains: PIGains, dt: float,
+                coupling: str = "gauss-seidel", b_p: Sequence[float] | None = None,
+                b_v: Sequence[float] | None = None) -> Check:
+    """Check a gain set and box for the controller's believed arm ``arm`` (its payload) at q_target."""
+    b_p = tuple(b_p) if b_p is not None else (nmtf.DEFAULT_B_P,) * 3
+    b_v = tuple(b_v) if b_v is not None else (nmtf.DEFAULT_B_V,) * 3
+    lin = linearise(dynamics.ArmModel.from_params(arm), q_target)
+    believed = check_loop(lin, gains, dt, coupling, arm.payload.mass)
+    extremes = tuple(check_loop(linearise(m, q_target), gains, dt, coupling, mass)
+                     for mass, m in _payload_models(arm) if m != dynamics.ArmModel.from_params(arm))
+    need = box_torque(gains, b_p, b_v, lin.holding_torque)
+    peak = [p + abs(g) for p, g in zip(transient_peak(lin, gains, dt, coupling, b_p, b_v), lin.holding_torque,
+                                       strict=True)]
+    problems = []
+    if not believed.stable:
+        problems.append(f"the sampled coupled loop is unstable for the believed payload ({arm.payload.mass:g} kg): "
+                        f"spectral radius {believed.spectral_radius:.5f}")
+    else:
+        for j, m in enumerate(believed.margins or ()):
+            if m.gain_up < GAIN_MARGIN or m.gain_down > 1.0 / GAIN_MARGIN:
+                problems.append(f"joint {j + 1}: gain margin {m.gain_down:.3g} .. {m.gain_up:.3g}, "
+                                f"needs {1 / GAIN_MARGIN:g} .. {GAIN_MARGIN:g}")
+            if m.phase_deg < PHASE_MARGIN_DEG:
+                problems.append(f"joint {j + 1}: phase margin {m.phase_deg:.1f} deg, needs {PHASE_MARGIN_DEG:g}")
+    for c in extremes:
+        if not c.stable:
+            problems.append(f"unstable on the plant with payload {c.payload:g} kg: spectral radius "
+                            f"{c.spectral_radius:.5f}")
+    for j in range(3):
+        if need[j] > arm.u_max[j]:
+            problems.append(f"joint {j + 1}: the PI asks for up to {need[j]:.1f} N m in the hand-off box "
+                            f"(b_p {b_p[j]:.3g} rad, b_v {b_v[j]:.3g} rad/s), more than u_max {arm.u_max[j]:g} N m")
+        elif TRANSIENT_BOX and peak[j] > arm.u_max[j]:
+            problems.append(f"joint {j + 1}: from inside the hand-off box the linear transient needs up to "
+                            f"{peak[j]:.1f} N m, more than u_max {arm.u_max[j]:g} N m (b_p {b_p[j]:.3g} rad)")
+    return Check(dt, coupling, believed, extremes, need, peak, arm.u_max, tuple(problems))
+
+
+def _batch_matrices(Ad: np.ndarray, Bd: np.ndarray, kp: np.ndarray, ki_p: np.ndarray, ki_v: np.ndarray,
+                    kd: np.ndarray, dt: float, coupling: str, scale: np.ndarray) -> np.ndarray:
+    """:func:`_loop_matrix` for N gain sets and scales at once (arrays of shape (N, 3)): shape (N, n, n)."""
+    N = kp.shape[0]
+    n = 9 if coupling == "gauss-seidel" else 12
+    M = np.zeros((N, n, n), dtype=complex if np.iscomplexobj(scale) else float)
+    idx = np.arange(3)
+    if coupling == "gauss-seidel":
+        M[:, :6, :6] = Ad
+        M[:, :6, :3] -= Bd[None, :, :] * (scale * kp)[:, None, :]
+        M[:, :6, 3:6] -= Bd[None, :, :] * (scale * kd)[:, None, :]
+        M[:, :6, 6:9] = Bd[None, :, :] * scale[:, None, :]
+    else:
+        M[:, :6, :6] = Ad
+        M[:, :6, 9:12] = Bd
+        M[:, 9 + idx, idx] = -(scale * kp)
+        M[:, 9 + idx, 3 + idx] = -(scale * kd)
+        M[:, 9 + idx, 6 + idx] = scale
+    M[:, 6 + idx, idx] = -dt * ki_p
+    M[:, 6 + idx, 3 + idx] = -dt * ki_v
+    M[:, 6 + idx, 6 + idx] = 1.0
+    return M
+
+
+def _batch_rho(M: np.ndarray) -> np.ndarray:
+    return np.max(np.abs(np.linalg.eigvals(M)), axis=-1)
+
+
+def _gain_arrays(gains: Sequence[PIGains]) -> tuple[np.ndarray, ...]:
+    return tuple(np.array([getattr(g, name) for g in gains], dtype=float) for name in ("kp", "ki_p", "ki_v", "kd"))
+
+
+_ROT = np.exp(1j * math.radians(PHASE_MARGIN_DEG))
+_SCREEN = [(j, k) for j in range(3) for k in (GAIN_MARGIN, 1 / GAIN_MARGIN, math.sqrt(GAIN_MARGIN),
+                                              1 / math.sqrt(GAIN_MARGIN), _ROT)]
+
+
+def _screen(ab, kp: np.ndarray, ki_p: np.ndarray, ki_v: np.ndarray, kd: np.ndarray, dt: float,
+            coupling: str) -> np.ndarray:
+    """Cheap screen of N candidates (their stability at every payload is known): is the believed loop stable at
+    the margin corners of every loop, gain x 2, x 1/2, x sqrt 2, x 1/sqrt 2 and a 30 deg phase lag, one loop at
+    a time? The full check (exact margins) decides; this only spares it hopeless candidates."""
+    n, m = kp.shape[0], len(_SCREEN)
+    scale = np.ones((n * m, 3), dtype=complex)
+    for row, (j, k) in enumerate(_SCREEN):
+        scale[row::m, j] = k
+    M = _batch_matrices(*ab, *(np.repeat(a, m, axis=0) for a in (kp, ki_p, ki_v, kd)), dt, coupling, scale)
+    return np.all((_batch_rho(M) < 1.0).reshape(n, m), axis=1)
+
+
+# ---- design + check --------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Design:
+    """A designed (or, with ok False, the best refused) gain set, its box and the check."""
+
+    q_target: Vec3
+    sample_period: float
+    coupling: str
+    believed_payload: float
+    omega: Vec3  # rad/s per joint
+    omega_cap: float  # rad/s: min(OMEGA_MAX, SAMPLING_RULE / dT)
+    gains: PIGains
+    b_p: Vec3
+    b_v: Vec3
+    b_p_requested: Vec3
+    b_v_requested: Vec3
+    check: Check
+    notes: tuple[str, ...] = field(default=())
+
+    @property
+    def ok(self) -> bool:
+        return self.check.ok
+
+    def verdict(self) -> str:
+        if self.ok:
+            c = self.check.believed
+            return (f"STABLE: the sampled coupled loop ({self.coupling}, dT = {self.sample_period:g} s) has spectral "
+                    f"radius {c.spectral_radius:.4f}, min damping {c.min_damping:.2f}, every loop's gain margin "
+                    f">= {GAIN_MARGIN:g} both ways and phase margin >= {PHASE_MARGIN_DEG:g} deg; stable with no "
+                    f"payload and with the full load; no saturation in the hand-off box")
+        return ("NO STABLE DECENTRALISED PI DESIGN at q_target = "
+                f"{[round(math.degrees(v), 3) for v in self.q_target]} deg, dT = {self.sample_period:g} s, "
+                f"{self.coupling}: " + "; ".join(self.check.problems)
+                + f" (best candidate tried: omega = {', '.join(f'{w:.3g}' for w in self.omega)} rad/s)")
+
+    def fmu_parameters(self) -> dict[str, float]:
+        """The controller FMU's parameters for these gains and this box (``kp[1]`` ... ``b_v[3]``)."""
+        out = {}
+        for name, values in self.parameter_lists().items():
+            out.update({f"{name}[{j + 1}]": float(v) for j, v in enumerate(values)})
+        return out
+
+    def parameter_lists(self) -> dict[str, list[float]]:
+        g = self.gains
+        return {"kp": list(g.kp), "ki_p": list(g.ki_p), "ki_v": list(g.ki_v), "kd": list(g.kd),
+                "b_p": list(self.b_p), "b_v": list(self.b_v)}
+
+    def as_dict(self) -> dict:
+        return {
+            "ok": self.ok, "verdict": self.verdict(),
+            "q_target_deg": [math.degrees(v) for v in self.q_target], "sample_period": self.sample_period,
+            "coupling": self.coupling, "believed_payload_kg": self.believed_payload,
+            "method": ("per-joint triple pole at z = exp(-omega dT) by control.acker on the ZOH-sampled, "
+                       "integral-augmented joint model D_jj e'' + G_jj e = u; ki_v = 0"),
+            "bandwidth_rule": (f"largest common omega <= min({OMEGA_MAX:g} rad/s, {SAMPLING_RULE:g} / dT) passing "
+                               f"the check; b_p shrunk so the box torque <= {TORQUE_USE:g} u_max, b_p >= "
+                               f"{BOX_SAMPLES:g} b_v dT"),
+            "omega_rad_s": list(self.omega), "omega_cap_rad_s": self.omega_cap,
+            "parameters": self.parameter_lists(),
+            "box_requested": {"b_p": list(self.b_p_requested), "b_v": list(self.b_v_requested)},
+            "notes": list(self.notes),
+            "check": self.check.as_dict(),
+        }
+
+
+def _fit_box(lin: Linearisation, gains: PIGains, b_p0: Vec3, b_v0: Vec3, u_max: Vec3, dt: float,
+             coupling: str) -> tuple[Vec3, bool]:
+    """b_p per joint: as requested where the torque fits, else shrunk until both the hand-off torque and the
+    transient peak are within TORQUE_USE u_max; False if that needs b_p below its floor (3 b_v dT)."""
+    holding = np.abs(lin.holding_torque)
+    room = TORQUE_USE * np.array(u_max) - holding
+    per_rad = np.abs(gains.kp) + np.abs(gains.ki_v)
+    b = np.minimum(np.array(b_p0), np.maximum(room - np.abs(gains.kd) * np.array(b_v0), 0.0) / per_rad)
+    floor = np.minimum(np.array(b_p0), BOX_SAMPLES * np.array(b_v0) * dt)
+    if np.any(b < floor):
+        return (float(b[0]), float(b[1]), float(b[2])), False
+    if not TRANSIENT_BOX:
+        return (float(b[0]), float(b[1]), float(b[2])), True
+    M = loop_matrix(lin, gains, dt, coupling)
+    if _rho(M) >= 1.0:
+        return (float(b[0]), float(b[1]), float(b[2])), False
+    resp = _peak_responses(M, gains)
+    for _ in range(60):
+        peak = (resp @ np.concatenate([b, b_v0])).max(axis=0)
+        over = peak > room * (1.0 + 1e-9)
+        if not over.any():
+            break
+        b = np.where(over, b * np.clip(room / peak, 0.5, 0.999), b)
+        if np.any(b < floor):
+            return (float(b[0]), float(b[1]), float(b[2])), False
+    else:
+        return (float(b[0]), float(b[1]), float(b[2])), False
+    return (float(b[0]), float(b[1]), float(b[2])), True
+
+
+def design_pi(arm: Puma600, q_target: Sequence[float], sample_period: float, coupling: str = "gauss-seidel",
+              b_p: Sequence[float] | None = None, b_v: Sequence[float] | None = None) -> Design:
+    """Design and check the PI stage for the controller's believed arm (``arm`` with its payload).
+
+    Returns the design; ``ok`` False (see ``verdict()``) when no candidate passes, with the best one tried.
+    """
+    if coupling not in COUPLINGS:
+        raise ValueError(f"coupling must be one of {', '.join(COUPLINGS)}, got {coupling!r}")
+    dt = float(sample_period)
+    qf = tuple(float(v) for v in q_target)
+    b_p0 = tuple(float(v) for v in (b_p if b_p is not None else (nmtf.DEFAULT_B_P,) * 3))
+    b_v0 = tuple(float(v) for v in (b_v if b_v is not None else (nmtf.DEFAULT_B_V,) * 3))
+    lin = linearise(dynamics.ArmModel.from_params(arm), qf)
+    sampled = [_sampled_plant(lin, dt)] + [_sampled_plant(linearise(m, qf), dt) for _, m in _payload_models(arm)]
+    ab = [(s.A, s.B) for s in sampled]
+    cap = min(OMEGA_MAX, SAMPLING_RULE / dt)
+    grid = np.geomspace(cap, cap * OMEGA_MIN_RATIO, OMEGA_GRID)
+    # every candidate: omega_j = r_j omega; gains per joint for every distinct omega_j in one go
+    pool = sorted({tuple(float(w * r) for r in ratios) for w in grid for ratios in RATIOS})
+    table = np.array(pool)  # (N, 3)
+    per_joint = [_joint_gains_batch(lin.inertia[j, j], lin.gravity_gradient[j, j], dt, table[:, j]) for j in range(3)]
+    kp, ki, kd = (np.stack([per_joint[j][:, c] for j in range(3)], axis=1) for c in range(3))
+    kiv = np.zeros_like(kp)
+
+    def gains_at(i: int) -> PIGains:
+        return PIGains(kp=tuple(kp[i]), ki_p=tuple(ki[i]), ki_v=(0.0, 0.0, 0.0), kd=tuple(kd[i]))  # type: ignore[arg-type]
+
+    def make(i: int, box_p: Vec3) -> Design:
+        gains = gains_at(i)
+        check = check_gains(arm, qf, gains, dt, coupling, box_p, b_v0)
+        notes = [f"joint {j + 1}: b_p shrunk from {b_p0[j]:.4g} to {box_p[j]:.4g} rad so the PI does not saturate "
+                 "in the hand-off box" for j in range(3) if box_p[j] < b_p0[j]]
+        return Design(qf, dt, coupling, arm.payload.mass, pool[i], cap, gains, box_p, b_v0, b_p0,  # type: ignore[arg-type]
+                      b_v0, check, tuple(notes))  # type: ignore[arg-type]
+
+    def rho(idx, A, B) -> np.ndarray:
+        ones = np.ones((len(idx), 3))
+        return _batch_rho(_batch_matrices(A, B, kp[idx], ki[idx], kiv[idx], kd[idx], dt, coupling, ones))
+
+    # every candidate's spectral radius for the believed payload; tried fastest slowest mode first
+    rhos = rho(np.arange(len(pool)), *ab[0])
+    ranked = []
+    for i, omegas in enumerate(pool):
+        if rhos[i] < 1.0:
+            decay = -math.log(max(float(rhos[i]), 1e-300)) / dt  # rad/s, of the slowest mode
+            ranked.append((-round(math.log(decay) / math.log(1.0 + RATE_BIN)), -math.prod(omegas), i))
+    ranked.sort()
+    order = [i for *_, i in ranked]
+    for start in range(0, len(order), SCREEN_CHUNK):
+        chunk = order[start:start + SCREEN_CHUNK]
+        chunk = [i for i, r in zip(chunk, np.max([rho(chunk, A, B) for A, B in ab[1:]], axis=0), strict=True)
+                 if r < 1.0]  # stable at the other payloads too
+        if not chunk:
+            continue
+        passed = _screen(ab[0], kp[chunk], ki[chunk], kiv[chunk], kd[chunk], dt, coupling)
+        for i in (i for i, ok in zip(chunk, passed, strict=True) if ok):
+            box_p, fits = _fit_box(lin, gains_at(i), b_p0, b_v0, arm.u_max, dt, coupling)
+            if not fits:
+                continue
+            d = make(i, box_p)
+            if d.ok:
+                return d
+    # refused: report the candidate whose worst spectral radius over the payloads is smallest
+    every = np.arange(len(pool))
+    i = int(np.argmin(np.max([rhos, *(rho(every, A, B) for A, B in ab[1:])], axis=0)))
+    box_p, _ = _fit_box(lin, gains_at(i), b_p0, b_v0, arm.u_max, dt, coupling)
+    d = make(i, tuple(max(b, 1e-6) for b in box_p))  # type: ignore[arg-type]
+    if d.ok:  # passed after all (it failed only the quick screen's corners, which the full check does not use)
+        return d
+    return replace(d, notes=(*d.notes, f"none of {len(pool)} candidate bandwidth sets (omega_j <= {cap:.3g} "
+                                       "rad/s) passed"))
+
+
+def scenario_arms(s) -> tuple[Puma600, float]:
+    """The controller's believed arm for a scenario and its sample period."""
+    c = s.controller
+    return load_puma600().with_payload(c.model_payload_mass, c.model_payload_offset), c.sample_period
+
+
+def design_for_scenario(s, sample_period: float | None = None) -> Design:
+    """:func:`design_pi` for an ``orchestrator.scenario.Scenario`` (its believed payload, box and coupling)."""
+    arm, dt = scenario_arms(s)
+    return design_pi(arm, s.move.q_target, sample_period or dt, s.run.coupling, s.controller.b_p, s.controller.b_v)
+
+
+def report_lines(d: Design) -> list[str]:
+    """Human-readable summary of a design (what ``nmtf design-pi`` prints)."""
+    def row(label: str, values, fmt: str = "{:.4g}") -> str:
+        return f"{label:22s}" + "  ".join(fmt.format(v) for v in values)
+
+    c = d.check
+    lines = [
+        f"q_target {[round(math.degrees(v), 3) for v in d.q_target]} deg, dT = {d.sample_period:g} s, {d.coupling}, "
+        f"believed payload {d.believed_payload:g} kg",
+        f"bandwidth cap          {d.omega_cap:.4g} rad/s = min({OMEGA_MAX:g}, {SAMPLING_RULE:g}/dT); per joint "
+        "ratios 0.5, 0.7 or 1",
+        row("kp (N m/rad)", d.gains.kp), row("ki_p (N m/(rad s))", d.gains.ki_p), row("ki_v (N m/rad)", d.gains.ki_v),
+        row("kd (N m s/rad)", d.gains.kd), row("bandwidth (rad/s)", d.omega), row("b_p (rad)", d.b_p),
+        row("b_v (rad/s)", d.b_v),
+        row("box torque (N m)", c.box_torque, "{:.1f}") + "   (u_max " + ", ".join(f"{u:g}" for u in c.u_max) + ")",
+        row("transient peak (N m)", c.transient_peak, "{:.1f}"),
+    ]
+    for label, lc in (("believed", c.believed), *(("plant", e) for e in c.extremes)):
+        lines.append(f"{label} payload {lc.payload:4.2f} kg: spectral radius {lc.spectral_radius:.5f}, min damping "
+                     f"{lc.min_damping:.3f}" + ("" if lc.stable else "  UNSTABLE"))
+        for j, m in enumerate(lc.margins or ()):
+            lines.append(f"  joint {j + 1}: gain margin {m.gain_down:.3g} .. {m.gain_up:.3g}, phase margin "
+                         f"{m.phase_deg:.1f} deg at {m.crossover:.3g} rad/s")
+    poles = sorted(c.believed.poles, key=lambda p: -abs(p))
+    lines.append("poles (believed)       " + ", ".join(f"{p.real:.4f}{p.imag:+.4f}j" for p in poles))
+    lines.extend(d.notes)
+    lines.append(d.verdict())
+    return lines

@@ -1,0 +1,51 @@
+"""Fixtures for the interoperability tests: both FMUs built once, a C host compiled once, fresh extractions."""
+
+from __future__ import annotations
+
+import subprocess
+from pathlib import Path
+
+import pytest
+from fmpy import extract
+
+from orchestrator.native_loader import compiler, fmi2_headers, unavailable
+from orchestrator.runner import build_fmus_into
+
+C_HOST_SOURCE = Path(__file__).parent / "c_host" / "host.c"
+
+
+@pytest.fixture(scope="session")
+def fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """PumaPlant.fmu and NmtfController.fmu, built as ``nmtf build-fmus`` builds them."""
+    return build_fmus_into(tmp_path_factory.mktemp("interop_fmus"))
+
+
+@pytest.fixture
+def fresh_extract(tmp_path: Path):
+    """Extract an FMU into a folder of its own (never re-extract over a loaded binary)."""
+    count = iter(range(1000))
+
+    def unpack(fmu: Path) -> Path:
+        return Path(extract(str(fmu), unzipdir=str(tmp_path / f"{fmu.stem}_{next(count)}")))
+
+    return unpack
+
+
+@pytest.fixture(scope="session")
+def c_host(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """tests/interop/c_host/host.c compiled against fmpy's FMI 2.0 headers (links libc and libdl only)."""
+    why = unavailable()
+    if why is not None:
+        pytest.skip(f"no native loader on this machine: {why}")
+    exe = tmp_path_factory.mktemp("c_host") / "host"
+    done = subprocess.run([compiler() or "cc", "-O2", "-Wall", "-Werror", "-o", str(exe), str(C_HOST_SOURCE),
+                           f"-I{fmi2_headers()}", "-ldl"], capture_output=True, text=True, check=False)
+    assert done.returncode == 0, done.stderr
+    return exe
+
+
+@pytest.fixture(scope="session")
+def bare_env() -> dict[str, str]:
+    """The environment of a host that knows nothing about Python: no PYTHON*, no LD_PRELOAD, no venv on PATH."""
+    dirs = [d for d in ("/usr/bin", "/bin") if Path(d).is_dir()]
+    return {"PATH": ":".join(dirs), "LANG": "C"}

@@ -1,0 +1,251 @@
+"""The PI design and its check (orchestrator.design) against independent facts and the nonlinear arm."""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import control as ct
+import numpy as np
+import pytest
+from nmtf_controller import nmtf, pi
+from puma_plant import dynamics
+from puma_plant.params import load_puma600
+
+from orchestrator import design
+from orchestrator.inprocess import run_inprocess
+
+TARGETS_DEG = {"case-i": (40.0, -90.0, 90.0), "case-ii": (0.0, -60.0, 210.0), "case-iii": (0.0, -45.0, 150.0)}
+FULL = load_puma600().full_load_mass
+
+
+def _rad(v):
+    return tuple(math.radians(x) for x in v)
+
+
+def _model(payload: float = 0.0) -> dynamics.ArmModel:
+    return dynamics.ArmModel.from_params(load_puma600().with_payload(payload))
+
+
+@functools.cache
+def _design(target: str, payload: float, dt: float, coupling: str = "gauss-seidel") -> design.Design:
+    return design.design_pi(load_puma600().with_payload(payload), _rad(TARGETS_DEG[target]), dt, coupling)
+
+
+# ---- the linearisation ----------------------------------------------------------------------------------------
+
+def _finite_difference_jacobian(model, q, h=1e-6):
+    """Central differences of x' = (q', D^-1 (u - h - g)) in (q, q', u) at (q_f, 0, g(q_f))."""
+    def f(x, u):
+        return np.array([*x[3:], *dynamics.forward_dynamics(model, tuple(x[:3]), tuple(x[3:]), tuple(u))])
+
+    x0, u0 = np.array([*q, 0.0, 0.0, 0.0]), np.array(dynamics.gravity(model, q))
+    J = np.zeros((6, 9))
+    for i in range(9):
+        d = np.zeros(9)
+        d[i] = h
+        J[:, i] = (f(x0 + d[:6], u0 + d[6:]) - f(x0 - d[:6], u0 - d[6:])) / (2 * h)
+    return J
+
+
+@pytest.mark.parametrize("payload", [0.0, FULL])
+@pytest.mark.parametrize("target", list(TARGETS_DEG))
+def test_linearisation_matches_a_finite_difference_jacobian(target, payload):
+    model = _model(payload)
+    q = _rad(TARGETS_DEG[target])
+    lin = design.linearise(model, q)
+    J = _finite_difference_jacobian(model, q)
+    assert np.abs(J - np.hstack([lin.A, lin.B])).max() < 1e-6
+    # python-control's own linearisation of the nlsys (forward differences) says the same
+    sys = design.linearise_with_control(model, q)
+    assert np.abs(np.hstack([sys.A, sys.B]) - np.hstack([lin.A, lin.B])).max() < 1e-5
+    # the operating point is an equilibrium and the Coriolis terms drop out: A = [[0, I], [-D^-1 G, 0]]
+    assert np.all(lin.A[3:, 3:] == 0.0) and np.allclose(lin.A[:3, 3:], np.eye(3))
+    assert np.allclose(lin.B[3:], np.linalg.inv(lin.inertia))
+
+
+def test_gravity_gradient_is_the_closed_forms_derivative():
+    for target in TARGETS_DEG.values():
+        q = _rad(target)
+        G = design.gravity_gradient(_model(FULL), q)
+        assert np.allclose(G, pi.gravity_stiffness(_model(FULL), q), atol=1e-6)
+        assert np.allclose(G, G.T)
+
+
+@pytest.mark.parametrize("stiffness", [-106.0, 0.0, 21.0])
+def test_joint_sampling_matches_control_c2d(stiffness):
+    ad, bd = design.joint_zoh(6.1, stiffness, 2e-3)
+    ref = ct.c2d(ct.ss([[0.0, 1.0], [-stiffness / 6.1, 0.0]], [[0.0], [1 / 6.1]], np.eye(2), 0.0), 2e-3)
+    assert np.allclose(ad, ref.A, rtol=1e-12, atol=1e-15) and np.allclose(bd, ref.B, rtol=1e-10, atol=1e-15)
+
+
+# ---- the design -------------------------------------------------------------------------------------------
+
+def test_joint_gains_place_a_triple_sampled_pole():
+    m, k, dt, w = 0.714, -24.3, 1e-3, 60.0
+    kp, ki, kd = design.joint_gains(m, k, dt, w)
+    ad, bd = design.joint_zoh(m, k, dt)
+    # the joint under the controller's own discrete PI: u = -kp x - kd v + I, I+ = I - dt ki x
+    M = np.block([[ad - bd @ np.array([[kp, kd]]), bd], [np.array([[-dt * ki, 0.0]]), np.ones((1, 1))]])
+    assert np.allclose(np.poly(M), np.poly([math.exp(-w * dt)] * 3), atol=1e-12)
+
+
+def test_the_searchs_vectorised_ackermann_is_control_acker():
+    omegas = np.array([2.0, 17.0, 60.0, 100.0])
+    for m, k, dt in ((6.1, -106.0, 1e-3), (0.714, 21.0, 5e-3), (2.35, 0.0, 2e-3)):
+        batch = design._joint_gains_batch(m, k, dt, omegas)
+        ref = np.array([design.joint_gains(m, k, dt, w) for w in omegas])
+        assert np.allclose(batch, ref, rtol=1e-7)  # both are round-off limited (ki at low omega)
+
+
+def test_small_sampling_period_gives_the_continuous_triple_pole_rule():
+    model, q = _model(), _rad(TARGETS_DEG["case-ii"])
+    lin = design.linearise(model, q)
+    sampled = design.design_gains(lin, 1e-5, (40.0, 40.0, 40.0))
+    continuous = pi.triple_pole_gains(model, q, 40.0)
+    for name in ("kp", "ki_p", "kd"):
+        assert np.allclose(getattr(sampled, name), getattr(continuous, name), rtol=2e-3)
+    assert sampled.ki_v == (0.0, 0.0, 0.0)
+
+
+# ---- the loop that runs ----------------------------------------------------------------------------------------
+
+def test_the_python_control_loop_is_the_controllers_loop():
+    """control.c2d + control.feedback build exactly pi.sampled_closed_loop (the PI as the FMU runs it)."""
+    model, q, dt = _model(), _rad(TARGETS_DEG["case-i"]), 2e-3
+    lin = design.linearise(model, q)
+    gains = design.design_gains(lin, dt, (30.0, 15.0, 20.0))
+    gains = pi.PIGains(gains.kp, gains.ki_p, (50.0, 80.0, 20.0), gains.kd)  # ki_v too
+    reference = pi.sampled_closed_loop(model, q, gains, dt)
+    assert np.allclose(design.closed_loop(lin, gains, dt).A, reference, atol=1e-9)
+    assert np.allclose(design.loop_matrix(lin, gains, dt), reference, atol=1e-9)
+
+
+def test_jacobi_holds_the_torque_one_sample_late():
+    model, q, dt = _model(), _rad(TARGETS_DEG["case-ii"]), 1e-3
+    lin = design.linearise(model, q)
+    gains = design.design_gains(lin, dt, (50.0, 50.0, 50.0))
+    built = design.closed_loop(lin, gains, dt, "jacobi")
+    assert built.nstates == 12
+    ours = np.sort_complex(np.linalg.eigvals(design.loop_matrix(lin, gains, dt, "jacobi")))
+    assert np.allclose(np.sort_complex(np.linalg.eigvals(built.A)), ours, atol=1e-9)
+    # simulate the delayed loop by hand: the plant gets u(k-1)
+    sampled = ct.c2d(ct.ss(lin.A, lin.B, np.eye(6), 0), dt)
+    x, integ, held = np.array([1e-3, -2e-3, 1e-3, 0, 0, 0.0]), np.zeros(3), np.zeros(3)
+    z = np.concatenate([x, integ, held])
+    M = design.loop_matrix(lin, gains, dt, "jacobi")
+    for _ in range(50):
+        u = integ - np.diag(gains.kp) @ x[:3] - np.diag(gains.kd) @ x[3:]
+        x, integ, held = sampled.A @ x + sampled.B @ held, integ - dt * np.diag(gains.ki_p) @ x[:3], u
+        z = M @ z
+    assert np.allclose(z, np.concatenate([x, integ, held]), atol=1e-15)
+
+
+@pytest.mark.parametrize("dt", [1e-3, 2e-3, 5e-3])
+@pytest.mark.parametrize("payload", [0.0, FULL])
+@pytest.mark.parametrize("target", list(TARGETS_DEG))
+def test_designed_gains_give_a_stable_sampled_coupled_loop(target, payload, dt):
+    d = _design(target, payload, dt)
+    assert d.ok, d.verdict()
+    c = d.check
+    assert c.believed.spectral_radius < 1.0 and all(e.spectral_radius < 1.0 for e in c.extremes)
+    assert len(c.extremes) == 1 and c.extremes[0].payload == (FULL if payload == 0.0 else 0.0)
+    assert all(m.gain_up >= 2.0 and m.gain_down <= 0.5 and m.phase_deg >= 30.0 for m in c.believed.margins)
+    assert all(w <= min(100.0, 0.1 / dt) + 1e-9 for w in d.omega)
+    # the torque the PI needs in the box: the exact formula, within the bounds
+    assert c.box_torque == pytest.approx(design.box_torque(d.gains, d.b_p, d.b_v, design.linearise(
+        _model(payload), d.q_target).holding_torque))
+    assert all(t <= 0.9 * u + 1e-9 for t, u in zip(c.box_torque, c.u_max, strict=True))
+    assert all(b <= nmtf.DEFAULT_B_P for b in d.b_p) and d.b_v == (nmtf.DEFAULT_B_V,) * 3
+    assert all(b >= 3 * nmtf.DEFAULT_B_V * dt for b in d.b_p)
+
+
+def test_margins_are_where_the_coupled_loop_goes_unstable():
+    d = _design("case-i", 0.0, 1e-3)
+    lin = design.linearise(_model(), d.q_target)
+
+    def rho(scale):
+        return max(abs(np.linalg.eigvals(design.loop_matrix(lin, d.gains, d.sample_period, scale=scale))))
+
+    for j, m in enumerate(d.check.believed.margins):
+        for factor, stable in ((0.99 * m.gain_up, True), (1.01 * m.gain_up, False),
+                               (1.01 * m.gain_down, True), (0.99 * m.gain_down, False)):
+            s = [1.0, 1.0, 1.0]
+            s[j] = factor
+            assert (rho(s) < 1.0) == stable
+        for phase, stable in ((0.95 * m.phase_deg, True), (1.05 * m.phase_deg, False)):
+            s = [1.0, 1.0, 1.0]
+            s[j] = np.exp(-1j * math.radians(phase))  # a pure phase lag in loop j
+            assert (rho(s) < 1.0) == stable
+
+
+def test_loop_frequency_response_is_python_controls():
+    d = _design("case-ii", 0.0, 1e-3)
+    lin = design.linearise(_model(), d.q_target)
+    sampled = ct.c2d(ct.ss(lin.A, lin.B, np.eye(6), 0), 1e-3)
+    L = design._loop_transfer(sampled.A, sampled.B, d.gains, 1e-3, "gauss-seidel", 1)
+    w = np.geomspace(1.0, math.pi / 1e-3, 50)
+    ref = np.asarray(ct.frequency_response(L, w).frdata).ravel()
+    assert np.allclose(design._frequency_response(L, w, 1e-3), ref, rtol=1e-9)
+
+
+# ---- the check can fail, and no design is refused -------------------------------------------------------------
+
+def test_a_bad_gain_set_is_reported_unstable():
+    arm, q = load_puma600(), _rad(TARGETS_DEG["case-i"])
+    bad = pi.triple_pole_gains(_model(), q, 400.0)  # far beyond what a 1 ms sample tolerates at case I
+    check = design.check_gains(arm, q, bad, 1e-3)
+    assert not check.ok and not check.believed.stable and check.believed.spectral_radius > 1.0
+    assert any("unstable" in p for p in check.problems)
+
+
+def test_the_default_rules_gains_saturate_in_the_default_box_at_case_i():
+    """Stable, but fast: the PI asks for several times u_max at the edge of the default box."""
+    arm, q = load_puma600(), _rad(TARGETS_DEG["case-i"])
+    check = design.check_gains(arm, q, pi.default_gains(_model(), q, 1e-3), 1e-3)
+    assert check.believed.stable and not check.ok
+    assert any("more than u_max" in p for p in check.problems)
+
+
+@pytest.mark.parametrize("payload", [0.0, FULL])
+def test_no_stable_decentralised_design_at_the_upright_target_at_20_ms_is_refused(payload):
+    d = design.design_pi(load_puma600().with_payload(payload), _rad(TARGETS_DEG["case-i"]), 0.02)
+    assert not d.ok
+    assert d.verdict().startswith("NO STABLE DECENTRALISED PI DESIGN") and "dT = 0.02 s" in d.verdict()
+    assert d.as_dict()["ok"] is False and d.check.problems
+
+
+def test_jacobi_is_checked_with_its_delay():
+    """At 5 ms the delay costs case I's full-load design; case II still has one."""
+    assert not _design("case-i", FULL, 5e-3, "jacobi").ok
+    d = _design("case-ii", 0.0, 1e-3, "jacobi")
+    assert d.ok and d.check.coupling == "jacobi" and d.check.believed.poles.size == 12
+
+
+def test_fmu_parameter_names_and_json_lists():
+    d = _design("case-ii", 0.0, 1e-3)
+    params = d.fmu_parameters()
+    assert set(params) == {f"{n}[{j}]" for n in ("kp", "ki_p", "ki_v", "kd", "b_p", "b_v") for j in (1, 2, 3)}
+    lists = d.as_dict()["parameters"]
+    assert all(len(v) == 3 for v in lists.values()) and lists["kp"] == list(d.gains.kp)
+    assert params["b_p[2]"] == d.b_p[1]
+
+
+# ---- the nonlinear arm, started inside the hand-off box -------------------------------------------------------
+
+@pytest.mark.parametrize(("target", "payload", "dt"), [
+    *((t, p, 1e-3) for t in TARGETS_DEG for p in (0.0, FULL)), ("case-i", 0.0, 5e-3), ("case-ii", FULL, 5e-3)])
+def test_nonlinear_arm_started_in_the_box_comes_to_rest_without_saturating(target, payload, dt):
+    d = _design(target, payload, dt)
+    arm = load_puma600().with_payload(payload)
+    cfg = nmtf.default_config(arm, d.q_target, dt, gains=d.gains, b_p=d.b_p, b_v=d.b_v)
+    # every joint at 90 % of the box in angle and speed, the signs adding up in the PI's first torque
+    signs = (1.0, -1.0, 1.0)
+    q0 = tuple(q + 0.9 * s * b for q, s, b in zip(d.q_target, signs, d.b_p, strict=True))
+    qd0 = tuple(0.9 * s * b for s, b in zip(signs, d.b_v, strict=True))
+    rec = run_inprocess(arm, arm, cfg, q0, qd0, 1.5 if dt < 2e-3 else 3.0)
+    assert np.all(rec.mode == nmtf.PI)  # handed off at the first sample
+    assert np.all(np.abs(rec.u) < np.array(arm.u_max))  # never saturated
+    tail = rec.t > rec.t[-1] - 0.2
+    assert np.all(np.abs(rec.q[tail] - np.array(d.q_target)) < math.radians(0.01))
+    assert np.all(np.abs(rec.qd[tail]) < 1e-3)
