@@ -269,6 +269,8 @@ def add_sweep(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, metavar="DIR", help="results folder (default: results/<scenario>)")
     _workers_arg(p)
     _fmus_arg(p)
+    p.add_argument("--force", action="store_true",
+                   help="also run points whose PI check fails (loudly: the table says so)")
     return p
 
 
@@ -281,7 +283,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     s = load(args.scenario)
     out = args.out or Path("results") / s.name
     with tempfile.TemporaryDirectory(prefix="nmtf_") as tmp:
-        summaries = run_sweep(s, out, _fmus(args, Path(tmp)), args.workers, _progress)
+        if args.force:
+            print(f"{PROG} sweep: WARNING: --force: points whose PI check fails run anyway", file=sys.stderr)
+        summaries = run_sweep(s, out, _fmus(args, Path(tmp)), args.workers, _progress, force=args.force)
     for path in write_table(out, s.name, summaries):
         print(f"wrote {path}")
     failed = [x for x in summaries if x["error"]]

@@ -34,13 +34,15 @@ def _summary(assignment: dict[str, Any], result) -> dict[str, Any]:
         "label": _label(assignment),
         "error": result.recording.error,
         "metrics": m.as_dict() if m else None,
+        "pi_check": None if result.pi_design is None else ("passed" if result.pi_design.ok else "FAILED (forced)"),
     }
 
 
-def _run_point(point: Scenario, assignment: dict[str, Any], fmus: dict[str, Path], out: Path) -> dict[str, Any]:
+def _run_point(point: Scenario, assignment: dict[str, Any], fmus: dict[str, Path], out: Path,
+               force: bool) -> dict[str, Any]:
     from .runner import run_scenario  # imported in the worker
 
-    return _summary(assignment, run_scenario(point, out, fmus, figures=False))
+    return _summary(assignment, run_scenario(point, out, fmus, figures=False, force=force))
 
 
 def code_digest() -> str:
@@ -81,12 +83,14 @@ def load_done(out_dir: Path, index: int, assignment: dict[str, Any], print_: str
 
 def run_sweep(
     s: Scenario, out_dir: Path, fmus: dict[str, Path], workers: int | None = None,
-    progress: ProgressFn | None = None,
+    progress: ProgressFn | None = None, force: bool = False,
 ) -> list[dict[str, Any]]:
-    """Run (or resume) every point; return one summary per point in sweep order."""
+    """Run (or resume) every point; return one summary per point in sweep order.
+
+    A point whose PI check fails is refused (its summary carries the error) unless ``force``."""
     points = s.points()
     code = code_digest()
-    prints = [fingerprint(p, code) for _, p in points]
+    prints = [fingerprint(p, f"{code}|force={force}") for _, p in points]
     summaries: list[dict[str, Any] | None] = [load_done(out_dir, i, a, prints[i]) for i, (a, _) in enumerate(points)]
     todo = [i for i, done in enumerate(summaries) if done is None]
     total, finished = len(points), len(points) - len(todo)
@@ -96,7 +100,7 @@ def run_sweep(
         n_workers = max(1, min(workers or os.cpu_count() or 1, len(todo)))
         with ProcessPoolExecutor(max_workers=n_workers) as pool:
             futures = {
-                pool.submit(_run_point, points[i][1], points[i][0], fmus, out_dir / "points" / f"point-{i:03d}"): i
+                pool.submit(_run_point, points[i][1], points[i][0], fmus, out_dir / "points" / f"point-{i:03d}", force): i
                 for i in todo
             }
             try:

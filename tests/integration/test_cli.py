@@ -95,3 +95,18 @@ def test_a_sweep_point_run_with_other_settings_is_run_again(fmus, tmp_path):
     first = sweep.run_sweep(s, tmp_path, fmus, workers=1)
     changed = sweep.run_sweep(replace(s, run=replace(s.run, end_time=0.5)), tmp_path, fmus, workers=1)
     assert [p["metrics"]["fuel"] for p in first] != [p["metrics"]["fuel"] for p in changed]
+
+
+def test_a_sweep_point_failing_the_pi_check_is_refused_unless_forced(fmus, tmp_path, capsys):
+    """Case I's near-upright target has no stable decentralised design at 20 ms."""
+    path = tmp_path / "upright.toml"
+    path.write_text('name = "upright"\ndescription = "case I at 20 ms"\n[move]\nq0_deg = [60.0, -80.0, 80.0]\n'
+                    'q_target_deg = [40.0, -90.0, 90.0]\n[run]\nend_time = 0.2\n'
+                    '[sweep]\n"controller.sample_period" = [0.02]\n')
+    out = tmp_path / "out"
+    assert main(["sweep", str(path), "--out", str(out), "--workers", "1", "--fmus", _fmu_dir(fmus)]) == 1
+    assert "PI check failed" in capsys.readouterr().err
+    assert main(["sweep", str(path), "--out", str(out), "--workers", "1", "--fmus", _fmu_dir(fmus), "--force"]) == 0
+    assert "WARNING: --force" in capsys.readouterr().err
+    point = json.loads((out / "points" / "point-000.json").read_text())
+    assert point["pi_check"] == "FAILED (forced)" and point["error"] is None
