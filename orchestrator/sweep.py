@@ -100,7 +100,8 @@ def run_sweep(
         n_workers = max(1, min(workers or os.cpu_count() or 1, len(todo)))
         with ProcessPoolExecutor(max_workers=n_workers) as pool:
             futures = {
-                pool.submit(_run_point, points[i][1], points[i][0], fmus, out_dir / "points" / f"point-{i:03d}", force): i
+                pool.submit(_run_point, points[i][1], points[i][0], fmus, out_dir / "points" / f"point-{i:03d}",
+                            force): i
                 for i in todo
             }
             try:
