@@ -109,24 +109,27 @@ def compute_metrics(s: Scenario, rec: master.Recording) -> MoveMetrics | None:
     )
 
 
-def first_sample_problems(s: Scenario, lambdas: tuple[float, float, float]):
-    """Each joint's constant-parameter problem at the first sample, as the controller saw it."""
+def first_sample_problems(s: Scenario, lambdas: tuple[float, float, float], gains: nmtf.PIGains | None = None):
+    """Each joint's constant-parameter problem at the first sample, as the controller saw it.
+
+    The PI gains do not enter the problems; given, they spare the default gain rule's search."""
     arm = load_puma600().with_payload(s.controller.model_payload_mass, s.controller.model_payload_offset)
     model = dynamics.ArmModel.from_params(arm)
+    extra = {} if gains is None else {"gains": gains}
     cfg = nmtf.default_config(arm, s.move.q_target, s.controller.sample_period, lam=s.controller.lam,
-                              eta=s.controller.eta, variant=s.controller.variant)
+                              eta=s.controller.eta, variant=s.controller.variant, **extra)
     state = nmtf.initial_state(model, s.move.q0)
     p = nmtf.averaged(nmtf.joint_params(model, s.move.q0, s.move.qd0, state.u_prev),
                       nmtf.final_params(model, cfg), cfg.eta)
     return [nmtf.joint_problem(cfg, p, j, lambdas[j]) for j in range(3)]
 
 
-def _phase_figure(s: Scenario, rec: master.Recording, out_dir: Path) -> list[Path]:
+def _phase_figure(s: Scenario, rec: master.Recording, out_dir: Path, gains: nmtf.PIGains | None) -> list[Path]:
     lambdas = tuple(float(rec.columns[f"lambda_j[{j}]"][0]) for j in (1, 2, 3))
     if not all(math.isfinite(v) and v > 0 for v in lambdas):
         return []
     try:
-        problems = first_sample_problems(s, lambdas)
+        problems = first_sample_problems(s, lambdas, gains)
     except ValueError:  # no default PI design at this target and sample period: no controller config
         return []
     z_p = rec.column_block("q") - np.array(s.move.q_target)
@@ -168,7 +171,7 @@ def run_scenario(
         if figures and m is not None:
             files.append(plots.response_figure(out_dir / f"{s.name}.png", rec.t, rec.column_block("q"),
                                                rec.column_block("u"), s.move.q_target, m.handoff_time, s.name))
-            files.extend(_phase_figure(s, rec, out_dir))
+            files.extend(_phase_figure(s, rec, out_dir, gains))
     return RunResult(s, rec, m, tuple(files), pi_design if box is not None else None)
 
 
