@@ -15,6 +15,7 @@ import logging
 import statistics
 import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from pathlib import Path
 
@@ -36,6 +37,27 @@ def _timed_open(times: dict[str, float]):
         times["open"] += time.perf_counter() - t0
 
     return open_
+
+
+def _burn(n: int) -> float:
+    """Pure-Python CPU work: the machine's own parallel speed-up, as a control for the sweep's."""
+    total = 0.0
+    for i in range(n):
+        total += i * 0.5
+    return total
+
+
+def machine_speedup(n: int = 4_000_000) -> float:
+    t0 = time.perf_counter()
+    for _ in range(4):
+        _burn(n)
+    serial = time.perf_counter() - t0
+    with ProcessPoolExecutor(2) as pool:
+        list(pool.map(_burn, [10, 10]))  # start the workers outside the timing
+        t0 = time.perf_counter()
+        list(pool.map(_burn, [n] * 4))
+        parallel = time.perf_counter() - t0
+    return serial / parallel
 
 
 def main() -> None:
@@ -80,6 +102,8 @@ def main() -> None:
         one, two = min(walls[1]), min(walls[2])
         print(f"lambda sweep ({len(sweep.points())} points): 1 worker {one:.2f} s, 2 workers {two:.2f} s, "
               f"speed-up {one / two:.2f} x (best of 2)")
+        print(f"control: 4 pure-Python CPU jobs on 2 processes against 1: speed-up {machine_speedup():.2f} x "
+              "(what this machine's two CPUs give to perfectly parallel work)")
 
 
 if __name__ == "__main__":
