@@ -62,7 +62,7 @@ from dataclasses import dataclass, field, replace
 
 import control as ct
 import numpy as np
-from nmtf_controller import nmtf
+from nmtf_controller import nmtf, pi
 from nmtf_controller.pi import PIGains
 from puma_plant import dynamics
 from puma_plant.params import Puma600, load_puma600
@@ -98,28 +98,10 @@ class Linearisation:
     B: np.ndarray  # 6 x 3
 
 
-def _full(s: Sequence[float]) -> np.ndarray:
-    a, b, c, d, e, f = s
-    return np.array([[a, b, c], [b, d, e], [c, e, f]])
-
-
-def gravity_gradient(model: dynamics.ArmModel, q: Sequence[float]) -> np.ndarray:
-    """G = dg/dq (N m/rad), analytic from the closed form g2 = g2c c2 + g2s s2 + g3, g3 = g3c c23 + g3s s23."""
-    s2, c2 = math.sin(q[1]), math.cos(q[1])
-    s23, c23 = math.sin(q[1] + q[2]), math.cos(q[1] + q[2])
-    p3 = -model.g3c * s23 + model.g3s * c23
-    p2 = -model.g2c * s2 + model.g2s * c2 + p3
-    return np.array([[0.0, 0.0, 0.0], [0.0, p2, p3], [0.0, p3, p3]])
-
-
 def linearise(model: dynamics.ArmModel, q_target: Sequence[float]) -> Linearisation:
-    """The analytic Jacobian of the dynamics at the target at rest under its holding torque."""
+    """The analytic Jacobian of the dynamics at the target at rest under its holding torque (``pi.linearised``)."""
     q = tuple(float(v) for v in q_target)
-    D = _full(dynamics.mass_matrix(model, q))
-    G = gravity_gradient(model, q)
-    Dinv = np.linalg.inv(D)
-    A = np.block([[np.zeros((3, 3)), np.eye(3)], [-Dinv @ G, np.zeros((3, 3))]])
-    B = np.vstack([np.zeros((3, 3)), Dinv])
+    D, G, A, B = pi.linearised(model, q)  # type: ignore[arg-type]
     return Linearisation(q, D, G, np.array(dynamics.gravity(model, q)), A, B)  # type: ignore[arg-type]
 
 
@@ -224,45 +206,19 @@ def closed_loop(lin: Linearisation, gains: PIGains, dt: float, coupling: str = "
 
 def loop_matrix(lin: Linearisation, gains: PIGains, dt: float, coupling: str = "gauss-seidel",
                 scale: Sequence[complex] = (1.0, 1.0, 1.0)) -> np.ndarray:
-    """Closed-loop matrix with joint j's controller output multiplied by scale[j] (gain or phase perturbation).
+    """``pi.loop_matrix`` of the plant sampled at dt; joint j's output multiplied by scale[j].
 
     States (dq, dq', I) and, for jacobi, the torque deviation the plant holds (the output of the last sample).
     """
     sampled = _sampled_plant(lin, dt)
-    return _loop_matrix(sampled.A, sampled.B, gains, dt, coupling, scale)
-
-
-def _loop_matrix(Ad, Bd, gains: PIGains, dt: float, coupling: str, scale: Sequence[complex]) -> np.ndarray:
-    K = np.zeros((3, 6))
-    K[:, :3], K[:, 3:] = np.diag(gains.kp), np.diag(gains.kd)
-    Ki = np.zeros((3, 6))
-    Ki[:, :3], Ki[:, 3:] = np.diag(gains.ki_p), np.diag(gains.ki_v)
-    sc = np.asarray(scale)
-    n = 9 if coupling == "gauss-seidel" else 12
-    M = np.zeros((n, n), dtype=complex if np.iscomplexobj(sc) else float)
-    BS = Bd * sc  # Bd @ diag(scale)
-    if coupling == "gauss-seidel":
-        M[:6, :6] = Ad - BS @ K
-        M[:6, 6:9] = BS
-    else:
-        M[:6, :6] = Ad
-        M[:6, 9:12] = Bd
-        M[9:12, :6] = -(sc[:, None] * K)
-        M[9:12, 6:9] = np.diag(sc)
-    M[6:9, :6] = -dt * Ki
-    M[6:9, 6:9] = np.eye(3)
-    return M
-
-
-def _rho(m: np.ndarray) -> float:
-    return float(np.max(np.abs(np.linalg.eigvals(m))))
+    return pi.loop_matrix(sampled.A, sampled.B, gains, dt, coupling, scale)
 
 
 def _loop_transfer(Ad, Bd, gains: PIGains, dt: float, coupling: str, j: int) -> ct.StateSpace:
     """L_j(z): broken at joint j's torque, the other loops closed; the loop closes as 1 + L_j = 0."""
     open_j = [1.0, 1.0, 1.0]
     open_j[j] = 0.0
-    A = _loop_matrix(Ad, Bd, gains, dt, coupling, open_j)
+    A = pi.loop_matrix(Ad, Bd, gains, dt, coupling, open_j)
     K = np.hstack([np.diag(gains.kp), np.diag(gains.kd)])
     e = np.eye(3)[:, [j]]
     if coupling == "gauss-seidel":
@@ -363,7 +319,7 @@ def box_torque(gains: PIGains, b_p: Sequence[float], b_v: Sequence[float], holdi
 
 def _peak_responses(M: np.ndarray, gains: PIGains) -> np.ndarray:
     """|u deviation at sample k| per unit initial (dq, dq'), stacked over k: shape (steps, 3, 6)."""
-    rho = _rho(M)
+    rho = pi.spectral_radius(M)
     K = np.hstack([np.diag(gains.kp), np.diag(gains.kd)])
     n = M.shape[0]
     Cu = np.zeros((3, n))
@@ -382,7 +338,7 @@ def transient_peak(lin: Linearisation, gains: PIGains, dt: float, coupling: str,
     """Worst |u_j - g_j(q_f)| over the linear transient with every joint in PI from anywhere in the box (|dq_j| <=
     b_p, |dq'_j| <= b_v, integrators at the holding torque): exact for the linear loop; inf if it is unstable."""
     M = loop_matrix(lin, gains, dt, coupling)
-    if _rho(M) >= 1.0:
+    if pi.spectral_radius(M) >= 1.0:
         return [math.inf] * 3
     box = np.array([*b_p, *b_v])
     return [float(v) for v in (_peak_responses(M, gains) @ box).max(axis=0)]
@@ -623,7 +579,7 @@ def _fit_box(lin: Linearisation, gains: PIGains, b_p0: Vec3, b_v0: Vec3, u_max: 
     if not TRANSIENT_BOX:
         return (float(b[0]), float(b[1]), float(b[2])), True
     M = loop_matrix(lin, gains, dt, coupling)
-    if _rho(M) >= 1.0:
+    if pi.spectral_radius(M) >= 1.0:
         return (float(b[0]), float(b[1]), float(b[2])), False
     resp = _peak_responses(M, gains)
     for _ in range(60):

@@ -50,36 +50,58 @@ def pi_update(
     return u, min(max(integ + dt * rate, u_min), u_max)
 
 
-def gravity_stiffness(model: dynamics.ArmModel, q: Vec3, step: float = 1e-6) -> np.ndarray:
-    """G = dg/dq at q (N m/rad) by central differences of the closed-form g."""
-    G = np.zeros((3, 3))
-    for i in range(3):
-        qp, qm = list(q), list(q)
-        qp[i] += step
-        qm[i] -= step
-        G[:, i] = (np.array(dynamics.gravity(model, qp)) - np.array(dynamics.gravity(model, qm))) / (2 * step)
-    return G
-
-
-def _full(s: tuple[float, ...]) -> np.ndarray:
+def full(s: tuple[float, ...]) -> np.ndarray:
+    """The 3x3 matrix of a symmetric upper triangle (d11, d12, d13, d22, d23, d33)."""
     a, b, c, d, e, f = s
     return np.array([[a, b, c], [b, d, e], [c, e, f]])
 
 
-def sampled_closed_loop(model: dynamics.ArmModel, q_target: Vec3, g: PIGains, dt: float) -> np.ndarray:
-    """Closed-loop matrix of [dq, dq', I] for the plant linearised at (q_f, 0, g(q_f)), ZOH at dt."""
-    D = _full(dynamics.mass_matrix(model, q_target))
+def linearised(model: dynamics.ArmModel, q_target: Vec3) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """D, G and the state-space (A, B) of the plant linearised at (q_f, q' = 0, u = g(q_f)).
+
+    State (dq, dq'), input du: dq'' = D^-1 (du - G dq); the Coriolis terms are quadratic in q' and vanish.
+    """
+    D = full(dynamics.mass_matrix(model, q_target))
+    G = np.array(dynamics.gravity_gradient(model, q_target))
     Dinv = np.linalg.inv(D)
-    G = gravity_stiffness(model, q_target)
     A = np.block([[np.zeros((3, 3)), np.eye(3)], [-Dinv @ G, np.zeros((3, 3))]])
     B = np.vstack([np.zeros((3, 3)), Dinv])
+    return D, G, A, B
+
+
+def loop_matrix(Ad: np.ndarray, Bd: np.ndarray, g: PIGains, dt: float, coupling: str = "gauss-seidel",
+                scale=(1.0, 1.0, 1.0)) -> np.ndarray:
+    """Closed-loop matrix of the sampled plant (Ad, Bd) under the discrete PI of :func:`pi_update` (unsaturated).
+
+    States (dq, dq', I) and, for ``jacobi``, the torque deviation the plant holds (the previous sample's output).
+    Joint j's controller output is multiplied by scale[j] (a gain or phase perturbation, for margins).
+    """
+    K = np.zeros((3, 6))
+    K[:, :3], K[:, 3:] = np.diag(g.kp), np.diag(g.kd)  # u = -K x + I  (e = -x)
+    Ki = np.zeros((3, 6))
+    Ki[:, :3], Ki[:, 3:] = np.diag(g.ki_p), np.diag(g.ki_v)
+    sc = np.asarray(scale)
+    n = 9 if coupling == "gauss-seidel" else 12
+    M = np.zeros((n, n), dtype=complex if np.iscomplexobj(sc) else float)
+    BS = Bd * sc  # Bd @ diag(scale)
+    if coupling == "gauss-seidel":
+        M[:6, :6] = Ad - BS @ K
+        M[:6, 6:9] = BS
+    else:
+        M[:6, :6] = Ad
+        M[:6, 9:12] = Bd
+        M[9:12, :6] = -(sc[:, None] * K)
+        M[9:12, 6:9] = np.diag(sc)
+    M[6:9, :6] = -dt * Ki
+    M[6:9, 6:9] = np.eye(3)
+    return M
+
+
+def sampled_closed_loop(model: dynamics.ArmModel, q_target: Vec3, g: PIGains, dt: float) -> np.ndarray:
+    """Closed-loop matrix of [dq, dq', I] for the plant linearised at (q_f, 0, g(q_f)), ZOH at dt, no delay."""
+    _, _, A, B = linearised(model, q_target)
     M = expm(np.block([[A, B], [np.zeros((3, 9))]]) * dt)
-    Ad, Bd = M[:6, :6], M[:6, 6:]
-    K = np.hstack([np.diag(g.kp), np.diag(g.kd)])  # u = -K x + I  (e = -x)
-    Ki = np.hstack([np.diag(g.ki_p), np.diag(g.ki_v)])
-    top = np.hstack([Ad - Bd @ K, Bd])
-    bottom = np.hstack([-dt * Ki, np.eye(3)])
-    return np.vstack([top, bottom])
+    return loop_matrix(M[:6, :6], M[:6, 6:], g, dt)
 
 
 def spectral_radius(m: np.ndarray) -> float:
@@ -94,9 +116,9 @@ def triple_pole_gains(model: dynamics.ArmModel, q_target: Vec3, omega: float | V
     omegas = (omega,) * 3 if isinstance(omega, int | float) else tuple(omega)
     d = dynamics.mass_matrix(model, q_target)
     inertia = (d[0], d[3], d[5])
-    G = gravity_stiffness(model, q_target)
+    G = dynamics.gravity_gradient(model, q_target)
     kd = tuple(float(3.0 * m * w) for m, w in zip(inertia, omegas, strict=True))
-    kp = tuple(float(3.0 * m * w**2 - G[j, j]) for j, (m, w) in enumerate(zip(inertia, omegas, strict=True)))
+    kp = tuple(float(3.0 * m * w**2 - G[j][j]) for j, (m, w) in enumerate(zip(inertia, omegas, strict=True)))
     ki = tuple(float(m * w**3) for m, w in zip(inertia, omegas, strict=True))
     return PIGains(kp=kp, ki_p=ki, ki_v=(0.0, 0.0, 0.0), kd=kd)  # type: ignore[arg-type]
 

@@ -149,6 +149,15 @@ def gravity(m: ArmModel, q: Vec3) -> Vec3:
     return _terms(m, q[1], q[2], 0.0, 0.0, 0.0)[6:]  # type: ignore[return-value]
 
 
+def gravity_gradient(m: ArmModel, q: Vec3) -> tuple[Vec3, Vec3, Vec3]:
+    """G = dg/dq (N m/rad), rows i = dg_i/dq: the gravity stiffness, symmetric (g is a gradient), zero for q1."""
+    s2, c2 = math.sin(q[1]), math.cos(q[1])
+    s23, c23 = math.sin(q[1] + q[2]), math.cos(q[1] + q[2])
+    p3 = -m.g3c * s23 + m.g3s * c23
+    p2 = -m.g2c * s2 + m.g2s * c2 + p3
+    return (0.0, 0.0, 0.0), (0.0, p2, p3), (0.0, p3, p3)
+
+
 def bias(m: ArmModel, q: Vec3, qd: Vec3) -> Vec3:
     """f(q, q') = h(q, q') + g(q), N m."""
     return _terms(m, q[1], q[2], qd[0], qd[1], qd[2])[6:]  # type: ignore[return-value]

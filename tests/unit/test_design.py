@@ -64,11 +64,21 @@ def test_linearisation_matches_a_finite_difference_jacobian(target, payload):
     assert np.allclose(lin.B[3:], np.linalg.inv(lin.inertia))
 
 
+def _gravity_by_central_differences(model, q, step: float = 1e-6) -> np.ndarray:
+    G = np.zeros((3, 3))
+    for i in range(3):
+        qp, qm = list(q), list(q)
+        qp[i] += step
+        qm[i] -= step
+        G[:, i] = (np.array(dynamics.gravity(model, qp)) - np.array(dynamics.gravity(model, qm))) / (2 * step)
+    return G
+
+
 def test_gravity_gradient_is_the_closed_forms_derivative():
     for target in TARGETS_DEG.values():
         q = _rad(target)
-        G = design.gravity_gradient(_model(FULL), q)
-        assert np.allclose(G, pi.gravity_stiffness(_model(FULL), q), atol=1e-6)
+        G = np.array(dynamics.gravity_gradient(_model(FULL), q))
+        assert np.allclose(G, _gravity_by_central_differences(_model(FULL), q), atol=1e-6)
         assert np.allclose(G, G.T)
 
 
