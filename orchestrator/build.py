@@ -66,6 +66,11 @@ FMUS: dict[str, FmuSpec] = {
 }
 
 
+def fmu_filename(key: str) -> str:
+    """The file name ``build_fmus`` gives an FMU: ``<class_name>.fmu``."""
+    return f"{FMUS[key].class_name}.fmu"
+
+
 def available_fmus() -> tuple[str, ...]:
     """Keys of the FMUs whose scripts exist, in table order."""
     return tuple(k for k, s in FMUS.items() if s.available())
@@ -104,7 +109,7 @@ def build_one(spec: FmuSpec, out_dir: Path) -> Path:
         with _restored_imports(stage):
             built = FmuBuilder.build_FMU(
                 script,
-                dest=out_dir / f"{spec.class_name}.fmu",
+                dest=out_dir / fmu_filename(spec.key),
                 project_files=[stage / name for name in spec.ships],
                 documentation_folder=_documentation(spec, stage),
             )

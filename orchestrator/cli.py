@@ -128,7 +128,9 @@ def _fmus(args: argparse.Namespace, tmp: Path) -> dict[str, Path]:
     from .runner import build_fmus_into
 
     if args.fmus:
-        found = {"plant": args.fmus / "PumaPlant.fmu", "controller": args.fmus / "NmtfController.fmu"}
+        from .build import fmu_filename
+
+        found = {key: args.fmus / fmu_filename(key) for key in ("plant", "controller")}
         missing = [str(p) for p in found.values() if not p.is_file()]
         if missing:
             raise FileNotFoundError(f"no FMU at {', '.join(missing)} (build them with 'nmtf build-fmus')")
@@ -358,7 +360,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
         raise ValueError("--grid must be >= 4 and --episodes >= 1")
     fmu = None
     if args.fmus and not args.no_timing:
-        fmu = args.fmus / "NmtfController.fmu"
+        from .build import fmu_filename
+
+        fmu = args.fmus / fmu_filename("controller")
         if not fmu.is_file():
             raise FileNotFoundError(f"no FMU at {fmu} (build it with 'nmtf build-fmus')")
     options = [*(["--doc", str(args.doc)] if args.doc else []), *(["--grid", str(args.grid)]

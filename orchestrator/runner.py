@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from nmtf_controller import nmtf
+from nmtf_controller import nmtf, switching
 from puma_plant import dynamics
 from puma_plant.params import load_puma600
 
@@ -20,7 +20,7 @@ from .design import Design, design_for_scenario
 from .metrics import MoveMetrics, move_metrics
 from .scenario import Scenario
 
-VARIANT_CODE = {"stated": 0, "paper": 1}
+VARIANT_CODE = {name: code for code, name in enumerate(switching.VARIANTS)}  # the controller FMU's `variant`
 Vec3 = tuple[float, float, float]
 
 
@@ -118,9 +118,7 @@ def first_sample_problems(s: Scenario, lambdas: tuple[float, float, float], gain
     extra = {} if gains is None else {"gains": gains}
     cfg = nmtf.default_config(arm, s.move.q_target, s.controller.sample_period, lam=s.controller.lam,
                               eta=s.controller.eta, variant=s.controller.variant, **extra)
-    state = nmtf.initial_state(model, s.move.q0)
-    p = nmtf.averaged(nmtf.joint_params(model, s.move.q0, s.move.qd0, state.u_prev),
-                      nmtf.final_params(model, cfg), cfg.eta)
+    p = nmtf.sample_params(model, cfg, nmtf.final_params(model, cfg), nmtf.NmtfState(), s.move.q0, s.move.qd0)
     return [nmtf.joint_problem(cfg, p, j, lambdas[j]) for j in range(3)]
 
 

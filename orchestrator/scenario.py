@@ -15,9 +15,11 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from nmtf_controller import switching
+
 Vec3 = tuple[float, float, float]
 COUPLINGS = ("gauss-seidel", "jacobi")
-VARIANTS = ("stated", "paper")
+VARIANTS = switching.VARIANTS
 
 
 class ScenarioError(ValueError):

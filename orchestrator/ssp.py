@@ -32,6 +32,7 @@ from xml.etree.ElementTree import Element, SubElement, indent, register_namespac
 from fmpy import read_model_description
 from nmtf_controller import nmtf
 
+from .build import fmu_filename
 from .runner import build_fmus_into, controller_parameters, plant_parameters
 from .scenario import Scenario
 
@@ -42,7 +43,7 @@ NS = {
     "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
 }
 OSP_ANNOTATION = "com.opensimulationplatform"
-COMPONENTS = (("plant", "PumaPlant.fmu"), ("controller", "NmtfController.fmu"))
+COMPONENTS = tuple((key, fmu_filename(key)) for key in ("plant", "controller"))
 CONNECTIONS = (
     *((("plant", f"q[{j}]"), ("controller", f"q[{j}]")) for j in (1, 2, 3)),
     *((("plant", f"qd[{j}]"), ("controller", f"qd[{j}]")) for j in (1, 2, 3)),

@@ -25,12 +25,12 @@ from puma_plant.dynamics import ArmModel, gravity
 from puma_plant.params import load_puma600
 
 import nmtf_controller
-from nmtf_controller import nmtf, pi
+from nmtf_controller import nmtf, pi, switching
 
 PARAMS = load_puma600()
 START_POSE_DEG = (45.0, -30.0, 150.0)  # Kim & Shin, case II start: the default measured q before any input
 TARGET_DEG = (0.0, -60.0, 210.0)  # Kim & Shin, case II target: the default q_target
-VARIANTS = ("stated", "paper")  # values 0 and 1 of the `variant` parameter
+VARIANTS = switching.VARIANTS  # values 0 and 1 of the `variant` parameter
 SAMPLE_TOLERANCE = 1e-9  # in units of sample_period: how close to k * sample_period an instant counts as on it
 _Q_MIN, _Q_MAX = PARAMS.q_min, PARAMS.q_max
 _isfinite, _floor = math.isfinite, math.floor

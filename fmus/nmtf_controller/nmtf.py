@@ -188,6 +188,18 @@ def initial_state(model: dynamics.ArmModel, q0: Vec3) -> NmtfState:
     return NmtfState(u_prev=dynamics.gravity(model, q0))
 
 
+def sample_params(
+    model: dynamics.ArmModel, cfg: ControllerConfig, p_final: JointParams, state: NmtfState, q: Vec3, qd: Vec3
+) -> JointParams:
+    """The averaged alpha_j, beta_j the law uses at this sample (steps 2-4 of Section II-D).
+
+    u(k-1) at the first sample is the holding torque g(q): the arm is taken to have been held where it is
+    measured now.
+    """
+    u_prev = dynamics.gravity(model, q) if state.k == 0 else state.u_prev
+    return averaged(joint_params(model, q, qd, u_prev), p_final, cfg.eta)
+
+
 def step(
     model: dynamics.ArmModel,
     cfg: ControllerConfig,
@@ -197,9 +209,7 @@ def step(
     qd: Vec3,
 ) -> tuple[Vec3, NmtfState]:
     """One sample of the controller: the torque to hold over the next sample and the next state."""
-    # u(k-1) at the first sample: the arm is taken to have been held where it is measured now
-    u_prev = dynamics.gravity(model, q) if state.k == 0 else state.u_prev
-    p = averaged(joint_params(model, q, qd, u_prev), p_final, cfg.eta)
+    p = sample_params(model, cfg, p_final, state, q, qd)
     lambdas, t_sync, sync_ok = state.lambdas, state.t_sync, state.sync_ok
     resync = cfg.sync_every > 0 and state.k % cfg.sync_every == 0
     if state.k == 0 or resync:
