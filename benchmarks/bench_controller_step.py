@@ -18,7 +18,6 @@ import cProfile
 import io
 import math
 import pstats
-import statistics
 import tempfile
 import time
 from collections.abc import Callable
@@ -26,7 +25,7 @@ from ctypes import c_double, c_int, c_uint
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from fmpy import extract, read_model_description
+from _common import open_fmu, summary
 from fmpy.fmi2 import FMU2Slave, fmi2True
 from nmtf_controller import nmtf
 from puma_plant.dynamics import ArmModel
@@ -67,16 +66,6 @@ class Case:
             if out != expected[k]:
                 raise RuntimeError(f"{self.label}: sample {k} gave {out}, expected {expected[k]}")
             (self.first if k == 0 else self.pi if out[3:] == (1, 1, 1) else self.nmtf).append(dt)
-
-
-def open_controller(fmu_path: Path, unzipdir: Path, name: str) -> tuple[FMU2Slave, dict[str, int]]:
-    """Instantiate the controller FMU with fmpy (initialized per episode)."""
-    d = extract(str(fmu_path), unzipdir=str(unzipdir))
-    md = read_model_description(d)
-    fmu = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier,
-                    instanceName=name)
-    fmu.instantiate()
-    return fmu, {v.name: v.valueReference for v in md.modelVariables}
 
 
 def _restart(fmu: FMU2Slave, vr: dict[str, int], started: list[bool]) -> None:
@@ -166,13 +155,6 @@ def profile_nmtf_steps(cfg: nmtf.ControllerConfig, inputs: Inputs, expected: lis
     return out.getvalue()
 
 
-def summary(label: str, us: list[float]) -> str:
-    if len(us) < 2:
-        return f"{label:<64} {'-':>8} {'-':>8} {len(us):>7}"
-    q = statistics.quantiles(us, n=100)
-    return f"{label:<64} {statistics.median(us):8.2f} {q[98]:8.2f} {len(us):>7}"
-
-
 def main(argv: list[str] | None = None) -> int:
     """Build the controller FMU in a temporary folder and print the timings."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -185,7 +167,7 @@ def main(argv: list[str] | None = None) -> int:
     expected = [(*u, *m) for u, m in zip(rec.u.tolist(), rec.mode.tolist(), strict=True)]
     with tempfile.TemporaryDirectory() as tmp:
         (fmu_path,) = build_fmus(Path(tmp) / "fmus", which=("controller",))
-        (a, vr), (b, _) = (open_controller(fmu_path, Path(tmp) / name, name) for name in ("api", "raw"))
+        (a, vr), (b, _) = (open_fmu(fmu_path, Path(tmp) / name, name) for name in ("api", "raw"))
         try:
             cases = [
                 Case("FMU via fmpy: setReal(q,qd) + doStep + getReal(u) + getInteger(mode)", fmpy_api(a, vr)),

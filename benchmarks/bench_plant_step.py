@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import statistics
 import tempfile
 import time
 from collections.abc import Callable
@@ -20,7 +19,7 @@ from ctypes import c_double, c_uint
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from fmpy import extract, read_model_description
+from _common import open_fmu, summary
 from fmpy.fmi2 import FMU2Slave, fmi2True
 from puma_plant.dynamics import ArmModel, clamp_to_range, gravity, integrate
 from puma_plant.params import load_puma600
@@ -66,19 +65,6 @@ class Case:
                 self.us.append(dt / 1000.0)
 
 
-def open_plant(fmu_path: Path, unzipdir: Path, name: str) -> tuple[FMU2Slave, dict[str, int]]:
-    """Instantiate and initialize the plant FMU with fmpy."""
-    d = extract(str(fmu_path), unzipdir=str(unzipdir))
-    md = read_model_description(d)
-    fmu = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier,
-                    instanceName=name)
-    fmu.instantiate()
-    fmu.setupExperiment(startTime=0.0)
-    fmu.enterInitializationMode()
-    fmu.exitInitializationMode()
-    return fmu, {v.name: v.valueReference for v in md.modelVariables}
-
-
 def fmpy_api_step(fmu: FMU2Slave, vr: dict[str, int]) -> StepFn:
     """setReal(u) + doStep + getReal(q, qd) with FMU2Slave's list API (what a master written with fmpy does)."""
     vr_u, vr_x = [vr[n] for n in U_NAMES], [vr[n] for n in X_NAMES]
@@ -122,11 +108,6 @@ def in_process_step(clamp: bool) -> StepFn:
     return step
 
 
-def summary(label: str, us: list[float]) -> str:
-    q = statistics.quantiles(us, n=100)
-    return f"{label:<62} {statistics.median(us):8.2f} {q[98]:8.2f}"
-
-
 def main(argv: list[str] | None = None) -> int:
     """Build the plant FMU in a temporary folder and print the timings."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -136,7 +117,11 @@ def main(argv: list[str] | None = None) -> int:
     chunk = max(1, args.repeats // args.rounds)
     with tempfile.TemporaryDirectory() as tmp:
         (fmu_path,) = build_fmus(Path(tmp) / "fmus", which=("plant",))
-        (a, vr), (b, _) = (open_plant(fmu_path, Path(tmp) / name, name) for name in ("api", "raw"))
+        (a, vr), (b, _) = (open_fmu(fmu_path, Path(tmp) / name, name) for name in ("api", "raw"))
+        for fmu in (a, b):
+            fmu.setupExperiment(startTime=0.0)
+            fmu.enterInitializationMode()
+            fmu.exitInitializationMode()
         try:
             cases = [
                 Case("FMU via fmpy: setReal(u) + doStep(1 ms) + getReal(q, qd)", fmpy_api_step(a, vr)),
@@ -154,7 +139,7 @@ def main(argv: list[str] | None = None) -> int:
                 fmu.terminate()
                 fmu.freeInstance()
     print(f"one 1 ms plant step, {chunk * args.rounds} repetitions per case in {args.rounds} rounds (microseconds)")
-    print(f"{'case':<62} {'median':>8} {'p99':>8}")
+    print(f"{'case':<64} {'median':>8} {'p99':>8} {'steps':>7}")
     for case in cases:
         print(summary(case.label, case.us))
     return 0
