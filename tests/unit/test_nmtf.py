@@ -8,7 +8,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from nmtf_controller import nmtf, switching
+from nmtf_controller import nmtf, pi, switching
 from puma_plant import dynamics
 from puma_plant.params import load_puma600
 
@@ -16,11 +16,6 @@ ARM = load_puma600()
 MODEL = dynamics.ArmModel.from_params(ARM)
 CASE_II_Q0 = tuple(math.radians(v) for v in (45.0, -30.0, 150.0))
 CASE_II_QF = tuple(math.radians(v) for v in (0.0, -60.0, 210.0))
-
-
-def _full(s):
-    a, b, c, d, e, f = s
-    return np.array([[a, b, c], [b, d, e], [c, e, f]])
 
 
 def _random_state(rng: random.Random):
@@ -45,9 +40,9 @@ def test_alpha_is_the_diagonal_of_the_inverse_not_the_inverse_of_the_diagonal():
     rng = random.Random(4)
     q, qd, u = _random_state(rng)
     p = nmtf.joint_params(MODEL, q, qd, u)
-    dinv = np.linalg.inv(_full(dynamics.mass_matrix(MODEL, q)))
+    dinv = np.linalg.inv(pi.full(dynamics.mass_matrix(MODEL, q)))
     np.testing.assert_allclose(p.alpha, np.diag(dinv), rtol=1e-12)
-    assert not np.allclose(p.alpha, 1.0 / np.diag(_full(dynamics.mass_matrix(MODEL, q))), rtol=1e-3)
+    assert not np.allclose(p.alpha, 1.0 / np.diag(pi.full(dynamics.mass_matrix(MODEL, q))), rtol=1e-3)
 
 
 def test_final_parameters_use_the_holding_torque():
