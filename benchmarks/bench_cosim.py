@@ -31,9 +31,9 @@ from orchestrator.sweep import run_sweep
 def _timed_open(times: dict[str, float]):
     original = master._Fmu.open
 
-    def open_(self, tmp):
+    def open_(self):
         t0 = time.perf_counter()
-        original(self, tmp)
+        original(self)
         times["open"] += time.perf_counter() - t0
 
     return open_
@@ -75,10 +75,10 @@ def main() -> None:
         times = {"open": 0.0}
         master._Fmu.open = _timed_open(times)
         cosim, loop, inproc = [], [], []
-        for r in range(args.repeats):
+        for _ in range(args.repeats):
             times["open"] = 0.0
             t0 = time.perf_counter()
-            rec = master.run(setup_for(s, fmus), work / f"run{r}")
+            rec = master.run(setup_for(s, fmus))
             cosim.append(time.perf_counter() - t0)
             loop.append(cosim[-1] - times["open"])
             simulated = float(rec.t[-1])

@@ -14,11 +14,17 @@ Nothing here prints; the FMUs' log messages go to the ``orchestrator.fmu`` logge
 
 from __future__ import annotations
 
+import atexit
 import contextlib
+import hashlib
 import logging
 import math
+import os
+import shutil
+import sys
+import tempfile
 from collections.abc import Mapping
-from ctypes import byref, c_double, c_int, c_uint
+from ctypes import byref, c_double, c_int, c_size_t, c_uint, c_void_p
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -44,6 +50,44 @@ class CoSimError(RuntimeError):
     """An FMU refused a call: names the FMU, the simulation time and the FMU's own logged reason."""
 
 
+@dataclass(frozen=True)
+class _Unpacked:
+    """An FMU file unpacked once per process, with what the master needs from its model description."""
+
+    unzipdir: str
+    guid: str
+    model_identifier: str
+    vr: dict[str, int]
+    types: dict[str, str]
+
+
+_UNPACKED: dict[str, _Unpacked] = {}  # sha-256 of the FMU file -> its unpacked copy
+_CACHE_DIR: list[Path] = []  # this process's folder for unpacked FMUs, made on first use
+
+
+def unpacked(path: Path) -> _Unpacked:
+    """The FMU at ``path`` unpacked, and its model description read (and validated by fmpy), once per process.
+
+    Keyed by the file's content, so a rebuilt FMU at the same path is unpacked again. The copies live in a
+    private temporary folder removed when the process that made it exits. Runs and sweep points after the
+    first thus skip unzipping and parsing (about 10 ms a run for the two FMUs here)."""
+    digest = hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    hit = _UNPACKED.get(digest)
+    if hit is not None and os.path.isdir(hit.unzipdir):
+        return hit
+    if not _CACHE_DIR or not _CACHE_DIR[0].is_dir():
+        folder = Path(tempfile.mkdtemp(prefix="nmtf-fmus-"))
+        owner = os.getpid()
+        atexit.register(lambda: os.getpid() == owner and shutil.rmtree(folder, ignore_errors=True))
+        _CACHE_DIR[:] = [folder]
+    unzipdir = extract(str(path), unzipdir=str(_CACHE_DIR[0] / digest[:16]))
+    md = read_model_description(unzipdir)
+    hit = _UNPACKED[digest] = _Unpacked(
+        unzipdir=unzipdir, guid=md.guid, model_identifier=md.coSimulation.modelIdentifier,
+        vr={v.name: v.valueReference for v in md.modelVariables}, types={v.name: v.type for v in md.modelVariables})
+    return hit
+
+
 @dataclass
 class _Fmu:
     """One FMU instance with its value references and its log."""
@@ -52,19 +96,25 @@ class _Fmu:
     path: Path
     messages: list[tuple[int, str]] = field(default_factory=list)
 
-    def open(self, tmp: Path) -> None:
-        self.unzipdir = extract(str(self.path), unzipdir=str(tmp / self.label))
-        md = read_model_description(self.unzipdir)
-        self.vr = {v.name: v.valueReference for v in md.modelVariables}
-        self.types = {v.name: v.type for v in md.modelVariables}
+    def open(self) -> None:
+        u = unpacked(self.path)
+        self.unzipdir, self.vr, self.types = u.unzipdir, u.vr, u.types
         self._callbacks = fmi2CallbackFunctions()  # must outlive the instance
         self._callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
         self._callbacks.allocateMemory = defaultCallbacks.allocateMemory
         self._callbacks.freeMemory = defaultCallbacks.freeMemory
         addLoggerProxy(byref(self._callbacks))
-        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=self.unzipdir,
-                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=self.label)
+        self.fmu = FMU2Slave(guid=u.guid, unzipDirectory=self.unzipdir, modelIdentifier=u.model_identifier,
+                             instanceName=self.label)
         self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
+        _drop_repeated_path(str(Path(self.unzipdir, "resources")))
+
+    def raw(self, name: str):
+        """``name`` from the FMU's library without fmpy's argument types: the hot loop passes ctypes objects
+        of the right types itself, which skips a conversion of every argument on every call."""
+        function = self.fmu.dll._FuncPtr((name, self.fmu.dll))
+        function.restype = c_int
+        return function
 
     def _log(self, _env, _name, status: int, _category, message: bytes) -> None:
         text = message.decode("utf-8", "replace")
@@ -127,20 +177,29 @@ class Recording:
         return np.column_stack([self.columns[f"{base}[{j}]"] for j in (1, 2, 3)])
 
 
+def _drop_repeated_path(entry: str) -> None:
+    """pythonfmu puts an FMU's resources folder first on ``sys.path`` at every instantiation; with one
+    unpacked copy per process that would be the same entry again for every run: keep its first one."""
+    if sys.path.count(entry) > 1:
+        first = sys.path.index(entry)
+        sys.path[first + 1:] = [p for p in sys.path[first + 1:] if p != entry]
+
+
 class _Port:
     """Raw fmi2 calls on preallocated ctypes buffers: the hot loop's get/set/doStep, batched per FMU.
 
     fmpy's list API allocates ctypes arrays and logs on every call; here value references and buffers are
-    made once and the status is checked inline (the functions are fmpy's own loaded ctypes functions).
+    made once, the library's functions are called without argument conversion, and the status is checked
+    inline.
     """
 
     def __init__(self, f: _Fmu, refs: list[int], kind: type = c_double):
-        self.f, self.n = f, len(refs)
-        self.vr = (c_uint * self.n)(*refs)
-        self.values = (kind * self.n)()
-        functions, self.c = f.fmu._functions, f.fmu.component
+        self.f, self.n = f, c_size_t(len(refs))
+        self.vr = (c_uint * len(refs))(*refs)
+        self.values = (kind * len(refs))()
+        self.c = c_void_p(f.fmu.component)
         name = "Real" if kind is c_double else "Integer"
-        self._get, self._set = functions[f"fmi2Get{name}"], functions[f"fmi2Set{name}"]
+        self._get, self._set = f.raw(f"fmi2Get{name}"), f.raw(f"fmi2Set{name}")
 
     def get(self):
         status = self._get(self.c, self.vr, self.n, self.values)
@@ -165,22 +224,21 @@ def _stepper(f: _Fmu):
     return step
 
 
-def run(setup: CoSimSetup, workdir: Path) -> Recording:
+def run(setup: CoSimSetup) -> Recording:
     """Run the closed loop; an FMU that refuses a call ends the run with the data recorded so far."""
     if setup.coupling not in ("gauss-seidel", "jacobi"):
         raise ValueError(f"coupling must be gauss-seidel or jacobi, got {setup.coupling!r}")
     h = setup.sample_period
     n = math.floor(setup.end_time / h + 1e-9) + 1
     plant, ctrl = _Fmu("plant", Path(setup.plant_fmu)), _Fmu("controller", Path(setup.controller_fmu))
-    data = np.full((n, 1 + len(COLUMNS)), np.nan)
-    rows = 0
+    reals, ints = bytearray(), bytearray()  # per sample: the Real columns (C doubles), then mode (C ints)
     error = None
     opened: list[_Fmu] = []
     current, t = plant, 0.0  # the FMU being called and the time, for the error message
     try:
         for f in (plant, ctrl):
             current = f
-            f.open(workdir)
+            f.open()
             opened.append(f)
         y, u_in = _Port(plant, plant.refs(PLANT_OUT)), _Port(plant, plant.refs(["u[1]", "u[2]", "u[3]"]))
         c_in, c_out = _Port(ctrl, ctrl.refs(PLANT_OUT)), _Port(ctrl, ctrl.refs(CTRL_OUT_REAL))
@@ -192,8 +250,10 @@ def run(setup: CoSimSetup, workdir: Path) -> Recording:
         current = ctrl
         _initialise(ctrl, {**dict(zip(PLANT_OUT, y.get(), strict=True)), **setup.controller_params})
         u_view = (c_double * 3).from_buffer(c_out.values)  # u[1..3]: the first three controller outputs
+        tail = (c_double * 4).from_buffer(c_out.values, 3 * 8)  # lambda_j[1..3], T_sync
         held = (c_double * 3)(*c_out.get()[:3])  # jacobi: what the plant holds over the first sample
         gauss_seidel, sub, m = setup.coupling == "gauss-seidel", h / setup.plant_steps, setup.plant_steps
+        at_rest = _rest_test(setup.q_target) if setup.rest_hold > 0 and setup.q_target is not None else None
         rest_since = None
         for k in range(n):
             t = k * h
@@ -202,24 +262,21 @@ def run(setup: CoSimSetup, workdir: Path) -> Recording:
             current = ctrl
             c_in.set(measured)
             ctrl_step(t, h)
-            out, mode = c_out.get(), c_mode.get()
+            c_out.get()
+            mode = c_mode.get()
             applied = u_view if gauss_seidel else held
-            row = data[k]
-            row[0] = t
-            row[1:7] = measured
-            row[7:10] = applied
-            row[10:13] = mode
-            row[13:17] = out[3:]
-            rows = k + 1
+            reals += measured
+            reals += applied
+            reals += tail
+            ints += mode
             current = plant
             u_in.set(applied)
             for i in range(m):
                 plant_step(t + i * sub, sub)
             if not gauss_seidel:
                 held[:] = u_view
-            if setup.rest_hold > 0 and setup.q_target is not None:
-                rest_since = (rest_since if rest_since is not None else t) if _at_rest(measured, setup.q_target) \
-                    else None
+            if at_rest is not None:
+                rest_since = (t if rest_since is None else rest_since) if at_rest(*measured) else None
                 if rest_since is not None and t - rest_since >= setup.rest_hold:
                     break
     except FMICallException as exc:
@@ -229,8 +286,20 @@ def run(setup: CoSimSetup, workdir: Path) -> Recording:
     finally:
         for f in opened:
             f.close()
-    data = data[:rows]
-    return Recording(t=data[:, 0], columns={name: data[:, i + 1] for i, name in enumerate(COLUMNS)}, error=error)
+    return _recording(h, reals, ints, error)
+
+
+_N_REAL = len(PLANT_OUT) + 3 + len(CTRL_OUT_REAL) - 3  # Real columns per recorded sample
+
+
+def _recording(h: float, reals: bytearray, ints: bytearray, error: str | None) -> Recording:
+    """The recorded bytes as named columns (every sample's Real and Integer parts are appended together)."""
+    real = np.frombuffer(bytes(reals), dtype=np.float64).reshape(-1, _N_REAL)
+    mode = np.frombuffer(bytes(ints), dtype=np.intc).reshape(-1, len(CTRL_OUT_INT)).astype(np.float64)
+    rows = len(real)
+    data = np.column_stack([real[:, :9], mode, real[:, 9:]])  # the order of COLUMNS
+    return Recording(t=np.arange(rows) * h, columns={name: data[:, i].copy() for i, name in enumerate(COLUMNS)},
+                     error=error)
 
 
 def _initialise(f: _Fmu, params: Mapping[str, float | int | bool]) -> None:
@@ -241,5 +310,12 @@ def _initialise(f: _Fmu, params: Mapping[str, float | int | bool]) -> None:
     f.fmu.exitInitializationMode()
 
 
-def _at_rest(y: list[float], q_target: tuple[float, float, float]) -> bool:
-    return all(abs(y[j] - q_target[j]) <= REST_ANGLE and abs(y[3 + j]) <= REST_SPEED for j in range(3))
+def _rest_test(q_target: tuple[float, float, float]):
+    """A test of (q1, q2, q3, qd1, qd2, qd3): every |q - q_target| <= REST_ANGLE and |qd| <= REST_SPEED."""
+    t1, t2, t3 = q_target
+
+    def at_rest(q1: float, q2: float, q3: float, w1: float, w2: float, w3: float) -> bool:
+        return (abs(q1 - t1) <= REST_ANGLE and abs(q2 - t2) <= REST_ANGLE and abs(q3 - t3) <= REST_ANGLE
+                and abs(w1) <= REST_SPEED and abs(w2) <= REST_SPEED and abs(w3) <= REST_SPEED)
+
+    return at_rest

@@ -151,10 +151,11 @@ def run_scenario(
         if not pi_design.ok and not force:
             return _refused(s, out_dir, pi_design)
         gains, box = pi_design.gains, (pi_design.b_p, pi_design.b_v)
-    with tempfile.TemporaryDirectory(prefix="nmtf_run_") as tmp:
-        tmp_path = Path(tmp)
-        fmus = fmus or build_fmus_into(tmp_path / "fmus")
-        rec = master.run(setup_for(s, fmus, gains, box), tmp_path / "work")
+    if fmus is None:
+        with tempfile.TemporaryDirectory(prefix="nmtf_run_") as tmp:
+            rec = master.run(setup_for(s, build_fmus_into(Path(tmp) / "fmus"), gains, box))
+    else:
+        rec = master.run(setup_for(s, fmus, gains, box))
     m = compute_metrics(s, rec)
     files: list[Path] = []
     if out_dir is not None:

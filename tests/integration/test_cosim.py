@@ -24,9 +24,9 @@ def _inprocess(s: scenario.Scenario):
 
 
 @pytest.mark.parametrize("name", ["case-i", "case-ii", "case-iii", "case-ii-full-load"])
-def test_cosimulation_reproduces_the_inprocess_loop(name, fmus, tmp_path):
+def test_cosimulation_reproduces_the_inprocess_loop(name, fmus):
     s = replace(scenario.load(name), run=replace(scenario.load(name).run, end_time=0.6))
-    rec = master.run(setup_for(s, fmus), tmp_path)
+    rec = master.run(setup_for(s, fmus))
     ref = _inprocess(s)
     assert rec.error is None
     assert rec.t.size == ref.t.size
@@ -36,11 +36,11 @@ def test_cosimulation_reproduces_the_inprocess_loop(name, fmus, tmp_path):
     assert np.array_equal(rec.column_block("mode"), ref.mode)
 
 
-def test_jacobi_coupling_adds_one_sample_of_delay(fmus, tmp_path):
+def test_jacobi_coupling_adds_one_sample_of_delay(fmus):
     s = scenario.load("case-ii")
     s = replace(s, run=replace(s.run, end_time=0.05, coupling="jacobi"))
-    jac = master.run(setup_for(s, fmus), tmp_path / "j")
-    gs = master.run(setup_for(replace(s, run=replace(s.run, coupling="gauss-seidel")), fmus), tmp_path / "g")
+    jac = master.run(setup_for(s, fmus))
+    gs = master.run(setup_for(replace(s, run=replace(s.run, coupling="gauss-seidel")), fmus))
     assert jac.error is None and gs.error is None
     # the first sample's torque under Jacobi is the controller's initial output (the holding torque g(q0))
     from puma_plant import dynamics
@@ -51,22 +51,22 @@ def test_jacobi_coupling_adds_one_sample_of_delay(fmus, tmp_path):
     assert not np.allclose(jac.column_block("q")[-1], gs.column_block("q")[-1], atol=1e-6)
 
 
-def test_plant_steps_per_sample_change_nothing_but_the_integration_grid(fmus, tmp_path):
+def test_plant_steps_per_sample_change_nothing_but_the_integration_grid(fmus):
     s = scenario.load("case-ii")
     base = replace(s, run=replace(s.run, end_time=0.1))
-    one = master.run(setup_for(base, fmus), tmp_path / "one")
-    four = master.run(setup_for(replace(base, run=replace(base.run, plant_steps_per_sample=4)), fmus), tmp_path / "f")
+    one = master.run(setup_for(base, fmus))
+    four = master.run(setup_for(replace(base, run=replace(base.run, plant_steps_per_sample=4)), fmus))
     # same torques held, finer RK4 substeps: trajectories agree to the integrator's accuracy
     np.testing.assert_allclose(one.column_block("q"), four.column_block("q"), atol=1e-7)
 
 
-def test_a_refused_step_ends_the_run_with_a_clear_error_and_keeps_the_data(fmus, tmp_path):
+def test_a_refused_step_ends_the_run_with_a_clear_error_and_keeps_the_data(fmus):
     s = scenario.load("case-ii")
     s = replace(s, run=replace(s.run, end_time=0.3))
     setup = setup_for(s, fmus)
     # an impossible controller parameter: the controller refuses its first doStep, naming the variable
     bad = replace(setup, controller_params={**setup.controller_params, "eta": 2.0})
-    rec = master.run(bad, tmp_path / "bad")
+    rec = master.run(bad)
     assert rec.error is not None
     assert "controller FMU" in rec.error and "eta" in rec.error and "t = 0" in rec.error
     assert rec.t.size == 0

@@ -109,7 +109,7 @@ def test_cosimulation_started_in_the_box_comes_to_rest_without_saturating(fmus, 
     q0 = tuple(q + 0.9 * g * b for q, g, b in zip(d.q_target, signs, d.b_p, strict=True))
     qd0 = tuple(0.9 * g * b for g, b in zip(signs, d.b_v, strict=True))
     s = replace(s, move=replace(s.move, q0=q0, qd0=qd0), run=replace(s.run, end_time=1.2))
-    rec = master.run(setup_for(s, fmus, d.gains, (d.b_p, d.b_v)), tmp_path)
+    rec = master.run(setup_for(s, fmus, d.gains, (d.b_p, d.b_v)))
     assert rec.error is None
     assert np.all(rec.column_block("mode") == nmtf.PI)
     assert np.all(np.abs(rec.column_block("u")) < np.array(load_puma600().u_max))

@@ -61,13 +61,13 @@ def _bindings(ssd, component: str) -> dict[str, float | int | bool]:
     return {p.name: convert[p.type](p.value) for p in pset.parameters}
 
 
-def _master_run(ssd, fmus: dict[str, Path], workdir: Path) -> master.Recording:
+def _master_run(ssd, fmus: dict[str, Path]) -> master.Recording:
     """Our orchestrator's jacobi run with exactly the parameters the SSP binds."""
     s = _scenario()
     setup = master.CoSimSetup(plant_fmu=fmus["plant"], controller_fmu=fmus["controller"],
                               plant_params=_bindings(ssd, "plant"), controller_params=_bindings(ssd, "controller"),
                               sample_period=s.controller.sample_period, end_time=END_TIME, coupling="jacobi")
-    rec = master.run(setup, workdir)
+    rec = master.run(setup)
     assert rec.error is None
     return rec
 
@@ -131,13 +131,13 @@ def _agreement(rec: master.Recording, qs: np.ndarray, us: np.ndarray) -> float:
     return dq
 
 
-def test_libcosim_runs_the_ssp_as_our_jacobi_master(ssp: Path, fmus: dict[str, Path], tmp_path: Path) -> None:
+def test_libcosim_runs_the_ssp_as_our_jacobi_master(ssp: Path, fmus: dict[str, Path]) -> None:
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
 
     log_output_level(CosimLogLevel.ERROR)
     ssd = read_ssd(str(ssp))
-    rec = _master_run(ssd, fmus, tmp_path / "master")
+    rec = _master_run(ssd, fmus)
     execution = CosimExecution.from_ssp_file(str(ssp))  # step size from the OSP annotation
     qs, us = _libcosim_loop(execution, rec.t.size - 1)
     # the first sample: the plant held g(q0), the holding torque of the plant's initial output
@@ -148,7 +148,7 @@ def test_libcosim_runs_the_ssp_as_our_jacobi_master(ssp: Path, fmus: dict[str, P
     assert float(np.abs(qs[-1] - qs[0]).max()) > 0.1  # the arm did move
 
 
-def test_the_same_loop_through_libcosims_connection_api(ssp: Path, fmus: dict[str, Path], tmp_path: Path) -> None:
+def test_the_same_loop_through_libcosims_connection_api(ssp: Path, fmus: dict[str, Path]) -> None:
     from libcosimpy import CosimConstants
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
@@ -156,7 +156,7 @@ def test_the_same_loop_through_libcosims_connection_api(ssp: Path, fmus: dict[st
 
     log_output_level(CosimLogLevel.ERROR)
     ssd = read_ssd(str(ssp))
-    rec = _master_run(ssd, fmus, tmp_path / "master")
+    rec = _master_run(ssd, fmus)
     execution = CosimExecution.from_step_size(step_size=round(_scenario().controller.sample_period * 1e9))
     index = {name: execution.add_local_slave(CosimLocalSlave(fmu_path=str(fmus[name]), instance_name=name))
              for name in ("plant", "controller")}
@@ -199,7 +199,7 @@ def test_plant_substeps_become_the_base_step_and_a_controller_step_hint(fmus: di
                               plant_params=_bindings(ssd, "plant"), controller_params=_bindings(ssd, "controller"),
                               sample_period=s.controller.sample_period, end_time=0.1, coupling="jacobi",
                               plant_steps=4)
-    rec = master.run(setup, tmp_path / "master")
+    rec = master.run(setup)
     assert rec.error is None
     execution = CosimExecution.from_ssp_file(str(ssp))
     observer = CosimObserver.create_last_value()
