@@ -2,11 +2,15 @@
 
 pythonfmu imports the script from its own folder, so each FMU is staged in a temporary folder::
 
-    <stage>/<module>.py      the FMU script (fmus/<package>/fmu.py), under a name unique to this FMU
+    <stage>/<module>.py      the FMU script: one import of the FMU class from <package>/fmu.py
     <stage>/<package>/ ...   every package it ships, copied whole (no caches)
 
 and everything in ``<stage>`` ends up in the FMU's ``resources/``. The script gets a unique module name
 because all pythonfmu FMUs in one process share ``sys.modules`` (two scripts called ``fmu`` would collide).
+
+The script is a one-line import, not the class's source, because pythonfmu 0.7 compiles and runs the
+script's source again at every ``fmi2Instantiate`` (to find the class): for the class's own module that
+cost 2-3 ms per instance; the class itself is imported once per process, with the package it lives in.
 """
 
 from __future__ import annotations
@@ -127,9 +131,25 @@ def _add_native_loader(fmu: Path, model_identifier: str) -> None:
                                             "README 'Using the FMUs in another tool'", fmu.name, why)
 
 
+_SCRIPT = '''"""{cls} FMU entry point, written by orchestrator.build: the class is {module}.{cls}.
+
+pythonfmu 0.7 runs this file again at every fmi2Instantiate (to find the class) and then releases one
+reference to this module's namespace that it never took (a Py_DECREF of PyModule_GetDict's borrowed
+reference): each run hands one back, or the namespace would be freed under the class after a few instances.
+"""
+
+from {module} import {cls}
+
+globals().setdefault("_pythonfmu_instantiations", []).append(globals())
+
+__all__ = ["{cls}"]
+'''
+
+
 def _stage(spec: FmuSpec, stage: Path) -> Path:
     script = stage / f"{spec.module}.py"
-    shutil.copy2(spec.script_path(), script)
+    module = f"{spec.package}.{Path(spec.script).stem}"
+    script.write_text(_SCRIPT.format(cls=spec.class_name, module=module), encoding="utf-8")
     for name in spec.ships:
         shutil.copytree(spec.package_dir(name), stage / name, ignore=_IGNORE)
     return script

@@ -90,7 +90,8 @@ class TableSlave(Fmi2Slave):
             self._getters[row.type][var.value_reference] = getter
             self._setters[row.type][var.value_reference] = setter
         try:
-            self._refusal = shipped_code_problem(self.resources, (*self.shipped_modules, type(self).__module__))
+            package = type(self).__module__.partition(".")[0]  # the class's package, or the FMU script itself
+            self._refusal = shipped_code_problem(self.resources, (*self.shipped_modules, package))
         except Exception as exc:
             self._refusal = f"cannot compare the imported code with the shipped code: {type(exc).__name__}: {exc}"
         if self._refusal is not None:
