@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import atexit
 import contextlib
-import hashlib
 import logging
 import math
 import os
@@ -61,18 +60,21 @@ class _Unpacked:
     types: dict[str, str]
 
 
-_UNPACKED: dict[str, _Unpacked] = {}  # sha-256 of the FMU file -> its unpacked copy
+_UNPACKED: dict[tuple, _Unpacked] = {}  # the FMU file's path and stat identity -> its unpacked copy
 _CACHE_DIR: list[Path] = []  # this process's folder for unpacked FMUs, made on first use
 
 
 def unpacked(path: Path) -> _Unpacked:
     """The FMU at ``path`` unpacked, and its model description read (and validated by fmpy), once per process.
 
-    Keyed by the file's content, so a rebuilt FMU at the same path is unpacked again. The copies live in a
-    private temporary folder removed when the process that made it exits. Runs and sweep points after the
-    first thus skip unzipping and parsing (about 10 ms a run for the two FMUs here)."""
-    digest = hashlib.sha256(Path(path).read_bytes()).hexdigest()
-    hit = _UNPACKED.get(digest)
+    Keyed by the file's path, size, modification time (ns) and inode, so a rebuilt or replaced FMU is
+    unpacked again. The copies live in a private temporary folder removed when the process that made it
+    exits. Runs and sweep points after the first thus skip unzipping and parsing (about 10 ms a run for
+    the two FMUs here)."""
+    path = Path(path).resolve()
+    st = path.stat()
+    key = (str(path), st.st_size, st.st_mtime_ns, st.st_ino)
+    hit = _UNPACKED.get(key)
     if hit is not None and os.path.isdir(hit.unzipdir):
         return hit
     if not _CACHE_DIR or not _CACHE_DIR[0].is_dir():
@@ -80,9 +82,9 @@ def unpacked(path: Path) -> _Unpacked:
         owner = os.getpid()
         atexit.register(lambda: os.getpid() == owner and shutil.rmtree(folder, ignore_errors=True))
         _CACHE_DIR[:] = [folder]
-    unzipdir = extract(str(path), unzipdir=str(_CACHE_DIR[0] / digest[:16]))
+    unzipdir = extract(str(path), unzipdir=tempfile.mkdtemp(dir=_CACHE_DIR[0]))
     md = read_model_description(unzipdir)
-    hit = _UNPACKED[digest] = _Unpacked(
+    hit = _UNPACKED[key] = _Unpacked(
         unzipdir=unzipdir, guid=md.guid, model_identifier=md.coSimulation.modelIdentifier,
         vr={v.name: v.valueReference for v in md.modelVariables}, types={v.name: v.type for v in md.modelVariables})
     return hit

@@ -72,6 +72,8 @@ class TableSlave(Fmi2Slave):
         self._getters: dict[str, dict[int, Callable[[], Any]]] = {t: {} for t in _TYPES}  # type -> vr -> getter
         self._setters: dict[str, dict[int, Callable[[Any], None]]] = {t: {} for t in _TYPES}
         self._real_get, self._real_set = self._getters["Real"], self._setters["Real"]
+        self._elements: dict[int, tuple[str, int, bool]] = {}  # Real vr -> (attr, element, is an input) if plain
+        self._plans: dict[tuple[tuple[int, ...], bool], tuple[tuple[str, int, int], ...] | None] = {}
         self._refusal: str | None = None
         self._own = frozenset(vars(self)) | {"_own"}
 
@@ -89,6 +91,8 @@ class TableSlave(Fmi2Slave):
             self.register_variable(var, nested=False)
             self._getters[row.type][var.value_reference] = getter
             self._setters[row.type][var.value_reference] = setter
+            if row.type == "Real" and row.attr is not None and row.get is None and s.index is not None:
+                self._elements[var.value_reference] = (row.attr, row.offset + s.index, row.causality == Causality.input)
         try:
             package = type(self).__module__.partition(".")[0]  # the class's package, or the FMU script itself
             self._refusal = shipped_code_problem(self.resources, (*self.shipped_modules, package))
@@ -154,6 +158,15 @@ class TableSlave(Fmi2Slave):
 
     def get_real(self, vrs: list[int]) -> list[float]:
         """Values of Real variables ``vrs`` (NaN, with an error logged, for anything unreadable)."""
+        plan = self._plan(vrs, False)
+        if plan is not None:
+            if len(plan) == 1:
+                attr, a, b = plan[0]
+                return list(getattr(self, attr)[a:b])  # a list: pythonfmu reads the result with PyList_GetItem
+            out: list[float] = []
+            for attr, a, b in plan:
+                out += getattr(self, attr)[a:b]
+            return out
         get = self._real_get
         try:
             return [get[vr]() for vr in vrs]
@@ -162,7 +175,39 @@ class TableSlave(Fmi2Slave):
 
     def set_real(self, vrs: list[int], values: list[float]) -> None:
         """Set Real variables ``vrs`` to ``values`` (an unknown reference is refused, see :meth:`reject`)."""
-        self._set_many("Real", vrs, values)
+        plan = self._plan(vrs, True)
+        if plan is None or len(values) != len(vrs):
+            self._set_many("Real", vrs, values)
+            return
+        i = 0
+        for attr, a, b in plan:
+            getattr(self, attr)[a:b] = values[i:i + b - a]
+            i += b - a
+
+    def _plan(self, vrs: list[int], inputs: bool) -> tuple[tuple[str, int, int], ...] | None:
+        """``vrs`` as runs (attr, start, stop) of consecutive elements of list attributes, if every one is a
+        plain element (an input, for ``inputs``): the hot path's get/set becomes a slice or two. Else None.
+        Plans are remembered per request (a host asks for the same few sets of references every step)."""
+        key = (tuple(vrs), inputs)
+        try:
+            return self._plans[key]
+        except KeyError:
+            pass
+        runs: list[tuple[str, int, int]] | None = []
+        for vr in key[0]:
+            element = self._elements.get(vr)
+            if element is None or (inputs and not element[2]):
+                runs = None
+                break
+            attr, k, _ = element
+            if runs and runs[-1][0] == attr and runs[-1][2] == k:
+                runs[-1] = (attr, runs[-1][1], k + 1)
+            else:
+                runs.append((attr, k, k + 1))
+        plan = None if not runs else tuple(runs)
+        if len(self._plans) < 64:  # a host that asks for ever new sets gets the general path, not a growing cache
+            self._plans[key] = plan
+        return plan
 
     def get_integer(self, vrs: list[int]) -> list[int]:
         """Values of Integer variables ``vrs``."""

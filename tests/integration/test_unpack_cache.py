@@ -1,0 +1,50 @@
+"""The master unpacks each FMU file once per process, notices a replaced file, and cleans up at exit."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+from orchestrator import master
+
+
+def test_the_same_file_is_unpacked_once(fmus: dict[str, Path]) -> None:
+    first, again = master.unpacked(fmus["plant"]), master.unpacked(fmus["plant"])
+    assert again is first and Path(first.unzipdir, "modelDescription.xml").is_file()
+    assert first.model_identifier == "PumaPlant" and "q[1]" in first.vr
+
+
+def test_a_replaced_file_at_the_same_path_is_unpacked_again(fmus: dict[str, Path], tmp_path: Path) -> None:
+    path = tmp_path / "some.fmu"
+    shutil.copy(fmus["plant"], path)
+    before = master.unpacked(path)
+    shutil.copy(fmus["controller"], path)
+    os.utime(path, ns=(0, path.stat().st_mtime_ns + 1))  # even within one clock tick
+    after = master.unpacked(path)
+    assert (before.model_identifier, after.model_identifier) == ("PumaPlant", "NmtfController")
+    assert after.unzipdir != before.unzipdir and Path(before.unzipdir).is_dir()
+
+
+def test_the_unpacked_copies_are_removed_when_the_process_exits(fmus: dict[str, Path]) -> None:
+    code = "import sys; from orchestrator import master; print(master.unpacked(sys.argv[1]).unzipdir)"
+    done = subprocess.run([sys.executable, "-c", code, str(fmus["plant"])], capture_output=True, text=True,
+                          timeout=120, check=True)
+    unzipdir = Path(done.stdout.strip())
+    assert unzipdir.name and not unzipdir.exists() and not unzipdir.parent.exists()
+
+
+def test_runs_in_one_process_share_the_unpacked_copy_and_do_not_grow_sys_path(fmus: dict[str, Path]) -> None:
+    from orchestrator import scenario
+    from orchestrator.runner import setup_for
+
+    s = scenario.load("case-ii")
+    setup = setup_for(s, fmus)
+    short = master.CoSimSetup(**{**setup.__dict__, "end_time": 0.01})
+    first = master.run(short)
+    length = len(sys.path)
+    second = master.run(short)
+    assert len(sys.path) == length
+    assert first.error is None and (first.columns["q[1]"] == second.columns["q[1]"]).all()

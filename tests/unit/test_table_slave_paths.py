@@ -1,0 +1,67 @@
+"""The batched get/set fast paths of ``nmtf_fmi.TableSlave`` agree with the per-variable path, for any order and
+mix of references (plain elements, computed outputs, parameters), and never bypass a parameter's checks."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import pytest
+from puma_plant.fmu import PumaPlant
+
+
+@pytest.fixture
+def plant() -> PumaPlant:
+    slave = PumaPlant(instance_name="unit")  # no resources: a class used outside an FMU
+    slave.setup_experiment(0.0)
+    slave.enter_initialization_mode()
+    slave.exit_initialization_mode()
+    slave.set_real(_refs(slave, "u[1]", "u[2]", "u[3]"), [10.0, -20.0, 5.0])
+    assert slave.do_step(0.0, 1e-3)
+    return slave
+
+
+def _refs(slave: PumaPlant, *names: str) -> list[int]:
+    by_name = {v.name: vr for vr, v in slave.vars.items()}
+    return [by_name[n] for n in names]
+
+
+def _one_by_one(slave: PumaPlant, refs: list[int]) -> list[float]:
+    return [float(slave.vars[vr].getter()) for vr in refs]
+
+
+NAMES = ["q[1]", "q[2]", "q[3]", "qd[1]", "qd[2]", "qd[3]", "qdd[2]", "u[1]", "u[3]", "u_applied[1]",
+         "payload.mass", "q0[2]", "energy.kinetic"]
+
+
+@pytest.mark.parametrize("names", [NAMES, NAMES[::-1], ["qd[3]", "q[1]", "qd[1]"], ["q[2]", "q[3]", "qd[1]"],
+                                   *itertools.combinations(NAMES[:7], 3)])
+def test_get_real_of_any_mix_equals_the_per_variable_getters(plant: PumaPlant, names) -> None:
+    refs = _refs(plant, *names)
+    for _ in range(2):  # the first call builds the plan, the second uses it
+        got = plant.get_real(refs)
+        assert isinstance(got, list) and got == _one_by_one(plant, refs)
+
+
+def test_set_real_of_inputs_in_any_order_stores_each_value_where_it_belongs(plant: PumaPlant) -> None:
+    refs = _refs(plant, "u[3]", "u[1]", "u[2]")
+    plant.set_real(refs, [3.0, 1.0, 2.0])
+    assert plant.get_real(_refs(plant, "u[1]", "u[2]", "u[3]")) == [1.0, 2.0, 3.0]
+    plant.set_real(refs, [6.0, 4.0, 5.0])  # the remembered plan
+    assert plant._u == [4.0, 5.0, 6.0]
+
+
+def test_a_parameter_in_the_batch_still_goes_through_its_checks(plant: PumaPlant) -> None:
+    refs = _refs(plant, "u[1]", "u_max[1]")
+    before = plant.get_real(_refs(plant, "u_max[1]"))
+    plant.set_real(refs, [7.0, -1.0])  # u_max must be > 0, and it is fixed after initialization anyway
+    assert plant.get_real(_refs(plant, "u[1]", "u_max[1]")) == [7.0, *before]
+    assert "u_max[1]" in plant._pending
+    assert not plant.do_step(1e-3, 1e-3)  # refused until the value is fixed or the FMU reset
+
+
+def test_outputs_are_never_written_by_the_fast_path(plant: PumaPlant) -> None:
+    q_ref = _refs(plant, "q[1]")
+    before = plant.get_real(q_ref)
+    plant.set_real(q_ref, [math.pi])
+    assert plant.get_real(q_ref) == before and "q[1]" in plant._pending
