@@ -2,10 +2,11 @@
 
 Case II (both FMUs, 1 ms) runs to rest plus 0.2 s. Printed: the real-time factor (simulated seconds per wall
 second) of the whole co-simulation and of its stepping loop alone (without unpacking and instantiating the
-FMUs), the ratio co-simulation / in-process wall time, and the lambda sweep's wall time on 1 and 2 workers.
+FMUs), the ratio co-simulation / in-process wall time, and the wall time on 1 and 2 workers of the lambda
+sweep (4 points) and of lambda x plant payload (16 points).
 Medians over repeated runs, interleaved; no pass/fail.
 
-    python benchmarks/bench_cosim.py [--repeats 7]
+    python benchmarks/bench_cosim.py [--repeats 7] [--sweep-repeats 3]
 """
 
 from __future__ import annotations
@@ -63,6 +64,7 @@ def machine_speedup(n: int = 4_000_000) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--sweep-repeats", type=int, default=3)
     args = parser.parse_args()
     logging.disable(logging.WARNING)
     with tempfile.TemporaryDirectory() as tmp:
@@ -92,16 +94,18 @@ def main() -> None:
             print(f"  {label:34s} {med(wall) * 1e3:8.1f} ms   real-time factor {simulated / med(wall):6.1f}")
         ratio, ratio_loop = med(cosim) / med(inproc), med(loop) / med(inproc)
         print(f"  co-simulation / in-process         {ratio:8.2f} x  (loop alone {ratio_loop:.2f} x)")
-        sweep = scenario.load("lambda-sweep")
-        walls: dict[int, list[float]] = {1: [], 2: []}
-        for r in range(2):
-            for workers in (1, 2):
-                t0 = time.perf_counter()
-                run_sweep(sweep, work / f"sweep{workers}-{r}", fmus, workers)
-                walls[workers].append(time.perf_counter() - t0)
-        one, two = min(walls[1]), min(walls[2])
-        print(f"lambda sweep ({len(sweep.points())} points): 1 worker {one:.2f} s, 2 workers {two:.2f} s, "
-              f"speed-up {one / two:.2f} x (best of 2)")
+        lam = scenario.load("lambda-sweep")
+        grid = replace(lam, name="lambda-x-payload", sweep={**lam.sweep, "plant.payload_mass": (0.0, 2.25, 5.0, 10.0)})
+        for sweep in (lam, grid):
+            walls: dict[int, list[float]] = {1: [], 2: []}
+            for r in range(args.sweep_repeats):
+                for workers in (1, 2):
+                    t0 = time.perf_counter()
+                    run_sweep(sweep, work / f"{sweep.name}{workers}-{r}", fmus, workers)
+                    walls[workers].append(time.perf_counter() - t0)
+            one, two = med(walls[1]), med(walls[2])
+            print(f"{sweep.name} ({len(sweep.points())} points): 1 worker {one:.2f} s, 2 workers {two:.2f} s, "
+                  f"speed-up {one / two:.2f} x (median of {args.sweep_repeats})")
         print(f"control: 4 pure-Python CPU jobs on 2 processes against 1: speed-up {machine_speedup():.2f} x "
               "(what this machine's two CPUs give to perfectly parallel work)")
 

@@ -603,10 +603,16 @@ def design_pi(arm: Puma600, q_target: Sequence[float], sample_period: float, cou
     """
     if coupling not in COUPLINGS:
         raise ValueError(f"coupling must be one of {', '.join(COUPLINGS)}, got {coupling!r}")
-    dt = float(sample_period)
-    qf = tuple(float(v) for v in q_target)
     b_p0 = tuple(float(v) for v in (b_p if b_p is not None else (nmtf.DEFAULT_B_P,) * 3))
     b_v0 = tuple(float(v) for v in (b_v if b_v is not None else (nmtf.DEFAULT_B_V,) * 3))
+    return _design(arm, tuple(float(v) for v in q_target), float(sample_period), coupling, b_p0, b_v0)
+
+
+@functools.lru_cache(maxsize=32)
+def _design(arm: Puma600, qf: Vec3, dt: float, coupling: str, b_p0: Vec3, b_v0: Vec3) -> Design:
+    """:func:`design_pi` on normalised arguments, remembered per process: a design is a pure function of
+    them, and the points of a lambda sweep (or the repeated runs of one scenario) all need the same one
+    (about 90 ms each here)."""
     lin = linearise(dynamics.ArmModel.from_params(arm), qf)
     sampled = [_sampled_plant(lin, dt)] + [_sampled_plant(linearise(m, qf), dt) for _, m in _payload_models(arm)]
     ab = [(s.A, s.B) for s in sampled]

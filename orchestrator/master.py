@@ -18,6 +18,7 @@ import atexit
 import contextlib
 import logging
 import math
+import multiprocessing.util
 import os
 import shutil
 import sys
@@ -79,8 +80,9 @@ def unpacked(path: Path) -> _Unpacked:
         return hit
     if not _CACHE_DIR or not _CACHE_DIR[0].is_dir():
         folder = Path(tempfile.mkdtemp(prefix="nmtf-fmus-"))
-        owner = os.getpid()
-        atexit.register(lambda: os.getpid() == owner and shutil.rmtree(folder, ignore_errors=True))
+        atexit.register(_remove_cache, folder, os.getpid())
+        # a multiprocessing worker leaves through os._exit, which skips atexit but runs these finalizers
+        multiprocessing.util.Finalize(None, _remove_cache, args=(folder, os.getpid()), exitpriority=0)
         _CACHE_DIR[:] = [folder]
     unzipdir = extract(str(path), unzipdir=tempfile.mkdtemp(dir=_CACHE_DIR[0]))
     md = read_model_description(unzipdir)
@@ -88,6 +90,12 @@ def unpacked(path: Path) -> _Unpacked:
         unzipdir=unzipdir, guid=md.guid, model_identifier=md.coSimulation.modelIdentifier,
         vr={v.name: v.valueReference for v in md.modelVariables}, types={v.name: v.type for v in md.modelVariables})
     return hit
+
+
+def _remove_cache(folder: Path, owner: int) -> None:
+    """Remove the unpacked copies, in the process that made them only (a forked child inherits the hooks)."""
+    if os.getpid() == owner:
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 @dataclass

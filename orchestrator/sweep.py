@@ -45,6 +45,18 @@ def _run_point(point: Scenario, assignment: dict[str, Any], fmus: dict[str, Path
     return _summary(assignment, run_scenario(point, out, fmus, figures=False, force=force))
 
 
+def warm_up(fmus: dict[str, Path]) -> None:
+    """Import what a point needs, unpack the FMUs and import their code once here, before the workers
+    start: forked workers (the default on Linux) inherit all of it instead of each paying for it (about
+    1 s per worker here when the caller had not imported the runner yet)."""
+    from . import master, runner  # noqa: F401  (runner: for the workers to inherit)
+
+    for label, path in fmus.items():
+        f = master._Fmu(label, Path(path))
+        f.open()
+        f.close()
+
+
 def code_digest() -> str:
     """sha256 over the sources of the packages that make up the FMUs and the loop."""
     import importlib.util
@@ -98,6 +110,7 @@ def run_sweep(
         progress(finished, total, "resumed" if finished else "start")
     if todo:
         n_workers = max(1, min(workers or os.cpu_count() or 1, len(todo)))
+        warm_up(fmus)
         with ProcessPoolExecutor(max_workers=n_workers) as pool:
             futures = {
                 pool.submit(_run_point, points[i][1], points[i][0], fmus, out_dir / "points" / f"point-{i:03d}",

@@ -48,3 +48,21 @@ def test_runs_in_one_process_share_the_unpacked_copy_and_do_not_grow_sys_path(fm
     second = master.run(short)
     assert len(sys.path) == length
     assert first.error is None and (first.columns["q[1]"] == second.columns["q[1]"]).all()
+
+
+def test_a_pool_worker_removes_the_copies_it_made_when_it_exits(fmus: dict[str, Path]) -> None:
+    code = """
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from orchestrator import master
+def unpack(path):
+    return master.unpacked(path).unzipdir
+with ProcessPoolExecutor(1) as pool:  # this process has unpacked nothing: the worker makes its own folder
+    child = Path(pool.submit(unpack, sys.argv[1]).result())
+    print(child.is_dir())
+print(child.exists(), child.parent.exists())
+"""
+    done = subprocess.run([sys.executable, "-c", code, str(fmus["plant"])], capture_output=True, text=True,
+                          timeout=120, check=True)
+    assert done.stdout.split() == ["True", "False", "False"]

@@ -259,3 +259,13 @@ def test_nonlinear_arm_started_in_the_box_comes_to_rest_without_saturating(targe
     tail = rec.t > rec.t[-1] - 0.2
     assert np.all(np.abs(rec.q[tail] - np.array(d.q_target)) < math.radians(0.01))
     assert np.all(np.abs(rec.qd[tail]) < 1e-3)
+
+
+def test_a_design_is_remembered_per_process_for_equal_arguments_only() -> None:
+    arm = load_puma600()
+    q = [0.0, math.radians(-60.0), math.radians(210.0)]
+    first = design.design_pi(arm, q, 1e-3)
+    assert design.design_pi(arm, tuple(q), 1e-3, "gauss-seidel", [nmtf.DEFAULT_B_P] * 3) is first
+    other = design.design_pi(arm, q, 2e-3)
+    assert other is not first and other.sample_period == 2e-3 and first.sample_period == 1e-3
+    assert design.design_pi(arm.with_payload(2.25, 0.3), q, 1e-3) is not first
