@@ -92,6 +92,8 @@ def main() -> None:
         for label, wall in (("co-simulation (fmpy, both FMUs)", cosim), ("... its stepping loop alone", loop),
                             ("in-process loop (no FMI)", inproc)):
             print(f"  {label:34s} {med(wall) * 1e3:8.1f} ms   real-time factor {simulated / med(wall):6.1f}")
+        print(f"  {'first co-simulation in this process':34s} {cosim[0] * 1e3:8.1f} ms   (unpacks the FMUs, imports "
+              "their code, derives the PI gains; the later runs reuse all three)")
         ratio, ratio_loop = med(cosim) / med(inproc), med(loop) / med(inproc)
         print(f"  co-simulation / in-process         {ratio:8.2f} x  (loop alone {ratio_loop:.2f} x)")
         lam = scenario.load("lambda-sweep")

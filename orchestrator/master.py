@@ -35,6 +35,7 @@ from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2Ca
 from fmpy.logging import addLoggerProxy
 
 from .metrics import REST_ANGLE, REST_SPEED
+from .native_loader import PLATFORM, REAL_SUFFIX
 
 LOG = logging.getLogger("orchestrator.fmu")
 _LEVELS = {0: logging.INFO, 1: logging.WARNING, 2: logging.WARNING, 3: logging.ERROR, 4: logging.CRITICAL}
@@ -59,6 +60,7 @@ class _Unpacked:
     model_identifier: str
     vr: dict[str, int]
     types: dict[str, str]
+    keeps_library: bool  # our native loader is in binaries/: its library may stay loaded until the process exits
 
 
 _UNPACKED: dict[tuple, _Unpacked] = {}  # the FMU file's path and stat identity -> its unpacked copy
@@ -88,8 +90,24 @@ def unpacked(path: Path) -> _Unpacked:
     md = read_model_description(unzipdir)
     hit = _UNPACKED[key] = _Unpacked(
         unzipdir=unzipdir, guid=md.guid, model_identifier=md.coSimulation.modelIdentifier,
-        vr={v.name: v.valueReference for v in md.modelVariables}, types={v.name: v.type for v in md.modelVariables})
+        vr={v.name: v.valueReference for v in md.modelVariables}, types={v.name: v.type for v in md.modelVariables},
+        keeps_library=Path(unzipdir, "binaries", PLATFORM, md.coSimulation.modelIdentifier + REAL_SUFFIX).is_file())
     return hit
+
+
+_IDLE: dict[tuple[str, str], list[FMU2Slave]] = {}  # (unzipdir, instance name) -> loaded, not instantiated
+
+
+def _library(u: _Unpacked, label: str) -> FMU2Slave:
+    """fmpy's FMU2Slave for ``u``, its library loaded: one left by an earlier run of this process, or new.
+
+    Loading costs about 1 ms per FMU here (fmpy inspects every function it binds). Libraries are kept only
+    where the FMU has our native loader, whose exit handler makes a pythonfmu library still loaded at
+    process exit safe (see :mod:`.native_loader`); pythonfmu's own binary is unloaded after every run."""
+    idle = _IDLE.get((u.unzipdir, label))
+    if idle:
+        return idle.pop()
+    return FMU2Slave(guid=u.guid, unzipDirectory=u.unzipdir, modelIdentifier=u.model_identifier, instanceName=label)
 
 
 def _remove_cache(folder: Path, owner: int) -> None:
@@ -107,15 +125,14 @@ class _Fmu:
     messages: list[tuple[int, str]] = field(default_factory=list)
 
     def open(self) -> None:
-        u = unpacked(self.path)
+        u = self._unpacked = unpacked(self.path)
         self.unzipdir, self.vr, self.types = u.unzipdir, u.vr, u.types
         self._callbacks = fmi2CallbackFunctions()  # must outlive the instance
         self._callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
         self._callbacks.allocateMemory = defaultCallbacks.allocateMemory
         self._callbacks.freeMemory = defaultCallbacks.freeMemory
         addLoggerProxy(byref(self._callbacks))
-        self.fmu = FMU2Slave(guid=u.guid, unzipDirectory=self.unzipdir, modelIdentifier=u.model_identifier,
-                             instanceName=self.label)
+        self.fmu = _library(u, self.label)
         self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
         _drop_repeated_path(str(Path(self.unzipdir, "resources")))
 
@@ -158,7 +175,11 @@ class _Fmu:
     def close(self) -> None:
         with contextlib.suppress(FMICallException):
             self.fmu.terminate()
-        self.fmu.freeInstance()
+        if self._unpacked.keeps_library:
+            self.fmu.fmi2FreeInstance(self.fmu.component)
+            _IDLE.setdefault((self.unzipdir, self.label), []).append(self.fmu)
+        else:
+            self.fmu.freeInstance()  # and unload the library
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,7 @@ linearised plant sampled with a zero-order hold at the sample period under the s
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 from dataclasses import dataclass
@@ -133,8 +134,14 @@ def default_gains(model: dynamics.ArmModel, q_target: Vec3, sample_period: float
     Candidates omega_j = omega r_j, omega on a geometric grid up to min(100 rad/s, 0.1 / sample_period),
     r_j in {0.5, 0.7, 1}. The fastest candidate (largest product of the omega_j) whose coupled, sampled
     loop is stable, with every omega_j scaled by 1.15 and by 1 / 1.15 as well, is taken.
-    Raises ValueError when no candidate passes.
+    Raises ValueError when no candidate passes. Remembered per process (a pure function of its arguments,
+    about 3 ms each; every instance of one configuration derives the same gains).
     """
+    return _default_gains(model, (float(q_target[0]), float(q_target[1]), float(q_target[2])), float(sample_period))
+
+
+@functools.lru_cache(maxsize=32)
+def _default_gains(model: dynamics.ArmModel, q_target: Vec3, sample_period: float) -> PIGains:
 
     def stable(omegas: tuple[float, ...]) -> bool:
         gains = triple_pole_gains(model, q_target, omegas)  # type: ignore[arg-type]

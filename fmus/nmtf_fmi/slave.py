@@ -210,8 +210,12 @@ class TableSlave(Fmi2Slave):
         return plan
 
     def get_integer(self, vrs: list[int]) -> list[int]:
-        """Values of Integer variables ``vrs``."""
-        return [self._get_one("Integer", vr) for vr in vrs]
+        """Values of Integer variables ``vrs`` (0, with an error logged, for anything unreadable)."""
+        get = self._getters["Integer"]
+        try:
+            return [int(get[vr]()) for vr in vrs]
+        except Exception:
+            return [self._get_one("Integer", vr) for vr in vrs]
 
     def set_integer(self, vrs: list[int], values: list[int]) -> None:
         """Set Integer variables."""
@@ -238,7 +242,7 @@ class TableSlave(Fmi2Slave):
         try:
             return convert(self._getters[kind][vr]())
         except KeyError:
-            self.log(f"get{kind}: value reference {vr} is not a {kind} variable of this FMU", Fmi2Status.error)
+            self.log(f"get{kind}: value reference {vr} is no {kind} variable of this FMU", Fmi2Status.error)
         except Exception as exc:
             self.log(f"get{kind} of {self.vars[vr].name} failed: {type(exc).__name__}: {exc}", Fmi2Status.error)
         return _UNREADABLE[kind]
@@ -248,7 +252,7 @@ class TableSlave(Fmi2Slave):
         for vr, v in zip(vrs, values, strict=False):
             setter = put.get(vr)
             if setter is None:
-                self.reject(f"vr {vr}", f"set{kind}: value reference {vr} is not a {kind} variable of this FMU")
+                self.reject(f"vr {vr}", f"set{kind}: value reference {vr} is no {kind} variable of this FMU")
                 continue
             try:
                 setter(v)

@@ -65,3 +65,9 @@ def test_outputs_are_never_written_by_the_fast_path(plant: PumaPlant) -> None:
     before = plant.get_real(q_ref)
     plant.set_real(q_ref, [math.pi])
     assert plant.get_real(q_ref) == before and "q[1]" in plant._pending
+
+
+def test_get_integer_of_a_reference_that_is_no_integer_logs_and_gives_zero(plant: PumaPlant) -> None:
+    plant.log_queue.clear()
+    assert plant.get_integer(_refs(plant, "q[1]")) == [0]
+    assert any("value reference 0 is no Integer variable of this FMU" in m.msg for m in plant.log_queue)

@@ -1,4 +1,6 @@
-"""The master unpacks each FMU file once per process, notices a replaced file, and cleans up at exit."""
+"""What the master reuses from run to run in one process: each FMU file unpacked once (a replaced file is
+unpacked again, the copies are removed at exit), and the loaded libraries of FMUs that carry our native
+loader (the process still exits cleanly)."""
 
 from __future__ import annotations
 
@@ -66,3 +68,22 @@ print(child.exists(), child.parent.exists())
     done = subprocess.run([sys.executable, "-c", code, str(fmus["plant"])], capture_output=True, text=True,
                           timeout=120, check=True)
     assert done.stdout.split() == ["True", "False", "False"]
+
+
+def test_libraries_are_reused_across_runs_and_the_process_still_exits_cleanly(fmus: dict[str, Path]) -> None:
+    code = """
+import sys
+from pathlib import Path
+from orchestrator import master, scenario
+from orchestrator.runner import setup_for
+setup = setup_for(scenario.load("case-ii"), {"plant": Path(sys.argv[1]), "controller": Path(sys.argv[2])})
+short = master.CoSimSetup(**{**setup.__dict__, "end_time": 0.05})
+runs = [master.run(short) for _ in range(3)]
+assert all(r.error is None for r in runs) and all((r.columns["q[2]"] == runs[0].columns["q[2]"]).all() for r in runs)
+print(sum(len(v) for v in master._IDLE.values()), "idle libraries")
+"""
+    done = subprocess.run([sys.executable, "-c", code, str(fmus["plant"]), str(fmus["controller"])],
+                          capture_output=True, text=True, timeout=120, check=False)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert done.stdout.split() == ["2", "idle", "libraries"]  # one per FMU: each run took the last run's
+    assert "free()" not in done.stderr and "corrupted" not in done.stderr
