@@ -680,10 +680,16 @@ def scenario_arms(s) -> tuple[Puma600, float]:
     return load_puma600().with_payload(c.model_payload_mass, c.model_payload_offset), c.sample_period
 
 
+def design_inputs(s, sample_period: float | None = None) -> tuple:
+    """The arguments of :func:`design_pi` for a scenario: equal inputs give the same (remembered) design."""
+    arm, dt = scenario_arms(s)
+    box = tuple(None if b is None else tuple(b) for b in (s.controller.b_p, s.controller.b_v))
+    return (arm, tuple(s.move.q_target), sample_period or dt, s.run.coupling, *box)
+
+
 def design_for_scenario(s, sample_period: float | None = None) -> Design:
     """:func:`design_pi` for an ``orchestrator.scenario.Scenario`` (its believed payload, box and coupling)."""
-    arm, dt = scenario_arms(s)
-    return design_pi(arm, s.move.q_target, sample_period or dt, s.run.coupling, s.controller.b_p, s.controller.b_v)
+    return design_pi(*design_inputs(s, sample_period))
 
 
 def report_lines(d: Design) -> list[str]:

@@ -12,6 +12,7 @@ import hashlib
 import json
 import math
 import os
+from collections import Counter
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
@@ -45,16 +46,21 @@ def _run_point(point: Scenario, assignment: dict[str, Any], fmus: dict[str, Path
     return _summary(assignment, run_scenario(point, out, fmus, figures=False, force=force))
 
 
-def warm_up(fmus: dict[str, Path]) -> None:
-    """Import what a point needs, unpack the FMUs and import their code once here, before the workers
-    start: forked workers (the default on Linux) inherit all of it instead of each paying for it (about
-    1 s per worker here when the caller had not imported the runner yet)."""
-    from . import master, runner  # noqa: F401  (runner: for the workers to inherit)
+def warm_up(fmus: dict[str, Path], todo: list[Scenario]) -> None:
+    """Do here, once, what several points would each do, before the workers start: forked workers (the
+    default on Linux) inherit it. That is importing what a point needs (about 1 s per worker here when the
+    caller had not imported the runner yet), unpacking the FMUs and importing their code, and every PI
+    design that more than one point needs (about 90 ms each; a design only one point needs is left to it)."""
+    from . import design, master, runner  # noqa: F401  (runner: for the workers to inherit)
 
     for label, path in fmus.items():
         f = master._Fmu(label, Path(path))
         f.open()
         f.close()
+    shared = Counter(design.design_inputs(p) for p in todo)
+    for inputs, count in shared.items():
+        if count > 1:
+            design.design_pi(*inputs)
 
 
 def code_digest() -> str:
@@ -110,7 +116,7 @@ def run_sweep(
         progress(finished, total, "resumed" if finished else "start")
     if todo:
         n_workers = max(1, min(workers or os.cpu_count() or 1, len(todo)))
-        warm_up(fmus)
+        warm_up(fmus, [points[i][1] for i in todo])
         with ProcessPoolExecutor(max_workers=n_workers) as pool:
             futures = {
                 pool.submit(_run_point, points[i][1], points[i][0], fmus, out_dir / "points" / f"point-{i:03d}",

@@ -269,3 +269,12 @@ def test_a_design_is_remembered_per_process_for_equal_arguments_only() -> None:
     other = design.design_pi(arm, q, 2e-3)
     assert other is not first and other.sample_period == 2e-3 and first.sample_period == 1e-3
     assert design.design_pi(arm.with_payload(2.25, 0.3), q, 1e-3) is not first
+
+
+def test_sweep_points_share_design_inputs_exactly_when_the_design_cannot_differ() -> None:
+    from orchestrator import scenario
+
+    lam = [design.design_inputs(p) for _, p in scenario.load("lambda-sweep").points()]
+    dts = [design.design_inputs(p) for _, p in scenario.load("dt-sweep").points()]
+    assert len(lam) == 4 and len(set(lam)) == 1  # lambda does not enter the PI design
+    assert len(set(dts)) == len(dts) == 5  # the sample period does
