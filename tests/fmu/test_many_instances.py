@@ -46,3 +46,36 @@ def test_many_instances_in_one_process_neither_crash_nor_leak_the_script(key: st
     result = json.loads(done.stdout.strip().splitlines()[-1])
     assert len(set(result["refcounts"])) == 1, result["refcounts"][:5]  # every instance hands its reference back
     assert len(set(result["outputs"])) == 1  # and every instance computes the same first step
+
+
+_DELETED = r"""
+import json, shutil, sys, tempfile
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+outputs = []
+for i in range(2):
+    unzipdir = extract(sys.argv[1], unzipdir=tempfile.mkdtemp())
+    md = read_model_description(unzipdir)
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipdir, modelIdentifier=md.coSimulation.modelIdentifier,
+                    instanceName=f"i{i}")
+    fmu.instantiate()
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    fmu.doStep(0.0, 1e-3)
+    outputs.append(fmu.getReal([0])[0])
+    fmu.terminate()
+    fmu.freeInstance()
+    shutil.rmtree(unzipdir)  # as libcosim does: the copy this process imported the packages from is gone
+print(json.dumps(outputs))
+"""
+
+
+@pytest.mark.parametrize("key", ["plant", "controller"])
+def test_an_instance_after_the_first_unpacked_copy_was_deleted_still_runs(key: str,
+                                                                           built_fmus: dict[str, Path]) -> None:
+    done = subprocess.run([sys.executable, "-c", _DELETED, str(built_fmus[key])], capture_output=True, text=True,
+                          timeout=300, check=False)
+    assert done.returncode == 0, done.stderr[-3000:]
+    first, second = json.loads(done.stdout.strip().splitlines()[-1])
+    assert first == second
