@@ -8,6 +8,7 @@ other code is run again.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
@@ -53,14 +54,16 @@ def warm_up(fmus: dict[str, Path], todo: list[Scenario]) -> None:
     design that more than one point needs (about 90 ms each; a design only one point needs is left to it)."""
     from . import design, master, runner  # noqa: F401  (runner: for the workers to inherit)
 
-    for label, path in fmus.items():
-        f = master._Fmu(label, Path(path))
-        f.open()
-        f.close()
+    with contextlib.suppress(Exception):  # only a head start: a point that fails reports it itself
+        for label, path in fmus.items():
+            f = master._Fmu(label, Path(path))
+            f.open()
+            f.close()
     shared = Counter(design.design_inputs(p) for p in todo)
     for inputs, count in shared.items():
         if count > 1:
-            design.design_pi(*inputs)
+            with contextlib.suppress(Exception):
+                design.design_pi(*inputs)
 
 
 def code_digest() -> str:

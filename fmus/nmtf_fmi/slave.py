@@ -160,13 +160,16 @@ class TableSlave(Fmi2Slave):
         """Values of Real variables ``vrs`` (NaN, with an error logged, for anything unreadable)."""
         plan = self._plan(vrs, False)
         if plan is not None:
-            if len(plan) == 1:
-                attr, a, b = plan[0]
-                return list(getattr(self, attr)[a:b])  # a list: pythonfmu reads the result with PyList_GetItem
-            out: list[float] = []
-            for attr, a, b in plan:
-                out += getattr(self, attr)[a:b]
-            return out
+            try:
+                if len(plan) == 1:
+                    attr, a, b = plan[0]
+                    return list(getattr(self, attr)[a:b])  # a list: pythonfmu reads it with PyList_GetItem
+                out: list[float] = []
+                for attr, a, b in plan:
+                    out += getattr(self, attr)[a:b]
+                return out
+            except Exception:
+                pass  # the general path says what is wrong
         get = self._real_get
         try:
             return [get[vr]() for vr in vrs]
@@ -176,13 +179,16 @@ class TableSlave(Fmi2Slave):
     def set_real(self, vrs: list[int], values: list[float]) -> None:
         """Set Real variables ``vrs`` to ``values`` (an unknown reference is refused, see :meth:`reject`)."""
         plan = self._plan(vrs, True)
-        if plan is None or len(values) != len(vrs):
-            self._set_many("Real", vrs, values)
-            return
-        i = 0
-        for attr, a, b in plan:
-            getattr(self, attr)[a:b] = values[i:i + b - a]
-            i += b - a
+        if plan is not None and len(values) == len(vrs):
+            try:
+                i = 0
+                for attr, a, b in plan:
+                    getattr(self, attr)[a:b] = values[i:i + b - a]
+                    i += b - a
+                return
+            except Exception:
+                pass  # the general path refuses what cannot be stored, naming it
+        self._set_many("Real", vrs, values)
 
     def _plan(self, vrs: list[int], inputs: bool) -> tuple[tuple[str, int, int], ...] | None:
         """``vrs`` as runs (attr, start, stop) of consecutive elements of list attributes, if every one is a

@@ -71,3 +71,13 @@ def test_get_integer_of_a_reference_that_is_no_integer_logs_and_gives_zero(plant
     plant.log_queue.clear()
     assert plant.get_integer(_refs(plant, "q[1]")) == [0]
     assert any("value reference 0 is no Integer variable of this FMU" in m.msg for m in plant.log_queue)
+
+
+def test_nothing_raises_out_of_the_fast_paths_where_an_attribute_is_not_what_the_plan_expects(plant) -> None:
+    refs = _refs(plant, "u[1]", "u[2]", "u[3]")
+    plant.set_real(refs, [1.0, 2.0, 3.0])  # the plan is remembered
+    plant._u = (1.0, 2.0, 3.0)  # not a list: slices cannot be assigned
+    plant.set_real(refs, [4.0, 5.0, 6.0])  # refused by the general path, naming the variable; no exception
+    assert "u[1]" in plant._pending and "TypeError" in plant._pending["u[1]"]
+    plant._x = None  # not a sequence: the getters fail
+    assert all(math.isnan(v) for v in plant.get_real(_refs(plant, "q[1]", "q[2]")))
