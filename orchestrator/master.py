@@ -45,6 +45,12 @@ PLANT_OUT = [f"q[{j}]" for j in (1, 2, 3)] + [f"qd[{j}]" for j in (1, 2, 3)]
 CTRL_OUT_REAL = [f"u[{j}]" for j in (1, 2, 3)] + [f"lambda_j[{j}]" for j in (1, 2, 3)] + ["T_sync"]
 CTRL_OUT_INT = [f"mode[{j}]" for j in (1, 2, 3)]
 COLUMNS = [*PLANT_OUT, "u[1]", "u[2]", "u[3]", *CTRL_OUT_INT, *CTRL_OUT_REAL[3:]]  # recorded after "time"
+# with record_all, also every other output of both FMUs (plant's at t_k, the controller's held over the sample)
+PLANT_MORE = ([f"qdd[{j}]" for j in (1, 2, 3)] + [f"u_applied[{j}]" for j in (1, 2, 3)]
+              + ["energy.kinetic", "energy.potential"])
+CTRL_MORE_BOOL = [f"sync_ok[{j}]" for j in (1, 2, 3)]
+CTRL_MORE_INT = ["samples"]
+MORE_COLUMNS = [*PLANT_MORE, *CTRL_MORE_BOOL, *CTRL_MORE_INT]
 
 
 class CoSimError(RuntimeError):
@@ -194,6 +200,7 @@ class CoSimSetup:
     plant_steps: int = 1
     rest_hold: float = 0.0  # s; > 0: stop once every joint is at rest at q_target for this long
     q_target: tuple[float, float, float] | None = None  # rad, for the rest test
+    record_all: bool = False  # also record MORE_COLUMNS (two more FMI calls and the plant's qdd per sample)
 
 
 @dataclass
@@ -224,24 +231,23 @@ class _Port:
     inline.
     """
 
-    def __init__(self, f: _Fmu, refs: list[int], kind: type = c_double):
-        self.f, self.n = f, c_size_t(len(refs))
+    def __init__(self, f: _Fmu, refs: list[int], kind: str = "Real"):
+        self.f, self.n, self.kind = f, c_size_t(len(refs)), kind
         self.vr = (c_uint * len(refs))(*refs)
-        self.values = (kind * len(refs))()
+        self.values = ((c_double if kind == "Real" else c_int) * len(refs))()  # fmi2Integer, fmi2Boolean: int
         self.c = c_void_p(f.fmu.component)
-        name = "Real" if kind is c_double else "Integer"
-        self._get, self._set = f.raw(f"fmi2Get{name}"), f.raw(f"fmi2Set{name}")
+        self._get, self._set = f.raw(f"fmi2Get{kind}"), f.raw(f"fmi2Set{kind}")
 
     def get(self):
         status = self._get(self.c, self.vr, self.n, self.values)
         if status > 1:
-            raise FMICallException("fmi2GetReal" if self.values._type_ is c_double else "fmi2GetInteger", status)
+            raise FMICallException(f"fmi2Get{self.kind}", status)
         return self.values
 
     def set(self, values) -> None:
         status = self._set(self.c, self.vr, self.n, values)
         if status > 1:
-            raise FMICallException("fmi2SetReal", status)
+            raise FMICallException(f"fmi2Set{self.kind}", status)
 
 
 def _stepper(f: _Fmu):
@@ -263,6 +269,7 @@ def run(setup: CoSimSetup) -> Recording:
     n = math.floor(setup.end_time / h + 1e-9) + 1
     plant, ctrl = _Fmu("plant", Path(setup.plant_fmu)), _Fmu("controller", Path(setup.controller_fmu))
     reals, ints = bytearray(), bytearray()  # per sample: the Real columns (C doubles), then mode (C ints)
+    extra = bytearray()  # record_all: per sample the plant's PLANT_MORE (doubles), then the controller's ints
     error = None
     opened: list[_Fmu] = []
     current, t = plant, 0.0  # the FMU being called and the time, for the error message
@@ -273,7 +280,8 @@ def run(setup: CoSimSetup) -> Recording:
             opened.append(f)
         y, u_in = _Port(plant, plant.refs(PLANT_OUT)), _Port(plant, plant.refs(["u[1]", "u[2]", "u[3]"]))
         c_in, c_out = _Port(ctrl, ctrl.refs(PLANT_OUT)), _Port(ctrl, ctrl.refs(CTRL_OUT_REAL))
-        c_mode = _Port(ctrl, ctrl.refs(CTRL_OUT_INT), c_int)
+        c_mode = _Port(ctrl, ctrl.refs(CTRL_OUT_INT), "Integer")
+        more = _more_ports(plant, ctrl) if setup.record_all else None
         plant_step, ctrl_step = _stepper(plant), _stepper(ctrl)
         # initialise the plant first, then the controller with the plant's initial outputs as its inputs
         current = plant
@@ -290,12 +298,19 @@ def run(setup: CoSimSetup) -> Recording:
             t = k * h
             current = plant
             measured = y.get()
+            if more is not None:
+                plant_more = more[0].get()
             current = ctrl
             c_in.set(measured)
             ctrl_step(t, h)
             c_out.get()
             mode = c_mode.get()
             applied = u_view if gauss_seidel else held
+            if more is not None:
+                sync_ok, samples = more[1].get(), more[2].get()
+                extra += plant_more  # all of a sample's parts are read before any is recorded
+                extra += sync_ok
+                extra += samples
             reals += measured
             reals += applied
             reals += tail
@@ -317,19 +332,31 @@ def run(setup: CoSimSetup) -> Recording:
     finally:
         for f in opened:
             f.close()
-    return _recording(h, reals, ints, error)
+    return _recording(h, reals, ints, extra if setup.record_all else None, error)
+
+
+def _more_ports(plant: _Fmu, ctrl: _Fmu) -> tuple[_Port, _Port, _Port]:
+    return (_Port(plant, plant.refs(PLANT_MORE)), _Port(ctrl, ctrl.refs(CTRL_MORE_BOOL), "Boolean"),
+            _Port(ctrl, ctrl.refs(CTRL_MORE_INT), "Integer"))
 
 
 _N_REAL = len(PLANT_OUT) + 3 + len(CTRL_OUT_REAL) - 3  # Real columns per recorded sample
+_EXTRA = np.dtype([("plant", np.float64, len(PLANT_MORE)), ("bool", np.intc, len(CTRL_MORE_BOOL)),
+                   ("int", np.intc, len(CTRL_MORE_INT))])  # one sample of record_all's bytes
 
 
-def _recording(h: float, reals: bytearray, ints: bytearray, error: str | None) -> Recording:
-    """The recorded bytes as named columns (every sample's Real and Integer parts are appended together)."""
+def _recording(h: float, reals: bytearray, ints: bytearray, extra: bytearray | None, error: str | None) -> Recording:
+    """The recorded bytes as named columns (every sample's parts are appended together)."""
     real = np.frombuffer(bytes(reals), dtype=np.float64).reshape(-1, _N_REAL)
     mode = np.frombuffer(bytes(ints), dtype=np.intc).reshape(-1, len(CTRL_OUT_INT)).astype(np.float64)
     rows = len(real)
-    data = np.column_stack([real[:, :9], mode, real[:, 9:]])  # the order of COLUMNS
-    return Recording(t=np.arange(rows) * h, columns={name: data[:, i].copy() for i, name in enumerate(COLUMNS)},
+    blocks, names = [real[:, :9], mode, real[:, 9:]], list(COLUMNS)  # the order of COLUMNS
+    if extra is not None:
+        more = np.frombuffer(bytes(extra), dtype=_EXTRA)
+        blocks += [more["plant"], more["bool"].astype(np.float64), more["int"].astype(np.float64)]
+        names += MORE_COLUMNS
+    data = np.column_stack(blocks)
+    return Recording(t=np.arange(rows) * h, columns={name: data[:, i].copy() for i, name in enumerate(names)},
                      error=error)
 
 

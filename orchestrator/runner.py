@@ -80,6 +80,7 @@ def setup_for(s: Scenario, fmus: dict[str, Path], gains: nmtf.PIGains | None = N
         plant_steps=s.run.plant_steps_per_sample,
         rest_hold=s.run.rest_hold,
         q_target=s.move.q_target,
+        record_all=s.run.record == "all",
     )
 
 

@@ -19,6 +19,7 @@ from nmtf_controller import switching
 
 Vec3 = tuple[float, float, float]
 COUPLINGS = ("gauss-seidel", "jacobi")
+RECORDS = ("loop", "all")  # run.record: what the master records every sample
 VARIANTS = switching.VARIANTS
 
 
@@ -60,6 +61,7 @@ class RunSettings:
     coupling: str = "gauss-seidel"
     plant_steps_per_sample: int = 1
     rest_hold: float = 0.0  # s; > 0: stop once at rest for this long
+    record: str = "loop"  # "loop": the connected signals, mode and sync; "all": every output of both FMUs
 
 
 @dataclass(frozen=True)
@@ -125,6 +127,7 @@ _SCHEMA: dict[str, dict[str, tuple[Any, Any]]] = {
         "coupling": (str, _one_of(COUPLINGS)),
         "plant_steps_per_sample": (int, lambda v: None if v >= 1 else "must be >= 1"),
         "rest_hold": (float, _non_negative),
+        "record": (str, _one_of(RECORDS)),
     },
 }
 _TOP = {"name": str, "description": str}

@@ -80,3 +80,31 @@ def test_stop_once_at_rest(fmus, tmp_path):
     assert math.isclose(result.recording.t[-1] - result.metrics.time_to_rest, 0.05, abs_tol=2e-3)
     assert {p.name for p in result.files} == {"case-ii.csv", "case-ii_metrics.json", "case-ii.png",
                                                "case-ii_phase.png"}
+
+
+def test_record_all_adds_every_other_output_and_changes_nothing_else(fmus, tmp_path):
+    from puma_plant import dynamics
+
+    base = replace(scenario.load("case-ii"), run=replace(scenario.load("case-ii").run, end_time=0.3))
+    loop = master.run(setup_for(base, fmus))
+    full = master.run(setup_for(replace(base, run=replace(base.run, record="all")), fmus))
+    assert loop.error is None and full.error is None
+    assert list(full.columns)[:len(master.COLUMNS)] == master.COLUMNS == list(loop.columns)
+    assert list(full.columns)[len(master.COLUMNS):] == master.MORE_COLUMNS
+    for name in master.COLUMNS:  # the loop itself is bit for bit the same
+        assert np.array_equal(full.columns[name], loop.columns[name], equal_nan=True), name
+    model = dynamics.ArmModel.from_params(load_puma600())
+    q, qd, u = full.column_block("q"), full.column_block("qd"), full.column_block("u")
+    k = 100  # the plant's outputs at t_k are under the torque held over [t_k-1, t_k]
+    assert np.allclose(full.column_block("u_applied")[k], u[k - 1], rtol=0, atol=0)
+    assert np.allclose(full.column_block("qdd")[k], dynamics.forward_dynamics(model, q[k], qd[k], u[k - 1]),
+                       rtol=1e-12, atol=1e-9)
+    assert full.columns["energy.kinetic"][k] == pytest.approx(dynamics.kinetic_energy(model, q[k], qd[k]), rel=1e-12)
+    assert full.columns["energy.potential"][k] == pytest.approx(dynamics.potential_energy(model, q[k]), rel=1e-12)
+    assert np.array_equal(full.columns["samples"], np.arange(1, full.t.size + 1))  # held over the sample taken
+    assert set(np.unique(full.column_block("sync_ok"))) <= {0.0, 1.0}
+    assert full.columns["sync_ok[1]"][0] == 1.0 and full.columns["sync_ok[2]"][0] == 0.0  # case II: joint 2 cannot
+    result = run_scenario(replace(base, run=replace(base.run, record="all")), tmp_path, fmus, figures=False)
+    header = (tmp_path / "case-ii.csv").read_text().splitlines()[0]
+    assert header.endswith('"energy.potential","sync_ok[1]","sync_ok[2]","sync_ok[3]","samples"')
+    assert result.recording.error is None

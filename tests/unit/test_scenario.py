@@ -62,6 +62,7 @@ def test_the_paper_sweeps_hold_the_papers_values():
     ('\n[run]\ncoupling = "sideways"\n', "run.coupling must be one of"),
     ('\n[plant]\npayload_mass = -2.0\n', "plant.payload_mass must be >= 0"),
     ('\n[run]\nplant_steps_per_sample = 0\n', "run.plant_steps_per_sample must be >= 1"),
+    ('\n[run]\nrecord = "everything"\n', "run.record must be one of"),
     ('\n[sweep]\n"controller.lam" = [10.0, -1.0]\n', "controller.lam must be > 0"),
     ('\n[sweep]\n"move.q0_deg" = [1.0]\n', "not a sweepable key"),
 ])
