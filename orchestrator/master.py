@@ -116,6 +116,15 @@ def _library(u: _Unpacked, label: str) -> FMU2Slave:
     return FMU2Slave(guid=u.guid, unzipDirectory=u.unzipdir, modelIdentifier=u.model_identifier, instanceName=label)
 
 
+def preload(fmus: Mapping[str, Path]) -> None:
+    """Unpack each FMU and instantiate it once, so that this process has its code imported and its library
+    loaded; a process forked afterwards (a sweep's workers) inherits both. ``fmus``: label -> .fmu path."""
+    for label, path in fmus.items():
+        f = _Fmu(label, Path(path))
+        f.open()
+        f.close()
+
+
 def _remove_cache(folder: Path, owner: int) -> None:
     """Remove the unpacked copies, in the process that made them only (a forked child inherits the hooks)."""
     if os.getpid() == owner:
@@ -131,8 +140,7 @@ class _Fmu:
     messages: list[tuple[int, str]] = field(default_factory=list)
 
     def open(self) -> None:
-        u = self._unpacked = unpacked(self.path)
-        self.unzipdir, self.vr, self.types = u.unzipdir, u.vr, u.types
+        u = self.unpacked = unpacked(self.path)
         self._callbacks = fmi2CallbackFunctions()  # must outlive the instance
         self._callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
         self._callbacks.allocateMemory = defaultCallbacks.allocateMemory
@@ -140,7 +148,7 @@ class _Fmu:
         addLoggerProxy(byref(self._callbacks))
         self.fmu = _library(u, self.label)
         self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
-        _drop_repeated_path(str(Path(self.unzipdir, "resources")))
+        _drop_repeated_path(str(Path(u.unzipdir, "resources")))
 
     def raw(self, name: str):
         """``name`` from the FMU's library without fmpy's argument types: the hot loop passes ctypes objects
@@ -155,20 +163,21 @@ class _Fmu:
         LOG.log(_LEVELS.get(status, logging.ERROR), "%s: %s", self.label, text)
 
     def refs(self, names: list[str]) -> list[int]:
-        missing = [n for n in names if n not in self.vr]
+        vr = self.unpacked.vr
+        missing = [n for n in names if n not in vr]
         if missing:
             raise CoSimError(f"{self.label} ({self.path.name}) has no variable {', '.join(missing)}")
-        return [self.vr[n] for n in names]
+        return [vr[n] for n in names]
 
     def set_values(self, values: Mapping[str, float | int | bool]) -> None:
         """Set parameters by name, batched per type."""
         by_type: dict[str, tuple[list[int], list]] = {}
         for name, value in values.items():
-            kind = self.types.get(name)
+            kind = self.unpacked.types.get(name)
             if kind is None:
                 raise CoSimError(f"{self.label} ({self.path.name}) has no variable {name}")
             refs, vals = by_type.setdefault(kind, ([], []))
-            refs.append(self.vr[name])
+            refs.append(self.unpacked.vr[name])
             vals.append(value)
         for kind, (refs, vals) in by_type.items():
             setter = {"Real": self.fmu.setReal, "Integer": self.fmu.setInteger, "Boolean": self.fmu.setBoolean}[kind]
@@ -181,9 +190,9 @@ class _Fmu:
     def close(self) -> None:
         with contextlib.suppress(FMICallException):
             self.fmu.terminate()
-        if self._unpacked.keeps_library:
+        if self.unpacked.keeps_library:
             self.fmu.fmi2FreeInstance(self.fmu.component)
-            _IDLE.setdefault((self.unzipdir, self.label), []).append(self.fmu)
+            _IDLE.setdefault((self.unpacked.unzipdir, self.label), []).append(self.fmu)
         else:
             self.fmu.freeInstance()  # and unload the library
 

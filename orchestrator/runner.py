@@ -5,6 +5,7 @@ No printing here: the CLI formats what :func:`run_scenario` returns.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import tempfile
 from dataclasses import dataclass
@@ -152,11 +153,8 @@ def run_scenario(
         if not pi_design.ok and not force:
             return _refused(s, out_dir, pi_design)
         gains, box = pi_design.gains, (pi_design.b_p, pi_design.b_v)
-    if fmus is None:
-        with tempfile.TemporaryDirectory(prefix="nmtf_run_") as tmp:
-            rec = master.run(setup_for(s, build_fmus_into(Path(tmp) / "fmus"), gains, box))
-    else:
-        rec = master.run(setup_for(s, fmus, gains, box))
+    with tempfile.TemporaryDirectory(prefix="nmtf_run_") if fmus is None else contextlib.nullcontext() as tmp:
+        rec = master.run(setup_for(s, fmus or build_fmus_into(Path(tmp) / "fmus"), gains, box))
     m = compute_metrics(s, rec)
     files: list[Path] = []
     if out_dir is not None:

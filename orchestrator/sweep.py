@@ -55,10 +55,7 @@ def warm_up(fmus: dict[str, Path], todo: list[Scenario]) -> None:
     from . import design, master, runner  # noqa: F401  (runner: for the workers to inherit)
 
     with contextlib.suppress(Exception):  # only a head start: a point that fails reports it itself
-        for label, path in fmus.items():
-            f = master._Fmu(label, Path(path))
-            f.open()
-            f.close()
+        master.preload(fmus)
     shared = Counter(design.design_inputs(p) for p in todo)
     for inputs, count in shared.items():
         if count > 1:

@@ -91,8 +91,8 @@ class TableSlave(Fmi2Slave):
             self.register_variable(var, nested=False)
             self._getters[row.type][var.value_reference] = getter
             self._setters[row.type][var.value_reference] = setter
-            if row.type == "Real" and row.attr is not None and row.get is None and s.index is not None:
-                self._elements[var.value_reference] = (row.attr, row.offset + s.index, row.causality == Causality.input)
+            if row.type == "Real" and row.attr is not None and row.get is None and s.element is not None:
+                self._elements[var.value_reference] = (row.attr, s.element, row.causality == Causality.input)
         try:
             package = type(self).__module__.partition(".")[0]  # the class's package, or the FMU script itself
             self._refusal = shipped_code_problem(self.resources, (*self.shipped_modules, package))
@@ -105,17 +105,15 @@ class TableSlave(Fmi2Slave):
         row, k = s.row, s.position
         if row.get is not None:
             return lambda: row.get(self, k)
-        attr = row.attr
-        if s.index is None:
+        attr, k = row.attr, s.element
+        if k is None:
             return lambda: getattr(self, attr)
-        k += row.offset
         return lambda: getattr(self, attr)[k]
 
     def _store(self, s: Scalar) -> Callable[[Any], None]:
-        attr = s.row.attr
-        if s.index is None:
+        attr, k = s.row.attr, s.element
+        if k is None:
             return lambda v: setattr(self, attr, v)
-        k = s.row.offset + s.index
 
         def store(v: Any) -> None:
             getattr(self, attr)[k] = v

@@ -132,6 +132,11 @@ class Scalar:
         return 0 if self.index is None else self.index
 
     @property
+    def element(self) -> int | None:
+        """Index of this scalar in the row's ``attr`` sequence (``offset`` + index); None for a scalar row."""
+        return None if self.index is None else self.row.offset + self.index
+
+    @property
     def description(self) -> str:
         return self.row.description.format(j=fmi_index(self.position))
 
