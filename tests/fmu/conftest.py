@@ -14,6 +14,8 @@ from fmpy.model_description import ModelDescription
 
 from orchestrator.build import build_fmus
 
+_NAMES = {base: [f"{base}[{j}]" for j in (1, 2, 3)] for base in ("q", "qd", "u", "mode")}
+
 
 class FmuHarness:
     """One FMU instance driven with FMU2Slave; the FMU's log messages are kept in ``messages``."""
@@ -63,6 +65,21 @@ class FmuHarness:
     def get(self, names: Sequence[str]) -> list[float]:
         """One batched getReal."""
         return self.fmu.getReal([self.vr[n] for n in names])
+
+    def closed_loop(self, ctrl: FmuHarness, k0: int, n: int, h: float = 1e-3) -> list[tuple[list, list, list]]:
+        """This plant and ``ctrl`` over samples k0 .. k0 + n - 1, Gauss-Seidel as orchestrator.master:
+        y(t_k) -> controller.doStep -> u -> plant.doStep. Per sample: (q, qd), u, mode."""
+        y_names, u_names = [*_NAMES["q"], *_NAMES["qd"]], _NAMES["u"]
+        rows = []
+        for k in range(k0, k0 + n):
+            y = self.get(y_names)
+            ctrl.set(dict(zip(y_names, y, strict=True)))
+            ctrl.fmu.doStep(k * h, h)
+            u = ctrl.get(u_names)
+            self.set(dict(zip(u_names, u, strict=True)))
+            self.fmu.doStep(k * h, h)
+            rows.append((y, u, ctrl.fmu.getInteger([ctrl.vr[m] for m in _NAMES["mode"]])))
+        return rows
 
     def logged(self, status: int) -> list[str]:
         """Messages logged with exactly ``status``."""

@@ -289,6 +289,8 @@ def test_default_experiment(case: Case) -> None:
     start, stop, step = (float(ex.get(a)) for a in ("startTime", "stopTime", "stepSize"))
     assert start < stop and 0.0 < step <= stop - start
     assert abs((stop - start) / step - round((stop - start) / step)) < 1e-9
+    md = case.md.defaultExperiment  # as fmpy reads it: 0-1 s at 1 ms, as the README says, for both FMUs
+    assert (float(md.startTime), float(md.stopTime), float(md.stepSize)) == (start, stop, step) == (0.0, 1.0, 1e-3)
 
 
 HONOURED = {  # each true flag and the test here that shows it holds
@@ -308,6 +310,9 @@ def test_capability_flags(case: Case) -> None:
     true = {k for k, v in cs.attrib.items() if v == "true"}
     assert true <= set(HONOURED), true - set(HONOURED)
     assert {"canHandleVariableCommunicationStepSize", "canGetAndSetFMUstate", "canSerializeFMUstate"} <= true
+    fmpy_cs = case.md.coSimulation  # and fmpy reads them so
+    assert fmpy_cs.canHandleVariableCommunicationStepSize and fmpy_cs.canGetAndSetFMUstate
+    assert fmpy_cs.canSerializeFMUstate
     assert not any(cs.get(k) == "true" for k in NOT_CLAIMED)
     assert int(cs.get("maxOutputDerivativeOrder", "0")) == 0
     assert cs.get("modelIdentifier") == case.fmu.stem
@@ -402,18 +407,8 @@ CTRL_U = ["u[1]", "u[2]", "u[3]"]
 
 
 def _loop(plant: FmuHarness, ctrl: FmuHarness, k0: int, n: int) -> list[tuple]:
-    """Gauss-Seidel, as orchestrator.master: y(t_k) -> controller.doStep -> u -> plant.doStep."""
-    rows = []
-    for k in range(k0, k0 + n):
-        y = plant.get(PLANT_Y)
-        ctrl.set(dict(zip(PLANT_Y, y, strict=True)))
-        ctrl.fmu.doStep(k * H, H)
-        u = ctrl.get(CTRL_U)
-        plant.set(dict(zip(CTRL_U, u, strict=True)))
-        plant.fmu.doStep(k * H, H)
-        mode = ctrl.fmu.getInteger([ctrl.vr[f"mode[{j}]"] for j in (1, 2, 3)])
-        rows.append((*map(repr, y), *map(repr, u), *mode))
-    return rows
+    """The closed loop's samples as exact text (repr of every float), for bit-for-bit comparisons."""
+    return [(*map(repr, y), *map(repr, u), *mode) for y, u, mode in plant.closed_loop(ctrl, k0, n, H)]
 
 
 def _loop_pair(make_plant: Callable[[], FmuHarness], make_controller: Callable[[], FmuHarness],

@@ -199,13 +199,6 @@ def test_initial_unknowns(controller_md) -> None:
     assert all(d == [] for d in deps.values()), deps
 
 
-def test_capabilities_and_default_experiment(controller_md) -> None:
-    cs = controller_md.coSimulation
-    assert cs.canHandleVariableCommunicationStepSize and cs.canGetAndSetFMUstate and cs.canSerializeFMUstate
-    ex = controller_md.defaultExperiment
-    assert (float(ex.startTime), float(ex.stopTime), float(ex.stepSize)) == (0.0, 1.0, 1e-3)
-
-
 # ---- outputs before the first sample ----------------------------------------------------------------------------
 
 def test_outputs_before_the_first_sample(make_controller: Make) -> None:
@@ -596,16 +589,8 @@ def test_plant_and_controller_fmus_in_one_process(make_controller: Make, make_pl
     plant, ctrl = make_plant(), started(make_controller)
     plant.initialize()  # its default q0 is the case II start
     rec = reference(config(), X0_II, 301)
-    us, ys = [], []
-    for k in range(301):  # Gauss-Seidel, as orchestrator.master
-        y = plant.get(IN)
-        ctrl.set(dict(zip(IN, y, strict=True)))
-        ctrl.fmu.doStep(k * H, H)
-        u = ctrl.get(U)
-        plant.set(dict(zip(U, u, strict=True)))
-        plant.fmu.doStep(k * H, H)
-        us.append(tuple(u))
-        ys.append(tuple(y))
+    rows = plant.closed_loop(ctrl, 0, 301, H)  # Gauss-Seidel, as orchestrator.master
+    ys, us = [tuple(y) for y, _, _ in rows], [tuple(u) for _, u, _ in rows]
     assert us == [tuple(u) for u in rec.u.tolist()]
     assert [y[:3] for y in ys] == [tuple(q) for q in rec.q.tolist()]
     assert not plant.logged(ERROR) and not ctrl.logged(ERROR)

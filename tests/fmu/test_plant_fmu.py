@@ -128,13 +128,6 @@ def test_initial_unknowns_depend_on_the_start_values(plant_md) -> None:
     assert deps["u_applied[1]"] == ["u[1]", "u_max[1]"]
 
 
-def test_capabilities_and_default_experiment(plant_md) -> None:
-    cs = plant_md.coSimulation
-    assert cs.canHandleVariableCommunicationStepSize and cs.canGetAndSetFMUstate and cs.canSerializeFMUstate
-    ex = plant_md.defaultExperiment
-    assert (float(ex.startTime), float(ex.stopTime), float(ex.stepSize)) == (0.0, 1.0, 1e-3)
-
-
 # ---- stepping ----------------------------------------------------------------------------------------------------
 
 def test_outputs_right_after_initialization_are_the_start_values(make_plant: MakePlant) -> None:
