@@ -21,7 +21,6 @@ import math
 import multiprocessing.util
 import os
 import shutil
-import sys
 import tempfile
 from collections.abc import Mapping
 from ctypes import byref, c_double, c_int, c_size_t, c_uint, c_void_p
@@ -148,7 +147,6 @@ class _Fmu:
         addLoggerProxy(byref(self._callbacks))
         self.fmu = _library(u, self.label)
         self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
-        _drop_repeated_path(str(Path(u.unzipdir, "resources")))
 
     def raw(self, name: str):
         """``name`` from the FMU's library without fmpy's argument types: the hot loop passes ctypes objects
@@ -222,14 +220,6 @@ class Recording:
 
     def column_block(self, base: str) -> np.ndarray:
         return np.column_stack([self.columns[f"{base}[{j}]"] for j in (1, 2, 3)])
-
-
-def _drop_repeated_path(entry: str) -> None:
-    """pythonfmu puts an FMU's resources folder first on ``sys.path`` at every instantiation; with one
-    unpacked copy per process that would be the same entry again for every run: keep its first one."""
-    if sys.path.count(entry) > 1:
-        first = sys.path.index(entry)
-        sys.path[first + 1:] = [p for p in sys.path[first + 1:] if p != entry]
 
 
 class _Port:

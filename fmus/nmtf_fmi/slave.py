@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import sys
 from abc import abstractmethod
 from collections.abc import Callable
 from typing import Any, ClassVar
@@ -63,6 +64,7 @@ class TableSlave(Fmi2Slave):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
+        _drop_repeated_path(self.resources)
         self._initialized = False
         self._terminated = False  # fmi2Terminate was called: doStep refuses until fmi2Reset
         self._time = 0.0
@@ -400,6 +402,14 @@ class TableSlave(Fmi2Slave):
         root = super().to_xml({**self.capabilities, **(model_options or {})})
         starts = {s.name: self._get(s) for s in self._scalars if s.row.attr is not None and s.row.type == "Real"}
         return complete_model_description(root, self._scalars, starts)
+
+
+def _drop_repeated_path(entry: str | None) -> None:
+    """pythonfmu puts the resources folder first on ``sys.path`` at every fmi2Instantiate: a host that
+    instantiates one unpacked FMU many times would get that entry again every time. Keep its first one."""
+    if entry and sys.path.count(entry) > 1:
+        first = sys.path.index(entry)
+        sys.path[first + 1:] = [p for p in sys.path[first + 1:] if p != entry]
 
 
 def _is_seq(x: Any) -> bool:
