@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from nmtf_controller import nmtf
+from nmtf_controller import nmtf, plus
 from puma_plant import dynamics
 from puma_plant.params import Puma600
 
@@ -23,7 +23,7 @@ class Record:
     qd: np.ndarray
     u: np.ndarray
     mode: np.ndarray
-    final_state: nmtf.NmtfState
+    final_state: nmtf.NmtfState | plus.PlusState
 
 
 def run_inprocess(
@@ -34,12 +34,27 @@ def run_inprocess(
     qd0: tuple[float, float, float],
     t_end: float,
     max_step: float = 1e-3,
+    plus_cfg: plus.PlusConfig | None = None,
 ) -> Record:
-    """Simulate the sampled closed loop to t_end; ``believed`` is the controller's model of the arm."""
+    """Simulate the sampled closed loop to t_end; ``believed`` is the controller's model of the arm.
+
+    With ``plus_cfg`` the controller is NMTF+ (``nmtf_controller.plus``; its first plan is made here, before
+    t = 0), otherwise the paper's law.
+    """
     plant_model = dynamics.ArmModel.from_params(plant)
     ctrl_model = dynamics.ArmModel.from_params(believed)
-    p_final = nmtf.final_params(ctrl_model, cfg)
-    state = nmtf.initial_state(ctrl_model, q0)
+    if plus_cfg is None:
+        p_final = nmtf.final_params(ctrl_model, cfg)
+        state = nmtf.initial_state(ctrl_model, q0)
+
+        def law(state, q, qd):
+            return nmtf.step(ctrl_model, cfg, p_final, state, q, qd)
+    else:
+        ctx = plus.make_context(cfg, plus_cfg, believed)
+        state = plus.first_plan(ctx, q0, qd0)
+
+        def law(state, q, qd):
+            return plus.step(ctx, state, q, qd)
     dt = cfg.sample_period
     n = round(t_end / dt) + 1
     x = (*q0, *qd0)
@@ -47,7 +62,7 @@ def run_inprocess(
     q, qd, u, mode = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3), dtype=int)
     for k in range(n):
         qk, qdk = x[:3], x[3:]
-        uk, state = nmtf.step(ctrl_model, cfg, p_final, state, qk, qdk)
+        uk, state = law(state, qk, qdk)
         q[k], qd[k], u[k], mode[k] = qk, qdk, uk, state.mode
         held = tuple(min(max(v, -m), m) for v, m in zip(uk, plant.u_max, strict=True))
         x = dynamics.integrate(plant_model, x, held, dt, max_step)

@@ -175,6 +175,13 @@ def mass_and_bias(m: ArmModel, q: Vec3, qd: Vec3) -> tuple[Sym3, Vec3]:
     return t[:6], t[6:]  # type: ignore[return-value]
 
 
+def inverse_dynamics(m: ArmModel, q: Vec3, qd: Vec3, qdd: Vec3) -> Vec3:
+    """u = D(q) q'' + h(q, q') + g(q), N m: the torque that gives the acceleration q''."""
+    d, f = mass_and_bias(m, q, qd)
+    a = _matvec(d, qdd)
+    return a[0] + f[0], a[1] + f[1], a[2] + f[2]
+
+
 def forward_dynamics(m: ArmModel, q: Vec3, qd: Vec3, u: Vec3) -> Vec3:
     """q'' = D(q)^-1 (u - h(q, q') - g(q)), rad/s^2."""
     return _accel(m, q[1], q[2], qd[0], qd[1], qd[2], u)

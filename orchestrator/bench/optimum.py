@@ -10,7 +10,7 @@ intervals, as a sampled controller's is, and |u| is made smooth by the split u =
 0 <= p, m <= 1 (fuel h sum u_max (p + m); at an optimum with lam > 0 never both positive). The state at every
 node is a variable and the continuity constraints x_{k+1} = Phi(x_k, u_k, h) use ``dynamics.rk4_step`` itself,
 ``substeps`` RK4 steps per interval (ceil(h / 1 ms) at the warm start), evaluated on CasADi symbols through
-``bench.model`` (the same code objects as the plant's, so exact derivatives and no second implementation).
+``puma_plant.rebound`` (the same code objects as the plant's, so exact derivatives and no second implementation).
 IPOPT (bundled with CasADi) solves it with its exact Hessian.
 
 Warm start: the NMTF closed loop's trajectory to rest, resampled onto the grid (states at the nodes, the
@@ -31,8 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 from puma_plant import dynamics
 from puma_plant.params import Puma600
-
-from .model import casadi_dynamics
+from puma_plant.rebound import casadi_dynamics
 
 Vec3 = tuple[float, float, float]
 PLANT_MAX_STEP = 1e-3  # s, the plant FMU's default integrator step (and run_inprocess's)

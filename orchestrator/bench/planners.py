@@ -8,7 +8,7 @@
 
    with |h_j| bounded by sum_i |C_jii| v_i^2 + sum_{i<k} |C_jik + C_jki| v_i v_k (C the Coriolis form
    h_j = q'^T C_j q'), evaluated on a 1 deg grid of (q2, q3) over the joint ranges (D, h and g do not
-   depend on q1) with ``puma_plant.dynamics`` itself (vectorised, see ``bench.model``), with a 0.1 % margin
+   depend on q1) with ``puma_plant.dynamics`` itself (vectorised, see ``puma_plant.rebound``), with a 0.1 % margin
    on u_max for maxima between grid points (a 1 deg grid misses a trigonometric maximum by < 4e-5 relative).
    The limits have the
    shapes a_i = s_a A_i, v_i = s_v sqrt(A_i * 1 rad), A_i = u_max_i / max_q D_ii(q); the split of the torque
@@ -40,8 +40,7 @@ from functools import cache
 import numpy as np
 from puma_plant import dynamics
 from puma_plant.params import Puma600
-
-from .model import numpy_dynamics
+from puma_plant.rebound import numpy_dynamics
 
 Vec3 = tuple[float, float, float]
 Sample = tuple[np.ndarray, np.ndarray, np.ndarray]  # q, q', q'' at one time

@@ -8,8 +8,7 @@ import numpy as np
 import pytest
 from puma_plant import dynamics
 from puma_plant.params import load_puma600
-
-from orchestrator.bench.model import numpy_dynamics, rebound
+from puma_plant.rebound import numpy_dynamics, rebound
 
 ARM = load_puma600()
 MODELS = [dynamics.ArmModel.from_params(ARM), dynamics.ArmModel.from_params(ARM.with_payload(ARM.full_load_mass))]
@@ -48,7 +47,7 @@ def test_numpy_terms_equal_the_float_terms(model):
 @pytest.mark.parametrize("model", MODELS, ids=["no load", "full load"])
 def test_casadi_rk4_step_and_accelerations_equal_the_plants(model):
     ca = pytest.importorskip("casadi", reason="the 'optimal' extra (CasADi) is not installed: pip install .[optimal]")
-    from orchestrator.bench.model import casadi_dynamics
+    from puma_plant.rebound import casadi_dynamics
 
     sym = casadi_dynamics()
     x, u, h = ca.SX.sym("x", 6), ca.SX.sym("u", 3), ca.SX.sym("h")

@@ -15,7 +15,7 @@ from __future__ import annotations
 import types
 from functools import cache
 
-from puma_plant import dynamics
+from . import dynamics
 
 _FUNCTIONS = ("_terms", "_accel", "rk4_step", "forward_dynamics", "mass_and_bias", "gravity", "mass_matrix")
 

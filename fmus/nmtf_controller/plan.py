@@ -1,0 +1,263 @@
+"""The coupled time-fuel problem of the whole arm, solved for NMTF+ (needs CasADi, imported lazily).
+
+From the state x0 = (q, q') reach exactly (q_f, 0) at a free duration T, with u_min <= u <= u_max and the joint
+ranges respected, minimising J = int_0^T (lambda + sum_j |u_j|) dt. Multiple shooting on ``N`` intervals of
+length T / N, one RK4 step of ``puma_plant.dynamics.rk4_step`` per interval (the plant's own code, re-bound to
+CasADi symbols by ``puma_plant.rebound``), the input piecewise constant and split u = u_hi p - |u_lo| m with
+0 <= p, m <= 1 so that |u| is smooth. The stages are ordered [x_0, u_0, x_1, u_1, ...] with T carried as a
+constant state, so that fatrop (CasADi's structure-exploiting interior-point solver) sees an optimal control
+problem.
+
+Everything that changes between solves is a parameter of the one compiled problem: the arm model's 16 lumped
+constants (so a payload, believed or estimated, never means a new compile), lambda, x0, q_f and the bounds.
+The problem's functions are generated as C and compiled once per machine (about 30 s with ``cc -O1``) into a
+cache keyed by a digest of this module, the dynamics and the CasADi version; ``nmtf build-fmus`` ships the
+library in the FMU so that a user's machine needs CasADi but no compiler. Without a library and a compiler the
+uncompiled problem is used (the same solutions within the solver's tolerance, several times slower).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+import types
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+from puma_plant import dynamics
+
+N = 20  # shooting intervals (30 gave J 0.1-0.3 % lower for 1.5 x the time per iteration)
+N_PARAM = 16 + 1 + 6 + 3 + 3 + 3  # model constants, lambda, x0, q_f, u_hi, |u_lo|
+T_BOUNDS = (1e-2, 5.0)  # s: the durations a plan may have
+MODEL_FIELDS = tuple(f.name for f in fields(dynamics.ArmModel))
+COMPILED_DIR = Path(__file__).with_name("_compiled")  # where build-fmus puts the library it ships
+CACHE_ENV = "PUMA_NMTF_CACHE"  # overrides the per-machine cache folder
+
+Vec3 = tuple[float, float, float]
+
+
+class SolverUnavailable(RuntimeError):
+    """NMTF+ cannot run here: CasADi (or its fatrop plugin) is missing."""
+
+
+@dataclass(frozen=True, slots=True)
+class Plan:
+    """A solved plan: from ``t0`` (absolute, s) over ``T`` s, node states and interval torques (flat tuples)."""
+
+    t0: float
+    T: float
+    x: tuple[float, ...]  # (N + 1) * 6: q, qd at the nodes
+    u: tuple[float, ...]  # N * 3, N m
+    J: float  # predicted cost to go, N m s
+    iterations: int
+
+    @property
+    def t_end(self) -> float:
+        return self.t0 + self.T
+
+    def torque(self, i: int) -> Vec3:
+        return self.u[3 * i], self.u[3 * i + 1], self.u[3 * i + 2]
+
+    def mean_torque(self, t_a: float, t_b: float, after: Vec3) -> Vec3:
+        """The plan's torque averaged over [t_a, t_b] (absolute): before t0 its first interval's, past its end
+        ``after`` (the holding torque at the target)."""
+        h = self.T / N
+        acc = [0.0, 0.0, 0.0]
+        end = self.t_end
+        for i in range(min(max(int((t_a - self.t0) / h), 0), N - 1), N):
+            lo = t_a if i == 0 else max(t_a, self.t0 + i * h)
+            hi = min(t_b, end) if i == N - 1 else min(t_b, self.t0 + (i + 1) * h)
+            if hi > lo:
+                w = hi - lo
+                acc[0] += w * self.u[3 * i]
+                acc[1] += w * self.u[3 * i + 1]
+                acc[2] += w * self.u[3 * i + 2]
+            if hi >= t_b:
+                break
+        if t_b > end:
+            w = t_b - max(t_a, end)
+            acc[0] += w * after[0]
+            acc[1] += w * after[1]
+            acc[2] += w * after[2]
+        span = t_b - t_a
+        return acc[0] / span, acc[1] / span, acc[2] / span
+
+
+def model_vector(model: dynamics.ArmModel) -> list[float]:
+    """The arm model's lumped constants in the order the compiled problem takes them."""
+    return [getattr(model, name) for name in MODEL_FIELDS]
+
+
+def _stage_function():
+    """x_{k+1} = F(x_k, w_k, p): one RK4 step of the plant's dynamics over T / N; x = (q, qd, T), w = (p, m)."""
+    import casadi as ca
+    from puma_plant.rebound import casadi_dynamics
+
+    sym = casadi_dynamics()
+    x, w, par = ca.SX.sym("x", 7), ca.SX.sym("w", 6), ca.SX.sym("p", N_PARAM)
+    model = types.SimpleNamespace(**{name: par[i] for i, name in enumerate(MODEL_FIELDS)})
+    hi, lo = par[26:29], par[29:32]
+    u = tuple(hi[j] * w[j] - lo[j] * w[3 + j] for j in range(3))
+    nxt = sym.rk4_step(model, tuple(x[i] for i in range(6)), u, x[6] / N)
+    fuel = sum(hi[j] * w[j] + lo[j] * w[3 + j] for j in range(3))
+    stage_cost = x[6] / N * (par[16] + fuel)
+    return ca.Function("F", [x, w, par], [ca.vertcat(*nxt, x[6]), stage_cost])
+
+
+def _nlp():
+    """The transcription as an NLP dict and the constraint count (all equalities)."""
+    import casadi as ca
+
+    F = _stage_function()
+    par = ca.MX.sym("p", N_PARAM)
+    xs = [ca.MX.sym(f"x{k}", 7) for k in range(N + 1)]
+    ws = [ca.MX.sym(f"w{k}", 6) for k in range(N)]
+    var, g, cost = [], [], 0
+    for k in range(N):
+        var += [xs[k], ws[k]]
+        nxt, c = F(xs[k], ws[k], par)
+        g.append(xs[k + 1] - nxt)
+        if k == 0:
+            g.append(xs[0][:6] - par[17:23])
+        cost += c
+    var.append(xs[N])
+    g.append(xs[N][:6] - ca.vertcat(par[23:26], 0, 0, 0))
+    gg = ca.vertcat(*g)
+    return {"x": ca.vertcat(*var), "f": cost, "g": gg, "p": par}, gg.numel()
+
+
+def _digest() -> str:
+    import casadi as ca
+
+    h = hashlib.sha256()
+    for module in (sys.modules[__name__], dynamics):
+        h.update(Path(module.__file__).read_bytes())
+    h.update(f"{ca.__version__} N={N} {sys.platform}".encode())
+    return h.hexdigest()[:16]
+
+
+def library_name() -> str:
+    return f"nmtf_plus_{_digest()}.so"
+
+
+def cache_dir() -> Path:
+    env = os.environ.get(CACHE_ENV)
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "puma-nmtf"
+
+
+def compile_library(dest: Path) -> Path:
+    """Generate the problem's C code and compile it into ``dest`` (atomically); needs a C compiler."""
+    import casadi as ca
+
+    compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    if compiler is None:
+        raise SolverUnavailable("no C compiler (cc or gcc, or $CC) to compile the NMTF+ problem")
+    nlp, n_g = _nlp()
+    solver = ca.nlpsol("gen", "fatrop", nlp, _options(n_g, 1))
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=dest.parent) as tmp:
+        source = Path(tmp) / "nlp.c"
+        cwd = os.getcwd()
+        os.chdir(tmp)  # generate_dependencies writes into the working folder
+        try:
+            solver.generate_dependencies("nlp.c")
+        finally:
+            os.chdir(cwd)
+        out = Path(tmp) / dest.name
+        subprocess.run([compiler, "-O1", "-fPIC", "-shared", str(source), "-o", str(out), "-lm"], check=True,
+                       capture_output=True)
+        os.replace(out, dest)
+    return dest
+
+
+def find_library(compile_missing: bool = True) -> Path | None:
+    """The compiled problem: shipped beside this module, else in the machine's cache (compiled if missing)."""
+    name = library_name()
+    for folder in (COMPILED_DIR, cache_dir()):
+        if (folder / name).is_file():
+            return folder / name
+    if not compile_missing:
+        return None
+    try:
+        return compile_library(cache_dir() / name)
+    except (SolverUnavailable, OSError, subprocess.CalledProcessError):
+        return None
+
+
+def _options(n_g: int, max_iter: int) -> dict:
+    return {"structure_detection": "auto", "equality": [True] * n_g, "print_time": False, "expand": False,
+            "fatrop.print_level": 0, "fatrop.tol": 1e-7, "fatrop.mu_init": 1e-4, "fatrop.max_iter": max_iter}
+
+
+class Solver:
+    """One NMTF+ problem solver with an iteration cap (the compiled library where there is one)."""
+
+    def __init__(self, max_iter: int, library: Path | None) -> None:
+        try:
+            import casadi as ca
+        except ImportError as exc:
+            raise SolverUnavailable("NMTF+ (law = 1) needs the Python package 'casadi' (pip install casadi) "
+                                    f"in the host's Python: {exc}") from exc
+        if not ca.has_nlpsol("fatrop"):
+            raise SolverUnavailable("NMTF+ (law = 1) needs CasADi's fatrop solver plugin (casadi >= 3.6)")
+        n_g = 7 * N + 6 + 6
+        self.compiled = library is not None
+        if library is not None:
+            self._solver = ca.nlpsol("nmtf_plus", "fatrop", str(library), _options(n_g, max_iter))
+        else:
+            nlp, n_g = _nlp()
+            self._solver = ca.nlpsol("nmtf_plus", "fatrop", nlp, dict(_options(n_g, max_iter), expand=True))
+        self.max_iter = max_iter
+        self.timings: list[tuple[int, float]] | None = None  # a benchmark sets a list: (iterations, s) per solve
+
+    def solve(self, model: list[float], lam: float, x0: tuple[float, ...], q_f: Vec3, u_hi: Vec3, u_lo: Vec3,
+              q_min: Vec3, q_max: Vec3, guess: tuple[float, list[float], list[float]], t0: float
+              ) -> tuple[Plan, bool]:
+        """Solve from x0 (at absolute time t0) warm-started from ``guess`` = (T, node states, torques).
+
+        Returns (plan, converged); where the solver did not converge within its cap the plan is its last
+        iterate, not to be applied (a warm start for the next try).
+        """
+        T, xg, ug = guess
+        lo_abs = tuple(-v for v in u_lo)
+        w0, lbw, ubw = [], [], []
+        for k in range(N + 1):
+            w0 += [*xg[6 * k:6 * k + 6], min(max(T, T_BOUNDS[0]), T_BOUNDS[1])]
+            lbw += [*q_min, -math.inf, -math.inf, -math.inf, T_BOUNDS[0]]
+            ubw += [*q_max, math.inf, math.inf, math.inf, T_BOUNDS[1]]
+            if k < N:
+                u = ug[3 * k:3 * k + 3]
+                p = [min(max(u[j] / u_hi[j], 0.0), 1.0) for j in range(3)]
+                m = [min(max(-u[j] / lo_abs[j], 0.0), 1.0) for j in range(3)]
+                w0 += [*p, *m]
+                lbw += [0.0] * 6
+                ubw += [1.0] * 6
+        for i in range(6):  # the initial node as measured (inside the joint ranges for the interior point)
+            w0[i] = x0[i] if i >= 3 else min(max(x0[i], q_min[i]), q_max[i])
+        par = [*model, lam, *x0, *q_f, *u_hi, *lo_abs]
+        started = time.perf_counter()
+        out = self._solver(x0=w0, lbx=lbw, ubx=ubw, lbg=0.0, ubg=0.0, p=par)
+        seconds = time.perf_counter() - started
+        stats = self._solver.stats()
+        iterations = int(stats.get("iter_count", self.max_iter))
+        if self.timings is not None:
+            self.timings.append((iterations, seconds))
+        w = out["x"].full().ravel().tolist()
+        xs, us = [], []
+        for k in range(N + 1):
+            base = 13 * k
+            xs += w[base:base + 6]
+            if k < N:
+                pm = w[base + 7:base + 13]
+                us += [u_hi[j] * pm[j] - lo_abs[j] * pm[3 + j] for j in range(3)]
+        plan = Plan(t0, w[6], tuple(xs), tuple(us), float(out["f"]), iterations)
+        return plan, bool(stats.get("success", False)) and all(math.isfinite(v) for v in w)

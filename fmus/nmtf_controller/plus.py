@@ -1,0 +1,274 @@
+"""NMTF+: the coupled time-fuel problem re-solved on a shrinking horizon, with one period of modelled latency.
+
+The law (``law = 1`` of the controller FMU), as pure functions over an immutable :class:`PlusState`:
+
+1. **First plan**, at initialisation (the target is a parameter, known before the motion): the coupled problem
+   of ``plan.py`` from the measured state, from several starts (time-scaled straight lines in joint space of
+   different durations), the cheapest converged plan kept. Its wall time is the user's dead time.
+2. **Applying a plan**: at each sample t_s the torque is the plan's torque averaged over [t_s, t_s + dt]
+   (the plan's intervals need not line up with the samples).
+3. **Re-plans** every ``replan_period`` P: at t_k the controller predicts, with its model, the state at
+   t_k + P under the torques it will apply until then, and solves from that state; the new plan applies from
+   t_k + P. The latency is one period whatever the wall time, so a run is deterministic. A solve that does not
+   converge within ``max_iter`` iterations keeps the previous plan and is counted as missed. Re-planning stops
+   once less than ``min_horizon`` would remain.
+4. **Payload estimate**: the dynamics are affine in the payload mass m (at the believed offset):
+   u = tau_0(q, q', q'') + m b(q, q', q''). Over every sample interval the torque held is known and the
+   motion measured (q'' from the difference of velocities, q and q' at the midpoint), so m is the weighted
+   least-squares fit of all intervals so far, clipped to the arm's accepted range. Re-plans, predictions and
+   the hand-off use the model with the estimate.
+5. **Hand-off**: when the plan ends, every joint goes to the project's PI stage (``pi.py``), bumplessly from
+   the holding torque at the target.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from puma_plant import dynamics
+from puma_plant.params import Puma600
+
+from . import plan as nlp
+from .nmtf import NMTF, PI, ControllerConfig
+from .pi import pi_output, pi_update
+
+Vec3 = tuple[float, float, float]
+HANDOFF_TOLERANCE = 1e-6  # in sample periods: a plan ending this close after a sample ends at it
+EXCITATION_MIN = 1e-3  # sum of b' W b before the payload estimate is trusted (W = diag(1 / u_max^2))
+
+
+@dataclass(frozen=True, slots=True)
+class PlusConfig:
+    """NMTF+ settings (SI)."""
+
+    replan_period: float = 0.02  # s, a multiple of the sample period
+    max_iter: int = 15  # a re-plan's iteration budget
+    first_max_iter: int = 300  # the first plan's, per start
+    starts: tuple[float, ...] = (1.0, 1.5, 0.75)  # first-plan starts: factors on the straight line's duration
+    estimate_payload: bool = True
+    min_horizon: float = 0.04  # s: no re-plan that would leave less than this
+
+
+@dataclass(frozen=True, slots=True)
+class PlusState:
+    """All hidden state of NMTF+ between samples."""
+
+    k: int = 0
+    u_prev: Vec3 = (0.0, 0.0, 0.0)
+    mode: tuple[int, int, int] = (NMTF, NMTF, NMTF)
+    integ: Vec3 = (0.0, 0.0, 0.0)
+    plan: nlp.Plan | None = None  # applied now
+    pending: nlp.Plan | None = None  # computed at the last re-plan, applied from its t0
+    draft: nlp.Plan | None = None  # the last iterate of a re-plan that missed its budget: the next warm start
+    replans: int = 0  # re-plans made (converged)
+    missed: int = 0  # re-plans that did not converge within the budget (previous plan kept)
+    iterations: int = 0  # of the last solve
+    x_prev: tuple[float, ...] | None = None  # the state measured at the previous sample
+    s_bb: float = 0.0  # estimator sums
+    s_br: float = 0.0
+    payload: float = 0.0  # kg, the mass the model now assumes
+
+
+@dataclass(frozen=True)
+class PlusContext:
+    """What NMTF+ derives once from its configuration: models, bounds and the solvers (not state)."""
+
+    cfg: ControllerConfig
+    pcfg: PlusConfig
+    arm: Puma600  # the believed arm (its payload is the estimate's start)
+    first: nlp.Solver
+    replan: nlp.Solver
+    basis: tuple[dynamics.ArmModel, dynamics.ArmModel] = field(init=False)  # the arm with 0 and 1 kg
+    every: int = field(init=False)  # samples per re-plan
+
+    def __post_init__(self) -> None:
+        off = self.arm.payload.offset
+        unit = min(1.0, self.arm.payload_mass_max)
+        object.__setattr__(self, "basis", (dynamics.ArmModel.from_params(self.arm.with_payload(0.0, off)),
+                                           dynamics.ArmModel.from_params(self.arm.with_payload(unit, off))))
+        ratio = self.pcfg.replan_period / self.cfg.sample_period
+        every = round(ratio)
+        if every < 1 or abs(ratio - every) > 1e-9 * max(1.0, ratio):
+            raise ValueError(f"replan_period = {self.pcfg.replan_period!r} s must be a whole multiple of "
+                             f"sample_period = {self.cfg.sample_period!r} s")
+        object.__setattr__(self, "every", every)
+
+    def model(self, payload: float) -> dynamics.ArmModel:
+        """The arm model carrying ``payload`` kg at the believed offset."""
+        return dynamics.ArmModel.from_params(self.arm.with_payload(payload, self.arm.payload.offset))
+
+
+def make_context(cfg: ControllerConfig, pcfg: PlusConfig, arm: Puma600) -> PlusContext:
+    """Solvers from the compiled problem (compiled on this machine once if it is not shipped)."""
+    lib = nlp.find_library()
+    return PlusContext(cfg, pcfg, arm, _solver(pcfg.first_max_iter, lib), _solver(pcfg.max_iter, lib))
+
+
+_SOLVERS: dict[tuple[int, str], nlp.Solver] = {}
+
+
+def _solver(max_iter: int, lib) -> nlp.Solver:
+    key = (max_iter, str(lib))
+    if key not in _SOLVERS:
+        _SOLVERS[key] = nlp.Solver(max_iter, lib)
+    return _SOLVERS[key]
+
+
+# ---- plans -------------------------------------------------------------------------------------------------
+
+def straight_guess(model: dynamics.ArmModel, cfg: ControllerConfig, x0: tuple[float, ...], T: float
+                   ) -> tuple[float, list[float], list[float]]:
+    """A straight line in joint space with the smooth scaling 3s^2 - 2s^3 over T, its inverse-dynamics torques."""
+    q0, qf = x0[:3], cfg.q_target
+    xs, us = [], []
+    for k in range(nlp.N + 1):
+        s = k / nlp.N
+        pos, vel, acc = 3 * s * s - 2 * s ** 3, (6 * s - 6 * s * s) / T, (6 - 12 * s) / (T * T)
+        q = tuple(q0[j] + (qf[j] - q0[j]) * pos for j in range(3))
+        qd = tuple((qf[j] - q0[j]) * vel for j in range(3))
+        xs += [*q, *qd]
+        if k < nlp.N:
+            u = dynamics.inverse_dynamics(model, q, qd, tuple((qf[j] - q0[j]) * acc for j in range(3)))
+            us += [min(max(u[j], cfg.u_min[j]), cfg.u_max[j]) for j in range(3)]
+    return T, xs, us
+
+
+def bang_time(model: dynamics.ArmModel, cfg: ControllerConfig, x0: tuple[float, ...]) -> float:
+    """A rough duration: each joint's bang-bang time on half its authority at the start; the slowest."""
+    inv = dynamics.inverse_mass_matrix(model, x0[:3])
+    alpha = (inv[0], inv[3], inv[5])
+    T = 0.05
+    for j in range(3):
+        a = 0.5 * alpha[j] * min(cfg.u_max[j], -cfg.u_min[j])
+        T = max(T, 2.0 * math.sqrt(abs(cfg.q_target[j] - x0[j]) / a))
+    return T
+
+
+def resampled(p: nlp.Plan, t_a: float) -> tuple[float, list[float], list[float]]:
+    """The rest of plan p from t_a on a fresh grid of N intervals: the warm start of a re-plan."""
+    T = p.t_end - t_a
+    h_old, h = p.T / nlp.N, T / nlp.N
+    xs, us = [], []
+    for k in range(nlp.N + 1):
+        s = min(max((t_a + k * h - p.t0) / h_old, 0.0), float(nlp.N))
+        i = min(int(s), nlp.N - 1)
+        f = s - i
+        xs += [(1 - f) * p.x[6 * i + c] + f * p.x[6 * i + 6 + c] for c in range(6)]
+        if k < nlp.N:
+            us += list(p.mean_torque(t_a + k * h, t_a + (k + 1) * h, p.torque(nlp.N - 1)))
+    return T, xs, us
+
+
+def _solve(ctx: PlusContext, solver: nlp.Solver, payload: float, x0: tuple[float, ...], guess, t0: float):
+    c = ctx.cfg
+    return solver.solve(nlp.model_vector(ctx.model(payload)), c.lam, x0, c.q_target, c.u_max, c.u_min,
+                        ctx.arm.q_min, ctx.arm.q_max, guess, t0)
+
+
+def first_plan(ctx: PlusContext, q0: Vec3, qd0: Vec3) -> PlusState:
+    """The state before the first sample, with the first plan (from every start; the cheapest kept).
+
+    Raises ValueError where no start converges.
+    """
+    payload = ctx.arm.payload.mass
+    model = ctx.model(payload)
+    x0 = (*q0, *qd0)
+    T = bang_time(model, ctx.cfg, x0)
+    best, iterations = None, 0
+    for factor in ctx.pcfg.starts:
+        p, ok = _solve(ctx, ctx.first, payload, x0, straight_guess(model, ctx.cfg, x0, factor * T), 0.0)
+        iterations += p.iterations
+        if ok and (best is None or p.J < best.J):
+            best = p
+    if best is None:
+        raise ValueError(f"no NMTF+ plan from q = {list(q0)!r} rad to q_target = {list(ctx.cfg.q_target)!r} rad "
+                         f"converged within {ctx.pcfg.first_max_iter} iterations from any of "
+                         f"{len(ctx.pcfg.starts)} starts")
+    return PlusState(u_prev=dynamics.gravity(model, q0), plan=best, iterations=iterations, payload=payload)
+
+
+# ---- the sampled law -----------------------------------------------------------------------------------------
+
+def _estimate(ctx: PlusContext, state: PlusState, x: tuple[float, ...]) -> tuple[float, float, float]:
+    """The estimator sums and the payload after the interval from state.x_prev to x under state.u_prev."""
+    if state.x_prev is None or not ctx.pcfg.estimate_payload:
+        return state.s_bb, state.s_br, state.payload
+    xp, dt = state.x_prev, ctx.cfg.sample_period
+    q = (0.5 * (xp[0] + x[0]), 0.5 * (xp[1] + x[1]), 0.5 * (xp[2] + x[2]))
+    qd = (0.5 * (xp[3] + x[3]), 0.5 * (xp[4] + x[4]), 0.5 * (xp[5] + x[5]))
+    qdd = ((x[3] - xp[3]) / dt, (x[4] - xp[4]) / dt, (x[5] - xp[5]) / dt)
+    m0, m1 = ctx.basis
+    t0 = dynamics.inverse_dynamics(m0, q, qd, qdd)
+    t1 = dynamics.inverse_dynamics(m1, q, qd, qdd)
+    unit = min(1.0, ctx.arm.payload_mass_max)
+    s_bb, s_br = state.s_bb, state.s_br
+    for j in range(3):
+        w = 1.0 / (ctx.cfg.u_max[j] * ctx.cfg.u_max[j])
+        b = (t1[j] - t0[j]) / unit
+        s_bb += w * b * b
+        s_br += w * b * (state.u_prev[j] - t0[j])
+    if s_bb < EXCITATION_MIN:
+        return s_bb, s_br, state.payload
+    return s_bb, s_br, min(max(s_br / s_bb, 0.0), ctx.arm.payload_mass_max)
+
+
+def _predict(ctx: PlusContext, model: dynamics.ArmModel, p: nlp.Plan, x: tuple[float, ...], t: float
+             ) -> tuple[float, ...]:
+    """The state one re-plan period after t under the torques the law will apply until then."""
+    dt = ctx.cfg.sample_period
+    g_f = dynamics.gravity(model, ctx.cfg.q_target)
+    for i in range(ctx.every):
+        u = _clipped(ctx.cfg, p.mean_torque(t + i * dt, t + (i + 1) * dt, g_f))
+        x = dynamics.rk4_step(model, x, u, dt)
+    return x
+
+
+def _clipped(cfg: ControllerConfig, u: Vec3) -> Vec3:
+    return (min(max(u[0], cfg.u_min[0]), cfg.u_max[0]), min(max(u[1], cfg.u_min[1]), cfg.u_max[1]),
+            min(max(u[2], cfg.u_min[2]), cfg.u_max[2]))
+
+
+def step(ctx: PlusContext, state: PlusState, q: Vec3, qd: Vec3) -> tuple[Vec3, PlusState]:
+    """One sample of NMTF+: the torque to hold over the next sample and the next state."""
+    cfg, dt = ctx.cfg, ctx.cfg.sample_period
+    t = state.k * dt
+    x = (*q, *qd)
+    s_bb, s_br, payload = _estimate(ctx, state, x)
+    plan, pending = state.plan, state.pending
+    replans, missed, iterations, draft = state.replans, state.missed, state.iterations, state.draft
+    if pending is not None and t >= pending.t0 - 0.5 * dt:
+        plan, pending = pending, None
+    planning = state.mode == (NMTF, NMTF, NMTF) and plan is not None
+    if planning and state.k % ctx.every == 0 and plan.t_end - (t + ctx.pcfg.replan_period) >= ctx.pcfg.min_horizon:
+        t_a = t + ctx.pcfg.replan_period
+        model = ctx.model(payload)
+        x_a = _predict(ctx, model, plan, x, t)
+        start = draft if draft is not None and draft.t_end > t_a + ctx.pcfg.min_horizon else plan
+        new, ok = _solve(ctx, ctx.replan, payload, x_a, resampled(start, t_a), t_a)
+        iterations = new.iterations
+        if ok:
+            pending, draft, replans = new, None, replans + 1
+        else:
+            draft, missed = new, missed + 1
+    mode, integ = list(state.mode), list(state.integ)
+    g_f = dynamics.gravity(ctx.model(payload), cfg.q_target)
+    if planning and t < plan.t_end - HANDOFF_TOLERANCE * dt:
+        u = _clipped(cfg, plan.mean_torque(t, t + dt, g_f))
+    else:
+        if mode != [PI, PI, PI]:
+            for j in range(3):
+                if mode[j] != PI:
+                    mode[j], integ[j] = PI, g_f[j]  # bumpless: from the holding torque at the target
+        out = []
+        for j in range(3):
+            e_p, e_v = cfg.q_target[j] - q[j], cfg.qd_target[j] - qd[j]
+            raw = pi_output(j, cfg.gains, e_p, e_v, integ[j])
+            u_j, integ[j] = pi_update(j, cfg.gains, e_p, e_v, integ[j], raw, cfg.u_min[j], cfg.u_max[j], dt)
+            out.append(u_j)
+        u = (out[0], out[1], out[2])
+    new_state = PlusState(k=state.k + 1, u_prev=u, mode=(mode[0], mode[1], mode[2]),
+                          integ=(integ[0], integ[1], integ[2]), plan=plan, pending=pending, draft=draft,
+                          replans=replans, missed=missed, iterations=iterations, x_prev=x, s_bb=s_bb, s_br=s_br,
+                          payload=payload)
+    return u, new_state
