@@ -25,12 +25,13 @@ from puma_plant.dynamics import ArmModel, gravity
 from puma_plant.params import load_puma600
 
 import nmtf_controller
-from nmtf_controller import nmtf, pi, switching
+from nmtf_controller import nmtf, pi, plan, plus, switching
 
 PARAMS = load_puma600()
 START_POSE_DEG = (45.0, -30.0, 150.0)  # Kim & Shin, case II start: the default measured q before any input
 TARGET_DEG = (0.0, -60.0, 210.0)  # Kim & Shin, case II target: the default q_target
 VARIANTS = switching.VARIANTS  # values 0 and 1 of the `variant` parameter
+LAWS = {0: "nmtf", 1: "nmtf+"}  # values of the `law` parameter
 SAMPLE_TOLERANCE = 1e-9  # in units of sample_period: how close to k * sample_period an instant counts as on it
 _Q_MIN, _Q_MAX = PARAMS.q_min, PARAMS.q_max
 _isfinite, _floor = math.isfinite, math.floor
@@ -40,6 +41,7 @@ _IN, _OUT, _PAR = Causality.input, Causality.output, Causality.parameter
 _CONT, _DISC, _FIXED = Variability.continuous, Variability.discrete, Variability.fixed
 _MEASURED = ("q", "qd")  # direct feedthrough of every sampled output
 _MODEL = ("model.payload_mass", "model.payload_offset")
+_FIRST_PLAN = ("q", "qd", "q_target", "qd_target", "lambda", "u_min", "u_max", *_MODEL, "law", "plan_starts")
 _GAIN_RULE = ("left unset (no PI gain set before exitInitializationMode): derived at initialization by "
               "pi.default_gains, the fastest decentralised triple-pole bandwidths for which the coupled "
               "linearised plant sampled at sample_period is stable with a 15 % margin, and written here; "
@@ -66,6 +68,19 @@ def _variant_code(_slave: object, _j: int, value: int) -> str | None:
     return None if value in (0, 1) else "must be 0 (stated) or 1 (paper)"
 
 
+def _law_code(_slave: object, _j: int, value: int) -> str | None:
+    return None if value in LAWS else "must be 0 (the paper's NMTF) or 1 (NMTF+)"
+
+
+def _starts(_slave: object, _j: int, value: int) -> str | None:
+    n = len(plus.STARTS)
+    return None if 1 <= value <= n else f"must be in 1..{n}"
+
+
+def _at_least_one(_slave: object, _j: int, value: int) -> str | None:
+    return None if value >= 1 else "must be >= 1"
+
+
 def _gain(name: str, unit: str, what: str) -> Variable:
     return Variable(name, _PAR, _FIXED, f"PI stage {what} gain of joint {{j}}, >= 0; {_GAIN_RULE}", unit=unit,
                     size=3, attr=f"_{name}", start=[0.0, 0.0, 0.0], min=0.0, on_set=lambda s: s.gain_set())
@@ -87,16 +102,32 @@ VARIABLES = (
              initial_depends_on=()),
     Variable("lambda_j", _OUT, _DISC, "weight of time of joint {j} after synchronisation (lambda where it is "
              "the slowest joint or sync is false); NaN before the first sample", unit="N.m", size=3,
-             get=lambda s, j: s._state.lambdas[j], depends_on=_MEASURED, initial_depends_on=()),
+             get=lambda s, j: s.nmtf_value("lambdas", j), depends_on=_MEASURED, initial_depends_on=()),
     Variable("T_sync", _OUT, _DISC, "synchronised final time T from the last synchronisation (the slowest "
              "joint's T_j), measured from that sample; NaN before the first sample", unit="s",
-             get=lambda s, _: s._state.t_sync, depends_on=_MEASURED, initial_depends_on=()),
+             get=lambda s, _: s.nmtf_value("t_sync"), depends_on=_MEASURED, initial_depends_on=()),
     Variable("sync_ok", _OUT, _DISC, "false where joint {j}'s final time could not be matched to T_sync "
              "(lambda_j left at its floor) or the joint has no authority; true before the first sample",
-             type="Boolean", size=3, get=lambda s, j: s._state.sync_ok[j], depends_on=_MEASURED,
+             type="Boolean", size=3, get=lambda s, j: s.nmtf_value("sync_ok", j), depends_on=_MEASURED,
              initial_depends_on=()),
     Variable("samples", _OUT, _DISC, "number of samples taken so far", type="Integer",
              get=lambda s, _: s._state.k, min=0, depends_on=(), initial_depends_on=()),
+    Variable("plan_T", _OUT, _DISC, "NMTF+ (law = 1): absolute time at which the plan applied now ends; NaN "
+             "under law 0", unit="s", get=lambda s, _: s.plan_value("t_end"), depends_on=_MEASURED,
+             initial_depends_on=_FIRST_PLAN),
+    Variable("plan_J", _OUT, _DISC, "NMTF+ (law = 1): the cost integral of (lambda + sum |u|) dt the plan "
+             "applied now predicts from its start to its end; NaN under law 0", unit="N.m.s",
+             get=lambda s, _: s.plan_value("J"), depends_on=_MEASURED, initial_depends_on=_FIRST_PLAN),
+    Variable("replans", _OUT, _DISC, "NMTF+ (law = 1): re-plans that converged within plan_max_iter so far "
+             "(the first plan not counted); 0 under law 0", type="Integer",
+             get=lambda s, _: s.plus_count("replans"), min=0, depends_on=_MEASURED, initial_depends_on=()),
+    Variable("replans_missed", _OUT, _DISC, "NMTF+ (law = 1): re-plans that did not converge within "
+             "plan_max_iter (the previous plan was kept); 0 under law 0", type="Integer",
+             get=lambda s, _: s.plus_count("missed"), min=0, depends_on=_MEASURED, initial_depends_on=()),
+    Variable("payload_estimate", _OUT, _DISC, "NMTF+ (law = 1): the payload mass its model assumes now, "
+             "estimated from the measured motion (model.payload_mass until the motion tells); NaN under "
+             "law 0", unit="kg", get=lambda s, _: s.plan_value("payload"), depends_on=_MEASURED,
+             initial_depends_on=("law", "model.payload_mass")),
     Variable("q_target", _PAR, _FIXED, "target angle of joint {j}, within its range", unit="rad",
              display_unit="deg", size=3, attr="_q_target", start=[math.radians(a) for a in TARGET_DEG],
              min=_Q_MIN, max=_Q_MAX),
@@ -135,6 +166,23 @@ VARIABLES = (
     Variable("variant", _PAR, _FIXED, "switching law: 0 stated (optimal for the stated cost, alpha lambda), "
              "1 paper (the law as printed, lambda)", type="Integer", attr="_variant", start=0, min=0, max=1,
              check=_variant_code),
+    Variable("law", _PAR, _FIXED, "0: the paper's NMTF law (Kim & Shin); 1: NMTF+, the coupled time-fuel "
+             "problem re-solved every replan_period (needs the Python package casadi in the host's Python)",
+             type="Integer", attr="_law", start=0, min=0, max=1, check=_law_code),
+    Variable("replan_period", _PAR, _FIXED, "NMTF+: a plan computed from the state measured at t applies from "
+             "t + replan_period (one period of latency, whatever the wall time); a whole multiple of "
+             "sample_period, > 0", unit="s", attr="_replan_period", start=plus.DEFAULTS.replan_period,
+             min=0.0, check=_positive),
+    Variable("plan_max_iter", _PAR, _FIXED, "NMTF+: a re-plan's iteration budget; one that does not converge "
+             "within it keeps the previous plan (counted in replans_missed); >= 1", type="Integer",
+             attr="_plan_max_iter", start=plus.DEFAULTS.max_iter, min=1, check=_at_least_one),
+    Variable("plan_starts", _PAR, _FIXED, "NMTF+: starts of the first plan (straight lines of 1, 1.5 and 0.75 "
+             "times a rough duration, in this order); the cheapest converged plan is kept", type="Integer",
+             attr="_plan_starts", start=len(plus.STARTS), min=1, max=len(plus.STARTS),
+             check=_starts),
+    Variable("estimate_payload", _PAR, _FIXED, "NMTF+: estimate the payload mass from the measured motion and "
+             "re-plan on the estimate; false: keep model.payload_mass", type="Boolean",
+             attr="_estimate_payload", start=True),
 )
 
 
@@ -152,9 +200,12 @@ class NmtfController(TableSlave):
     shipped_modules = ("puma_plant", "nmtf_controller", "nmtf_fmi")
     state_attributes = ("_q", "_qd", "_q_target", "_qd_target", "_lam", "_eta", "_sample_period", "_u_min",
                         "_u_max", "_b_p", "_b_v", "_kp", "_ki_p", "_ki_v", "_kd", "_payload_mass",
-                        "_payload_offset", "_sync", "_sync_every", "_variant", "_gains_set", "_cfg", "_state")
-    derived_attributes = ("_model", "_p_final")
-    state_classes = (nmtf.ControllerConfig, nmtf.NmtfState, pi.PIGains)
+                        "_payload_offset", "_sync", "_sync_every", "_variant", "_law", "_replan_period",
+                        "_plan_max_iter", "_plan_starts", "_estimate_payload", "_gains_set", "_cfg", "_pcfg",
+                        "_state")
+    derived_attributes = ("_model", "_p_final", "_plus")
+    state_classes = (nmtf.ControllerConfig, nmtf.NmtfState, pi.PIGains, plus.PlusConfig, plus.PlusState,
+                     plan.Plan)
 
     def __init__(self, **kwargs: object) -> None:
         super().__init__(**kwargs)
@@ -167,9 +218,15 @@ class NmtfController(TableSlave):
         self._sync = True
         self._sync_every = 0
         self._variant = 0
+        self._law = 0
+        self._replan_period = math.nan
+        self._plan_max_iter = self._plan_starts = 0
+        self._estimate_payload = True
+        self._pcfg: plus.PlusConfig | None = None  # NMTF+ settings, built at initialization under law 1
+        self._plus: plus.PlusContext | None = None  # NMTF+ models and solvers (derived from _cfg, _pcfg)
         self._gains_set = False  # some PI gain was set explicitly: use the table as given
         self._cfg: nmtf.ControllerConfig | None = None  # built at initialization
-        self._state = nmtf.NmtfState()  # every bit of the law's hidden state
+        self._state: nmtf.NmtfState | plus.PlusState = nmtf.NmtfState()  # every bit of the law's hidden state
         self._model: ArmModel | None = None
         self._p_final: nmtf.JointParams | None = None
         self.register_table()
@@ -178,13 +235,16 @@ class NmtfController(TableSlave):
 
     def initialize(self) -> None:
         """Build the configuration (deriving unset PI gains), p(final) and the state before the first sample."""
-        self._model = None
+        self._model = self._plus = self._pcfg = None
         model = self.arm()
         q = (self._q[0], self._q[1], self._q[2])
         bad = [f"{fmi_name('q', j)} = {v!r} rad" for j, v in enumerate(q) if not _isfinite(v)]
+        if self._law == 1:
+            bad += [f"{fmi_name('qd', j)} = {v!r} rad/s" for j, v in enumerate(self._qd) if not _isfinite(v)]
         if bad:
             raise ValueError(f"measured input {', '.join(bad)} is not finite at exitInitializationMode "
-                             "(the output before the first sample is the holding torque g(q))")
+                             "(the output before the first sample is the holding torque g(q); NMTF+ plans from "
+                             "the measured q, qd)")
         self._state = nmtf.initial_state(model, q)
         gains = self._gains(model)
         if gains is None:
@@ -195,6 +255,11 @@ class NmtfController(TableSlave):
             sample_period=self._sample_period, sync=bool(self._sync), sync_every=int(self._sync_every),
             variant=VARIANTS[self._variant])
         self._p_final = nmtf.final_params(model, self._cfg)
+        if self._law == 1:
+            self._pcfg = plus.PlusConfig(replan_period=self._replan_period, max_iter=int(self._plan_max_iter),
+                                         starts=plus.STARTS[:int(self._plan_starts)],
+                                         estimate_payload=bool(self._estimate_payload))
+            self._state = plus.first_plan(self.plus_context(), q, _vec(self._qd))
 
     def step(self, current_time: float, step_size: float) -> bool:
         """One ``nmtf.step`` per sample instant in [t, t + h), on the held inputs; the last sample's outputs."""
@@ -214,13 +279,22 @@ class NmtfController(TableSlave):
             return True  # no sample instant in this step: u stays held
         q, qd = (q1, q2, q3), (w1, w2, w3)
         state = self._state
-        model, cfg, p_final = self._model, self._cfg, self._p_final
         events = None
-        for i in range(n):
-            u, new = _step(model, cfg, p_final, state, q, qd)
-            if new.mode != state.mode or new.sync_ok is not state.sync_ok or new.no_authority != state.no_authority:
-                events = [*(events or ()), (state, new, (first + i) * ts)]
-            state = new
+        if self._plus is not None:
+            ctx = self._plus
+            for i in range(n):
+                u, new = plus.step(ctx, state, q, qd)
+                if new.mode != state.mode or new.missed != state.missed:
+                    events = [*(events or ()), (state, new, (first + i) * ts)]
+                state = new
+        else:
+            model, cfg, p_final = self._model, self._cfg, self._p_final
+            for i in range(n):
+                u, new = _step(model, cfg, p_final, state, q, qd)
+                if (new.mode != state.mode or new.sync_ok is not state.sync_ok
+                        or new.no_authority != state.no_authority):
+                    events = [*(events or ()), (state, new, (first + i) * ts)]
+                state = new
         if not (_isfinite(u[0]) and _isfinite(u[1]) and _isfinite(u[2])):
             return self.refuse(f"the law gave a non-finite torque u = {list(u)!r} N.m at t = {(first + n - 1) * ts!r} "
                                f"s from q = {list(q)!r} rad, qd = {list(qd)!r} rad/s; step refused, state unchanged")
@@ -231,9 +305,11 @@ class NmtfController(TableSlave):
         return True
 
     def state_restored(self) -> None:
-        """Rebuild the arm model and p(final) from the restored parameters and configuration."""
-        self._model = None
+        """Rebuild the arm model, p(final) and the NMTF+ context from the restored parameters and configuration."""
+        self._model = self._plus = None
         self._p_final = None if self._cfg is None else nmtf.final_params(self.arm(), self._cfg)
+        if self._pcfg is not None and self._cfg is not None:
+            self.plus_context()
 
     # ---- values for the outputs and setters ------------------------------------------------------------------
 
@@ -242,6 +318,34 @@ class NmtfController(TableSlave):
         if self._model is None:
             self._model = ArmModel.from_params(PARAMS.with_payload(self._payload_mass, self._payload_offset))
         return self._model
+
+    def plus_context(self) -> plus.PlusContext:
+        """NMTF+'s models and solvers for the configuration (the compiled problem is found or built here)."""
+        if self._plus is None:
+            arm = PARAMS.with_payload(self._payload_mass, self._payload_offset)
+            self._plus = plus.make_context(self._cfg, self._pcfg, arm)
+        return self._plus
+
+    def nmtf_value(self, name: str, j: int | None = None) -> float | bool:
+        """lambda_j, T_sync or sync_ok of the paper's law; NaN (true for sync_ok) under NMTF+."""
+        state = self._state
+        if isinstance(state, nmtf.NmtfState):
+            value = getattr(state, name)
+            return value if j is None else value[j]
+        return True if name == "sync_ok" else math.nan
+
+    def plan_value(self, name: str) -> float:
+        """plan_T, plan_J (of the plan applied now) or payload_estimate; NaN under law 0."""
+        state = self._state
+        if not isinstance(state, plus.PlusState):
+            return math.nan
+        if name == "payload":
+            return state.payload
+        return math.nan if state.plan is None else getattr(state.plan, name)
+
+    def plus_count(self, name: str) -> int:
+        """replans or replans_missed; 0 under law 0."""
+        return getattr(self._state, name) if isinstance(self._state, plus.PlusState) else 0
 
     def torque(self, j: int) -> float:
         """u[j]: the last sample's torque; before initialization the holding torque of the current input q."""
@@ -280,8 +384,17 @@ class NmtfController(TableSlave):
         return self.refuse(f"measured input {', '.join(bad)} is not finite: doStep from t = {t!r} s refused, "
                            "state unchanged")
 
-    def _note(self, old: nmtf.NmtfState, new: nmtf.NmtfState, t: float) -> None:
-        """Log hand-offs, synchronisation failures and loss of authority (each at most once per joint and run)."""
+    def _note(self, old, new, t: float) -> None:
+        """Log hand-offs, synchronisation failures, loss of authority and missed re-plans (once per run each)."""
+        if isinstance(new, plus.PlusState):
+            if new.mode != old.mode:
+                self.log(f"the plan ended at t = {t!r} s: every joint handed over to the PI stage (mode = 1)",
+                         Fmi2Status.ok)
+            if new.missed != old.missed:
+                self.log_once("replan-missed", f"NMTF+: the re-plan at t = {t!r} s did not converge within "
+                              f"plan_max_iter = {self._plan_max_iter} iterations; the previous plan is kept "
+                              "(counted in replans_missed; logged once per run)")
+            return
         for j in range(3):
             if new.mode[j] != old.mode[j]:
                 self.log(f"joint {fmi_index(j)} handed over to the PI stage at the sample t = {t!r} s "

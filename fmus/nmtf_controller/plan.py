@@ -89,6 +89,18 @@ class Plan:
         return acc[0] / span, acc[1] / span, acc[2] / span
 
 
+def casadi_module():
+    """CasADi with its fatrop plugin, or SolverUnavailable naming what is missing."""
+    try:
+        import casadi
+    except ImportError as exc:
+        raise SolverUnavailable("NMTF+ (law = 1) needs the Python package 'casadi' (pip install casadi) in the "
+                                f"host's Python: {exc}") from exc
+    if not casadi.has_nlpsol("fatrop"):
+        raise SolverUnavailable("NMTF+ (law = 1) needs CasADi's fatrop solver plugin (casadi >= 3.6)")
+    return casadi
+
+
 def model_vector(model: dynamics.ArmModel) -> list[float]:
     """The arm model's lumped constants in the order the compiled problem takes them."""
     return [getattr(model, name) for name in MODEL_FIELDS]
@@ -133,7 +145,7 @@ def _nlp():
 
 
 def _digest() -> str:
-    import casadi as ca
+    ca = casadi_module()
 
     h = hashlib.sha256()
     for module in (sys.modules[__name__], dynamics):
@@ -202,13 +214,7 @@ class Solver:
     """One NMTF+ problem solver with an iteration cap (the compiled library where there is one)."""
 
     def __init__(self, max_iter: int, library: Path | None) -> None:
-        try:
-            import casadi as ca
-        except ImportError as exc:
-            raise SolverUnavailable("NMTF+ (law = 1) needs the Python package 'casadi' (pip install casadi) "
-                                    f"in the host's Python: {exc}") from exc
-        if not ca.has_nlpsol("fatrop"):
-            raise SolverUnavailable("NMTF+ (law = 1) needs CasADi's fatrop solver plugin (casadi >= 3.6)")
+        ca = casadi_module()
         n_g = 7 * N + 6 + 6
         self.compiled = library is not None
         if library is not None:

@@ -35,6 +35,7 @@ from .pi import pi_output, pi_update
 
 Vec3 = tuple[float, float, float]
 HANDOFF_TOLERANCE = 1e-6  # in sample periods: a plan ending this close after a sample ends at it
+STARTS = (1.0, 1.5, 0.75)  # the first plan's starts: straight lines of these times a rough duration
 EXCITATION_MIN = 1e-3  # sum of b' W b before the payload estimate is trusted (W = diag(1 / u_max^2))
 
 
@@ -45,9 +46,12 @@ class PlusConfig:
     replan_period: float = 0.02  # s, a multiple of the sample period
     max_iter: int = 15  # a re-plan's iteration budget
     first_max_iter: int = 300  # the first plan's, per start
-    starts: tuple[float, ...] = (1.0, 1.5, 0.75)  # first-plan starts: factors on the straight line's duration
+    starts: tuple[float, ...] = STARTS  # first-plan starts: factors on the straight line's duration
     estimate_payload: bool = True
     min_horizon: float = 0.04  # s: no re-plan that would leave less than this
+
+
+DEFAULTS = PlusConfig()
 
 
 @dataclass(frozen=True, slots=True)

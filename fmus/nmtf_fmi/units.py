@@ -29,6 +29,7 @@ UNITS: dict[str, Unit] = {
     "N.m": Unit((("kg", 1), ("m", 2), ("s", -2))),
     "J": Unit((("kg", 1), ("m", 2), ("s", -2))),
     "W": Unit((("kg", 1), ("m", 2), ("s", -3))),
+    "N.m.s": Unit((("kg", 1), ("m", 2), ("s", -1))),  # a cost integral of torque over time
     "Hz": Unit((("s", -1),)),
     "N.m.s/rad": Unit((("kg", 1), ("m", 2), ("s", -1), ("rad", -1))),
     "N.m/rad": Unit((("kg", 1), ("m", 2), ("s", -2), ("rad", -1))),

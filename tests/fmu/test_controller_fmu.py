@@ -153,6 +153,16 @@ EXPECTED = {  # name: (type, causality, variability, initial, unit)
     "sync": ("Boolean", "parameter", "fixed", "exact", None),
     "sync_every": ("Integer", "parameter", "fixed", "exact", None),
     "variant": ("Integer", "parameter", "fixed", "exact", None),
+    "plan_T": ("Real", "output", "discrete", "calculated", "s"),
+    "plan_J": ("Real", "output", "discrete", "calculated", "N.m.s"),
+    "replans": ("Integer", "output", "discrete", "calculated", None),
+    "replans_missed": ("Integer", "output", "discrete", "calculated", None),
+    "payload_estimate": ("Real", "output", "discrete", "calculated", "kg"),
+    "law": ("Integer", "parameter", "fixed", "exact", None),
+    "replan_period": ("Real", "parameter", "fixed", "exact", "s"),
+    "plan_max_iter": ("Integer", "parameter", "fixed", "exact", None),
+    "plan_starts": ("Integer", "parameter", "fixed", "exact", None),
+    "estimate_payload": ("Boolean", "parameter", "fixed", "exact", None),
 }
 
 
@@ -182,6 +192,8 @@ def test_parameter_start_values(controller_md) -> None:
     assert (real["lambda"], real["eta"], real["sample_period"]) == (100.0, 0.5, 1e-3)
     assert (real["model.payload_mass"], real["model.payload_offset"]) == (0.0, P.payload.offset)
     assert (start["sync"], start["sync_every"], start["variant"]) == ("true", "0", "0")
+    assert (start["law"], real["replan_period"], start["plan_max_iter"]) == ("0", 0.02, "15")
+    assert (start["plan_starts"], start["estimate_payload"]) == ("3", "true")
 
 
 def test_outputs_depend_directly_on_the_measurements(controller_md) -> None:
@@ -196,6 +208,11 @@ def test_initial_unknowns(controller_md) -> None:
     assert set(deps) == {v.name for v in controller_md.modelVariables if v.causality == "output"}
     for name in U:
         assert deps.pop(name) == sorted([*names("q"), "model.payload_mass", "model.payload_offset"])
+    first_plan = sorted([*names("q"), *names("qd"), *names("q_target"), *names("qd_target"), "lambda",
+                         *names("u_min"), *names("u_max"), "model.payload_mass", "model.payload_offset", "law",
+                         "plan_starts"])
+    assert deps.pop("plan_T") == deps.pop("plan_J") == first_plan
+    assert deps.pop("payload_estimate") == ["law", "model.payload_mass"]
     assert all(d == [] for d in deps.values()), deps
 
 

@@ -1,0 +1,143 @@
+"""NMTF+ (law = 1) through the built NmtfController.fmu: equal to the in-process law, replayable, honest outputs.
+
+CasADi is in the test extra (CI runs everything here); on a machine without it these tests skip, and
+``test_law_1_without_casadi_refuses_naming_the_package`` runs instead.
+"""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+from typing import Any
+
+import pytest
+from fmpy.fmi2 import fmi2OK as OK
+from nmtf_controller import plus
+from puma_plant.params import load_puma600
+from test_controller_fmu import IN, MODE, Q0_II, QF_II, X0_II, Make, U, closed_loop, config, started
+
+from orchestrator.inprocess import run_inprocess
+
+casadi = pytest.importorskip("casadi", reason="NMTF+ needs the optimal extra (casadi)")
+
+P = load_puma600()
+PLUS_OUT = ["plan_T", "plan_J", "payload_estimate"]
+PLUS_INT = ["replans", "replans_missed"]
+
+
+def plus_outputs(ctrl: Any) -> tuple:
+    return (*ctrl.get(PLUS_OUT), *ctrl.fmu.getInteger([ctrl.vr[n] for n in PLUS_INT]))
+
+
+def plus_loop(ctrl: Any, x0, n: int, k0: int = 0) -> tuple[list, list, tuple]:
+    """The Gauss-Seidel loop of ``closed_loop``, also recording the NMTF+ outputs each sample."""
+    rows, extra, x = [], [], x0
+    for k in range(k0, k0 + n):
+        step, x = closed_loop(ctrl, x, 1, k0=k)
+        rows += step
+        extra.append(plus_outputs(ctrl))
+    return rows, extra, x
+
+
+def test_nmtf_plus_through_the_fmu_equals_the_in_process_loop_bit_for_bit(make_controller: Make) -> None:
+    ctrl = started(make_controller, {"law": 1})
+    before = plus_outputs(ctrl)
+    rows, extra, _ = plus_loop(ctrl, X0_II, 300)
+    rec = run_inprocess(P, P, config(), Q0_II, (0.0, 0.0, 0.0), 0.299, plus_cfg=plus.PlusConfig())
+    assert [tuple(r[:3]) for r in rows] == [tuple(u) for u in rec.u.tolist()]
+    assert [tuple(r[7:10]) for r in rows] == [tuple(m) for m in rec.mode.tolist()]
+    final = rec.final_state
+    assert isinstance(final, plus.PlusState)
+    assert extra[-1] == (final.plan.t_end, final.plan.J, final.payload, final.replans, final.missed)
+    assert final.replans >= 5 and rows[-1][7:10] == (1, 1, 1)  # it re-planned and handed over to PI
+    assert math.isfinite(before[0]) and before[3:] == (0, 0)  # the first plan exists before the first sample
+    assert any(s == OK and "the plan ended" in m for s, m in ctrl.messages)
+    assert all(math.isnan(v) for v in rows[-1][3:7])  # lambda_j, T_sync belong to the paper's law
+
+
+def test_nmtf_plus_reaches_the_target_and_beats_the_paper_law(make_controller: Make) -> None:
+    """Case II: NMTF+ comes to rest at the target and its J to rest is below the paper law's (88.8 N m s)."""
+    ctrl = started(make_controller, {"law": 1})
+    rows, _, x = plus_loop(ctrl, X0_II, 300)
+    assert max(abs(x[j] - QF_II[j]) for j in range(3)) < math.radians(0.05)
+    assert max(abs(v) for v in x[3:]) < 0.01
+    cost = sum(100.0 + sum(abs(u) for u in r[:3]) for r in rows[:240]) * 1e-3
+    assert cost < 70.0  # the coupled optimum is 64.6 N m s (docs/benchmarks.md)
+    assert all(abs(u) <= m for r in rows for u, m in zip(r[:3], P.u_max, strict=True))
+
+
+@pytest.mark.parametrize("checkpoint", [30, 130])
+def test_fmu_state_in_the_middle_of_a_move_replays_bit_for_bit(make_controller: Make, checkpoint: int) -> None:
+    """The plan, the pending re-plan and the estimator are hidden state: a restored state replays exactly."""
+    ctrl = started(make_controller, {"law": 1, "model.payload_mass": 1.0})  # the estimator has work to do
+    _, _, x = plus_loop(ctrl, X0_II, checkpoint)
+    state = ctrl.fmu.getFMUstate()
+    blob = ctrl.fmu.serializeFMUstate(state)
+    first = repr(plus_loop(ctrl, x, 120, k0=checkpoint))  # repr: bit for bit, and NaN equals NaN
+    ctrl.fmu.setFMUstate(state)
+    assert repr(plus_loop(ctrl, x, 120, k0=checkpoint)) == first
+    other = started(make_controller, {"lambda": 50.0})  # the paper's law, another configuration
+    other.fmu.setFMUstate(other.fmu.deSerializeFMUstate(blob))
+    assert repr(plus_loop(other, x, 120, k0=checkpoint)) == first
+    ctrl.fmu.freeFMUstate(state)
+
+
+def test_wrong_believed_payload_is_estimated_and_the_arm_still_comes_to_rest(make_controller: Make) -> None:
+    """The plant carries 2.25 kg, the controller believes 0 kg: the estimate finds the load."""
+    from puma_plant.dynamics import ArmModel, clamp_to_range, integrate
+
+    loaded = P.with_payload(P.full_load_mass)
+    model = ArmModel.from_params(loaded)
+    ctrl = started(make_controller, {"law": 1})
+    x = X0_II
+    for k in range(320):
+        ctrl.set(dict(zip(IN, x, strict=True)))
+        ctrl.fmu.doStep(k * 1e-3, 1e-3)
+        u = ctrl.get(U)
+        x = clamp_to_range(integrate(model, x, tuple(u), 1e-3, 1e-3), P.q_min, P.q_max)[0]
+    estimate = ctrl.get(["payload_estimate"])[0]
+    assert abs(estimate - P.full_load_mass) < 0.05
+    assert max(abs(x[j] - QF_II[j]) for j in range(3)) < math.radians(0.05)
+    assert ctrl.fmu.getInteger([ctrl.vr[n] for n in MODE]) == [1, 1, 1]
+
+
+def test_law_0_outputs_of_nmtf_plus_are_neutral(make_controller: Make) -> None:
+    ctrl = started(make_controller)
+    closed_loop(ctrl, X0_II, 5)
+    t, j, m, replans, missed = plus_outputs(ctrl)
+    assert math.isnan(t) and math.isnan(j) and math.isnan(m) and (replans, missed) == (0, 0)
+
+
+def test_replan_period_that_is_not_a_multiple_of_the_sample_period_fails_initialization(make_controller: Make
+                                                                                        ) -> None:
+    ctrl = started(make_controller, {"law": 1, "replan_period": 0.0205})
+    assert any("whole multiple of sample_period" in m for _, m in ctrl.messages), ctrl.messages
+    with pytest.raises(Exception):  # noqa: B017 - fmpy raises its FMICallException for fmi2Discard
+        ctrl.fmu.doStep(0.0, 1e-3)
+
+
+def test_law_1_without_casadi_refuses_naming_the_package(controller_fmu, tmp_path) -> None:
+    """In a host Python without casadi, law 1 fails initialization with a message naming the package."""
+    script = f"""
+import builtins, sys
+real_import = builtins.__import__
+def no_casadi(name, *args, **kwargs):
+    if name == "casadi" or name.startswith("casadi."):
+        raise ImportError("No module named 'casadi'")
+    return real_import(name, *args, **kwargs)
+builtins.__import__ = no_casadi
+from fmpy import simulate_fmu
+messages = []
+def logger(*args):
+    messages.append(args[-1].decode() if isinstance(args[-1], bytes) else str(args[-1]))
+try:
+    simulate_fmu({str(controller_fmu)!r}, start_values={{"law": 1}}, stop_time=0.01, logger=logger,
+                 debug_logging=True)
+except Exception as exc:
+    print("raised", type(exc).__name__)
+print("\\n".join(messages))
+"""
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert "needs the Python package 'casadi'" in out.stdout + out.stderr, out.stdout + out.stderr
+
