@@ -194,6 +194,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     print(f"wrote {design_file}")
     if result.metrics:
         print("\n".join(_metrics_lines(result.metrics)))
+    if s.controller.law == "nmtf+" and result.recording.final:
+        f = result.recording.final
+        print(f"NMTF+                 plan ends at {f['plan_T']:.4g} s, predicted J {f['plan_J']:.4g} N m s; "
+              f"{f['replans']:.0f} re-plans, {f['replans_missed']:.0f} missed their budget; payload estimate "
+              f"{f['payload_estimate']:.3g} kg")
     for path in result.files:
         print(f"wrote {path}")
     if result.recording.error:
@@ -349,6 +354,9 @@ def add_bench(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--no-optimum", action="store_true", help="leave out the optimum and the minimum time")
     p.add_argument("--no-timing", action="store_true", help="leave out the online-cost measurements")
     p.add_argument("--episodes", type=int, default=5, metavar="N", help="timed episodes per measurement (default 5)")
+    p.add_argument("--random", type=int, default=None, metavar="N",
+                   help="also NMTF and NMTF+ on N seeded random moves against each move's optimum (default: 30 "
+                   "with --doc, else 0)")
     _fmus_arg(p)
     return p
 
@@ -356,8 +364,9 @@ def add_bench(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 def cmd_bench(args: argparse.Namespace) -> int:
     from .bench.report import DEFAULT_GRID, run_bench
 
-    if args.grid < 4 or args.episodes < 1:
-        raise ValueError("--grid must be >= 4 and --episodes >= 1")
+    random_moves = args.random if args.random is not None else (30 if args.doc else 0)
+    if args.grid < 4 or args.episodes < 1 or random_moves < 0:
+        raise ValueError("--grid must be >= 4, --episodes >= 1 and --random >= 0")
     fmu = None
     if args.fmus and not args.no_timing:
         from .build import fmu_filename
@@ -366,10 +375,12 @@ def cmd_bench(args: argparse.Namespace) -> int:
         if not fmu.is_file():
             raise FileNotFoundError(f"no FMU at {fmu} (build it with 'nmtf build-fmus')")
     options = [*(["--doc", str(args.doc)] if args.doc else []), *(["--grid", str(args.grid)]
-                                                                   if args.grid != DEFAULT_GRID else [])]
+                                                                   if args.grid != DEFAULT_GRID else []),
+               *([f"--random {random_moves}"] if args.random is not None else [])]
     command = " ".join(["nmtf bench", *args.cases, *options])
     text, files = run_bench(args.cases, args.out, args.doc, args.grid, not args.no_optimum, not args.no_timing,
-                            fmu, args.episodes, command, log=lambda m: print(m, file=sys.stderr))
+                            fmu, args.episodes, command, log=lambda m: print(m, file=sys.stderr),
+                            random_moves=random_moves)
     print(text)
     for path in files:
         print(f"wrote {path}")

@@ -34,27 +34,26 @@ def run_inprocess(
     qd0: tuple[float, float, float],
     t_end: float,
     max_step: float = 1e-3,
-    plus_cfg: plus.PlusConfig | None = None,
+    plus_ctx: plus.PlusContext | None = None,
 ) -> Record:
     """Simulate the sampled closed loop to t_end; ``believed`` is the controller's model of the arm.
 
-    With ``plus_cfg`` the controller is NMTF+ (``nmtf_controller.plus``; its first plan is made here, before
-    t = 0), otherwise the paper's law.
+    With ``plus_ctx`` (``plus.make_context(cfg, PlusConfig(...), believed)``) the controller is NMTF+, whose
+    first plan is made here, before t = 0; otherwise the paper's law.
     """
     plant_model = dynamics.ArmModel.from_params(plant)
     ctrl_model = dynamics.ArmModel.from_params(believed)
-    if plus_cfg is None:
+    if plus_ctx is None:
         p_final = nmtf.final_params(ctrl_model, cfg)
         state = nmtf.initial_state(ctrl_model, q0)
 
         def law(state, q, qd):
             return nmtf.step(ctrl_model, cfg, p_final, state, q, qd)
     else:
-        ctx = plus.make_context(cfg, plus_cfg, believed)
-        state = plus.first_plan(ctx, q0, qd0)
+        state = plus.first_plan(plus_ctx, q0, qd0)
 
         def law(state, q, qd):
-            return plus.step(ctx, state, q, qd)
+            return plus.step(plus_ctx, state, q, qd)
     dt = cfg.sample_period
     n = round(t_end / dt) + 1
     x = (*q0, *qd0)

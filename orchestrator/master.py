@@ -50,6 +50,8 @@ PLANT_MORE = ([f"qdd[{j}]" for j in (1, 2, 3)] + [f"u_applied[{j}]" for j in (1,
 CTRL_MORE_BOOL = [f"sync_ok[{j}]" for j in (1, 2, 3)]
 CTRL_MORE_INT = ["samples"]
 MORE_COLUMNS = [*PLANT_MORE, *CTRL_MORE_BOOL, *CTRL_MORE_INT]
+CTRL_FINAL_REAL = ["plan_T", "plan_J", "payload_estimate"]  # read once, at the end of a run (NMTF+)
+CTRL_FINAL_INT = ["replans", "replans_missed"]
 
 
 class CoSimError(RuntimeError):
@@ -217,6 +219,7 @@ class Recording:
     t: np.ndarray
     columns: dict[str, np.ndarray]
     error: str | None = None
+    final: dict[str, float] = field(default_factory=dict)  # CTRL_FINAL_* outputs after the last sample
 
     def column_block(self, base: str) -> np.ndarray:
         return np.column_stack([self.columns[f"{base}[{j}]"] for j in (1, 2, 3)])
@@ -324,14 +327,25 @@ def run(setup: CoSimSetup) -> Recording:
                 rest_since = (t if rest_since is None else rest_since) if at_rest(*measured) else None
                 if rest_since is not None and t - rest_since >= setup.rest_hold:
                     break
+        final = _final_outputs(ctrl)
     except FMICallException as exc:
         status = STATUS.get(getattr(exc, "status", 3), "Error")
         error = (f"{current.label} FMU ({current.path.name}) refused {exc.function} at t = {t:.6g} s "
                  f"(status {status}): {current.reason()}")
+        final = {}
     finally:
         for f in opened:
             f.close()
-    return _recording(h, reals, ints, extra if setup.record_all else None, error)
+    rec = _recording(h, reals, ints, extra if setup.record_all else None, error)
+    rec.final.update(final)
+    return rec
+
+
+def _final_outputs(ctrl: _Fmu) -> dict[str, float]:
+    """The controller's run summary outputs (plan_T, replans, ...), once after the loop."""
+    reals = dict(zip(CTRL_FINAL_REAL, ctrl.fmu.getReal(ctrl.refs(CTRL_FINAL_REAL)), strict=True))
+    ints = dict(zip(CTRL_FINAL_INT, ctrl.fmu.getInteger(ctrl.refs(CTRL_FINAL_INT)), strict=True))
+    return {**reals, **{k: float(v) for k, v in ints.items()}}
 
 
 def _more_ports(plant: _Fmu, ctrl: _Fmu) -> tuple[_Port, _Port, _Port]:

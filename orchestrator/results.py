@@ -30,12 +30,12 @@ def read_timeseries(path: Path) -> tuple[list[str], np.ndarray]:
     return [str(n) for n in rows[0]], np.array(rows[1:], dtype=float)
 
 
-def _clean(value):
+def json_ready(value):
     """JSON has no NaN: write null there; numpy scalars become floats."""
     if isinstance(value, dict):
-        return {k: _clean(v) for k, v in value.items()}
+        return {k: json_ready(v) for k, v in value.items()}
     if isinstance(value, list | tuple):
-        return [_clean(v) for v in value]
+        return [json_ready(v) for v in value]
     if isinstance(value, np.generic):
         value = value.item()
     if isinstance(value, float) and not math.isfinite(value):
@@ -45,5 +45,5 @@ def _clean(value):
 
 def write_json(path: Path, data: Mapping) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(_clean(dict(data)), indent=2) + "\n")
+    path.write_text(json.dumps(json_ready(dict(data)), indent=2) + "\n")
     return path

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from nmtf_controller import nmtf, switching
+from nmtf_controller import nmtf, plus, switching
 from puma_plant import dynamics
 from puma_plant.params import load_puma600
 
@@ -22,6 +22,7 @@ from .metrics import MoveMetrics, move_metrics
 from .scenario import Scenario
 
 VARIANT_CODE = {name: code for code, name in enumerate(switching.VARIANTS)}  # the controller FMU's `variant`
+LAW_CODE = {"nmtf": 0, "nmtf+": 1}  # the controller FMU's `law`
 Vec3 = tuple[float, float, float]
 
 
@@ -56,6 +57,9 @@ def controller_parameters(s: Scenario, gains: nmtf.PIGains | None = None,
         "model.payload_mass": c.model_payload_mass,
         "model.payload_offset": c.model_payload_offset,
     }
+    if c.law == "nmtf+":
+        out.update({"law": LAW_CODE[c.law], "replan_period": c.replan_period, "plan_starts": c.plan_starts,
+                    "plan_max_iter": c.plan_max_iter, "estimate_payload": c.estimate_payload})
     if c.b_p is not None:
         out.update(_indexed("b_p", c.b_p))
     if c.b_v is not None:
@@ -66,6 +70,15 @@ def controller_parameters(s: Scenario, gains: nmtf.PIGains | None = None,
         for name in ("kp", "ki_p", "ki_v", "kd"):
             out.update(_indexed(name, getattr(gains, name)))
     return out
+
+
+def plus_config(s: Scenario) -> plus.PlusConfig | None:
+    """NMTF+'s settings for a scenario as the controller FMU builds them from its parameters; None for NMTF."""
+    c = s.controller
+    if c.law != "nmtf+":
+        return None
+    return plus.PlusConfig(replan_period=c.replan_period, max_iter=c.plan_max_iter,
+                           starts=plus.STARTS[:c.plan_starts], estimate_payload=c.estimate_payload)
 
 
 def setup_for(s: Scenario, fmus: dict[str, Path], gains: nmtf.PIGains | None = None,
@@ -164,7 +177,9 @@ def run_scenario(
                    "metrics": m.as_dict() if m else None,
                    "lambda_j": [float(rec.columns[f"lambda_j[{j}]"][0]) for j in (1, 2, 3)] if rec.t.size else None,
                    "T_sync": float(rec.columns["T_sync"][0]) if rec.t.size else None,
-                   "pi_design": _design_summary(pi_design) if box is not None else None}
+                   "pi_design": _design_summary(pi_design) if box is not None else None,
+                   "law": s.controller.law,
+                   "nmtf_plus": rec.final if s.controller.law == "nmtf+" else None}
         files.append(results.write_json(out_dir / f"{s.name}_metrics.json", summary))
         if figures and m is not None:
             files.append(plots.response_figure(out_dir / f"{s.name}.png", rec.t, rec.column_block("q"),

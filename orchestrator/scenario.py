@@ -21,6 +21,7 @@ Vec3 = tuple[float, float, float]
 COUPLINGS = ("gauss-seidel", "jacobi")
 RECORDS = ("loop", "all")  # run.record: what the master records every sample
 VARIANTS = switching.VARIANTS
+LAWS = ("nmtf", "nmtf+")  # controller.law: the paper's law, or the re-planned coupled optimum (law 0 / 1 of the FMU)
 
 
 class ScenarioError(ValueError):
@@ -46,6 +47,11 @@ class ControllerSettings:
     b_v: Vec3 | None = None  # rad/s
     model_payload_mass: float = 0.0  # kg: what the controller believes
     model_payload_offset: float = 0.433  # m
+    law: str = "nmtf"  # or "nmtf+"
+    replan_period: float = 0.02  # s, NMTF+ only
+    plan_starts: int = 1  # NMTF+ only: starts of the first plan
+    plan_max_iter: int = 15  # NMTF+ only: a re-plan's iteration budget
+    estimate_payload: bool = True  # NMTF+ only
 
 
 @dataclass(frozen=True)
@@ -120,6 +126,11 @@ _SCHEMA: dict[str, dict[str, tuple[Any, Any]]] = {
         "b_v_deg_s": (_VEC, lambda v: None if all(x > 0 for x in v) else "must be > 0"),
         "model_payload_mass": (float, _non_negative),
         "model_payload_offset": (float, None),
+        "law": (str, _one_of(LAWS)),
+        "replan_period": (float, _positive),
+        "plan_starts": (int, lambda v: None if 1 <= v <= 3 else "must be in 1..3"),
+        "plan_max_iter": (int, lambda v: None if v >= 1 else "must be >= 1"),
+        "estimate_payload": (bool, None),
     },
     "plant": {"payload_mass": (float, _non_negative), "payload_offset": (float, None), "max_step": (float, _positive)},
     "run": {

@@ -178,7 +178,7 @@ VARIABLES = (
              attr="_plan_max_iter", start=plus.DEFAULTS.max_iter, min=1, check=_at_least_one),
     Variable("plan_starts", _PAR, _FIXED, "NMTF+: starts of the first plan (straight lines of 1, 1.5 and 0.75 "
              "times a rough duration, in this order); the cheapest converged plan is kept", type="Integer",
-             attr="_plan_starts", start=len(plus.STARTS), min=1, max=len(plus.STARTS),
+             attr="_plan_starts", start=len(plus.DEFAULTS.starts), min=1, max=len(plus.STARTS),
              check=_starts),
     Variable("estimate_payload", _PAR, _FIXED, "NMTF+: estimate the payload mass from the measured motion and "
              "re-plan on the estimate; false: keep model.payload_mass", type="Boolean",

@@ -37,6 +37,8 @@ Vec3 = tuple[float, float, float]
 HANDOFF_TOLERANCE = 1e-6  # in sample periods: a plan ending this close after a sample ends at it
 STARTS = (1.0, 1.5, 0.75)  # the first plan's starts: straight lines of these times a rough duration
 EXCITATION_MIN = 1e-3  # sum of b' W b before the payload estimate is trusted (W = diag(1 / u_max^2))
+RANGE_MARGIN = math.radians(0.2)  # plans keep this far from the end stops, which the sampled arm would hit
+NEAR_STOP = math.radians(0.1)  # the estimator skips intervals that end this close to an end stop
 
 
 @dataclass(frozen=True, slots=True)
@@ -46,7 +48,7 @@ class PlusConfig:
     replan_period: float = 0.02  # s, a multiple of the sample period
     max_iter: int = 15  # a re-plan's iteration budget
     first_max_iter: int = 300  # the first plan's, per start
-    starts: tuple[float, ...] = STARTS  # first-plan starts: factors on the straight line's duration
+    starts: tuple[float, ...] = STARTS[:1]  # first-plan starts: factors on the straight line's duration
     estimate_payload: bool = True
     min_horizon: float = 0.04  # s: no re-plan that would leave less than this
 
@@ -166,8 +168,10 @@ def resampled(p: nlp.Plan, t_a: float) -> tuple[float, list[float], list[float]]
 
 def _solve(ctx: PlusContext, solver: nlp.Solver, payload: float, x0: tuple[float, ...], guess, t0: float):
     c = ctx.cfg
-    return solver.solve(nlp.model_vector(ctx.model(payload)), c.lam, x0, c.q_target, c.u_max, c.u_min,
-                        ctx.arm.q_min, ctx.arm.q_max, guess, t0)
+    q_min = tuple(v + RANGE_MARGIN for v in ctx.arm.q_min)
+    q_max = tuple(v - RANGE_MARGIN for v in ctx.arm.q_max)
+    return solver.solve(nlp.model_vector(ctx.model(payload)), c.lam, x0, c.q_target, c.u_max, c.u_min, q_min,
+                        q_max, guess, t0)
 
 
 def first_plan(ctx: PlusContext, q0: Vec3, qd0: Vec3) -> PlusState:
@@ -196,7 +200,7 @@ def first_plan(ctx: PlusContext, q0: Vec3, qd0: Vec3) -> PlusState:
 
 def _estimate(ctx: PlusContext, state: PlusState, x: tuple[float, ...]) -> tuple[float, float, float]:
     """The estimator sums and the payload after the interval from state.x_prev to x under state.u_prev."""
-    if state.x_prev is None or not ctx.pcfg.estimate_payload:
+    if state.x_prev is None or not ctx.pcfg.estimate_payload or _near_stop(ctx.arm, x):
         return state.s_bb, state.s_br, state.payload
     xp, dt = state.x_prev, ctx.cfg.sample_period
     q = (0.5 * (xp[0] + x[0]), 0.5 * (xp[1] + x[1]), 0.5 * (xp[2] + x[2]))
@@ -215,6 +219,11 @@ def _estimate(ctx: PlusContext, state: PlusState, x: tuple[float, ...]) -> tuple
     if s_bb < EXCITATION_MIN:
         return s_bb, s_br, state.payload
     return s_bb, s_br, min(max(s_br / s_bb, 0.0), ctx.arm.payload_mass_max)
+
+
+def _near_stop(arm: Puma600, x: tuple[float, ...]) -> bool:
+    """A joint at (or next to) its end stop: the motion there is not the torque's alone."""
+    return any(x[j] - arm.q_min[j] < NEAR_STOP or arm.q_max[j] - x[j] < NEAR_STOP for j in range(3))
 
 
 def _predict(ctx: PlusContext, model: dynamics.ArmModel, p: nlp.Plan, x: tuple[float, ...], t: float

@@ -193,7 +193,7 @@ def test_parameter_start_values(controller_md) -> None:
     assert (real["model.payload_mass"], real["model.payload_offset"]) == (0.0, P.payload.offset)
     assert (start["sync"], start["sync_every"], start["variant"]) == ("true", "0", "0")
     assert (start["law"], real["replan_period"], start["plan_max_iter"]) == ("0", 0.02, "15")
-    assert (start["plan_starts"], start["estimate_payload"]) == ("3", "true")
+    assert (start["plan_starts"], start["estimate_payload"]) == ("1", "true")
 
 
 def test_outputs_depend_directly_on_the_measurements(controller_md) -> None:

@@ -44,7 +44,8 @@ def test_nmtf_plus_through_the_fmu_equals_the_in_process_loop_bit_for_bit(make_c
     ctrl = started(make_controller, {"law": 1})
     before = plus_outputs(ctrl)
     rows, extra, _ = plus_loop(ctrl, X0_II, 300)
-    rec = run_inprocess(P, P, config(), Q0_II, (0.0, 0.0, 0.0), 0.299, plus_cfg=plus.PlusConfig())
+    ctx = plus.make_context(config(), plus.PlusConfig(), P)
+    rec = run_inprocess(P, P, config(), Q0_II, (0.0, 0.0, 0.0), 0.299, plus_ctx=ctx)
     assert [tuple(r[:3]) for r in rows] == [tuple(u) for u in rec.u.tolist()]
     assert [tuple(r[7:10]) for r in rows] == [tuple(m) for m in rec.mode.tolist()]
     final = rec.final_state
