@@ -25,7 +25,7 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-_IGNORE = shutil.ignore_patterns("__pycache__", "*.pyc", "*.pyo")
+_IGNORE = shutil.ignore_patterns("__pycache__", "*.pyc", "*.pyo", "_compiled")
 
 
 @dataclass(frozen=True)
@@ -39,6 +39,7 @@ class FmuSpec:
     ships: tuple[str, ...]
     script: str = "fmu.py"
     readme: str = "readme.md"
+    ships_nmtf_plus: bool = False  # also ship NMTF+'s compiled problem (where CasADi can make it here)
 
     def package_dir(self, name: str | None = None) -> Path:
         """Folder of an importable package (default: the one holding the script), found without importing it."""
@@ -65,7 +66,7 @@ FMUS: dict[str, FmuSpec] = {
     for s in (
         FmuSpec("plant", "puma_plant", "PumaPlant", "puma_plant_fmu", ("puma_plant", "nmtf_fmi")),
         FmuSpec("controller", "nmtf_controller", "NmtfController", "nmtf_controller_fmu",
-                ("puma_plant", "nmtf_controller", "nmtf_fmi")),
+                ("puma_plant", "nmtf_controller", "nmtf_fmi"), ships_nmtf_plus=True),
     )
 }
 
@@ -152,7 +153,30 @@ def _stage(spec: FmuSpec, stage: Path) -> Path:
     script.write_text(_SCRIPT.format(cls=spec.class_name, module=module), encoding="utf-8")
     for name in spec.ships:
         shutil.copytree(spec.package_dir(name), stage / name, ignore=_IGNORE)
+    if spec.ships_nmtf_plus:
+        _stage_nmtf_plus(stage / spec.package)
     return script
+
+
+def _stage_nmtf_plus(package: Path) -> None:
+    """Put NMTF+'s compiled problem (``nmtf_controller.plan``) into the staged package's ``_compiled/``.
+
+    It is compiled here once per machine and cached; without CasADi or a C compiler the FMU ships without it
+    and a host compiles it on first use of law = 1 (or runs the uncompiled problem), which is logged.
+    """
+    from nmtf_controller import plan
+
+    try:
+        lib = plan.find_library()
+    except plan.SolverUnavailable as exc:
+        logging.getLogger(__name__).warning("NmtfController.fmu ships no compiled NMTF+ problem: %s", exc)
+        return
+    if lib is None:
+        logging.getLogger(__name__).warning("NmtfController.fmu ships no compiled NMTF+ problem: no C compiler")
+        return
+    target = package / plan.COMPILED_DIR.name
+    target.mkdir(exist_ok=True)
+    shutil.copy2(lib, target / lib.name)
 
 
 def _documentation(spec: FmuSpec, stage: Path) -> Path | None:

@@ -354,9 +354,9 @@ def add_bench(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--no-optimum", action="store_true", help="leave out the optimum and the minimum time")
     p.add_argument("--no-timing", action="store_true", help="leave out the online-cost measurements")
     p.add_argument("--episodes", type=int, default=5, metavar="N", help="timed episodes per measurement (default 5)")
-    p.add_argument("--random", type=int, default=None, metavar="N",
-                   help="also NMTF and NMTF+ on N seeded random moves against each move's optimum (default: 30 "
-                   "with --doc, else 0)")
+    p.add_argument("--random", type=int, default=0, metavar="N",
+                   help="also NMTF and NMTF+ on N seeded random moves (seed 1, every other one with the full load) "
+                   "against each move's optimum; docs/benchmarks.md uses 30 (about 6 min)")
     _fmus_arg(p)
     return p
 
@@ -364,7 +364,7 @@ def add_bench(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 def cmd_bench(args: argparse.Namespace) -> int:
     from .bench.report import DEFAULT_GRID, run_bench
 
-    random_moves = args.random if args.random is not None else (30 if args.doc else 0)
+    random_moves = args.random
     if args.grid < 4 or args.episodes < 1 or random_moves < 0:
         raise ValueError("--grid must be >= 4, --episodes >= 1 and --random >= 0")
     fmu = None
@@ -376,7 +376,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
             raise FileNotFoundError(f"no FMU at {fmu} (build it with 'nmtf build-fmus')")
     options = [*(["--doc", str(args.doc)] if args.doc else []), *(["--grid", str(args.grid)]
                                                                    if args.grid != DEFAULT_GRID else []),
-               *([f"--random {random_moves}"] if args.random is not None else [])]
+               *(["--random", str(random_moves)] if random_moves else [])]
     command = " ".join(["nmtf bench", *args.cases, *options])
     text, files = run_bench(args.cases, args.out, args.doc, args.grid, not args.no_optimum, not args.no_timing,
                             fmu, args.episodes, command, log=lambda m: print(m, file=sys.stderr),

@@ -59,7 +59,8 @@ def controller_parameters(s: Scenario, gains: nmtf.PIGains | None = None,
     }
     if c.law == "nmtf+":
         out.update({"law": LAW_CODE[c.law], "replan_period": c.replan_period, "plan_starts": c.plan_starts,
-                    "plan_max_iter": c.plan_max_iter, "estimate_payload": c.estimate_payload})
+                    "plan_max_iter": c.plan_max_iter, "estimate_payload": c.estimate_payload,
+                    "input_delay": input_delay(s)})
     if c.b_p is not None:
         out.update(_indexed("b_p", c.b_p))
     if c.b_v is not None:
@@ -78,7 +79,13 @@ def plus_config(s: Scenario) -> plus.PlusConfig | None:
     if c.law != "nmtf+":
         return None
     return plus.PlusConfig(replan_period=c.replan_period, max_iter=c.plan_max_iter,
-                           starts=plus.STARTS[:c.plan_starts], estimate_payload=c.estimate_payload)
+                           starts=plus.STARTS[:c.plan_starts], estimate_payload=c.estimate_payload,
+                           input_delay=input_delay(s))
+
+
+def input_delay(s: Scenario) -> int:
+    """Samples from the controller's output to the plant holding it: 1 under the jacobi coupling."""
+    return 1 if s.run.coupling == "jacobi" else 0
 
 
 def setup_for(s: Scenario, fmus: dict[str, Path], gains: nmtf.PIGains | None = None,

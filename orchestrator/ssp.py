@@ -67,7 +67,7 @@ def loop_parameters(s: Scenario, design: bool = True) -> tuple[dict[str, float],
     ``design`` adds the PI gains and hand-off box of ``orchestrator.design.design_for_scenario`` for the
     jacobi loop (what a parallel master runs); ``ValueError`` with the design's verdict if there is none.
     """
-    controller = controller_parameters(s)
+    controller = controller_parameters(replace(s, run=replace(s.run, coupling="jacobi")))  # what libcosim runs
     if design:
         from . import design as pi_design
 

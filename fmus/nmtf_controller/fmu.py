@@ -41,7 +41,8 @@ _IN, _OUT, _PAR = Causality.input, Causality.output, Causality.parameter
 _CONT, _DISC, _FIXED = Variability.continuous, Variability.discrete, Variability.fixed
 _MEASURED = ("q", "qd")  # direct feedthrough of every sampled output
 _MODEL = ("model.payload_mass", "model.payload_offset")
-_FIRST_PLAN = ("q", "qd", "q_target", "qd_target", "lambda", "u_min", "u_max", *_MODEL, "law", "plan_starts")
+_FIRST_PLAN = ("q", "qd", "q_target", "qd_target", "lambda", "sample_period", "u_min", "u_max", *_MODEL, "law",
+               "plan_starts", "input_delay")
 _GAIN_RULE = ("left unset (no PI gain set before exitInitializationMode): derived at initialization by "
               "pi.default_gains, the fastest decentralised triple-pole bandwidths for which the coupled "
               "linearised plant sampled at sample_period is stable with a 15 % margin, and written here; "
@@ -75,6 +76,10 @@ def _law_code(_slave: object, _j: int, value: int) -> str | None:
 def _starts(_slave: object, _j: int, value: int) -> str | None:
     n = len(plus.STARTS)
     return None if 1 <= value <= n else f"must be in 1..{n}"
+
+
+def _delay_code(_slave: object, _j: int, value: int) -> str | None:
+    return None if value in (0, 1) else "must be 0 or 1 samples"
 
 
 def _at_least_one(_slave: object, _j: int, value: int) -> str | None:
@@ -180,6 +185,10 @@ VARIABLES = (
              "times a rough duration, in this order); the cheapest converged plan is kept", type="Integer",
              attr="_plan_starts", start=len(plus.DEFAULTS.starts), min=1, max=len(plus.STARTS),
              check=_starts),
+    Variable("input_delay", _PAR, _FIXED, "NMTF+: samples between an output of u and the plant holding it: 0 "
+             "for a master that steps the controller first (Gauss-Seidel), 1 for one that steps both FMUs in "
+             "parallel (Jacobi, e.g. libcosim)", type="Integer", attr="_input_delay", start=0, min=0, max=1,
+             check=_delay_code),
     Variable("estimate_payload", _PAR, _FIXED, "NMTF+: estimate the payload mass from the measured motion and "
              "re-plan on the estimate; false: keep model.payload_mass", type="Boolean",
              attr="_estimate_payload", start=True),
@@ -201,8 +210,8 @@ class NmtfController(TableSlave):
     state_attributes = ("_q", "_qd", "_q_target", "_qd_target", "_lam", "_eta", "_sample_period", "_u_min",
                         "_u_max", "_b_p", "_b_v", "_kp", "_ki_p", "_ki_v", "_kd", "_payload_mass",
                         "_payload_offset", "_sync", "_sync_every", "_variant", "_law", "_replan_period",
-                        "_plan_max_iter", "_plan_starts", "_estimate_payload", "_gains_set", "_cfg", "_pcfg",
-                        "_state")
+                        "_plan_max_iter", "_plan_starts", "_input_delay", "_estimate_payload", "_gains_set",
+                        "_cfg", "_pcfg", "_state")
     derived_attributes = ("_model", "_p_final", "_plus")
     state_classes = (nmtf.ControllerConfig, nmtf.NmtfState, pi.PIGains, plus.PlusConfig, plus.PlusState,
                      plan.Plan)
@@ -220,7 +229,7 @@ class NmtfController(TableSlave):
         self._variant = 0
         self._law = 0
         self._replan_period = math.nan
-        self._plan_max_iter = self._plan_starts = 0
+        self._plan_max_iter = self._plan_starts = self._input_delay = 0
         self._estimate_payload = True
         self._pcfg: plus.PlusConfig | None = None  # NMTF+ settings, built at initialization under law 1
         self._plus: plus.PlusContext | None = None  # NMTF+ models and solvers (derived from _cfg, _pcfg)
@@ -258,7 +267,8 @@ class NmtfController(TableSlave):
         if self._law == 1:
             self._pcfg = plus.PlusConfig(replan_period=self._replan_period, max_iter=int(self._plan_max_iter),
                                          starts=plus.STARTS[:int(self._plan_starts)],
-                                         estimate_payload=bool(self._estimate_payload))
+                                         estimate_payload=bool(self._estimate_payload),
+                                         input_delay=int(self._input_delay))
             self._state = plus.first_plan(self.plus_context(), q, _vec(self._qd))
 
     def step(self, current_time: float, step_size: float) -> bool:

@@ -263,7 +263,7 @@ class Solver:
             base = 13 * k
             xs += w[base:base + 6]
             if k < N:
-                pm = w[base + 7:base + 13]
+                pm = [min(max(v, 0.0), 1.0) for v in w[base + 7:base + 13]]  # the solver relaxes bounds by ~1e-8
                 us += [u_hi[j] * pm[j] - lo_abs[j] * pm[3 + j] for j in range(3)]
         plan = Plan(t0, w[6], tuple(xs), tuple(us), float(out["f"]), iterations)
         return plan, bool(stats.get("success", False)) and all(math.isfinite(v) for v in w)

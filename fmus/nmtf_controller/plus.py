@@ -19,6 +19,9 @@ The law (``law = 1`` of the controller FMU), as pure functions over an immutable
    the hand-off use the model with the estimate.
 5. **Hand-off**: when the plan ends, every joint goes to the project's PI stage (``pi.py``), bumplessly from
    the holding torque at the target.
+6. **Input delay**: a parallel (Jacobi) master such as libcosim holds each output one sample later than it
+   was computed. With ``input_delay = 1`` the law outputs at t the plan's torque for [t + dt, t + 2 dt], and
+   the estimator and the prediction pair every interval with the torque the plant really held over it.
 """
 
 from __future__ import annotations
@@ -51,6 +54,7 @@ class PlusConfig:
     starts: tuple[float, ...] = STARTS[:1]  # first-plan starts: factors on the straight line's duration
     estimate_payload: bool = True
     min_horizon: float = 0.04  # s: no re-plan that would leave less than this
+    input_delay: int = 0  # samples from an output to the plant applying it: 0 Gauss-Seidel, 1 Jacobi (parallel)
 
 
 DEFAULTS = PlusConfig()
@@ -62,6 +66,7 @@ class PlusState:
 
     k: int = 0
     u_prev: Vec3 = (0.0, 0.0, 0.0)
+    u_prev2: Vec3 = (0.0, 0.0, 0.0)  # the output before u_prev (what a one-sample-delay plant applies now)
     mode: tuple[int, int, int] = (NMTF, NMTF, NMTF)
     integ: Vec3 = (0.0, 0.0, 0.0)
     plan: nlp.Plan | None = None  # applied now
@@ -98,6 +103,10 @@ class PlusContext:
         if every < 1 or abs(ratio - every) > 1e-9 * max(1.0, ratio):
             raise ValueError(f"replan_period = {self.pcfg.replan_period!r} s must be a whole multiple of "
                              f"sample_period = {self.cfg.sample_period!r} s")
+        if self.pcfg.input_delay not in (0, 1):
+            raise ValueError(f"input_delay must be 0 or 1 samples, got {self.pcfg.input_delay!r}")
+        if every <= self.pcfg.input_delay:
+            raise ValueError("replan_period must be longer than the input delay")
         object.__setattr__(self, "every", every)
 
     def model(self, payload: float) -> dynamics.ArmModel:
@@ -181,11 +190,14 @@ def first_plan(ctx: PlusContext, q0: Vec3, qd0: Vec3) -> PlusState:
     """
     payload = ctx.arm.payload.mass
     model = ctx.model(payload)
-    x0 = (*q0, *qd0)
+    hold = dynamics.gravity(model, q0)
+    x0, t0 = (*q0, *qd0), ctx.pcfg.input_delay * ctx.cfg.sample_period
+    if t0 > 0.0:  # a delayed plant holds the initial output g(q0) first: plan from where that leaves the arm
+        x0 = dynamics.rk4_step(model, x0, hold, t0)
     T = bang_time(model, ctx.cfg, x0)
     best, iterations = None, 0
     for factor in ctx.pcfg.starts:
-        p, ok = _solve(ctx, ctx.first, payload, x0, straight_guess(model, ctx.cfg, x0, factor * T), 0.0)
+        p, ok = _solve(ctx, ctx.first, payload, x0, straight_guess(model, ctx.cfg, x0, factor * T), t0)
         iterations += p.iterations
         if ok and (best is None or p.J < best.J):
             best = p
@@ -193,13 +205,14 @@ def first_plan(ctx: PlusContext, q0: Vec3, qd0: Vec3) -> PlusState:
         raise ValueError(f"no NMTF+ plan from q = {list(q0)!r} rad to q_target = {list(ctx.cfg.q_target)!r} rad "
                          f"converged within {ctx.pcfg.first_max_iter} iterations from any of "
                          f"{len(ctx.pcfg.starts)} starts")
-    return PlusState(u_prev=dynamics.gravity(model, q0), plan=best, iterations=iterations, payload=payload)
+    return PlusState(u_prev=hold, u_prev2=hold, plan=best, iterations=iterations, payload=payload)
 
 
 # ---- the sampled law -----------------------------------------------------------------------------------------
 
 def _estimate(ctx: PlusContext, state: PlusState, x: tuple[float, ...]) -> tuple[float, float, float]:
-    """The estimator sums and the payload after the interval from state.x_prev to x under state.u_prev."""
+    """The estimator sums and the payload after the interval from state.x_prev to x under the torque the
+    plant held over it (the last output, or the one before it with an input delay)."""
     if state.x_prev is None or not ctx.pcfg.estimate_payload or _near_stop(ctx.arm, x):
         return state.s_bb, state.s_br, state.payload
     xp, dt = state.x_prev, ctx.cfg.sample_period
@@ -211,11 +224,12 @@ def _estimate(ctx: PlusContext, state: PlusState, x: tuple[float, ...]) -> tuple
     t1 = dynamics.inverse_dynamics(m1, q, qd, qdd)
     unit = min(1.0, ctx.arm.payload_mass_max)
     s_bb, s_br = state.s_bb, state.s_br
+    held = state.u_prev2 if ctx.pcfg.input_delay else state.u_prev
     for j in range(3):
         w = 1.0 / (ctx.cfg.u_max[j] * ctx.cfg.u_max[j])
         b = (t1[j] - t0[j]) / unit
         s_bb += w * b * b
-        s_br += w * b * (state.u_prev[j] - t0[j])
+        s_br += w * b * (held[j] - t0[j])
     if s_bb < EXCITATION_MIN:
         return s_bb, s_br, state.payload
     return s_bb, s_br, min(max(s_br / s_bb, 0.0), ctx.arm.payload_mass_max)
@@ -226,13 +240,15 @@ def _near_stop(arm: Puma600, x: tuple[float, ...]) -> bool:
     return any(x[j] - arm.q_min[j] < NEAR_STOP or arm.q_max[j] - x[j] < NEAR_STOP for j in range(3))
 
 
-def _predict(ctx: PlusContext, model: dynamics.ArmModel, p: nlp.Plan, x: tuple[float, ...], t: float
-             ) -> tuple[float, ...]:
-    """The state one re-plan period after t under the torques the law will apply until then."""
+def _predict(ctx: PlusContext, model: dynamics.ArmModel, p: nlp.Plan, x: tuple[float, ...], t: float,
+             sent: Vec3) -> tuple[float, ...]:
+    """The state one re-plan period after t under the torques the plant will hold until then (with an input
+    delay, first the output ``sent`` at the previous sample)."""
     dt = ctx.cfg.sample_period
     g_f = dynamics.gravity(model, ctx.cfg.q_target)
     for i in range(ctx.every):
-        u = _clipped(ctx.cfg, p.mean_torque(t + i * dt, t + (i + 1) * dt, g_f))
+        planned = i >= ctx.pcfg.input_delay
+        u = _clipped(ctx.cfg, p.mean_torque(t + i * dt, t + (i + 1) * dt, g_f)) if planned else sent
         x = dynamics.rk4_step(model, x, u, dt)
     return x
 
@@ -250,13 +266,14 @@ def step(ctx: PlusContext, state: PlusState, q: Vec3, qd: Vec3) -> tuple[Vec3, P
     s_bb, s_br, payload = _estimate(ctx, state, x)
     plan, pending = state.plan, state.pending
     replans, missed, iterations, draft = state.replans, state.missed, state.iterations, state.draft
-    if pending is not None and t >= pending.t0 - 0.5 * dt:
+    lead = ctx.pcfg.input_delay * dt  # the output of this sample is held by the plant from t + lead
+    if pending is not None and t + lead >= pending.t0 - 0.5 * dt:
         plan, pending = pending, None
     planning = state.mode == (NMTF, NMTF, NMTF) and plan is not None
     if planning and state.k % ctx.every == 0 and plan.t_end - (t + ctx.pcfg.replan_period) >= ctx.pcfg.min_horizon:
         t_a = t + ctx.pcfg.replan_period
         model = ctx.model(payload)
-        x_a = _predict(ctx, model, plan, x, t)
+        x_a = _predict(ctx, model, plan, x, t, state.u_prev)
         start = draft if draft is not None and draft.t_end > t_a + ctx.pcfg.min_horizon else plan
         new, ok = _solve(ctx, ctx.replan, payload, x_a, resampled(start, t_a), t_a)
         iterations = new.iterations
@@ -266,8 +283,8 @@ def step(ctx: PlusContext, state: PlusState, q: Vec3, qd: Vec3) -> tuple[Vec3, P
             draft, missed = new, missed + 1
     mode, integ = list(state.mode), list(state.integ)
     g_f = dynamics.gravity(ctx.model(payload), cfg.q_target)
-    if planning and t < plan.t_end - HANDOFF_TOLERANCE * dt:
-        u = _clipped(cfg, plan.mean_torque(t, t + dt, g_f))
+    if planning and t + lead < plan.t_end - HANDOFF_TOLERANCE * dt:
+        u = _clipped(cfg, plan.mean_torque(t + lead, t + lead + dt, g_f))
     else:
         if mode != [PI, PI, PI]:
             for j in range(3):
@@ -280,7 +297,7 @@ def step(ctx: PlusContext, state: PlusState, q: Vec3, qd: Vec3) -> tuple[Vec3, P
             u_j, integ[j] = pi_update(j, cfg.gains, e_p, e_v, integ[j], raw, cfg.u_min[j], cfg.u_max[j], dt)
             out.append(u_j)
         u = (out[0], out[1], out[2])
-    new_state = PlusState(k=state.k + 1, u_prev=u, mode=(mode[0], mode[1], mode[2]),
+    new_state = PlusState(k=state.k + 1, u_prev=u, u_prev2=state.u_prev, mode=(mode[0], mode[1], mode[2]),
                           integ=(integ[0], integ[1], integ[2]), plan=plan, pending=pending, draft=draft,
                           replans=replans, missed=missed, iterations=iterations, x_prev=x, s_bb=s_bb, s_br=s_br,
                           payload=payload)

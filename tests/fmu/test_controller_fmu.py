@@ -163,6 +163,7 @@ EXPECTED = {  # name: (type, causality, variability, initial, unit)
     "plan_max_iter": ("Integer", "parameter", "fixed", "exact", None),
     "plan_starts": ("Integer", "parameter", "fixed", "exact", None),
     "estimate_payload": ("Boolean", "parameter", "fixed", "exact", None),
+    "input_delay": ("Integer", "parameter", "fixed", "exact", None),
 }
 
 
@@ -209,8 +210,8 @@ def test_initial_unknowns(controller_md) -> None:
     for name in U:
         assert deps.pop(name) == sorted([*names("q"), "model.payload_mass", "model.payload_offset"])
     first_plan = sorted([*names("q"), *names("qd"), *names("q_target"), *names("qd_target"), "lambda",
-                         *names("u_min"), *names("u_max"), "model.payload_mass", "model.payload_offset", "law",
-                         "plan_starts"])
+                         "sample_period", *names("u_min"), *names("u_max"), "model.payload_mass",
+                         "model.payload_offset", "law", "plan_starts", "input_delay"])
     assert deps.pop("plan_T") == deps.pop("plan_J") == first_plan
     assert deps.pop("payload_estimate") == ["law", "model.payload_mass"]
     assert all(d == [] for d in deps.values()), deps

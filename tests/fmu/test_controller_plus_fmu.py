@@ -7,8 +7,10 @@ CasADi is in the test extra (CI runs everything here); on a machine without it t
 from __future__ import annotations
 
 import math
+import os
 import subprocess
 import sys
+import zipfile
 from typing import Any
 
 import pytest
@@ -142,3 +144,24 @@ print("\\n".join(messages))
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
     assert "needs the Python package 'casadi'" in out.stdout + out.stderr, out.stdout + out.stderr
 
+
+
+def test_the_fmu_ships_the_compiled_problem_and_a_fresh_host_needs_no_compiler(controller_fmu, tmp_path) -> None:
+    """In a fresh process with an empty cache, law 1 uses the library inside the FMU and never calls a compiler."""
+    with zipfile.ZipFile(controller_fmu) as zf:
+        assert any(n.startswith("resources/nmtf_controller/_compiled/nmtf_plus_") for n in zf.namelist())
+    called = tmp_path / "compiler-called"
+    cc = tmp_path / "cc"
+    cc.write_text(f"#!/bin/sh\ntouch {called}\nexit 1\n")
+    cc.chmod(0o755)
+    cache = tmp_path / "cache"
+    script = f"""
+from fmpy import simulate_fmu
+r = simulate_fmu({str(controller_fmu)!r}, start_values={{"law": 1}}, stop_time=0.05, output=["replans"])
+print("replans", int(r["replans"][-1]))
+"""
+    env = {**os.environ, "PUMA_NMTF_CACHE": str(cache), "CC": str(cc)}
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300, env=env)
+    assert out.returncode == 0, out.stderr
+    assert "replans 2" in out.stdout or "replans 3" in out.stdout, out.stdout + out.stderr
+    assert not called.exists() and not (cache.exists() and any(cache.iterdir()))

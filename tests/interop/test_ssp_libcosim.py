@@ -211,3 +211,27 @@ def test_plant_substeps_become_the_base_step_and_a_controller_step_hint(fmus: di
         assert execution.step(4)
         qs.append(observer.last_real_values(plant, [vr[f"q[{j}]"] for j in (1, 2, 3)]))
     assert float(np.abs(np.array(qs) - rec.column_block("q")[1:]).max()) <= TOL
+
+
+def test_libcosim_runs_nmtf_plus_from_nmtf_export_ssp(fmus: dict[str, Path], tmp_path: Path) -> None:
+    """``controller.law = "nmtf+"``: the archive binds law 1 with the one-sample delay of a parallel master, and
+    libcosim's run equals our jacobi run and brings the arm to rest at the target."""
+    pytest.importorskip("casadi", reason="NMTF+ needs the optimal extra (casadi)")
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+
+    log_output_level(CosimLogLevel.ERROR)
+    out = tmp_path / "plus.ssp"
+    assert main(["export-ssp", "case-ii-plus", "--out", str(out), "--fmus", str(Path(fmus["plant"]).parent)]) == 0
+    ssd = read_ssd(str(out))
+    controller = _bindings(ssd, "controller")
+    assert controller["law"] == 1 and controller["input_delay"] == 1 and controller["replan_period"] == 0.02
+    setup = master.CoSimSetup(plant_fmu=fmus["plant"], controller_fmu=fmus["controller"],
+                              plant_params=_bindings(ssd, "plant"), controller_params=controller,
+                              sample_period=1e-3, end_time=0.3, coupling="jacobi")
+    rec = master.run(setup)
+    assert rec.error is None and rec.final["replans"] > 0
+    qs, us = _libcosim_loop(CosimExecution.from_ssp_file(str(out)), rec.t.size - 1)
+    assert _agreement(rec, qs, us) <= TOL
+    target = np.array(scenario.load("case-ii-plus").move.q_target)
+    assert float(np.abs(qs[-1] - target).max()) < math.radians(0.05)

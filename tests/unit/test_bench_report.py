@@ -43,7 +43,8 @@ def test_bench_command_on_a_short_move(tmp_path, capsys):
     scenario.write_text(SHORT)
     doc = tmp_path / "doc.md"
     doc.write_text(f"intro\n{report.BEGIN}\n{report.END}\n")
-    argv = ["bench", str(scenario), "--out", str(tmp_path / "out"), "--doc", str(doc), "--grid", "10", "--no-timing"]
+    argv = ["bench", str(scenario), "--out", str(tmp_path / "out"), "--doc", str(doc), "--grid", "10", "--no-timing",
+            "--random", "1"]
     assert main(argv) == 0
     out = capsys.readouterr().out
     assert "| NMTF (λ = 100) |" in out and "trapezoid, global bounds + CT" in out
@@ -54,8 +55,12 @@ def test_bench_command_on_a_short_move(tmp_path, capsys):
     kinds = [r["kind"] for r in case["rows"]]
     assert kinds[0] == "nmtf" and kinds.count("baseline") >= 1
     if report.have("casadi"):
-        assert {"optimum", "min-time"} <= set(kinds) and case["J_opt"] < case["rows"][0]["metrics"]["cost_to_rest"]
-        assert "Convergence of the optimum" in text
+        assert {"optimum", "min-time", "nmtf+"} <= set(kinds)
+        assert case["J_opt"] < case["rows"][0]["metrics"]["cost_to_rest"]
+        assert "Convergence of the optimum" in text and "NMTF+: solver time and re-plans" in text
+        (move,) = data["random_moves"]
+        assert move["plus"]["cost_to_rest"] < move["nmtf"]["cost_to_rest"]
+        assert "Random moves: NMTF and NMTF+ against each move's optimum" in text
     else:
         assert "pip install .[optimal]" in text
     if report.have("toppra") and report.have("ruckig"):
