@@ -1,4 +1,5 @@
-"""NmtfController: Kim & Shin's NMTF controller as an FMI 2.0 co-simulation slave, a thin wrapper over :mod:`.nmtf`.
+"""NmtfController: Kim & Shin's NMTF controller (law 0, :mod:`.nmtf`) or NMTF+ (law 1, :mod:`.plus`) as an FMI 2.0
+co-simulation slave, a thin wrapper over them.
 
 The law runs at the sample instants t_s = k * sample_period (absolute simulation time): a doStep(t, h) takes
 one ``nmtf.step`` for every sample instant in [t, t + h), on the inputs held over the step, and its outputs
@@ -200,7 +201,8 @@ class NmtfController(TableSlave):
 
     author = "puma-nmtf"
     description = ("Kim & Shin 1985 near-minimum time-fuel controller with PI hand-off for PUMA 600 joints 1-3, "
-                   "sampled at sample_period")
+                   "sampled at sample_period; law = 1: NMTF+, the coupled time-fuel problem re-solved every "
+                   "replan_period")
     version = nmtf_controller.__version__
     license = "MIT"
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=1e-3)

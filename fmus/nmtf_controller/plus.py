@@ -177,8 +177,8 @@ def resampled(p: nlp.Plan, t_a: float) -> tuple[float, list[float], list[float]]
 
 def _solve(ctx: PlusContext, solver: nlp.Solver, payload: float, x0: tuple[float, ...], guess, t0: float):
     c = ctx.cfg
-    q_min = tuple(v + RANGE_MARGIN for v in ctx.arm.q_min)
-    q_max = tuple(v - RANGE_MARGIN for v in ctx.arm.q_max)
+    q_min = tuple(min(v + RANGE_MARGIN, x0[j]) for j, v in enumerate(ctx.arm.q_min))  # never cut off the start
+    q_max = tuple(max(v - RANGE_MARGIN, x0[j]) for j, v in enumerate(ctx.arm.q_max))
     return solver.solve(nlp.model_vector(ctx.model(payload)), c.lam, x0, c.q_target, c.u_max, c.u_min, q_min,
                         q_max, guess, t0)
 
@@ -196,15 +196,18 @@ def first_plan(ctx: PlusContext, q0: Vec3, qd0: Vec3) -> PlusState:
         x0 = dynamics.rk4_step(model, x0, hold, t0)
     T = bang_time(model, ctx.cfg, x0)
     best, iterations = None, 0
-    for factor in ctx.pcfg.starts:
+    fallbacks = tuple(f for f in STARTS if f not in ctx.pcfg.starts)
+    for i, factor in enumerate((*ctx.pcfg.starts, *fallbacks)):
+        if best is not None and i >= len(ctx.pcfg.starts):
+            break  # the fallback starts are tried only where none of the configured ones converged
         p, ok = _solve(ctx, ctx.first, payload, x0, straight_guess(model, ctx.cfg, x0, factor * T), t0)
         iterations += p.iterations
         if ok and (best is None or p.J < best.J):
             best = p
     if best is None:
         raise ValueError(f"no NMTF+ plan from q = {list(q0)!r} rad to q_target = {list(ctx.cfg.q_target)!r} rad "
-                         f"converged within {ctx.pcfg.first_max_iter} iterations from any of "
-                         f"{len(ctx.pcfg.starts)} starts")
+                         f"converged within {ctx.pcfg.first_max_iter} iterations from any of {len(STARTS)} "
+                         "starts")
     return PlusState(u_prev=hold, u_prev2=hold, plan=best, iterations=iterations, payload=payload)
 
 

@@ -203,9 +203,12 @@ def run_case(case: BenchCase, grid: int = DEFAULT_GRID, optimal: bool = True, pe
     rows.append(Row(f"NMTF (λ = {lam:g})", "nmtf", m, lam))
     if have("casadi"):
         log(f"{case.label}: NMTF+")
-        p = nmtf_plus.run_plus(s, plant, believed, cfg, t_end)
-        rows.append(Row(f"NMTF+ (λ = {lam:g}, re-plan every {p_period(s) * 1e3:g} ms)", "nmtf+", p.metrics, lam,
-                        p.info()))
+        try:
+            p = nmtf_plus.run_plus(s, plant, believed, cfg, t_end)
+            rows.append(Row(f"NMTF+ (λ = {lam:g}, re-plan every {p_period(s) * 1e3:g} ms)", "nmtf+", p.metrics,
+                            lam, p.info()))
+        except ValueError as exc:  # no first plan: reported, not hidden
+            notes.append(f"NMTF+ did not run on {case.label}: {exc}")
     else:
         notes.append("NMTF+ left out: CasADi is not installed (pip install .[optimal])")
 
