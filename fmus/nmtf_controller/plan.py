@@ -205,23 +205,29 @@ def find_library(compile_missing: bool = True) -> Path | None:
         return None
 
 
-def _options(n_g: int, max_iter: int) -> dict:
+COLD = {"fatrop.tol": 1e-5, "fatrop.mu_init": 1.0}  # a first plan from a rough start: 16 ms median, 22 worst
+WARM = {"fatrop.tol": 1e-7, "fatrop.mu_init": 1e-4}  # a re-plan from the shifted plan: near its optimum already
+
+
+def _options(n_g: int, max_iter: int, cold: bool = False) -> dict:
+    """fatrop's options (measured on 16 random moves: a cold start wants a large initial barrier parameter)."""
     return {"structure_detection": "auto", "equality": [True] * n_g, "print_time": False, "expand": False,
-            "fatrop.print_level": 0, "fatrop.tol": 1e-7, "fatrop.mu_init": 1e-4, "fatrop.max_iter": max_iter}
+            "fatrop.print_level": 0, "fatrop.max_iter": max_iter, **(COLD if cold else WARM)}
 
 
 class Solver:
-    """One NMTF+ problem solver with an iteration cap (the compiled library where there is one)."""
+    """One NMTF+ problem solver with an iteration cap (the compiled library where there is one); ``cold``: tuned
+    for starts far from the solution (the first plan), else for warm starts (re-plans)."""
 
-    def __init__(self, max_iter: int, library: Path | None) -> None:
+    def __init__(self, max_iter: int, library: Path | None, cold: bool = False) -> None:
         ca = casadi_module()
         n_g = 7 * N + 6 + 6
         self.compiled = library is not None
         if library is not None:
-            self._solver = ca.nlpsol("nmtf_plus", "fatrop", str(library), _options(n_g, max_iter))
+            self._solver = ca.nlpsol("nmtf_plus", "fatrop", str(library), _options(n_g, max_iter, cold))
         else:
             nlp, n_g = _nlp()
-            self._solver = ca.nlpsol("nmtf_plus", "fatrop", nlp, dict(_options(n_g, max_iter), expand=True))
+            self._solver = ca.nlpsol("nmtf_plus", "fatrop", nlp, dict(_options(n_g, max_iter, cold), expand=True))
         self.max_iter = max_iter
         self.timings: list[tuple[int, float]] | None = None  # a benchmark sets a list: (iterations, s) per solve
 

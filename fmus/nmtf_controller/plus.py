@@ -117,16 +117,16 @@ class PlusContext:
 def make_context(cfg: ControllerConfig, pcfg: PlusConfig, arm: Puma600) -> PlusContext:
     """Solvers from the compiled problem (compiled on this machine once if it is not shipped)."""
     lib = nlp.find_library()
-    return PlusContext(cfg, pcfg, arm, _solver(pcfg.first_max_iter, lib), _solver(pcfg.max_iter, lib))
+    return PlusContext(cfg, pcfg, arm, _solver(pcfg.first_max_iter, lib, True), _solver(pcfg.max_iter, lib, False))
 
 
-_SOLVERS: dict[tuple[int, str], nlp.Solver] = {}
+_SOLVERS: dict[tuple[int, bool, str], nlp.Solver] = {}  # per process: loading the library takes ~20 ms
 
 
-def _solver(max_iter: int, lib) -> nlp.Solver:
-    key = (max_iter, str(lib))
+def _solver(max_iter: int, lib, cold: bool) -> nlp.Solver:
+    key = (max_iter, cold, str(lib))
     if key not in _SOLVERS:
-        _SOLVERS[key] = nlp.Solver(max_iter, lib)
+        _SOLVERS[key] = nlp.Solver(max_iter, lib, cold)
     return _SOLVERS[key]
 
 

@@ -124,6 +124,7 @@ class MoveResult:
     plus: dict[str, Any]
     plus_info: dict[str, Any]
     peak_ok: bool  # no torque beyond its bound in either run
+    replan_ms: tuple[float, ...]  # every re-plan's wall time
 
 
 def study(moves: list[scenarios.Scenario], grid: int, arms, nmtf_config, log=lambda _m: None) -> list[MoveResult]:
@@ -153,7 +154,8 @@ def study(moves: list[scenarios.Scenario], grid: int, arms, nmtf_config, log=lam
         J_opt, T_opt = (best.cost(lam), best.T) if best is not None else (math.nan, math.nan)
         bound = np.array(plant.u_max) * (1 + 1e-12)
         peak_ok = bool((np.abs(rec.u) <= bound).all() and (np.abs(p.record.u) <= bound).all())
-        out.append(MoveResult(s.name, s.plant.payload_mass, J_opt, T_opt, m, p.metrics, p.info(), peak_ok))
+        out.append(MoveResult(s.name, s.plant.payload_mass, J_opt, T_opt, m, p.metrics, p.info(), peak_ok,
+                              tuple(1e3 * v for v in p.replan_s)))
     return out
 
 
@@ -181,7 +183,7 @@ def study_lines(results: list[MoveResult], seed: int) -> list[str]:
         lines.append(f"| {name} | {med:.3f} | {p90:.3f} | {worst:.3f} |")
     at_rest = {k: sum(math.isfinite(getattr(r, k)["time_to_rest"]) for r in results) for k in ("nmtf", "plus")}
     first = [r.plus_info["first_plan_ms"] for r in results]
-    replan = [r.plus_info["replan_ms_max"] for r in results]
+    replan = np.array([v for r in results for v in r.replan_ms] or [math.nan])
     missed = sum(r.plus_info["missed"] for r in results)
     total = sum(r.plus_info["replans"] + r.plus_info["missed"] for r in results)
     loaded = sum(r.payload > 0 for r in results)
@@ -190,7 +192,8 @@ def study_lines(results: list[MoveResult], seed: int) -> list[str]:
     lines += ["", f"{len(results)} moves of seed {seed} ({loaded} with the full load); at rest within "
               f"{REST_WITHIN:g} s: NMTF {at_rest['nmtf']}, NMTF+ {at_rest['plus']}; no torque beyond its bound in "
               f"{sum(r.peak_ok for r in results)} of {len(results)} moves (both laws). NMTF+ first plan: median "
-              f"{np.median(first):.1f} ms, worst {max(first):.1f} ms; re-plans: worst {max(replan):.1f} ms, "
-              f"{missed} of {total} missed their budget. NMTF+'s worst move: {worst.label} "
+              f"{np.median(first):.1f} ms, worst {max(first):.1f} ms; re-plans: median {np.median(replan):.1f} ms, p99 "
+              f"{np.percentile(replan, 99):.1f} ms, worst {replan.max():.1f} ms, {missed} of {total} missed their "
+              "budget. NMTF+'s worst move: {worst.label} "
               f"({n_plus[results.index(worst)]:.3f})."]
     return lines

@@ -165,3 +165,40 @@ print("replans", int(r["replans"][-1]))
     assert out.returncode == 0, out.stderr
     assert "replans 2" in out.stdout or "replans 3" in out.stdout, out.stdout + out.stderr
     assert not called.exists() and not (cache.exists() and any(cache.iterdir()))
+
+
+def test_law_0_set_explicitly_is_the_paper_law_bit_for_bit(make_controller: Make) -> None:
+    """Setting law = 0 (and every NMTF+ parameter) changes nothing: the paper's law, as without them."""
+    plain = closed_loop(started(make_controller), X0_II, 260)[0]
+    nmtf_plus_settings = {"law": 0, "replan_period": 0.05, "plan_max_iter": 3, "plan_starts": 2, "input_delay": 1,
+                          "estimate_payload": False}
+    assert repr(closed_loop(started(make_controller, nmtf_plus_settings), X0_II, 260)[0]) == repr(plain)
+
+
+SCENARIO_CASES = {  # controller.* NMTF+ keys of a scenario -> what must reach the FMU and the in-process law alike
+    "defaults": {},
+    "slow-replans": {"replan_period": 0.04, "plan_max_iter": 20},
+    "two-starts-no-estimate": {"plan_starts": 2, "estimate_payload": False, "model_payload_mass": 1.0},
+}
+
+
+@pytest.mark.parametrize("case", list(SCENARIO_CASES))
+def test_every_nmtf_plus_scenario_key_reaches_the_fmu_and_the_in_process_law_alike(make_controller: Make,
+                                                                                   case: str) -> None:
+    from dataclasses import replace
+
+    from orchestrator import runner, scenario
+
+    s = scenario.load("case-ii-plus")
+    s = replace(s, controller=replace(s.controller, **SCENARIO_CASES[case]))
+    params = runner.controller_parameters(s)
+    assert params["law"] == 1 and params["input_delay"] == 0
+    ctrl = started(make_controller, params)
+    rows, _, _ = plus_loop(ctrl, X0_II, 90)
+    believed = P.with_payload(s.controller.model_payload_mass)
+    cfg = config(payload=s.controller.model_payload_mass)
+    ctx = plus.make_context(cfg, runner.plus_config(s), believed)
+    rec = run_inprocess(P, believed, cfg, Q0_II, (0.0, 0.0, 0.0), 0.089, plus_ctx=ctx)
+    assert [tuple(r[:3]) for r in rows] == [tuple(u) for u in rec.u.tolist()]
+    jacobi = replace(s, run=replace(s.run, coupling="jacobi"))
+    assert runner.controller_parameters(jacobi)["input_delay"] == runner.plus_config(jacobi).input_delay == 1

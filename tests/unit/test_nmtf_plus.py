@@ -74,7 +74,7 @@ def test_the_uncompiled_problem_gives_the_compiled_solution() -> None:
     """Without a compiled library NMTF+ solves the same problem, only slower."""
     ctx = context()
     compiled = plus.first_plan(ctx, Q0, (0.0, 0.0, 0.0)).plan
-    slow = plus.PlusContext(ctx.cfg, ctx.pcfg, ARM, plan.Solver(300, None), ctx.replan)
+    slow = plus.PlusContext(ctx.cfg, ctx.pcfg, ARM, plan.Solver(300, None, cold=True), ctx.replan)
     assert ctx.first.compiled and not slow.first.compiled
     other = plus.first_plan(slow, Q0, (0.0, 0.0, 0.0)).plan
     assert abs(other.J - compiled.J) < 1e-6 * compiled.J and abs(other.T - compiled.T) < 1e-5 * compiled.T
