@@ -206,7 +206,7 @@ def find_library(compile_missing: bool = True) -> Path | None:
 
 
 COLD = {"fatrop.tol": 1e-5, "fatrop.mu_init": 1.0}  # a first plan from a rough start: 16 ms median, 22 worst
-WARM = {"fatrop.tol": 1e-7, "fatrop.mu_init": 1e-4}  # a re-plan from the shifted plan: near its optimum already
+WARM = {"fatrop.tol": 1e-5, "fatrop.mu_init": 1e-4}  # a re-plan from the shifted plan: misses 28 -> 5 of 218 vs 1e-7
 
 
 def _options(n_g: int, max_iter: int, cold: bool = False) -> dict:
