@@ -74,7 +74,6 @@ class PlusState:
     draft: nlp.Plan | None = None  # the last iterate of a re-plan that missed its budget: the next warm start
     replans: int = 0  # re-plans made (converged)
     missed: int = 0  # re-plans that did not converge within the budget (previous plan kept)
-    iterations: int = 0  # of the last solve
     x_prev: tuple[float, ...] | None = None  # the state measured at the previous sample
     s_bb: float = 0.0  # estimator sums
     s_br: float = 0.0
@@ -195,20 +194,19 @@ def first_plan(ctx: PlusContext, q0: Vec3, qd0: Vec3) -> PlusState:
     if t0 > 0.0:  # a delayed plant holds the initial output g(q0) first: plan from where that leaves the arm
         x0 = dynamics.rk4_step(model, x0, hold, t0)
     T = bang_time(model, ctx.cfg, x0)
-    best, iterations = None, 0
+    best = None
     fallbacks = tuple(f for f in STARTS if f not in ctx.pcfg.starts)
     for i, factor in enumerate((*ctx.pcfg.starts, *fallbacks)):
         if best is not None and i >= len(ctx.pcfg.starts):
             break  # the fallback starts are tried only where none of the configured ones converged
         p, ok = _solve(ctx, ctx.first, payload, x0, straight_guess(model, ctx.cfg, x0, factor * T), t0)
-        iterations += p.iterations
         if ok and (best is None or p.J < best.J):
             best = p
     if best is None:
         raise ValueError(f"no NMTF+ plan from q = {list(q0)!r} rad to q_target = {list(ctx.cfg.q_target)!r} rad "
                          f"converged within {ctx.pcfg.first_max_iter} iterations from any of {len(STARTS)} "
                          "starts")
-    return PlusState(u_prev=hold, u_prev2=hold, plan=best, iterations=iterations, payload=payload)
+    return PlusState(u_prev=hold, u_prev2=hold, plan=best, payload=payload)
 
 
 # ---- the sampled law -----------------------------------------------------------------------------------------
@@ -268,7 +266,7 @@ def step(ctx: PlusContext, state: PlusState, q: Vec3, qd: Vec3) -> tuple[Vec3, P
     x = (*q, *qd)
     s_bb, s_br, payload = _estimate(ctx, state, x)
     plan, pending = state.plan, state.pending
-    replans, missed, iterations, draft = state.replans, state.missed, state.iterations, state.draft
+    replans, missed, draft = state.replans, state.missed, state.draft
     lead = ctx.pcfg.input_delay * dt  # the output of this sample is held by the plant from t + lead
     if pending is not None and t + lead >= pending.t0 - 0.5 * dt:
         plan, pending = pending, None
@@ -279,7 +277,6 @@ def step(ctx: PlusContext, state: PlusState, q: Vec3, qd: Vec3) -> tuple[Vec3, P
         x_a = _predict(ctx, model, plan, x, t, state.u_prev)
         start = draft if draft is not None and draft.t_end > t_a + ctx.pcfg.min_horizon else plan
         new, ok = _solve(ctx, ctx.replan, payload, x_a, resampled(start, t_a), t_a)
-        iterations = new.iterations
         if ok:
             pending, draft, replans = new, None, replans + 1
         else:
@@ -302,6 +299,6 @@ def step(ctx: PlusContext, state: PlusState, q: Vec3, qd: Vec3) -> tuple[Vec3, P
         u = (out[0], out[1], out[2])
     new_state = PlusState(k=state.k + 1, u_prev=u, u_prev2=state.u_prev, mode=(mode[0], mode[1], mode[2]),
                           integ=(integ[0], integ[1], integ[2]), plan=plan, pending=pending, draft=draft,
-                          replans=replans, missed=missed, iterations=iterations, x_prev=x, s_bb=s_bb, s_br=s_br,
+                          replans=replans, missed=missed, x_prev=x, s_bb=s_bb, s_br=s_br,
                           payload=payload)
     return u, new_state

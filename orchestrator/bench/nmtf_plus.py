@@ -187,13 +187,12 @@ def study_lines(results: list[MoveResult], seed: int) -> list[str]:
     missed = sum(r.plus_info["missed"] for r in results)
     total = sum(r.plus_info["replans"] + r.plus_info["missed"] for r in results)
     loaded = sum(r.payload > 0 for r in results)
-    worst = max(results, key=lambda r: (n_plus[results.index(r)] if math.isfinite(n_plus[results.index(r)])
-                                        else math.inf))
+    finite = [(v, r.label) for v, r in zip(n_plus, results, strict=True) if math.isfinite(v)]
+    worst_value, worst_label = max(finite) if finite else (math.nan, "-")
     lines += ["", f"{len(results)} moves of seed {seed} ({loaded} with the full load); at rest within "
               f"{REST_WITHIN:g} s: NMTF {at_rest['nmtf']}, NMTF+ {at_rest['plus']}; no torque beyond its bound in "
               f"{sum(r.peak_ok for r in results)} of {len(results)} moves (both laws). NMTF+ first plan: median "
-              f"{np.median(first):.1f} ms, worst {max(first):.1f} ms; re-plans: median {np.median(replan):.1f} ms, p99 "
-              f"{np.percentile(replan, 99):.1f} ms, worst {replan.max():.1f} ms, {missed} of {total} missed their "
-              "budget. NMTF+'s worst move: {worst.label} "
-              f"({n_plus[results.index(worst)]:.3f})."]
+              f"{np.median(first):.1f} ms, worst {max(first):.1f} ms; re-plans: median {np.median(replan):.1f} ms, "
+              f"p99 {np.percentile(replan, 99):.1f} ms, worst {replan.max():.1f} ms, {missed} of {total} missed "
+              f"their budget. NMTF+'s worst move: {worst_label} ({worst_value:.3f})."]
     return lines

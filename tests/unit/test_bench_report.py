@@ -61,6 +61,7 @@ def test_bench_command_on_a_short_move(tmp_path, capsys):
         (move,) = data["random_moves"]
         assert move["plus"]["cost_to_rest"] < move["nmtf"]["cost_to_rest"]
         assert "Random moves: NMTF and NMTF+ against each move's optimum" in text
+        assert "worst move: random-1-001 (" in text
     else:
         assert "pip install .[optimal]" in text
     if report.have("toppra") and report.have("ruckig"):
