@@ -108,13 +108,13 @@ VARIABLES = (
              initial_depends_on=()),
     Variable("lambda_j", _OUT, _DISC, "weight of time of joint {j} after synchronisation (lambda where it is "
              "the slowest joint or sync is false); NaN before the first sample", unit="N.m", size=3,
-             get=lambda s, j: s.nmtf_value("lambdas", j), depends_on=_MEASURED, initial_depends_on=()),
+             get=lambda s, j: s._state.lambdas[j], depends_on=_MEASURED, initial_depends_on=()),
     Variable("T_sync", _OUT, _DISC, "synchronised final time T from the last synchronisation (the slowest "
              "joint's T_j), measured from that sample; NaN before the first sample", unit="s",
-             get=lambda s, _: s.nmtf_value("t_sync"), depends_on=_MEASURED, initial_depends_on=()),
+             get=lambda s, _: s._state.t_sync, depends_on=_MEASURED, initial_depends_on=()),
     Variable("sync_ok", _OUT, _DISC, "false where joint {j}'s final time could not be matched to T_sync "
              "(lambda_j left at its floor) or the joint has no authority; true before the first sample",
-             type="Boolean", size=3, get=lambda s, j: s.nmtf_value("sync_ok", j), depends_on=_MEASURED,
+             type="Boolean", size=3, get=lambda s, j: s._state.sync_ok[j], depends_on=_MEASURED,
              initial_depends_on=()),
     Variable("samples", _OUT, _DISC, "number of samples taken so far", type="Integer",
              get=lambda s, _: s._state.k, min=0, depends_on=(), initial_depends_on=()),
@@ -337,14 +337,6 @@ class NmtfController(TableSlave):
             arm = PARAMS.with_payload(self._payload_mass, self._payload_offset)
             self._plus = plus.make_context(self._cfg, self._pcfg, arm)
         return self._plus
-
-    def nmtf_value(self, name: str, j: int | None = None) -> float | bool:
-        """lambda_j, T_sync or sync_ok of the paper's law; NaN (true for sync_ok) under NMTF+."""
-        state = self._state
-        if isinstance(state, nmtf.NmtfState):
-            value = getattr(state, name)
-            return value if j is None else value[j]
-        return True if name == "sync_ok" else math.nan
 
     def plan_value(self, name: str) -> float:
         """plan_T, plan_J (of the plan applied now) or payload_estimate; NaN under law 0."""

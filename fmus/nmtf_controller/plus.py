@@ -37,6 +37,7 @@ from .nmtf import NMTF, PI, ControllerConfig
 from .pi import pi_output, pi_update
 
 Vec3 = tuple[float, float, float]
+_NAN3 = (math.nan, math.nan, math.nan)
 HANDOFF_TOLERANCE = 1e-6  # in sample periods: a plan ending this close after a sample ends at it
 STARTS = (1.0, 1.5, 0.75)  # the first plan's starts: straight lines of these times a rough duration
 EXCITATION_MIN = 1e-3  # sum of b' W b before the payload estimate is trusted (W = diag(1 / u_max^2))
@@ -78,6 +79,19 @@ class PlusState:
     s_bb: float = 0.0  # estimator sums
     s_br: float = 0.0
     payload: float = 0.0  # kg, the mass the model now assumes
+
+    # the paper law's outputs (lambda_j, T_sync, sync_ok) have no meaning here: their neutral values
+    @property
+    def lambdas(self) -> Vec3:
+        return _NAN3
+
+    @property
+    def t_sync(self) -> float:
+        return math.nan
+
+    @property
+    def sync_ok(self) -> tuple[bool, bool, bool]:
+        return (True, True, True)
 
 
 @dataclass(frozen=True)
