@@ -175,15 +175,13 @@ def compile_library(dest: Path) -> Path:
         raise SolverUnavailable("no C compiler (cc or gcc, or $CC) to compile the NMTF+ problem")
     nlp, n_g = _nlp()
     solver = ca.nlpsol("gen", "fatrop", nlp, _options(n_g, 1))
+    code = ca.CodeGenerator("nlp.c")
+    code.add(solver.oracle())  # "nlp": (x, p) -> (f, g), and what nlpsol loads from a library with it:
+    for name in solver.get_function():  # nlp_f, nlp_g and their derivatives
+        code.add(solver.get_function(name))
     dest.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=dest.parent) as tmp:
-        source = Path(tmp) / "nlp.c"
-        cwd = os.getcwd()
-        os.chdir(tmp)  # generate_dependencies writes into the working folder
-        try:
-            solver.generate_dependencies("nlp.c")
-        finally:
-            os.chdir(cwd)
+        source = Path(code.generate(f"{tmp}{os.sep}"))
         out = Path(tmp) / dest.name
         subprocess.run([compiler, "-O1", "-fPIC", "-shared", str(source), "-o", str(out), "-lm"], check=True,
                        capture_output=True)

@@ -202,3 +202,29 @@ def test_every_nmtf_plus_scenario_key_reaches_the_fmu_and_the_in_process_law_ali
     assert [tuple(r[:3]) for r in rows] == [tuple(u) for u in rec.u.tolist()]
     jacobi = replace(s, run=replace(s.run, coupling="jacobi"))
     assert runner.controller_parameters(jacobi)["input_delay"] == runner.plus_config(jacobi).input_delay == 1
+
+
+def test_without_library_or_compiler_the_fmu_says_so_and_runs_the_uncompiled_problem(controller_fmu, tmp_path
+                                                                                      ) -> None:
+    """The FMU's shipped library removed, an empty cache and a failing compiler: it logs both and still runs."""
+    unpacked = tmp_path / "fmu"
+    with zipfile.ZipFile(controller_fmu) as zf:
+        zf.extractall(unpacked)
+    for lib in (unpacked / "resources" / "nmtf_controller" / "_compiled").glob("*.so"):
+        lib.unlink()
+    script = f"""
+from fmpy import simulate_fmu
+messages = []
+def logger(*args):
+    messages.append(args[-1].decode() if isinstance(args[-1], bytes) else str(args[-1]))
+r = simulate_fmu({str(unpacked)!r}, start_values={{"law": 1}}, stop_time=0.03, output=["replans", "replans_missed"],
+                 logger=logger, debug_logging=True)
+print("re-plans tried", int(r["replans"][-1] + r["replans_missed"][-1]))
+print("\\n".join(messages))
+"""
+    env = {**os.environ, "PUMA_NMTF_CACHE": str(tmp_path / "cache"), "CC": "/bin/false"}
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600, env=env)
+    assert out.returncode == 0, out.stderr
+    assert "compiling its problem for this machine" in out.stdout
+    assert "runs the uncompiled problem" in out.stdout
+    assert "re-plans tried 2" in out.stdout  # at 0 and 20 ms
