@@ -212,6 +212,7 @@ def parse(raw: dict, where: str) -> Scenario:
         c["b_p"] = _rad(c.pop("b_p_deg"))
     if "b_v_deg_s" in c:
         c["b_v"] = _rad(c.pop("b_v_deg_s"))
+    _check_nmtf_plus(c, where)
     scenario = Scenario(
         name=raw["name"],
         description=raw["description"],
@@ -222,6 +223,18 @@ def parse(raw: dict, where: str) -> Scenario:
         source=where,
     )
     return replace(scenario, sweep=_parse_sweep(raw.get("sweep", {}), scenario, where))
+
+
+def _check_nmtf_plus(c: dict[str, Any], where: str) -> None:
+    """NMTF+ re-plans at samples: its period must be a whole number (>= 2) of sample periods."""
+    defaults = ControllerSettings()
+    if c.get("law", defaults.law) != "nmtf+":
+        return
+    period, dt = c.get("replan_period", defaults.replan_period), c.get("sample_period", defaults.sample_period)
+    ratio = period / dt
+    if round(ratio) < 2 or abs(ratio - round(ratio)) > 1e-9 * ratio:
+        raise ScenarioError(f"{where}: controller.replan_period = {period!r} s must be a whole multiple (>= 2) of "
+                            f"controller.sample_period = {dt!r} s")
 
 
 def _parse_sweep(raw: Any, base: Scenario, where: str) -> dict[str, tuple[Any, ...]]:

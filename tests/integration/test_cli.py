@@ -28,6 +28,18 @@ def test_run_writes_series_metrics_and_figures(fmus, tmp_path, capsys):
     assert (out / "case-ii.png").stat().st_size > 10_000 and (out / "case-ii_phase.png").stat().st_size > 10_000
 
 
+def test_run_under_nmtf_plus_reports_its_plan_and_reaches_rest_near_the_optimum(fmus, tmp_path, capsys):
+    pytest.importorskip("casadi", reason="NMTF+ needs the optimal extra (casadi)")
+    out = tmp_path / "plus"
+    assert main(["run", "case-ii-plus", "--out", str(out), "--fmus", _fmu_dir(fmus)]) == 0
+    printed = capsys.readouterr().out
+    assert "NMTF+                 plan ends at" in printed and "re-plans" in printed
+    metrics = json.loads((out / "case-ii-plus_metrics.json").read_text())
+    assert metrics["law"] == "nmtf+" and metrics["nmtf_plus"]["replans"] >= 5
+    assert metrics["metrics"]["cost_to_rest"] < 1.01 * 64.59  # the coupled optimum (docs/benchmarks.md)
+    assert metrics["lambda_j"] == [None, None, None]  # the paper law's weights do not exist under NMTF+
+
+
 @pytest.mark.parametrize("argv, expected", [
     (["run", "nope"], "unknown scenario 'nope'"),
     (["run", "missing.toml"], "no such scenario file"),

@@ -83,3 +83,13 @@ def test_missing_keys_and_bad_toml_and_unknown_names(tmp_path):
         scenario.load("nope")
     with pytest.raises(ScenarioError, match="q0_deg: expected a list of 3 numbers"):
         scenario.load(_write(tmp_path, GOOD.replace("[10.0, -20.0, 30.0]", "[10.0, -20.0]")))
+
+
+def test_nmtf_plus_replan_period_must_be_a_multiple_of_the_sample_period(tmp_path):
+    path = tmp_path / "plus.toml"
+    path.write_text('name = "p"\ndescription = "d"\n[move]\nq0_deg = [0, 0, 0]\nq_target_deg = [1, 1, 1]\n'
+                    '[controller]\nlaw = "nmtf+"\nreplan_period = 0.0205\n')
+    with pytest.raises(scenario.ScenarioError, match=r"replan_period = 0\.0205 s must be a whole multiple"):
+        scenario.load(path)
+    path.write_text(path.read_text().replace("0.0205", "0.03"))
+    assert scenario.load(path).controller.replan_period == 0.03
