@@ -66,10 +66,15 @@ class PlusRun:
                 "cost_with_dead_time": self.cost_with_dead_time, "payload_estimate": getattr(state, "payload", 0.0)}
 
 
+def with_plus(s: scenarios.Scenario) -> scenarios.Scenario:
+    """The scenario under NMTF+ (its other NMTF+ settings as they are)."""
+    return replace(s, controller=replace(s.controller, law="nmtf+"))
+
+
 def run_plus(s: scenarios.Scenario, plant: Puma600, believed: Puma600, cfg: nmtf.ControllerConfig, t_end: float
              ) -> PlusRun:
     """NMTF+ on the scenario (its controller.* NMTF+ settings, or the defaults), timed."""
-    pcfg = plus_config(replace(s, controller=replace(s.controller, law="nmtf+")))
+    pcfg = plus_config(with_plus(s))
     started = time.perf_counter()
     ctx = plus.make_context(cfg, pcfg, believed)
     context_s = time.perf_counter() - started
@@ -125,6 +130,7 @@ class MoveResult:
     plus_info: dict[str, Any]
     peak_ok: bool  # no torque beyond its bound in either run
     replan_ms: tuple[float, ...]  # every re-plan's wall time
+    other_starts_gain: float  # relative drop of the first plan's J with all three starts (0: the first start won)
 
 
 def study(moves: list[scenarios.Scenario], grid: int, arms, nmtf_config, log=lambda _m: None) -> list[MoveResult]:
@@ -154,8 +160,10 @@ def study(moves: list[scenarios.Scenario], grid: int, arms, nmtf_config, log=lam
         J_opt, T_opt = (best.cost(lam), best.T) if best is not None else (math.nan, math.nan)
         bound = np.array(plant.u_max) * (1 + 1e-12)
         peak_ok = bool((np.abs(rec.u) <= bound).all() and (np.abs(p.record.u) <= bound).all())
+        every = plus.make_context(cfg, replace(plus_config(with_plus(s)), starts=plus.STARTS), believed)
+        best_first = plus.first_plan(every, s.move.q0, s.move.qd0).plan
         out.append(MoveResult(s.name, s.plant.payload_mass, J_opt, T_opt, m, p.metrics, p.info(), peak_ok,
-                              tuple(1e3 * v for v in p.replan_s)))
+                              tuple(1e3 * v for v in p.replan_s), max(0.0, 1.0 - best_first.J / p.first.J)))
     return out
 
 
@@ -187,6 +195,8 @@ def study_lines(results: list[MoveResult], seed: int) -> list[str]:
     missed = sum(r.plus_info["missed"] for r in results)
     total = sum(r.plus_info["replans"] + r.plus_info["missed"] for r in results)
     loaded = sum(r.payload > 0 for r in results)
+    gains = [r.other_starts_gain for r in results]
+    won = sum(g > 1e-6 for g in gains)
     finite = [(v, r.label) for v, r in zip(n_plus, results, strict=True) if math.isfinite(v)]
     worst_value, worst_label = max(finite) if finite else (math.nan, "-")
     lines += ["", f"{len(results)} moves of seed {seed} ({loaded} with the full load); at rest within "
@@ -194,5 +204,7 @@ def study_lines(results: list[MoveResult], seed: int) -> list[str]:
               f"{sum(r.peak_ok for r in results)} of {len(results)} moves (both laws). NMTF+ first plan: median "
               f"{np.median(first):.1f} ms, worst {max(first):.1f} ms; re-plans: median {np.median(replan):.1f} ms, "
               f"p99 {np.percentile(replan, 99):.1f} ms, worst {replan.max():.1f} ms, {missed} of {total} missed "
-              f"their budget. NMTF+'s worst move: {worst_label} ({worst_value:.3f})."]
+              f"their budget. NMTF+'s worst move: {worst_label} ({worst_value:.3f}). The first plan's other two "
+              f"starts (plan_starts = 3) would have lowered its predicted J in {won} of {len(results)} moves, by "
+              f"at most {100 * max(gains, default=0.0):.2g} %."]
     return lines
