@@ -161,13 +161,20 @@ def _stage(spec: FmuSpec, stage: Path) -> Path:
 def _stage_nmtf_plus(package: Path) -> None:
     """Put NMTF+'s compiled problem (``nmtf_controller.plan``) into the staged package's ``_compiled/``.
 
-    It is compiled here once per machine and cached; without CasADi or a C compiler the FMU ships without it
-    and a host compiles it on first use of law = 1 (or runs the uncompiled problem), which is logged.
+    It is compiled here once per machine and cached; without CasADi (silently) or a C compiler (with a warning)
+    the FMU ships without it, and a host compiles it on first use of law = 1 (or runs the uncompiled problem),
+    which the FMU logs.
     """
+    if importlib.util.find_spec("casadi") is None:
+        return  # no NMTF+ here (nothing to say to a user of the paper's law); a host with casadi compiles it
     from nmtf_controller import plan
 
     try:
-        lib = plan.find_library()
+        lib = plan.find_library(compile_missing=False)
+        if lib is None:
+            logging.getLogger(__name__).warning("compiling NMTF+'s problem for this machine, once (20-30 s; "
+                                                "cached in %s)", plan.cache_dir())
+            lib = plan.find_library()
     except plan.SolverUnavailable as exc:
         logging.getLogger(__name__).warning("NmtfController.fmu ships no compiled NMTF+ problem: %s", exc)
         return
