@@ -171,12 +171,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     import tempfile
 
     from .design import design_for_scenario
-    from .runner import run_scenario
+    from .runner import require_law, run_scenario
     from .scenario import load
 
     s = load(args.scenario)
     if s.sweep:
         raise ValueError(f"{s.name} is a sweep: use 'nmtf sweep {args.scenario}'")
+    require_law(s)
     out = args.out or Path("results") / s.name
     pi = design_for_scenario(s)  # designed and checked before every run (README "PI design")
     if not pi.ok and not args.force:

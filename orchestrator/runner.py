@@ -73,6 +73,17 @@ def controller_parameters(s: Scenario, gains: nmtf.PIGains | None = None,
     return out
 
 
+def require_law(s: Scenario) -> None:
+    """Refuse, before anything runs, a scenario whose law cannot run here (NMTF+ without casadi)."""
+    if s.controller.law == "nmtf+":
+        from nmtf_controller.plan import SolverUnavailable, casadi_module
+
+        try:
+            casadi_module()
+        except SolverUnavailable as exc:
+            raise SolverUnavailable(f"{s.name} uses controller.law = \"nmtf+\": {exc}") from None
+
+
 def plus_config(s: Scenario) -> plus.PlusConfig | None:
     """NMTF+'s settings for a scenario as the controller FMU builds them from its parameters; None for NMTF."""
     c = s.controller
@@ -167,6 +178,7 @@ def run_scenario(
     the controller FMU; a design that fails its check refuses the run (the result's recording holds only the
     error, nothing is simulated) unless ``force``.
     """
+    require_law(s)
     box = None
     if gains is None and design:
         pi_design = pi_design or design_for_scenario(s)

@@ -40,6 +40,19 @@ def test_run_under_nmtf_plus_reports_its_plan_and_reaches_rest_near_the_optimum(
     assert metrics["lambda_j"] == [None, None, None]  # the paper law's weights do not exist under NMTF+
 
 
+def test_nmtf_plus_without_casadi_is_refused_before_anything_runs_in_one_line(monkeypatch, tmp_path, capsys):
+    from nmtf_controller import plan
+
+    def missing():
+        raise plan.SolverUnavailable("NMTF+ (law = 1) needs the Python package 'casadi' (pip install casadi)")
+
+    monkeypatch.setattr(plan, "casadi_module", missing)
+    assert main(["run", "case-ii-plus", "--out", str(tmp_path / "x")]) == 1
+    err = capsys.readouterr().err
+    assert 'case-ii-plus uses controller.law = "nmtf+"' in err and "'casadi'" in err
+    assert len(err.strip().splitlines()) == 1 and not (tmp_path / "x").exists()
+
+
 @pytest.mark.parametrize("argv, expected", [
     (["run", "nope"], "unknown scenario 'nope'"),
     (["run", "missing.toml"], "no such scenario file"),
