@@ -252,6 +252,10 @@ class NmtfController(TableSlave):
         bad = [f"{fmi_name('q', j)} = {v!r} rad" for j, v in enumerate(q) if not _isfinite(v)]
         if self._law == 1:
             bad += [f"{fmi_name('qd', j)} = {v!r} rad/s" for j, v in enumerate(self._qd) if not _isfinite(v)]
+            moving = [f"{fmi_name('qd_target', j)} = {v!r} rad/s" for j, v in enumerate(self._qd_target) if v != 0.0]
+            if moving:
+                raise ValueError(f"NMTF+ (law = 1) plans to rest at q_target, but {', '.join(moving)}: set it to 0 "
+                                 "or use law = 0")
         if bad:
             raise ValueError(f"measured input {', '.join(bad)} is not finite at exitInitializationMode "
                              "(the output before the first sample is the holding torque g(q); NMTF+ plans from "

@@ -228,3 +228,10 @@ print("\\n".join(messages))
     assert "compiling its problem for this machine" in out.stdout
     assert "runs the uncompiled problem" in out.stdout
     assert "re-plans tried 2" in out.stdout  # at 0 and 20 ms
+
+
+def test_nmtf_plus_with_a_moving_target_fails_initialization_naming_the_variable(make_controller: Make) -> None:
+    ctrl = started(make_controller, {"law": 1, "qd_target[2]": 0.1})
+    assert any("plans to rest" in m and "qd_target[2] = 0.1" in m for _, m in ctrl.messages), ctrl.messages
+    with pytest.raises(Exception):  # noqa: B017 - fmpy raises its FMICallException for fmi2Discard
+        ctrl.fmu.doStep(0.0, 1e-3)
