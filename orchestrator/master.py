@@ -342,7 +342,10 @@ def run(setup: CoSimSetup) -> Recording:
 
 
 def _final_outputs(ctrl: _Fmu) -> dict[str, float]:
-    """The controller's run summary outputs (plan_T, replans, ...), once after the loop."""
+    """The controller's run summary outputs (plan_T, replans, ...), once after the loop; {} for a controller
+    FMU that has none (built before NMTF+)."""
+    if not all(name in ctrl.unpacked.vr for name in (*CTRL_FINAL_REAL, *CTRL_FINAL_INT)):
+        return {}
     reals = dict(zip(CTRL_FINAL_REAL, ctrl.fmu.getReal(ctrl.refs(CTRL_FINAL_REAL)), strict=True))
     ints = dict(zip(CTRL_FINAL_INT, ctrl.fmu.getInteger(ctrl.refs(CTRL_FINAL_INT)), strict=True))
     return {**reals, **{k: float(v) for k, v in ints.items()}}
