@@ -11,8 +11,9 @@ problem.
 Everything that changes between solves is a parameter of the one compiled problem: the arm model's 16 lumped
 constants (so a payload, believed or estimated, never means a new compile), lambda, x0, q_f and the bounds.
 The problem's functions are generated as C and compiled once per machine (about 30 s with ``cc -O1``) into a
-cache keyed by a digest of this module, the dynamics and the CasADi version; ``nmtf build-fmus`` ships the
-library in the FMU so that a user's machine needs CasADi but no compiler. Without a library and a compiler the
+cache keyed by a digest of this module, the dynamics, the CasADi version and the platform; ``nmtf build-fmus``
+ships the library in the FMU so that a user's machine with the same CasADi version needs no compiler (another
+version or platform looks for, or compiles, its own). Without a library and a compiler the
 uncompiled problem is used (the same solutions within the solver's tolerance, several times slower).
 """
 
@@ -21,6 +22,7 @@ from __future__ import annotations
 import hashlib
 import math
 import os
+import platform
 import shutil
 import subprocess
 import sys
@@ -150,7 +152,7 @@ def _digest() -> str:
     h = hashlib.sha256()
     for module in (sys.modules[__name__], dynamics):
         h.update(Path(module.__file__).read_bytes())
-    h.update(f"{ca.__version__} N={N} {sys.platform}".encode())
+    h.update(f"{ca.__version__} N={N} {sys.platform} {platform.machine()}".encode())
     return h.hexdigest()[:16]
 
 
