@@ -105,6 +105,7 @@ class PlusContext:
     replan: nlp.Solver
     basis: tuple[dynamics.ArmModel, dynamics.ArmModel] = field(init=False)  # the arm with 0 and 1 kg
     every: int = field(init=False)  # samples per re-plan
+    _models: dict[float, dynamics.ArmModel] = field(init=False, default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         off = self.arm.payload.offset
@@ -123,8 +124,14 @@ class PlusContext:
         object.__setattr__(self, "every", every)
 
     def model(self, payload: float) -> dynamics.ArmModel:
-        """The arm model carrying ``payload`` kg at the believed offset."""
-        return dynamics.ArmModel.from_params(self.arm.with_payload(payload, self.arm.payload.offset))
+        """The arm model carrying ``payload`` kg at the believed offset (remembered: a pure function of it)."""
+        model = self._models.get(payload)
+        if model is None:
+            if len(self._models) > 64:
+                self._models.clear()
+            model = self._models[payload] = dynamics.ArmModel.from_params(
+                self.arm.with_payload(payload, self.arm.payload.offset))
+        return model
 
 
 def make_context(cfg: ControllerConfig, pcfg: PlusConfig, arm: Puma600) -> PlusContext:

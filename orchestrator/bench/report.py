@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from nmtf_controller import nmtf
+from nmtf_controller import nmtf, plus
 from puma_plant import dynamics
 from puma_plant.params import Puma600, load_puma600
 
@@ -292,6 +292,14 @@ def _optimum_rows(result: CaseResult, plant: Puma600, s: scenarios.Scenario, rec
 def online_costs(fmu_path: Path | None = None, episodes: int = 5, with_fmu: bool = True,
                  log: Log = lambda _m: None) -> list[dict[str, Any]]:
     """Per-sample cost of each controller on case II (lambda 100, 1 ms) and each planner's one-off cost."""
+    if with_fmu and fmu_path is None:  # one build for every FMU timing, before any FMU is loaded here
+        import tempfile
+
+        from ..build import build_fmus
+
+        with tempfile.TemporaryDirectory(prefix="nmtf_bench_fmu_") as tmp:
+            (built,) = build_fmus(Path(tmp), which=("controller",))
+            return online_costs(built, episodes, with_fmu, log)
     from . import timing
 
     s = scenarios.load("case-ii")
@@ -317,6 +325,18 @@ def online_costs(fmu_path: Path | None = None, episodes: int = 5, with_fmu: bool
     inproc = timing.nmtf_inprocess(believed, cfg, rec, episodes)
     add("NMTF, nmtf.step in process: NMTF-law sample", inproc["nmtf"])
     add("NMTF, nmtf.step in process: PI sample", inproc["pi"])
+    if have("casadi"):
+        log("online cost: NMTF+")
+        ctx = plus.make_context(cfg, plus.PlusConfig(), believed)
+        rec_plus = run_inprocess(plant, believed, cfg, q0, s.move.qd0, 0.6, s.plant.max_step, plus_ctx=ctx)
+        if with_fmu:
+            fmu_plus = timing.nmtf_fmu(fmu_path, rec_plus, episodes, {"law": 1})
+            add("NMTF+, controller FMU via fmpy: a sample between re-plans", fmu_plus["nmtf"],
+                note="includes the samples that re-plan (one in 20)")
+        inplus = timing.plus_inprocess(ctx, rec_plus, episodes)
+        add("NMTF+, plus.step in process: a sample between re-plans", inplus["plan"])
+        add("NMTF+, plus.step in process: a sample that re-plans", inplus["replan"], note="every 20 ms")
+        add("NMTF+, plus.step in process: PI sample", inplus["pi"])
     t0 = time.perf_counter()
     wc = planners.worst_case(load_puma600().with_payload(load_puma600().full_load_mass))
     bounds_s = time.perf_counter() - t0

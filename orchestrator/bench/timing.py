@@ -15,7 +15,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from nmtf_controller import nmtf
+from nmtf_controller import nmtf, plus
 from puma_plant import dynamics
 from puma_plant.params import Puma600
 
@@ -64,11 +64,28 @@ def nmtf_inprocess(arm: Puma600, cfg: nmtf.ControllerConfig, rec, episodes: int 
     return {"first": Stat.of(first), "nmtf": Stat.of(law), "pi": Stat.of(pi)}
 
 
-def nmtf_fmu(fmu_path: Path | None, rec, episodes: int = 5) -> dict[str, Stat]:
+def plus_inprocess(ctx: plus.PlusContext, rec, episodes: int = 5) -> dict[str, Stat]:
+    """plus.step per sample on the recorded inputs: samples between re-plans, samples that re-plan, PI samples."""
+    inputs, modes = _inputs(rec)
+    plain, replan, pi = [], [], []
+    for episode in range(episodes + 1):
+        state = plus.first_plan(ctx, inputs[0][:3], inputs[0][3:])
+        for k, x in enumerate(inputs):
+            before = state.replans + state.missed
+            t0 = time.perf_counter()
+            _, state = plus.step(ctx, state, x[:3], x[3:])
+            seconds = time.perf_counter() - t0
+            if episode:  # the first episode warms up
+                kind = replan if state.replans + state.missed > before else pi if modes[k] == (1, 1, 1) else plain
+                kind.append(seconds)
+    return {"plan": Stat.of(plain), "replan": Stat.of(replan), "pi": Stat.of(pi)}
+
+
+def nmtf_fmu(fmu_path: Path | None, rec, episodes: int = 5, params: dict | None = None) -> dict[str, Stat]:
     """The controller FMU through fmpy (built into a temporary folder when ``fmu_path`` is None).
 
-    The FMU runs with its default parameters (case II, lambda 100, 1 ms): ``rec`` must be that case's
-    in-process loop; every torque it returns is checked against the loop's.
+    The FMU runs with its default parameters (case II, lambda 100, 1 ms) plus Integer ``params`` (``law``):
+    ``rec`` must be that case's in-process loop; every torque it returns is checked against the loop's.
     """
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
@@ -96,6 +113,8 @@ def nmtf_fmu(fmu_path: Path | None, rec, episodes: int = 5) -> dict[str, Stat]:
                 fmu.setupExperiment(startTime=0.0)
                 fmu.enterInitializationMode()
                 fmu.setReal(vr_in, list(inputs[0]))
+                if params:
+                    fmu.setInteger([vr[n] for n in params], list(params.values()))
                 fmu.exitInitializationMode()
                 times = []
                 for k, x in enumerate(inputs):
