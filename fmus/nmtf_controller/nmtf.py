@@ -200,6 +200,13 @@ def sample_params(
     return averaged(joint_params(model, q, qd, u_prev), p_final, cfg.eta)
 
 
+def pi_torque(cfg: ControllerConfig, j: int, e_p: float, e_v: float, integ: float) -> tuple[float, float]:
+    """Joint j's PI stage (Section II-D): the saturated torque and the next integrator value for the errors
+    e_p = q_f - q, e_v = q_f' - q'; NMTF+ hands over to the same stage."""
+    raw = pi_output(j, cfg.gains, e_p, e_v, integ)
+    return pi_update(j, cfg.gains, e_p, e_v, integ, raw, cfg.u_min[j], cfg.u_max[j], cfg.sample_period)
+
+
 def step(
     model: dynamics.ArmModel,
     cfg: ControllerConfig,
@@ -228,11 +235,7 @@ def step(
                 g_final = dynamics.gravity(model, cfg.q_target)
             integ[j] = g_final[j]  # bumpless: start from the holding torque, not the last bang
         if mode[j] == PI:
-            e_p, e_v = -z_p, -z_v
-            raw = pi_output(j, cfg.gains, e_p, e_v, integ[j])
-            u_j, integ[j] = pi_update(
-                j, cfg.gains, e_p, e_v, integ[j], raw, cfg.u_min[j], cfg.u_max[j], cfg.sample_period
-            )
+            u_j, integ[j] = pi_torque(cfg, j, -z_p, -z_v, integ[j])
             no_auth.append(False)
         else:
             prob = joint_problem(cfg, p, j, lambdas[j])

@@ -33,8 +33,7 @@ from puma_plant import dynamics
 from puma_plant.params import Puma600
 
 from . import plan as nlp
-from .nmtf import NMTF, PI, ControllerConfig
-from .pi import pi_output, pi_update
+from .nmtf import NMTF, PI, ControllerConfig, pi_torque
 
 Vec3 = tuple[float, float, float]
 _NAN3 = (math.nan, math.nan, math.nan)
@@ -313,9 +312,7 @@ def step(ctx: PlusContext, state: PlusState, q: Vec3, qd: Vec3) -> tuple[Vec3, P
                     mode[j], integ[j] = PI, g_f[j]  # bumpless: from the holding torque at the target
         out = []
         for j in range(3):
-            e_p, e_v = cfg.q_target[j] - q[j], cfg.qd_target[j] - qd[j]
-            raw = pi_output(j, cfg.gains, e_p, e_v, integ[j])
-            u_j, integ[j] = pi_update(j, cfg.gains, e_p, e_v, integ[j], raw, cfg.u_min[j], cfg.u_max[j], dt)
+            u_j, integ[j] = pi_torque(cfg, j, cfg.q_target[j] - q[j], cfg.qd_target[j] - qd[j], integ[j])
             out.append(u_j)
         u = (out[0], out[1], out[2])
     new_state = PlusState(k=state.k + 1, u_prev=u, u_prev2=state.u_prev, mode=(mode[0], mode[1], mode[2]),
