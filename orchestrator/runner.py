@@ -90,7 +90,7 @@ def plus_config(s: Scenario) -> plus.PlusConfig | None:
     if c.law != "nmtf+":
         return None
     return plus.PlusConfig(replan_period=c.replan_period, max_iter=c.plan_max_iter,
-                           starts=plus.STARTS[:c.plan_starts], estimate_payload=c.estimate_payload,
+                           starts=c.plan_starts, estimate_payload=c.estimate_payload,
                            input_delay=input_delay(s))
 
 

@@ -212,7 +212,7 @@ def parse(raw: dict, where: str) -> Scenario:
         c["b_p"] = _rad(c.pop("b_p_deg"))
     if "b_v_deg_s" in c:
         c["b_v"] = _rad(c.pop("b_v_deg_s"))
-    _check_nmtf_plus(c, where)
+    _check_nmtf_plus(c, tables["run"], where)
     scenario = Scenario(
         name=raw["name"],
         description=raw["description"],
@@ -225,16 +225,18 @@ def parse(raw: dict, where: str) -> Scenario:
     return replace(scenario, sweep=_parse_sweep(raw.get("sweep", {}), scenario, where))
 
 
-def _check_nmtf_plus(c: dict[str, Any], where: str) -> None:
-    """NMTF+ re-plans at samples: its period must be a whole number (>= 2) of sample periods."""
+def _check_nmtf_plus(c: dict[str, Any], run: dict[str, Any], where: str) -> None:
+    """NMTF+ re-plans at samples: the controller FMU's own rule (``plus.replan_samples``), checked on load."""
+    from nmtf_controller.plus import replan_samples
+
     defaults = ControllerSettings()
     if c.get("law", defaults.law) != "nmtf+":
         return
     period, dt = c.get("replan_period", defaults.replan_period), c.get("sample_period", defaults.sample_period)
-    ratio = period / dt
-    if round(ratio) < 2 or abs(ratio - round(ratio)) > 1e-9 * ratio:
-        raise ScenarioError(f"{where}: controller.replan_period = {period!r} s must be a whole multiple (>= 2) of "
-                            f"controller.sample_period = {dt!r} s")
+    try:
+        replan_samples(period, dt, 1 if run.get("coupling") == "jacobi" else 0)
+    except ValueError as exc:
+        raise ScenarioError(f"{where}: controller.{exc}") from None
 
 
 def _parse_sweep(raw: Any, base: Scenario, where: str) -> dict[str, tuple[Any, ...]]:

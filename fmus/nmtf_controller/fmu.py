@@ -184,7 +184,7 @@ VARIABLES = (
              attr="_plan_max_iter", start=plus.DEFAULTS.max_iter, min=1, check=_at_least_one),
     Variable("plan_starts", _PAR, _FIXED, "NMTF+: starts of the first plan (straight lines of 1, 1.5 and 0.75 "
              "times a rough duration, in this order); the cheapest converged plan is kept", type="Integer",
-             attr="_plan_starts", start=len(plus.DEFAULTS.starts), min=1, max=len(plus.STARTS),
+             attr="_plan_starts", start=plus.DEFAULTS.starts, min=1, max=len(plus.STARTS),
              check=_starts),
     Variable("input_delay", _PAR, _FIXED, "NMTF+: samples between an output of u and the plant holding it: 0 "
              "for a master that steps the controller first (Gauss-Seidel), 1 for one that steps both FMUs in "
@@ -272,7 +272,7 @@ class NmtfController(TableSlave):
         self._p_final = nmtf.final_params(model, self._cfg)
         if self._law == 1:
             self._pcfg = plus.PlusConfig(replan_period=self._replan_period, max_iter=int(self._plan_max_iter),
-                                         starts=plus.STARTS[:int(self._plan_starts)],
+                                         starts=int(self._plan_starts),
                                          estimate_payload=bool(self._estimate_payload),
                                          input_delay=int(self._input_delay))
             self._state = plus.first_plan(self.plus_context(), q, _vec(self._qd))

@@ -19,6 +19,7 @@ uncompiled problem is used (the same solutions within the solver's tolerance, se
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import math
 import os
@@ -146,7 +147,9 @@ def _nlp():
     return {"x": ca.vertcat(*var), "f": cost, "g": gg, "p": par}, gg.numel()
 
 
+@functools.cache
 def _digest() -> str:
+    """Of the code the compiled problem comes from (fixed for a process: its modules are imported once)."""
     ca = casadi_module()
 
     h = hashlib.sha256()

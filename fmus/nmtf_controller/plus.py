@@ -51,7 +51,7 @@ class PlusConfig:
     replan_period: float = 0.02  # s, a multiple of the sample period
     max_iter: int = 15  # a re-plan's iteration budget
     first_max_iter: int = 300  # the first plan's, per start
-    starts: tuple[float, ...] = STARTS[:1]  # first-plan starts: factors on the straight line's duration
+    starts: int = 1  # the first plan compares the first `starts` of STARTS (the others only where these fail)
     estimate_payload: bool = True
     min_horizon: float = 0.04  # s: no re-plan that would leave less than this
     input_delay: int = 0  # samples from an output to the plant applying it: 0 Gauss-Seidel, 1 Jacobi (parallel)
@@ -102,35 +102,54 @@ class PlusContext:
     arm: Puma600  # the believed arm (its payload is the estimate's start)
     first: nlp.Solver
     replan: nlp.Solver
-    basis: tuple[dynamics.ArmModel, dynamics.ArmModel] = field(init=False)  # the arm with 0 and 1 kg
+    basis: tuple[dynamics.ArmModel, dynamics.ArmModel] = field(init=False)  # the arm with 0 and `unit` kg
+    unit: float = field(init=False)  # kg, the basis payload
+    weights: Vec3 = field(init=False)  # the estimator's 1 / u_max^2 per joint
     every: int = field(init=False)  # samples per re-plan
-    _models: dict[float, dynamics.ArmModel] = field(init=False, default_factory=dict, compare=False, repr=False)
+    _models: dict[float, tuple[dynamics.ArmModel, Vec3]] = field(init=False, default_factory=dict, compare=False,
+                                                                 repr=False)
 
     def __post_init__(self) -> None:
         off = self.arm.payload.offset
         unit = min(1.0, self.arm.payload_mass_max)
+        object.__setattr__(self, "unit", unit)
+        object.__setattr__(self, "weights", tuple(1.0 / (u * u) for u in self.cfg.u_max))
         object.__setattr__(self, "basis", (dynamics.ArmModel.from_params(self.arm.with_payload(0.0, off)),
                                            dynamics.ArmModel.from_params(self.arm.with_payload(unit, off))))
-        ratio = self.pcfg.replan_period / self.cfg.sample_period
-        every = round(ratio)
-        if every < 1 or abs(ratio - every) > 1e-9 * max(1.0, ratio):
-            raise ValueError(f"replan_period = {self.pcfg.replan_period!r} s must be a whole multiple of "
-                             f"sample_period = {self.cfg.sample_period!r} s")
-        if self.pcfg.input_delay not in (0, 1):
-            raise ValueError(f"input_delay must be 0 or 1 samples, got {self.pcfg.input_delay!r}")
-        if every <= self.pcfg.input_delay:
-            raise ValueError("replan_period must be longer than the input delay")
-        object.__setattr__(self, "every", every)
+        object.__setattr__(self, "every", replan_samples(self.pcfg.replan_period, self.cfg.sample_period,
+                                                         self.pcfg.input_delay))
 
     def model(self, payload: float) -> dynamics.ArmModel:
-        """The arm model carrying ``payload`` kg at the believed offset (remembered: a pure function of it)."""
-        model = self._models.get(payload)
-        if model is None:
+        """The arm model carrying ``payload`` kg at the believed offset."""
+        return self._model_and_holding(payload)[0]
+
+    def holding(self, payload: float) -> Vec3:
+        """g(q_target) of that model: the torque that holds the arm at the target."""
+        return self._model_and_holding(payload)[1]
+
+    def _model_and_holding(self, payload: float) -> tuple[dynamics.ArmModel, Vec3]:
+        """Both, remembered (pure functions of the payload; the estimate changes rarely once converged)."""
+        known = self._models.get(payload)
+        if known is None:
             if len(self._models) > 64:
                 self._models.clear()
-            model = self._models[payload] = dynamics.ArmModel.from_params(
-                self.arm.with_payload(payload, self.arm.payload.offset))
-        return model
+            model = dynamics.ArmModel.from_params(self.arm.with_payload(payload, self.arm.payload.offset))
+            known = self._models[payload] = (model, dynamics.gravity(model, self.cfg.q_target))
+        return known
+
+
+def replan_samples(replan_period: float, sample_period: float, input_delay: int = 0) -> int:
+    """Samples per re-plan; ValueError unless replan_period is a whole multiple of sample_period longer than
+    the input delay (0 or 1 samples)."""
+    if input_delay not in (0, 1):
+        raise ValueError(f"input_delay must be 0 or 1 samples, got {input_delay!r}")
+    ratio = replan_period / sample_period
+    every = round(ratio)
+    if every <= input_delay or abs(ratio - every) > 1e-9 * max(1.0, ratio):
+        raise ValueError(f"replan_period = {replan_period!r} s must be a whole multiple of sample_period = "
+                         f"{sample_period!r} s" + (" and longer than it (one sample of input delay)"
+                                                   if input_delay else ""))
+    return every
 
 
 def make_context(cfg: ControllerConfig, pcfg: PlusConfig, arm: Puma600) -> PlusContext:
@@ -215,9 +234,8 @@ def first_plan(ctx: PlusContext, q0: Vec3, qd0: Vec3) -> PlusState:
         x0 = dynamics.rk4_step(model, x0, hold, t0)
     T = bang_time(model, ctx.cfg, x0)
     best = None
-    fallbacks = tuple(f for f in STARTS if f not in ctx.pcfg.starts)
-    for i, factor in enumerate((*ctx.pcfg.starts, *fallbacks)):
-        if best is not None and i >= len(ctx.pcfg.starts):
+    for i, factor in enumerate(STARTS):
+        if best is not None and i >= ctx.pcfg.starts:
             break  # the fallback starts are tried only where none of the configured ones converged
         p, ok = _solve(ctx, ctx.first, payload, x0, straight_guess(model, ctx.cfg, x0, factor * T), t0)
         if ok and (best is None or p.J < best.J):
@@ -243,12 +261,11 @@ def _estimate(ctx: PlusContext, state: PlusState, x: tuple[float, ...]) -> tuple
     m0, m1 = ctx.basis
     t0 = dynamics.inverse_dynamics(m0, q, qd, qdd)
     t1 = dynamics.inverse_dynamics(m1, q, qd, qdd)
-    unit = min(1.0, ctx.arm.payload_mass_max)
     s_bb, s_br = state.s_bb, state.s_br
     held = state.u_prev2 if ctx.pcfg.input_delay else state.u_prev
     for j in range(3):
-        w = 1.0 / (ctx.cfg.u_max[j] * ctx.cfg.u_max[j])
-        b = (t1[j] - t0[j]) / unit
+        w = ctx.weights[j]
+        b = (t1[j] - t0[j]) / ctx.unit
         s_bb += w * b * b
         s_br += w * b * (held[j] - t0[j])
     if s_bb < EXCITATION_MIN:
@@ -261,12 +278,12 @@ def _near_stop(arm: Puma600, x: tuple[float, ...]) -> bool:
     return any(x[j] - arm.q_min[j] < NEAR_STOP or arm.q_max[j] - x[j] < NEAR_STOP for j in range(3))
 
 
-def _predict(ctx: PlusContext, model: dynamics.ArmModel, p: nlp.Plan, x: tuple[float, ...], t: float,
-             sent: Vec3) -> tuple[float, ...]:
+def _predict(ctx: PlusContext, payload: float, p: nlp.Plan, x: tuple[float, ...], t: float, sent: Vec3
+             ) -> tuple[float, ...]:
     """The state one re-plan period after t under the torques the plant will hold until then (with an input
-    delay, first the output ``sent`` at the previous sample)."""
+    delay, first the output ``sent`` at the previous sample), on the model carrying ``payload``."""
     dt = ctx.cfg.sample_period
-    g_f = dynamics.gravity(model, ctx.cfg.q_target)
+    model, g_f = ctx.model(payload), ctx.holding(payload)
     for i in range(ctx.every):
         planned = i >= ctx.pcfg.input_delay
         u = _clipped(ctx.cfg, p.mean_torque(t + i * dt, t + (i + 1) * dt, g_f)) if planned else sent
@@ -293,8 +310,7 @@ def step(ctx: PlusContext, state: PlusState, q: Vec3, qd: Vec3) -> tuple[Vec3, P
     planning = state.mode == (NMTF, NMTF, NMTF) and plan is not None
     if planning and state.k % ctx.every == 0 and plan.t_end - (t + ctx.pcfg.replan_period) >= ctx.pcfg.min_horizon:
         t_a = t + ctx.pcfg.replan_period
-        model = ctx.model(payload)
-        x_a = _predict(ctx, model, plan, x, t, state.u_prev)
+        x_a = _predict(ctx, payload, plan, x, t, state.u_prev)
         start = draft if draft is not None and draft.t_end > t_a + ctx.pcfg.min_horizon else plan
         new, ok = _solve(ctx, ctx.replan, payload, x_a, resampled(start, t_a), t_a)
         if ok:
@@ -302,7 +318,7 @@ def step(ctx: PlusContext, state: PlusState, q: Vec3, qd: Vec3) -> tuple[Vec3, P
         else:
             draft, missed = new, missed + 1
     mode, integ = list(state.mode), list(state.integ)
-    g_f = dynamics.gravity(ctx.model(payload), cfg.q_target)
+    g_f = ctx.holding(payload)
     if planning and t + lead < plan.t_end - HANDOFF_TOLERANCE * dt:
         u = _clipped(cfg, plan.mean_torque(t + lead, t + lead + dt, g_f))
     else:

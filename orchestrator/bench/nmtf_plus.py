@@ -160,7 +160,7 @@ def study(moves: list[scenarios.Scenario], grid: int, arms, nmtf_config, log=lam
         J_opt, T_opt = (best.cost(lam), best.T) if best is not None else (math.nan, math.nan)
         bound = np.array(plant.u_max) * (1 + 1e-12)
         peak_ok = bool((np.abs(rec.u) <= bound).all() and (np.abs(p.record.u) <= bound).all())
-        every = plus.make_context(cfg, replace(plus_config(with_plus(s)), starts=plus.STARTS), believed)
+        every = plus.make_context(cfg, replace(plus_config(with_plus(s)), starts=len(plus.STARTS)), believed)
         best_first = plus.first_plan(every, s.move.q0, s.move.qd0).plan
         out.append(MoveResult(s.name, s.plant.payload_mass, J_opt, T_opt, m, p.metrics, p.info(), peak_ok,
                               tuple(1e3 * v for v in p.replan_s), max(0.0, 1.0 - best_first.J / p.first.J)))

@@ -109,10 +109,6 @@ def nmtf_config(s: scenarios.Scenario, believed: Puma600) -> nmtf.ControllerConf
                                sync_every=c.sync_every, variant=c.variant, **extra)
 
 
-def p_period(s: scenarios.Scenario) -> float:
-    return s.controller.replan_period
-
-
 # ---- rows ----------------------------------------------------------------------------------------------------
 
 @dataclass
@@ -205,7 +201,8 @@ def run_case(case: BenchCase, grid: int = DEFAULT_GRID, optimal: bool = True, pe
         log(f"{case.label}: NMTF+")
         try:
             p = nmtf_plus.run_plus(s, plant, believed, cfg, t_end)
-            rows.append(Row(f"NMTF+ (λ = {lam:g}, re-plan every {p_period(s) * 1e3:g} ms)", "nmtf+", p.metrics,
+            rows.append(Row(f"NMTF+ (λ = {lam:g}, re-plan every {s.controller.replan_period * 1e3:g} ms)", "nmtf+",
+                            p.metrics,
                             lam, p.info()))
         except ValueError as exc:  # no first plan: reported, not hidden
             notes.append(f"NMTF+ did not run on {case.label}: {exc}")
