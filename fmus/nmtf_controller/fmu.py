@@ -131,8 +131,8 @@ VARIABLES = (
              "plan_max_iter (the previous plan was kept); 0 under law 0", type="Integer",
              get=lambda s, _: s.plus_count("missed"), min=0, depends_on=_MEASURED, initial_depends_on=()),
     Variable("payload_estimate", _OUT, _DISC, "NMTF+ (law = 1): the payload mass its model assumes now, "
-             "estimated from the measured motion (model.payload_mass until the motion tells); NaN under "
-             "law 0", unit="kg", get=lambda s, _: s.plan_value("payload"), depends_on=_MEASURED,
+             "estimated from the measured motion until the hand-off (model.payload_mass until the motion "
+             "tells); NaN under law 0", unit="kg", get=lambda s, _: s.plan_value("payload"), depends_on=_MEASURED,
              initial_depends_on=("law", "model.payload_mass")),
     Variable("q_target", _PAR, _FIXED, "target angle of joint {j}, within its range", unit="rad",
              display_unit="deg", size=3, attr="_q_target", start=[math.radians(a) for a in TARGET_DEG],

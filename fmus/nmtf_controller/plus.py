@@ -15,8 +15,8 @@ The law (``law = 1`` of the controller FMU), as pure functions over an immutable
 4. **Payload estimate**: the dynamics are affine in the payload mass m (at the believed offset):
    u = tau_0(q, q', q'') + m b(q, q', q''). Over every sample interval the torque held is known and the
    motion measured (q'' from the difference of velocities, q and q' at the midpoint), so m is the weighted
-   least-squares fit of all intervals so far, clipped to the arm's accepted range. Re-plans, predictions and
-   the hand-off use the model with the estimate.
+   least-squares fit of all intervals up to the hand-off, clipped to the arm's accepted range. Re-plans,
+   predictions and the hand-off use the model with the estimate.
 5. **Hand-off**: when the plan ends, every joint goes to the project's PI stage (``pi.py``), bumplessly from
    the holding torque at the target.
 6. **Input delay**: a parallel (Jacobi) master such as libcosim holds each output one sample later than it
@@ -252,8 +252,9 @@ def first_plan(ctx: PlusContext, q0: Vec3, qd0: Vec3) -> PlusState:
 def _estimate(ctx: PlusContext, state: PlusState, x: tuple[float, ...]) -> tuple[float, float, float]:
     """The estimator sums and the payload after the interval from state.x_prev to x under the torque the
     plant held over it (the last output, or the one before it with an input delay)."""
-    if state.x_prev is None or not ctx.pcfg.estimate_payload or _near_stop(ctx.arm, x):
-        return state.s_bb, state.s_br, state.payload
+    if (state.x_prev is None or not ctx.pcfg.estimate_payload or state.mode == (PI, PI, PI)
+            or _near_stop(ctx.arm, x)):
+        return state.s_bb, state.s_br, state.payload  # after the hand-off nothing uses the estimate
     xp, dt = state.x_prev, ctx.cfg.sample_period
     q = (0.5 * (xp[0] + x[0]), 0.5 * (xp[1] + x[1]), 0.5 * (xp[2] + x[2]))
     qd = (0.5 * (xp[3] + x[3]), 0.5 * (xp[4] + x[4]), 0.5 * (xp[5] + x[5]))
