@@ -30,8 +30,8 @@ from puma_plant.params import Puma600, load_puma600
 
 from .. import scenario as scenarios
 from ..inprocess import Record, run_inprocess
-from ..metrics import move_metrics
 from ..runner import plus_config
+from .cases import arms, metrics, nmtf_config
 
 REST_WITHIN = 2.0  # s: every random move must be at rest by then
 
@@ -84,7 +84,7 @@ def run_plus(s: scenarios.Scenario, plant: Puma600, believed: Puma600, cfg: nmtf
     ctx.first.timings = ctx.replan.timings = None
     first_plan = plus.first_plan(ctx, s.move.q0, s.move.qd0).plan  # the same (deterministic) plan, untimed
     lam = s.controller.lam
-    m = move_metrics(rec.t, rec.q, rec.qd, rec.u, np.array(s.move.q_target), lam, np.array(plant.u_max)).as_dict()
+    m = metrics(rec.t, rec.q, rec.qd, rec.u, s.move.q_target, lam, plant.u_max)
     t_dead = sum(sec for _, sec in first)
     g0 = dynamics.gravity(dynamics.ArmModel.from_params(plant), s.move.q0)
     return PlusRun(rec, m, t_dead, sum(it for it, _ in first), tuple(sec for _, sec in replans),
@@ -133,7 +133,7 @@ class MoveResult:
     other_starts_gain: float  # relative drop of the first plan's J with all three starts (0: the first start won)
 
 
-def study(moves: list[scenarios.Scenario], grid: int, arms, nmtf_config, log=lambda _m: None) -> list[MoveResult]:
+def study(moves: list[scenarios.Scenario], grid: int, log=lambda _m: None) -> list[MoveResult]:
     """NMTF and NMTF+ against each move's best known optimum (module docstring)."""
     from . import optimum
 
@@ -144,7 +144,7 @@ def study(moves: list[scenarios.Scenario], grid: int, arms, nmtf_config, log=lam
         cfg = nmtf_config(s, believed)
         lam, qf = s.controller.lam, s.move.q_target
         rec = run_inprocess(plant, believed, cfg, s.move.q0, s.move.qd0, REST_WITHIN, s.plant.max_step)
-        m = move_metrics(rec.t, rec.q, rec.qd, rec.u, np.array(qf), lam, np.array(plant.u_max)).as_dict()
+        m = metrics(rec.t, rec.q, rec.qd, rec.u, qf, lam, plant.u_max)
         p = run_plus(s, plant, believed, cfg, REST_WITHIN)
         problem = optimum.Problem(plant, s.move.q0, qf, lam, s.move.qd0)
         guesses = []

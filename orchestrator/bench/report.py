@@ -31,15 +31,15 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from nmtf_controller import nmtf, plus
+from nmtf_controller import plus
 from puma_plant import dynamics
 from puma_plant.params import Puma600, load_puma600
 
 from .. import scenario as scenarios
 from ..inprocess import run_inprocess
-from ..metrics import move_metrics
 from ..results import json_ready
 from . import nmtf_plus, planners, tracking
+from .cases import arms, metrics, nmtf_config
 
 DEFAULT_CASES = ("case-i", "case-ii", "case-iii", "case-ii-full-load", "case-ii-unknown-load", "case-ii@100000")
 RANDOM_SEED = 1  # the random-move study's seed
@@ -90,25 +90,6 @@ def cases_from_args(args: Sequence[str]) -> list[BenchCase]:
     return out
 
 
-def arms(s: scenarios.Scenario) -> tuple[Puma600, Puma600]:
-    """(plant, believed): the arm as it is and as the controllers and planners model it."""
-    base = load_puma600()
-    return (base.with_payload(s.plant.payload_mass, s.plant.payload_offset),
-            base.with_payload(s.controller.model_payload_mass, s.controller.model_payload_offset))
-
-
-def nmtf_config(s: scenarios.Scenario, believed: Puma600) -> nmtf.ControllerConfig:
-    """The controller configuration the FMU builds from the scenario's parameters."""
-    c = s.controller
-    extra: dict[str, Any] = {}
-    if c.b_p is not None:
-        extra["b_p"] = c.b_p
-    if c.b_v is not None:
-        extra["b_v"] = c.b_v
-    return nmtf.default_config(believed, s.move.q_target, c.sample_period, lam=c.lam, eta=c.eta, sync=c.sync,
-                               sync_every=c.sync_every, variant=c.variant, **extra)
-
-
 # ---- rows ----------------------------------------------------------------------------------------------------
 
 @dataclass
@@ -153,10 +134,6 @@ class CaseResult:
         return None
 
 
-def _metrics(t, q, qd, u, qf, lam, u_max) -> dict[str, Any]:
-    return move_metrics(t, q, qd, u, np.array(qf), lam, np.array(u_max)).as_dict()
-
-
 def _inverse_dynamics_guess(ref: planners.Reference, arm: Puma600, N: int):
     """A guess for the NLP from a planned reference: its states at the nodes, D q'' + h + g at mid-interval."""
     from .optimum import Guess
@@ -195,7 +172,7 @@ def run_case(case: BenchCase, grid: int = DEFAULT_GRID, optimal: bool = True, pe
     log(f"{case.label}: NMTF")
     cfg = nmtf_config(s, believed)
     rec = run_inprocess(plant, believed, cfg, q0, qd0, t_end, s.plant.max_step)
-    m = _metrics(rec.t, rec.q, rec.qd, rec.u, qf, lam, plant.u_max)
+    m = metrics(rec.t, rec.q, rec.qd, rec.u, qf, lam, plant.u_max)
     rows.append(Row(f"NMTF (λ = {lam:g})", "nmtf", m, lam))
     if have("casadi"):
         log(f"{case.label}: NMTF+")
@@ -227,7 +204,7 @@ def run_case(case: BenchCase, grid: int = DEFAULT_GRID, optimal: bool = True, pe
     for ref in refs:
         tr = tracking.track(plant, believed, ref, q0, qd0, dt, max(t_end, ref.duration + 0.5),
                             max_step=s.plant.max_step)
-        mm = _metrics(tr.t, tr.q, tr.qd, tr.u, qf, lam, plant.u_max)
+        mm = metrics(tr.t, tr.q, tr.qd, tr.u, qf, lam, plant.u_max)
         info = {"plan_duration": ref.duration, "plan_seconds": ref.plan_seconds,
                 "saturated_samples": int(tr.saturated.any(axis=1).sum()), **ref.info}
         rows.append(Row(labels[ref.name], "baseline", mm, lam, info))
@@ -251,7 +228,7 @@ def _optimum_rows(result: CaseResult, plant: Puma600, s: scenarios.Scenario, rec
     cold = optimum.solve(problem, grid, _inverse_dynamics_guess(planners.trapezoid(q0, qf, lim), plant, grid))
     fine = sols[2 * grid]
     rp, rp_fine = optimum.replay(fine), optimum.replay(fine, optimum.FINE_STEP)
-    mo = _metrics(rp.t, rp.q, rp.qd, rp.u, qf, lam, plant.u_max)
+    mo = metrics(rp.t, rp.q, rp.qd, rp.u, qf, lam, plant.u_max)
     result.J_opt, result.T_opt = fine.cost(lam), fine.T  # J of the input itself (= the replay's J to rest)
     result.rows.append(Row(f"optimum, time-fuel (N = {fine.N})", "optimum", mo, lam, _solution_info(fine)))
     result.convergence.append({
@@ -274,7 +251,7 @@ def _optimum_rows(result: CaseResult, plant: Puma600, s: scenarios.Scenario, rec
     rp_mt, rp_mt_fine = optimum.replay(mt_fine), optimum.replay(mt_fine, optimum.FINE_STEP)
     result.T_min = mt_fine.T
     result.rows.append(Row(f"minimum time (N = {mt_fine.N})", "min-time",
-                           _metrics(rp_mt.t, rp_mt.q, rp_mt.qd, rp_mt.u, qf, lam, plant.u_max), lam,
+                           metrics(rp_mt.t, rp_mt.q, rp_mt.qd, rp_mt.u, qf, lam, plant.u_max), lam,
                            _solution_info(mt_fine)))
     result.convergence.append({
         "problem": "minimum time", "coarse": _solution_info(mts[grid]), "fine": _solution_info(mt_fine),
@@ -627,7 +604,7 @@ def run_bench(args: Sequence[str], out_dir: Path, doc: Path | None = None, grid:
     results = [run_case(c, grid, optimal, True, cache, log) for c in cases]
     study, random_lines = [], None
     if random_moves and optimal and have("casadi"):
-        study = nmtf_plus.study(nmtf_plus.random_moves(random_moves, RANDOM_SEED), grid, arms, nmtf_config, log)
+        study = nmtf_plus.study(nmtf_plus.random_moves(random_moves, RANDOM_SEED), grid, log)
         random_lines = nmtf_plus.study_lines(study, RANDOM_SEED)
     costs = online_costs(fmu_path, episodes, log=log) if timing else None
     solves = [c["fine"]["seconds"] for r in results for c in r.convergence if c["problem"] == "time-fuel"]
