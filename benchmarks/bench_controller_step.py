@@ -75,7 +75,7 @@ def _restart(fmu: FMU2Slave, vr: dict[str, int], started: list[bool]) -> None:
     fmu.setupExperiment(startTime=0.0)
     fmu.enterInitializationMode()
     fmu.setReal([vr[n] for n in IN], [*Q0, 0.0, 0.0, 0.0])
-    fmu.exitInitializationMode()  # derives the PI gains (pi.default_gains): untimed
+    fmu.exitInitializationMode()  # derives the PI gains (pi_design.design_pi): untimed
 
 
 def fmpy_api(fmu: FMU2Slave, vr: dict[str, int]) -> Callable[[], StepFn]:

@@ -233,7 +233,8 @@ def add_design_pi(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 def cmd_design_pi(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from .design import design_for_scenario, report_lines
+    from .design import design_for_scenario
+    from .design.report import report_lines
     from .scenario import load
 
     s = load(args.scenario)

@@ -12,65 +12,16 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from nmtf_controller import nmtf, plus, switching
+from nmtf_controller import nmtf
 from puma_plant import dynamics
 from puma_plant.params import load_puma600
 
-from . import master, plots, results
+from . import mapping, master, plots, results
 from .design import Design, design_for_scenario
 from .metrics import MoveMetrics, move_metrics
 from .scenario import Scenario
 
-VARIANT_CODE = {name: code for code, name in enumerate(switching.VARIANTS)}  # the controller FMU's `variant`
-LAW_CODE = {"nmtf": 0, "nmtf+": 1}  # the controller FMU's `law`
 Vec3 = tuple[float, float, float]
-
-
-def _indexed(base: str, values) -> dict[str, float]:
-    return {f"{base}[{j + 1}]": float(v) for j, v in enumerate(values)}
-
-
-def plant_parameters(s: Scenario) -> dict[str, float]:
-    """The plant FMU's parameters for a scenario."""
-    return {
-        **_indexed("q0", s.move.q0),
-        **_indexed("qd0", s.move.qd0),
-        "payload.mass": s.plant.payload_mass,
-        "payload.offset": s.plant.payload_offset,
-        "integrator.max_step": s.plant.max_step,
-    }
-
-
-def controller_parameters(s: Scenario, gains: nmtf.PIGains | None = None,
-                          box: tuple[Vec3, Vec3] | None = None) -> dict[str, float | int | bool]:
-    """The controller FMU's parameters for a scenario (gains left unset: the FMU derives its own; ``box``,
-    (b_p, b_v) as designed, replaces the scenario's hand-off box)."""
-    c = s.controller
-    out: dict[str, float | int | bool] = {
-        **_indexed("q_target", s.move.q_target),
-        "lambda": c.lam,
-        "eta": c.eta,
-        "sample_period": c.sample_period,
-        "sync": c.sync,
-        "sync_every": c.sync_every,
-        "variant": VARIANT_CODE[c.variant],
-        "model.payload_mass": c.model_payload_mass,
-        "model.payload_offset": c.model_payload_offset,
-    }
-    if c.law == "nmtf+":
-        out.update({"law": LAW_CODE[c.law], "replan_period": c.replan_period, "plan_starts": c.plan_starts,
-                    "plan_max_iter": c.plan_max_iter, "estimate_payload": c.estimate_payload,
-                    "input_delay": input_delay(s)})
-    if c.b_p is not None:
-        out.update(_indexed("b_p", c.b_p))
-    if c.b_v is not None:
-        out.update(_indexed("b_v", c.b_v))
-    if box is not None:
-        out.update({**_indexed("b_p", box[0]), **_indexed("b_v", box[1])})
-    if gains is not None:
-        for name in ("kp", "ki_p", "ki_v", "kd"):
-            out.update(_indexed(name, getattr(gains, name)))
-    return out
 
 
 def require_law(s: Scenario) -> None:
@@ -84,28 +35,13 @@ def require_law(s: Scenario) -> None:
             raise SolverUnavailable(f"{s.name} uses controller.law = \"nmtf+\": {exc}") from None
 
 
-def plus_config(s: Scenario) -> plus.PlusConfig | None:
-    """NMTF+'s settings for a scenario as the controller FMU builds them from its parameters; None for NMTF."""
-    c = s.controller
-    if c.law != "nmtf+":
-        return None
-    return plus.PlusConfig(replan_period=c.replan_period, max_iter=c.plan_max_iter,
-                           starts=c.plan_starts, estimate_payload=c.estimate_payload,
-                           input_delay=input_delay(s))
-
-
-def input_delay(s: Scenario) -> int:
-    """Samples from the controller's output to the plant holding it: 1 under the jacobi coupling."""
-    return 1 if s.run.coupling == "jacobi" else 0
-
-
 def setup_for(s: Scenario, fmus: dict[str, Path], gains: nmtf.PIGains | None = None,
               box: tuple[Vec3, Vec3] | None = None) -> master.CoSimSetup:
     return master.CoSimSetup(
         plant_fmu=fmus["plant"],
         controller_fmu=fmus["controller"],
-        plant_params=plant_parameters(s),
-        controller_params=controller_parameters(s, gains, box),
+        plant_params=mapping.plant_parameters(s),
+        controller_params=mapping.controller_parameters(s, gains, box),
         sample_period=s.controller.sample_period,
         end_time=s.run.end_time,
         coupling=s.run.coupling,
@@ -142,26 +78,23 @@ def compute_metrics(s: Scenario, rec: master.Recording) -> MoveMetrics | None:
     )
 
 
-def first_sample_problems(s: Scenario, lambdas: tuple[float, float, float], gains: nmtf.PIGains | None = None):
-    """Each joint's constant-parameter problem at the first sample, as the controller saw it.
-
-    The PI gains do not enter the problems; given, they spare the default gain rule's search."""
-    arm = load_puma600().with_payload(s.controller.model_payload_mass, s.controller.model_payload_offset)
-    model = dynamics.ArmModel.from_params(arm)
-    extra = {} if gains is None else {"gains": gains}
-    cfg = nmtf.default_config(arm, s.move.q_target, s.controller.sample_period, lam=s.controller.lam,
-                              eta=s.controller.eta, variant=s.controller.variant, **extra)
+def first_sample_problems(s: Scenario, lambdas: Vec3, gains: nmtf.PIGains | None = None,
+                          box: mapping.Box | None = None) -> list:
+    """Each joint's constant-parameter problem at the first sample, as the controller saw it."""
+    cfg = mapping.controller_config(s, gains, box)
+    model = dynamics.ArmModel.from_params(mapping.believed_arm(s))
     p = nmtf.sample_params(model, cfg, nmtf.final_params(model, cfg), nmtf.NmtfState(), s.move.q0, s.move.qd0)
     return [nmtf.joint_problem(cfg, p, j, lambdas[j]) for j in range(3)]
 
 
-def _phase_figure(s: Scenario, rec: master.Recording, out_dir: Path, gains: nmtf.PIGains | None) -> list[Path]:
+def _phase_figure(s: Scenario, rec: master.Recording, out_dir: Path, gains: nmtf.PIGains | None,
+                  box: mapping.Box | None) -> list[Path]:
     lambdas = tuple(float(rec.columns[f"lambda_j[{j}]"][0]) for j in (1, 2, 3))
     if not all(math.isfinite(v) and v > 0 for v in lambdas):
         return []
     try:
-        problems = first_sample_problems(s, lambdas, gains)
-    except ValueError:  # no default PI design at this target and sample period: no controller config
+        problems = first_sample_problems(s, lambdas, gains, box)
+    except ValueError:  # no PI design at this target and sample period: no controller config
         return []
     z_p = rec.column_block("q") - np.array(s.move.q_target)
     return [plots.phase_plane_figure(out_dir / f"{s.name}_phase.png", problems, z_p, rec.column_block("qd"), s.name)]
@@ -203,7 +136,7 @@ def run_scenario(
         if figures and m is not None:
             files.append(plots.response_figure(out_dir / f"{s.name}.png", rec.t, rec.column_block("q"),
                                                rec.column_block("u"), s.move.q_target, m.handoff_time, s.name))
-            files.extend(_phase_figure(s, rec, out_dir, gains))
+            files.extend(_phase_figure(s, rec, out_dir, gains, box))
     return RunResult(s, rec, m, tuple(files), pi_design if box is not None else None)
 
 

@@ -6,7 +6,7 @@ The archive holds ``SystemStructure.ssd`` and both FMUs under ``resources/``. Th
   each with a connector (kind, type, unit) for every input, output and parameter of its FMU;
 - the connections ``plant.q[j] -> controller.q[j]``, ``plant.qd[j] -> controller.qd[j]`` and
   ``controller.u[j] -> plant.u[j]``;
-- one inline parameter set per component: ``orchestrator.runner.plant_parameters`` and
+- one inline parameter set per component: ``orchestrator.mapping.plant_parameters`` and
   ``controller_parameters`` (the scenario), and for the controller the PI gains and hand-off box designed
   by ``orchestrator.design.design_for_scenario`` for the loop libcosim runs (``jacobi``); without the design
   the gains are left unset and the controller FMU derives its default gains at initialization;
@@ -33,7 +33,8 @@ from fmpy import read_model_description
 from nmtf_controller import nmtf
 
 from .build import fmu_filename
-from .runner import build_fmus_into, controller_parameters, plant_parameters
+from .mapping import controller_parameters, plant_parameters
+from .runner import build_fmus_into
 from .scenario import Scenario
 
 NS = {
@@ -61,21 +62,27 @@ def _q(prefix: str, tag: str) -> str:
     return f"{{{NS[prefix]}}}{tag}"
 
 
+def as_jacobi(s: Scenario) -> Scenario:
+    """The scenario as libcosim runs it: both FMUs stepped in parallel (the torque one sample late)."""
+    return replace(s, run=replace(s.run, coupling="jacobi"))
+
+
 def loop_parameters(s: Scenario, design: bool = True) -> tuple[dict[str, float], dict[str, float | int | bool]]:
     """The plant's and the controller's parameter bindings for scenario ``s``.
 
     ``design`` adds the PI gains and hand-off box of ``orchestrator.design.design_for_scenario`` for the
     jacobi loop (what a parallel master runs); ``ValueError`` with the design's verdict if there is none.
     """
-    controller = controller_parameters(replace(s, run=replace(s.run, coupling="jacobi")))  # what libcosim runs
+    jacobi = as_jacobi(s)
+    controller = controller_parameters(jacobi)
     if design:
-        from . import design as pi_design
+        from .design import design_for_scenario
 
-        d = pi_design.design_for_scenario(replace(s, run=replace(s.run, coupling="jacobi")))
+        d = design_for_scenario(jacobi)
         if not d.ok:
             raise ValueError(f"{s.name}: {d.verdict()} (export without the design to let the FMU derive its "
                              "default gains)")
-        controller.update(d.fmu_parameters())
+        controller.update(controller_parameters(jacobi, d.gains, (d.b_p, d.b_v)))
     return plant_parameters(s), controller
 
 
@@ -97,7 +104,7 @@ def export_ssp(s: Scenario, out: Path, fmus: Mapping[str, Path] | None = None, d
         paths = {"plant": Path(fmus["plant"]), "controller": Path(fmus["controller"])}
         plant, controller = loop_parameters(s, design and gains is None)
         if gains is not None:
-            controller.update(controller_parameters(s, gains))
+            controller.update(controller_parameters(as_jacobi(s), gains))
         ssd = system_structure(s, paths, {"plant": plant, "controller": controller})
         out.parent.mkdir(parents=True, exist_ok=True)
         with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as zf:

@@ -53,10 +53,11 @@ def warm_up(fmus: dict[str, Path], todo: list[Scenario]) -> None:
     caller had not imported the runner yet), unpacking the FMUs and importing their code, and every PI
     design that more than one point needs (about 90 ms each; a design only one point needs is left to it)."""
     from . import design, master, runner  # noqa: F401  (runner: for the workers to inherit)
+    from .mapping import design_inputs
 
     with contextlib.suppress(Exception):  # only a head start: a point that fails reports it itself
         master.preload(fmus)
-    shared = Counter(design.design_inputs(p) for p in todo)
+    shared = Counter(design_inputs(p) for p in todo)
     for inputs, count in shared.items():
         if count > 1:
             with contextlib.suppress(Exception):

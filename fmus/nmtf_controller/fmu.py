@@ -26,7 +26,7 @@ from puma_plant.dynamics import ArmModel, gravity
 from puma_plant.params import load_puma600
 
 import nmtf_controller
-from nmtf_controller import nmtf, pi, plan, plus, switching
+from nmtf_controller import nmtf, pi, pi_design, plan, plus, switching
 
 PARAMS = load_puma600()
 START_POSE_DEG = (45.0, -30.0, 150.0)  # Kim & Shin, case II start: the default measured q before any input
@@ -44,10 +44,12 @@ _MEASURED = ("q", "qd")  # direct feedthrough of every sampled output
 _MODEL = ("model.payload_mass", "model.payload_offset")
 _FIRST_PLAN = ("q", "qd", "q_target", "qd_target", "lambda", "sample_period", "u_min", "u_max", *_MODEL, "law",
                "plan_starts", "input_delay")
-_GAIN_RULE = ("left unset (no PI gain set before exitInitializationMode): derived at initialization by "
-              "pi.default_gains, the fastest decentralised triple-pole bandwidths for which the coupled "
-              "linearised plant sampled at sample_period is stable with a 15 % margin, and written here; "
-              "if any PI gain is set, every gain is used as set (unset ones stay 0)")
+_GAIN_RULE = ("left unset (no PI gain set before exitInitializationMode): derived at initialization by the "
+              "gain rule pi_design.design_pi (the fastest decentralised sampled triple-pole bandwidths whose "
+              "coupled loop, sampled at sample_period with input_delay, has gain margins 2 and phase margins "
+              "30 deg, stays stable with no payload and the full load, and fits the hand-off box within u_max, "
+              "b_p shrunk where needed) and written here and into b_p; if any PI gain is set, every gain is "
+              "used as set (unset ones stay 0)")
 
 
 def _positive(_slave: object, _j: int, value: float) -> str | None:
@@ -150,7 +152,8 @@ VARIABLES = (
     Variable("u_max", _PAR, _FIXED, "upper torque bound of joint {j} used by the law, > 0", unit="N.m",
              size=3, attr="_u_max", start=list(PARAMS.u_max), check=_above_zero),
     Variable("b_p", _PAR, _FIXED, "hand-off box of joint {j}: PI once |q - q_target| < b_p (and the velocity "
-             "test); > 0", unit="rad", display_unit="deg", size=3, attr="_b_p", start=[nmtf.DEFAULT_B_P] * 3,
+             "test); > 0; where the gain rule derives the gains it may shrink b_p (logged) and writes it here",
+             unit="rad", display_unit="deg", size=3, attr="_b_p", start=[nmtf.DEFAULT_B_P] * 3,
              check=_positive),
     Variable("b_v", _PAR, _FIXED, "hand-off box of joint {j}: PI once |qd - qd_target| < b_v (and the angle "
              "test); > 0", unit="rad/s", display_unit="deg/s", size=3, attr="_b_v",
@@ -186,9 +189,10 @@ VARIABLES = (
              "times a rough duration, in this order); the cheapest converged plan is kept", type="Integer",
              attr="_plan_starts", start=plus.DEFAULTS.starts, min=1, max=len(plus.STARTS),
              check=_starts),
-    Variable("input_delay", _PAR, _FIXED, "NMTF+: samples between an output of u and the plant holding it: 0 "
-             "for a master that steps the controller first (Gauss-Seidel), 1 for one that steps both FMUs in "
-             "parallel (Jacobi, e.g. libcosim)", type="Integer", attr="_input_delay", start=0, min=0, max=1,
+    Variable("input_delay", _PAR, _FIXED, "samples between an output of u and the plant holding it (NMTF+ "
+             "models it, and the PI gain rule designs for it when no gains are set): 0 for a master that steps "
+             "the controller first (Gauss-Seidel), 1 for one that steps both FMUs in parallel (Jacobi, e.g. "
+             "libcosim)", type="Integer", attr="_input_delay", start=0, min=0, max=1,
              check=_delay_code),
     Variable("estimate_payload", _PAR, _FIXED, "NMTF+: estimate the payload mass from the measured motion and "
              "re-plan on the estimate; false: keep model.payload_mass", type="Boolean",
@@ -261,7 +265,7 @@ class NmtfController(TableSlave):
                              "(the output before the first sample is the holding torque g(q); NMTF+ plans from "
                              "the measured q, qd)")
         self._state = nmtf.initial_state(model, q)
-        gains = self._gains(model)
+        gains = self._gains()
         if gains is None:
             return  # refused: every doStep says why
         self._cfg = nmtf.ControllerConfig(
@@ -378,19 +382,32 @@ class NmtfController(TableSlave):
 
     # ---- helpers ---------------------------------------------------------------------------------------------
 
-    def _gains(self, model: ArmModel) -> pi.PIGains | None:
-        """The gains as set, or (none set) derived and written into kp..kd; None (and refused) if no design."""
+    def _gains(self) -> pi.PIGains | None:
+        """The gains as set, or (none set) the gain rule's, written into kp..kd and b_p; None (and refused) if the
+        rule finds no design."""
         if self._gains_set:
             return pi.PIGains(_vec(self._kp), _vec(self._ki_p), _vec(self._ki_v), _vec(self._kd))
+        arm = PARAMS.with_payload(self._payload_mass, self._payload_offset)
+        coupling = pi_design.COUPLINGS[self._input_delay]
         try:
-            gains = pi.default_gains(model, _vec(self._q_target), self._sample_period)
-        except Exception as exc:  # ValueError: no stable design; anything else is reported the same way
-            self.reject("PI gains", f"no PI gain was set and none could be derived: {exc} ({type(exc).__name__}); "
-                        "every doStep is refused. Set kp, ki_p, ki_v and kd explicitly, or use a shorter "
-                        "sample_period or another q_target, after fmi2Reset")
+            d = pi_design.design_pi(arm, _vec(self._q_target), self._sample_period, coupling, _vec(self._b_p),
+                                    _vec(self._b_v), pi_design.torque_bound(self._u_min, self._u_max))
+            problem = None if d.ok else d.verdict()
+        except Exception as exc:  # anything unexpected is reported the same way
+            problem = f"{exc} ({type(exc).__name__})"
+        if problem is not None:
+            self.reject("PI gains", f"no PI gain was set and the gain rule found none: {problem}; every doStep is "
+                        "refused. Set kp, ki_p, ki_v and kd explicitly, or use a shorter sample_period or another "
+                        "q_target, after fmi2Reset")
             return None
+        gains = d.gains
         self._kp, self._ki_p, self._ki_v, self._kd = (list(gains.kp), list(gains.ki_p), list(gains.ki_v),
                                                       list(gains.kd))
+        for j in range(3):
+            if d.b_p[j] < self._b_p[j]:
+                self.log(f"the gain rule shrank {fmi_name('b_p', j)} from {self._b_p[j]!r} to {d.b_p[j]!r} rad so "
+                         "the PI does not saturate in the hand-off box", Fmi2Status.ok)
+        self._b_p = list(d.b_p)
         return gains
 
     def _refuse_measurement(self, t: float) -> bool:

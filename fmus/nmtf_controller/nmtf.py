@@ -21,22 +21,18 @@ from dataclasses import dataclass
 from puma_plant import dynamics
 from puma_plant.params import Puma600
 
-from . import switching
-from .pi import PIGains, default_gains, pi_output, pi_update
+from . import pi_design, switching
+from .pi import DEFAULT_B_P, DEFAULT_B_V, PIGains, pi_output, pi_update
 
 Vec3 = tuple[float, float, float]
 
 NMTF, PI = 0, 1  # values of the mode signal
-
-# Hand-off box of Section II-D (the paper gives no values). b_v must exceed the sampled law's velocity
-# chatter near the target, about alpha u_max dt (0.3 rad/s at 1 ms for joint 3), or PI is never entered.
-DEFAULT_B_P = 0.02  # rad
-DEFAULT_B_V = 0.3  # rad/s
+# DEFAULT_B_P, DEFAULT_B_V: the hand-off box before the gain rule fits it (defined in .pi)
 
 
 @dataclass(frozen=True, slots=True)
 class ControllerConfig:
-    """Settings of one controller (SI units). ``gains`` must be set (see ``pi.default_gains``)."""
+    """Settings of one controller (SI units). ``gains`` must be set (see ``pi_design.design_pi``)."""
 
     q_target: Vec3
     u_min: Vec3
@@ -162,12 +158,30 @@ def synchronise(
     return tuple(lambdas), t_sync, tuple(ok)  # type: ignore[return-value]
 
 
-def default_config(arm: Puma600, q_target: Vec3, sample_period: float = 1e-3, **settings) -> ControllerConfig:
-    """A configuration with the arm's torque bounds, the default hand-off box and default PI gains.
+def default_config(arm: Puma600, q_target: Vec3, sample_period: float = 1e-3, coupling: str = "gauss-seidel",
+                   **settings) -> ControllerConfig:
+    """A configuration with the arm's torque bounds, the default hand-off box and, unless given, the PI gains of
+    the one gain rule (:func:`.pi_design.design_pi`, which may shrink b_p so the PI does not saturate in the box).
 
-    ``settings`` override any other ControllerConfig field (lam, eta, sync, variant, gains, ...).
+    Parameters
+    ----------
+    arm : Puma600
+        The arm as the controller believes it (payload included).
+    q_target : tuple of 3 float
+        Target angles, rad.
+    sample_period : float
+        s.
+    coupling : str
+        How the master couples the FMUs (``"gauss-seidel"`` or ``"jacobi"``: the torque arrives one sample
+        late), for the gain rule.
+    **settings
+        Any other ControllerConfig field (lam, eta, sync, variant, gains, b_p, b_v, u_min, u_max, ...).
+
+    Raises
+    ------
+    ValueError
+        No gains given and the rule finds no design that passes its check (the message is its verdict).
     """
-    model = dynamics.ArmModel.from_params(arm)
     fields = {
         "q_target": tuple(q_target),
         "u_min": tuple(-u for u in arm.u_max),
@@ -178,7 +192,11 @@ def default_config(arm: Puma600, q_target: Vec3, sample_period: float = 1e-3, **
         **settings,
     }
     if "gains" not in fields:
-        fields["gains"] = default_gains(model, fields["q_target"], sample_period)
+        d = pi_design.design_pi(arm, fields["q_target"], sample_period, coupling, fields["b_p"], fields["b_v"],
+                                u_bound=pi_design.torque_bound(fields["u_min"], fields["u_max"]))
+        if not d.ok:
+            raise ValueError(d.verdict())
+        fields["gains"], fields["b_p"] = d.gains, d.b_p
     return ControllerConfig(**fields)
 
 

@@ -5,24 +5,24 @@ Per joint: u = sat(kp e_p + kd e_v + I), I' = ki_p e_p + ki_v e_v, with e_p = q_
 (forward Euler) and starts at the holding torque g_j(q_f), so the hand-off is bumpless; it is clamped
 (anti-windup) while the output saturates in the direction of the error.
 
-The default gain rule (used when no gains are given) places each joint's three poles at -omega for its
-own inertia D_jj(q_f) and gravity stiffness dg_j/dq_j(q_f), and picks omega from the *coupled*
-linearised plant sampled with a zero-order hold at the sample period under the same discrete PI
-(see ``default_gains``). It needs numpy and scipy only.
+The gains (and the hand-off box they fit) come from the one gain rule, :mod:`.pi_design`; this module holds
+the stage itself and the linear loop it closes. It needs numpy only.
 """
 
 from __future__ import annotations
 
-import functools
-import itertools
-import math
 from dataclasses import dataclass
 
 import numpy as np
 from puma_plant import dynamics
-from scipy.linalg import expm
 
 Vec3 = tuple[float, float, float]
+
+# Hand-off box of Section II-D before the gain rule fits it (the paper gives no values). b_v must exceed the
+# sampled law's velocity chatter near the target, about alpha u_max dt (0.3 rad/s at 1 ms for joint 3), or PI
+# is never entered.
+DEFAULT_B_P = 0.02  # rad
+DEFAULT_B_V = 0.3  # rad/s
 
 
 @dataclass(frozen=True, slots=True)
@@ -98,63 +98,5 @@ def loop_matrix(Ad: np.ndarray, Bd: np.ndarray, g: PIGains, dt: float, coupling:
     return M
 
 
-def sampled_closed_loop(model: dynamics.ArmModel, q_target: Vec3, g: PIGains, dt: float) -> np.ndarray:
-    """Closed-loop matrix of [dq, dq', I] for the plant linearised at (q_f, 0, g(q_f)), ZOH at dt, no delay."""
-    _, _, A, B = linearised(model, q_target)
-    M = expm(np.block([[A, B], [np.zeros((3, 9))]]) * dt)
-    return loop_matrix(M[:6, :6], M[:6, 6:], g, dt)
-
-
 def spectral_radius(m: np.ndarray) -> float:
     return float(max(abs(np.linalg.eigvals(m))))
-
-
-def triple_pole_gains(model: dynamics.ArmModel, q_target: Vec3, omega: float | Vec3) -> PIGains:
-    """Per-joint gains placing each decoupled joint's three poles at -omega_j (rad/s).
-
-    The joint model is D_jj(q_f) e'' + dg_j/dq_j(q_f) e = u: inertia with the other joints locked.
-    """
-    omegas = (omega,) * 3 if isinstance(omega, int | float) else tuple(omega)
-    d = dynamics.mass_matrix(model, q_target)
-    inertia = (d[0], d[3], d[5])
-    G = dynamics.gravity_gradient(model, q_target)
-    kd = tuple(float(3.0 * m * w) for m, w in zip(inertia, omegas, strict=True))
-    kp = tuple(float(3.0 * m * w**2 - G[j][j]) for j, (m, w) in enumerate(zip(inertia, omegas, strict=True)))
-    ki = tuple(float(m * w**3) for m, w in zip(inertia, omegas, strict=True))
-    return PIGains(kp=kp, ki_p=ki, ki_v=(0.0, 0.0, 0.0), kd=kd)  # type: ignore[arg-type]
-
-
-_RATIOS = tuple(itertools.product((0.5, 0.7, 1.0), repeat=3))
-_MARGIN = 1.15  # the chosen bandwidths must stay stable when scaled by this factor up and down
-
-
-def default_gains(model: dynamics.ArmModel, q_target: Vec3, sample_period: float) -> PIGains:
-    """Gains by the documented rule (module docstring): triple poles at -omega_j for D_jj(q_f).
-
-    Candidates omega_j = omega r_j, omega on a geometric grid up to min(100 rad/s, 0.1 / sample_period),
-    r_j in {0.5, 0.7, 1}. The fastest candidate (largest product of the omega_j) whose coupled, sampled
-    loop is stable, with every omega_j scaled by 1.15 and by 1 / 1.15 as well, is taken.
-    Raises ValueError when no candidate passes. Remembered per process (a pure function of its arguments,
-    about 3 ms each; every instance of one configuration derives the same gains).
-    """
-    return _default_gains(model, (float(q_target[0]), float(q_target[1]), float(q_target[2])), float(sample_period))
-
-
-@functools.lru_cache(maxsize=32)
-def _default_gains(model: dynamics.ArmModel, q_target: Vec3, sample_period: float) -> PIGains:
-
-    def stable(omegas: tuple[float, ...]) -> bool:
-        gains = triple_pole_gains(model, q_target, omegas)  # type: ignore[arg-type]
-        return spectral_radius(sampled_closed_loop(model, q_target, gains, sample_period)) < 1.0
-
-    cap = min(100.0, 0.1 / sample_period)
-    candidates = {
-        tuple(float(omega) * k for k in r) for omega in np.geomspace(cap / 50.0, cap, 20) for r in _RATIOS
-    }
-    for omegas in sorted(candidates, key=lambda w: (-math.prod(w), w)):
-        if stable(omegas) and all(stable(tuple(w * f for w in omegas)) for f in (_MARGIN, 1.0 / _MARGIN)):
-            return triple_pole_gains(model, q_target, omegas)  # type: ignore[arg-type]
-    raise ValueError(
-        f"no stable default PI gains with margin at q_target = {[round(math.degrees(v), 3) for v in q_target]} deg "
-        f"and sample_period = {sample_period} s"
-    )

@@ -30,8 +30,8 @@ from puma_plant.params import Puma600, load_puma600
 
 from .. import scenario as scenarios
 from ..inprocess import Record, run_inprocess
-from ..runner import plus_config
-from .cases import arms, metrics, nmtf_config
+from ..mapping import believed_arm, controller_config, plant_arm, plus_config
+from .cases import metrics
 
 REST_WITHIN = 2.0  # s: every random move must be at rest by then
 
@@ -140,8 +140,8 @@ def study(moves: list[scenarios.Scenario], grid: int, log=lambda _m: None) -> li
     out = []
     for i, s in enumerate(moves, start=1):
         log(f"random moves: {i}/{len(moves)}")
-        plant, believed = arms(s)
-        cfg = nmtf_config(s, believed)
+        plant, believed = plant_arm(s), believed_arm(s)
+        cfg = controller_config(s)
         lam, qf = s.controller.lam, s.move.q_target
         rec = run_inprocess(plant, believed, cfg, s.move.q0, s.move.qd0, REST_WITHIN, s.plant.max_step)
         m = metrics(rec.t, rec.q, rec.qd, rec.u, qf, lam, plant.u_max)

@@ -37,9 +37,10 @@ from puma_plant.params import Puma600, load_puma600
 
 from .. import scenario as scenarios
 from ..inprocess import run_inprocess
+from ..mapping import believed_arm, controller_config, plant_arm
 from ..results import json_ready
 from . import nmtf_plus, planners, tracking
-from .cases import arms, metrics, nmtf_config
+from .cases import metrics
 
 DEFAULT_CASES = ("case-i", "case-ii", "case-iii", "case-ii-full-load", "case-ii-unknown-load", "case-ii@100000")
 RANDOM_SEED = 1  # the random-move study's seed
@@ -161,7 +162,7 @@ def run_case(case: BenchCase, grid: int = DEFAULT_GRID, optimal: bool = True, pe
     """Every method on one case (module docstring)."""
     started = time.perf_counter()
     s = case.scenario
-    plant, believed = arms(s)
+    plant, believed = plant_arm(s), believed_arm(s)
     q0, qd0, qf = s.move.q0, s.move.qd0, s.move.q_target
     lam, dt = s.controller.lam, s.controller.sample_period
     notes: list[str] = []
@@ -170,7 +171,7 @@ def run_case(case: BenchCase, grid: int = DEFAULT_GRID, optimal: bool = True, pe
     t_end = max(s.run.end_time, MIN_RECORD)
 
     log(f"{case.label}: NMTF")
-    cfg = nmtf_config(s, believed)
+    cfg = controller_config(s)
     rec = run_inprocess(plant, believed, cfg, q0, qd0, t_end, s.plant.max_step)
     m = metrics(rec.t, rec.q, rec.qd, rec.u, qf, lam, plant.u_max)
     rows.append(Row(f"NMTF (λ = {lam:g})", "nmtf", m, lam))
@@ -277,9 +278,9 @@ def online_costs(fmu_path: Path | None = None, episodes: int = 5, with_fmu: bool
     from . import timing
 
     s = scenarios.load("case-ii")
-    plant, believed = arms(s)
+    plant, believed = plant_arm(s), believed_arm(s)
     q0, qf, dt = s.move.q0, s.move.q_target, s.controller.sample_period
-    cfg = nmtf_config(s, believed)
+    cfg = controller_config(s)
     rec = run_inprocess(plant, believed, cfg, q0, s.move.qd0, 0.6, s.plant.max_step)
     out: list[dict[str, Any]] = []
 

@@ -21,7 +21,7 @@ from fmpy.fmi2 import fmi2Error as ERROR
 from fmpy.fmi2 import fmi2OK as OK
 from fmpy.fmi2 import fmi2Warning as WARNING
 from fmpy.validation import validate_fmu
-from nmtf_controller import nmtf, pi
+from nmtf_controller import nmtf, pi, pi_design
 from puma_plant.dynamics import ArmModel, clamp_to_range, gravity, integrate
 from puma_plant.params import load_puma600
 
@@ -178,7 +178,7 @@ def test_every_real_has_a_defined_unit_and_every_variable_a_description(controll
         assert v.type != "Real" or v.unit in units, v.name
         assert v.description, v.name
     gain = next(v for v in controller_md.modelVariables if v.name == "kp[2]")
-    assert "pi.default_gains" in gain.description and "15 %" in gain.description
+    assert "pi_design.design_pi" in gain.description and "gain margins 2" in gain.description
 
 
 def test_parameter_start_values(controller_md) -> None:
@@ -239,7 +239,7 @@ def test_outputs_before_the_first_sample(make_controller: Make) -> None:
 
 def test_case_ii_closed_loop_equals_run_inprocess_bit_for_bit(make_controller: Make) -> None:
     ctrl = started(make_controller)
-    derived = pi.default_gains(MODEL, QF_II, H)
+    derived = pi_design.design_pi(P, QF_II, H).gains
     assert ctrl.get(GAINS) == [*derived.kp, *derived.ki_p, *derived.ki_v, *derived.kd]
     rec = reference(config(), X0_II, 401)  # 0.4 s
     rows, _ = closed_loop(ctrl, X0_II, 401)
@@ -348,21 +348,21 @@ def test_fmu_state_and_serialized_state_replay_bit_identically(make_controller: 
     state = ctrl.fmu.getFMUstate()
     blob = ctrl.fmu.serializeFMUstate(state)
     ctrl.messages.clear()
-    first, _ = closed_loop(ctrl, x, 260 - checkpoint, k0=checkpoint)
+    first, _ = closed_loop(ctrl, x, 300 - checkpoint, k0=checkpoint)
     first_log = list(ctrl.messages)
     assert modes(first)[-1] == (1, 1, 1) and first_log  # the continuation hands over (and logs it)
     ctrl.fmu.setFMUstate(state)
     ctrl.messages.clear()
-    assert closed_loop(ctrl, x, 260 - checkpoint, k0=checkpoint)[0] == first
+    assert closed_loop(ctrl, x, 300 - checkpoint, k0=checkpoint)[0] == first
     assert ctrl.messages == first_log
     ctrl.fmu.setFMUstate(ctrl.fmu.deSerializeFMUstate(blob))
-    assert closed_loop(ctrl, x, 260 - checkpoint, k0=checkpoint)[0] == first
+    assert closed_loop(ctrl, x, 300 - checkpoint, k0=checkpoint)[0] == first
     other = started(make_controller, {"lambda": 50.0, "q_target[1]": 0.3, "kp[1]": 1.0}, x0=(*Q0_I, 0, 0, 0))
     other.fmu.setFMUstate(other.fmu.deSerializeFMUstate(blob))
-    derived = pi.default_gains(MODEL, QF_II, H)
+    derived = pi_design.design_pi(P, QF_II, H).gains
     assert other.get(["lambda", "q_target[1]", "kp[1]"]) == [100.0, QF_II[0], derived.kp[0]]
     other.messages.clear()
-    assert closed_loop(other, x, 260 - checkpoint, k0=checkpoint)[0] == first
+    assert closed_loop(other, x, 300 - checkpoint, k0=checkpoint)[0] == first
     assert other.messages == first_log
     ctrl.fmu.freeFMUstate(state)
 
@@ -370,12 +370,12 @@ def test_fmu_state_and_serialized_state_replay_bit_identically(make_controller: 
 def test_reset_gives_a_bit_identical_rerun(make_controller: Make) -> None:
     params = {"lambda": 80.0, "eta": 0.3, "sync_every": 50}
     ctrl = started(make_controller, params)
-    first, first_log = closed_loop(ctrl, X0_II, 260)[0], list(ctrl.messages)
+    first, first_log = closed_loop(ctrl, X0_II, 300)[0], list(ctrl.messages)
     assert modes(first)[-1] == (1, 1, 1)
     ctrl.fmu.reset()
     ctrl.messages.clear()
     ctrl.initialize({**dict(zip(IN, X0_II, strict=True)), **params})
-    assert closed_loop(ctrl, X0_II, 260)[0] == first
+    assert closed_loop(ctrl, X0_II, 300)[0] == first
     assert ctrl.messages == first_log
 
 
@@ -397,10 +397,14 @@ def test_two_instances_do_not_share_state(make_controller: Make) -> None:
 # ---- standalone: derived or explicit PI gains ------------------------------------------------------------------
 
 def test_standalone_default_gains_converge_from_inside_the_hand_off_box(make_controller: Make) -> None:
-    x0 = (QF_I[0] + 0.01, QF_I[1] - 0.015, QF_I[2] + 0.01, 0.0, 0.0, 0.0)  # inside b_p = 0.02 rad, at rest
+    d = pi_design.design_pi(P, QF_I, H)
+    assert d.ok and d.b_p[1] < nmtf.DEFAULT_B_P  # the rule fits the box: joint 2 would saturate in the default
+    x0 = (QF_I[0] + 0.8 * d.b_p[0], QF_I[1] - 0.8 * d.b_p[1], QF_I[2] + 0.8 * d.b_p[2], 0.0, 0.0, 0.0)  # at rest
     ctrl = started(make_controller, dict(zip(names("q_target"), QF_I, strict=True)), x0=x0)
-    derived = pi.default_gains(MODEL, QF_I, H)
+    derived = d.gains
     assert ctrl.get(GAINS) == [*derived.kp, *derived.ki_p, *derived.ki_v, *derived.kd]
+    assert ctrl.get(names("b_p")) == list(d.b_p)  # written back, and said
+    assert any("the gain rule shrank b_p[2]" in m for m in ctrl.logged(OK))
     rows, x = closed_loop(ctrl, x0, 1000)
     assert modes(rows)[0] == (1, 1, 1)  # PI from the first sample
     assert torques(rows) == [tuple(u) for u in reference(config(QF_I), x0, 1000).u.tolist()]
@@ -422,9 +426,10 @@ def test_any_gain_set_means_the_table_is_used_as_given(make_controller: Make) ->
 def test_no_stable_default_design_refuses_every_step(make_controller: Make) -> None:
     ctrl = make_controller()
     ctrl.initialize({**dict(zip(names("q_target"), QF_I, strict=True)), "sample_period": 0.2})
-    assert any("no stable default PI gains" in m and "sample_period" in m for m in ctrl.logged(ERROR))
+    assert any("NO STABLE DECENTRALISED PI DESIGN" in m and "sample_period" in m for m in ctrl.logged(ERROR))
     for t in (0.0, 0.2):
-        assert_refused(ctrl, lambda t=t: ctrl.fmu.doStep(t, 0.2), DISCARD, "PI gains", "no stable default PI gains")
+        assert_refused(ctrl, lambda t=t: ctrl.fmu.doStep(t, 0.2), DISCARD, "no PI gain was set",
+                       "NO STABLE DECENTRALISED PI DESIGN")
     ctrl.fmu.reset()  # explicit gains at the same sample period: accepted (stable or not is the user's call)
     ctrl.initialize({**dict(zip(names("q_target"), QF_I, strict=True)), "sample_period": 0.2, "kp[1]": 1.0})
     ctrl.fmu.doStep(0.0, 0.2)

@@ -187,21 +187,21 @@ def test_every_nmtf_plus_scenario_key_reaches_the_fmu_and_the_in_process_law_ali
                                                                                    case: str) -> None:
     from dataclasses import replace
 
-    from orchestrator import runner, scenario
+    from orchestrator import mapping, scenario
 
     s = scenario.load("case-ii-plus")
     s = replace(s, controller=replace(s.controller, **SCENARIO_CASES[case]))
-    params = runner.controller_parameters(s)
+    params = mapping.controller_parameters(s)
     assert params["law"] == 1 and params["input_delay"] == 0
     ctrl = started(make_controller, params)
     rows, _, _ = plus_loop(ctrl, X0_II, 90)
     believed = P.with_payload(s.controller.model_payload_mass)
     cfg = config(payload=s.controller.model_payload_mass)
-    ctx = plus.make_context(cfg, runner.plus_config(s), believed)
+    ctx = plus.make_context(cfg, mapping.plus_config(s), believed)
     rec = run_inprocess(P, believed, cfg, Q0_II, (0.0, 0.0, 0.0), 0.089, plus_ctx=ctx)
     assert [tuple(r[:3]) for r in rows] == [tuple(u) for u in rec.u.tolist()]
     jacobi = replace(s, run=replace(s.run, coupling="jacobi"))
-    assert runner.controller_parameters(jacobi)["input_delay"] == runner.plus_config(jacobi).input_delay == 1
+    assert mapping.controller_parameters(jacobi)["input_delay"] == mapping.plus_config(jacobi).input_delay == 1
 
 
 def test_without_library_or_compiler_the_fmu_says_so_and_runs_the_uncompiled_problem(controller_fmu, tmp_path

@@ -1,18 +1,22 @@
-"""The PI design and its check (orchestrator.design) against independent facts and the nonlinear arm."""
+"""The gain rule (nmtf_controller.pi_design) and python-control's check of it (orchestrator.design) against
+independent facts and the nonlinear arm."""
 
 from __future__ import annotations
 
 import functools
 import math
+from dataclasses import replace
 
 import control as ct
 import numpy as np
 import pytest
-from nmtf_controller import nmtf, pi
+from nmtf_controller import nmtf, pi, pi_design
 from puma_plant import dynamics
 from puma_plant.params import load_puma600
+from scipy.linalg import expm
 
-from orchestrator import design
+from orchestrator import design, mapping
+from orchestrator.design import control_check, linear
 from orchestrator.inprocess import run_inprocess
 
 TARGETS_DEG = {"case-i": (40.0, -90.0, 90.0), "case-ii": (0.0, -60.0, 210.0), "case-iii": (0.0, -45.0, 150.0)}
@@ -53,11 +57,11 @@ def _finite_difference_jacobian(model, q, h=1e-6):
 def test_linearisation_matches_a_finite_difference_jacobian(target, payload):
     model = _model(payload)
     q = _rad(TARGETS_DEG[target])
-    lin = design.linearise(model, q)
+    lin = pi_design.linearise(model, q)
     J = _finite_difference_jacobian(model, q)
     assert np.abs(J - np.hstack([lin.A, lin.B])).max() < 1e-6
     # python-control's own linearisation of the nlsys (forward differences) says the same
-    sys = design.linearise_with_control(model, q)
+    sys = linear.linearise_with_control(model, q)
     assert np.abs(np.hstack([sys.A, sys.B]) - np.hstack([lin.A, lin.B])).max() < 1e-5
     # the operating point is an equilibrium and the Coriolis terms drop out: A = [[0, I], [-D^-1 G, 0]]
     assert np.all(lin.A[3:, 3:] == 0.0) and np.allclose(lin.A[:3, 3:], np.eye(3))
@@ -84,7 +88,7 @@ def test_gravity_gradient_is_the_closed_forms_derivative():
 
 @pytest.mark.parametrize("stiffness", [-106.0, 0.0, 21.0])
 def test_joint_sampling_matches_control_c2d(stiffness):
-    ad, bd = design.joint_zoh(6.1, stiffness, 2e-3)
+    ad, bd = pi_design.joint_zoh(6.1, stiffness, 2e-3)
     ref = ct.c2d(ct.ss([[0.0, 1.0], [-stiffness / 6.1, 0.0]], [[0.0], [1 / 6.1]], np.eye(2), 0.0), 2e-3)
     assert np.allclose(ad, ref.A, rtol=1e-12, atol=1e-15) and np.allclose(bd, ref.B, rtol=1e-10, atol=1e-15)
 
@@ -93,8 +97,8 @@ def test_joint_sampling_matches_control_c2d(stiffness):
 
 def test_joint_gains_place_a_triple_sampled_pole():
     m, k, dt, w = 0.714, -24.3, 1e-3, 60.0
-    kp, ki, kd = design.joint_gains(m, k, dt, w)
-    ad, bd = design.joint_zoh(m, k, dt)
+    kp, ki, kd = pi_design.joint_gains(m, k, dt, w)
+    ad, bd = pi_design.joint_zoh(m, k, dt)
     # the joint under the controller's own discrete PI: u = -kp x - kd v + I, I+ = I - dt ki x
     M = np.block([[ad - bd @ np.array([[kp, kd]]), bd], [np.array([[-dt * ki, 0.0]]), np.ones((1, 1))]])
     assert np.allclose(np.poly(M), np.poly([math.exp(-w * dt)] * 3), atol=1e-12)
@@ -103,16 +107,29 @@ def test_joint_gains_place_a_triple_sampled_pole():
 def test_the_searchs_vectorised_ackermann_is_control_acker():
     omegas = np.array([2.0, 17.0, 60.0, 100.0])
     for m, k, dt in ((6.1, -106.0, 1e-3), (0.714, 21.0, 5e-3), (2.35, 0.0, 2e-3)):
-        batch = design._joint_gains_batch(m, k, dt, omegas)
-        ref = np.array([design.joint_gains(m, k, dt, w) for w in omegas])
+        batch = pi_design._joint_gains_batch(m, k, dt, omegas)
+        ad, bd = pi_design.joint_zoh(m, k, dt)
+        phi = np.block([[ad, np.zeros((2, 1))], [np.array([[dt, 0.0]]), np.ones((1, 1))]])
+        gamma = np.vstack([bd, [[0.0]]])
+        acker = np.array([np.asarray(ct.acker(phi, gamma, [math.exp(-w * dt)] * 3)).ravel() for w in omegas])
+        ref = acker[:, [0, 2, 1]]  # acker's state order is (e, e', s): kp, kd, ki_p
         assert np.allclose(batch, ref, rtol=1e-7)  # both are round-off limited (ki at low omega)
+
+
+def _continuous_triple_pole(model: dynamics.ArmModel, q, omega: float) -> pi.PIGains:
+    """The s-plane rule (ignores the sampling): each locked-others joint's three poles at -omega."""
+    d = dynamics.mass_matrix(model, q)
+    inertia, G = (d[0], d[3], d[5]), dynamics.gravity_gradient(model, q)
+    return pi.PIGains(kp=tuple(3.0 * m * omega**2 - G[j][j] for j, m in enumerate(inertia)),
+                      ki_p=tuple(m * omega**3 for m in inertia), ki_v=(0.0, 0.0, 0.0),
+                      kd=tuple(3.0 * m * omega for m in inertia))
 
 
 def test_small_sampling_period_gives_the_continuous_triple_pole_rule():
     model, q = _model(), _rad(TARGETS_DEG["case-ii"])
-    lin = design.linearise(model, q)
-    sampled = design.design_gains(lin, 1e-5, (40.0, 40.0, 40.0))
-    continuous = pi.triple_pole_gains(model, q, 40.0)
+    lin = pi_design.linearise(model, q)
+    sampled = pi_design.design_gains(lin, 1e-5, (40.0, 40.0, 40.0))
+    continuous = _continuous_triple_pole(model, q, 40.0)
     for name in ("kp", "ki_p", "kd"):
         assert np.allclose(getattr(sampled, name), getattr(continuous, name), rtol=2e-3)
     assert sampled.ki_v == (0.0, 0.0, 0.0)
@@ -121,29 +138,31 @@ def test_small_sampling_period_gives_the_continuous_triple_pole_rule():
 # ---- the loop that runs ----------------------------------------------------------------------------------------
 
 def test_the_python_control_loop_is_the_controllers_loop():
-    """control.c2d + control.feedback build exactly pi.sampled_closed_loop (the PI as the FMU runs it)."""
+    """control.c2d + control.feedback build exactly the rule's loop matrix (the PI as the FMU runs it), and
+    scipy's matrix exponential of the augmented plant (an independent ZOH) agrees."""
     model, q, dt = _model(), _rad(TARGETS_DEG["case-i"]), 2e-3
-    lin = design.linearise(model, q)
-    gains = design.design_gains(lin, dt, (30.0, 15.0, 20.0))
+    lin = pi_design.linearise(model, q)
+    gains = pi_design.design_gains(lin, dt, (30.0, 15.0, 20.0))
     gains = pi.PIGains(gains.kp, gains.ki_p, (50.0, 80.0, 20.0), gains.kd)  # ki_v too
-    reference = pi.sampled_closed_loop(model, q, gains, dt)
-    assert np.allclose(design.closed_loop(lin, gains, dt).A, reference, atol=1e-9)
-    assert np.allclose(design.loop_matrix(lin, gains, dt), reference, atol=1e-9)
+    M = expm(np.block([[lin.A, lin.B], [np.zeros((3, 9))]]) * dt)
+    reference = pi.loop_matrix(M[:6, :6], M[:6, 6:], gains, dt)
+    assert np.allclose(control_check.closed_loop(lin, gains, dt).A, reference, atol=1e-9)
+    assert np.allclose(pi_design.loop_matrix(lin, gains, dt), reference, atol=1e-9)
 
 
 def test_jacobi_holds_the_torque_one_sample_late():
     model, q, dt = _model(), _rad(TARGETS_DEG["case-ii"]), 1e-3
-    lin = design.linearise(model, q)
-    gains = design.design_gains(lin, dt, (50.0, 50.0, 50.0))
-    built = design.closed_loop(lin, gains, dt, "jacobi")
+    lin = pi_design.linearise(model, q)
+    gains = pi_design.design_gains(lin, dt, (50.0, 50.0, 50.0))
+    built = control_check.closed_loop(lin, gains, dt, "jacobi")
     assert built.nstates == 12
-    ours = np.sort_complex(np.linalg.eigvals(design.loop_matrix(lin, gains, dt, "jacobi")))
+    ours = np.sort_complex(np.linalg.eigvals(pi_design.loop_matrix(lin, gains, dt, "jacobi")))
     assert np.allclose(np.sort_complex(np.linalg.eigvals(built.A)), ours, atol=1e-9)
     # simulate the delayed loop by hand: the plant gets u(k-1)
     sampled = ct.c2d(ct.ss(lin.A, lin.B, np.eye(6), 0), dt)
     x, integ, held = np.array([1e-3, -2e-3, 1e-3, 0, 0, 0.0]), np.zeros(3), np.zeros(3)
     z = np.concatenate([x, integ, held])
-    M = design.loop_matrix(lin, gains, dt, "jacobi")
+    M = pi_design.loop_matrix(lin, gains, dt, "jacobi")
     for _ in range(50):
         u = integ - np.diag(gains.kp) @ x[:3] - np.diag(gains.kd) @ x[3:]
         x, integ, held = sampled.A @ x + sampled.B @ held, integ - dt * np.diag(gains.ki_p) @ x[:3], u
@@ -163,7 +182,7 @@ def test_designed_gains_give_a_stable_sampled_coupled_loop(target, payload, dt):
     assert all(m.gain_up >= 2.0 and m.gain_down <= 0.5 and m.phase_deg >= 30.0 for m in c.believed.margins)
     assert all(w <= min(100.0, 0.1 / dt) + 1e-9 for w in d.omega)
     # the torque the PI needs in the box: the exact formula, within the bounds
-    assert c.box_torque == pytest.approx(design.box_torque(d.gains, d.b_p, d.b_v, design.linearise(
+    assert c.box_torque == pytest.approx(pi_design.box_torque(d.gains, d.b_p, d.b_v, pi_design.linearise(
         _model(payload), d.q_target).holding_torque))
     assert all(t <= 0.9 * u + 1e-9 for t, u in zip(c.box_torque, c.u_max, strict=True))
     assert all(b <= nmtf.DEFAULT_B_P for b in d.b_p) and d.b_v == (nmtf.DEFAULT_B_V,) * 3
@@ -172,10 +191,10 @@ def test_designed_gains_give_a_stable_sampled_coupled_loop(target, payload, dt):
 
 def test_margins_are_where_the_coupled_loop_goes_unstable():
     d = _design("case-i", 0.0, 1e-3)
-    lin = design.linearise(_model(), d.q_target)
+    lin = pi_design.linearise(_model(), d.q_target)
 
     def rho(scale):
-        return max(abs(np.linalg.eigvals(design.loop_matrix(lin, d.gains, d.sample_period, scale=scale))))
+        return max(abs(np.linalg.eigvals(pi_design.loop_matrix(lin, d.gains, d.sample_period, scale=scale))))
 
     for j, m in enumerate(d.check.believed.margins):
         for factor, stable in ((0.99 * m.gain_up, True), (1.01 * m.gain_up, False),
@@ -191,30 +210,56 @@ def test_margins_are_where_the_coupled_loop_goes_unstable():
 
 def test_loop_frequency_response_is_python_controls():
     d = _design("case-ii", 0.0, 1e-3)
-    lin = design.linearise(_model(), d.q_target)
+    lin = pi_design.linearise(_model(), d.q_target)
     sampled = ct.c2d(ct.ss(lin.A, lin.B, np.eye(6), 0), 1e-3)
-    L = design._loop_transfer(sampled.A, sampled.B, d.gains, 1e-3, "gauss-seidel", 1)
+    L = pi_design.loop_transfer(sampled.A, sampled.B, d.gains, 1e-3, "gauss-seidel", 1)
     w = np.geomspace(1.0, math.pi / 1e-3, 50)
-    ref = np.asarray(ct.frequency_response(L, w).frdata).ravel()
-    assert np.allclose(design._frequency_response(L, w, 1e-3), ref, rtol=1e-9)
+    ref = np.asarray(ct.frequency_response(ct.ss(*L, 1e-3), w).frdata).ravel()
+    assert np.allclose(pi_design.frequency_response(L, w, 1e-3), ref, rtol=1e-9)
 
 
 # ---- the check can fail, and no design is refused -------------------------------------------------------------
 
 def test_a_bad_gain_set_is_reported_unstable():
     arm, q = load_puma600(), _rad(TARGETS_DEG["case-i"])
-    bad = pi.triple_pole_gains(_model(), q, 400.0)  # far beyond what a 1 ms sample tolerates at case I
-    check = design.check_gains(arm, q, bad, 1e-3)
+    bad = _continuous_triple_pole(_model(), q, 400.0)  # far beyond what a 1 ms sample tolerates at case I
+    check = pi_design.check_gains(arm, q, bad, 1e-3)
     assert not check.ok and not check.believed.stable and check.believed.spectral_radius > 1.0
     assert any("unstable" in p for p in check.problems)
 
 
-def test_the_default_rules_gains_saturate_in_the_default_box_at_case_i():
-    """Stable, but fast: the PI asks for several times u_max at the edge of the default box."""
+def test_the_rule_shrinks_the_box_where_its_gains_would_saturate_at_case_i():
+    """Stable, but fast: in the default box the PI would ask for more than u_max; in the fitted box it does not."""
     arm, q = load_puma600(), _rad(TARGETS_DEG["case-i"])
-    check = design.check_gains(arm, q, pi.default_gains(_model(), q, 1e-3), 1e-3)
+    d = _design("case-i", 0.0, 1e-3)
+    assert d.ok and any(b < nmtf.DEFAULT_B_P for b in d.b_p) and d.notes
+    check = pi_design.check_gains(arm, q, d.gains, 1e-3)  # the default box
     assert check.believed.stable and not check.ok
     assert any("more than u_max" in p for p in check.problems)
+    assert pi_design.check_gains(arm, q, d.gains, 1e-3, "gauss-seidel", d.b_p, d.b_v).ok
+
+
+# ---- python-control's verification -----------------------------------------------------------------------------
+
+@pytest.mark.parametrize("coupling", ["gauss-seidel", "jacobi"])
+def test_python_control_verifies_every_plant_the_rule_checked(coupling):
+    d = _design("case-ii", 0.0, 1e-3, coupling)
+    v = d.verification
+    assert d.ok and v is not None and v.ok
+    assert [p.payload for p in v.plants] == [0.0, FULL]  # believed (0 kg) and the full load
+    assert all(p.pole_distance < 1e-9 and p.spectral_radius < 1.0 for p in v.plants)
+    assert v.plants[0].spectral_radius == pytest.approx(d.check.believed.spectral_radius, abs=1e-12)
+    assert d.as_dict()["verification"]["ok"] is True
+
+
+def test_python_controls_verdict_decides_the_design():
+    """A design whose gains python-control finds unstable is not ok, whatever the rule's own check said."""
+    d = _design("case-i", 0.0, 1e-3)
+    tampered = replace(d, gains=_continuous_triple_pole(_model(), d.q_target, 400.0), verification=None)
+    v = control_check.verify(tampered, load_puma600())
+    assert not v.ok and any("python-control: the sampled coupled loop is unstable" in p for p in v.problems)
+    assert any("differ from the rule's" in p for p in v.problems)  # d.check holds the other gains' poles
+    assert not replace(tampered, verification=v).ok and tampered.ok
 
 
 @pytest.mark.parametrize("payload", [0.0, FULL])
@@ -274,7 +319,7 @@ def test_a_design_is_remembered_per_process_for_equal_arguments_only() -> None:
 def test_sweep_points_share_design_inputs_exactly_when_the_design_cannot_differ() -> None:
     from orchestrator import scenario
 
-    lam = [design.design_inputs(p) for _, p in scenario.load("lambda-sweep").points()]
-    dts = [design.design_inputs(p) for _, p in scenario.load("dt-sweep").points()]
+    lam = [mapping.design_inputs(p) for _, p in scenario.load("lambda-sweep").points()]
+    dts = [mapping.design_inputs(p) for _, p in scenario.load("dt-sweep").points()]
     assert len(lam) == 4 and len(set(lam)) == 1  # lambda does not enter the PI design
     assert len(set(dts)) == len(dts) == 5  # the sample period does

@@ -1,4 +1,5 @@
-"""The PI stage and its default gain rule: the linear check must predict what the nonlinear arm does."""
+"""The PI stage and the gain rule as the controller uses it: the linear check must predict what the nonlinear arm
+does."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from nmtf_controller import nmtf, pi
+from nmtf_controller import nmtf, pi, pi_design
 from puma_plant import dynamics
 from puma_plant.params import load_puma600
 
@@ -20,14 +21,23 @@ def _rad(v):
     return tuple(math.radians(x) for x in v)
 
 
+@pytest.mark.parametrize("coupling", ["gauss-seidel", "jacobi"])
 @pytest.mark.parametrize("dt", [1e-3, 2e-3, 5e-3])
 @pytest.mark.parametrize("payload", [0.0, 2.25])
 @pytest.mark.parametrize("target", list(TARGETS_DEG))
-def test_default_gains_stabilise_the_coupled_sampled_loop(target, payload, dt):
-    model = dynamics.ArmModel.from_params(load_puma600().with_payload(payload))
+def test_default_config_takes_the_rules_gains_and_box(target, payload, dt, coupling):
+    """Without gains, the configuration is the rule's design (gains and fitted b_p), whose loop is stable."""
+    arm = load_puma600().with_payload(payload)
     qf = _rad(TARGETS_DEG[target])
-    g = pi.default_gains(model, qf, dt)
-    assert pi.spectral_radius(pi.sampled_closed_loop(model, qf, g, dt)) < 1.0
+    d = pi_design.design_pi(arm, qf, dt, coupling)
+    if not d.ok:  # case I at 5 ms with jacobi has no design: the configuration says so
+        with pytest.raises(ValueError, match="NO STABLE DECENTRALISED PI DESIGN"):
+            nmtf.default_config(arm, qf, dt, coupling)
+        return
+    cfg = nmtf.default_config(arm, qf, dt, coupling)
+    assert cfg.gains == d.gains and cfg.b_p == d.b_p and cfg.b_v == (nmtf.DEFAULT_B_V,) * 3
+    lin = pi_design.linearise(dynamics.ArmModel.from_params(arm), qf)
+    assert pi.spectral_radius(pi_design.loop_matrix(lin, cfg.gains, dt, coupling)) < 1.0
 
 
 def test_gravity_stiffness_matches_the_closed_form_gradient():
@@ -50,11 +60,12 @@ def _start_in_box(payload: float, gains: pi.PIGains | None, t_end: float, fracti
 
 
 @pytest.mark.parametrize("payload", [0.0, 2.25])
-def test_nonlinear_arm_started_in_the_box_comes_to_rest(payload):
-    """With the default box and gains the PI may saturate right after the hand-off (it is saturated by
-    design, Section II-D); it must still bring the arm to rest."""
+def test_nonlinear_arm_started_in_the_box_comes_to_rest_without_saturating(payload):
+    """The rule's box is sized so the PI does not saturate in it: started anywhere inside, it brings the arm to
+    rest within u_max."""
     cfg, rec = _start_in_box(payload, None, 1.0)
     assert np.all(rec.mode == nmtf.PI)
+    assert np.all(np.abs(rec.u) < np.array(cfg.u_max))
     tail = rec.t > 0.8
     assert np.all(np.abs(rec.q[tail] - np.array(cfg.q_target)) < math.radians(0.01))
     assert np.all(np.abs(rec.qd[tail]) < 1e-3)
@@ -64,8 +75,9 @@ def test_a_bad_gain_set_is_reported_unstable_and_is():
     """The check can fail: gains far beyond what a 1 ms sample tolerates."""
     model = dynamics.ArmModel.from_params(load_puma600())
     qf = _rad(TARGETS_DEG["case-i"])
-    bad = pi.triple_pole_gains(model, qf, 400.0)
-    assert pi.spectral_radius(pi.sampled_closed_loop(model, qf, bad, 1e-3)) > 1.0
+    lin = pi_design.linearise(model, qf)
+    bad = pi_design.design_gains(lin, 1e-3, (400.0, 400.0, 400.0))  # each joint alone is fine, the coupled loop not
+    assert pi.spectral_radius(pi_design.loop_matrix(lin, bad, 1e-3)) > 1.0
     # a small start keeps the loop linear (no saturation): there the unstable mode must grow
     cfg, rec = _start_in_box(0.0, bad, 0.1, fraction=1e-3)
     err = np.abs(rec.q - np.array(cfg.q_target)).max(axis=1)
@@ -85,9 +97,8 @@ def test_anti_windup_holds_the_integrator_while_saturated():
 
 
 def test_no_stable_design_is_refused():
-    model = dynamics.ArmModel.from_params(load_puma600())
-    with pytest.raises(ValueError, match="no stable default PI gains"):
-        pi.default_gains(model, _rad(TARGETS_DEG["case-i"]), 0.2)
+    with pytest.raises(ValueError, match="NO STABLE DECENTRALISED PI DESIGN"):
+        nmtf.default_config(load_puma600(), _rad(TARGETS_DEG["case-i"]), 0.2)
 
 
 def test_integrator_starts_at_the_holding_torque_not_the_last_bang():

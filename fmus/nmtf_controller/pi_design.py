@@ -1,31 +1,28 @@
-"""PI design for the hand-off (Section II-D) and its stability check on the loop that actually runs.
+"""The one PI gain rule of the hand-off (Section II-D), and its check on the loop that actually runs.
 
 The paper hands off to a decentralised P + I + D stage near the target but gives no gains and no stability
-argument. This module designs the gains (and the hand-off box they need) and checks them; it needs numpy and
-python-control only (no FMI).
+argument. This module designs the gains (and the hand-off box they need) and checks them. It needs numpy and
+scipy only, because the controller FMU runs it when a host sets no gains; ``orchestrator.design`` runs the same
+rule and checks its result independently with python-control before a run.
 
 **Linearisation.** The plant x = (q, q'), x' = (q', D(q)^-1 (u - h(q, q') - g(q))) at the target
 (q_f, 0, u = g(q_f)) is A = [[0, I], [-D^-1 G, 0]], B = [[0], [D^-1]] with the full coupled inertia D(q_f)
 and the gravity gradient G = dg/dq(q_f) (the Coriolis terms are quadratic in q' and u - g(q_f) = 0, so nothing
-else survives). :func:`linearise` gives this analytic Jacobian; :func:`linearise_with_control` gets the same
-from python-control's ``nlsys`` + ``linearize`` (finite differences of ``puma_plant.dynamics``); the tests hold
-them together. Everything is linearised for the payload the controller believes in; the check also applies the
-same gains to the plant with no payload and with the full load.
+else survives). Everything is linearised for the payload the controller believes in; the check also applies
+the same gains to the plant with no payload and with the full load.
 
 **Design** (decentralised, the paper's structure: kp, ki_p, ki_v, kd per joint). Joint j alone, the others
-locked: D_jj e'' + G_jj e = u, sampled with a zero-order hold at the sample period (closed form, equal to
-``control.c2d``) and augmented with the controller's own forward-Euler integrator of e_p. Its three poles are
-placed at z = exp(-omega_j dT) (a triple pole: a critically damped joint of bandwidth omega_j, rad/s) by
-Ackermann's formula (``control.acker``; ``control.place`` cannot place a repeated pole with one input; the
-search evaluates the same formula vectorised). ki_v = 0: in the sampled PI the integral of e_v is e_p up to a
-constant, so ki_v duplicates kp and is not used.
+locked: D_jj e'' + G_jj e = u, sampled with a zero-order hold at the sample period (closed form) and augmented
+with the controller's own forward-Euler integrator of e_p. Its three poles are placed at z = exp(-omega_j dT)
+(a triple pole: a critically damped joint of bandwidth omega_j, rad/s) by Ackermann's formula. ki_v = 0: in the
+sampled PI the integral of e_v is e_p up to a constant, so ki_v duplicates kp and is not used.
 
 **Bandwidth rule.** omega_j = r_j omega with r_j in {0.5, 0.7, 1} and omega on a geometric grid from
 min(100 rad/s, 0.1 / dT) (at least ten samples per closed-loop time constant) down to 1/50 of that. The
 candidates are tried fastest slowest closed-loop mode first (decay rates within 2 % count as equal, then the
 larger product of the omega_j first); the first whose box fits and whose check passes is the design. When
 none passes, no decentralised design exists: the least unstable candidate is returned with ``ok`` False and
-the reasons (``verdict()``), and the runner refuses to run it.
+the reasons (``verdict()``).
 
 **Hand-off box.** In the box (|e_p| <= b_p, |e_v| <= b_v) the PI's first torque is kp e_p + kd e_v + g_j(q_f)
 (the integrator starts at the holding torque), so the largest torque it can ask for there is exactly
@@ -46,10 +43,6 @@ margin at least 2 (6 dB) upwards and downwards and every phase margin at least 3
 loop stable with no payload and with the full load; and the box torque is within u_max for every joint.
 Also reported, not required (``TRANSIENT_BOX`` makes it one): the worst torque over the linear transient from
 anywhere in the box with all joints in PI at once, which can exceed the hand-off torque at case I.
-
-python-control's ``stability_margins`` is not used for the margins: its polynomial method is numerically wrong
-on these 9- to 12-state discrete loops (margins below 1 for a loop that tolerates a gain of 5) and its FRD
-method misses the phase crossover at the Nyquist frequency where a loop without delay loses its upper margin.
 """
 
 from __future__ import annotations
@@ -59,13 +52,15 @@ import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
+from typing import Any
 
-import control as ct
 import numpy as np
-from nmtf_controller import nmtf, pi
-from nmtf_controller.pi import PIGains
 from puma_plant import dynamics
-from puma_plant.params import Puma600, load_puma600
+from puma_plant.params import Puma600
+from scipy.linalg import expm
+
+from . import pi
+from .pi import PIGains
 
 Vec3 = tuple[float, float, float]
 
@@ -105,23 +100,6 @@ def linearise(model: dynamics.ArmModel, q_target: Sequence[float]) -> Linearisat
     return Linearisation(q, D, G, np.array(dynamics.gravity(model, q)), A, B)  # type: ignore[arg-type]
 
 
-def plant_system(model: dynamics.ArmModel) -> ct.NonlinearIOSystem:
-    """The arm as a python-control ``nlsys``: states (q, q'), inputs u, outputs the states."""
-
-    def update(_t, x, u, _params):
-        return np.array([x[3], x[4], x[5], *dynamics.forward_dynamics(model, tuple(x[:3]), tuple(x[3:]), tuple(u))])
-
-    return ct.nlsys(update, None, states=[f"q{j}" for j in (1, 2, 3)] + [f"qd{j}" for j in (1, 2, 3)],
-                    inputs=[f"u{j}" for j in (1, 2, 3)], outputs=6, name="puma")
-
-
-def linearise_with_control(model: dynamics.ArmModel, q_target: Sequence[float], eps: float = 1e-7) -> ct.StateSpace:
-    """python-control's own linearisation (forward differences of step ``eps``) at (q_f, 0, g(q_f))."""
-    xeq = np.array([*q_target, 0.0, 0.0, 0.0])
-    ueq = np.array(dynamics.gravity(model, tuple(q_target)))
-    return ct.linearize(plant_system(model), xeq, ueq, eps=eps)
-
-
 # ---- the design -------------------------------------------------------------------------------------------
 
 def joint_zoh(inertia: float, stiffness: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -144,18 +122,16 @@ def joint_gains(inertia: float, stiffness: float, dt: float, omega: float) -> tu
     """(kp, ki_p, kd) placing joint j's three sampled poles at exp(-omega dt).
 
     Joint model inertia e'' + stiffness e = u, ZOH at dt; the discrete PI u_k = -kp x_k - kd v_k - ki_p s_k with
-    s_{k+1} = s_k + dt x_k (x = -e_p: the controller's integrator is I_k = g - ki_p s_k).
+    s_{k+1} = s_k + dt x_k (x = -e_p: the controller's integrator is I_k = g - ki_p s_k). Ackermann's formula
+    (the tests hold it to ``control.acker``).
     """
-    ad, bd = joint_zoh(inertia, stiffness, dt)
-    phi = np.block([[ad, np.zeros((2, 1))], [np.array([[dt, 0.0]]), np.ones((1, 1))]])
-    gamma = np.vstack([bd, [[0.0]]])
-    kp, kd, ki = np.asarray(ct.acker(phi, gamma, [math.exp(-omega * dt)] * 3)).ravel()
+    kp, ki, kd = _joint_gains_batch(inertia, stiffness, dt, np.array([omega]))[0]
     return float(kp), float(ki), float(kd)
 
 
 def _joint_gains_batch(inertia: float, stiffness: float, dt: float, omegas: np.ndarray) -> np.ndarray:
     """:func:`joint_gains` for many bandwidths at once, rows (kp, ki_p, kd): Ackermann's formula written out,
-    K = e3' C^-1 phi(Phi) with phi(z) = (z - p)^3, p = exp(-omega dt) (the tests hold it to ``control.acker``)."""
+    K = e3' C^-1 phi(Phi) with phi(z) = (z - p)^3, p = exp(-omega dt)."""
     ad, bd = joint_zoh(inertia, stiffness, dt)
     phi = np.block([[ad, np.zeros((2, 1))], [np.array([[dt, 0.0]]), np.ones((1, 1))]])
     gamma = np.vstack([bd, [[0.0]]])
@@ -176,32 +152,16 @@ def design_gains(lin: Linearisation, dt: float, omega: Sequence[float]) -> PIGai
 
 # ---- the loop that runs -----------------------------------------------------------------------------------
 
-def _sampled_plant(lin: Linearisation, dt: float) -> ct.StateSpace:
-    """The linearised plant under a zero-order hold at dt (states and outputs (dq, dq'))."""
+def sampled_plant(lin: Linearisation, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """(Ad, Bd): the linearised plant under a zero-order hold at dt (exact, by the matrix exponential)."""
     return _sampled_cached(lin.A.tobytes(), lin.B.tobytes(), float(dt))
 
 
 @functools.lru_cache(maxsize=256)
-def _sampled_cached(a: bytes, b: bytes, dt: float) -> ct.StateSpace:
+def _sampled_cached(a: bytes, b: bytes, dt: float) -> tuple[np.ndarray, np.ndarray]:
     A, B = np.frombuffer(a).reshape(6, 6), np.frombuffer(b).reshape(6, 3)
-    return ct.c2d(ct.ss(A, B, np.eye(6), np.zeros((6, 3))), dt, method="zoh")
-
-
-def controller_system(gains: PIGains, dt: float) -> ct.StateSpace:
-    """The discrete PI of ``nmtf_controller.pi`` (unsaturated) on y = (dq, dq'): state I - g(q_f), output u - g."""
-    K = np.hstack([np.diag(gains.kp), np.diag(gains.kd)])
-    Ki = np.hstack([np.diag(gains.ki_p), np.diag(gains.ki_v)])
-    return ct.ss(np.eye(3), -dt * Ki, np.eye(3), -K, dt)
-
-
-def closed_loop(lin: Linearisation, gains: PIGains, dt: float, coupling: str = "gauss-seidel") -> ct.StateSpace:
-    """The sampled coupled loop as python-control builds it: states (dq, dq', I) (+ the held u for jacobi)."""
-    if coupling not in COUPLINGS:
-        raise ValueError(f"coupling must be one of {', '.join(COUPLINGS)}, got {coupling!r}")
-    plant = _sampled_plant(lin, dt)
-    if coupling == "jacobi":
-        plant = plant * ct.ss(np.zeros((3, 3)), np.eye(3), np.eye(3), np.zeros((3, 3)), dt)  # u held a sample late
-    return ct.feedback(plant, controller_system(gains, dt), sign=1)
+    M = expm(np.block([[A, B], [np.zeros((3, 9))]]) * dt)
+    return M[:6, :6].copy(), M[:6, 6:].copy()
 
 
 def loop_matrix(lin: Linearisation, gains: PIGains, dt: float, coupling: str = "gauss-seidel",
@@ -210,12 +170,14 @@ def loop_matrix(lin: Linearisation, gains: PIGains, dt: float, coupling: str = "
 
     States (dq, dq', I) and, for jacobi, the torque deviation the plant holds (the output of the last sample).
     """
-    sampled = _sampled_plant(lin, dt)
-    return pi.loop_matrix(sampled.A, sampled.B, gains, dt, coupling, scale)
+    Ad, Bd = sampled_plant(lin, dt)
+    return pi.loop_matrix(Ad, Bd, gains, dt, coupling, scale)
 
 
-def _loop_transfer(Ad, Bd, gains: PIGains, dt: float, coupling: str, j: int) -> ct.StateSpace:
-    """L_j(z): broken at joint j's torque, the other loops closed; the loop closes as 1 + L_j = 0."""
+def loop_transfer(Ad: np.ndarray, Bd: np.ndarray, gains: PIGains, dt: float, coupling: str,
+                  j: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """L_j(z) as discrete (A, B, C, D): broken at joint j's torque, the other loops closed; the loop closes as
+    1 + L_j = 0."""
     open_j = [1.0, 1.0, 1.0]
     open_j[j] = 0.0
     A = pi.loop_matrix(Ad, Bd, gains, dt, coupling, open_j)
@@ -227,7 +189,7 @@ def _loop_transfer(Ad, Bd, gains: PIGains, dt: float, coupling: str, j: int) -> 
     else:
         B = np.vstack([np.zeros((9, 1)), e])
         C = np.hstack([-K[[j], :], e.T, np.zeros((1, 3))])
-    return ct.ss(A, B, -C, 0.0, dt)
+    return A, B, -C, np.zeros((1, 1))
 
 
 @dataclass(frozen=True)
@@ -264,30 +226,30 @@ def _gain_margin(stable, up: bool) -> float:
     return float(np.exp(hi))
 
 
-def _frequency_response(L: ct.StateSpace, w: np.ndarray, dt: float) -> np.ndarray:
-    """L(exp(j w dt)) for a SISO discrete state-space system, batched (same values as ct.frequency_response)."""
-    A, B, C, D = (np.asarray(m) for m in (L.A, L.B, L.C, L.D))
+def frequency_response(L: tuple[np.ndarray, ...], w: np.ndarray, dt: float) -> np.ndarray:
+    """L(exp(j w dt)) for a SISO discrete state-space system (A, B, C, D), batched."""
+    A, B, C, D = L
     z = np.exp(1j * np.asarray(w, dtype=float) * dt)
     M = z[:, None, None] * np.eye(A.shape[0]) - A
     x = np.linalg.solve(M, np.broadcast_to(B.astype(complex), (z.size, *B.shape)))
     return (C @ x)[:, 0, 0] + D[0, 0]
 
 
-def _phase_margin(L: ct.StateSpace, dt: float) -> tuple[float, float]:
+def _phase_margin(L: tuple[np.ndarray, ...], dt: float) -> tuple[float, float]:
     """Smallest phase margin over the gain crossovers |L| = 1 on the unit circle, and its frequency (rad/s)."""
     nyquist = math.pi / dt
     w = np.concatenate([np.geomspace(1e-3, nyquist, 1000)[:-1], [nyquist]])
-    mag = np.abs(_frequency_response(L, w, dt)) - 1.0
+    mag = np.abs(frequency_response(L, w, dt)) - 1.0
     best, at = math.inf, math.nan
     for i in np.flatnonzero(np.sign(mag[:-1]) != np.sign(mag[1:])):
         lo, hi = float(w[i]), float(w[i + 1])
         for _ in range(4):  # refine the bracket 32x per round on a fine grid
             ww = np.linspace(lo, hi, 33)
-            mm = np.abs(_frequency_response(L, ww, dt)) - 1.0
+            mm = np.abs(frequency_response(L, ww, dt)) - 1.0
             k = int(np.flatnonzero(np.sign(mm[:-1]) != np.sign(mm[1:]))[0])
             lo, hi = float(ww[k]), float(ww[k + 1])
         wc = 0.5 * (lo + hi)
-        pm = 180.0 - abs(math.degrees(float(np.angle(_frequency_response(L, np.array([wc]), dt)[0]))))
+        pm = 180.0 - abs(math.degrees(float(np.angle(frequency_response(L, np.array([wc]), dt)[0]))))
         if pm < best:
             best, at = pm, wc
     return best, at
@@ -295,8 +257,7 @@ def _phase_margin(L: ct.StateSpace, dt: float) -> tuple[float, float]:
 
 def loop_margins(lin: Linearisation, gains: PIGains, dt: float, coupling: str = "gauss-seidel") -> list[LoopMargins]:
     """Gain and phase margins of each joint's loop with the other loops closed."""
-    sampled = _sampled_plant(lin, dt)
-    Ad, Bd = sampled.A, sampled.B
+    Ad, Bd = sampled_plant(lin, dt)
     out = []
     kp, ki_p, ki_v, kd = _gain_arrays([gains])
     for j in range(3):
@@ -306,7 +267,7 @@ def loop_margins(lin: Linearisation, gains: PIGains, dt: float, coupling: str = 
             rep = (np.repeat(a, ks.size, axis=0) for a in (kp, ki_p, ki_v, kd))
             return _batch_rho(_batch_matrices(Ad, Bd, *rep, dt, coupling, scale)) < 1.0
 
-        pm, wc = _phase_margin(_loop_transfer(Ad, Bd, gains, dt, coupling, j), dt)
+        pm, wc = _phase_margin(loop_transfer(Ad, Bd, gains, dt, coupling, j), dt)
         out.append(LoopMargins(_gain_margin(stable, False), _gain_margin(stable, True), pm, wc))
     return out
 
@@ -372,12 +333,18 @@ class LoopCheck:
                 "margins": None if self.margins is None else [m.as_dict() for m in self.margins]}
 
 
+def damping(poles: np.ndarray, dt: float) -> np.ndarray:
+    """zeta of each z-plane pole, from s = log(z) / dT (as ``control.damp`` computes it)."""
+    s = np.log(np.asarray(poles, dtype=complex)) / dt
+    with np.errstate(invalid="ignore"):
+        return -s.real / np.abs(s)
+
+
 def check_loop(lin: Linearisation, gains: PIGains, dt: float, coupling: str, payload: float,
                margins: bool = True) -> LoopCheck:
-    cl = closed_loop(lin, gains, dt, coupling)
-    _, zeta, poles = ct.damp(cl, doprint=False)
+    poles = np.linalg.eigvals(loop_matrix(lin, gains, dt, coupling))
     rho = float(np.max(np.abs(poles)))
-    return LoopCheck(payload, np.asarray(poles), rho, np.asarray(zeta),
+    return LoopCheck(payload, poles, rho, damping(poles, dt),
                      loop_margins(lin, gains, dt, coupling) if margins and rho < 1.0 else None)
 
 
@@ -407,7 +374,8 @@ class Check:
                                "u_max_N_m": list(self.u_max)}}
 
 
-def _payload_models(arm: Puma600) -> list[tuple[float, dynamics.ArmModel]]:
+def payload_models(arm: Puma600) -> list[tuple[float, dynamics.ArmModel]]:
+    """(mass, model) of the plants the check also closes the loop on: no payload and the full load."""
     return [(m, dynamics.ArmModel.from_params(arm.with_payload(m))) for m in (0.0, arm.full_load_mass)]
 
 
@@ -415,12 +383,12 @@ def check_gains(arm: Puma600, q_target: Sequence[float], gains: PIGains, dt: flo
                 coupling: str = "gauss-seidel", b_p: Sequence[float] | None = None,
                 b_v: Sequence[float] | None = None) -> Check:
     """Check a gain set and box for the controller's believed arm ``arm`` (its payload) at q_target."""
-    b_p = tuple(b_p) if b_p is not None else (nmtf.DEFAULT_B_P,) * 3
-    b_v = tuple(b_v) if b_v is not None else (nmtf.DEFAULT_B_V,) * 3
+    b_p = tuple(b_p) if b_p is not None else (pi.DEFAULT_B_P,) * 3
+    b_v = tuple(b_v) if b_v is not None else (pi.DEFAULT_B_V,) * 3
     lin = linearise(dynamics.ArmModel.from_params(arm), q_target)
     believed = check_loop(lin, gains, dt, coupling, arm.payload.mass)
     extremes = tuple(check_loop(linearise(m, q_target), gains, dt, coupling, mass)
-                     for mass, m in _payload_models(arm) if m != dynamics.ArmModel.from_params(arm))
+                     for mass, m in payload_models(arm) if m != dynamics.ArmModel.from_params(arm))
     need = box_torque(gains, b_p, b_v, lin.holding_torque)
     peak = [p + abs(g) for p, g in zip(transient_peak(lin, gains, dt, coupling, b_p, b_v), lin.holding_torque,
                                        strict=True)]
@@ -518,10 +486,16 @@ class Design:
     b_v_requested: Vec3
     check: Check
     notes: tuple[str, ...] = field(default=())
+    verification: Any = None  # an independent check of this design (``.ok``, ``.problems``, ``.as_dict()``):
+    # orchestrator.design attaches python-control's; None where none was run (inside the FMU)
 
     @property
     def ok(self) -> bool:
-        return self.check.ok
+        return self.check.ok and (self.verification is None or self.verification.ok)
+
+    @property
+    def problems(self) -> tuple[str, ...]:
+        return self.check.problems + (() if self.verification is None else tuple(self.verification.problems))
 
     def verdict(self) -> str:
         if self.ok:
@@ -532,7 +506,7 @@ class Design:
                     f"payload and with the full load; no saturation in the hand-off box")
         return ("NO STABLE DECENTRALISED PI DESIGN at q_target = "
                 f"{[round(math.degrees(v), 3) for v in self.q_target]} deg, dT = {self.sample_period:g} s, "
-                f"{self.coupling}: " + "; ".join(self.check.problems)
+                f"{self.coupling}: " + "; ".join(self.problems)
                 + f" (best candidate tried: omega = {', '.join(f'{w:.3g}' for w in self.omega)} rad/s)")
 
     def fmu_parameters(self) -> dict[str, float]:
@@ -562,6 +536,7 @@ class Design:
             "box_requested": {"b_p": list(self.b_p_requested), "b_v": list(self.b_v_requested)},
             "notes": list(self.notes),
             "check": self.check.as_dict(),
+            "verification": None if self.verification is None else self.verification.as_dict(),
         }
 
 
@@ -596,16 +571,53 @@ def _fit_box(lin: Linearisation, gains: PIGains, b_p0: Vec3, b_v0: Vec3, u_max: 
 
 
 def design_pi(arm: Puma600, q_target: Sequence[float], sample_period: float, coupling: str = "gauss-seidel",
-              b_p: Sequence[float] | None = None, b_v: Sequence[float] | None = None) -> Design:
-    """Design and check the PI stage for the controller's believed arm (``arm`` with its payload).
+              b_p: Sequence[float] | None = None, b_v: Sequence[float] | None = None,
+              u_bound: Sequence[float] | None = None) -> Design:
+    """Design and check the PI stage for the controller's believed arm: the one gain rule.
 
-    Returns the design; ``ok`` False (see ``verdict()``) when no candidate passes, with the best one tried.
+    Parameters
+    ----------
+    arm : Puma600
+        The arm as the controller believes it (its payload is the believed payload).
+    q_target : sequence of 3 float
+        Target angles, rad.
+    sample_period : float
+        The controller's sample period dT, s.
+    coupling : str
+        ``"gauss-seidel"`` (the torque reaches the plant in the same sample) or ``"jacobi"`` (one sample late).
+    b_p, b_v : sequence of 3 float, optional
+        The requested hand-off box, rad and rad/s (default ``pi.DEFAULT_B_P``, ``pi.DEFAULT_B_V``); b_p may
+        be shrunk so the PI does not saturate in it.
+    u_bound : sequence of 3 float, optional
+        Torque magnitude the PI may use per joint, N m (default ``arm.u_max``).
+
+    Returns
+    -------
+    Design
+        The design; ``ok`` False (see ``verdict()``) when no candidate passes, with the best one tried.
+        Remembered per process: equal arguments return the same object.
+
+    Raises
+    ------
+    ValueError
+        An unknown ``coupling``.
     """
     if coupling not in COUPLINGS:
         raise ValueError(f"coupling must be one of {', '.join(COUPLINGS)}, got {coupling!r}")
-    b_p0 = tuple(float(v) for v in (b_p if b_p is not None else (nmtf.DEFAULT_B_P,) * 3))
-    b_v0 = tuple(float(v) for v in (b_v if b_v is not None else (nmtf.DEFAULT_B_V,) * 3))
+    if u_bound is not None:
+        arm = replace(arm, u_max=tuple(float(u) for u in u_bound))
+    b_p0 = tuple(float(v) for v in (b_p if b_p is not None else (pi.DEFAULT_B_P,) * 3))
+    b_v0 = tuple(float(v) for v in (b_v if b_v is not None else (pi.DEFAULT_B_V,) * 3))
     return _design(arm, tuple(float(v) for v in q_target), float(sample_period), coupling, b_p0, b_v0)
+
+
+def _floats(row: np.ndarray) -> Vec3:
+    return float(row[0]), float(row[1]), float(row[2])
+
+
+def torque_bound(u_min: Sequence[float], u_max: Sequence[float]) -> Vec3:
+    """The torque magnitude available both ways per joint, min(-u_min, u_max), N m."""
+    return tuple(min(-lo, hi) for lo, hi in zip(u_min, u_max, strict=True))  # type: ignore[return-value]
 
 
 @functools.lru_cache(maxsize=32)
@@ -614,8 +626,7 @@ def _design(arm: Puma600, qf: Vec3, dt: float, coupling: str, b_p0: Vec3, b_v0: 
     them, and the points of a lambda sweep (or the repeated runs of one scenario) all need the same one
     (about 90 ms each here)."""
     lin = linearise(dynamics.ArmModel.from_params(arm), qf)
-    sampled = [_sampled_plant(lin, dt)] + [_sampled_plant(linearise(m, qf), dt) for _, m in _payload_models(arm)]
-    ab = [(s.A, s.B) for s in sampled]
+    ab = [sampled_plant(lin, dt)] + [sampled_plant(linearise(m, qf), dt) for _, m in payload_models(arm)]
     cap = min(OMEGA_MAX, SAMPLING_RULE / dt)
     grid = np.geomspace(cap, cap * OMEGA_MIN_RATIO, OMEGA_GRID)
     # every candidate: omega_j = r_j omega; gains per joint for every distinct omega_j in one go
@@ -626,7 +637,7 @@ def _design(arm: Puma600, qf: Vec3, dt: float, coupling: str, b_p0: Vec3, b_v0: 
     kiv = np.zeros_like(kp)
 
     def gains_at(i: int) -> PIGains:
-        return PIGains(kp=tuple(kp[i]), ki_p=tuple(ki[i]), ki_v=(0.0, 0.0, 0.0), kd=tuple(kd[i]))  # type: ignore[arg-type]
+        return PIGains(kp=_floats(kp[i]), ki_p=_floats(ki[i]), ki_v=(0.0, 0.0, 0.0), kd=_floats(kd[i]))  # type: ignore[arg-type]
 
     def make(i: int, box_p: Vec3) -> Design:
         gains = gains_at(i)
@@ -672,51 +683,3 @@ def _design(arm: Puma600, qf: Vec3, dt: float, coupling: str, b_p0: Vec3, b_v0: 
         return d
     return replace(d, notes=(*d.notes, f"none of {len(pool)} candidate bandwidth sets (omega_j <= {cap:.3g} "
                                        "rad/s) passed"))
-
-
-def scenario_arms(s) -> tuple[Puma600, float]:
-    """The controller's believed arm for a scenario and its sample period."""
-    c = s.controller
-    return load_puma600().with_payload(c.model_payload_mass, c.model_payload_offset), c.sample_period
-
-
-def design_inputs(s, sample_period: float | None = None) -> tuple:
-    """The arguments of :func:`design_pi` for a scenario: equal inputs give the same (remembered) design."""
-    arm, dt = scenario_arms(s)
-    box = tuple(None if b is None else tuple(b) for b in (s.controller.b_p, s.controller.b_v))
-    return (arm, tuple(s.move.q_target), sample_period or dt, s.run.coupling, *box)
-
-
-def design_for_scenario(s, sample_period: float | None = None) -> Design:
-    """:func:`design_pi` for an ``orchestrator.scenario.Scenario`` (its believed payload, box and coupling)."""
-    return design_pi(*design_inputs(s, sample_period))
-
-
-def report_lines(d: Design) -> list[str]:
-    """Human-readable summary of a design (what ``nmtf design-pi`` prints)."""
-    def row(label: str, values, fmt: str = "{:.4g}") -> str:
-        return f"{label:22s}" + "  ".join(fmt.format(v) for v in values)
-
-    c = d.check
-    lines = [
-        f"q_target {[round(math.degrees(v), 3) for v in d.q_target]} deg, dT = {d.sample_period:g} s, {d.coupling}, "
-        f"believed payload {d.believed_payload:g} kg",
-        f"bandwidth cap          {d.omega_cap:.4g} rad/s = min({OMEGA_MAX:g}, {SAMPLING_RULE:g}/dT); per joint "
-        "ratios 0.5, 0.7 or 1",
-        row("kp (N m/rad)", d.gains.kp), row("ki_p (N m/(rad s))", d.gains.ki_p), row("ki_v (N m/rad)", d.gains.ki_v),
-        row("kd (N m s/rad)", d.gains.kd), row("bandwidth (rad/s)", d.omega), row("b_p (rad)", d.b_p),
-        row("b_v (rad/s)", d.b_v),
-        row("box torque (N m)", c.box_torque, "{:.1f}") + "   (u_max " + ", ".join(f"{u:g}" for u in c.u_max) + ")",
-        row("transient peak (N m)", c.transient_peak, "{:.1f}"),
-    ]
-    for label, lc in (("believed", c.believed), *(("plant", e) for e in c.extremes)):
-        lines.append(f"{label} payload {lc.payload:4.2f} kg: spectral radius {lc.spectral_radius:.5f}, min damping "
-                     f"{lc.min_damping:.3f}" + ("" if lc.stable else "  UNSTABLE"))
-        for j, m in enumerate(lc.margins or ()):
-            lines.append(f"  joint {j + 1}: gain margin {m.gain_down:.3g} .. {m.gain_up:.3g}, phase margin "
-                         f"{m.phase_deg:.1f} deg at {m.crossover:.3g} rad/s")
-    poles = sorted(c.believed.poles, key=lambda p: -abs(p))
-    lines.append("poles (believed)       " + ", ".join(f"{p.real:.4f}{p.imag:+.4f}j" for p in poles))
-    lines.extend(d.notes)
-    lines.append(d.verdict())
-    return lines

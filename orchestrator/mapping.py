@@ -1,0 +1,127 @@
+"""The one mapping from a scenario to what runs it: FMU parameters, the in-process controller and the arms.
+
+Every path that runs a scenario goes through here: the co-simulation (``runner``), the SSP export, the
+benchmark's in-process loops, the PI design and the first-sample figures. A test sets every scenario key and
+proves that the controller FMU builds exactly :func:`controller_config` from :func:`controller_parameters`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from nmtf_controller import nmtf, plus, switching
+from nmtf_controller.pi import PIGains
+from puma_plant.params import Puma600, load_puma600
+
+from .scenario import Scenario
+
+VARIANT_CODE = {name: code for code, name in enumerate(switching.VARIANTS)}  # the controller FMU's `variant`
+LAW_CODE = {"nmtf": 0, "nmtf+": 1}  # the controller FMU's `law`
+GAIN_NAMES = ("kp", "ki_p", "ki_v", "kd")
+Vec3 = tuple[float, float, float]
+Box = tuple[Vec3, Vec3]  # (b_p, b_v), rad and rad/s
+
+
+def indexed(base: str, values) -> dict[str, float]:
+    """``{"base[1]": v1, "base[2]": v2, "base[3]": v3}``: FMI structured names of a 3-vector."""
+    return {f"{base}[{j + 1}]": float(v) for j, v in enumerate(values)}
+
+
+def plant_arm(s: Scenario) -> Puma600:
+    """The arm as it is (the plant FMU's payload)."""
+    return load_puma600().with_payload(s.plant.payload_mass, s.plant.payload_offset)
+
+
+def believed_arm(s: Scenario) -> Puma600:
+    """The arm as the controller believes it (``controller.model_payload_*``)."""
+    return load_puma600().with_payload(s.controller.model_payload_mass, s.controller.model_payload_offset)
+
+
+def input_delay(s: Scenario) -> int:
+    """Samples from the controller's output to the plant holding it: 1 under the jacobi coupling."""
+    return 1 if s.run.coupling == "jacobi" else 0
+
+
+def design_inputs(s: Scenario, sample_period: float | None = None) -> tuple:
+    """The arguments of the PI gain rule (``design_pi``) for a scenario: equal inputs, the same design."""
+    c = s.controller
+    box = tuple(None if b is None else tuple(b) for b in (c.b_p, c.b_v))
+    return (believed_arm(s), tuple(s.move.q_target), sample_period or c.sample_period, s.run.coupling, *box)
+
+
+def plant_parameters(s: Scenario) -> dict[str, float]:
+    """The plant FMU's parameters for a scenario."""
+    return {
+        **indexed("q0", s.move.q0),
+        **indexed("qd0", s.move.qd0),
+        "payload.mass": s.plant.payload_mass,
+        "payload.offset": s.plant.payload_offset,
+        "integrator.max_step": s.plant.max_step,
+    }
+
+
+def controller_parameters(s: Scenario, gains: PIGains | None = None,
+                          box: Box | None = None) -> dict[str, float | int | bool]:
+    """The controller FMU's parameters for a scenario.
+
+    Parameters
+    ----------
+    s : Scenario
+    gains : PIGains, optional
+        Set as ``kp[j]`` .. ``kd[j]``; None leaves them unset, and the FMU runs the gain rule itself.
+    box : (b_p, b_v), optional
+        Replaces the scenario's hand-off box (a design's fitted box).
+    """
+    c = s.controller
+    out: dict[str, float | int | bool] = {
+        **indexed("q_target", s.move.q_target),
+        "lambda": c.lam,
+        "eta": c.eta,
+        "sample_period": c.sample_period,
+        "sync": c.sync,
+        "sync_every": c.sync_every,
+        "variant": VARIANT_CODE[c.variant],
+        "model.payload_mass": c.model_payload_mass,
+        "model.payload_offset": c.model_payload_offset,
+        "input_delay": input_delay(s),
+    }
+    if c.law == "nmtf+":
+        out.update({"law": LAW_CODE[c.law], "replan_period": c.replan_period, "plan_starts": c.plan_starts,
+                    "plan_max_iter": c.plan_max_iter, "estimate_payload": c.estimate_payload})
+    b_p, b_v = box if box is not None else (c.b_p, c.b_v)
+    if b_p is not None:
+        out.update(indexed("b_p", b_p))
+    if b_v is not None:
+        out.update(indexed("b_v", b_v))
+    if gains is not None:
+        for name in GAIN_NAMES:
+            out.update(indexed(name, getattr(gains, name)))
+    return out
+
+
+def controller_config(s: Scenario, gains: PIGains | None = None, box: Box | None = None) -> nmtf.ControllerConfig:
+    """The law's configuration the controller FMU builds from :func:`controller_parameters` ``(s, gains, box)``.
+
+    Raises
+    ------
+    ValueError
+        No ``gains`` and the gain rule finds no design (its verdict).
+    """
+    c = s.controller
+    b_p, b_v = box if box is not None else (c.b_p, c.b_v)
+    extra: dict[str, Any] = {"gains": gains} if gains is not None else {}
+    if b_p is not None:
+        extra["b_p"] = tuple(b_p)
+    if b_v is not None:
+        extra["b_v"] = tuple(b_v)
+    return nmtf.default_config(believed_arm(s), s.move.q_target, c.sample_period, s.run.coupling, lam=c.lam,
+                               eta=c.eta, sync=c.sync, sync_every=c.sync_every, variant=c.variant, **extra)
+
+
+def plus_config(s: Scenario) -> plus.PlusConfig | None:
+    """NMTF+'s settings as the controller FMU builds them from its parameters; None for the paper's law."""
+    c = s.controller
+    if c.law != "nmtf+":
+        return None
+    return plus.PlusConfig(replan_period=c.replan_period, max_iter=c.plan_max_iter, starts=c.plan_starts,
+                           estimate_payload=c.estimate_payload, input_delay=input_delay(s))
