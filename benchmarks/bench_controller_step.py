@@ -1,6 +1,6 @@
 """Time one 1 ms controller sample: through the NmtfController FMU with fmpy, and in-process with nmtf.step.
 
-The inputs are the case II closed loop of ``orchestrator.inprocess.run_inprocess`` ((45, -30, 150) deg to
+The inputs are the case II closed loop of ``orchestrator.cosim.inprocess.run_inprocess`` ((45, -30, 150) deg to
 (0, -60, 210) deg, 0.6 s), replayed sample by sample; the FMU's torques equal run_inprocess's bit for bit, so
 every case walks through the same controller states. Each repetition of the run is one episode (the FMU is
 reset and initialized outside the timed region). A step counts as an NMTF step while any joint is still under
@@ -31,8 +31,8 @@ from nmtf_controller import nmtf
 from puma_plant.dynamics import ArmModel
 from puma_plant.params import load_puma600
 
-from orchestrator.build import build_fmus
-from orchestrator.inprocess import run_inprocess
+from orchestrator.cosim.inprocess import run_inprocess
+from orchestrator.export.build import build_fmus
 
 H = 1e-3
 T_END = 0.6  # s: every joint is in PI after about 0.25 s

@@ -23,8 +23,9 @@ from pathlib import Path
 from nmtf_controller import nmtf
 from puma_plant.params import load_puma600
 
-from orchestrator import master, scenario
-from orchestrator.inprocess import run_inprocess
+from orchestrator import scenario
+from orchestrator.cosim import master
+from orchestrator.cosim.inprocess import run_inprocess
 from orchestrator.runner import build_fmus_into, setup_for
 from orchestrator.sweep import run_sweep
 

@@ -24,7 +24,7 @@ from fmpy.fmi2 import FMU2Slave, fmi2True
 from puma_plant.dynamics import ArmModel, clamp_to_range, gravity, integrate
 from puma_plant.params import load_puma600
 
-from orchestrator.build import build_fmus
+from orchestrator.export.build import build_fmus
 
 H = 1e-3
 P = load_puma600()

@@ -49,7 +49,7 @@ def _version() -> str:
 
 def add_build_fmus(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Parser of ``nmtf build-fmus``."""
-    from .build import FMUS
+    from .export.build import FMUS
 
     p = sub.add_parser("build-fmus", help="build the FMI 2.0 co-simulation FMUs with pythonfmu",
                        description="Build the FMUs (one .fmu per model) into a folder.")
@@ -63,14 +63,14 @@ def add_build_fmus(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 def cmd_build_fmus(args: argparse.Namespace) -> int:
     """Build the FMUs and print one path per line (then the cross-check files, if asked for)."""
-    from .build import available_fmus, build_fmus
+    from .export.build import available_fmus, build_fmus
 
     which = args.fmu or available_fmus()
     built = build_fmus(args.out, which)
     for path in built:
         print(path)
     if args.cross_check:
-        from .crosscheck import write_cross_check
+        from .export.crosscheck import write_cross_check
 
         for path in write_cross_check(dict(zip(which, built, strict=True)), args.cross_check):
             print(path)
@@ -96,8 +96,8 @@ def add_export_ssp(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 def cmd_export_ssp(args: argparse.Namespace) -> int:
     import tempfile
 
+    from .export.ssp import export_ssp
     from .scenario import load
-    from .ssp import export_ssp
 
     s = load(args.scenario)
     with tempfile.TemporaryDirectory(prefix="nmtf_") as tmp:
@@ -128,7 +128,7 @@ def _fmus(args: argparse.Namespace, tmp: Path) -> dict[str, Path]:
     from .runner import build_fmus_into
 
     if args.fmus:
-        from .build import fmu_filename
+        from .export.build import fmu_filename
 
         found = {key: args.fmus / fmu_filename(key) for key in ("plant", "controller")}
         missing = [str(p) for p in found.values() if not p.is_file()]
@@ -371,7 +371,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         raise ValueError("--grid must be >= 4, --episodes >= 1 and --random >= 0")
     fmu = None
     if args.fmus and not args.no_timing:
-        from .build import fmu_filename
+        from .export.build import fmu_filename
 
         fmu = args.fmus / fmu_filename("controller")
         if not fmu.is_file():

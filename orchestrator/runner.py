@@ -16,7 +16,8 @@ from nmtf_controller import nmtf
 from puma_plant import dynamics
 from puma_plant.params import load_puma600
 
-from . import mapping, master, plots, results
+from . import mapping, plots, results
+from .cosim import master
 from .design import Design, design_for_scenario
 from .metrics import MoveMetrics, move_metrics
 from .scenario import Scenario
@@ -62,7 +63,7 @@ class RunResult:
 
 
 def build_fmus_into(folder: Path) -> dict[str, Path]:
-    from .build import build_fmus
+    from .export.build import build_fmus
 
     plant, controller = build_fmus(folder, ("plant", "controller"))
     return {"plant": plant, "controller": controller}

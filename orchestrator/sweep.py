@@ -52,7 +52,8 @@ def warm_up(fmus: dict[str, Path], todo: list[Scenario]) -> None:
     default on Linux) inherit it. That is importing what a point needs (about 1 s per worker here when the
     caller had not imported the runner yet), unpacking the FMUs and importing their code, and every PI
     design that more than one point needs (about 90 ms each; a design only one point needs is left to it)."""
-    from . import design, master, runner  # noqa: F401  (runner: for the workers to inherit)
+    from . import design, runner  # noqa: F401  (runner: for the workers to inherit)
+    from .cosim import master
     from .mapping import design_inputs
 
     with contextlib.suppress(Exception):  # only a head start: a point that fails reports it itself

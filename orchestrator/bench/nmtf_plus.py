@@ -29,7 +29,7 @@ from puma_plant import dynamics
 from puma_plant.params import Puma600, load_puma600
 
 from .. import scenario as scenarios
-from ..inprocess import Record, run_inprocess
+from ..cosim.inprocess import Record, run_inprocess
 from ..mapping import believed_arm, controller_config, plant_arm, plus_config
 from .cases import metrics
 

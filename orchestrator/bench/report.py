@@ -2,7 +2,7 @@
 
 For each case (a shipped scenario or a .toml file, ``NAME@LAM`` overriding lambda, sweeps expanded):
 
-- **NMTF**: ``orchestrator.inprocess.run_inprocess`` with the scenario's controller settings (equal to the FMU
+- **NMTF**: ``orchestrator.cosim.inprocess.run_inprocess`` with the scenario's controller settings (equal to the FMU
   co-simulation bit for bit);
 - **optimum (time-fuel)** and **minimum time**: ``bench.optimum`` on grids N and 2N (needs the ``optimal``
   extra), the 2N solution replayed on the plant gives the row;
@@ -36,7 +36,7 @@ from puma_plant import dynamics
 from puma_plant.params import Puma600, load_puma600
 
 from .. import scenario as scenarios
-from ..inprocess import run_inprocess
+from ..cosim.inprocess import run_inprocess
 from ..mapping import believed_arm, controller_config, plant_arm
 from ..results import json_ready
 from . import nmtf_plus, planners, tracking
@@ -270,7 +270,7 @@ def online_costs(fmu_path: Path | None = None, episodes: int = 5, with_fmu: bool
     if with_fmu and fmu_path is None:  # one build for every FMU timing, before any FMU is loaded here
         import tempfile
 
-        from ..build import build_fmus
+        from ..export.build import build_fmus
 
         with tempfile.TemporaryDirectory(prefix="nmtf_bench_fmu_") as tmp:
             (built,) = build_fmus(Path(tmp), which=("controller",))

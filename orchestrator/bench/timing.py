@@ -90,7 +90,7 @@ def nmtf_fmu(fmu_path: Path | None, rec, episodes: int = 5, params: dict | None 
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
 
-    from ..build import build_fmus
+    from ..export.build import build_fmus
 
     inputs, modes = _inputs(rec)
     expected = rec.u.tolist()

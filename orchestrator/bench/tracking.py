@@ -9,7 +9,7 @@ acceleration over the coming sample (exact for a double integrator under a zero-
 known in advance). D, h and g come from ``puma_plant.dynamics`` with the payload the controller believes (the
 scenario's ``model_payload_*``, as for NMTF), the torque is saturated at the actuator bounds, and the plant is
 integrated with ``dynamics.integrate`` (RK4, ``max_step``) and its end stops, exactly as in
-``orchestrator.inprocess.run_inprocess``. After the reference ends the same law holds the target.
+``orchestrator.cosim.inprocess.run_inprocess``. After the reference ends the same law holds the target.
 
 Gains (the same for every joint, documented here and in docs/benchmarks.md): Kp = omega^2, Kd = 2 zeta omega
 with omega = 40 rad/s and zeta = 1 (critically damped error dynamics e'' + Kd e' + Kp e = 0, 2 % settling

@@ -12,7 +12,7 @@ from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2Ca
 from fmpy.logging import addLoggerProxy
 from fmpy.model_description import ModelDescription
 
-from orchestrator.build import build_fmus
+from orchestrator.export.build import build_fmus
 
 _NAMES = {base: [f"{base}[{j}]" for j in (1, 2, 3)] for base in ("q", "qd", "u", "mode")}
 
@@ -67,7 +67,7 @@ class FmuHarness:
         return self.fmu.getReal([self.vr[n] for n in names])
 
     def closed_loop(self, ctrl: FmuHarness, k0: int, n: int, h: float = 1e-3) -> list[tuple[list, list, list]]:
-        """This plant and ``ctrl`` over samples k0 .. k0 + n - 1, Gauss-Seidel as orchestrator.master:
+        """This plant and ``ctrl`` over samples k0 .. k0 + n - 1, Gauss-Seidel as orchestrator.cosim.master:
         y(t_k) -> controller.doStep -> u -> plant.doStep. Per sample: (q, qd), u, mode."""
         y_names, u_names = [*_NAMES["q"], *_NAMES["qd"]], _NAMES["u"]
         rows = []
@@ -94,7 +94,7 @@ class FmuHarness:
 
 @pytest.fixture(scope="session")
 def built_fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    """Every FMU this suite tests, built once with ``orchestrator.build``: key -> .fmu path."""
+    """Every FMU this suite tests, built once with ``orchestrator.export.build``: key -> .fmu path."""
     out = tmp_path_factory.mktemp("fmus")
     plant, controller = build_fmus(out, which=("plant", "controller"))
     return {"plant": plant, "controller": controller}

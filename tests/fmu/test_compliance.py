@@ -39,10 +39,10 @@ from nmtf_controller import nmtf
 from puma_plant import dynamics
 from puma_plant.params import load_puma600
 
-from orchestrator import crosscheck
 from orchestrator.cli import main
-from orchestrator.inprocess import run_inprocess
-from orchestrator.native_loader import REAL_SUFFIX
+from orchestrator.cosim.inprocess import run_inprocess
+from orchestrator.export import crosscheck
+from orchestrator.export.native_loader import REAL_SUFFIX
 
 FmuHarness = Any  # tests/fmu/conftest.py: FmuHarness
 KEYS = ("plant", "controller")

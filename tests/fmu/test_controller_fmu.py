@@ -1,7 +1,7 @@
 """The built NmtfController.fmu, driven through fmpy (and once through libcosimpy), against the pure controller math.
 
 The closed loops here run the controller FMU against the in-process plant (``puma_plant.dynamics.integrate``,
-saturation and end stops as in ``orchestrator.inprocess``), so that any difference is the controller FMU's.
+saturation and end stops as in ``orchestrator.cosim.inprocess``), so that any difference is the controller FMU's.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from nmtf_controller import nmtf, pi, pi_design
 from puma_plant.dynamics import ArmModel, clamp_to_range, gravity, integrate
 from puma_plant.params import load_puma600
 
-from orchestrator.inprocess import run_inprocess
+from orchestrator.cosim.inprocess import run_inprocess
 
 P = load_puma600()
 MODEL = ArmModel.from_params(P)
@@ -63,7 +63,7 @@ def config(q_target: Sequence[float] = QF_II, sample_period: float = H, payload:
 
 
 def reference(cfg: nmtf.ControllerConfig, x0: State, n: int, payload: float = 0.0, max_step: float = 1e-3):
-    """orchestrator.inprocess.run_inprocess over n samples (the plant is the unloaded arm)."""
+    """orchestrator.cosim.inprocess.run_inprocess over n samples (the plant is the unloaded arm)."""
     dt = cfg.sample_period
     return run_inprocess(P, P.with_payload(payload), cfg, x0[:3], x0[3:], (n - 1) * dt, max_step=max_step)
 
@@ -612,7 +612,7 @@ def test_plant_and_controller_fmus_in_one_process(make_controller: Make, make_pl
     plant, ctrl = make_plant(), started(make_controller)
     plant.initialize()  # its default q0 is the case II start
     rec = reference(config(), X0_II, 301)
-    rows = plant.closed_loop(ctrl, 0, 301, H)  # Gauss-Seidel, as orchestrator.master
+    rows = plant.closed_loop(ctrl, 0, 301, H)  # Gauss-Seidel, as orchestrator.cosim.master
     ys, us = [tuple(y) for y, _, _ in rows], [tuple(u) for _, u, _ in rows]
     assert us == [tuple(u) for u in rec.u.tolist()]
     assert [y[:3] for y in ys] == [tuple(q) for q in rec.q.tolist()]

@@ -19,7 +19,7 @@ from nmtf_controller import plus
 from puma_plant.params import load_puma600
 from test_controller_fmu import IN, MODE, Q0_II, QF_II, X0_II, Make, U, closed_loop, config, started
 
-from orchestrator.inprocess import run_inprocess
+from orchestrator.cosim.inprocess import run_inprocess
 
 casadi = pytest.importorskip("casadi", reason="NMTF+ needs the optimal extra (casadi)")
 

@@ -1,6 +1,6 @@
 """Many instances in one process: pythonfmu 0.7 runs the FMU script again at every fmi2Instantiate and
 releases a reference to the script's namespace it never took; the generated script hands it back
-(``orchestrator.build``). Run in a separate process, since getting this wrong is a segfault."""
+(``orchestrator.export.build``). Run in a separate process, since getting this wrong is a segfault."""
 
 from __future__ import annotations
 

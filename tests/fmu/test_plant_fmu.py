@@ -25,8 +25,8 @@ from puma_plant.dynamics import (
 )
 from puma_plant.params import load_puma600
 
-from orchestrator.build import build_fmus
 from orchestrator.cli import main
+from orchestrator.export.build import build_fmus
 
 P = load_puma600()
 Q0_DEFAULT = tuple(math.radians(a) for a in (45.0, -30.0, 150.0))

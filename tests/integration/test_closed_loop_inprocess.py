@@ -15,7 +15,7 @@ import pytest
 from nmtf_controller import nmtf
 from puma_plant.params import load_puma600
 
-from orchestrator.inprocess import run_inprocess
+from orchestrator.cosim.inprocess import run_inprocess
 from orchestrator.metrics import REST_ANGLE, REST_SPEED, move_metrics
 
 T_END = 1.0  # s

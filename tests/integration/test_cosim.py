@@ -10,8 +10,9 @@ import pytest
 from nmtf_controller import nmtf
 from puma_plant.params import load_puma600
 
-from orchestrator import master, scenario
-from orchestrator.inprocess import run_inprocess
+from orchestrator import scenario
+from orchestrator.cosim import master
+from orchestrator.cosim.inprocess import run_inprocess
 from orchestrator.runner import run_scenario, setup_for
 
 

@@ -10,10 +10,11 @@ import numpy as np
 from nmtf_controller import nmtf
 from puma_plant.params import load_puma600
 
-from orchestrator import master, scenario
+from orchestrator import scenario
 from orchestrator.cli import main
+from orchestrator.cosim import master
+from orchestrator.cosim.inprocess import run_inprocess
 from orchestrator.design import design_for_scenario
-from orchestrator.inprocess import run_inprocess
 from orchestrator.results import read_timeseries
 from orchestrator.runner import setup_for
 

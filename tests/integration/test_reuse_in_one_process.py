@@ -10,7 +10,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from orchestrator import master
+from orchestrator.cosim import master
 
 
 def test_the_same_file_is_unpacked_once(fmus: dict[str, Path]) -> None:
@@ -31,7 +31,7 @@ def test_a_replaced_file_at_the_same_path_is_unpacked_again(fmus: dict[str, Path
 
 
 def test_the_unpacked_copies_are_removed_when_the_process_exits(fmus: dict[str, Path]) -> None:
-    code = "import sys; from orchestrator import master; print(master.unpacked(sys.argv[1]).unzipdir)"
+    code = "import sys; from orchestrator.cosim import master; print(master.unpacked(sys.argv[1]).unzipdir)"
     done = subprocess.run([sys.executable, "-c", code, str(fmus["plant"])], capture_output=True, text=True,
                           timeout=120, check=True)
     unzipdir = Path(done.stdout.strip())
@@ -57,7 +57,7 @@ def test_a_pool_worker_removes_the_copies_it_made_when_it_exits(fmus: dict[str, 
 import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
-from orchestrator import master
+from orchestrator.cosim import master
 def unpack(path):
     return master.unpacked(path).unzipdir
 with ProcessPoolExecutor(1) as pool:  # this process has unpacked nothing: the worker makes its own folder
@@ -74,7 +74,8 @@ def test_libraries_are_reused_across_runs_and_the_process_still_exits_cleanly(fm
     code = """
 import sys
 from pathlib import Path
-from orchestrator import master, scenario
+from orchestrator import scenario
+from orchestrator.cosim import master
 from orchestrator.runner import setup_for
 setup = setup_for(scenario.load("case-ii"), {"plant": Path(sys.argv[1]), "controller": Path(sys.argv[2])})
 short = master.CoSimSetup(**{**setup.__dict__, "end_time": 0.05})

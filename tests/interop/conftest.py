@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 from fmpy import extract
 
-from orchestrator.native_loader import compiler, fmi2_headers, unavailable
+from orchestrator.export.native_loader import compiler, fmi2_headers, unavailable
 from orchestrator.runner import build_fmus_into
 
 C_HOST_SOURCE = Path(__file__).parent / "c_host" / "host.c"

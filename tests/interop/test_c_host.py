@@ -1,7 +1,7 @@
 """Both FMUs in a C host that has no Python of its own: a fresh process, no PYTHON*, no LD_PRELOAD, no venv.
 
 The host (``c_host/host.c``, compiled against fmpy's FMI 2.0 headers) dlopens ``binaries/linux64/<id>.so``,
-which is our native loader (``orchestrator.native_loader``): it starts the building Python and forwards to
+which is our native loader (``orchestrator.export.native_loader``): it starts the building Python and forwards to
 pythonfmu's binary. The printed outputs (``%.17g``) must equal, bit for bit, an fmpy run of the same calls.
 """
 
@@ -16,7 +16,7 @@ import numpy as np
 from fmpy import read_model_description
 from fmpy.fmi2 import FMU2Slave
 
-from orchestrator.native_loader import REAL_SUFFIX
+from orchestrator.export.native_loader import REAL_SUFFIX
 
 CASE_I_START = tuple(math.radians(a) for a in (60.0, -80.0, 80.0))
 CASE_I_TARGET = tuple(math.radians(a) for a in (40.0, -90.0, 90.0))

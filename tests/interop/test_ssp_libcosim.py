@@ -1,7 +1,7 @@
 """The closed loop as one SSP archive (``nmtf export-ssp``): fmpy reads it, libcosim runs it as our jacobi master.
 
 libcosim's fixed-step algorithm steps both FMUs in parallel over the same interval: the plant holds the torque
-the controller gave at the end of the previous step, which is ``orchestrator.master``'s ``jacobi`` coupling.
+the controller gave at the end of the previous step, which is ``orchestrator.cosim.master``'s ``jacobi`` coupling.
 Case I starts away from the controller FMU's default measured pose, so the test also shows that libcosim
 gives the controller the plant's initial outputs before initialization ends (otherwise the first held
 torque, g(q) of the measured q, and the synchronisation differ at once).
@@ -21,9 +21,10 @@ from fmpy.ssp.ssd import read_ssd
 from puma_plant import dynamics
 from puma_plant.params import load_puma600
 
-from orchestrator import master, scenario
+from orchestrator import scenario
 from orchestrator.cli import main
-from orchestrator.ssp import CONNECTIONS, NS, OSP_ANNOTATION
+from orchestrator.cosim import master
+from orchestrator.export.ssp import CONNECTIONS, NS, OSP_ANNOTATION
 
 SCENARIO = "case-i"
 END_TIME = 0.3
@@ -184,7 +185,7 @@ def test_plant_substeps_become_the_base_step_and_a_controller_step_hint(fmus: di
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
     from libcosimpy.CosimObserver import CosimObserver
 
-    from orchestrator.ssp import export_ssp
+    from orchestrator.export.ssp import export_ssp
 
     log_output_level(CosimLogLevel.ERROR)
     s = _scenario()

@@ -13,7 +13,7 @@ import pytest
 from nmtf_controller import nmtf
 from puma_plant.params import load_puma600
 
-from orchestrator.inprocess import run_inprocess
+from orchestrator.cosim.inprocess import run_inprocess
 from orchestrator.metrics import move_metrics
 
 pytest.importorskip("casadi", reason="the 'optimal' extra (CasADi) is not installed: pip install .[optimal]")

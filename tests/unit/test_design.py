@@ -16,8 +16,8 @@ from puma_plant.params import load_puma600
 from scipy.linalg import expm
 
 from orchestrator import design, mapping
+from orchestrator.cosim.inprocess import run_inprocess
 from orchestrator.design import control_check, linear
-from orchestrator.inprocess import run_inprocess
 
 TARGETS_DEG = {"case-i": (40.0, -90.0, 90.0), "case-ii": (0.0, -60.0, 210.0), "case-iii": (0.0, -45.0, 150.0)}
 FULL = load_puma600().full_load_mass

@@ -123,8 +123,8 @@ def test_every_plant_key_builds_the_same_plant(case: str) -> None:
 def test_every_command_sets_the_same_gains_for_a_scenario(name: str) -> None:
     """run/sweep/paper (``design_for_scenario``), bench (``controller_config``), export-ssp (``loop_parameters``,
     for the jacobi loop it exports) and the FMU's own default (``pi_design``) all give one PI stage."""
-    from orchestrator import ssp
     from orchestrator.design import design_for_scenario
+    from orchestrator.export import ssp
 
     s = scenario.load(name)
     run = design_for_scenario(s)

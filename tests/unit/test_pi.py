@@ -12,7 +12,7 @@ from nmtf_controller import nmtf, pi, pi_design
 from puma_plant import dynamics
 from puma_plant.params import load_puma600
 
-from orchestrator.inprocess import run_inprocess
+from orchestrator.cosim.inprocess import run_inprocess
 
 TARGETS_DEG = {"case-i": (40.0, -90.0, 90.0), "case-ii": (0.0, -60.0, 210.0), "case-iii": (0.0, -45.0, 150.0)}
 

@@ -33,7 +33,7 @@ PLATFORM = "linux64"
 REAL_SUFFIX = ".pythonfmu.so"  # pythonfmu's binary, renamed, next to the loader
 
 _SOURCE = r"""
-/* nmtf native loader: see orchestrator/native_loader.py. */
+/* nmtf native loader: see orchestrator/export/native_loader.py. */
 #include <Python.h> /* first, as Python asks; it also defines _GNU_SOURCE (dladdr, RTLD_DEFAULT) */
 #include <dlfcn.h>
 #include <limits.h>

@@ -17,7 +17,7 @@ The archive holds ``SystemStructure.ssd`` and both FMUs under ``resources/``. Th
 
 A parallel fixed-step master (libcosim) steps both FMUs over the same interval, which is the orchestrator's
 ``jacobi`` coupling: the plant holds the torque of the previous sample. libcosim propagates the plant's
-initial outputs to the controller's inputs before initialization ends, as ``orchestrator.master`` does.
+initial outputs to the controller's inputs before initialization ends, as ``orchestrator.cosim.master`` does.
 """
 
 from __future__ import annotations
@@ -32,10 +32,10 @@ from xml.etree.ElementTree import Element, SubElement, indent, register_namespac
 from fmpy import read_model_description
 from nmtf_controller import nmtf
 
+from ..mapping import controller_parameters, plant_parameters
+from ..runner import build_fmus_into
+from ..scenario import Scenario
 from .build import fmu_filename
-from .mapping import controller_parameters, plant_parameters
-from .runner import build_fmus_into
-from .scenario import Scenario
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -76,7 +76,7 @@ def loop_parameters(s: Scenario, design: bool = True) -> tuple[dict[str, float],
     jacobi = as_jacobi(s)
     controller = controller_parameters(jacobi)
     if design:
-        from .design import design_for_scenario
+        from ..design import design_for_scenario
 
         d = design_for_scenario(jacobi)
         if not d.ok:

@@ -11,7 +11,7 @@ parameters (the cross-check sets none).
   (sampled at every communication point; continuous, so linear interpolation between rows is exact at the
   points); the reference is ``q`` and ``qd``.
 - NmtfController: the inputs ``q``, ``qd`` are the paper's case II closed loop at the default settings
-  (``orchestrator.inprocess.run_inprocess``, sampled at every point); the reference is ``u``, ``mode`` and
+  (``orchestrator.cosim.inprocess.run_inprocess``, sampled at every point); the reference is ``u``, ``mode`` and
   ``samples``. At row t_k the outputs are those after ``doStep(t_{k-1}, h)``: the torque of the sample at
   t_{k-1} (at t = 0: the holding torque g(q(0)), before the first sample).
 
@@ -35,7 +35,7 @@ from nmtf_controller import nmtf
 from puma_plant import dynamics
 from puma_plant.params import load_puma600
 
-from .inprocess import run_inprocess
+from ..cosim.inprocess import run_inprocess
 
 START_TIME, STOP_TIME, STEP_SIZE, REL_TOL = 0.0, 0.5, 1e-3, 1e-6
 MODELS = {"plant": "PumaPlant", "controller": "NmtfController"}

@@ -33,8 +33,8 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 from fmpy.logging import addLoggerProxy
 
-from .metrics import REST_ANGLE, REST_SPEED
-from .native_loader import PLATFORM, REAL_SUFFIX
+from ..export.native_loader import PLATFORM, REAL_SUFFIX
+from ..metrics import REST_ANGLE, REST_SPEED
 
 LOG = logging.getLogger("orchestrator.fmu")
 _LEVELS = {0: logging.INFO, 1: logging.WARNING, 2: logging.WARNING, 3: logging.ERROR, 4: logging.CRITICAL}

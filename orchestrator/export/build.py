@@ -132,7 +132,7 @@ def _add_native_loader(fmu: Path, model_identifier: str) -> None:
                                             "README 'Using the FMUs in another tool'", fmu.name, why)
 
 
-_SCRIPT = '''"""{cls} FMU entry point, written by orchestrator.build: the class is {module}.{cls}.
+_SCRIPT = '''"""{cls} FMU entry point, written by orchestrator.export.build: the class is {module}.{cls}.
 
 pythonfmu 0.7 runs this file again at every fmi2Instantiate (to find the class) and then releases one
 reference to this module's namespace that it never took (a Py_DECREF of PyModule_GetDict's borrowed
