@@ -1,9 +1,9 @@
 """Time the closed loop: case II through fmpy against the same loop in-process, and a sweep on 1 and 2 workers.
 
 Case II (both FMUs, 1 ms) runs to rest plus 0.2 s. Printed: the real-time factor (simulated seconds per wall
-second) of the whole co-simulation and of its stepping loop alone (without unpacking and instantiating the
-FMUs), the ratio co-simulation / in-process wall time, and the wall time on 1 and 2 workers of the lambda
-sweep (4 points) and of lambda x plant payload (16 points).
+second) of the whole co-simulation and of its stepping loop alone (without unpacking, instantiating and
+initialising the FMUs), the ratio co-simulation / in-process wall time, and the wall time on 1 and 2 workers
+of the lambda sweep (4 points) and of lambda x plant payload (16 points).
 Medians over repeated runs, interleaved; no pass/fail.
 
     python benchmarks/bench_cosim.py [--repeats 7] [--sweep-repeats 3]
@@ -25,20 +25,10 @@ from puma_plant.params import load_puma600
 
 from orchestrator import scenario
 from orchestrator.cosim import master
+from orchestrator.cosim.fmu_cache import FmuCache
 from orchestrator.cosim.inprocess import run_inprocess
 from orchestrator.runner import build_fmus_into, setup_for
 from orchestrator.sweep import run_sweep
-
-
-def _timed_open(times: dict[str, float]):
-    original = master._Fmu.open
-
-    def open_(self):
-        t0 = time.perf_counter()
-        original(self)
-        times["open"] += time.perf_counter() - t0
-
-    return open_
 
 
 def _burn(n: int) -> float:
@@ -75,15 +65,13 @@ def main() -> None:
         s = replace(s, run=replace(s.run, end_time=5.0, rest_hold=0.2))
         arm = load_puma600()
         cfg = nmtf.default_config(arm, s.move.q_target)
-        times = {"open": 0.0}
-        master._Fmu.open = _timed_open(times)
         cosim, loop, inproc = [], [], []
+        cache = FmuCache()
         for _ in range(args.repeats):
-            times["open"] = 0.0
             t0 = time.perf_counter()
-            rec = master.run(setup_for(s, fmus))
+            rec = master.run(setup_for(s, fmus), cache)
             cosim.append(time.perf_counter() - t0)
-            loop.append(cosim[-1] - times["open"])
+            loop.append(cosim[-1] - rec.setup_time)
             simulated = float(rec.t[-1])
             t0 = time.perf_counter()
             run_inprocess(arm, arm, cfg, s.move.q0, s.move.qd0, simulated)

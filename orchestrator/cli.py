@@ -185,8 +185,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     if not pi.ok:
         print(f"{PROG} run: WARNING: --force: running with PI gains that FAILED the stability check: "
               f"{pi.verdict()}", file=sys.stderr)
+    from .cosim.fmu_cache import FmuCache
+
     with tempfile.TemporaryDirectory(prefix="nmtf_") as tmp:
-        result = run_scenario(s, out, _fmus(args, Path(tmp)), pi_design=pi, force=args.force)
+        result = run_scenario(s, out, _fmus(args, Path(tmp)), pi_design=pi, force=args.force, cache=FmuCache())
     out.mkdir(parents=True, exist_ok=True)
     design_file = _write_design(out / f"{s.name}_pi_design.json", pi)
     print(f"{s.name}: {s.description}")

@@ -18,6 +18,7 @@ from puma_plant.params import load_puma600
 
 from . import mapping, plots, results
 from .cosim import master
+from .cosim.fmu_cache import FmuCache
 from .design import Design, design_for_scenario
 from .metrics import MoveMetrics, move_metrics
 from .scenario import Scenario
@@ -104,6 +105,7 @@ def _phase_figure(s: Scenario, rec: master.Recording, out_dir: Path, gains: nmtf
 def run_scenario(
     s: Scenario, out_dir: Path | None, fmus: dict[str, Path] | None = None, figures: bool = True,
     gains: nmtf.PIGains | None = None, pi_design: Design | None = None, design: bool = True, force: bool = False,
+    cache: FmuCache | None = None,
 ) -> RunResult:
     """Co-simulate one scenario (no sweep); write CSV, metrics JSON and figures into out_dir if given.
 
@@ -120,7 +122,7 @@ def run_scenario(
             return _refused(s, out_dir, pi_design)
         gains, box = pi_design.gains, (pi_design.b_p, pi_design.b_v)
     with tempfile.TemporaryDirectory(prefix="nmtf_run_") if fmus is None else contextlib.nullcontext() as tmp:
-        rec = master.run(setup_for(s, fmus or build_fmus_into(Path(tmp) / "fmus"), gains, box))
+        rec = master.run(setup_for(s, fmus or build_fmus_into(Path(tmp) / "fmus"), gains, box), cache)
     m = compute_metrics(s, rec)
     files: list[Path] = []
     if out_dir is not None:

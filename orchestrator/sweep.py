@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from . import results
+from .cosim.fmu_cache import FmuCache
 from .scenario import Scenario
 
 ProgressFn = Callable[[int, int, str], None]  # (done, total, label)
@@ -40,24 +41,34 @@ def _summary(assignment: dict[str, Any], result) -> dict[str, Any]:
     }
 
 
+_WORKER: list[FmuCache] = []  # in a worker process: the FMU cache it was started with (see _start_worker)
+
+
+def _start_worker(cache: FmuCache) -> None:
+    """A worker's initializer: it owns ``cache`` for every point it runs (forked: the warmed-up one)."""
+    _WORKER[:] = [cache]
+
+
 def _run_point(point: Scenario, assignment: dict[str, Any], fmus: dict[str, Path], out: Path,
                force: bool) -> dict[str, Any]:
     from .runner import run_scenario  # imported in the worker
 
-    return _summary(assignment, run_scenario(point, out, fmus, figures=False, force=force))
+    cache = _WORKER[0] if _WORKER else None
+    return _summary(assignment, run_scenario(point, out, fmus, figures=False, force=force, cache=cache))
 
 
-def warm_up(fmus: dict[str, Path], todo: list[Scenario]) -> None:
+def warm_up(fmus: dict[str, Path], todo: list[Scenario], cache: FmuCache) -> None:
     """Do here, once, what several points would each do, before the workers start: forked workers (the
     default on Linux) inherit it. That is importing what a point needs (about 1 s per worker here when the
     caller had not imported the runner yet), unpacking the FMUs and importing their code, and every PI
-    design that more than one point needs (about 90 ms each; a design only one point needs is left to it)."""
+    design that more than one point needs (about 90 ms each; a design only one point needs is left to it).
+    The FMUs go into ``cache``, which the workers are given."""
     from . import design, runner  # noqa: F401  (runner: for the workers to inherit)
     from .cosim import master
     from .mapping import design_inputs
 
     with contextlib.suppress(Exception):  # only a head start: a point that fails reports it itself
-        master.preload(fmus)
+        master.preload(fmus, cache)
     shared = Counter(design_inputs(p) for p in todo)
     for inputs, count in shared.items():
         if count > 1:
@@ -118,8 +129,9 @@ def run_sweep(
         progress(finished, total, "resumed" if finished else "start")
     if todo:
         n_workers = max(1, min(workers or os.cpu_count() or 1, len(todo)))
-        warm_up(fmus, [points[i][1] for i in todo])
-        with ProcessPoolExecutor(max_workers=n_workers) as pool:
+        cache = FmuCache()
+        warm_up(fmus, [points[i][1] for i in todo], cache)
+        with ProcessPoolExecutor(max_workers=n_workers, initializer=_start_worker, initargs=(cache,)) as pool:
             futures = {
                 pool.submit(_run_point, points[i][1], points[i][0], fmus, out_dir / "points" / f"point-{i:03d}",
                             force): i

@@ -14,36 +14,34 @@ Nothing here prints; the FMUs' log messages go to the ``orchestrator.fmu`` logge
 
 from __future__ import annotations
 
-import atexit
 import contextlib
 import logging
 import math
-import multiprocessing.util
-import os
-import shutil
-import tempfile
+import time
 from collections.abc import Mapping
-from ctypes import byref, c_double, c_int, c_size_t, c_uint, c_void_p
+from ctypes import CFUNCTYPE, byref, c_double, c_int, c_size_t, c_uint, c_void_p, cast, sizeof
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 from fmpy.logging import addLoggerProxy
 
-from ..export.native_loader import PLATFORM, REAL_SUFFIX
 from ..metrics import REST_ANGLE, REST_SPEED
+from .fmu_cache import FmuCache, default_cache
 
 LOG = logging.getLogger("orchestrator.fmu")
 _LEVELS = {0: logging.INFO, 1: logging.WARNING, 2: logging.WARNING, 3: logging.ERROR, 4: logging.CRITICAL}
 STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
+_RAW = CFUNCTYPE(c_int)  # a C function returning fmi2Status, arguments as given
 
 PLANT_OUT = [f"q[{j}]" for j in (1, 2, 3)] + [f"qd[{j}]" for j in (1, 2, 3)]
-CTRL_OUT_REAL = [f"u[{j}]" for j in (1, 2, 3)] + [f"lambda_j[{j}]" for j in (1, 2, 3)] + ["T_sync"]
+U = [f"u[{j}]" for j in (1, 2, 3)]
+SYNC_OUT = [f"lambda_j[{j}]" for j in (1, 2, 3)] + ["T_sync"]
+CTRL_OUT_REAL = [*U, *SYNC_OUT]  # one getReal per sample
 CTRL_OUT_INT = [f"mode[{j}]" for j in (1, 2, 3)]
-COLUMNS = [*PLANT_OUT, "u[1]", "u[2]", "u[3]", *CTRL_OUT_INT, *CTRL_OUT_REAL[3:]]  # recorded after "time"
+COLUMNS = [*PLANT_OUT, *U, *CTRL_OUT_INT, *SYNC_OUT]  # recorded after "time"
 # with record_all, also every other output of both FMUs (plant's at t_k, the controller's held over the sample)
 PLANT_MORE = ([f"qdd[{j}]" for j in (1, 2, 3)] + [f"u_applied[{j}]" for j in (1, 2, 3)]
               + ["energy.kinetic", "energy.potential"])
@@ -58,104 +56,38 @@ class CoSimError(RuntimeError):
     """An FMU refused a call: names the FMU, the simulation time and the FMU's own logged reason."""
 
 
-@dataclass(frozen=True)
-class _Unpacked:
-    """An FMU file unpacked once per process, with what the master needs from its model description."""
-
-    unzipdir: str
-    guid: str
-    model_identifier: str
-    vr: dict[str, int]
-    types: dict[str, str]
-    keeps_library: bool  # our native loader is in binaries/: its library may stay loaded until the process exits
-
-
-_UNPACKED: dict[tuple, _Unpacked] = {}  # the FMU file's path and stat identity -> its unpacked copy
-_CACHE_DIR: list[Path] = []  # this process's folder for unpacked FMUs, made on first use
-
-
-def unpacked(path: Path) -> _Unpacked:
-    """The FMU at ``path`` unpacked, and its model description read (and validated by fmpy), once per process.
-
-    Keyed by the file's path, size, modification time (ns) and inode, so a rebuilt or replaced FMU is
-    unpacked again. The copies live in a private temporary folder removed when the process that made it
-    exits. Runs and sweep points after the first thus skip unzipping and parsing (about 10 ms a run for
-    the two FMUs here)."""
-    path = Path(path).resolve()
-    st = path.stat()
-    key = (str(path), st.st_size, st.st_mtime_ns, st.st_ino)
-    hit = _UNPACKED.get(key)
-    if hit is not None and os.path.isdir(hit.unzipdir):
-        return hit
-    if not _CACHE_DIR or not _CACHE_DIR[0].is_dir():
-        folder = Path(tempfile.mkdtemp(prefix="nmtf-fmus-"))
-        atexit.register(_remove_cache, folder, os.getpid())
-        # a multiprocessing worker leaves through os._exit, which skips atexit but runs these finalizers
-        multiprocessing.util.Finalize(None, _remove_cache, args=(folder, os.getpid()), exitpriority=0)
-        _CACHE_DIR[:] = [folder]
-    unzipdir = extract(str(path), unzipdir=tempfile.mkdtemp(dir=_CACHE_DIR[0]))
-    md = read_model_description(unzipdir)
-    hit = _UNPACKED[key] = _Unpacked(
-        unzipdir=unzipdir, guid=md.guid, model_identifier=md.coSimulation.modelIdentifier,
-        vr={v.name: v.valueReference for v in md.modelVariables}, types={v.name: v.type for v in md.modelVariables},
-        keeps_library=Path(unzipdir, "binaries", PLATFORM, md.coSimulation.modelIdentifier + REAL_SUFFIX).is_file())
-    return hit
-
-
-_IDLE: dict[tuple[str, str], list[FMU2Slave]] = {}  # (unzipdir, instance name) -> loaded, not instantiated
-
-
-def _library(u: _Unpacked, label: str) -> FMU2Slave:
-    """fmpy's FMU2Slave for ``u``, its library loaded: one left by an earlier run of this process, or new.
-
-    Loading costs about 1 ms per FMU here (fmpy inspects every function it binds). Libraries are kept only
-    where the FMU has our native loader, whose exit handler makes a pythonfmu library still loaded at
-    process exit safe (see :mod:`.native_loader`); pythonfmu's own binary is unloaded after every run."""
-    idle = _IDLE.get((u.unzipdir, label))
-    if idle:
-        return idle.pop()
-    return FMU2Slave(guid=u.guid, unzipDirectory=u.unzipdir, modelIdentifier=u.model_identifier, instanceName=label)
-
-
-def preload(fmus: Mapping[str, Path]) -> None:
-    """Unpack each FMU and instantiate it once, so that this process has its code imported and its library
-    loaded; a process forked afterwards (a sweep's workers) inherits both. ``fmus``: label -> .fmu path."""
+def preload(fmus: Mapping[str, Path], cache: FmuCache) -> None:
+    """Unpack each FMU and instantiate it once into ``cache``, so that this process has its code imported and its
+    library loaded; a process forked afterwards (a sweep's workers) inherits both. ``fmus``: label -> .fmu path."""
     for label, path in fmus.items():
-        f = _Fmu(label, Path(path))
+        f = _Fmu(label, Path(path), cache)
         f.open()
         f.close()
 
 
-def _remove_cache(folder: Path, owner: int) -> None:
-    """Remove the unpacked copies, in the process that made them only (a forked child inherits the hooks)."""
-    if os.getpid() == owner:
-        shutil.rmtree(folder, ignore_errors=True)
-
-
-@dataclass
 class _Fmu:
-    """One FMU instance with its value references and its log."""
+    """One FMU instance of a run: its library from the cache, its value references and its log."""
 
-    label: str
-    path: Path
-    messages: list[tuple[int, str]] = field(default_factory=list)
-
-    def open(self) -> None:
-        u = self.unpacked = unpacked(self.path)
+    def __init__(self, label: str, path: Path, cache: FmuCache):
+        self.label, self.path, self.cache = label, path, cache
+        self.messages: list[tuple[int, str]] = []
+        self.unpacked = cache.unpacked(path)
         self._callbacks = fmi2CallbackFunctions()  # must outlive the instance
         self._callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
         self._callbacks.allocateMemory = defaultCallbacks.allocateMemory
         self._callbacks.freeMemory = defaultCallbacks.freeMemory
+        self.fmu: FMU2Slave | None = None
+
+    def open(self) -> None:
         addLoggerProxy(byref(self._callbacks))
-        self.fmu = _library(u, self.label)
+        self.fmu = self.cache.library(self.unpacked, self.label)
         self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
 
     def raw(self, name: str):
-        """``name`` from the FMU's library without fmpy's argument types: the hot loop passes ctypes objects
-        of the right types itself, which skips a conversion of every argument on every call."""
-        function = self.fmu.dll._FuncPtr((name, self.fmu.dll))
-        function.restype = c_int
-        return function
+        """``name`` from the FMU's library as a bare C function returning int: the hot loop passes ctypes objects
+        of the right types itself, which skips a conversion of every argument on every call (public ctypes: a
+        prototype called on the function's address)."""
+        return _RAW(cast(getattr(self.fmu.dll, name), c_void_p).value)
 
     def _log(self, _env, _name, status: int, _category, message: bytes) -> None:
         text = message.decode("utf-8", "replace")
@@ -190,11 +122,7 @@ class _Fmu:
     def close(self) -> None:
         with contextlib.suppress(FMICallException):
             self.fmu.terminate()
-        if self.unpacked.keeps_library:
-            self.fmu.fmi2FreeInstance(self.fmu.component)
-            _IDLE.setdefault((self.unpacked.unzipdir, self.label), []).append(self.fmu)
-        else:
-            self.fmu.freeInstance()  # and unload the library
+        self.cache.release(self.fmu, self.unpacked, self.label)
 
 
 @dataclass(frozen=True)
@@ -220,25 +148,35 @@ class Recording:
     columns: dict[str, np.ndarray]
     error: str | None = None
     final: dict[str, float] = field(default_factory=dict)  # CTRL_FINAL_* outputs after the last sample
+    setup_time: float = math.nan  # s of wall time before the first sample: unpacking, loading, initialising
 
     def column_block(self, base: str) -> np.ndarray:
         return np.column_stack([self.columns[f"{base}[{j}]"] for j in (1, 2, 3)])
 
 
 class _Port:
-    """Raw fmi2 calls on preallocated ctypes buffers: the hot loop's get/set/doStep, batched per FMU.
+    """Raw fmi2 calls on preallocated ctypes buffers: the hot loop's get/set, batched per FMU.
 
     fmpy's list API allocates ctypes arrays and logs on every call; here value references and buffers are
     made once, the library's functions are called without argument conversion, and the status is checked
     inline.
     """
 
-    def __init__(self, f: _Fmu, refs: list[int], kind: str = "Real"):
-        self.f, self.n, self.kind = f, c_size_t(len(refs)), kind
+    def __init__(self, f: _Fmu, names: list[str], kind: str = "Real"):
+        refs = f.refs(names)
+        self.names, self.n, self.kind = list(names), c_size_t(len(refs)), kind
+        self.ctype = c_double if kind == "Real" else c_int  # fmi2Integer and fmi2Boolean are C ints
         self.vr = (c_uint * len(refs))(*refs)
-        self.values = ((c_double if kind == "Real" else c_int) * len(refs))()  # fmi2Integer, fmi2Boolean: int
+        self.values = (self.ctype * len(refs))()
         self.c = c_void_p(f.fmu.component)
         self._get, self._set = f.raw(f"fmi2Get{kind}"), f.raw(f"fmi2Set{kind}")
+
+    def view(self, names: list[str]):
+        """The values of ``names`` (consecutive in this port) as a ctypes array sharing this port's buffer."""
+        i = self.names.index(names[0])
+        if self.names[i:i + len(names)] != list(names):
+            raise ValueError(f"{names} are not consecutive in {self.names}")
+        return (self.ctype * len(names)).from_buffer(self.values, i * sizeof(self.ctype))
 
     def get(self):
         status = self._get(self.c, self.vr, self.n, self.values)
@@ -253,26 +191,76 @@ class _Port:
 
 
 def _stepper(f: _Fmu):
-    do_step, c = f.fmu._functions["fmi2DoStep"], f.fmu.component
+    do_step, c = f.raw("fmi2DoStep"), c_void_p(f.fmu.component)
 
     def step(t: float, h: float) -> None:
-        status = do_step(c, t, h, 1)
+        status = do_step(c, c_double(t), c_double(h), 1)
         if status > 1:
             raise FMICallException("fmi2DoStep", status)
 
     return step
 
 
-def run(setup: CoSimSetup) -> Recording:
-    """Run the closed loop; an FMU that refuses a call ends the run with the data recorded so far."""
+class Recorder:
+    """The recorded samples as named blocks of C values: a block's names are its columns and its byte layout,
+    so the two cannot disagree. Every sample appends one value array to each block."""
+
+    def __init__(self) -> None:
+        self._blocks: list[tuple[list[str], type, bytearray]] = []
+
+    def block(self, names: list[str], ctype: type) -> bytearray:
+        """A new block of columns ``names`` holding ``ctype`` values (c_double or c_int); append to it."""
+        buf = bytearray()
+        self._blocks.append((list(names), ctype, buf))
+        return buf
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """Every column as float64, in block order, over the samples every block has."""
+        arrays = []
+        for names, ctype, buf in self._blocks:
+            dtype = np.float64 if ctype is c_double else np.intc
+            arrays.append((names, np.frombuffer(bytes(buf), dtype=dtype).reshape(-1, len(names))))
+        rows = min((a.shape[0] for _, a in arrays), default=0)
+        return {name: a[:rows, i].astype(np.float64) for names, a in arrays for i, name in enumerate(names)}
+
+
+def run(setup: CoSimSetup, cache: FmuCache | None = None) -> Recording:
+    """Run the closed loop of two FMUs.
+
+    Parameters
+    ----------
+    setup : CoSimSetup
+        The FMU files, their parameters, the sample period (s), the end time (s) and the coupling.
+    cache : FmuCache, optional
+        Where the FMUs are unpacked and their libraries kept between runs; give one to reuse it across runs
+        (default: the process's ``default_cache()``).
+
+    Returns
+    -------
+    Recording
+        Columns (``COLUMNS``, and ``MORE_COLUMNS`` with ``record_all``) per sample t_k = k h. An FMU that refuses
+        a call ends the run with the data recorded so far and ``error`` naming the FMU, the call, the time and
+        the FMU's logged reason.
+
+    Raises
+    ------
+    ValueError
+        An unknown coupling.
+    """
     if setup.coupling not in ("gauss-seidel", "jacobi"):
         raise ValueError(f"coupling must be gauss-seidel or jacobi, got {setup.coupling!r}")
+    started = time.perf_counter()
+    cache = cache or default_cache()
     h = setup.sample_period
     n = math.floor(setup.end_time / h + 1e-9) + 1
-    plant, ctrl = _Fmu("plant", Path(setup.plant_fmu)), _Fmu("controller", Path(setup.controller_fmu))
-    reals, ints = bytearray(), bytearray()  # per sample: the Real columns (C doubles), then mode (C ints)
-    extra = bytearray()  # record_all: per sample the plant's PLANT_MORE (doubles), then the controller's ints
-    error = None
+    plant, ctrl = _Fmu("plant", Path(setup.plant_fmu), cache), _Fmu("controller", Path(setup.controller_fmu), cache)
+    recorder = Recorder()  # the recorded blocks, in the order of COLUMNS (and MORE_COLUMNS)
+    rec_y, rec_u = recorder.block(PLANT_OUT, c_double), recorder.block(U, c_double)
+    rec_mode, rec_tail = recorder.block(CTRL_OUT_INT, c_int), recorder.block(SYNC_OUT, c_double)
+    if setup.record_all:
+        rec_more = [recorder.block(PLANT_MORE, c_double), recorder.block(CTRL_MORE_BOOL, c_int),
+                    recorder.block(CTRL_MORE_INT, c_int)]
+    error, setup_time = None, math.nan
     opened: list[_Fmu] = []
     current, t = plant, 0.0  # the FMU being called and the time, for the error message
     try:
@@ -280,9 +268,9 @@ def run(setup: CoSimSetup) -> Recording:
             current = f
             f.open()
             opened.append(f)
-        y, u_in = _Port(plant, plant.refs(PLANT_OUT)), _Port(plant, plant.refs(["u[1]", "u[2]", "u[3]"]))
-        c_in, c_out = _Port(ctrl, ctrl.refs(PLANT_OUT)), _Port(ctrl, ctrl.refs(CTRL_OUT_REAL))
-        c_mode = _Port(ctrl, ctrl.refs(CTRL_OUT_INT), "Integer")
+        y, u_in = _Port(plant, PLANT_OUT), _Port(plant, U)
+        c_in, c_out = _Port(ctrl, PLANT_OUT), _Port(ctrl, CTRL_OUT_REAL)
+        c_mode = _Port(ctrl, CTRL_OUT_INT, "Integer")
         more = _more_ports(plant, ctrl) if setup.record_all else None
         plant_step, ctrl_step = _stepper(plant), _stepper(ctrl)
         # initialise the plant first, then the controller with the plant's initial outputs as its inputs
@@ -290,12 +278,12 @@ def run(setup: CoSimSetup) -> Recording:
         _initialise(plant, setup.plant_params)
         current = ctrl
         _initialise(ctrl, {**dict(zip(PLANT_OUT, y.get(), strict=True)), **setup.controller_params})
-        u_view = (c_double * 3).from_buffer(c_out.values)  # u[1..3]: the first three controller outputs
-        tail = (c_double * 4).from_buffer(c_out.values, 3 * 8)  # lambda_j[1..3], T_sync
+        u_view, tail = c_out.view(U), c_out.view(SYNC_OUT)
         held = (c_double * 3)(*c_out.get()[:3])  # jacobi: what the plant holds over the first sample
         gauss_seidel, sub, m = setup.coupling == "gauss-seidel", h / setup.plant_steps, setup.plant_steps
         at_rest = _rest_test(setup.q_target) if setup.rest_hold > 0 and setup.q_target is not None else None
         rest_since = None
+        setup_time = time.perf_counter() - started
         for k in range(n):
             t = k * h
             current = plant
@@ -310,13 +298,13 @@ def run(setup: CoSimSetup) -> Recording:
             applied = u_view if gauss_seidel else held
             if more is not None:
                 sync_ok, samples = more[1].get(), more[2].get()
-                extra += plant_more  # all of a sample's parts are read before any is recorded
-                extra += sync_ok
-                extra += samples
-            reals += measured
-            reals += applied
-            reals += tail
-            ints += mode
+                rec_more[0] += plant_more  # all of a sample's parts are read before any is recorded
+                rec_more[1] += sync_ok
+                rec_more[2] += samples
+            rec_y += measured
+            rec_u += applied
+            rec_mode += mode
+            rec_tail += tail
             current = plant
             u_in.set(applied)
             for i in range(m):
@@ -336,9 +324,9 @@ def run(setup: CoSimSetup) -> Recording:
     finally:
         for f in opened:
             f.close()
-    rec = _recording(h, reals, ints, extra if setup.record_all else None, error)
-    rec.final.update(final)
-    return rec
+    columns = recorder.columns()
+    rows = len(next(iter(columns.values()))) if columns else 0
+    return Recording(t=np.arange(rows) * h, columns=columns, error=error, final=final, setup_time=setup_time)
 
 
 def _final_outputs(ctrl: _Fmu) -> dict[str, float]:
@@ -352,28 +340,7 @@ def _final_outputs(ctrl: _Fmu) -> dict[str, float]:
 
 
 def _more_ports(plant: _Fmu, ctrl: _Fmu) -> tuple[_Port, _Port, _Port]:
-    return (_Port(plant, plant.refs(PLANT_MORE)), _Port(ctrl, ctrl.refs(CTRL_MORE_BOOL), "Boolean"),
-            _Port(ctrl, ctrl.refs(CTRL_MORE_INT), "Integer"))
-
-
-_N_REAL = len(PLANT_OUT) + 3 + len(CTRL_OUT_REAL) - 3  # Real columns per recorded sample
-_EXTRA = np.dtype([("plant", np.float64, len(PLANT_MORE)), ("bool", np.intc, len(CTRL_MORE_BOOL)),
-                   ("int", np.intc, len(CTRL_MORE_INT))])  # one sample of record_all's bytes
-
-
-def _recording(h: float, reals: bytearray, ints: bytearray, extra: bytearray | None, error: str | None) -> Recording:
-    """The recorded bytes as named columns (every sample's parts are appended together)."""
-    real = np.frombuffer(bytes(reals), dtype=np.float64).reshape(-1, _N_REAL)
-    mode = np.frombuffer(bytes(ints), dtype=np.intc).reshape(-1, len(CTRL_OUT_INT)).astype(np.float64)
-    rows = len(real)
-    blocks, names = [real[:, :9], mode, real[:, 9:]], list(COLUMNS)  # the order of COLUMNS
-    if extra is not None:
-        more = np.frombuffer(bytes(extra), dtype=_EXTRA)
-        blocks += [more["plant"], more["bool"].astype(np.float64), more["int"].astype(np.float64)]
-        names += MORE_COLUMNS
-    data = np.column_stack(blocks)
-    return Recording(t=np.arange(rows) * h, columns={name: data[:, i].copy() for i, name in enumerate(names)},
-                     error=error)
+    return (_Port(plant, PLANT_MORE), _Port(ctrl, CTRL_MORE_BOOL, "Boolean"), _Port(ctrl, CTRL_MORE_INT, "Integer"))
 
 
 def _initialise(f: _Fmu, params: Mapping[str, float | int | bool]) -> None:
