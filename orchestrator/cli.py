@@ -9,7 +9,6 @@ import argparse
 import os
 import sys
 from collections.abc import Callable, Sequence
-from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import NoReturn
 
@@ -39,10 +38,23 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version  # here: 30 ms that only --version needs
+
     try:
         return version("puma-nmtf")
     except PackageNotFoundError:  # running from a source tree that is not installed
         return "unknown"
+
+
+class _VersionAction(argparse.Action):
+    """``--version``, its text looked up only when asked for."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, **kwargs):
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kwargs)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(f"{PROG} {_version()}")
+        parser.exit()
 
 
 # ---- build-fmus --------------------------------------------------------------------------------------------
@@ -94,14 +106,11 @@ def add_export_ssp(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def cmd_export_ssp(args: argparse.Namespace) -> int:
-    import tempfile
-
     from .export.ssp import export_ssp
     from .scenario import load
 
     s = load(args.scenario)
-    with tempfile.TemporaryDirectory(prefix="nmtf_") as tmp:
-        print(export_ssp(s, args.out, _fmus(args, Path(tmp)), design=not args.no_design))
+    print(export_ssp(s, args.out, _fmus(args), design=not args.no_design))
     return 0
 
 
@@ -123,9 +132,9 @@ def _scenario_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", metavar="SCENARIO", help="a shipped scenario name (see 'nmtf list') or a .toml file")
 
 
-def _fmus(args: argparse.Namespace, tmp: Path) -> dict[str, Path]:
-    """FMUs from --fmus DIR if given, else freshly built into tmp."""
-    from .runner import build_fmus_into
+def _fmus(args: argparse.Namespace) -> dict[str, Path]:
+    """FMUs from --fmus DIR if given, else those built for this code and this machine (built once, cached)."""
+    from .export.build import cached_fmus
 
     if args.fmus:
         from .export.build import fmu_filename
@@ -135,11 +144,13 @@ def _fmus(args: argparse.Namespace, tmp: Path) -> dict[str, Path]:
         if missing:
             raise FileNotFoundError(f"no FMU at {', '.join(missing)} (build them with 'nmtf build-fmus')")
         return found
-    return build_fmus_into(tmp)
+    return cached_fmus()
 
 
 def _fmus_arg(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--fmus", type=Path, metavar="DIR", help="use the FMUs in DIR instead of building them")
+    p.add_argument("--fmus", type=Path, metavar="DIR",
+                   help="use the FMUs in DIR (default: those built for this code and Python, cached after the "
+                   "first build in $PUMA_NMTF_CACHE or ~/.cache/puma-nmtf)")
 
 
 def add_run(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -168,8 +179,14 @@ def _metrics_lines(m) -> list[str]:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    import tempfile
+    from .plots import Renderer
 
+    with Renderer() as renderer:  # started first: it imports matplotlib while this process sets up and runs
+        return _run(args, renderer)
+
+
+def _run(args: argparse.Namespace, renderer) -> int:
+    from .cosim.fmu_cache import FmuCache
     from .design import design_for_scenario
     from .runner import require_law, run_scenario
     from .scenario import load
@@ -185,10 +202,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if not pi.ok:
         print(f"{PROG} run: WARNING: --force: running with PI gains that FAILED the stability check: "
               f"{pi.verdict()}", file=sys.stderr)
-    from .cosim.fmu_cache import FmuCache
-
-    with tempfile.TemporaryDirectory(prefix="nmtf_") as tmp:
-        result = run_scenario(s, out, _fmus(args, Path(tmp)), pi_design=pi, force=args.force, cache=FmuCache())
+    result = run_scenario(s, out, _fmus(args), pi_design=pi, force=args.force, cache=FmuCache(), renderer=renderer)
     out.mkdir(parents=True, exist_ok=True)
     design_file = _write_design(out / f"{s.name}_pi_design.json", pi)
     print(f"{s.name}: {s.description}")
@@ -286,17 +300,14 @@ def add_sweep(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    import tempfile
-
     from .scenario import load
     from .sweep import run_sweep, write_table
 
     s = load(args.scenario)
     out = args.out or Path("results") / s.name
-    with tempfile.TemporaryDirectory(prefix="nmtf_") as tmp:
-        if args.force:
-            print(f"{PROG} sweep: WARNING: --force: points whose PI check fails run anyway", file=sys.stderr)
-        summaries = run_sweep(s, out, _fmus(args, Path(tmp)), args.workers, _progress, force=args.force)
+    if args.force:
+        print(f"{PROG} sweep: WARNING: --force: points whose PI check fails run anyway", file=sys.stderr)
+    summaries = run_sweep(s, out, _fmus(args), args.workers, _progress, force=args.force)
     for path in write_table(out, s.name, summaries):
         print(f"wrote {path}")
     failed = [x for x in summaries if x["error"]]
@@ -320,17 +331,14 @@ def add_paper(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def cmd_paper(args: argparse.Namespace) -> int:
-    import tempfile
-
     from .paper import BUILDERS, TABLES
 
     which = TABLES if args.table == "all" else (args.table,)
-    with tempfile.TemporaryDirectory(prefix="nmtf_") as tmp:
-        fmus = _fmus(args, Path(tmp))
-        for name in which:
-            csv_path, md_path = BUILDERS[name](args.out, fmus, args.workers, _progress)
-            print(md_path.read_text())
-            print(f"wrote {md_path}\nwrote {csv_path}")
+    fmus = _fmus(args)
+    for name in which:
+        csv_path, md_path = BUILDERS[name](args.out, fmus, args.workers, _progress)
+        print(md_path.read_text())
+        print(f"wrote {md_path}\nwrote {csv_path}")
     return 0
 
 
@@ -338,7 +346,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
 
 def add_bench(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Parser of ``nmtf bench``."""
-    from .bench.report import DEFAULT_CASES, DEFAULT_GRID
+    from .bench import DEFAULT_CASES, DEFAULT_GRID
 
     p = sub.add_parser("bench", help="NMTF against the true optimum and the planners users pick (a report, "
                        "no pass/fail)",
@@ -366,7 +374,8 @@ def add_bench(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from .bench.report import DEFAULT_GRID, run_bench
+    from .bench import DEFAULT_GRID
+    from .bench.report import run_bench
 
     random_moves = args.random
     if args.grid < 4 or args.episodes < 1 or random_moves < 0:
@@ -409,7 +418,7 @@ def make_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog=PROG, description="Co-simulate a PUMA 600 arm under Kim & Shin's near-minimum "
                      "time-fuel controller (FMI 2.0).", epilog=EXAMPLES,
                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--version", action="version", version=f"{PROG} {_version()}")
+    parser.add_argument("--version", action=_VersionAction, help="show the version and exit")
     parser.add_argument("--debug", action="store_true", help="show the traceback when a command fails")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for add, cmd in SUBCOMMANDS:

@@ -6,10 +6,12 @@ import tomllib
 from collections.abc import Callable
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from . import scenario as scenarios
-from .sweep import ProgressFn, run_sweep, write_markdown_csv
+
+if TYPE_CHECKING:  # the sweep (and its process pool) is imported when a table is built, not by `nmtf --help`
+    from .sweep import ProgressFn
 
 TABLES = ("table-iv", "table-v", "table-vi")
 
@@ -35,6 +37,8 @@ _OS_HEADER = [f"{w} j{j}" for j in (1, 2, 3) for w in ("overshoot % ours", "pape
 
 
 def table_iv(out_dir: Path, fmus: dict[str, Path], workers: int | None, progress: ProgressFn | None):
+    from .sweep import run_sweep, write_markdown_csv
+
     ref = reference()["table-iv"]
     header = ["case", "settling 2% (s) ours", "paper", "diff", *_OS_HEADER, "time to rest (s)", "J (N m s)"]
     rows = []
@@ -49,6 +53,8 @@ def table_iv(out_dir: Path, fmus: dict[str, Path], workers: int | None, progress
 
 def _sweep_table(key: str, label: str) -> Callable:
     def make(out_dir: Path, fmus: dict[str, Path], workers: int | None, progress: ProgressFn | None):
+        from .sweep import run_sweep, write_markdown_csv
+
         ref = reference()[key]
         s = scenarios.load(ref["scenario"])
         summaries = run_sweep(s, out_dir / ref["scenario"], fmus, workers, progress)

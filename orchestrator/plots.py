@@ -1,23 +1,108 @@
 """Figures in the style of the paper: Fig. 7/8 (angles and torques against time) and Figs. 1-3 (phase plane).
 
-Degrees are used on the axes (an edge); the data passed in is SI.
+Degrees are used on the axes (an edge); the data passed in is SI. matplotlib is imported where a figure is
+drawn: a :class:`Renderer` started before a run imports it in a process of its own, while the run goes on.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+import os
+import pickle
+import threading
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
-from matplotlib.colors import ListedColormap
 from nmtf_controller import switching
 
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
 COLORS = ("tab:blue", "tab:orange", "tab:green")
+Job = tuple[Path, Callable[[], Path]]  # a figure's file and the call that draws it there
+
+
+def _can_fork() -> bool:
+    return hasattr(os, "fork") and threading.active_count() == 1
+
+
+class Renderer:
+    """Draws a run's figures in a process forked before the run (POSIX, a single-threaded process), so that
+    importing matplotlib (0.3 s) overlaps the co-simulation and the figures are drawn side by side (:func:`draw`).
+    Elsewhere, or if that process fails, :meth:`finish` draws them here. Use it as a context manager."""
+
+    def __init__(self) -> None:
+        self._pid, self._pipe = 0, -1
+        if _can_fork():
+            read, write = os.pipe()
+            pid = os.fork()
+            if pid == 0:
+                os.close(write)
+                _serve(read)  # never returns
+            os.close(read)
+            self._pid, self._pipe = pid, write
+
+    def __enter__(self) -> Renderer:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.finish([])
+
+    def finish(self, jobs: Sequence[Job]) -> list[Path]:
+        """Draw ``jobs`` and wait for them; return their files."""
+        if self._pid == 0:
+            return draw(jobs)
+        pid, pipe, self._pid, self._pipe = self._pid, self._pipe, 0, -1
+        try:
+            with os.fdopen(pipe, "wb") as f:
+                pickle.dump(list(jobs), f, protocol=pickle.HIGHEST_PROTOCOL)
+        except (OSError, pickle.PicklingError, TypeError, AttributeError):
+            os.waitpid(pid, 0)
+            return draw(jobs)
+        _, status = os.waitpid(pid, 0)
+        return [path for path, _ in jobs] if status == 0 else draw(jobs)
+
+
+def _serve(pipe: int) -> None:
+    """The renderer process: import matplotlib, then draw what arrives on ``pipe`` (nothing at EOF), and leave
+    without running the parent's exit handlers; exit status 0 only if every figure was drawn."""
+    code = 1
+    try:
+        import matplotlib.backends.backend_agg
+        import matplotlib.figure  # noqa: F401
+
+        with os.fdopen(pipe, "rb") as f:
+            data = f.read()
+        draw(pickle.loads(data) if data else [])
+        code = 0
+    finally:
+        os._exit(code)
+
+
+def draw(jobs: Sequence[Job]) -> list[Path]:
+    """Draw every figure; where this process can fork (POSIX, one thread), all but the first in child processes
+    at the same time (each costs 0.1-0.3 s of matplotlib). A child that fails is drawn again here, so its error
+    is raised where it can be read."""
+    if len(jobs) < 2 or not _can_fork():
+        return [draw_one() for _, draw_one in jobs]
+    children = []
+    for _, draw_one in jobs[1:]:
+        pid = os.fork()
+        if pid == 0:  # the child draws one figure and leaves without running the parent's exit handlers
+            code = 1
+            try:
+                draw_one()
+                code = 0
+            finally:
+                os._exit(code)
+        children.append(pid)
+    out = [jobs[0][1]()]
+    for pid, (path, draw_one) in zip(children, jobs[1:], strict=True):
+        _, status = os.waitpid(pid, 0)
+        out.append(path if status == 0 else draw_one())
+    return out
 
 
 def response_figure(
@@ -30,7 +115,8 @@ def response_figure(
     title: str,
 ) -> Path:
     """Joint angles (deg) and torques (N m) against time, the hand-off to PI marked per joint."""
-    fig, (ax_q, ax_u) = plt.subplots(2, 1, sharex=True, figsize=(8, 6.5))
+    fig = _figure((8, 6.5))
+    ax_q, ax_u = fig.subplots(2, 1, sharex=True)
     for j in range(3):
         ax_q.plot(t, np.degrees(q[:, j]), color=COLORS[j], label=f"joint {j + 1}")
         ax_q.axhline(math.degrees(q_target[j]), color=COLORS[j], lw=0.6, ls=":")
@@ -40,15 +126,14 @@ def response_figure(
                 ax.axvline(handoff[j], color=COLORS[j], lw=0.8, ls="--")
     ax_q.set_ylabel("joint angle (deg)")
     ax_q.set_title(f"{title}\n(a) responses; dashed: hand-off to PI")
-    ax_q.legend(loc="best", fontsize=8)
+    ax_q.legend(loc="upper right", fontsize=8)
     ax_u.set_ylabel("torque (N m)")
     ax_u.set_xlabel("time (s)")
     ax_u.set_title("(b) control input")
-    ax_u.legend(loc="best", fontsize=8)
-    fig.tight_layout()
+    ax_u.legend(loc="upper right", fontsize=8)
+    fig.subplots_adjust(left=0.1, right=0.97, top=0.9, bottom=0.08, hspace=0.3)  # fixed: no layout pass
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
-    plt.close(fig)
     return path
 
 
@@ -61,7 +146,10 @@ def phase_plane_figure(
 ) -> Path:
     """Per joint: the regions of the law (u_max, 0, u_min) at the first sample, their boundaries being the
     switching curves of Figs. 1-3, and the trajectory (q - q_f, q') over them."""
-    fig, axes = plt.subplots(1, 3, figsize=(14, 4.6))
+    fig = _figure((14, 4.6))
+    axes = fig.subplots(1, 3)
+    from matplotlib.colors import ListedColormap
+
     cmap = ListedColormap(["#f4b6b6", "#f2f2f2", "#b6c8f4"])  # u_min, coast, u_max
     for j, ax in enumerate(axes):
         p = problems[j]
@@ -69,15 +157,10 @@ def phase_plane_figure(
         span_p = max(abs(zp).max(), 1e-3) * 1.3
         span_v = max(abs(zv).max(), 1e-3) * 1.3
         gp, gv = np.linspace(-span_p, span_p, 241), np.linspace(-span_v, span_v, 241)
-        region = np.zeros((gv.size, gp.size))
-        for a, v in enumerate(gv):
-            for b, z in enumerate(gp):
-                try:
-                    u = switching.control(z, v, p)
-                except switching.NoAuthorityError:
-                    u = 0.0
-                region[a, b] = np.sign(u)
-        ax.pcolormesh(np.degrees(gp), np.degrees(gv), region, cmap=cmap, vmin=-1, vmax=1, shading="auto")
+        region = np.array(switching.region_map(p, gp.tolist(), gv.tolist()), dtype=float)
+        extent = (-math.degrees(span_p), math.degrees(span_p), -math.degrees(span_v), math.degrees(span_v))
+        ax.imshow(region, cmap=cmap, vmin=-1, vmax=1, origin="lower", extent=extent, aspect="auto",
+                  interpolation="nearest")
         ax.contour(np.degrees(gp), np.degrees(gv), region, levels=[-0.5, 0.5], colors="k", linewidths=0.7)
         ax.plot(np.degrees(zp), np.degrees(zv), color=COLORS[j], lw=1.2)
         ax.plot(np.degrees(zp[0]), np.degrees(zv[0]), "o", color=COLORS[j])
@@ -87,8 +170,17 @@ def phase_plane_figure(
         ax.set_ylabel(f"dq{j + 1}/dt (deg/s)")
         ax.set_title(f"joint {j + 1}: case {switching.case(p)}, lambda_j = {p.lam:.3g} N m", fontsize=9)
     fig.suptitle(f"{title}: switching curves at the first sample (red u_min, grey coast, blue u_max)", fontsize=10)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.05, right=0.99, top=0.84, bottom=0.12, wspace=0.28)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
+
+
+def _figure(size: tuple[float, float]) -> Figure:
+    """A figure on the Agg canvas, without pyplot (no global figure registry, no GUI backend chosen)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=size)
+    FigureCanvasAgg(fig)
+    return fig

@@ -5,9 +5,8 @@ No printing here: the CLI formats what :func:`run_scenario` returns.
 
 from __future__ import annotations
 
-import contextlib
+import functools
 import math
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -90,7 +89,8 @@ def first_sample_problems(s: Scenario, lambdas: Vec3, gains: nmtf.PIGains | None
 
 
 def _phase_figure(s: Scenario, rec: master.Recording, out_dir: Path, gains: nmtf.PIGains | None,
-                  box: mapping.Box | None) -> list[Path]:
+                  box: mapping.Box | None) -> list[plots.Job]:
+    """The phase-plane figure's job, or none where the first sample's problems are not defined."""
     lambdas = tuple(float(rec.columns[f"lambda_j[{j}]"][0]) for j in (1, 2, 3))
     if not all(math.isfinite(v) and v > 0 for v in lambdas):
         return []
@@ -99,13 +99,14 @@ def _phase_figure(s: Scenario, rec: master.Recording, out_dir: Path, gains: nmtf
     except ValueError:  # no PI design at this target and sample period: no controller config
         return []
     z_p = rec.column_block("q") - np.array(s.move.q_target)
-    return [plots.phase_plane_figure(out_dir / f"{s.name}_phase.png", problems, z_p, rec.column_block("qd"), s.name)]
+    path = out_dir / f"{s.name}_phase.png"
+    return [(path, functools.partial(plots.phase_plane_figure, path, problems, z_p, rec.column_block("qd"), s.name))]
 
 
 def run_scenario(
     s: Scenario, out_dir: Path | None, fmus: dict[str, Path] | None = None, figures: bool = True,
     gains: nmtf.PIGains | None = None, pi_design: Design | None = None, design: bool = True, force: bool = False,
-    cache: FmuCache | None = None,
+    cache: FmuCache | None = None, renderer: plots.Renderer | None = None,
 ) -> RunResult:
     """Co-simulate one scenario (no sweep); write CSV, metrics JSON and figures into out_dir if given.
 
@@ -121,8 +122,11 @@ def run_scenario(
         if not pi_design.ok and not force:
             return _refused(s, out_dir, pi_design)
         gains, box = pi_design.gains, (pi_design.b_p, pi_design.b_v)
-    with tempfile.TemporaryDirectory(prefix="nmtf_run_") if fmus is None else contextlib.nullcontext() as tmp:
-        rec = master.run(setup_for(s, fmus or build_fmus_into(Path(tmp) / "fmus"), gains, box), cache)
+    if fmus is None:
+        from .export.build import cached_fmus
+
+        fmus = cached_fmus()
+    rec = master.run(setup_for(s, fmus, gains, box), cache)
     m = compute_metrics(s, rec)
     files: list[Path] = []
     if out_dir is not None:
@@ -137,9 +141,12 @@ def run_scenario(
                    "nmtf_plus": rec.final if s.controller.law == "nmtf+" else None}
         files.append(results.write_json(out_dir / f"{s.name}_metrics.json", summary))
         if figures and m is not None:
-            files.append(plots.response_figure(out_dir / f"{s.name}.png", rec.t, rec.column_block("q"),
-                                               rec.column_block("u"), s.move.q_target, m.handoff_time, s.name))
-            files.extend(_phase_figure(s, rec, out_dir, gains, box))
+            response = out_dir / f"{s.name}.png"
+            jobs: list[plots.Job] = [(response, functools.partial(
+                plots.response_figure, response, rec.t, rec.column_block("q"), rec.column_block("u"),
+                s.move.q_target, m.handoff_time, s.name))]
+            jobs += _phase_figure(s, rec, out_dir, gains, box)
+            files.extend(renderer.finish(jobs) if renderer is not None else plots.draw(jobs))
     return RunResult(s, rec, m, tuple(files), pi_design if box is not None else None)
 
 

@@ -57,7 +57,6 @@ from typing import Any
 import numpy as np
 from puma_plant import dynamics
 from puma_plant.params import Puma600
-from scipy.linalg import expm
 
 from . import pi
 from .pi import PIGains
@@ -159,6 +158,8 @@ def sampled_plant(lin: Linearisation, dt: float) -> tuple[np.ndarray, np.ndarray
 
 @functools.lru_cache(maxsize=256)
 def _sampled_cached(a: bytes, b: bytes, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    from scipy.linalg import expm  # here: a run that is given its gains never pays for importing scipy.linalg
+
     A, B = np.frombuffer(a).reshape(6, 6), np.frombuffer(b).reshape(6, 3)
     M = expm(np.block([[A, B], [np.zeros((3, 9))]]) * dt)
     return M[:6, :6].copy(), M[:6, 6:].copy()

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import importlib.metadata
 import math
 import os
 import platform
@@ -149,13 +150,17 @@ def _nlp():
 
 @functools.cache
 def _digest() -> str:
-    """Of the code the compiled problem comes from (fixed for a process: its modules are imported once)."""
-    ca = casadi_module()
-
+    """Of the code the compiled problem comes from (fixed for a process: its modules are imported once); casadi's
+    version is read from its metadata, so finding a compiled problem does not import casadi (90 ms)."""
+    try:
+        version = importlib.metadata.version("casadi")
+    except importlib.metadata.PackageNotFoundError:
+        casadi_module()  # raises SolverUnavailable, with the reason
+        raise
     h = hashlib.sha256()
     for module in (sys.modules[__name__], dynamics):
         h.update(Path(module.__file__).read_bytes())
-    h.update(f"{ca.__version__} N={N} {sys.platform} {platform.machine()}".encode())
+    h.update(f"{version} N={N} {sys.platform} {platform.machine()}".encode())
     return h.hexdigest()[:16]
 
 

@@ -23,6 +23,7 @@ switching curves delta- c-(v) and delta+ c+(v).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -152,6 +153,17 @@ def control(z_p: float, z_v: float, p: JointProblem) -> float:
     c = _canon(p)
     k = _region_law(c.sign * z_p, c.sign * z_v, c)
     return _torque(k, c)
+
+
+def region_map(p: JointProblem, z_p: Sequence[float], z_v: Sequence[float]) -> list[list[int]]:
+    """sign(:func:`control`) on the grid z_p x z_v (rows z_v): +1 u_max, 0 coast, -1 u_min; all 0 where the
+    drift beats the opposing bound. The law is canonicalised once, not per point (a figure's worth of points)."""
+    try:
+        c = _canon(p)
+    except NoAuthorityError:
+        return [[0] * len(z_p) for _ in z_v]
+    s, law = c.sign, _region_law
+    return [[int(s) * law(s * z, s * v, c) for z in z_p] for v in z_v]
 
 
 def _torque(k: int, c: _Canon) -> float:

@@ -6,12 +6,85 @@ also runs when a host sets no gains), checked independently with python-control 
 - :mod:`.linear`: python-control's linearisation of the nonlinear arm (the tests hold the rule's analytic one
   to it);
 - :mod:`.report`: what ``nmtf design-pi`` prints.
+
+A checked design is a pure function of its inputs and of the code that makes and checks it, so
+:func:`design_for_scenario` keeps it on disk (``<cache>/designs``) keyed by both: a second run of the same
+scenario neither designs again nor imports python-control (0.6 s of a 1 s run).
 """
 
 from __future__ import annotations
 
+import hashlib
+import importlib.metadata
+import importlib.util
+import os
+import pickle
+import tempfile
+from functools import cache
+from pathlib import Path
+
 from nmtf_controller.pi_design import Design
 
-from .control_check import design_for_scenario, design_pi
-
 __all__ = ["Design", "design_for_scenario", "design_pi"]
+
+
+def design_pi(*args, **kwargs) -> Design:
+    """:func:`.control_check.design_pi`: the rule's design with python-control's verification attached."""
+    from .control_check import design_pi as checked
+
+    return checked(*args, **kwargs)
+
+
+def design_for_scenario(s, sample_period: float | None = None) -> Design:
+    """The checked design for an ``orchestrator.scenario.Scenario`` (its believed arm, box and coupling).
+
+    Returns
+    -------
+    Design
+        ``ok`` only if both the rule's check and python-control's pass; from the disk cache where these inputs
+        were designed by this code before.
+    """
+    from ..mapping import design_inputs
+
+    inputs = design_inputs(s, sample_period)
+    path = _cache_dir() / f"{hashlib.sha256(repr((inputs, _code_digest())).encode()).hexdigest()[:32]}.pickle"
+    try:
+        with open(path, "rb") as f:
+            found = pickle.load(f)
+        if isinstance(found, Design) and found.verification is not None:
+            return found
+    except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ImportError, TypeError):
+        pass
+    d = design_pi(*inputs)
+    _store(path, d)
+    return d
+
+
+def _cache_dir() -> Path:
+    from nmtf_controller.plan import cache_dir
+
+    return cache_dir() / "designs"
+
+
+def _store(path: Path, d: Design) -> None:
+    """Write atomically; a cache that cannot be written is no error (the next run designs again)."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".design-")
+        with os.fdopen(fd, "wb") as f:
+            pickle.dump(d, f, protocol=pickle.HIGHEST_PROTOCOL)
+        os.replace(tmp, path)
+    except OSError:
+        pass
+
+
+@cache
+def _code_digest() -> str:
+    """Of the code a checked design comes from, and of the numerical packages it runs on."""
+    h = hashlib.sha256()
+    for module in ("nmtf_controller.pi_design", "nmtf_controller.pi", "puma_plant.dynamics", "puma_plant.params",
+                   "orchestrator.design.control_check", "orchestrator.design.verification", "orchestrator.mapping"):
+        h.update(Path(importlib.util.find_spec(module).origin).read_bytes())
+    h.update(Path(importlib.util.find_spec("puma_plant").submodule_search_locations[0], "puma600.toml").read_bytes())
+    h.update(" ".join(importlib.metadata.version(p) for p in ("control", "numpy", "scipy")).encode())
+    return h.hexdigest()

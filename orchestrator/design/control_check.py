@@ -12,7 +12,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import control as ct
 import numpy as np
@@ -21,6 +21,8 @@ from nmtf_controller.pi import PIGains
 from nmtf_controller.pi_design import Design, Linearisation
 from puma_plant import dynamics
 from puma_plant.params import Puma600
+
+from .verification import ControlVerification, PlantVerdict
 
 POLE_TOLERANCE = 1e-6  # largest distance between python-control's and the rule's sorted poles
 
@@ -40,35 +42,6 @@ def closed_loop(lin: Linearisation, gains: PIGains, dt: float, coupling: str = "
     if coupling == "jacobi":
         plant = plant * ct.ss(np.zeros((3, 3)), np.eye(3), np.eye(3), np.zeros((3, 3)), dt)  # u held a sample late
     return ct.feedback(plant, controller_system(gains, dt), sign=1)
-
-
-@dataclass(frozen=True)
-class PlantVerdict:
-    """python-control's loop on one plant: its spectral radius and how far its poles are from the rule's."""
-
-    payload: float  # kg
-    spectral_radius: float
-    pole_distance: float
-
-    def as_dict(self) -> dict:
-        return {"payload_kg": self.payload, "spectral_radius": self.spectral_radius,
-                "pole_distance": self.pole_distance}
-
-
-@dataclass(frozen=True)
-class ControlVerification:
-    """python-control's verdict on a design (attached as ``Design.verification``)."""
-
-    plants: tuple[PlantVerdict, ...]
-    problems: tuple[str, ...]
-
-    @property
-    def ok(self) -> bool:
-        return not self.problems
-
-    def as_dict(self) -> dict:
-        return {"by": f"python-control {ct.__version__}", "ok": self.ok, "problems": list(self.problems),
-                "plants": [p.as_dict() for p in self.plants]}
 
 
 def _sorted(poles: np.ndarray) -> np.ndarray:
@@ -94,7 +67,7 @@ def verify(d: Design, arm: Puma600) -> ControlVerification:
         if distance > POLE_TOLERANCE:
             problems.append(f"python-control: its poles with payload {c.payload:g} kg differ from the rule's by "
                             f"{distance:.3g}")
-    return ControlVerification(tuple(plants), tuple(problems))
+    return ControlVerification(f"python-control {ct.__version__}", tuple(plants), tuple(problems))
 
 
 def design_pi(arm: Puma600, q_target: Sequence[float], sample_period: float, coupling: str = "gauss-seidel",
@@ -115,10 +88,3 @@ def design_pi(arm: Puma600, q_target: Sequence[float], sample_period: float, cou
 def _verified(arm, q_target, sample_period, coupling, b_p, b_v) -> Design:
     d = pi_design.design_pi(arm, q_target, sample_period, coupling, b_p, b_v)
     return replace(d, verification=verify(d, arm))
-
-
-def design_for_scenario(s, sample_period: float | None = None) -> Design:
-    """:func:`design_pi` for an ``orchestrator.scenario.Scenario`` (its believed arm, box and coupling)."""
-    from ..mapping import design_inputs
-
-    return design_pi(*design_inputs(s, sample_period))

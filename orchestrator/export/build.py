@@ -16,8 +16,12 @@ cost 2-3 ms per instance; the class itself is imported once per process, with th
 from __future__ import annotations
 
 import contextlib
+import hashlib
+import importlib.metadata
 import importlib.util
 import logging
+import os
+import platform
 import shutil
 import sys
 import tempfile
@@ -102,6 +106,58 @@ def _spec(key: str) -> FmuSpec:
     if not spec.available():
         raise FileNotFoundError(f"the {key} FMU cannot be built yet: {spec.package}/{spec.script} does not exist")
     return spec
+
+
+def cached_fmus(which: Iterable[str] = ("plant", "controller"), root: Path | None = None) -> dict[str, Path]:
+    """The FMUs named in ``which``, built once per digest of what they ship and of the machine they are built
+    for (:func:`build_digest`), and kept in ``root`` (default ``<cache>/fmus``, the cache being
+    ``$PUMA_NMTF_CACHE`` or ``~/.cache/puma-nmtf``): key -> ``.fmu`` path. A change to any shipped file, to the
+    build code or to the Python that builds (the native loader embeds its paths) builds afresh."""
+    from nmtf_controller.plan import cache_dir
+
+    root = Path(root) if root is not None else cache_dir() / "fmus"
+    out = {}
+    for key in which:
+        spec = _spec(key)
+        folder = root / f"{spec.class_name}-{build_digest(spec)[:20]}"
+        fmu = folder / fmu_filename(key)
+        if not fmu.is_file():
+            root.mkdir(parents=True, exist_ok=True)
+            staging = Path(tempfile.mkdtemp(prefix=f".{spec.key}-", dir=root))
+            try:
+                build_one(spec, staging)
+                with contextlib.suppress(OSError):  # another process put it there first: use theirs
+                    os.replace(staging, folder)
+            finally:
+                shutil.rmtree(staging, ignore_errors=True)
+        out[key] = fmu
+    return out
+
+
+def build_digest(spec: FmuSpec) -> str:
+    """sha256 of everything a built FMU depends on: the files of the packages it ships, this build code and the
+    native loader's source, pythonfmu's version, the building Python (executable, version, libpython) and
+    machine, and NMTF+'s compiled problem where one would be shipped."""
+    from . import native_loader
+
+    h = hashlib.sha256()
+    for name in spec.ships:
+        root = spec.package_dir(name)
+        for path in sorted(root.rglob("*")):
+            rel = path.relative_to(root)
+            if path.is_file() and not {"__pycache__", "_compiled"} & set(rel.parts) and path.suffix != ".pyc":
+                h.update(f"{name}/{rel}".encode())
+                h.update(path.read_bytes())
+    for path in (Path(__file__), Path(native_loader.__file__), Path(native_loader.__file__).with_name("loader.c")):
+        h.update(path.read_bytes())
+    h.update("|".join((importlib.metadata.version("pythonfmu"), sys.executable, sys.version, platform.machine(),
+                       str(native_loader.libpython()), native_loader.unavailable() or "")).encode())
+    if spec.ships_nmtf_plus and importlib.util.find_spec("casadi") is not None:
+        from nmtf_controller import plan
+
+        lib = plan.find_library(compile_missing=False)
+        h.update(f"casadi {importlib.metadata.version('casadi')} {lib.name if lib else 'none'}".encode())
+    return h.hexdigest()
 
 
 def build_one(spec: FmuSpec, out_dir: Path) -> Path:

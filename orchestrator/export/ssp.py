@@ -22,7 +22,6 @@ initial outputs to the controller's inputs before initialization ends, as ``orch
 
 from __future__ import annotations
 
-import tempfile
 import zipfile
 from collections.abc import Mapping
 from dataclasses import replace
@@ -33,9 +32,8 @@ from fmpy import read_model_description
 from nmtf_controller import nmtf
 
 from ..mapping import controller_parameters, plant_parameters
-from ..runner import build_fmus_into
 from ..scenario import Scenario
-from .build import fmu_filename
+from .build import cached_fmus, fmu_filename
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -90,7 +88,7 @@ def export_ssp(s: Scenario, out: Path, fmus: Mapping[str, Path] | None = None, d
                gains: nmtf.PIGains | None = None) -> Path:
     """Write the closed loop of scenario ``s`` as an SSP 1.0 archive at ``out``; return ``out``.
 
-    ``fmus`` (``{"plant": ..., "controller": ...}``) are packed as they are; None builds them. ``design``:
+    ``fmus`` (``{"plant": ..., "controller": ...}``) are packed as they are; None: ``cached_fmus()``. ``design``:
     bind the designed PI gains and box (:func:`loop_parameters`); ``gains``, if given, are bound instead
     of any design. Neither: the controller FMU derives its default gains at initialization, as in ``nmtf run``.
     """
@@ -99,18 +97,17 @@ def export_ssp(s: Scenario, out: Path, fmus: Mapping[str, Path] | None = None, d
     out = Path(out)
     if out.suffix != ".ssp":
         raise ValueError(f"an SSP archive must end in .ssp, got {out.name}")
-    with tempfile.TemporaryDirectory(prefix="nmtf_ssp_") as tmp:
-        fmus = dict(fmus) if fmus else build_fmus_into(Path(tmp) / "fmus")
-        paths = {"plant": Path(fmus["plant"]), "controller": Path(fmus["controller"])}
-        plant, controller = loop_parameters(s, design and gains is None)
-        if gains is not None:
-            controller.update(controller_parameters(as_jacobi(s), gains))
-        ssd = system_structure(s, paths, {"plant": plant, "controller": controller})
-        out.parent.mkdir(parents=True, exist_ok=True)
-        with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as zf:
-            zf.writestr("SystemStructure.ssd", ssd)
-            for key, name in COMPONENTS:
-                zf.write(paths[key], f"resources/{name}")
+    fmus = dict(fmus) if fmus else cached_fmus()
+    paths = {"plant": Path(fmus["plant"]), "controller": Path(fmus["controller"])}
+    plant, controller = loop_parameters(s, design and gains is None)
+    if gains is not None:
+        controller.update(controller_parameters(as_jacobi(s), gains))
+    ssd = system_structure(s, paths, {"plant": plant, "controller": controller})
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as zf:
+        zf.writestr("SystemStructure.ssd", ssd)
+        for key, name in COMPONENTS:
+            zf.write(paths[key], f"resources/{name}")
     return out
 
 

@@ -487,3 +487,21 @@ def test_paper_and_stated_coincide_at_alpha_one():
         b = plan(zp, zv, p.joint("paper"))
         assert a.cost == pytest.approx(b.cost, rel=1e-12)
         assert np.allclose([x.duration for x in a.arcs], [x.duration for x in b.arcs], rtol=1e-12)
+
+
+@pytest.mark.parametrize("beta", [0.0, 35.0, -35.0, 400.0, -400.0])
+def test_region_map_is_the_sign_of_the_law_at_every_grid_point(beta):
+    """The phase-plane figure's map is the law itself, canonicalised once (cases A and B, mirrored, and a drift
+    that beats the bound: no authority, all coast)."""
+    from nmtf_controller.switching import NoAuthorityError, region_map
+
+    p = JointProblem(alpha=1.5, beta=beta, u_min=-200.0, u_max=250.0, lam=100.0)
+    zs, vs = np.linspace(-0.4, 0.4, 41).tolist(), np.linspace(-3.0, 3.0, 37).tolist()
+    got = region_map(p, zs, vs)
+    for a, v in enumerate(vs):
+        for b, z in enumerate(zs):
+            try:
+                want = int(np.sign(control(z, v, p)))
+            except NoAuthorityError:
+                want = 0
+            assert got[a][b] == want, (z, v)
