@@ -22,7 +22,7 @@ examples:
   nmtf paper all                              Tables IV-VI beside the paper's numbers
   nmtf design-pi case-i --sample-period 0.005  PI gains, poles, margins and a verdict (JSON too)
   nmtf bench --doc docs/benchmarks.md         NMTF against the optimum, TOPP-RA, Ruckig, trapezoid
-  nmtf build-fmus --out build/fmus            build every FMU whose script exists
+  nmtf build-fmus --out build/fmus            build both FMUs
   nmtf export-ssp case-ii --out loop.ssp      the closed loop as one SSP archive (libcosim runs it)
   nmtf --version
 
@@ -67,7 +67,7 @@ def add_build_fmus(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                        description="Build the FMUs (one .fmu per model) into a folder.")
     p.add_argument("--out", required=True, type=Path, metavar="DIR", help="folder for the .fmu files")
     p.add_argument("--fmu", action="append", choices=list(FMUS), metavar="NAME",
-                   help=f"FMU to build, repeatable ({', '.join(FMUS)}); default: every FMU whose script exists")
+                   help=f"FMU to build, repeatable ({', '.join(FMUS)}); default: all of them")
     p.add_argument("--cross-check", type=Path, metavar="DIR", dest="cross_check",
                    help="also write FMI Cross-Check files per FMU: DIR/<Model>/<Model>{.fmu,_in.csv,_ref.csv,_ref.opt}")
     return p
@@ -75,9 +75,9 @@ def add_build_fmus(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 def cmd_build_fmus(args: argparse.Namespace) -> int:
     """Build the FMUs and print one path per line (then the cross-check files, if asked for)."""
-    from .export.build import available_fmus, build_fmus
+    from .export.build import FMUS, build_fmus
 
-    which = args.fmu or available_fmus()
+    which = args.fmu or tuple(FMUS)
     built = build_fmus(args.out, which)
     for path in built:
         print(path)
@@ -251,7 +251,7 @@ def cmd_design_pi(args: argparse.Namespace) -> int:
 
     from .design import design_for_scenario
     from .design.report import report_lines
-    from .scenario import load
+    from .scenario import load, point_label
 
     s = load(args.scenario)
     if args.sample_period is not None and not args.sample_period > 0:
@@ -261,7 +261,7 @@ def cmd_design_pi(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     refused = []
     for i, (assignment, point) in enumerate(points, start=1):
-        label = ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in assignment.items())
+        label = point_label(assignment)
         d = design_for_scenario(point, args.sample_period)
         name = f"{s.name}_pi_design.json" if len(points) == 1 else f"{s.name}_pi_design_{i:02d}.json"
         print(f"{s.name}" + (f" ({label})" if label else "") + ":")

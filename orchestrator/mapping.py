@@ -11,6 +11,7 @@ from typing import Any
 
 from nmtf_controller import nmtf, plus, switching
 from nmtf_controller.pi import PIGains
+from nmtf_controller.pi_design import COUPLINGS
 from puma_plant.params import Puma600, load_puma600
 
 from .scenario import Scenario
@@ -39,7 +40,7 @@ def believed_arm(s: Scenario) -> Puma600:
 
 def input_delay(s: Scenario) -> int:
     """Samples from the controller's output to the plant holding it: 1 under the jacobi coupling."""
-    return 1 if s.run.coupling == "jacobi" else 0
+    return COUPLINGS.index(s.run.coupling)
 
 
 def design_inputs(s: Scenario, sample_period: float | None = None) -> tuple:

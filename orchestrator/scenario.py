@@ -16,9 +16,11 @@ from pathlib import Path
 from typing import Any
 
 from nmtf_controller import switching
+from nmtf_controller.pi_design import COUPLINGS
+from puma_plant.params import load_puma600
 
 Vec3 = tuple[float, float, float]
-COUPLINGS = ("gauss-seidel", "jacobi")
+_ARM = load_puma600()  # the defaults below that are model numbers come from puma600.toml
 RECORDS = ("loop", "all")  # run.record: what the master records every sample
 VARIANTS = switching.VARIANTS
 LAWS = ("nmtf", "nmtf+")  # controller.law: the paper's law, or the re-planned coupled optimum (law 0 / 1 of the FMU)
@@ -46,7 +48,7 @@ class ControllerSettings:
     b_p: Vec3 | None = None  # rad; None: the controller's default
     b_v: Vec3 | None = None  # rad/s
     model_payload_mass: float = 0.0  # kg: what the controller believes
-    model_payload_offset: float = 0.433  # m
+    model_payload_offset: float = _ARM.payload.offset  # m
     law: str = "nmtf"  # or "nmtf+"
     replan_period: float = 0.02  # s, NMTF+ only
     plan_starts: int = 1  # NMTF+ only: starts of the first plan
@@ -57,7 +59,7 @@ class ControllerSettings:
 @dataclass(frozen=True)
 class PlantSettings:
     payload_mass: float = 0.0  # kg: what the arm really carries
-    payload_offset: float = 0.433  # m
+    payload_offset: float = _ARM.payload.offset  # m
     max_step: float = 1e-3  # s, the integrator's largest internal step
 
 
@@ -92,6 +94,11 @@ class Scenario:
             assignment = dict(zip(keys, combo, strict=True))
             out.append((assignment, _assign(base, assignment)))
         return out
+
+
+def point_label(assignment: dict[str, Any]) -> str:
+    """A sweep point's settings as one line: ``controller.lam=100, plant.payload_mass=2.25`` ("" for none)."""
+    return ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in assignment.items())
 
 
 # ---- schema: key -> (type, check) per table; degrees converted on load ----

@@ -21,13 +21,13 @@ from typing import Any
 
 from . import results
 from .cosim.fmu_cache import FmuCache
-from .scenario import Scenario
+from .scenario import Scenario, point_label
 
 ProgressFn = Callable[[int, int, str], None]  # (done, total, label)
 
 
 def _label(assignment: dict[str, Any]) -> str:
-    return ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in assignment.items()) or "base"
+    return point_label(assignment) or "base"
 
 
 def _summary(assignment: dict[str, Any], result) -> dict[str, Any]:

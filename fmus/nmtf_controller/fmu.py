@@ -29,8 +29,6 @@ import nmtf_controller
 from nmtf_controller import nmtf, pi, pi_design, plan, plus, switching
 
 PARAMS = load_puma600()
-START_POSE_DEG = (45.0, -30.0, 150.0)  # Kim & Shin, case II start: the default measured q before any input
-TARGET_DEG = (0.0, -60.0, 210.0)  # Kim & Shin, case II target: the default q_target
 VARIANTS = switching.VARIANTS  # values 0 and 1 of the `variant` parameter
 LAWS = {0: "nmtf", 1: "nmtf+"}  # values of the `law` parameter
 SAMPLE_TOLERANCE = 1e-9  # in units of sample_period: how close to k * sample_period an instant counts as on it
@@ -97,7 +95,7 @@ def _gain(name: str, unit: str, what: str) -> Variable:
 VARIABLES = (
     Variable("q", _IN, _CONT, "measured angle of joint {j}, read at each sample instant (held over the "
              "communication step)", unit="rad", display_unit="deg", size=3, attr="_q",
-             start=[math.radians(a) for a in START_POSE_DEG]),
+             start=list(PARAMS.start)),
     Variable("qd", _IN, _CONT, "measured angular velocity of joint {j}, read at each sample instant",
              unit="rad/s", display_unit="deg/s", size=3, attr="_qd", start=[0.0, 0.0, 0.0]),
     Variable("u", _OUT, _DISC, "torque command of joint {j} from the last sample, held until the next sample "
@@ -137,7 +135,7 @@ VARIABLES = (
              "tells); NaN under law 0", unit="kg", get=lambda s, _: s.plan_value("payload"), depends_on=_MEASURED,
              initial_depends_on=("law", "model.payload_mass")),
     Variable("q_target", _PAR, _FIXED, "target angle of joint {j}, within its range", unit="rad",
-             display_unit="deg", size=3, attr="_q_target", start=[math.radians(a) for a in TARGET_DEG],
+             display_unit="deg", size=3, attr="_q_target", start=list(PARAMS.target),
              min=_Q_MIN, max=_Q_MAX),
     Variable("qd_target", _PAR, _FIXED, "target angular velocity of joint {j}", unit="rad/s",
              display_unit="deg/s", size=3, attr="_qd_target", start=[0.0, 0.0, 0.0]),

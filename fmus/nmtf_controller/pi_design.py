@@ -75,7 +75,7 @@ TORQUE_USE = 0.9  # the designed box asks for at most this fraction of u_max
 BOX_SAMPLES = 3.0
 TRANSIENT_BOX = False  # True: also shrink b_p until the linear transient's peak fits (stricter, slower loops)
 SCREEN_CHUNK = 16  # candidates screened per batch  # b_p >= BOX_SAMPLES * b_v * dT
-COUPLINGS = ("gauss-seidel", "jacobi")
+COUPLINGS = ("gauss-seidel", "jacobi")  # how a master couples the FMUs; index = the controller's input_delay
 
 
 # ---- the linearised plant ------------------------------------------------------------------------------------

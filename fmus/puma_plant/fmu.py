@@ -32,7 +32,6 @@ from puma_plant.dynamics import (
 from puma_plant.params import load_puma600
 
 PARAMS = load_puma600()
-START_POSE_DEG = (45.0, -30.0, 150.0)  # Kim & Shin, case II start: an in-range pose, the default q0
 _Q_MIN, _Q_MAX = PARAMS.q_min, PARAMS.q_max
 _isfinite = math.isfinite
 
@@ -96,7 +95,7 @@ class PumaPlant(TableSlave):
 
     def __init__(self, **kwargs: object) -> None:
         super().__init__(**kwargs)
-        self._q0 = [math.radians(a) for a in START_POSE_DEG]
+        self._q0 = list(PARAMS.start)
         self._qd0 = [0.0, 0.0, 0.0]
         self._payload_mass = PARAMS.payload.mass
         self._payload_offset = PARAMS.payload.offset

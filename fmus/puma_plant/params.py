@@ -31,8 +31,8 @@ class Link:
 class Payload:
     """A point mass (kg) on the forearm axis z3, ``offset`` m from the frame-3 origin."""
 
-    mass: float = 0.0
-    offset: float = 0.433
+    mass: float
+    offset: float
 
 
 @dataclass(frozen=True)
@@ -46,6 +46,8 @@ class Puma600:
     payload_mass_max: float  # kg: the largest payload accepted
     payload_offset_range: tuple[float, float]  # m: accepted positions along z3
     u_max: tuple[float, float, float]
+    start: tuple[float, float, float]  # rad: the FMUs' default start pose ([fmu_defaults], case II)
+    target: tuple[float, float, float]  # rad: the controller FMU's default target
 
     @property
     def q_min(self) -> tuple[float, float, float]:
@@ -117,7 +119,13 @@ def _read(path: Path) -> Puma600:
         payload_mass_max=float(pay["max_mass"]),
         payload_offset_range=(float(pay["offset_range"][0]), float(pay["offset_range"][1])),
         u_max=_triple(raw["actuators"]["u_max"], "actuators.u_max"),
+        start=_radians(raw["fmu_defaults"]["start_deg"], "fmu_defaults.start_deg"),
+        target=_radians(raw["fmu_defaults"]["target_deg"], "fmu_defaults.target_deg"),
     )
+
+
+def _radians(values: list, name: str) -> tuple[float, float, float]:
+    return tuple(math.radians(v) for v in _triple(values, name))  # type: ignore[return-value]
 
 
 _SHIPPED = _read(DATA_FILE)

@@ -79,8 +79,7 @@ def cases_from_args(args: Sequence[str]) -> list[BenchCase]:
                 name = head
         s = scenarios.load(name)
         for assignment, point in s.points():
-            label = s.name + "".join(f" {k.split('.')[-1]}={v:g}" if isinstance(v, float) else f" {k}={v}"
-                                     for k, v in assignment.items())
+            label = s.name + (f" ({scenarios.point_label(assignment)})" if assignment else "")
             if lam is not None:
                 point = replace(point, controller=replace(point.controller, lam=lam),
                                 description=f"{point.description}; here with lambda = {lam:g} N m")

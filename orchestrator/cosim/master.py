@@ -27,6 +27,7 @@ import numpy as np
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 from fmpy.logging import addLoggerProxy
+from nmtf_controller.pi_design import COUPLINGS
 
 from ..metrics import REST_ANGLE, REST_SPEED
 from .fmu_cache import FmuCache, default_cache
@@ -247,8 +248,8 @@ def run(setup: CoSimSetup, cache: FmuCache | None = None) -> Recording:
     ValueError
         An unknown coupling.
     """
-    if setup.coupling not in ("gauss-seidel", "jacobi"):
-        raise ValueError(f"coupling must be gauss-seidel or jacobi, got {setup.coupling!r}")
+    if setup.coupling not in COUPLINGS:
+        raise ValueError(f"coupling must be one of {', '.join(COUPLINGS)}, got {setup.coupling!r}")
     started = time.perf_counter()
     cache = cache or default_cache()
     h = setup.sample_period

@@ -53,17 +53,6 @@ class FmuSpec:
             raise FileNotFoundError(f"package {name!r} (needed by the {self.key} FMU) is not importable")
         return Path(next(iter(spec.submodule_search_locations)))
 
-    def script_path(self) -> Path:
-        """The FMU script, e.g. fmus/puma_plant/fmu.py."""
-        return self.package_dir() / self.script
-
-    def available(self) -> bool:
-        """True when the FMU script exists (the controller FMU is written later)."""
-        try:
-            return self.script_path().is_file()
-        except FileNotFoundError:
-            return False
-
 
 FMUS: dict[str, FmuSpec] = {
     s.key: s
@@ -80,16 +69,10 @@ def fmu_filename(key: str) -> str:
     return f"{FMUS[key].class_name}.fmu"
 
 
-def available_fmus() -> tuple[str, ...]:
-    """Keys of the FMUs whose scripts exist, in table order."""
-    return tuple(k for k, s in FMUS.items() if s.available())
-
-
 def build_fmus(out_dir: Path, which: Iterable[str] = ("plant",)) -> list[Path]:
     """Build the FMUs named in ``which`` (keys of :data:`FMUS`) into ``out_dir``; return the ``.fmu`` paths.
 
-    Raises ``ValueError`` for an unknown key and ``FileNotFoundError`` for an FMU whose script does not
-    exist yet.
+    Raises ``ValueError`` for an unknown key.
     """
     specs = [_spec(key) for key in which]
     out_dir = Path(out_dir)
@@ -102,10 +85,7 @@ def build_fmus(out_dir: Path, which: Iterable[str] = ("plant",)) -> list[Path]:
 def _spec(key: str) -> FmuSpec:
     if key not in FMUS:
         raise ValueError(f"unknown FMU {key!r}; known: {', '.join(FMUS)}")
-    spec = FMUS[key]
-    if not spec.available():
-        raise FileNotFoundError(f"the {key} FMU cannot be built yet: {spec.package}/{spec.script} does not exist")
-    return spec
+    return FMUS[key]
 
 
 def cached_fmus(which: Iterable[str] = ("plant", "controller"), root: Path | None = None) -> dict[str, Path]:

@@ -39,8 +39,6 @@ from ..cosim.inprocess import run_inprocess
 
 START_TIME, STOP_TIME, STEP_SIZE, REL_TOL = 0.0, 0.5, 1e-3, 1e-6
 MODELS = {"plant": "PumaPlant", "controller": "NmtfController"}
-CASE_II_START_DEG = (45.0, -30.0, 150.0)  # both FMUs' default start pose
-CASE_II_TARGET_DEG = (0.0, -60.0, 210.0)  # the controller's default target
 _AMPLITUDE = (40.0, 60.0, 25.0)  # N m
 _FREQUENCY = (2.0, 3.0, 5.0)  # Hz
 
@@ -56,7 +54,7 @@ def grid(start: float = START_TIME, stop: float = STOP_TIME, step: float = STEP_
 def plant_inputs(times: Sequence[float]) -> Signals:
     """u[j](t) = g_j(q0) + A_j sin(2 pi f_j t) at ``times``."""
     arm = dynamics.ArmModel.from_params(load_puma600())
-    hold = dynamics.gravity(arm, tuple(math.radians(a) for a in CASE_II_START_DEG))
+    hold = dynamics.gravity(arm, load_puma600().start)
     rows = [[hold[j] + _AMPLITUDE[j] * math.sin(2.0 * math.pi * _FREQUENCY[j] * t) for j in range(3)]
             for t in times]
     return ["u[1]", "u[2]", "u[3]"], rows
@@ -65,8 +63,8 @@ def plant_inputs(times: Sequence[float]) -> Signals:
 def controller_inputs(times: Sequence[float]) -> Signals:
     """The case II closed loop's q, qd at ``times`` (in-process loop at the controller's default settings)."""
     p = load_puma600()
-    q0 = tuple(math.radians(a) for a in CASE_II_START_DEG)
-    qf = tuple(math.radians(a) for a in CASE_II_TARGET_DEG)
+    q0 = load_puma600().start
+    qf = load_puma600().target
     cfg = nmtf.default_config(p, qf, STEP_SIZE)
     rec = run_inprocess(p, p, cfg, q0, (0.0, 0.0, 0.0), times[-1] - times[0], max_step=1e-3)
     if rec.t.size != len(times):

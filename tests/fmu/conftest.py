@@ -1,4 +1,5 @@
-"""Fixtures for the FMU tests: FMUs built once per session, and a harness around ``fmpy.fmi2.FMU2Slave``."""
+"""Fixtures for the FMU tests: the session's FMUs (tests/conftest.py) extracted once, and a harness around
+``fmpy.fmi2.FMU2Slave``."""
 
 from __future__ import annotations
 
@@ -11,8 +12,6 @@ from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 from fmpy.logging import addLoggerProxy
 from fmpy.model_description import ModelDescription
-
-from orchestrator.export.build import build_fmus
 
 _NAMES = {base: [f"{base}[{j}]" for j in (1, 2, 3)] for base in ("q", "qd", "u", "mode")}
 
@@ -93,17 +92,9 @@ class FmuHarness:
 
 
 @pytest.fixture(scope="session")
-def built_fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    """Every FMU this suite tests, built once with ``orchestrator.export.build``: key -> .fmu path."""
-    out = tmp_path_factory.mktemp("fmus")
-    plant, controller = build_fmus(out, which=("plant", "controller"))
-    return {"plant": plant, "controller": controller}
-
-
-@pytest.fixture(scope="session")
-def plant_fmu(built_fmus: dict[str, Path]) -> Path:
-    """The built PumaPlant.fmu."""
-    return built_fmus["plant"]
+def plant_fmu(fmus: dict[str, Path]) -> Path:
+    """The built PumaPlant.fmu (tests/conftest.py builds both once)."""
+    return fmus["plant"]
 
 
 @pytest.fixture(scope="session")
@@ -141,9 +132,9 @@ def make_plant(make_fmu: Callable[..., FmuHarness], plant_dir: Path,
 
 
 @pytest.fixture(scope="session")
-def controller_fmu(built_fmus: dict[str, Path]) -> Path:
+def controller_fmu(fmus: dict[str, Path]) -> Path:
     """The built NmtfController.fmu."""
-    return built_fmus["controller"]
+    return fmus["controller"]
 
 
 @pytest.fixture(scope="session")

@@ -676,15 +676,15 @@ def test_the_references_are_the_models_own_numbers(cross_check_dir: Path) -> Non
     inp = read_csv(str(cross_check_dir / "PumaPlant" / "PumaPlant_in.csv"))
     ref = read_csv(str(cross_check_dir / "PumaPlant" / "PumaPlant_ref.csv"))
     arm = dynamics.ArmModel.from_params(P)
-    x = (*(math.radians(a) for a in crosscheck.CASE_II_START_DEG), 0.0, 0.0, 0.0)
+    x = (*P.start, 0.0, 0.0, 0.0)
     t = list(ref["time"])
     for k in range(len(t) - 1):
         u = tuple(min(max(float(inp[f"u[{j}]"][k]), -m), m) for j, m in zip((1, 2, 3), P.u_max, strict=True))
         x, _ = dynamics.clamp_to_range(dynamics.integrate(arm, x, u, t[k + 1] - t[k], 1e-3), P.q_min, P.q_max)
         assert [ref[n][k + 1] for n in PLANT_Y] == list(x), k
     ctrl = read_csv(str(cross_check_dir / "NmtfController" / "NmtfController_ref.csv"))
-    q0 = tuple(math.radians(a) for a in crosscheck.CASE_II_START_DEG)
-    qf = tuple(math.radians(a) for a in crosscheck.CASE_II_TARGET_DEG)
+    q0 = P.start
+    qf = P.target
     rec = run_inprocess(P, P, nmtf.default_config(P, qf, H), q0, (0.0, 0.0, 0.0), crosscheck.STOP_TIME)
     got = np.column_stack([ctrl[n] for n in CTRL_U])
     np.testing.assert_array_equal(got[1:], rec.u[:-1])

@@ -50,14 +50,14 @@ def _host(fmu: Path, n: int, mode: str) -> dict:
 
 
 @pytest.mark.parametrize("key", ["plant", "controller"])
-def test_many_instances_in_one_process_neither_crash_nor_leak_the_script(key: str, built_fmus: dict[str, Path]) -> None:
-    result = _host(built_fmus[key], 120, "keep")
+def test_many_instances_in_one_process_neither_crash_nor_leak_the_script(key: str, fmus: dict[str, Path]) -> None:
+    result = _host(fmus[key], 120, "keep")
     assert len(set(result["refcounts"])) == 1, result["refcounts"][:5]  # every instance hands its reference back
     assert len(set(result["outputs"])) == 1  # and every instance computes the same first step
 
 
 @pytest.mark.parametrize("key", ["plant", "controller"])
 def test_an_instance_after_the_first_unpacked_copy_was_deleted_still_runs(key: str,
-                                                                           built_fmus: dict[str, Path]) -> None:
-    first, second = _host(built_fmus[key], 2, "delete")["outputs"]
+                                                                           fmus: dict[str, Path]) -> None:
+    first, second = _host(fmus[key], 2, "delete")["outputs"]
     assert first == second

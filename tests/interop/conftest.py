@@ -1,4 +1,4 @@
-"""Fixtures for the interoperability tests: both FMUs built once, a C host compiled once, fresh extractions."""
+"""Fixtures for the interoperability tests: a C host compiled once, fresh extractions (the FMUs: tests/conftest.py)."""
 
 from __future__ import annotations
 
@@ -9,15 +9,8 @@ import pytest
 from fmpy import extract
 
 from orchestrator.export.native_loader import compiler, fmi2_headers, unavailable
-from orchestrator.runner import build_fmus_into
 
 C_HOST_SOURCE = Path(__file__).parent / "c_host" / "host.c"
-
-
-@pytest.fixture(scope="session")
-def fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    """PumaPlant.fmu and NmtfController.fmu, built as ``nmtf build-fmus`` builds them."""
-    return build_fmus_into(tmp_path_factory.mktemp("interop_fmus"))
 
 
 @pytest.fixture
