@@ -14,10 +14,17 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from nmtf_controller import nmtf, plus
 from puma_plant import dynamics
-from puma_plant.params import Puma600
+from puma_plant.params import Puma600, load_puma600
+
+from .. import scenario as scenarios
+from ..cosim.inprocess import run_inprocess
+from ..mapping import believed_arm, controller_config, plant_arm
+from . import planners, tracking
+from .cases import Log, have
 
 IN = [f"q[{j}]" for j in (1, 2, 3)] + [f"qd[{j}]" for j in (1, 2, 3)]
 U, MODE = [f"u[{j}]" for j in (1, 2, 3)], [f"mode[{j}]" for j in (1, 2, 3)]
@@ -135,3 +142,97 @@ def nmtf_fmu(fmu_path: Path | None, rec, episodes: int = 5, params: dict | None 
             fmu.terminate()
             fmu.freeInstance()
     return {"first": Stat.of(first), "nmtf": Stat.of(law), "pi": Stat.of(pi)}
+
+
+# ---- the report's online-cost rows ----------------------------------------------------------------------------
+
+def online_costs(fmu_path: Path | None = None, episodes: int = 5, with_fmu: bool = True,
+                 log: Log = lambda _m: None) -> list[dict[str, Any]]:
+    """Per-sample cost of each controller on case II (lambda 100, 1 ms) and each planner's one-off cost."""
+    if with_fmu and fmu_path is None:  # one build for every FMU timing, before any FMU is loaded here
+        import tempfile
+
+        from ..export.build import build_fmus
+
+        with tempfile.TemporaryDirectory(prefix="nmtf_bench_fmu_") as tmp:
+            (built,) = build_fmus(Path(tmp), which=("controller",))
+            return online_costs(built, episodes, with_fmu, log)
+    s = scenarios.load("case-ii")
+    plant, believed = plant_arm(s), believed_arm(s)
+    q0, qf, dt = s.move.q0, s.move.q_target, s.controller.sample_period
+    cfg = controller_config(s)
+    rec = run_inprocess(plant, believed, cfg, q0, s.move.qd0, 0.6, s.plant.max_step)
+    out: list[dict[str, Any]] = []
+
+    def add(what: str, per_sample: Stat | None, once_s: float | None = None, note: str = "") -> None:
+        out.append({"what": what, "median_us": per_sample.median_us if per_sample else None,
+                    "p99_us": per_sample.p99_us if per_sample else None,
+                    "count": per_sample.count if per_sample else None,
+                    "once_ms": None if once_s is None else once_s * 1e3, "note": note})
+
+    if with_fmu:
+        log("online cost: NMTF controller FMU through fmpy")
+        fmu = nmtf_fmu(fmu_path, rec, episodes)
+        add("NMTF, controller FMU via fmpy: NMTF-law sample", fmu["nmtf"])
+        add("NMTF, controller FMU via fmpy: PI sample", fmu["pi"])
+        add("NMTF, controller FMU via fmpy: first sample (synchronisation)", fmu["first"])
+    log("online cost: in process")
+    inproc = nmtf_inprocess(believed, cfg, rec, episodes)
+    add("NMTF, nmtf.step in process: NMTF-law sample", inproc["nmtf"])
+    add("NMTF, nmtf.step in process: PI sample", inproc["pi"])
+    if have("casadi"):
+        log("online cost: NMTF+")
+        ctx = plus.make_context(cfg, plus.PlusConfig(), believed)
+        rec_plus = run_inprocess(plant, believed, cfg, q0, s.move.qd0, 0.6, s.plant.max_step, plus_ctx=ctx)
+        if with_fmu:
+            fmu_plus = nmtf_fmu(fmu_path, rec_plus, episodes, {"law": 1})
+            add("NMTF+, controller FMU via fmpy: a sample between re-plans", fmu_plus["nmtf"],
+                note="includes the samples that re-plan (one in 20)")
+        inplus = plus_inprocess(ctx, rec_plus, episodes)
+        add("NMTF+, plus.step in process: a sample between re-plans", inplus["plan"])
+        add("NMTF+, plus.step in process: a sample that re-plans", inplus["replan"], note="every 20 ms")
+        add("NMTF+, plus.step in process: PI sample", inplus["pi"])
+    t0 = time.perf_counter()
+    wc = planners.worst_case(load_puma600().with_payload(load_puma600().full_load_mass))
+    bounds_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    limits = planners.best_global_limits(q0, qf, wc)
+    rho_s = time.perf_counter() - t0
+    refs = [planners.trapezoid(q0, qf, limits)]
+    if have("toppra") and have("ruckig"):
+        refs += [planners.toppra_reference(q0, qf, believed), planners.ruckig_reference(q0, qf, limits)]
+    law: list[float] = []
+    for ref in refs:
+        tr = tracking.track(plant, believed, ref, q0, s.move.qd0, dt, 0.6)
+        moving = tracking.TrackRecord(*(getattr(tr, f)[tr.t < ref.duration] for f in ("t", "q", "qd", "u",
+                                                                                      "saturated")))
+        t_ref, t_law = [], []
+        for _ in range(episodes):
+            a, b = tracking.step_seconds(believed, moving, ref, dt)
+            t_ref += a
+            t_law += b
+        law += t_law
+        note = {"trapezoid": "once: the profile, given the limits",
+                "TOPP-RA": f"once: TOPP-RA, {ref.info.get('segments')} path segments",
+                "Ruckig": "once: Ruckig.calculate, given the limits"}[ref.name]
+        add(f"{ref.name}: reference evaluation per sample during the move", Stat.of(t_ref),
+            ref.plan_seconds, note)
+    add("global bounds (trapezoid, Ruckig): worst case over the joint ranges", None, bounds_s, "once per arm")
+    add("global bounds (trapezoid, Ruckig): choice of rho", None, rho_s,
+        f"once per move ({len(planners.RHOS)} splits tried)")
+    add("computed-torque law per sample (Python, dynamics.mass_and_bias)", Stat.of(law))
+    if have("ruckig"):
+        planned, sampled, replan = [], [], []
+        for _ in range(episodes):
+            a, b = planners.ruckig_update_seconds(q0, qf, limits, dt)
+            planned += a
+            sampled += b
+            replan += planners.ruckig_replan_seconds(q0, qf, limits, dt)
+        add("Ruckig.update online: the call that plans (first sample)", Stat.of(planned))
+        add("Ruckig.update online: later calls (sampling its trajectory)", Stat.of(sampled))
+        add("Ruckig.calculate from the current state at every sample (planning again each sample)",
+            Stat.of(replan))
+    return out
+
+
+# ---- environment ---------------------------------------------------------------------------------------------

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from orchestrator.bench import report
+from orchestrator.bench import DEFAULT_CASES, cases, markdown
 from orchestrator.cli import main
 
 SHORT = """name = "short"
@@ -20,29 +20,30 @@ end_time = 0.4
 
 
 def test_case_arguments():
-    cases = report.cases_from_args(["case-ii@100000", "lambda-sweep"])
-    assert [c.scenario.controller.lam for c in cases] == [1e5, 10.0, 100.0, 1000.0, 1e5]
-    assert cases[0].label == "case-ii λ=100000" and "lambda = 100000" in cases[0].scenario.description
-    assert len(report.cases_from_args([])) == len(report.DEFAULT_CASES)
+    got = cases.cases_from_args(["case-ii@100000", "lambda-sweep"])
+    assert [c.scenario.controller.lam for c in got] == [1e5, 10.0, 100.0, 1000.0, 1e5]
+    assert got[1].label == "lambda-sweep (controller.lam=10)"
+    assert got[0].label == "case-ii λ=100000" and "lambda = 100000" in got[0].scenario.description
+    assert len(cases.cases_from_args([])) == len(DEFAULT_CASES)
     with pytest.raises(ValueError, match="lambda must be"):
-        report.cases_from_args(["case-ii@-1"])
+        cases.cases_from_args(["case-ii@-1"])
 
 
 def test_update_doc_replaces_only_the_generated_region(tmp_path):
     doc = tmp_path / "b.md"
-    doc.write_text(f"# title\nhand text\n{report.BEGIN}\nold\n{report.END}\nafter\n")
-    report.update_doc(doc, "new table")
-    assert doc.read_text() == f"# title\nhand text\n{report.BEGIN}\nnew table\n{report.END}\nafter\n"
+    doc.write_text(f"# title\nhand text\n{markdown.BEGIN}\nold\n{markdown.END}\nafter\n")
+    markdown.update_doc(doc, "new table")
+    assert doc.read_text() == f"# title\nhand text\n{markdown.BEGIN}\nnew table\n{markdown.END}\nafter\n"
     (tmp_path / "plain.md").write_text("no markers")
     with pytest.raises(ValueError, match="no generated region"):
-        report.update_doc(tmp_path / "plain.md", "x")
+        markdown.update_doc(tmp_path / "plain.md", "x")
 
 
 def test_bench_command_on_a_short_move(tmp_path, capsys):
     scenario = tmp_path / "short.toml"
     scenario.write_text(SHORT)
     doc = tmp_path / "doc.md"
-    doc.write_text(f"intro\n{report.BEGIN}\n{report.END}\n")
+    doc.write_text(f"intro\n{markdown.BEGIN}\n{markdown.END}\n")
     argv = ["bench", str(scenario), "--out", str(tmp_path / "out"), "--doc", str(doc), "--grid", "10", "--no-timing",
             "--random", "1"]
     assert main(argv) == 0
@@ -54,7 +55,7 @@ def test_bench_command_on_a_short_move(tmp_path, capsys):
     (case,) = data["cases"]
     kinds = [r["kind"] for r in case["rows"]]
     assert kinds[0] == "nmtf" and kinds.count("baseline") >= 1
-    if report.have("casadi"):
+    if cases.have("casadi"):
         assert {"optimum", "min-time", "nmtf+"} <= set(kinds)
         assert case["J_opt"] < case["rows"][0]["metrics"]["cost_to_rest"]
         assert "Convergence of the optimum" in text and "NMTF+: solver time and re-plans" in text
@@ -64,5 +65,5 @@ def test_bench_command_on_a_short_move(tmp_path, capsys):
         assert "worst move: random-1-001 (" in text
     else:
         assert "pip install .[optimal]" in text
-    if report.have("toppra") and report.have("ruckig"):
+    if cases.have("toppra") and cases.have("ruckig"):
         assert kinds.count("baseline") == 3
