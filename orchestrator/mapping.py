@@ -11,7 +11,7 @@ from typing import Any
 
 from nmtf_controller import nmtf, plus, switching
 from nmtf_controller.pi import PIGains
-from nmtf_controller.pi_design import COUPLINGS
+from nmtf_controller.pi_loop import COUPLINGS
 from puma_plant.params import Puma600, load_puma600
 
 from .scenario import Scenario

@@ -108,12 +108,42 @@ def run_scenario(
     gains: nmtf.PIGains | None = None, pi_design: Design | None = None, design: bool = True, force: bool = False,
     cache: FmuCache | None = None, renderer: plots.Renderer | None = None,
 ) -> RunResult:
-    """Co-simulate one scenario (no sweep); write CSV, metrics JSON and figures into out_dir if given.
+    """Co-simulate one scenario (no sweep) through both FMUs; write CSV, metrics JSON and figures if asked.
 
-    Unless ``gains`` are given (or ``design`` is False: the FMU's default rule), the PI stage is designed and
-    checked first (``orchestrator.design``, or ``pi_design`` if given) and its gains and hand-off box are set on
-    the controller FMU; a design that fails its check refuses the run (the result's recording holds only the
-    error, nothing is simulated) unless ``force``.
+    Parameters
+    ----------
+    s : Scenario
+        One scenario point (``s.sweep`` empty).
+    out_dir : Path or None
+        Where ``<name>.csv``, ``<name>_metrics.json`` and the figures go; None writes nothing.
+    fmus : dict, optional
+        ``{"plant": path, "controller": path}``; default: ``export.build.cached_fmus()``.
+    figures : bool
+        Draw ``<name>.png`` (angles and torques) and ``<name>_phase.png`` (switching curves).
+    gains : PIGains, optional
+        Set these on the controller FMU instead of a design.
+    pi_design : Design, optional
+        A design already made for ``s`` (default: ``design.design_for_scenario(s)``).
+    design : bool
+        False: set no gains, and the controller FMU runs the same gain rule itself (python-control does not
+        check it then).
+    force : bool
+        Run even if the design fails its check.
+    cache : FmuCache, optional
+        Unpacked FMUs and loaded libraries to reuse (default: the process's).
+    renderer : plots.Renderer, optional
+        Draws the figures in a process of its own (default: drawn here).
+
+    Returns
+    -------
+    RunResult
+        The recording (``recording.error`` says why a run stopped early or was refused), the metrics (None if
+        fewer than two samples), the files written and the design used. A refused run simulates nothing.
+
+    Raises
+    ------
+    SolverUnavailable
+        The scenario's law is NMTF+ and casadi (with fatrop) is missing.
     """
     require_law(s)
     box = None

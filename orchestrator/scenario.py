@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from nmtf_controller import switching
-from nmtf_controller.pi_design import COUPLINGS
+from nmtf_controller.pi_loop import COUPLINGS
 from puma_plant.params import load_puma600
 
 Vec3 = tuple[float, float, float]
@@ -286,7 +286,24 @@ def shipped() -> dict[str, str]:
 
 
 def load(name_or_path: str | Path) -> Scenario:
-    """A shipped scenario by name (``case-ii``) or a TOML file by path."""
+    """A scenario: shipped (by name) or a TOML file (by path), every key checked by name, type and range.
+
+    Parameters
+    ----------
+    name_or_path : str or Path
+        A shipped scenario's name (``case-ii``, see :func:`shipped`) or the path of a ``.toml`` file.
+
+    Returns
+    -------
+    Scenario
+        Frozen; angles in radians (the file's are in degrees), everything SI.
+
+    Raises
+    ------
+    ScenarioError
+        An unknown name, a missing or unreadable file, invalid TOML, or a key that is unknown, of the wrong
+        type or out of range; the message names the file and the key.
+    """
     path = Path(name_or_path)
     if path.suffix == ".toml" or path.exists():
         if not path.is_file():

@@ -26,7 +26,7 @@ from puma_plant.dynamics import ArmModel, gravity
 from puma_plant.params import load_puma600
 
 import nmtf_controller
-from nmtf_controller import nmtf, pi, pi_design, plan, plus, switching
+from nmtf_controller import nmtf, pi, pi_design, pi_loop, plan, plus, switching
 
 PARAMS = load_puma600()
 VARIANTS = switching.VARIANTS  # values 0 and 1 of the `variant` parameter
@@ -386,7 +386,7 @@ class NmtfController(TableSlave):
         if self._gains_set:
             return pi.PIGains(_vec(self._kp), _vec(self._ki_p), _vec(self._ki_v), _vec(self._kd))
         arm = PARAMS.with_payload(self._payload_mass, self._payload_offset)
-        coupling = pi_design.COUPLINGS[self._input_delay]
+        coupling = pi_loop.COUPLINGS[self._input_delay]
         try:
             d = pi_design.design_pi(arm, _vec(self._q_target), self._sample_period, coupling, _vec(self._b_p),
                                     _vec(self._b_v), pi_design.torque_bound(self._u_min, self._u_max))

@@ -233,7 +233,28 @@ def step(
     q: Vec3,
     qd: Vec3,
 ) -> tuple[Vec3, NmtfState]:
-    """One sample of the controller: the torque to hold over the next sample and the next state."""
+    """One sample of the controller: the torque to hold over the next sample and the next state.
+
+    Parameters
+    ----------
+    model : dynamics.ArmModel
+        The controller's (believed) arm.
+    cfg : ControllerConfig
+        Target, bounds, box, gains, lambda, eta, sample period, synchronisation.
+    p_final : JointParams
+        :func:`final_params` of ``model`` and ``cfg`` (computed once per configuration).
+    state : NmtfState
+        The state after the previous sample (:func:`initial_state` before the first).
+    q, qd : tuple of 3 float
+        The measured angles (rad) and velocities (rad/s) at this sample.
+
+    Returns
+    -------
+    u : tuple of 3 float
+        Torque to hold until the next sample, N m, within [u_min, u_max].
+    state : NmtfState
+        The next state (``state`` is not changed: it is immutable).
+    """
     p = sample_params(model, cfg, p_final, state, q, qd)
     lambdas, t_sync, sync_ok = state.lambdas, state.t_sync, state.sync_ok
     resync = cfg.sync_every > 0 and state.k % cfg.sync_every == 0

@@ -1,15 +1,9 @@
-"""The one PI gain rule of the hand-off (Section II-D), and its check on the loop that actually runs.
+"""The one PI gain rule of the hand-off (Section II-D): decentralised gains and the hand-off box they fit.
 
 The paper hands off to a decentralised P + I + D stage near the target but gives no gains and no stability
 argument. This module designs the gains (and the hand-off box they need) and checks them. It needs numpy and
 scipy only, because the controller FMU runs it when a host sets no gains; ``orchestrator.design`` runs the same
 rule and checks its result independently with python-control before a run.
-
-**Linearisation.** The plant x = (q, q'), x' = (q', D(q)^-1 (u - h(q, q') - g(q))) at the target
-(q_f, 0, u = g(q_f)) is A = [[0, I], [-D^-1 G, 0]], B = [[0], [D^-1]] with the full coupled inertia D(q_f)
-and the gravity gradient G = dg/dq(q_f) (the Coriolis terms are quadratic in q' and u - g(q_f) = 0, so nothing
-else survives). Everything is linearised for the payload the controller believes in; the check also applies
-the same gains to the plant with no payload and with the full load.
 
 **Design** (decentralised, the paper's structure: kp, ki_p, ki_v, kd per joint). Joint j alone, the others
 locked: D_jj e'' + G_jj e = u, sampled with a zero-order hold at the sample period (closed form) and augmented
@@ -32,17 +26,7 @@ this torque is at most 90 % of u_max,j. b_p is never made smaller than 3 b_v dT 
 samples at the box's edge speed, so the sampled trajectory cannot jump across the box); when that floor does
 not fit, the bandwidth is lowered.
 
-**Check** (:func:`check_gains`). The loop that runs: the plant linearised at the target, ZOH-sampled at dT,
-under the discrete PI of ``nmtf_controller.pi`` with every joint closed; with ``coupling = "jacobi"`` the plant
-holds the torque one sample late (a delay state per joint). Reported: closed-loop poles, spectral radius,
-damping of every pole (z = exp(s dT)), and per loop, with the other two closed: the gain margins (the factors
-by which that joint's gains may be scaled down and up before the coupled loop goes unstable, found from the
-closed-loop eigenvalues by bisection: exact) and the phase margin (from the loop's frequency response on the
-unit circle, crossings refined). It passes when, for the believed payload, the loop is stable with every gain
-margin at least 2 (6 dB) upwards and downwards and every phase margin at least 30 deg; the same gains keep the
-loop stable with no payload and with the full load; and the box torque is within u_max for every joint.
-Also reported, not required (``TRANSIENT_BOX`` makes it one): the worst torque over the linear transient from
-anywhere in the box with all joints in PI at once, which can exceed the hand-off torque at case I.
+The loop it is designed against and the check a design must pass are in :mod:`.pi_loop`.
 """
 
 from __future__ import annotations
@@ -60,6 +44,22 @@ from puma_plant.params import Puma600
 
 from . import pi
 from .pi import PIGains
+from .pi_loop import (
+    COUPLINGS,
+    GAIN_MARGIN,
+    PHASE_MARGIN_DEG,
+    TRANSIENT_BOX,
+    Check,
+    Linearisation,
+    batch_matrices,
+    batch_rho,
+    check_gains,
+    linearise,
+    loop_matrix,
+    payload_models,
+    peak_responses,
+    sampled_plant,
+)
 
 Vec3 = tuple[float, float, float]
 
@@ -69,37 +69,12 @@ OMEGA_GRID = 48  # common bandwidths on a geometric grid from the cap down to OM
 OMEGA_MIN_RATIO = 0.02  # the smallest candidate is this times the cap
 RATIOS = tuple(itertools.product((0.5, 0.7, 1.0), repeat=3))  # per-joint bandwidth ratios omega_j / omega
 RATE_BIN = 0.02  # decay rates within 2 % count as equal (then the larger product of the omega_j wins)
-GAIN_MARGIN = 2.0  # required per loop, both ways (6 dB)
-PHASE_MARGIN_DEG = 30.0  # required per loop
 TORQUE_USE = 0.9  # the designed box asks for at most this fraction of u_max
-BOX_SAMPLES = 3.0
-TRANSIENT_BOX = False  # True: also shrink b_p until the linear transient's peak fits (stricter, slower loops)
-SCREEN_CHUNK = 16  # candidates screened per batch  # b_p >= BOX_SAMPLES * b_v * dT
-COUPLINGS = ("gauss-seidel", "jacobi")  # how a master couples the FMUs; index = the controller's input_delay
+BOX_SAMPLES = 3.0  # b_p >= BOX_SAMPLES * b_v * dT
+SCREEN_CHUNK = 16  # candidates screened per batch
 
 
-# ---- the linearised plant ------------------------------------------------------------------------------------
-
-@dataclass(frozen=True)
-class Linearisation:
-    """The plant linearised at (q_f, 0, g(q_f)): x = (dq, dq'), u = torque deviation from g(q_f)."""
-
-    q_target: Vec3
-    inertia: np.ndarray  # D(q_f), kg m^2
-    gravity_gradient: np.ndarray  # G = dg/dq(q_f), N m/rad
-    holding_torque: np.ndarray  # g(q_f), N m
-    A: np.ndarray  # 6 x 6
-    B: np.ndarray  # 6 x 3
-
-
-def linearise(model: dynamics.ArmModel, q_target: Sequence[float]) -> Linearisation:
-    """The analytic Jacobian of the dynamics at the target at rest under its holding torque (``pi.linearised``)."""
-    q = tuple(float(v) for v in q_target)
-    D, G, A, B = pi.linearised(model, q)  # type: ignore[arg-type]
-    return Linearisation(q, D, G, np.array(dynamics.gravity(model, q)), A, B)  # type: ignore[arg-type]
-
-
-# ---- the design -------------------------------------------------------------------------------------------
+# ---- the gains -----------------------------------------------------------------------------------------------
 
 def joint_zoh(inertia: float, stiffness: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Exact ZOH sampling of inertia e'' + stiffness e = u (state (e, e')), closed form (equal to ``control.c2d``,
@@ -149,307 +124,6 @@ def design_gains(lin: Linearisation, dt: float, omega: Sequence[float]) -> PIGai
     return PIGains(kp=kp, ki_p=ki, ki_v=(0.0, 0.0, 0.0), kd=kd)  # type: ignore[arg-type]
 
 
-# ---- the loop that runs -----------------------------------------------------------------------------------
-
-def sampled_plant(lin: Linearisation, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """(Ad, Bd): the linearised plant under a zero-order hold at dt (exact, by the matrix exponential)."""
-    return _sampled_cached(lin.A.tobytes(), lin.B.tobytes(), float(dt))
-
-
-@functools.lru_cache(maxsize=256)
-def _sampled_cached(a: bytes, b: bytes, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    from scipy.linalg import expm  # here: a run that is given its gains never pays for importing scipy.linalg
-
-    A, B = np.frombuffer(a).reshape(6, 6), np.frombuffer(b).reshape(6, 3)
-    M = expm(np.block([[A, B], [np.zeros((3, 9))]]) * dt)
-    return M[:6, :6].copy(), M[:6, 6:].copy()
-
-
-def loop_matrix(lin: Linearisation, gains: PIGains, dt: float, coupling: str = "gauss-seidel",
-                scale: Sequence[complex] = (1.0, 1.0, 1.0)) -> np.ndarray:
-    """``pi.loop_matrix`` of the plant sampled at dt; joint j's output multiplied by scale[j].
-
-    States (dq, dq', I) and, for jacobi, the torque deviation the plant holds (the output of the last sample).
-    """
-    Ad, Bd = sampled_plant(lin, dt)
-    return pi.loop_matrix(Ad, Bd, gains, dt, coupling, scale)
-
-
-def loop_transfer(Ad: np.ndarray, Bd: np.ndarray, gains: PIGains, dt: float, coupling: str,
-                  j: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """L_j(z) as discrete (A, B, C, D): broken at joint j's torque, the other loops closed; the loop closes as
-    1 + L_j = 0."""
-    open_j = [1.0, 1.0, 1.0]
-    open_j[j] = 0.0
-    A = pi.loop_matrix(Ad, Bd, gains, dt, coupling, open_j)
-    K = np.hstack([np.diag(gains.kp), np.diag(gains.kd)])
-    e = np.eye(3)[:, [j]]
-    if coupling == "gauss-seidel":
-        B = np.vstack([Bd @ e, np.zeros((3, 1))])
-        C = np.hstack([-K[[j], :], e.T])
-    else:
-        B = np.vstack([np.zeros((9, 1)), e])
-        C = np.hstack([-K[[j], :], e.T, np.zeros((1, 3))])
-    return A, B, -C, np.zeros((1, 1))
-
-
-@dataclass(frozen=True)
-class LoopMargins:
-    """Joint j's loop with the other two closed (gain factors: the loop is stable strictly between them)."""
-
-    gain_down: float  # largest factor < 1 at which the coupled loop is unstable (0: none)
-    gain_up: float  # smallest factor > 1 at which it is unstable (inf: none up to 1e3)
-    phase_deg: float  # phase margin, deg (inf: |L| never crosses 1)
-    crossover: float  # rad/s of the crossing that sets the phase margin (nan if none)
-
-    def as_dict(self) -> dict:
-        return {"gain_margin_down": self.gain_down, "gain_margin_up": self.gain_up,
-                "gain_margin_down_dB": 20 * math.log10(self.gain_down) if self.gain_down > 0 else -math.inf,
-                "gain_margin_up_dB": 20 * math.log10(self.gain_up) if math.isfinite(self.gain_up) else math.inf,
-                "phase_margin_deg": self.phase_deg, "crossover_rad_s": self.crossover}
-
-
-def _gain_margin(stable, up: bool) -> float:
-    """Smallest factor > 1 (up) or largest < 1 (down) at which ``stable`` (vectorised over factors) fails: scan on
-    a geometric grid, then refine the bracket 16-fold per round (relative precision ~1e-9)."""
-    grid = np.geomspace(1.0, 1e3 if up else 1e-3, 32)
-    ok = stable(grid[1:])
-    if ok.all():
-        return math.inf if up else 0.0
-    i = int(np.argmin(ok)) + 1  # first unstable factor in grid
-    lo, hi = math.log(grid[i - 1]), math.log(grid[i])  # stable at lo, unstable at hi
-    for _ in range(8):
-        pts = np.linspace(lo, hi, 18)[1:-1]
-        ok = stable(np.exp(pts))
-        bad = np.flatnonzero(~ok)
-        k = int(bad[0]) if bad.size else pts.size
-        lo, hi = (pts[k - 1] if k > 0 else lo), (pts[k] if k < pts.size else hi)
-    return float(np.exp(hi))
-
-
-def frequency_response(L: tuple[np.ndarray, ...], w: np.ndarray, dt: float) -> np.ndarray:
-    """L(exp(j w dt)) for a SISO discrete state-space system (A, B, C, D), batched."""
-    A, B, C, D = L
-    z = np.exp(1j * np.asarray(w, dtype=float) * dt)
-    M = z[:, None, None] * np.eye(A.shape[0]) - A
-    x = np.linalg.solve(M, np.broadcast_to(B.astype(complex), (z.size, *B.shape)))
-    return (C @ x)[:, 0, 0] + D[0, 0]
-
-
-def _phase_margin(L: tuple[np.ndarray, ...], dt: float) -> tuple[float, float]:
-    """Smallest phase margin over the gain crossovers |L| = 1 on the unit circle, and its frequency (rad/s)."""
-    nyquist = math.pi / dt
-    w = np.concatenate([np.geomspace(1e-3, nyquist, 1000)[:-1], [nyquist]])
-    mag = np.abs(frequency_response(L, w, dt)) - 1.0
-    best, at = math.inf, math.nan
-    for i in np.flatnonzero(np.sign(mag[:-1]) != np.sign(mag[1:])):
-        lo, hi = float(w[i]), float(w[i + 1])
-        for _ in range(4):  # refine the bracket 32x per round on a fine grid
-            ww = np.linspace(lo, hi, 33)
-            mm = np.abs(frequency_response(L, ww, dt)) - 1.0
-            k = int(np.flatnonzero(np.sign(mm[:-1]) != np.sign(mm[1:]))[0])
-            lo, hi = float(ww[k]), float(ww[k + 1])
-        wc = 0.5 * (lo + hi)
-        pm = 180.0 - abs(math.degrees(float(np.angle(frequency_response(L, np.array([wc]), dt)[0]))))
-        if pm < best:
-            best, at = pm, wc
-    return best, at
-
-
-def loop_margins(lin: Linearisation, gains: PIGains, dt: float, coupling: str = "gauss-seidel") -> list[LoopMargins]:
-    """Gain and phase margins of each joint's loop with the other loops closed."""
-    Ad, Bd = sampled_plant(lin, dt)
-    out = []
-    kp, ki_p, ki_v, kd = _gain_arrays([gains])
-    for j in range(3):
-        def stable(ks: np.ndarray, j: int = j) -> np.ndarray:
-            scale = np.ones((ks.size, 3))
-            scale[:, j] = ks
-            rep = (np.repeat(a, ks.size, axis=0) for a in (kp, ki_p, ki_v, kd))
-            return _batch_rho(_batch_matrices(Ad, Bd, *rep, dt, coupling, scale)) < 1.0
-
-        pm, wc = _phase_margin(loop_transfer(Ad, Bd, gains, dt, coupling, j), dt)
-        out.append(LoopMargins(_gain_margin(stable, False), _gain_margin(stable, True), pm, wc))
-    return out
-
-
-def box_torque(gains: PIGains, b_p: Sequence[float], b_v: Sequence[float], holding: Sequence[float]) -> list[float]:
-    """The largest |u_j| the PI asks for at the hand-off from anywhere in the box (exact: see module docstring)."""
-    return [(abs(gains.kp[j]) + abs(gains.ki_v[j])) * b_p[j] + abs(gains.kd[j]) * b_v[j] + abs(holding[j])
-            for j in range(3)]
-
-
-def _peak_responses(M: np.ndarray, gains: PIGains) -> np.ndarray:
-    """|u deviation at sample k| per unit initial (dq, dq'), stacked over k: shape (steps, 3, 6)."""
-    rho = pi.spectral_radius(M)
-    K = np.hstack([np.diag(gains.kp), np.diag(gains.kd)])
-    n = M.shape[0]
-    Cu = np.zeros((3, n))
-    Cu[:, :6], Cu[:, 6:9] = -K, np.eye(3)  # the controller's output deviation (what the plant gets, maybe later)
-    steps = min(20000, math.ceil(math.log(1e-4) / math.log(max(rho, 1e-12))) + 10)
-    out = np.empty((steps, 3, 6))
-    P = np.eye(n)[:, :6]
-    for k in range(steps):
-        out[k] = np.abs(Cu @ P)
-        P = M @ P
-    return out
-
-
-def transient_peak(lin: Linearisation, gains: PIGains, dt: float, coupling: str, b_p: Sequence[float],
-                   b_v: Sequence[float]) -> list[float]:
-    """Worst |u_j - g_j(q_f)| over the linear transient with every joint in PI from anywhere in the box (|dq_j| <=
-    b_p, |dq'_j| <= b_v, integrators at the holding torque): exact for the linear loop; inf if it is unstable."""
-    M = loop_matrix(lin, gains, dt, coupling)
-    if pi.spectral_radius(M) >= 1.0:
-        return [math.inf] * 3
-    box = np.array([*b_p, *b_v])
-    return [float(v) for v in (_peak_responses(M, gains) @ box).max(axis=0)]
-
-
-# ---- the check ----------------------------------------------------------------------------------------------
-
-@dataclass(frozen=True)
-class LoopCheck:
-    """The sampled coupled loop for one plant (payload) under one gain set."""
-
-    payload: float  # kg, the plant's
-    poles: np.ndarray  # closed-loop eigenvalues (z plane)
-    spectral_radius: float
-    damping: np.ndarray  # zeta of each pole, from s = log(z) / dT
-    margins: list[LoopMargins] | None  # per joint; None when not computed (or the loop is unstable)
-
-    @property
-    def stable(self) -> bool:
-        return self.spectral_radius < 1.0
-
-    @property
-    def min_damping(self) -> float:
-        return float(np.min(self.damping))
-
-    def as_dict(self) -> dict:
-        return {"payload_kg": self.payload, "stable": self.stable, "spectral_radius": self.spectral_radius,
-                "min_damping": self.min_damping,
-                "poles": [[float(p.real), float(p.imag)] for p in self.poles],
-                "damping": [float(z) for z in self.damping],
-                "margins": None if self.margins is None else [m.as_dict() for m in self.margins]}
-
-
-def damping(poles: np.ndarray, dt: float) -> np.ndarray:
-    """zeta of each z-plane pole, from s = log(z) / dT (as ``control.damp`` computes it)."""
-    s = np.log(np.asarray(poles, dtype=complex)) / dt
-    with np.errstate(invalid="ignore"):
-        return -s.real / np.abs(s)
-
-
-def check_loop(lin: Linearisation, gains: PIGains, dt: float, coupling: str, payload: float,
-               margins: bool = True) -> LoopCheck:
-    poles = np.linalg.eigvals(loop_matrix(lin, gains, dt, coupling))
-    rho = float(np.max(np.abs(poles)))
-    return LoopCheck(payload, poles, rho, damping(poles, dt),
-                     loop_margins(lin, gains, dt, coupling) if margins and rho < 1.0 else None)
-
-
-@dataclass(frozen=True)
-class Check:
-    """Everything the verdict rests on, for one gain set and box."""
-
-    sample_period: float
-    coupling: str
-    believed: LoopCheck
-    extremes: tuple[LoopCheck, ...]  # the same gains on the plant with no payload and the full load (the ones
-    # that differ from the believed payload)
-    box_torque: list[float]  # N m, at the hand-off
-    transient_peak: list[float]  # N m, incl. |g_j|: the worst over the linear transient (reported only)
-    u_max: Vec3
-    problems: tuple[str, ...]
-
-    @property
-    def ok(self) -> bool:
-        return not self.problems
-
-    def as_dict(self) -> dict:
-        return {"ok": self.ok, "problems": list(self.problems), "sample_period": self.sample_period,
-                "coupling": self.coupling, "believed": self.believed.as_dict(),
-                "extremes": [c.as_dict() for c in self.extremes],
-                "box_torque": {"hand_off_N_m": self.box_torque, "transient_peak_N_m": self.transient_peak,
-                               "u_max_N_m": list(self.u_max)}}
-
-
-def payload_models(arm: Puma600) -> list[tuple[float, dynamics.ArmModel]]:
-    """(mass, model) of the plants the check also closes the loop on: no payload and the full load."""
-    return [(m, dynamics.ArmModel.from_params(arm.with_payload(m))) for m in (0.0, arm.full_load_mass)]
-
-
-def check_gains(arm: Puma600, q_target: Sequence[float], gains: PIGains, dt: float,
-                coupling: str = "gauss-seidel", b_p: Sequence[float] | None = None,
-                b_v: Sequence[float] | None = None) -> Check:
-    """Check a gain set and box for the controller's believed arm ``arm`` (its payload) at q_target."""
-    b_p = tuple(b_p) if b_p is not None else (pi.DEFAULT_B_P,) * 3
-    b_v = tuple(b_v) if b_v is not None else (pi.DEFAULT_B_V,) * 3
-    lin = linearise(dynamics.ArmModel.from_params(arm), q_target)
-    believed = check_loop(lin, gains, dt, coupling, arm.payload.mass)
-    extremes = tuple(check_loop(linearise(m, q_target), gains, dt, coupling, mass)
-                     for mass, m in payload_models(arm) if m != dynamics.ArmModel.from_params(arm))
-    need = box_torque(gains, b_p, b_v, lin.holding_torque)
-    peak = [p + abs(g) for p, g in zip(transient_peak(lin, gains, dt, coupling, b_p, b_v), lin.holding_torque,
-                                       strict=True)]
-    problems = []
-    if not believed.stable:
-        problems.append(f"the sampled coupled loop is unstable for the believed payload ({arm.payload.mass:g} kg): "
-                        f"spectral radius {believed.spectral_radius:.5f}")
-    else:
-        for j, m in enumerate(believed.margins or ()):
-            if m.gain_up < GAIN_MARGIN or m.gain_down > 1.0 / GAIN_MARGIN:
-                problems.append(f"joint {j + 1}: gain margin {m.gain_down:.3g} .. {m.gain_up:.3g}, "
-                                f"needs {1 / GAIN_MARGIN:g} .. {GAIN_MARGIN:g}")
-            if m.phase_deg < PHASE_MARGIN_DEG:
-                problems.append(f"joint {j + 1}: phase margin {m.phase_deg:.1f} deg, needs {PHASE_MARGIN_DEG:g}")
-    for c in extremes:
-        if not c.stable:
-            problems.append(f"unstable on the plant with payload {c.payload:g} kg: spectral radius "
-                            f"{c.spectral_radius:.5f}")
-    for j in range(3):
-        if need[j] > arm.u_max[j]:
-            problems.append(f"joint {j + 1}: the PI asks for up to {need[j]:.1f} N m in the hand-off box "
-                            f"(b_p {b_p[j]:.3g} rad, b_v {b_v[j]:.3g} rad/s), more than u_max {arm.u_max[j]:g} N m")
-        elif TRANSIENT_BOX and peak[j] > arm.u_max[j]:
-            problems.append(f"joint {j + 1}: from inside the hand-off box the linear transient needs up to "
-                            f"{peak[j]:.1f} N m, more than u_max {arm.u_max[j]:g} N m (b_p {b_p[j]:.3g} rad)")
-    return Check(dt, coupling, believed, extremes, need, peak, arm.u_max, tuple(problems))
-
-
-def _batch_matrices(Ad: np.ndarray, Bd: np.ndarray, kp: np.ndarray, ki_p: np.ndarray, ki_v: np.ndarray,
-                    kd: np.ndarray, dt: float, coupling: str, scale: np.ndarray) -> np.ndarray:
-    """:func:`_loop_matrix` for N gain sets and scales at once (arrays of shape (N, 3)): shape (N, n, n)."""
-    N = kp.shape[0]
-    n = 9 if coupling == "gauss-seidel" else 12
-    M = np.zeros((N, n, n), dtype=complex if np.iscomplexobj(scale) else float)
-    idx = np.arange(3)
-    if coupling == "gauss-seidel":
-        M[:, :6, :6] = Ad
-        M[:, :6, :3] -= Bd[None, :, :] * (scale * kp)[:, None, :]
-        M[:, :6, 3:6] -= Bd[None, :, :] * (scale * kd)[:, None, :]
-        M[:, :6, 6:9] = Bd[None, :, :] * scale[:, None, :]
-    else:
-        M[:, :6, :6] = Ad
-        M[:, :6, 9:12] = Bd
-        M[:, 9 + idx, idx] = -(scale * kp)
-        M[:, 9 + idx, 3 + idx] = -(scale * kd)
-        M[:, 9 + idx, 6 + idx] = scale
-    M[:, 6 + idx, idx] = -dt * ki_p
-    M[:, 6 + idx, 3 + idx] = -dt * ki_v
-    M[:, 6 + idx, 6 + idx] = 1.0
-    return M
-
-
-def _batch_rho(M: np.ndarray) -> np.ndarray:
-    return np.max(np.abs(np.linalg.eigvals(M)), axis=-1)
-
-
-def _gain_arrays(gains: Sequence[PIGains]) -> tuple[np.ndarray, ...]:
-    return tuple(np.array([getattr(g, name) for g in gains], dtype=float) for name in ("kp", "ki_p", "ki_v", "kd"))
-
-
 _ROT = np.exp(1j * math.radians(PHASE_MARGIN_DEG))
 _SCREEN = [(j, k) for j in range(3) for k in (GAIN_MARGIN, 1 / GAIN_MARGIN, math.sqrt(GAIN_MARGIN),
                                               1 / math.sqrt(GAIN_MARGIN), _ROT)]
@@ -464,8 +138,8 @@ def _screen(ab, kp: np.ndarray, ki_p: np.ndarray, ki_v: np.ndarray, kd: np.ndarr
     scale = np.ones((n * m, 3), dtype=complex)
     for row, (j, k) in enumerate(_SCREEN):
         scale[row::m, j] = k
-    M = _batch_matrices(*ab, *(np.repeat(a, m, axis=0) for a in (kp, ki_p, ki_v, kd)), dt, coupling, scale)
-    return np.all((_batch_rho(M) < 1.0).reshape(n, m), axis=1)
+    M = batch_matrices(*ab, *(np.repeat(a, m, axis=0) for a in (kp, ki_p, ki_v, kd)), dt, coupling, scale)
+    return np.all((batch_rho(M) < 1.0).reshape(n, m), axis=1)
 
 
 # ---- design + check --------------------------------------------------------------------------------------
@@ -557,7 +231,7 @@ def _fit_box(lin: Linearisation, gains: PIGains, b_p0: Vec3, b_v0: Vec3, u_max: 
     M = loop_matrix(lin, gains, dt, coupling)
     if pi.spectral_radius(M) >= 1.0:
         return (float(b[0]), float(b[1]), float(b[2])), False
-    resp = _peak_responses(M, gains)
+    resp = peak_responses(M, gains)
     for _ in range(60):
         peak = (resp @ np.concatenate([b, b_v0])).max(axis=0)
         over = peak > room * (1.0 + 1e-9)
@@ -650,7 +324,7 @@ def _design(arm: Puma600, qf: Vec3, dt: float, coupling: str, b_p0: Vec3, b_v0: 
 
     def rho(idx, A, B) -> np.ndarray:
         ones = np.ones((len(idx), 3))
-        return _batch_rho(_batch_matrices(A, B, kp[idx], ki[idx], kiv[idx], kd[idx], dt, coupling, ones))
+        return batch_rho(batch_matrices(A, B, kp[idx], ki[idx], kiv[idx], kd[idx], dt, coupling, ones))
 
     # every candidate's spectral radius for the believed payload; tried fastest slowest mode first
     rhos = rho(np.arange(len(pool)), *ab[0])

@@ -232,9 +232,25 @@ def _canonical_arcs(z: float, v: float, c: _Canon) -> list[tuple[int, float]]:
 
 
 def plan(z_p: float, z_v: float, p: JointProblem) -> Plan:
-    """The exact arc plan of the constant-parameter optimum from (z_p, z_v), its final time and stated cost.
+    """The exact arc plan of the constant-parameter optimum (Problem 2) from (z_p, z_v) to the origin.
 
-    Arcs of zero length are dropped. Raises NoAuthorityError when the drift beats the opposing bound.
+    Parameters
+    ----------
+    z_p, z_v : float
+        Position error q - q_f (rad) and velocity error q' - q_f' (rad/s).
+    p : JointProblem
+        alpha (rad/s^2 per N m), beta (rad/s^2), the torque bounds (N m), lambda (N m) and the law's variant.
+
+    Returns
+    -------
+    Plan
+        The arcs (torque, duration), the final time (s) and the stated cost (N m s); arcs of zero length are
+        dropped.
+
+    Raises
+    ------
+    NoAuthorityError
+        The drift beats the bound opposing it: no plan reaches the origin.
     """
     c = _canon(p)
     arcs = []

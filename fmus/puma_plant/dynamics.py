@@ -135,7 +135,20 @@ def _matvec(s: Sym3, v: Vec3) -> Vec3:
 
 
 def mass_matrix(m: ArmModel, q: Vec3) -> Sym3:
-    """Upper triangle (d11, d12, d13, d22, d23, d33) of D(q), kg m^2."""
+    """The inertia matrix D(q).
+
+    Parameters
+    ----------
+    m : ArmModel
+        The arm's lumped constants (``ArmModel.from_params``), payload included.
+    q : tuple of 3 float
+        Joint angles, rad.
+
+    Returns
+    -------
+    tuple of 6 float
+        Its upper triangle (d11, d12, d13, d22, d23, d33), kg m^2.
+    """
     return _terms(m, q[1], q[2], 0.0, 0.0, 0.0)[:6]  # type: ignore[return-value]
 
 
@@ -145,7 +158,20 @@ def inverse_mass_matrix(m: ArmModel, q: Vec3) -> Sym3:
 
 
 def gravity(m: ArmModel, q: Vec3) -> Vec3:
-    """g(q), N m: the static holding torque at q."""
+    """g(q): the gravity torques, the static holding torque at q.
+
+    Parameters
+    ----------
+    m : ArmModel
+        The arm's lumped constants (``ArmModel.from_params``), payload included.
+    q : tuple of 3 float
+        Joint angles, rad.
+
+    Returns
+    -------
+    tuple of 3 float
+        N m.
+    """
     return _terms(m, q[1], q[2], 0.0, 0.0, 0.0)[6:]  # type: ignore[return-value]
 
 
@@ -176,14 +202,42 @@ def mass_and_bias(m: ArmModel, q: Vec3, qd: Vec3) -> tuple[Sym3, Vec3]:
 
 
 def inverse_dynamics(m: ArmModel, q: Vec3, qd: Vec3, qdd: Vec3) -> Vec3:
-    """u = D(q) q'' + h(q, q') + g(q), N m: the torque that gives the acceleration q''."""
+    """u = D(q) q'' + h(q, q') + g(q): the torque that gives the acceleration q''.
+
+    Parameters
+    ----------
+    m : ArmModel
+        The arm's lumped constants (``ArmModel.from_params``), payload included.
+    q, qd, qdd : tuple of 3 float
+        Angles (rad), velocities (rad/s) and accelerations (rad/s^2).
+
+    Returns
+    -------
+    tuple of 3 float
+        N m.
+    """
     d, f = mass_and_bias(m, q, qd)
     a = _matvec(d, qdd)
     return a[0] + f[0], a[1] + f[1], a[2] + f[2]
 
 
 def forward_dynamics(m: ArmModel, q: Vec3, qd: Vec3, u: Vec3) -> Vec3:
-    """q'' = D(q)^-1 (u - h(q, q') - g(q)), rad/s^2."""
+    """q'' = D(q)^-1 (u - h(q, q') - g(q)): the acceleration the torque u gives.
+
+    Parameters
+    ----------
+    m : ArmModel
+        The arm's lumped constants (``ArmModel.from_params``), payload included.
+    q, qd : tuple of 3 float
+        Angles (rad) and velocities (rad/s).
+    u : tuple of 3 float
+        Joint torques, N m.
+
+    Returns
+    -------
+    tuple of 3 float
+        rad/s^2.
+    """
     return _accel(m, q[1], q[2], qd[0], qd[1], qd[2], u)
 
 
@@ -217,7 +271,24 @@ State = tuple[float, float, float, float, float, float]  # (q1, q2, q3, qd1, qd2
 
 
 def rk4_step(m: ArmModel, x: State, u: Vec3, h: float) -> State:
-    """One classical Runge-Kutta step of length h (s) with u held constant (written out: hot path)."""
+    """One classical Runge-Kutta step with u held constant (written out: hot path).
+
+    Parameters
+    ----------
+    m : ArmModel
+        The arm's lumped constants (``ArmModel.from_params``), payload included.
+    x : tuple of 6 float
+        (q1, q2, q3, qd1, qd2, qd3), rad and rad/s.
+    u : tuple of 3 float
+        N m.
+    h : float
+        Step length, s.
+
+    Returns
+    -------
+    tuple of 6 float
+        The state after h.
+    """
     q1, q2, q3, w1, w2, w3 = x
     hh = 0.5 * h
     a1 = _accel(m, q2, q3, w1, w2, w3, u)
@@ -239,7 +310,24 @@ def rk4_step(m: ArmModel, x: State, u: Vec3, h: float) -> State:
 
 
 def integrate(m: ArmModel, x: State, u: Vec3, h: float, max_step: float) -> State:
-    """Advance the state over h (s) with u held (zero-order hold), in equal RK4 substeps <= max_step."""
+    """Advance the state over h with u held (zero-order hold), in equal RK4 substeps of at most max_step.
+
+    Parameters
+    ----------
+    m : ArmModel
+        The arm's lumped constants (``ArmModel.from_params``), payload included.
+    x : tuple of 6 float
+        (q1, q2, q3, qd1, qd2, qd3), rad and rad/s.
+    u : tuple of 3 float
+        N m.
+    h, max_step : float
+        s.
+
+    Returns
+    -------
+    tuple of 6 float
+        The state after h.
+    """
     n = max(1, math.ceil(h / max_step - 1e-9))
     dt = h / n
     for _ in range(n):

@@ -27,7 +27,7 @@ import numpy as np
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 from fmpy.logging import addLoggerProxy
-from nmtf_controller.pi_design import COUPLINGS
+from nmtf_controller.pi_loop import COUPLINGS
 
 from ..metrics import REST_ANGLE, REST_SPEED
 from .fmu_cache import FmuCache, default_cache

@@ -82,8 +82,9 @@ def _store(path: Path, d: Design) -> None:
 def _code_digest() -> str:
     """Of the code a checked design comes from, and of the numerical packages it runs on."""
     h = hashlib.sha256()
-    for module in ("nmtf_controller.pi_design", "nmtf_controller.pi", "puma_plant.dynamics", "puma_plant.params",
-                   "orchestrator.design.control_check", "orchestrator.design.verification", "orchestrator.mapping"):
+    for module in ("nmtf_controller.pi_design", "nmtf_controller.pi_loop", "nmtf_controller.pi", "puma_plant.dynamics",
+                   "puma_plant.params", "orchestrator.design.control_check", "orchestrator.design.verification",
+                   "orchestrator.mapping"):
         h.update(Path(importlib.util.find_spec(module).origin).read_bytes())
     h.update(Path(importlib.util.find_spec("puma_plant").submodule_search_locations[0], "puma600.toml").read_bytes())
     h.update(" ".join(importlib.metadata.version(p) for p in ("control", "numpy", "scipy")).encode())

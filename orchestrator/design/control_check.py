@@ -16,9 +16,10 @@ from dataclasses import replace
 
 import control as ct
 import numpy as np
-from nmtf_controller import pi, pi_design
+from nmtf_controller import pi, pi_design, pi_loop
 from nmtf_controller.pi import PIGains
-from nmtf_controller.pi_design import Design, Linearisation
+from nmtf_controller.pi_design import Design
+from nmtf_controller.pi_loop import Linearisation
 from puma_plant import dynamics
 from puma_plant.params import Puma600
 
@@ -36,8 +37,8 @@ def controller_system(gains: PIGains, dt: float) -> ct.StateSpace:
 
 def closed_loop(lin: Linearisation, gains: PIGains, dt: float, coupling: str = "gauss-seidel") -> ct.StateSpace:
     """The sampled coupled loop as python-control builds it: states (dq, dq', I) (+ the held u for jacobi)."""
-    if coupling not in pi_design.COUPLINGS:
-        raise ValueError(f"coupling must be one of {', '.join(pi_design.COUPLINGS)}, got {coupling!r}")
+    if coupling not in pi_loop.COUPLINGS:
+        raise ValueError(f"coupling must be one of {', '.join(pi_loop.COUPLINGS)}, got {coupling!r}")
     plant = ct.c2d(ct.ss(lin.A, lin.B, np.eye(6), np.zeros((6, 3))), dt, method="zoh")
     if coupling == "jacobi":
         plant = plant * ct.ss(np.zeros((3, 3)), np.eye(3), np.eye(3), np.zeros((3, 3)), dt)  # u held a sample late
@@ -51,12 +52,12 @@ def _sorted(poles: np.ndarray) -> np.ndarray:
 def verify(d: Design, arm: Puma600) -> ControlVerification:
     """python-control's closed loop for ``d``'s gains on the believed plant and on the no-payload and
     full-load plants: stable, with the rule's poles (within ``POLE_TOLERANCE``)."""
-    models = dict(pi_design.payload_models(arm))
+    models = dict(pi_loop.payload_models(arm))
     checks = ((d.check.believed, dynamics.ArmModel.from_params(arm)),
               *((c, models[c.payload]) for c in d.check.extremes))
     plants, problems = [], []
     for c, model in checks:
-        lin = pi_design.linearise(model, d.q_target)
+        lin = pi_loop.linearise(model, d.q_target)
         _, _, poles = ct.damp(closed_loop(lin, d.gains, d.sample_period, d.coupling), doprint=False)
         rho = float(np.max(np.abs(poles)))
         distance = float(np.max(np.abs(_sorted(poles) - _sorted(c.poles)))) if len(poles) == len(c.poles) else math.inf

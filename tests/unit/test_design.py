@@ -10,7 +10,7 @@ from dataclasses import replace
 import control as ct
 import numpy as np
 import pytest
-from nmtf_controller import nmtf, pi, pi_design
+from nmtf_controller import nmtf, pi, pi_design, pi_loop
 from puma_plant import dynamics
 from puma_plant.params import load_puma600
 from scipy.linalg import expm
@@ -57,7 +57,7 @@ def _finite_difference_jacobian(model, q, h=1e-6):
 def test_linearisation_matches_a_finite_difference_jacobian(target, payload):
     model = _model(payload)
     q = _rad(TARGETS_DEG[target])
-    lin = pi_design.linearise(model, q)
+    lin = pi_loop.linearise(model, q)
     J = _finite_difference_jacobian(model, q)
     assert np.abs(J - np.hstack([lin.A, lin.B])).max() < 1e-6
     # python-control's own linearisation of the nlsys (forward differences) says the same
@@ -127,7 +127,7 @@ def _continuous_triple_pole(model: dynamics.ArmModel, q, omega: float) -> pi.PIG
 
 def test_small_sampling_period_gives_the_continuous_triple_pole_rule():
     model, q = _model(), _rad(TARGETS_DEG["case-ii"])
-    lin = pi_design.linearise(model, q)
+    lin = pi_loop.linearise(model, q)
     sampled = pi_design.design_gains(lin, 1e-5, (40.0, 40.0, 40.0))
     continuous = _continuous_triple_pole(model, q, 40.0)
     for name in ("kp", "ki_p", "kd"):
@@ -141,28 +141,28 @@ def test_the_python_control_loop_is_the_controllers_loop():
     """control.c2d + control.feedback build exactly the rule's loop matrix (the PI as the FMU runs it), and
     scipy's matrix exponential of the augmented plant (an independent ZOH) agrees."""
     model, q, dt = _model(), _rad(TARGETS_DEG["case-i"]), 2e-3
-    lin = pi_design.linearise(model, q)
+    lin = pi_loop.linearise(model, q)
     gains = pi_design.design_gains(lin, dt, (30.0, 15.0, 20.0))
     gains = pi.PIGains(gains.kp, gains.ki_p, (50.0, 80.0, 20.0), gains.kd)  # ki_v too
     M = expm(np.block([[lin.A, lin.B], [np.zeros((3, 9))]]) * dt)
     reference = pi.loop_matrix(M[:6, :6], M[:6, 6:], gains, dt)
     assert np.allclose(control_check.closed_loop(lin, gains, dt).A, reference, atol=1e-9)
-    assert np.allclose(pi_design.loop_matrix(lin, gains, dt), reference, atol=1e-9)
+    assert np.allclose(pi_loop.loop_matrix(lin, gains, dt), reference, atol=1e-9)
 
 
 def test_jacobi_holds_the_torque_one_sample_late():
     model, q, dt = _model(), _rad(TARGETS_DEG["case-ii"]), 1e-3
-    lin = pi_design.linearise(model, q)
+    lin = pi_loop.linearise(model, q)
     gains = pi_design.design_gains(lin, dt, (50.0, 50.0, 50.0))
     built = control_check.closed_loop(lin, gains, dt, "jacobi")
     assert built.nstates == 12
-    ours = np.sort_complex(np.linalg.eigvals(pi_design.loop_matrix(lin, gains, dt, "jacobi")))
+    ours = np.sort_complex(np.linalg.eigvals(pi_loop.loop_matrix(lin, gains, dt, "jacobi")))
     assert np.allclose(np.sort_complex(np.linalg.eigvals(built.A)), ours, atol=1e-9)
     # simulate the delayed loop by hand: the plant gets u(k-1)
     sampled = ct.c2d(ct.ss(lin.A, lin.B, np.eye(6), 0), dt)
     x, integ, held = np.array([1e-3, -2e-3, 1e-3, 0, 0, 0.0]), np.zeros(3), np.zeros(3)
     z = np.concatenate([x, integ, held])
-    M = pi_design.loop_matrix(lin, gains, dt, "jacobi")
+    M = pi_loop.loop_matrix(lin, gains, dt, "jacobi")
     for _ in range(50):
         u = integ - np.diag(gains.kp) @ x[:3] - np.diag(gains.kd) @ x[3:]
         x, integ, held = sampled.A @ x + sampled.B @ held, integ - dt * np.diag(gains.ki_p) @ x[:3], u
@@ -182,7 +182,7 @@ def test_designed_gains_give_a_stable_sampled_coupled_loop(target, payload, dt):
     assert all(m.gain_up >= 2.0 and m.gain_down <= 0.5 and m.phase_deg >= 30.0 for m in c.believed.margins)
     assert all(w <= min(100.0, 0.1 / dt) + 1e-9 for w in d.omega)
     # the torque the PI needs in the box: the exact formula, within the bounds
-    assert c.box_torque == pytest.approx(pi_design.box_torque(d.gains, d.b_p, d.b_v, pi_design.linearise(
+    assert c.box_torque == pytest.approx(pi_loop.box_torque(d.gains, d.b_p, d.b_v, pi_loop.linearise(
         _model(payload), d.q_target).holding_torque))
     assert all(t <= 0.9 * u + 1e-9 for t, u in zip(c.box_torque, c.u_max, strict=True))
     assert all(b <= nmtf.DEFAULT_B_P for b in d.b_p) and d.b_v == (nmtf.DEFAULT_B_V,) * 3
@@ -191,10 +191,10 @@ def test_designed_gains_give_a_stable_sampled_coupled_loop(target, payload, dt):
 
 def test_margins_are_where_the_coupled_loop_goes_unstable():
     d = _design("case-i", 0.0, 1e-3)
-    lin = pi_design.linearise(_model(), d.q_target)
+    lin = pi_loop.linearise(_model(), d.q_target)
 
     def rho(scale):
-        return max(abs(np.linalg.eigvals(pi_design.loop_matrix(lin, d.gains, d.sample_period, scale=scale))))
+        return max(abs(np.linalg.eigvals(pi_loop.loop_matrix(lin, d.gains, d.sample_period, scale=scale))))
 
     for j, m in enumerate(d.check.believed.margins):
         for factor, stable in ((0.99 * m.gain_up, True), (1.01 * m.gain_up, False),
@@ -210,12 +210,12 @@ def test_margins_are_where_the_coupled_loop_goes_unstable():
 
 def test_loop_frequency_response_is_python_controls():
     d = _design("case-ii", 0.0, 1e-3)
-    lin = pi_design.linearise(_model(), d.q_target)
+    lin = pi_loop.linearise(_model(), d.q_target)
     sampled = ct.c2d(ct.ss(lin.A, lin.B, np.eye(6), 0), 1e-3)
-    L = pi_design.loop_transfer(sampled.A, sampled.B, d.gains, 1e-3, "gauss-seidel", 1)
+    L = pi_loop.loop_transfer(sampled.A, sampled.B, d.gains, 1e-3, "gauss-seidel", 1)
     w = np.geomspace(1.0, math.pi / 1e-3, 50)
     ref = np.asarray(ct.frequency_response(ct.ss(*L, 1e-3), w).frdata).ravel()
-    assert np.allclose(pi_design.frequency_response(L, w, 1e-3), ref, rtol=1e-9)
+    assert np.allclose(pi_loop.frequency_response(L, w, 1e-3), ref, rtol=1e-9)
 
 
 # ---- the check can fail, and no design is refused -------------------------------------------------------------
@@ -223,7 +223,7 @@ def test_loop_frequency_response_is_python_controls():
 def test_a_bad_gain_set_is_reported_unstable():
     arm, q = load_puma600(), _rad(TARGETS_DEG["case-i"])
     bad = _continuous_triple_pole(_model(), q, 400.0)  # far beyond what a 1 ms sample tolerates at case I
-    check = pi_design.check_gains(arm, q, bad, 1e-3)
+    check = pi_loop.check_gains(arm, q, bad, 1e-3)
     assert not check.ok and not check.believed.stable and check.believed.spectral_radius > 1.0
     assert any("unstable" in p for p in check.problems)
 
@@ -233,10 +233,10 @@ def test_the_rule_shrinks_the_box_where_its_gains_would_saturate_at_case_i():
     arm, q = load_puma600(), _rad(TARGETS_DEG["case-i"])
     d = _design("case-i", 0.0, 1e-3)
     assert d.ok and any(b < nmtf.DEFAULT_B_P for b in d.b_p) and d.notes
-    check = pi_design.check_gains(arm, q, d.gains, 1e-3)  # the default box
+    check = pi_loop.check_gains(arm, q, d.gains, 1e-3)  # the default box
     assert check.believed.stable and not check.ok
     assert any("more than u_max" in p for p in check.problems)
-    assert pi_design.check_gains(arm, q, d.gains, 1e-3, "gauss-seidel", d.b_p, d.b_v).ok
+    assert pi_loop.check_gains(arm, q, d.gains, 1e-3, "gauss-seidel", d.b_p, d.b_v).ok
 
 
 # ---- python-control's verification -----------------------------------------------------------------------------

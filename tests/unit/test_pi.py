@@ -8,7 +8,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from nmtf_controller import nmtf, pi, pi_design
+from nmtf_controller import nmtf, pi, pi_design, pi_loop
 from puma_plant import dynamics
 from puma_plant.params import load_puma600
 
@@ -36,8 +36,8 @@ def test_default_config_takes_the_rules_gains_and_box(target, payload, dt, coupl
         return
     cfg = nmtf.default_config(arm, qf, dt, coupling)
     assert cfg.gains == d.gains and cfg.b_p == d.b_p and cfg.b_v == (nmtf.DEFAULT_B_V,) * 3
-    lin = pi_design.linearise(dynamics.ArmModel.from_params(arm), qf)
-    assert pi.spectral_radius(pi_design.loop_matrix(lin, cfg.gains, dt, coupling)) < 1.0
+    lin = pi_loop.linearise(dynamics.ArmModel.from_params(arm), qf)
+    assert pi.spectral_radius(pi_loop.loop_matrix(lin, cfg.gains, dt, coupling)) < 1.0
 
 
 def test_gravity_stiffness_matches_the_closed_form_gradient():
@@ -75,9 +75,9 @@ def test_a_bad_gain_set_is_reported_unstable_and_is():
     """The check can fail: gains far beyond what a 1 ms sample tolerates."""
     model = dynamics.ArmModel.from_params(load_puma600())
     qf = _rad(TARGETS_DEG["case-i"])
-    lin = pi_design.linearise(model, qf)
+    lin = pi_loop.linearise(model, qf)
     bad = pi_design.design_gains(lin, 1e-3, (400.0, 400.0, 400.0))  # each joint alone is fine, the coupled loop not
-    assert pi.spectral_radius(pi_design.loop_matrix(lin, bad, 1e-3)) > 1.0
+    assert pi.spectral_radius(pi_loop.loop_matrix(lin, bad, 1e-3)) > 1.0
     # a small start keeps the loop linear (no saturation): there the unstable mode must grow
     cfg, rec = _start_in_box(0.0, bad, 0.1, fraction=1e-3)
     err = np.abs(rec.q - np.array(cfg.q_target)).max(axis=1)
