@@ -109,7 +109,7 @@ def cmd_export_ssp(args: argparse.Namespace) -> int:
     from .export.ssp import export_ssp
     from .scenario import load
 
-    s = load(args.scenario)
+    s = load(args.scenario, args.sets)
     print(export_ssp(s, args.out, _fmus(args), design=not args.no_design))
     return 0
 
@@ -129,7 +129,11 @@ def cmd_list(_args: argparse.Namespace) -> int:
 
 
 def _scenario_arg(p: argparse.ArgumentParser) -> None:
-    p.add_argument("scenario", metavar="SCENARIO", help="a shipped scenario name (see 'nmtf list') or a .toml file")
+    p.add_argument("scenario", metavar="SCENARIO",
+                   help="a shipped scenario name (see 'nmtf list') or a .toml file; NAME@LAM overrides lambda (N m)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="sets",
+                   help="override one scenario key, repeatable, with the file's keys and units "
+                   "(plant.payload_mass=2.25, move.q_target_deg=[0,-60,200], controller.variant=paper)")
 
 
 def _fmus(args: argparse.Namespace) -> dict[str, Path]:
@@ -154,8 +158,13 @@ def _fmus_arg(p: argparse.ArgumentParser) -> None:
 
 
 def add_run(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    from .scenario import keys_help
+
     p = sub.add_parser("run", help="co-simulate one scenario and write its results",
-                       description="Co-simulate one scenario: time series (CSV), metrics (JSON), figures (PNG).")
+                       description="Co-simulate one scenario: time series (CSV), metrics (JSON), figures (PNG).",
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       epilog="scenario keys (TOML tables [move], [controller], [plant], [run]; --set TABLE.KEY=VALUE):"
+                       "\n" + keys_help())
     _scenario_arg(p)
     p.add_argument("--out", type=Path, metavar="DIR", help="results folder (default: results/<scenario>)")
     p.add_argument("--force", action="store_true",
@@ -191,7 +200,7 @@ def _run(args: argparse.Namespace, renderer) -> int:
     from .runner import require_law, run_scenario
     from .scenario import load
 
-    s = load(args.scenario)
+    s = load(args.scenario, args.sets)
     if s.sweep:
         raise ValueError(f"{s.name} is a sweep: use 'nmtf sweep {args.scenario}'")
     require_law(s)
@@ -253,7 +262,7 @@ def cmd_design_pi(args: argparse.Namespace) -> int:
     from .design.report import report_lines
     from .scenario import load, point_label
 
-    s = load(args.scenario)
+    s = load(args.scenario, args.sets)
     if args.sample_period is not None and not args.sample_period > 0:
         raise ValueError(f"--sample-period must be > 0 s, got {args.sample_period!r}")
     points = [({}, replace(s, sweep={}))] if args.sample_period is not None else s.points()
@@ -303,7 +312,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from .scenario import load
     from .sweep import run_sweep, write_table
 
-    s = load(args.scenario)
+    s = load(args.scenario, args.sets)
     out = args.out or Path("results") / s.name
     if args.force:
         print(f"{PROG} sweep: WARNING: --force: points whose PI check fails run anyway", file=sys.stderr)

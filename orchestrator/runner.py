@@ -37,7 +37,8 @@ def require_law(s: Scenario) -> None:
 
 
 def setup_for(s: Scenario, fmus: dict[str, Path], gains: nmtf.PIGains | None = None,
-              box: tuple[Vec3, Vec3] | None = None) -> master.CoSimSetup:
+              box: mapping.Box | None = None) -> master.CoSimSetup:
+    """The co-simulation of ``s`` with ``fmus``: parameters from :mod:`.mapping`, the loop's settings."""
     return master.CoSimSetup(
         plant_fmu=fmus["plant"],
         controller_fmu=fmus["controller"],
@@ -59,10 +60,11 @@ class RunResult:
     recording: master.Recording
     metrics: MoveMetrics | None
     files: tuple[Path, ...]
-    pi_design: Design | None = None  # the PI design the run used (None: gains given, or the FMU's default rule)
+    pi_design: Design | None = None  # the PI design the run used (None: gains given, or the FMU ran the rule)
 
 
 def build_fmus_into(folder: Path) -> dict[str, Path]:
+    """Both FMUs built afresh into ``folder`` (``export.build.cached_fmus`` reuses earlier builds)."""
     from .export.build import build_fmus
 
     plant, controller = build_fmus(folder, ("plant", "controller"))

@@ -10,6 +10,7 @@ from __future__ import annotations
 import itertools
 import math
 import tomllib
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
@@ -103,49 +104,56 @@ def point_label(assignment: dict[str, Any]) -> str:
 
 # ---- schema: key -> (type, check) per table; degrees converted on load ----
 
-def _positive(v: float) -> str | None:
-    return None if v > 0 else "must be > 0"
+@dataclass(frozen=True)
+class _Rule:
+    """A key's range: ``text`` says it (in messages and ``nmtf run --help``), ``holds`` tests it."""
+
+    text: str
+    holds: Any
+
+    def __call__(self, v: Any) -> str | None:
+        return None if self.holds(v) else f"must be {self.text}"
 
 
-def _non_negative(v: float) -> str | None:
-    return None if v >= 0 else "must be >= 0"
+_POSITIVE = _Rule("> 0", lambda v: v > 0)
+_NON_NEGATIVE = _Rule(">= 0", lambda v: v >= 0)
+_ALL_POSITIVE = _Rule("> 0 (each)", lambda v: all(x > 0 for x in v))
+_AT_LEAST_ONE = _Rule(">= 1", lambda v: v >= 1)
 
 
-def _unit_interval(v: float) -> str | None:
-    return None if 0 <= v <= 1 else "must be in [0, 1]"
-
-
-def _one_of(options: tuple[str, ...]):
-    return lambda v: None if v in options else f"must be one of {', '.join(options)}"
+def _one_of(options: tuple[str, ...]) -> _Rule:
+    return _Rule(f"one of {', '.join(options)}", lambda v: v in options)
 
 
 _VEC = "vec3"
-_SCHEMA: dict[str, dict[str, tuple[Any, Any]]] = {
-    "move": {"q0_deg": (_VEC, None), "q_target_deg": (_VEC, None), "qd0_deg_s": (_VEC, None)},
+# table -> key -> (type, range or None, unit): the file's keys (angles in degrees at this edge)
+_SCHEMA: dict[str, dict[str, tuple[Any, _Rule | None, str]]] = {
+    "move": {"q0_deg": (_VEC, None, "deg"), "q_target_deg": (_VEC, None, "deg"), "qd0_deg_s": (_VEC, None, "deg/s")},
     "controller": {
-        "lam": (float, _positive),
-        "eta": (float, _unit_interval),
-        "sample_period": (float, _positive),
-        "sync": (bool, None),
-        "sync_every": (int, _non_negative),
-        "variant": (str, _one_of(VARIANTS)),
-        "b_p_deg": (_VEC, lambda v: None if all(x > 0 for x in v) else "must be > 0"),
-        "b_v_deg_s": (_VEC, lambda v: None if all(x > 0 for x in v) else "must be > 0"),
-        "model_payload_mass": (float, _non_negative),
-        "model_payload_offset": (float, None),
-        "law": (str, _one_of(LAWS)),
-        "replan_period": (float, _positive),
-        "plan_starts": (int, lambda v: None if 1 <= v <= 3 else "must be in 1..3"),
-        "plan_max_iter": (int, lambda v: None if v >= 1 else "must be >= 1"),
-        "estimate_payload": (bool, None),
+        "lam": (float, _POSITIVE, "N m"),
+        "eta": (float, _Rule("in [0, 1]", lambda v: 0 <= v <= 1), ""),
+        "sample_period": (float, _POSITIVE, "s"),
+        "sync": (bool, None, ""),
+        "sync_every": (int, _NON_NEGATIVE, "samples"),
+        "variant": (str, _one_of(VARIANTS), ""),
+        "b_p_deg": (_VEC, _ALL_POSITIVE, "deg"),
+        "b_v_deg_s": (_VEC, _ALL_POSITIVE, "deg/s"),
+        "model_payload_mass": (float, _NON_NEGATIVE, "kg"),
+        "model_payload_offset": (float, None, "m"),
+        "law": (str, _one_of(LAWS), ""),
+        "replan_period": (float, _POSITIVE, "s"),
+        "plan_starts": (int, _Rule("in 1..3", lambda v: 1 <= v <= 3), ""),
+        "plan_max_iter": (int, _AT_LEAST_ONE, "iterations"),
+        "estimate_payload": (bool, None, ""),
     },
-    "plant": {"payload_mass": (float, _non_negative), "payload_offset": (float, None), "max_step": (float, _positive)},
+    "plant": {"payload_mass": (float, _NON_NEGATIVE, "kg"), "payload_offset": (float, None, "m"),
+              "max_step": (float, _POSITIVE, "s")},
     "run": {
-        "end_time": (float, _positive),
-        "coupling": (str, _one_of(COUPLINGS)),
-        "plant_steps_per_sample": (int, lambda v: None if v >= 1 else "must be >= 1"),
-        "rest_hold": (float, _non_negative),
-        "record": (str, _one_of(RECORDS)),
+        "end_time": (float, _POSITIVE, "s"),
+        "coupling": (str, _one_of(COUPLINGS), ""),
+        "plant_steps_per_sample": (int, _AT_LEAST_ONE, ""),
+        "rest_hold": (float, _NON_NEGATIVE, "s"),
+        "record": (str, _one_of(RECORDS), ""),
     },
 }
 _TOP = {"name": str, "description": str}
@@ -181,7 +189,7 @@ def _check_table(raw: dict, table: str, where: str) -> dict[str, Any]:
     for key, value in raw.items():
         if key not in _SCHEMA[table]:
             raise ScenarioError(f"{where}: unknown key {table}.{key} (known: {', '.join(_SCHEMA[table])})")
-        kind, check = _SCHEMA[table][key]
+        kind, check, _unit = _SCHEMA[table][key]
         typed = _typed(value, kind, f"{where}: {table}.{key}")
         problem = check(typed) if check else None
         if problem:
@@ -285,13 +293,18 @@ def shipped() -> dict[str, str]:
     return out
 
 
-def load(name_or_path: str | Path) -> Scenario:
+def load(name_or_path: str | Path, sets: Sequence[str] = ()) -> Scenario:
     """A scenario: shipped (by name) or a TOML file (by path), every key checked by name, type and range.
 
     Parameters
     ----------
     name_or_path : str or Path
-        A shipped scenario's name (``case-ii``, see :func:`shipped`) or the path of a ``.toml`` file.
+        A shipped scenario's name (``case-ii``, see :func:`shipped`) or the path of a ``.toml`` file, optionally
+        followed by ``@LAM``: lambda (N m) overridden (``case-ii@500``).
+    sets : sequence of str
+        ``key=value`` overrides with the file's dotted keys and units (``plant.payload_mass=2.25``,
+        ``move.q_target_deg=[0, -60, 200]``, ``controller.variant=paper``), checked like the file's own keys;
+        a value is read as TOML, or as a string where it is not TOML.
 
     Returns
     -------
@@ -304,6 +317,32 @@ def load(name_or_path: str | Path) -> Scenario:
         An unknown name, a missing or unreadable file, invalid TOML, or a key that is unknown, of the wrong
         type or out of range; the message names the file and the key.
     """
+    name, lam = split_lambda(str(name_or_path))
+    raw, where = _read_raw(name)
+    changes = [*([f"controller.lam={lam:g}"] if lam is not None else []), *sets]
+    for item in changes:
+        _apply_set(raw, item, where)
+    if changes:
+        where = f"{where} with {', '.join(changes)}"
+        raw["description"] = f"{raw.get('description', '')}; here with {', '.join(changes)}"
+    return parse(raw, where)
+
+
+def split_lambda(arg: str) -> tuple[str, float | None]:
+    """``NAME@LAM`` -> (NAME, LAM); anything else -> (arg, None)."""
+    head, sep, tail = arg.rpartition("@")
+    if not sep or not head:
+        return arg, None
+    try:
+        lam = float(tail)
+    except ValueError:
+        return arg, None
+    if not (math.isfinite(lam) and lam > 0):
+        raise ScenarioError(f"{arg}: lambda must be a finite number > 0 N m, got {tail!r}")
+    return head, lam
+
+
+def _read_raw(name_or_path: str | Path) -> tuple[dict, str]:
     path = Path(name_or_path)
     if path.suffix == ".toml" or path.exists():
         if not path.is_file():
@@ -316,7 +355,43 @@ def load(name_or_path: str | Path) -> Scenario:
             raise ScenarioError(f"unknown scenario {name_or_path!r} (shipped: {names})")
         text, where = entry.read_bytes(), f"{name_or_path}.toml"
     try:
-        raw = tomllib.loads(text.decode("utf-8"))
+        return tomllib.loads(text.decode("utf-8")), where
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ScenarioError(f"{where}: not valid TOML: {exc}") from None
-    return parse(raw, where)
+
+
+def _apply_set(raw: dict, item: str, where: str) -> None:
+    """One ``table.key=value`` into the parsed TOML (checked later, with the file's own keys)."""
+    key, sep, text = item.partition("=")
+    table, _, name = key.strip().partition(".")
+    if not sep or not name or table not in _SCHEMA:
+        raise ScenarioError(f"{where}: --set {item!r}: expected TABLE.KEY=VALUE with TABLE one of "
+                            f"{', '.join(_SCHEMA)}")
+    try:
+        value = tomllib.loads(f"v = {text.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = text.strip()  # a bare word: a string (controller.variant=paper)
+    entry = raw.setdefault(table, {})
+    if not isinstance(entry, dict):
+        raise ScenarioError(f"{where}: {table} must be a table")
+    entry[name] = value
+
+
+def keys_help() -> str:
+    """Every scenario key with its type, unit, range and default, from the schema (``nmtf run --help``)."""
+    lines = []
+    for table, keys in _SCHEMA.items():
+        for name, (kind, rule, unit) in keys.items():
+            what = ", ".join(x for x in ("3 numbers" if kind == _VEC else kind.__name__, unit,
+                                         rule.text if rule else "") if x)
+            default = _default(table, name)
+            lines.append(f"  {table + '.' + name:33s} {what}" + (f"; default {default}" if default is not None else ""))
+    return "\n".join(lines)
+
+
+def _default(table: str, name: str) -> Any:
+    defaults = {"controller": ControllerSettings(), "plant": PlantSettings(), "run": RunSettings()}.get(table)
+    if defaults is None or not hasattr(defaults, name):
+        return None
+    value = getattr(defaults, name)
+    return f"{value:g}" if isinstance(value, float) else value

@@ -7,7 +7,7 @@ from __future__ import annotations
 import importlib.util
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -30,28 +30,15 @@ class BenchCase:
 
 
 def cases_from_args(args: Sequence[str]) -> list[BenchCase]:
-    """Scenario names or files, each optionally ``@LAM`` (lambda override); sweeps give one case per point."""
+    """Scenario names or files, each optionally ``@LAM`` (lambda override, as ``scenario.load`` reads it); sweeps
+    give one case per point."""
     out = []
     for arg in args or DEFAULT_CASES:
-        name, lam = arg, None
-        head, sep, tail = arg.rpartition("@")
-        if sep:
-            try:
-                lam = float(tail)
-            except ValueError:
-                lam = None
-            if lam is not None:
-                if not (math.isfinite(lam) and lam > 0):
-                    raise ValueError(f"{arg}: lambda must be a finite number > 0")
-                name = head
-        s = scenarios.load(name)
+        _, lam = scenarios.split_lambda(arg)
+        s = scenarios.load(arg)
         for assignment, point in s.points():
             label = s.name + (f" ({scenarios.point_label(assignment)})" if assignment else "")
-            if lam is not None:
-                point = replace(point, controller=replace(point.controller, lam=lam),
-                                description=f"{point.description}; here with lambda = {lam:g} N m")
-                label += f" λ={lam:g}"
-            out.append(BenchCase(label, point))
+            out.append(BenchCase(label + (f" λ={lam:g}" if lam is not None else ""), point))
     return out
 
 

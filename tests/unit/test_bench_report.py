@@ -23,7 +23,7 @@ def test_case_arguments():
     got = cases.cases_from_args(["case-ii@100000", "lambda-sweep"])
     assert [c.scenario.controller.lam for c in got] == [1e5, 10.0, 100.0, 1000.0, 1e5]
     assert got[1].label == "lambda-sweep (controller.lam=10)"
-    assert got[0].label == "case-ii λ=100000" and "lambda = 100000" in got[0].scenario.description
+    assert got[0].label == "case-ii λ=100000" and "controller.lam=100000" in got[0].scenario.description
     assert len(cases.cases_from_args([])) == len(DEFAULT_CASES)
     with pytest.raises(ValueError, match="lambda must be"):
         cases.cases_from_args(["case-ii@-1"])

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import pytest
 
@@ -93,3 +94,33 @@ def test_nmtf_plus_replan_period_must_be_a_multiple_of_the_sample_period(tmp_pat
         scenario.load(path)
     path.write_text(path.read_text().replace("0.0205", "0.03"))
     assert scenario.load(path).controller.replan_period == 0.03
+
+
+def test_name_at_lambda_and_sets_override_keys_with_the_files_checks(tmp_path):
+    base = scenario.load("case-ii")
+    s = scenario.load("case-ii@500", ["plant.payload_mass=2.25", "controller.variant=paper",
+                                      "move.q_target_deg=[0, -60, 200]", "run.coupling=jacobi"])
+    assert s.controller.lam == 500.0 and s.plant.payload_mass == 2.25 and s.controller.variant == "paper"
+    assert s.move.q_target == pytest.approx((0.0, math.radians(-60.0), math.radians(200.0)))
+    assert s.run.coupling == "jacobi" and s.move.q0 == base.move.q0 and s.name == base.name
+    assert "controller.lam=500" in s.description and "plant.payload_mass=2.25" in s.description
+    assert scenario.load("case-ii", []) == base  # nothing set: the file as it is
+    for bad, words in (("plant.payload_mass=-1", "plant.payload_mass must be >= 0"),
+                       ("controller.lam=fast", "controller.lam: expected a finite number"),
+                       ("controller.nonsense=1", "unknown key controller.nonsense"),
+                       ("lam=100", "expected TABLE.KEY=VALUE"), ("run.coupling", "expected TABLE.KEY=VALUE")):
+        with pytest.raises(scenario.ScenarioError, match=re.escape(words)):
+            scenario.load("case-ii", [bad])
+    with pytest.raises(scenario.ScenarioError, match="lambda must be a finite number > 0"):
+        scenario.load("case-ii@0")
+    odd = tmp_path / "a@b.toml"  # an '@' that is not a lambda stays part of the path
+    odd.write_text((scenario._shipped_dir() / "case-ii.toml").read_text())
+    assert scenario.load(str(odd)).controller.lam == base.controller.lam
+
+
+def test_the_help_lists_every_key_with_its_unit_and_range():
+    text = scenario.keys_help()
+    for table, keys in scenario._SCHEMA.items():
+        for name in keys:
+            assert f"{table}.{name} " in text
+    assert "controller.lam" in text and "N m, > 0; default 100" in text and "plant.payload_mass" in text
