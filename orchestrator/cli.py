@@ -180,9 +180,12 @@ def _metrics_lines(m) -> list[str]:
     return [
         "overshoot (%)         " + "  ".join(f(v) for v in m.overshoot_pct),
         f"settling 2 % band     {f(m.settling_time_2pct, ' s')}   0.5 deg band {f(m.settling_time_half_deg, ' s')}",
-        f"time to rest          {f(m.time_to_rest, ' s')}",
-        f"fuel, J to rest       {f(m.fuel, ' N m s')}, {f(m.cost_to_rest, ' N m s')}",
+        f"time to rest          {f(m.time_to_rest, ' s')}   (every |q - q_f| <= 0.05 deg, |q'| <= 0.01 rad/s)",
+        f"fuel to rest          {f(m.fuel_to_rest, ' N m s')}   (int sum |u| dt until at rest)",
+        f"J to rest             {f(m.cost_to_rest, ' N m s')}   (int (lambda + sum |u|) dt until at rest)",
         "peak |u|/u_max        " + "  ".join(f(v) for v in m.peak_torque_ratio),
+        "torque reversals      " + "  ".join(str(v) for v in m.torque_reversals)
+        + "   (sign changes at >= u_max/2: 1 for a clean move, more is chatter)",
         "hand-off to PI (s)    " + "  ".join(f(v) for v in m.handoff_time),
     ]
 
@@ -211,7 +214,8 @@ def _run(args: argparse.Namespace, renderer) -> int:
     if not pi.ok:
         print(f"{PROG} run: WARNING: --force: running with PI gains that FAILED the stability check: "
               f"{pi.verdict()}", file=sys.stderr)
-    result = run_scenario(s, out, _fmus(args), pi_design=pi, force=args.force, cache=FmuCache(), renderer=renderer)
+    result = run_scenario(s, out, _fmus(args), pi_design=pi, force=args.force, cache=FmuCache(), renderer=renderer,
+                          judge=True)
     out.mkdir(parents=True, exist_ok=True)
     design_file = _write_design(out / f"{s.name}_pi_design.json", pi)
     print(f"{s.name}: {s.description}")
@@ -219,7 +223,10 @@ def _run(args: argparse.Namespace, renderer) -> int:
           f"{', '.join(f'{b:.3g}' for b in pi.b_p)} rad; {'check passed' if pi.ok else 'CHECK FAILED (forced)'}")
     print(f"wrote {design_file}")
     if result.metrics:
+        from .verdict import lines
+
         print("\n".join(_metrics_lines(result.metrics)))
+        print("\n".join(lines(result.metrics, result.verdict["paper"], result.verdict["optimum"])))
     if s.controller.law == "nmtf+" and result.recording.final:
         f = result.recording.final
         print(f"NMTF+                 plan ends at {f['plan_T']:.4g} s, predicted J {f['plan_J']:.4g} N m s; "

@@ -1,4 +1,4 @@
-"""Performance figures of a recorded point-to-point move (the paper defines none; ours are in NOTES.md).
+"""Performance figures of a recorded point-to-point move (the paper defines none; ours are in docs/metrics.md).
 
 A trajectory is sampled at t_k = k h: q[k], qd[k] at t_k and u[k] held over [t_k, t_k + h], so the
 integrals of |u| are exact sums.
@@ -6,6 +6,7 @@ integrals of |u| are exact sums.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import asdict, dataclass
 
@@ -27,6 +28,9 @@ class MoveMetrics:
     cost_to_rest: float  # J = int (lam + sum |u|) dt up to time_to_rest, N m s
     peak_torque_ratio: list[float]  # max |u_j| / u_max_j
     handoff_time: list[float]  # s; nan where a joint never handed off to PI
+    fuel_to_rest: float = math.nan  # int sum |u| dt up to time_to_rest, N m s
+    torque_reversals: list[int] = dataclasses.field(default_factory=lambda: [0, 0, 0])  # strong-torque sign
+    # changes per joint (|u_j| >= u_max_j / 2): 1 for a clean bang-off-bang move, many where the law chatters
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -42,6 +46,16 @@ def overshoot_pct(q: np.ndarray, q0: np.ndarray, qf: np.ndarray) -> list[float]:
             continue
         past = (q[:, j] - qf[j]) * math.copysign(1.0, move)
         out.append(100.0 * max(0.0, float(past.max())) / abs(move))
+    return out
+
+
+def torque_reversals(u: np.ndarray, u_max: np.ndarray) -> list[int]:
+    """Per joint: sign changes of u_j among the samples where |u_j| >= u_max_j / 2 (chatter counts, a clean
+    accelerate-then-brake move counts 1, a PI tail near the holding torque counts nothing)."""
+    out = []
+    for j in range(u.shape[1]):
+        strong = u[:, j][np.abs(u[:, j]) >= 0.5 * u_max[j]]
+        out.append(int(np.count_nonzero(np.diff(np.sign(strong)) != 0)))
     return out
 
 
@@ -76,10 +90,11 @@ def move_metrics(
     abs_u = np.abs(u).sum(axis=1)
     fuel = float((abs_u * h).sum())
     if math.isnan(t_rest):
-        cost = math.nan
+        cost = fuel_rest = math.nan
     else:
         before = t < t_rest - 1e-12
         cost = float(((lam + abs_u[before]) * h[before]).sum())
+        fuel_rest = float((abs_u[before] * h[before]).sum())
     handoff = [math.nan] * 3
     if mode is not None:
         for j in range(3):
@@ -94,4 +109,6 @@ def move_metrics(
         cost_to_rest=cost,
         peak_torque_ratio=[float(v) for v in (np.abs(u).max(axis=0) / u_max)],
         handoff_time=handoff,
+        fuel_to_rest=fuel_rest,
+        torque_reversals=torque_reversals(u, u_max),
     )

@@ -61,6 +61,7 @@ class RunResult:
     metrics: MoveMetrics | None
     files: tuple[Path, ...]
     pi_design: Design | None = None  # the PI design the run used (None: gains given, or the FMU ran the rule)
+    verdict: dict | None = None  # {"paper": Table IV's figures or None, "optimum": J_opt, T_opt, ratios or None}
 
 
 def build_fmus_into(folder: Path) -> dict[str, Path]:
@@ -108,7 +109,7 @@ def _phase_figure(s: Scenario, rec: master.Recording, out_dir: Path, gains: nmtf
 def run_scenario(
     s: Scenario, out_dir: Path | None, fmus: dict[str, Path] | None = None, figures: bool = True,
     gains: nmtf.PIGains | None = None, pi_design: Design | None = None, design: bool = True, force: bool = False,
-    cache: FmuCache | None = None, renderer: plots.Renderer | None = None,
+    cache: FmuCache | None = None, renderer: plots.Renderer | None = None, judge: bool = False,
 ) -> RunResult:
     """Co-simulate one scenario (no sweep) through both FMUs; write CSV, metrics JSON and figures if asked.
 
@@ -135,6 +136,9 @@ def run_scenario(
         Unpacked FMUs and loaded libraries to reuse (default: the process's).
     renderer : plots.Renderer, optional
         Draws the figures in a process of its own (default: drawn here).
+    judge : bool
+        Add the verdict (:mod:`.verdict`): the paper's figures for its cases, and the coupled optimum's J and T
+        for this move where casadi is installed (solved once per move, then read from the cache).
 
     Returns
     -------
@@ -160,6 +164,11 @@ def run_scenario(
         fmus = cached_fmus()
     rec = master.run(setup_for(s, fmus, gains, box), cache)
     m = compute_metrics(s, rec)
+    judged = None
+    if judge and m is not None:
+        from . import verdict
+
+        judged = {"paper": verdict.paper_figures(s), "optimum": verdict.optimum_figures(s, rec, m)}
     files: list[Path] = []
     if out_dir is not None:
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -170,7 +179,7 @@ def run_scenario(
                    "T_sync": float(rec.columns["T_sync"][0]) if rec.t.size else None,
                    "pi_design": _design_summary(pi_design) if box is not None else None,
                    "law": s.controller.law,
-                   "nmtf_plus": rec.final if s.controller.law == "nmtf+" else None}
+                   "nmtf_plus": rec.final if s.controller.law == "nmtf+" else None, "verdict": judged}
         files.append(results.write_json(out_dir / f"{s.name}_metrics.json", summary))
         if figures and m is not None:
             response = out_dir / f"{s.name}.png"
@@ -179,7 +188,7 @@ def run_scenario(
                 s.move.q_target, m.handoff_time, s.name))]
             jobs += _phase_figure(s, rec, out_dir, gains, box)
             files.extend(renderer.finish(jobs) if renderer is not None else plots.draw(jobs))
-    return RunResult(s, rec, m, tuple(files), pi_design if box is not None else None)
+    return RunResult(s, rec, m, tuple(files), pi_design if box is not None else None, judged)
 
 
 def _design_summary(d: Design) -> dict:

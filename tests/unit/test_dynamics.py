@@ -3,7 +3,7 @@
 * pinocchio (``pinocchio_model.py``) built from the same ``Puma600`` data: D = crba, h = rnea(q, q', 0) - g,
   g = computeGeneralizedGravity, q'' = aba, and the kinetic and potential energies;
 * the paper's printed ``d11`` (with its typo corrected), ``h211`` (reconstructed) and ``g2`` (Kim & Shin 1985,
-  eq. (22) and below; ``shared/paper/NOTES.md``), and the d11 = 4.2381 kg m^2 reference value;
+  eq. (22) and below; ``docs/model.md``), and the d11 = 4.2381 kg m^2 reference value;
 * physics: D symmetric positive definite, no dependence on q1, energy conservation without torque, the power
   balance dE/dt = q'.u;
 * the integrator against a tight scipy reference under bang-bang torques.
@@ -266,7 +266,7 @@ def test_paper_d11_with_typo_corrected_holds_exactly(p):
 
 
 def test_d11_reference_value():
-    """NOTES.md: d11 = 4.2381 kg m^2 at q = (10, -30, 60) deg, no load."""
+    """docs/model.md: d11 = 4.2381 kg m^2 at q = (10, -30, 60) deg, no load."""
     q = t3(np.radians([10.0, -30.0, 60.0]))
     d11 = dyn.mass_matrix(dyn.ArmModel.from_params(BASE), q)[0]
     assert d11 == pytest.approx(4.2381, abs=5e-5)

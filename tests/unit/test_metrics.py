@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from orchestrator.metrics import first_time_for_good, move_metrics, overshoot_pct
+from orchestrator.metrics import first_time_for_good, move_metrics, overshoot_pct, torque_reversals
 
 
 def _move(t: np.ndarray, q0: float, qf: float, overshoot: float, tau: float) -> np.ndarray:
@@ -47,3 +47,22 @@ def test_costs_are_exact_sums_of_held_torques():
     assert m.cost_to_rest == pytest.approx(100.0 * m.time_to_rest + 8.0 - 30.0 * (0.2 - m.time_to_rest), rel=1e-9)
     assert m.peak_torque_ratio == pytest.approx([0.5, 0.0, 0.0])
     assert all(math.isnan(x) for x in m.handoff_time)
+
+
+def test_torque_reversals_count_chatter_not_a_clean_move_or_a_pi_tail():
+    u_max = np.array([300.0, 400.0, 200.0])
+    clean = np.repeat([[300.0, -400.0, 0.0], [0.0, 0.0, 0.0], [-300.0, 400.0, 10.0], [5.0, -3.0, 12.0]], 10, axis=0)
+    assert torque_reversals(clean, u_max) == [1, 1, 0]
+    chatter = np.tile([[300.0, 400.0, 200.0], [-300.0, -400.0, -200.0]], (5, 1))  # +-bound every sample
+    assert torque_reversals(chatter, u_max) == [9, 9, 9]
+
+
+def test_fuel_to_rest_is_j_to_rest_without_the_time_weight():
+    t = np.arange(400) * 1e-3
+    q = np.column_stack([np.where(t < 0.2, 1.0 - t / 0.2, 0.0)] * 3)
+    qd = np.column_stack([np.where(t < 0.2, -1 / 0.2, 0.0)] * 3)
+    u = np.column_stack([np.where(t < 0.2, 10.0, 1.0)] * 3)
+    m = move_metrics(t, q, qd, u, np.zeros(3), 100.0, np.array([300.0, 400.0, 200.0]))
+    assert m.time_to_rest == pytest.approx(0.2)
+    assert m.cost_to_rest == pytest.approx(m.fuel_to_rest + 100.0 * m.time_to_rest)
+    assert m.fuel_to_rest == pytest.approx(30.0 * 0.2) and m.fuel > m.fuel_to_rest

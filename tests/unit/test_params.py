@@ -12,7 +12,7 @@ from puma_plant.params import DATA_FILE, Payload, Puma600, load_puma600
 
 P = load_puma600()
 
-# Tables II and III as NOTES.md reads them (angles in degrees here): (d, a, alpha, range, mass, com, moments)
+# Tables II and III as docs/model.md reads them (angles in degrees here): (d, a, alpha, range, mass, com, moments)
 EXPECTED_LINKS = [
     (0.0, 0.0, -90.0, (-160.0, 160.0), 2.27, (0.0, 0.0, 0.075), (0.00376, 0.00376, 0.0169)),
     (0.1495, 0.432, 0.0, (-225.0, 45.0), 15.91, (-0.216, 0.0, 0.0), (0.9897, 0.1237, 0.1237)),
@@ -58,7 +58,7 @@ def test_scalars_and_derived_ranges():
 
 
 def test_link2_second_moment_is_consistent_with_a_uniform_rod():
-    """NOTES.md's check of the reading of Table III: m2 (a2^2/12 + 0.216^2) = int x^2 dm = 0.9897 kg m^2."""
+    """docs/model.md's check of the reading of Table III: m2 (a2^2/12 + 0.216^2) = int x^2 dm = 0.9897 kg m^2."""
     l2 = P.links[1]
     assert l2.mass * (l2.a**2 / 12 + l2.com[0] ** 2) == pytest.approx(l2.second_moments[0], abs=5e-5)
 

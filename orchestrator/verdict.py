@@ -1,0 +1,130 @@
+"""How good a run was: the paper's own figures for its cases, and the coupled optimum's J and T for any move.
+
+The optimum (``bench.optimum``: the three joints' time-fuel problem, free final time, the same bounds and cost,
+grids of 100 and 200 intervals warm-started from the run itself) takes a few seconds; it is kept on disk
+(``<cache>/optima``) per move, payload, lambda and code, so a rerun reports it at once. It needs the ``optimal``
+extra (casadi); without it the verdict says how to get it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.metadata
+import importlib.util
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import mapping, paper
+from . import scenario as scenarios
+from .metrics import MoveMetrics
+
+GRID = 100  # the optimum's coarse grid (the fine one is 2 GRID), as `nmtf bench`'s default
+
+
+def paper_figures(s: scenarios.Scenario) -> dict[str, Any] | None:
+    """Table IV's settling time (s) and overshoot (%) for a shipped Table IV case run as shipped; else None."""
+    ref = paper.reference()["table-iv"]
+    if s.name not in ref["scenarios"] or s != _shipped(s.name):
+        return None
+    i = ref["scenarios"].index(s.name)
+    return {"table": "IV", "settling_time_2pct": ref["settling_time"][i], "overshoot_pct": ref["overshoot_pct"][i]}
+
+
+def _shipped(name: str) -> scenarios.Scenario | None:
+    try:
+        return scenarios.load(name)
+    except scenarios.ScenarioError:
+        return None
+
+
+def optimum_figures(s: scenarios.Scenario, rec, m: MoveMetrics) -> dict[str, Any] | None:
+    """The coupled optimum's J (N m s) and T (s) for this move and their ratios to the run's; None without casadi.
+
+    ``rec`` (a ``master.Recording``) warm-starts the solver on a cache miss."""
+    if importlib.util.find_spec("casadi") is None:
+        return None
+    path = _cache_dir() / f"{_key(s)}.json"
+    try:
+        found = json.loads(path.read_text())
+    except (OSError, ValueError):
+        found = _solve(s, rec, m)
+        _store(path, found)
+    J, T = found["J_opt"], found["T_opt"]
+    out = {**found, "J_ratio": m.cost_to_rest / J if math.isfinite(m.cost_to_rest) else math.nan,
+           "T_ratio": m.time_to_rest / T if math.isfinite(m.time_to_rest) else math.nan}
+    return out
+
+
+def _solve(s: scenarios.Scenario, rec, m: MoveMetrics) -> dict[str, Any]:
+    from .bench import optimum
+
+    plant = mapping.plant_arm(s)
+    t, q, qd, u = rec.t, rec.column_block("q"), rec.column_block("qd"), rec.column_block("u")
+    t_warm = m.time_to_rest if math.isfinite(m.time_to_rest) else float(t[-1])
+    problem = optimum.Problem(plant, s.move.q0, s.move.q_target, s.controller.lam, s.move.qd0)
+    coarse = optimum.solve(problem, GRID, optimum.guess_from_samples(t, q, qd, u, t_warm, GRID))
+    fine = optimum.solve(problem, 2 * GRID, optimum.guess_from_solution(coarse) if coarse.success
+                         else optimum.guess_from_samples(t, q, qd, u, t_warm, 2 * GRID))
+    return {"J_opt": fine.cost(s.controller.lam), "T_opt": fine.T, "N": fine.N, "success": bool(fine.success),
+            "status": fine.status}
+
+
+def _key(s: scenarios.Scenario) -> str:
+    """The move, the real arm, lambda and the code and solver the optimum comes from."""
+    parts = (s.move, mapping.plant_arm(s), s.controller.lam, GRID, _code_digest())
+    return hashlib.sha256(repr(parts).encode()).hexdigest()[:32]
+
+
+def _code_digest() -> str:
+    h = hashlib.sha256()
+    for module in ("orchestrator.bench.optimum", "puma_plant.dynamics", "puma_plant.rebound"):
+        h.update(Path(importlib.util.find_spec(module).origin).read_bytes())
+    h.update(importlib.metadata.version("casadi").encode())
+    return h.hexdigest()
+
+
+def _cache_dir() -> Path:
+    from nmtf_controller.plan import cache_dir
+
+    return cache_dir() / "optima"
+
+
+def _store(path: Path, data: dict[str, Any]) -> None:
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".optimum-")
+        with os.fdopen(fd, "w") as f:
+            json.dump(data, f)
+        os.replace(tmp, path)
+    except OSError:
+        pass
+
+
+def lines(m: MoveMetrics, ours_paper: dict[str, Any] | None, opt: dict[str, Any] | None) -> list[str]:
+    """What ``nmtf run`` prints after its metrics."""
+    out = []
+    if ours_paper is not None:
+        os_ = ", ".join(f"{v:g}" for v in ours_paper["overshoot_pct"])
+        ours = ", ".join(f"{v:.1f}" for v in m.overshoot_pct)
+        out.append(f"paper (Table {ours_paper['table']})     settling 2 % {ours_paper['settling_time_2pct']:g} s "
+                   f"(ours {m.settling_time_2pct:.3g} s); overshoot {os_} % (ours {ours} %)")
+    if opt is None:
+        out.append("against the optimum  pip install -e \".[optimal]\" (casadi) and rerun: J / J_opt and T / T_opt "
+                   "for this move (solved once, cached)")
+    elif not opt["success"]:
+        out.append(f"against the optimum  the coupled optimum did not converge for this move ({opt['status']})")
+    else:
+        out.append(f"against the optimum  J / J_opt {_f(opt['J_ratio'])}, T to rest / T_opt {_f(opt['T_ratio'])} "
+                   f"(J_opt {opt['J_opt']:.4g} N m s, T_opt {opt['T_opt']:.4g} s: the coupled time-fuel optimum "
+                   "of this move)")
+    return out
+
+
+def _f(v: float) -> str:
+    return "-" if not np.isfinite(v) else f"{v:.3g}"
