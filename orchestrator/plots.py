@@ -105,6 +105,14 @@ def draw(jobs: Sequence[Job]) -> list[Path]:
     return out
 
 
+def shown_until(t: np.ndarray, rest: float, handoff: Sequence[float]) -> float:
+    """Where a figure's time axis ends: at rest (or the last hand-off) plus a margin; the CSV has the rest."""
+    last = rest if math.isfinite(rest) else max((h for h in handoff if math.isfinite(h)), default=math.nan)
+    if not math.isfinite(last):
+        return float(t[-1])
+    return float(min(t[-1], last * 1.25 + 0.05))
+
+
 def response_figure(
     path: Path,
     t: np.ndarray,
@@ -113,23 +121,39 @@ def response_figure(
     q_target: Sequence[float],
     handoff: Sequence[float],
     title: str,
+    u_max: Sequence[float] = (math.inf,) * 3,
+    rest: float = math.nan,
+    reversals: Sequence[int] | None = None,
 ) -> Path:
-    """Joint angles (deg) and torques (N m) against time, the hand-off to PI marked per joint."""
+    """Joint angles (deg) and torques (N m) against time until the arm is at rest (plus a margin): the targets,
+    the torque bounds, each joint's hand-off to PI (dashed) and the time to rest (black)."""
     fig = _figure((8, 6.5))
     ax_q, ax_u = fig.subplots(2, 1, sharex=True)
+    end = shown_until(t, rest, handoff)
+    shown = t <= end + 1e-12
     for j in range(3):
-        ax_q.plot(t, np.degrees(q[:, j]), color=COLORS[j], label=f"joint {j + 1}")
+        label = f"joint {j + 1}"
+        ax_q.plot(t[shown], np.degrees(q[shown, j]), color=COLORS[j], label=label)
         ax_q.axhline(math.degrees(q_target[j]), color=COLORS[j], lw=0.6, ls=":")
-        ax_u.step(t, u[:, j], where="post", color=COLORS[j], lw=0.9, label=f"u[{j + 1}]")
+        ax_u.step(t[shown], u[shown, j], where="post", color=COLORS[j], lw=0.9, label=label)
+        if math.isfinite(u_max[j]):
+            for sign in (1.0, -1.0):
+                ax_u.axhline(sign * u_max[j], color=COLORS[j], lw=0.6, ls=(0, (6, 3)), alpha=0.7)
         if math.isfinite(handoff[j]):
             for ax in (ax_q, ax_u):
                 ax.axvline(handoff[j], color=COLORS[j], lw=0.8, ls="--")
+    if math.isfinite(rest):
+        for ax in (ax_q, ax_u):
+            ax.axvline(rest, color="k", lw=0.9, ls="-.")
+    marks = "dashed: hand-off to PI" + (f"; dash-dot: at rest ({rest:.3g} s)" if math.isfinite(rest) else "")
+    chatter = "" if reversals is None else "; torque reversals " + " / ".join(str(v) for v in reversals)
+    ax_q.set_title(f"{title}\n(a) joint angles, dotted: targets; {marks}", fontsize=10)
     ax_q.set_ylabel("joint angle (deg)")
-    ax_q.set_title(f"{title}\n(a) responses; dashed: hand-off to PI")
     ax_q.legend(loc="upper right", fontsize=8)
+    ax_u.set_title(f"(b) torques, thin dashed: ±u_max{chatter}", fontsize=10)
     ax_u.set_ylabel("torque (N m)")
     ax_u.set_xlabel("time (s)")
-    ax_u.set_title("(b) control input")
+    ax_u.set_xlim(float(t[0]), end)
     ax_u.legend(loc="upper right", fontsize=8)
     fig.subplots_adjust(left=0.1, right=0.97, top=0.9, bottom=0.08, hspace=0.3)  # fixed: no layout pass
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -143,33 +167,56 @@ def phase_plane_figure(
     z_p: np.ndarray,
     z_v: np.ndarray,
     title: str,
+    mode: np.ndarray | None = None,
+    box: tuple[Sequence[float], Sequence[float]] | None = None,
 ) -> Path:
-    """Per joint: the regions of the law (u_max, 0, u_min) at the first sample, their boundaries being the
-    switching curves of Figs. 1-3, and the trajectory (q - q_f, q') over them."""
-    fig = _figure((14, 4.6))
+    """Per joint: the regions of the law (u_max, 0, u_min) for the parameters of the first sample, their
+    boundaries being the switching curves of Figs. 1-3, and the trajectory (q - q_f, q') over them: the NMTF part
+    solid, the PI part dotted, the start (o), the hand-off (square) and the end (x); an inset shows the hand-off
+    box (b_p, b_v) to scale with the trajectory's end game."""
+    fig = _figure((14, 4.8))
     axes = fig.subplots(1, 3)
     from matplotlib.colors import ListedColormap
+    from matplotlib.patches import Rectangle
 
     cmap = ListedColormap(["#f4b6b6", "#f2f2f2", "#b6c8f4"])  # u_min, coast, u_max
     for j, ax in enumerate(axes):
         p = problems[j]
-        zp, zv = z_p[:, j], z_v[:, j]
-        span_p = max(abs(zp).max(), 1e-3) * 1.3
-        span_v = max(abs(zv).max(), 1e-3) * 1.3
+        zp, zv = np.degrees(z_p[:, j]), np.degrees(z_v[:, j])
+        span_p = max(abs(zp).max(), 0.06) * 1.3
+        span_v = max(abs(zv).max(), 0.06) * 1.3
         gp, gv = np.linspace(-span_p, span_p, 241), np.linspace(-span_v, span_v, 241)
-        region = np.array(switching.region_map(p, gp.tolist(), gv.tolist()), dtype=float)
-        extent = (-math.degrees(span_p), math.degrees(span_p), -math.degrees(span_v), math.degrees(span_v))
-        ax.imshow(region, cmap=cmap, vmin=-1, vmax=1, origin="lower", extent=extent, aspect="auto",
-                  interpolation="nearest")
-        ax.contour(np.degrees(gp), np.degrees(gv), region, levels=[-0.5, 0.5], colors="k", linewidths=0.7)
-        ax.plot(np.degrees(zp), np.degrees(zv), color=COLORS[j], lw=1.2)
-        ax.plot(np.degrees(zp[0]), np.degrees(zv[0]), "o", color=COLORS[j])
+        region = np.array(switching.region_map(p, np.radians(gp).tolist(), np.radians(gv).tolist()), dtype=float)
+        ax.imshow(region, cmap=cmap, vmin=-1, vmax=1, origin="lower", extent=(-span_p, span_p, -span_v, span_v),
+                  aspect="auto", interpolation="nearest")
+        ax.contour(gp, gv, region, levels=[-0.5, 0.5], colors="k", linewidths=0.7)
+        pi_from = len(zp)
+        if mode is not None and np.any(mode[:, j] > 0):
+            pi_from = int(np.flatnonzero(mode[:, j] > 0)[0])
+        ax.plot(zp[:pi_from + 1], zv[:pi_from + 1], color=COLORS[j], lw=1.2, label="NMTF")
+        if pi_from < len(zp):
+            ax.plot(zp[pi_from:], zv[pi_from:], color=COLORS[j], lw=1.2, ls=":", label="PI")
+            ax.plot(zp[pi_from], zv[pi_from], "s", color=COLORS[j], ms=5, mfc="white", label="hand-off")
+        ax.plot(zp[0], zv[0], "o", color=COLORS[j], label="start")
+        ax.plot(zp[-1], zv[-1], "x", color="k", ms=6, label="end")
         ax.axhline(0, color="grey", lw=0.5)
         ax.axvline(0, color="grey", lw=0.5)
         ax.set_xlabel(f"q{j + 1} - q{j + 1},f (deg)")
         ax.set_ylabel(f"dq{j + 1}/dt (deg/s)")
         ax.set_title(f"joint {j + 1}: case {switching.case(p)}, lambda_j = {p.lam:.3g} N m", fontsize=9)
-    fig.suptitle(f"{title}: switching curves at the first sample (red u_min, grey coast, blue u_max)", fontsize=10)
+        ax.legend(loc="lower left", fontsize=7)
+        if box is not None:
+            bp, bv = math.degrees(box[0][j]), math.degrees(box[1][j])
+            inset = ax.inset_axes((0.63, 0.6, 0.35, 0.35))
+            inset.add_patch(Rectangle((-bp, -bv), 2 * bp, 2 * bv, fill=False, ec="k", lw=0.8))
+            inset.plot(zp, zv, color=COLORS[j], lw=0.8)
+            inset.plot(zp[-1], zv[-1], "x", color="k", ms=4)
+            inset.set_xlim(-3 * bp, 3 * bp)
+            inset.set_ylim(-3 * bv, 3 * bv)
+            inset.tick_params(labelsize=6)
+            inset.set_xlabel(f"hand-off box ±{bp:.2g} deg, ±{bv:.2g} deg/s", fontsize=6, labelpad=1)
+    fig.suptitle(f"{title}: the switching curves for the first sample's parameters (red u_min, grey coast, blue "
+                 "u_max); the law recomputes them at every sample, so the trajectory may cross them", fontsize=10)
     fig.subplots_adjust(left=0.05, right=0.99, top=0.84, bottom=0.12, wspace=0.28)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)

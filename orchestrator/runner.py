@@ -103,7 +103,9 @@ def _phase_figure(s: Scenario, rec: master.Recording, out_dir: Path, gains: nmtf
         return []
     z_p = rec.column_block("q") - np.array(s.move.q_target)
     path = out_dir / f"{s.name}_phase.png"
-    return [(path, functools.partial(plots.phase_plane_figure, path, problems, z_p, rec.column_block("qd"), s.name))]
+    cfg = mapping.controller_config(s, gains, box)
+    return [(path, functools.partial(plots.phase_plane_figure, path, problems, z_p, rec.column_block("qd"), s.name,
+                                     rec.column_block("mode"), (cfg.b_p, cfg.b_v)))]
 
 
 def run_scenario(
@@ -185,7 +187,8 @@ def run_scenario(
             response = out_dir / f"{s.name}.png"
             jobs: list[plots.Job] = [(response, functools.partial(
                 plots.response_figure, response, rec.t, rec.column_block("q"), rec.column_block("u"),
-                s.move.q_target, m.handoff_time, s.name))]
+                s.move.q_target, m.handoff_time, s.name, mapping.plant_arm(s).u_max, m.time_to_rest,
+                m.torque_reversals))]
             jobs += _phase_figure(s, rec, out_dir, gains, box)
             files.extend(renderer.finish(jobs) if renderer is not None else plots.draw(jobs))
     return RunResult(s, rec, m, tuple(files), pi_design if box is not None else None, judged)
