@@ -324,7 +324,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if args.force:
         print(f"{PROG} sweep: WARNING: --force: points whose PI check fails run anyway", file=sys.stderr)
     summaries = run_sweep(s, out, _fmus(args), args.workers, _progress, force=args.force)
-    for path in write_table(out, s.name, summaries):
+    for path in write_table(out, s, summaries):
         print(f"wrote {path}")
     failed = [x for x in summaries if x["error"]]
     for x in failed:

@@ -37,6 +37,7 @@ def _summary(assignment: dict[str, Any], result) -> dict[str, Any]:
         "label": _label(assignment),
         "error": result.recording.error,
         "metrics": m.as_dict() if m else None,
+        "T_sync": float(result.recording.columns["T_sync"][0]) if result.recording.t.size else None,
         "pi_check": None if result.pi_design is None else ("passed" if result.pi_design.ok else "FAILED (forced)"),
     }
 
@@ -162,7 +163,7 @@ TABLE_COLUMNS = (
     ("settling 2% (s)", lambda m: m["settling_time_2pct"]),
     ("settling 0.5 deg (s)", lambda m: m["settling_time_half_deg"]),
     ("time to rest (s)", lambda m: m["time_to_rest"]),
-    ("fuel (N m s)", lambda m: m["fuel"]),
+    ("fuel to rest (N m s)", lambda m: m.get("fuel_to_rest")),
     ("J to rest (N m s)", lambda m: m["cost_to_rest"]),
     ("peak |u|/u_max", lambda m: max(m["peak_torque_ratio"])),
 )
@@ -175,21 +176,38 @@ def _fmt(v: Any) -> str:
 
 
 def table_rows(summaries: list[dict[str, Any]]) -> tuple[list[str], list[list[Any]]]:
-    header = ["point", *(name for name, _ in TABLE_COLUMNS), "error"]
+    header = ["point", *(name for name, _ in TABLE_COLUMNS), "T_sync (s)", "error"]
     rows = []
     for s in summaries:
         m = s["metrics"]
-        rows.append([s["label"], *((f(m) if m else None) for _, f in TABLE_COLUMNS), s["error"] or ""])
+        rows.append([s["label"], *((f(m) if m else None) for _, f in TABLE_COLUMNS), s.get("T_sync"),
+                     s["error"] or ""])
     return header, rows
 
 
-def write_table(out_dir: Path, name: str, summaries: list[dict[str, Any]]) -> tuple[Path, Path]:
-    """The sweep's table as CSV and Markdown."""
+FIXED = ("controller.lam", "controller.sample_period", "controller.eta", "controller.variant", "controller.law",
+         "controller.model_payload_mass", "plant.payload_mass", "run.coupling")  # shown above a sweep's table
+
+
+def fixed_settings(s: Scenario) -> str:
+    """The settings every point of ``s``'s sweep shares (of those in :data:`FIXED`), as one line."""
+    values = {}
+    for key in FIXED:
+        if key not in s.sweep:
+            table, _, name = key.partition(".")
+            values[key] = getattr(getattr(s, table), name)
+    return point_label(values)
+
+
+def write_table(out_dir: Path, s: Scenario, summaries: list[dict[str, Any]]) -> tuple[Path, Path]:
+    """The sweep's table as CSV and Markdown; the Markdown has the scenario's title and fixed settings above it."""
     header, rows = table_rows(summaries)
-    return write_markdown_csv(out_dir, f"{name}_table", header, rows)
+    return write_markdown_csv(out_dir, f"{s.name}_table", header, rows,
+                              [f"## {s.name}: {s.description}", "", f"Fixed: {fixed_settings(s)}.", ""])
 
 
-def write_markdown_csv(out_dir: Path, stem: str, header: list[str], rows: list[list[Any]]) -> tuple[Path, Path]:
+def write_markdown_csv(out_dir: Path, stem: str, header: list[str], rows: list[list[Any]],
+                       preamble: list[str] = ()) -> tuple[Path, Path]:
     import csv
 
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -199,7 +217,8 @@ def write_markdown_csv(out_dir: Path, stem: str, header: list[str], rows: list[l
         w.writerow(header)
         for r in rows:
             w.writerow(["" if v is None else v for v in r])
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    cells = [h.replace("|", "\\|") for h in header]  # a literal | in a header would split its column
+    lines = [*preamble, "| " + " | ".join(cells) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(_fmt(v) for v in r) + " |" for r in rows]
     md_path.write_text("\n".join(lines) + "\n")
     return csv_path, md_path
