@@ -6,6 +6,7 @@ To add a subcommand, write both functions and list the pair in :data:`SUBCOMMAND
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 from collections.abc import Callable, Sequence
@@ -324,7 +325,14 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if args.force:
         print(f"{PROG} sweep: WARNING: --force: points whose PI check fails run anyway", file=sys.stderr)
     summaries = run_sweep(s, out, _fmus(args), args.workers, _progress, force=args.force)
-    for path in write_table(out, s, summaries):
+    files = list(write_table(out, s, summaries))
+    if "controller.lam" in s.sweep:
+        from .plots import tradeoff_figure
+
+        points = [(x["assignment"]["controller.lam"], *((x["metrics"] or {}).get(k, math.nan)
+                                                        for k in ("time_to_rest", "fuel_to_rest"))) for x in summaries]
+        files.append(tradeoff_figure(out / f"{s.name}_tradeoff.png", points, s.name))
+    for path in files:
         print(f"wrote {path}")
     failed = [x for x in summaries if x["error"]]
     for x in failed:

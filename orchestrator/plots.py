@@ -223,6 +223,23 @@ def phase_plane_figure(
     return path
 
 
+def tradeoff_figure(path: Path, points: Sequence[tuple[float, float, float]], title: str) -> Path:
+    """The time-fuel trade-off of a lambda sweep: (time to rest, fuel to rest) per lambda, labelled with it."""
+    fig = _figure((6.5, 4.5))
+    ax = fig.subplots()
+    done = sorted((lam, t, fuel) for lam, t, fuel in points if math.isfinite(t) and math.isfinite(fuel))
+    ax.plot([t for _, t, _ in done], [fuel for _, _, fuel in done], "o-", color=COLORS[0])
+    for lam, t, fuel in done:
+        ax.annotate(f"λ = {lam:g}", (t, fuel), textcoords="offset points", xytext=(5, 5), fontsize=8)
+    ax.set_xlabel("time to rest (s)")
+    ax.set_ylabel("fuel to rest, ∫Σ|u| dt (N m s)")
+    ax.set_title(f"{title}: time against fuel, one point per lambda", fontsize=10)
+    fig.subplots_adjust(left=0.13, right=0.95, top=0.9, bottom=0.12)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    return path
+
+
 def _figure(size: tuple[float, float]) -> Figure:
     """A figure on the Agg canvas, without pyplot (no global figure registry, no GUI backend chosen)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg

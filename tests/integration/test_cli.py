@@ -92,6 +92,9 @@ def test_sweep_runs_in_parallel_and_resumes(fmus, tmp_path, capsys):
     assert main(["sweep", "lambda-sweep", "--out", str(out), "--workers", "2", "--fmus", _fmu_dir(fmus)]) == 0
     table = (out / "lambda-sweep_table.md").read_text()
     assert table.count("controller.lam=") == 4
+    assert table.startswith("## lambda-sweep: Table V") and "\nFixed: controller.sample_period=0.001," in table
+    assert "| T_sync (s) |" in table and "| fuel to rest (N m s) |" in table
+    assert (out / "lambda-sweep_tradeoff.png").stat().st_size > 10_000  # the time-fuel trade-off, one point per λ
     points = sorted((out / "points").glob("point-*.json"))
     assert len(points) == 4
     kept = points[0].stat().st_mtime_ns
