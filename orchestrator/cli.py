@@ -222,7 +222,6 @@ def _run(args: argparse.Namespace, renderer) -> int:
     print(f"{s.name}: {s.description}")
     print(f"PI design: omega {', '.join(f'{w:.3g}' for w in pi.omega)} rad/s, box b_p "
           f"{', '.join(f'{b:.3g}' for b in pi.b_p)} rad; {'check passed' if pi.ok else 'CHECK FAILED (forced)'}")
-    print(f"wrote {design_file}")
     if result.metrics:
         from .verdict import lines
 
@@ -233,7 +232,7 @@ def _run(args: argparse.Namespace, renderer) -> int:
         print(f"NMTF+                 plan ends at {f['plan_T']:.4g} s, predicted J {f['plan_J']:.4g} N m s; "
               f"{f['replans']:.0f} re-plans, {f['replans_missed']:.0f} missed their budget; payload estimate "
               f"{f['payload_estimate']:.3g} kg")
-    for path in result.files:
+    for path in (design_file, *result.files):
         print(f"wrote {path}")
     if result.recording.error:
         print(f"{PROG} run: error: {result.recording.error}", file=sys.stderr)

@@ -53,3 +53,15 @@ def test_the_readme_results_table_is_what_the_run_gives(row: str) -> None:
         assert overshoot.split(" / ")[1] == ", ".join(f"{v:.1f}" for v in ref["overshoot_pct"][i])
     assert rest == f"{m.time_to_rest:.3f} s"
     assert cost == f"{m.cost_to_rest:.1f} N m s"
+
+
+def test_the_readme_shows_what_nmtf_run_case_ii_prints(fmus, tmp_path, capsys) -> None:
+    pytest.importorskip("casadi", reason="the README shows the optimum's line, which needs the 'optimal' extra")
+    from orchestrator.cli import main
+
+    text = README.read_text()
+    start = text.index("```\n", text.index("It prints the PI design")) + 4
+    shown = [line for line in text[start:text.index("```", start)].splitlines() if not line.startswith("wrote ")]
+    assert main(["run", "case-ii", "--out", str(tmp_path), "--fmus", str(fmus["plant"].parent)]) == 0
+    printed = [line for line in capsys.readouterr().out.splitlines() if not line.startswith("wrote ")]
+    assert printed == shown
