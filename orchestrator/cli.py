@@ -461,6 +461,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     try:
         return args.func(args)
+    except KeyboardInterrupt as exc:  # Ctrl-C: one line, status 130; a run writes its results only once complete
+        print(f"{PROG} {args.command}: {exc or 'interrupted'}; no results written for the interrupted run",
+              file=sys.stderr)
+        return 130
     except Exception as exc:
         if args.debug or os.environ.get("NMTF_TRACEBACK"):
             raise

@@ -391,7 +391,7 @@ class NmtfController(TableSlave):
             d = pi_design.design_pi(arm, _vec(self._q_target), self._sample_period, coupling, _vec(self._b_p),
                                     _vec(self._b_v), pi_design.torque_bound(self._u_min, self._u_max))
             problem = None if d.ok else d.verdict()
-        except Exception as exc:  # anything unexpected is reported the same way
+        except BaseException as exc:  # anything unexpected (an interrupt too) is reported the same way
             problem = f"{exc} ({type(exc).__name__})"
         if problem is not None:
             self.reject("PI gains", f"no PI gain was set and the gain rule found none: {problem}; every doStep is "

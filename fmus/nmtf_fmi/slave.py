@@ -18,7 +18,9 @@ pythonfmu 0.7 status mapping (its C++ wrapper, read and checked by experiment): 
 is fmi2Discard; return values of every other callback are ignored (fmi2OK); any exception is fmi2Fatal
 with the text "unknown error", *and* the wrapper then drops a reference to the slave class, the instance
 and its log queue, so a few exceptions later the process segfaults. Hence nothing here raises out of a
-callback. A refused value (bad parameter, output written, fixed parameter changed after initialization,
+callback, not even ``KeyboardInterrupt`` (a Ctrl-C that lands inside a callback of a long-lived host, a Jupyter
+kernel say, is logged as ``INTERRUPTED`` and the call refused; ``orchestrator.cosim.master`` raises it again once
+the call has returned). A refused value (bad parameter, output written, fixed parameter changed after initialization,
 unreadable FMU state) is logged as an error naming the variable, is not stored, and stays *pending*: every
 doStep returns fmi2Discard with the reason until the variable is set to an acceptable value (or fmi2Reset).
 """
@@ -46,6 +48,7 @@ _TYPES: dict[str, type[ScalarVariable]] = {"Real": Real, "Integer": Integer, "Bo
 _CONVERT: dict[str, Callable[[Any], Any]] = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
 _UNREADABLE: dict[str, Any] = {"Real": math.nan, "Integer": 0, "Boolean": False, "String": ""}
 _BASE_STATE = ("_initialized", "_time", "_logged", "_pending", "_terminated")
+INTERRUPTED = "interrupted (KeyboardInterrupt)"  # in the logged refusal: a master may raise the interrupt again
 
 
 class TableSlave(Fmi2Slave):
@@ -98,7 +101,7 @@ class TableSlave(Fmi2Slave):
         try:
             package = type(self).__module__.partition(".")[0]  # the class's package, or the FMU script itself
             self._refusal = shipped_code_problem(self.resources, (*self.shipped_modules, package))
-        except Exception as exc:
+        except BaseException as exc:
             self._refusal = f"cannot compare the imported code with the shipped code: {type(exc).__name__}: {exc}"
         if self._refusal is not None:
             self.log(self._refusal, Fmi2Status.error)
@@ -141,7 +144,7 @@ class TableSlave(Fmi2Slave):
                 self._pending.pop(s.name, None)
                 if row.on_set is not None:
                     row.on_set(self)
-            except Exception as exc:  # never let an exception reach pythonfmu (see the module docstring)
+            except BaseException as exc:  # never let an exception reach pythonfmu (see the module docstring)
                 self.reject(s.name, f"setting {s.name} = {v!r} failed: {type(exc).__name__}: {exc}")
 
         return set_parameter
@@ -168,12 +171,12 @@ class TableSlave(Fmi2Slave):
                 for attr, a, b in plan:
                     out += getattr(self, attr)[a:b]
                 return out
-            except Exception:
+            except BaseException:
                 pass  # the general path says what is wrong
         get = self._real_get
         try:
             return [get[vr]() for vr in vrs]
-        except Exception:
+        except BaseException:
             return [self._get_one("Real", vr) for vr in vrs]
 
     def set_real(self, vrs: list[int], values: list[float]) -> None:
@@ -186,7 +189,7 @@ class TableSlave(Fmi2Slave):
                     getattr(self, attr)[a:b] = values[i:i + b - a]
                     i += b - a
                 return
-            except Exception:
+            except BaseException:
                 pass  # the general path refuses what cannot be stored, naming it
         self._set_many("Real", vrs, values)
 
@@ -220,7 +223,7 @@ class TableSlave(Fmi2Slave):
         get = self._getters["Integer"]
         try:
             return [int(get[vr]()) for vr in vrs]
-        except Exception:
+        except BaseException:
             return [self._get_one("Integer", vr) for vr in vrs]
 
     def set_integer(self, vrs: list[int], values: list[int]) -> None:
@@ -249,7 +252,7 @@ class TableSlave(Fmi2Slave):
             return convert(self._getters[kind][vr]())
         except KeyError:
             self.log(f"get{kind}: value reference {vr} is no {kind} variable of this FMU", Fmi2Status.error)
-        except Exception as exc:
+        except BaseException as exc:
             self.log(f"get{kind} of {self.vars[vr].name} failed: {type(exc).__name__}: {exc}", Fmi2Status.error)
         return _UNREADABLE[kind]
 
@@ -262,7 +265,7 @@ class TableSlave(Fmi2Slave):
                 continue
             try:
                 setter(v)
-            except Exception as exc:
+            except BaseException as exc:
                 name = self.vars[vr].name
                 self.reject(name, f"set{kind} of {name} failed: {type(exc).__name__}: {exc}")
 
@@ -285,7 +288,7 @@ class TableSlave(Fmi2Slave):
             return
         try:
             self.initialize()
-        except Exception as exc:
+        except BaseException as exc:
             self.log(f"initialization failed: {type(exc).__name__}: {exc}; call fmi2Reset", Fmi2Status.error)
             return
         self._initialized = True
@@ -299,7 +302,10 @@ class TableSlave(Fmi2Slave):
             return self.refuse(f"doStep at t = {current_time!r} s refused: {self._why_not()}")
         try:
             ok = self.step(current_time, step_size)
-        except Exception as exc:
+        except BaseException as exc:
+            if isinstance(exc, KeyboardInterrupt):
+                return self.refuse(f"doStep at t = {current_time!r} s {INTERRUPTED}: the step was abandoned, the "
+                                   "state is that of the step's start")
             return self.refuse(f"doStep at t = {current_time!r} s failed: {type(exc).__name__}: {exc}")
         if ok:
             self._time = current_time + step_size
@@ -363,7 +369,7 @@ class TableSlave(Fmi2Slave):
             if stray:
                 raise TypeError(f"attributes {sorted(stray)} are neither state_attributes nor derived_attributes")
             return dump_state(type(self).__qualname__, {n: getattr(self, n) for n in self._state_names()})
-        except Exception as exc:
+        except BaseException as exc:
             self.log(f"getFMUstate failed: {type(exc).__name__}: {exc}", Fmi2Status.error)
             return b""
 
@@ -375,10 +381,10 @@ class TableSlave(Fmi2Slave):
             for name, value in values.items():
                 setattr(self, name, value)
             self.state_restored()
-        except Exception as exc:
+        except BaseException as exc:
             for name, value in current.items():
                 setattr(self, name, value)
-            with contextlib.suppress(Exception):
+            with contextlib.suppress(BaseException):
                 self.state_restored()
             self.reject("FMU state", f"setFMUstate refused, state unchanged: {type(exc).__name__}: {exc}")
 

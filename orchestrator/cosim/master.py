@@ -57,6 +57,15 @@ class CoSimError(RuntimeError):
     """An FMU refused a call: names the FMU, the simulation time and the FMU's own logged reason."""
 
 
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C (SIGINT) during a run, in the master or inside an FMU's call (which the FMU logged and refused):
+    raised once both FMUs are freed, still a KeyboardInterrupt; ``t`` is the sample the run had reached."""
+
+    def __init__(self, t: float):
+        super().__init__(f"interrupted at t = {t:.6g} s")
+        self.t = t
+
+
 def preload(fmus: Mapping[str, Path], cache: FmuCache) -> None:
     """Unpack each FMU and instantiate it once into ``cache``, so that this process has its code imported and its
     library loaded; a process forked afterwards (a sweep's workers) inherits both. ``fmus``: label -> .fmu path."""
@@ -69,9 +78,13 @@ def preload(fmus: Mapping[str, Path], cache: FmuCache) -> None:
 class _Fmu:
     """One FMU instance of a run: its library from the cache, its value references and its log."""
 
-    def __init__(self, label: str, path: Path, cache: FmuCache):
+    def __init__(self, label: str, path: Path, cache: FmuCache, peers: dict[str, _Fmu] | None = None):
         self.label, self.path, self.cache = label, path, cache
         self.messages: list[tuple[int, str]] = []
+        # fmpy's logger proxy is one per process: the last instance to register it gets every FMU's messages,
+        # so each message goes to the instance it names (the instance name is the label)
+        self.peers = peers if peers is not None else {}
+        self.peers[label] = self
         self.unpacked = cache.unpacked(path)
         self._callbacks = fmi2CallbackFunctions()  # must outlive the instance
         self._callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
@@ -90,10 +103,11 @@ class _Fmu:
         prototype called on the function's address)."""
         return _RAW(cast(getattr(self.fmu.dll, name), c_void_p).value)
 
-    def _log(self, _env, _name, status: int, _category, message: bytes) -> None:
+    def _log(self, _env, name: bytes, status: int, _category, message: bytes) -> None:
         text = message.decode("utf-8", "replace")
-        self.messages.append((status, text))
-        LOG.log(_LEVELS.get(status, logging.ERROR), "%s: %s", self.label, text)
+        target = self.peers.get(name.decode("utf-8", "replace") if name else "", self)
+        target.messages.append((status, text))
+        LOG.log(_LEVELS.get(status, logging.ERROR), "%s: %s", target.label, text)
 
     def refs(self, names: list[str]) -> list[int]:
         vr = self.unpacked.vr
@@ -254,14 +268,16 @@ def run(setup: CoSimSetup, cache: FmuCache | None = None) -> Recording:
     cache = cache or default_cache()
     h = setup.sample_period
     n = math.floor(setup.end_time / h + 1e-9) + 1
-    plant, ctrl = _Fmu("plant", Path(setup.plant_fmu), cache), _Fmu("controller", Path(setup.controller_fmu), cache)
+    peers: dict[str, _Fmu] = {}
+    plant = _Fmu("plant", Path(setup.plant_fmu), cache, peers)
+    ctrl = _Fmu("controller", Path(setup.controller_fmu), cache, peers)
     recorder = Recorder()  # the recorded blocks, in the order of COLUMNS (and MORE_COLUMNS)
     rec_y, rec_u = recorder.block(PLANT_OUT, c_double), recorder.block(U, c_double)
     rec_mode, rec_tail = recorder.block(CTRL_OUT_INT, c_int), recorder.block(SYNC_OUT, c_double)
     if setup.record_all:
         rec_more = [recorder.block(PLANT_MORE, c_double), recorder.block(CTRL_MORE_BOOL, c_int),
                     recorder.block(CTRL_MORE_INT, c_int)]
-    error, setup_time = None, math.nan
+    error, setup_time, interrupted = None, math.nan, False
     opened: list[_Fmu] = []
     current, t = plant, 0.0  # the FMU being called and the time, for the error message
     try:
@@ -317,7 +333,10 @@ def run(setup: CoSimSetup, cache: FmuCache | None = None) -> Recording:
                 if rest_since is not None and t - rest_since >= setup.rest_hold:
                     break
         final = _final_outputs(ctrl)
+    except KeyboardInterrupt:
+        interrupted = True
     except FMICallException as exc:
+        interrupted = "KeyboardInterrupt" in current.reason()  # an interrupt the FMU caught inside its call
         status = STATUS.get(getattr(exc, "status", 3), "Error")
         error = (f"{current.label} FMU ({current.path.name}) refused {exc.function} at t = {t:.6g} s "
                  f"(status {status}): {current.reason()}")
@@ -325,6 +344,8 @@ def run(setup: CoSimSetup, cache: FmuCache | None = None) -> Recording:
     finally:
         for f in opened:
             f.close()
+    if interrupted:
+        raise Interrupted(t)
     columns = recorder.columns()
     rows = len(next(iter(columns.values()))) if columns else 0
     return Recording(t=np.arange(rows) * h, columns=columns, error=error, final=final, setup_time=setup_time)

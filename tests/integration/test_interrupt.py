@@ -1,0 +1,87 @@
+"""Ctrl-C: inside an FMU's call it is logged and refused, never fmi2Fatal (which crashed long-lived hosts after
+three); in `nmtf run` it stops within a second with one line, status 130 and no results that look complete."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from nmtf_fmi.slave import INTERRUPTED
+from puma_plant.fmu import PumaPlant
+
+
+def _initialized() -> PumaPlant:
+    slave = PumaPlant(instance_name="interrupt")
+    slave.setup_experiment(0.0)
+    slave.enter_initialization_mode()
+    slave.exit_initialization_mode()
+    return slave
+
+
+def test_an_interrupt_inside_do_step_is_refused_logged_and_the_state_kept(monkeypatch) -> None:
+    slave = _initialized()
+    logged = []
+    monkeypatch.setattr(slave, "log", lambda msg, status=None, **_: logged.append(msg))
+    before = slave._x
+    original = type(slave).step
+
+    def interrupted(self, t, h):
+        raise KeyboardInterrupt
+
+    for _ in range(5):  # pythonfmu's Fatal path crashed the process after three of these
+        monkeypatch.setattr(type(slave), "step", interrupted)
+        assert slave.do_step(0.0, 1e-3) is False  # fmi2Discard, not an exception into pythonfmu
+    assert logged and all(INTERRUPTED in m and "t = 0.0 s" in m for m in logged)
+    assert slave._x == before
+    monkeypatch.setattr(type(slave), "step", original)
+    assert slave.do_step(0.0, 1e-3) is True and slave._x != before  # usable afterwards
+
+
+def test_an_interrupt_inside_a_parameter_setter_is_a_refusal_not_a_crash(monkeypatch) -> None:
+    slave = PumaPlant(instance_name="interrupt")
+    refs = {v.name: vr for vr, v in slave.vars.items()}
+    monkeypatch.setattr(type(slave), "payload_changed", lambda self: (_ for _ in ()).throw(KeyboardInterrupt()))
+    slave.set_real([refs["payload.mass"]], [1.0])  # does not raise
+    assert "KeyboardInterrupt" in slave._pending["payload.mass"]
+
+
+def test_nmtf_run_stops_on_ctrl_c_within_a_second_with_status_130(fmus: dict[str, Path], tmp_path: Path) -> None:
+    long = tmp_path / "long.toml"
+    long.write_text('name = "long"\ndescription = "a long hold"\n[move]\nq0_deg = [45.0, -30.0, 150.0]\n'
+                    'q_target_deg = [0.0, -60.0, 210.0]\n[run]\nend_time = 300.0\n')
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "run", str(long), "--out", str(out),
+                             "--fmus", str(fmus["plant"].parent)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+    time.sleep(4.0)  # well inside the 300 s simulation
+    sent = time.perf_counter()
+    os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C reaches the whole process group
+    _, err = proc.communicate(timeout=30)
+    took = time.perf_counter() - sent
+    assert proc.returncode == 130, err[-2000:]
+    assert "nmtf run: interrupted at t = " in err and "Traceback" not in err
+    assert took < 1.0
+    assert not (out / "long.csv").exists() and not (out / "long_metrics.json").exists()
+
+
+def test_each_fmus_messages_reach_its_own_log_and_its_refusal_names_it(fmus: dict[str, Path], caplog) -> None:
+    """fmpy's logger proxy is global: a plant message used to land in the controller's log ("no message
+    logged" for the plant that refused)."""
+    from orchestrator import scenario
+    from orchestrator.cosim import master
+    from orchestrator.runner import setup_for
+
+    setup = setup_for(scenario.load("case-ii"), fmus)
+    bad = master.CoSimSetup(**{**setup.__dict__, "plant_params": {**setup.plant_params, "payload.offset": 5.0},
+                               "end_time": 0.01})
+    with caplog.at_level("ERROR", logger="orchestrator.fmu"):
+        rec = master.run(bad)
+    assert rec.error.startswith("plant FMU (PumaPlant.fmu) refused fmi2DoStep at t = 0 s")
+    assert "payload.offset = 5.0 refused" in rec.error and "no message logged" not in rec.error
+    lines = [r.getMessage() for r in caplog.records]
+    assert any(m.startswith("plant: payload.offset = 5.0 refused") for m in lines)
+    assert not any(m.startswith("controller: payload.offset") for m in lines)
