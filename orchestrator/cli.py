@@ -137,6 +137,19 @@ def _scenario_arg(p: argparse.ArgumentParser) -> None:
                    "(plant.payload_mass=2.25, move.q_target_deg=[0,-60,200], controller.variant=paper)")
 
 
+def _writable(out: Path) -> Path:
+    """``out`` as a folder this process can write into, made if missing; checked before anything runs."""
+    import tempfile
+
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=out):
+            pass
+    except OSError as exc:
+        raise ValueError(f"--out {out}: cannot write results there ({exc.strerror or exc})") from None
+    return out
+
+
 def _fmus(args: argparse.Namespace) -> dict[str, Path]:
     """FMUs from --fmus DIR if given, else those built for this code and this machine (built once, cached)."""
     from .export.build import cached_fmus
@@ -208,7 +221,7 @@ def _run(args: argparse.Namespace, renderer) -> int:
     if s.sweep:
         raise ValueError(f"{s.name} is a sweep: use 'nmtf sweep {args.scenario}'")
     require_law(s)
-    out = args.out or Path("results") / s.name
+    out = _writable(args.out or Path("results") / s.name)
     pi = design_for_scenario(s)  # designed and checked before every run (README "PI design")
     if not pi.ok and not args.force:
         raise ValueError(f"PI check failed, run refused (--force runs it anyway): {pi.verdict()}")
@@ -320,7 +333,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from .sweep import run_sweep, write_table
 
     s = load(args.scenario, args.sets)
-    out = args.out or Path("results") / s.name
+    out = _writable(args.out or Path("results") / s.name)
     if args.force:
         print(f"{PROG} sweep: WARNING: --force: points whose PI check fails run anyway", file=sys.stderr)
     summaries = run_sweep(s, out, _fmus(args), args.workers, _progress, force=args.force)

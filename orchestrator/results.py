@@ -1,22 +1,29 @@
-"""Writers for run results: time series as CSV (FMI cross-check style) and metrics as JSON."""
+"""Writers for run results: time series as CSV (FMI cross-check style) and metrics as JSON.
+
+Every file is written atomically (a temporary file in the same folder, then a rename): an interrupted write
+leaves the previous file or none, never a truncated one.
+"""
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import math
-from collections.abc import Mapping
+import os
+import tempfile
+from collections.abc import Iterator, Mapping
 from pathlib import Path
+from typing import IO
 
 import numpy as np
 
 
 def write_timeseries(path: Path, t: np.ndarray, columns: Mapping[str, np.ndarray]) -> Path:
     """CSV with a quoted header ("time", then the variable names as in the model descriptions), no units row."""
-    path.parent.mkdir(parents=True, exist_ok=True)
     names = list(columns)
     data = np.column_stack([t, *(np.asarray(columns[n], dtype=float) for n in names)])
-    with open(path, "w", newline="") as f:
+    with atomic(path, newline="") as f:
         csv.writer(f, quoting=csv.QUOTE_NONNUMERIC, lineterminator="\n").writerow(["time", *names])
         # the rows exactly as csv.writer writes floats (repr, unquoted), joined directly: 1.6x faster
         f.writelines(",".join(map(repr, row)) + "\n" for row in data.tolist())
@@ -44,6 +51,21 @@ def json_ready(value):
 
 
 def write_json(path: Path, data: Mapping) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(json_ready(dict(data)), indent=2) + "\n")
+    with atomic(path) as f:
+        f.write(json.dumps(json_ready(dict(data)), indent=2) + "\n")
     return path
+
+
+@contextlib.contextmanager
+def atomic(path: Path, newline: str | None = None) -> Iterator[IO[str]]:
+    """A text file that appears at ``path`` complete, or not at all (the folder is made if missing)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    try:
+        with os.fdopen(fd, "w", newline=newline) as f:
+            yield f
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise

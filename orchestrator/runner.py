@@ -174,6 +174,7 @@ def run_scenario(
     files: list[Path] = []
     if out_dir is not None:
         out_dir.mkdir(parents=True, exist_ok=True)
+        _forget_earlier_run(out_dir, s.name)
         files.append(results.write_timeseries(out_dir / f"{s.name}.csv", rec.t, rec.columns))
         summary = {"scenario": s.name, "description": s.description, "error": rec.error,
                    "metrics": m.as_dict() if m else None,
@@ -198,6 +199,12 @@ def _design_summary(d: Design) -> dict:
     return {"ok": d.ok, "verdict": d.verdict(), "omega_rad_s": list(d.omega), "parameters": d.parameter_lists()}
 
 
+def _forget_earlier_run(out_dir: Path, name: str) -> None:
+    """Remove an earlier run's data and figures of this name: they must not sit beside this run's results."""
+    for old in (f"{name}.csv", f"{name}.png", f"{name}_phase.png"):
+        (out_dir / old).unlink(missing_ok=True)
+
+
 def _refused(s: Scenario, out_dir: Path | None, d: Design) -> RunResult:
     """The result of a run refused because its PI design failed the check: the error, no simulation."""
     error = f"PI check failed, run refused (--force runs it anyway): {d.verdict()}"
@@ -205,6 +212,7 @@ def _refused(s: Scenario, out_dir: Path | None, d: Design) -> RunResult:
     files: list[Path] = []
     if out_dir is not None:
         out_dir.mkdir(parents=True, exist_ok=True)
+        _forget_earlier_run(out_dir, s.name)
         summary = {"scenario": s.name, "description": s.description, "error": error, "metrics": None,
                    "lambda_j": None, "T_sync": None, "pi_design": _design_summary(d)}
         files.append(results.write_json(out_dir / f"{s.name}_metrics.json", summary))

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import re
 import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
@@ -17,7 +18,9 @@ from pathlib import Path
 from typing import Any
 
 from nmtf_controller import switching
+from nmtf_controller.fmu import MIN_SAMPLE_PERIOD
 from nmtf_controller.pi_loop import COUPLINGS
+from puma_plant.fmu import MIN_STEP
 from puma_plant.params import load_puma600
 
 Vec3 = tuple[float, float, float]
@@ -132,7 +135,7 @@ _SCHEMA: dict[str, dict[str, tuple[Any, _Rule | None, str]]] = {
     "controller": {
         "lam": (float, _POSITIVE, "N m"),
         "eta": (float, _Rule("in [0, 1]", lambda v: 0 <= v <= 1), ""),
-        "sample_period": (float, _POSITIVE, "s"),
+        "sample_period": (float, _Rule(f">= {MIN_SAMPLE_PERIOD:g}", lambda v: v >= MIN_SAMPLE_PERIOD), "s"),
         "sync": (bool, None, ""),
         "sync_every": (int, _NON_NEGATIVE, "samples"),
         "variant": (str, _one_of(VARIANTS), ""),
@@ -147,7 +150,7 @@ _SCHEMA: dict[str, dict[str, tuple[Any, _Rule | None, str]]] = {
         "estimate_payload": (bool, None, ""),
     },
     "plant": {"payload_mass": (float, _NON_NEGATIVE, "kg"), "payload_offset": (float, None, "m"),
-              "max_step": (float, _POSITIVE, "s")},
+              "max_step": (float, _Rule(f">= {MIN_STEP:g}", lambda v: v >= MIN_STEP), "s")},
     "run": {
         "end_time": (float, _POSITIVE, "s"),
         "coupling": (str, _one_of(COUPLINGS), ""),
@@ -228,6 +231,9 @@ def parse(raw: dict, where: str) -> Scenario:
     if "b_v_deg_s" in c:
         c["b_v"] = _rad(c.pop("b_v_deg_s"))
     _check_nmtf_plus(c, tables["run"], where)
+    if not NAME.fullmatch(raw["name"]) or raw["name"] in (".", ".."):
+        raise ScenarioError(f"{where}: name = {raw['name']!r}: a scenario's name names its output files, so it must "
+                            "be letters, digits, '.', '_' or '-' only (not empty, not '.' or '..')")
     scenario = Scenario(
         name=raw["name"],
         description=raw["description"],
@@ -237,7 +243,42 @@ def parse(raw: dict, where: str) -> Scenario:
         run=RunSettings(**tables["run"]),
         source=where,
     )
+    _check_point(scenario, where)
     return replace(scenario, sweep=_parse_sweep(raw.get("sweep", {}), scenario, where))
+
+
+NAME = re.compile(r"[A-Za-z0-9._-]+")
+MAX_SAMPLES = 2_000_000  # samples per run: the recording (about 130 B per sample, 300 B with run.record = "all")
+MAX_SUBSTEPS = 50_000_000  # plant RK4 substeps per run (about 10 us each here)
+
+
+def _check_point(s: Scenario, where: str) -> None:
+    """What the FMUs would refuse at t = 0, said at load in the file's terms (degrees, TOML keys): the joint
+    ranges, the payload limits, and a run too long to finish or to hold in memory."""
+    for key, value in (("move.q0_deg", s.move.q0), ("move.q_target_deg", s.move.q_target)):
+        for j, (v, lo, hi) in enumerate(zip(value, _ARM.q_min, _ARM.q_max, strict=True)):
+            if not lo <= v <= hi:
+                raise ScenarioError(f"{where}: {key}[{j + 1}] = {math.degrees(v):g} deg is outside joint {j + 1}'s "
+                                    f"range [{math.degrees(lo):g}, {math.degrees(hi):g}] deg")
+    lo, hi = _ARM.payload_offset_range
+    for key, mass, offset in (("plant", s.plant.payload_mass, s.plant.payload_offset),
+                              ("controller.model", s.controller.model_payload_mass, s.controller.model_payload_offset)):
+        table, _, prefix = key.partition(".")
+        name = f"{table}.{prefix + '_' if prefix else ''}payload"
+        if mass > _ARM.payload_mass_max:
+            raise ScenarioError(f"{where}: {name}_mass = {mass:g} kg is more than the {_ARM.payload_mass_max:g} kg "
+                                "accepted")
+        if not lo <= offset <= hi:
+            raise ScenarioError(f"{where}: {name}_offset = {offset:g} m is outside [{lo:g}, {hi:g}] m along z3")
+    dt = s.controller.sample_period
+    samples = s.run.end_time / dt
+    per_sample = s.run.plant_steps_per_sample * math.ceil(dt / s.run.plant_steps_per_sample / s.plant.max_step - 1e-9)
+    if samples > MAX_SAMPLES or samples * per_sample > MAX_SUBSTEPS:
+        raise ScenarioError(f"{where}: run.end_time = {s.run.end_time:g} s at controller.sample_period = {dt:g} s "
+                            f"and plant.max_step = {s.plant.max_step:g} s is {samples:.3g} samples and "
+                            f"{samples * per_sample:.3g} plant substeps; a run may have at most {MAX_SAMPLES:.0e} "
+                            f"and {MAX_SUBSTEPS:.0e}: shorten run.end_time or lengthen the sample period or the "
+                            "plant's step")
 
 
 def _check_nmtf_plus(c: dict[str, Any], run: dict[str, Any], where: str) -> None:
@@ -267,7 +308,8 @@ def _parse_sweep(raw: Any, base: Scenario, where: str) -> dict[str, tuple[Any, .
         checked = tuple(_check_table({name: v}, table, f"{where}: sweep")[name] for v in values)
         out[key] = checked
     for assignment in itertools.product(*out.values()):
-        _assign(base, dict(zip(out, assignment, strict=True)))
+        _check_point(_assign(base, dict(zip(out, assignment, strict=True))), f"{where}: sweep point "
+                     f"{point_label(dict(zip(out, assignment, strict=True)))}")
     return out
 
 

@@ -212,7 +212,7 @@ def write_markdown_csv(out_dir: Path, stem: str, header: list[str], rows: list[l
 
     out_dir.mkdir(parents=True, exist_ok=True)
     csv_path, md_path = out_dir / f"{stem}.csv", out_dir / f"{stem}.md"
-    with open(csv_path, "w", newline="") as f:
+    with results.atomic(csv_path, newline="") as f:
         w = csv.writer(f, lineterminator="\n")
         w.writerow(header)
         for r in rows:
@@ -220,5 +220,6 @@ def write_markdown_csv(out_dir: Path, stem: str, header: list[str], rows: list[l
     cells = [h.replace("|", "\\|") for h in header]  # a literal | in a header would split its column
     lines = [*preamble, "| " + " | ".join(cells) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(_fmt(v) for v in r) + " |" for r in rows]
-    md_path.write_text("\n".join(lines) + "\n")
+    with results.atomic(md_path) as f:
+        f.write("\n".join(lines) + "\n")
     return csv_path, md_path

@@ -31,6 +31,8 @@ from nmtf_controller import nmtf, pi, pi_design, pi_loop, plan, plus, switching
 PARAMS = load_puma600()
 VARIANTS = switching.VARIANTS  # values 0 and 1 of the `variant` parameter
 LAWS = {0: "nmtf", 1: "nmtf+"}  # values of the `law` parameter
+MIN_SAMPLE_PERIOD = 1e-5  # s: the shortest sample_period accepted
+MAX_SAMPLES = 100_000  # samples one doStep may take (a few seconds of work at most): bounded work per call
 SAMPLE_TOLERANCE = 1e-9  # in units of sample_period: how close to k * sample_period an instant counts as on it
 _Q_MIN, _Q_MAX = PARAMS.q_min, PARAMS.q_max
 _isfinite, _floor = math.isfinite, math.floor
@@ -144,7 +146,8 @@ VARIABLES = (
     Variable("eta", _PAR, _FIXED, "averaging weight: p = eta p(k) + (1 - eta) p(final), in [0, 1]", unit="1",
              attr="_eta", start=0.5, min=0.0, max=1.0),
     Variable("sample_period", _PAR, _FIXED, "the law updates u only at t = k * sample_period, whatever the "
-             "communication step; > 0", unit="s", attr="_sample_period", start=1e-3, check=_positive),
+             f"communication step; >= {MIN_SAMPLE_PERIOD} s, at most {MAX_SAMPLES} samples per doStep", unit="s",
+             attr="_sample_period", start=1e-3, min=MIN_SAMPLE_PERIOD, check=_positive),
     Variable("u_min", _PAR, _FIXED, "lower torque bound of joint {j} used by the law, < 0", unit="N.m",
              size=3, attr="_u_min", start=[-v for v in PARAMS.u_max], check=_below_zero),
     Variable("u_max", _PAR, _FIXED, "upper torque bound of joint {j} used by the law, > 0", unit="N.m",
@@ -295,6 +298,10 @@ class NmtfController(TableSlave):
         n = (k if abs(r - k) <= SAMPLE_TOLERANCE else _floor(r) + 1) - first
         if n <= 0:
             return True  # no sample instant in this step: u stays held
+        if n > MAX_SAMPLES:
+            return self.refuse(f"doStep at t = {current_time!r} s over {step_size!r} s would take {n} samples of "
+                               f"sample_period = {ts!r} s, more than {MAX_SAMPLES} in one call: use shorter "
+                               "communication steps; step refused, state unchanged")
         q, qd = (q1, q2, q3), (w1, w2, w3)
         state = self._state
         events = None
@@ -432,7 +439,8 @@ class NmtfController(TableSlave):
             if not new.sync_ok[j] and new.sync_ok is not old.sync_ok:
                 self.log_once(f"sync:{j}", f"joint {fmi_index(j)}: its final time cannot be matched to T_sync = "
                               f"{new.t_sync!r} s at t = {t!r} s; {fmi_name('lambda_j', j)} = {new.lambdas[j]!r} N.m "
-                              f"({fmi_name('sync_ok', j)} = false; logged once per joint)")
+                              f"({fmi_name('sync_ok', j)} = false; logged once per joint, as information: the "
+                              "joint rides its drift, which the law expects)", Fmi2Status.ok)
             if new.no_authority[j] and not old.no_authority[j]:
                 self.log_once(f"authority:{j}", f"joint {fmi_index(j)}: the drift beats the torque bound opposing "
                               f"it at t = {t!r} s; {fmi_name('u', j)} is held at the bound (logged once per joint)")

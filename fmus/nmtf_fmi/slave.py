@@ -102,6 +102,7 @@ class TableSlave(Fmi2Slave):
             package = type(self).__module__.partition(".")[0]  # the class's package, or the FMU script itself
             self._refusal = shipped_code_problem(self.resources, (*self.shipped_modules, package))
         except BaseException as exc:
+            self._caught(exc)
             self._refusal = f"cannot compare the imported code with the shipped code: {type(exc).__name__}: {exc}"
         if self._refusal is not None:
             self.log(self._refusal, Fmi2Status.error)
@@ -136,6 +137,8 @@ class TableSlave(Fmi2Slave):
 
         def set_parameter(v: Any) -> None:
             try:
+                if self._initialized and _same(v, self._get(s)):
+                    return  # set again to the value it has: nothing changes (hosts re-apply parameter sets)
                 problem = self._parameter_problem(s, v)
                 if problem:
                     self.reject(s.name, f"{s.name} = {v!r} refused: {problem}; it keeps its value {self._get(s)!r}")
@@ -145,6 +148,7 @@ class TableSlave(Fmi2Slave):
                 if row.on_set is not None:
                     row.on_set(self)
             except BaseException as exc:  # never let an exception reach pythonfmu (see the module docstring)
+                self._caught(exc)
                 self.reject(s.name, f"setting {s.name} = {v!r} failed: {type(exc).__name__}: {exc}")
 
         return set_parameter
@@ -171,12 +175,13 @@ class TableSlave(Fmi2Slave):
                 for attr, a, b in plan:
                     out += getattr(self, attr)[a:b]
                 return out
-            except BaseException:
-                pass  # the general path says what is wrong
+            except BaseException as exc:
+                self._caught(exc)  # the general path says what is wrong
         get = self._real_get
         try:
             return [get[vr]() for vr in vrs]
-        except BaseException:
+        except BaseException as exc:
+            self._caught(exc)
             return [self._get_one("Real", vr) for vr in vrs]
 
     def set_real(self, vrs: list[int], values: list[float]) -> None:
@@ -189,8 +194,8 @@ class TableSlave(Fmi2Slave):
                     getattr(self, attr)[a:b] = values[i:i + b - a]
                     i += b - a
                 return
-            except BaseException:
-                pass  # the general path refuses what cannot be stored, naming it
+            except BaseException as exc:
+                self._caught(exc)  # the general path refuses what cannot be stored, naming it
         self._set_many("Real", vrs, values)
 
     def _plan(self, vrs: list[int], inputs: bool) -> tuple[tuple[str, int, int], ...] | None:
@@ -223,7 +228,8 @@ class TableSlave(Fmi2Slave):
         get = self._getters["Integer"]
         try:
             return [int(get[vr]()) for vr in vrs]
-        except BaseException:
+        except BaseException as exc:
+            self._caught(exc)
             return [self._get_one("Integer", vr) for vr in vrs]
 
     def set_integer(self, vrs: list[int], values: list[int]) -> None:
@@ -253,6 +259,7 @@ class TableSlave(Fmi2Slave):
         except KeyError:
             self.log(f"get{kind}: value reference {vr} is no {kind} variable of this FMU", Fmi2Status.error)
         except BaseException as exc:
+            self._caught(exc)
             self.log(f"get{kind} of {self.vars[vr].name} failed: {type(exc).__name__}: {exc}", Fmi2Status.error)
         return _UNREADABLE[kind]
 
@@ -266,6 +273,7 @@ class TableSlave(Fmi2Slave):
             try:
                 setter(v)
             except BaseException as exc:
+                self._caught(exc)
                 name = self.vars[vr].name
                 self.reject(name, f"set{kind} of {name} failed: {type(exc).__name__}: {exc}")
 
@@ -289,6 +297,7 @@ class TableSlave(Fmi2Slave):
         try:
             self.initialize()
         except BaseException as exc:
+            self._caught(exc)
             self.log(f"initialization failed: {type(exc).__name__}: {exc}; call fmi2Reset", Fmi2Status.error)
             return
         self._initialized = True
@@ -303,6 +312,7 @@ class TableSlave(Fmi2Slave):
         try:
             ok = self.step(current_time, step_size)
         except BaseException as exc:
+            self._caught(exc)
             if isinstance(exc, KeyboardInterrupt):
                 return self.refuse(f"doStep at t = {current_time!r} s {INTERRUPTED}: the step was abandoned, the "
                                    "state is that of the step's start")
@@ -337,6 +347,13 @@ class TableSlave(Fmi2Slave):
 
     # ---- logging helpers -----------------------------------------------------------------------------------
 
+    def _caught(self, exc: BaseException) -> None:
+        """An interrupt caught inside a callback is not lost: it stays pending, so the next doStep is refused
+        with ``INTERRUPTED`` (a master raises it again) until fmi2Reset."""
+        if isinstance(exc, KeyboardInterrupt) and "interrupt" not in self._pending:
+            self.reject("interrupt", f"{INTERRUPTED} inside a call at t = {self._time!r} s; every doStep is "
+                        "refused until fmi2Reset")
+
     def refuse(self, message: str) -> bool:
         """Log ``message`` as an error and return False (doStep: fmi2Discard)."""
         self.log(message, Fmi2Status.error)
@@ -370,6 +387,7 @@ class TableSlave(Fmi2Slave):
                 raise TypeError(f"attributes {sorted(stray)} are neither state_attributes nor derived_attributes")
             return dump_state(type(self).__qualname__, {n: getattr(self, n) for n in self._state_names()})
         except BaseException as exc:
+            self._caught(exc)
             self.log(f"getFMUstate failed: {type(exc).__name__}: {exc}", Fmi2Status.error)
             return b""
 
@@ -382,6 +400,7 @@ class TableSlave(Fmi2Slave):
                 setattr(self, name, value)
             self.state_restored()
         except BaseException as exc:
+            self._caught(exc)
             for name, value in current.items():
                 setattr(self, name, value)
             with contextlib.suppress(BaseException):
@@ -416,6 +435,13 @@ def _drop_repeated_path(entry: str | None) -> None:
     if entry and sys.path.count(entry) > 1:
         first = sys.path.index(entry)
         sys.path[first + 1:] = [p for p in sys.path[first + 1:] if p != entry]
+
+
+def _same(a: Any, b: Any) -> bool:
+    try:
+        return a == b or (isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b))
+    except Exception:
+        return False
 
 
 def _is_seq(x: Any) -> bool:

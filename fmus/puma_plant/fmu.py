@@ -31,6 +31,8 @@ from puma_plant.dynamics import (
 )
 from puma_plant.params import load_puma600
 
+MIN_STEP = 1e-6  # s: the shortest integrator.max_step accepted
+MAX_SUBSTEPS = 100_000  # RK4 substeps one doStep may take (about 1 s of work here): bounded work per call
 PARAMS = load_puma600()
 _Q_MIN, _Q_MAX = PARAMS.q_min, PARAMS.q_max
 _isfinite = math.isfinite
@@ -74,7 +76,8 @@ VARIABLES = (
     Variable("u_max", _PAR, _FIXED, "actuator limit of joint {j}: |u_applied[{j}]| <= u_max[{j}]", unit="N.m",
              size=3, attr="_u_max", min=0.0, check=_positive),
     Variable("integrator.max_step", _PAR, _FIXED, "longest internal RK4 substep; a communication step is "
-             "split into equal substeps no longer than this", unit="s", attr="_max_step", min=0.0, check=_positive),
+             f"split into equal substeps no longer than this, at most {MAX_SUBSTEPS} per doStep; >= {MIN_STEP} s",
+             unit="s", attr="_max_step", min=MIN_STEP, check=_positive),
 )
 
 
@@ -125,6 +128,11 @@ class PumaPlant(TableSlave):
         m1, m2, m3 = self._u_max
         within = -m1 <= u1 <= m1 and -m2 <= u2 <= m2 and -m3 <= u3 <= m3
         u = (u1, u2, u3) if within else self._saturated(log=True)
+        substeps = math.ceil(step_size / self._max_step - 1e-9)
+        if substeps > MAX_SUBSTEPS:
+            return self.refuse(f"doStep at t = {current_time!r} s over {step_size!r} s would take {substeps} RK4 "
+                               f"substeps of integrator.max_step = {self._max_step!r} s, more than {MAX_SUBSTEPS} in "
+                               "one call: use shorter communication steps; step refused, state unchanged")
         x = integrate(self._model, self._x, u, step_size, self._max_step)
         if not _isfinite(x[0] + x[1] + x[2] + x[3] + x[4] + x[5]):
             return self.refuse(f"integrating from t = {current_time!r} s over {step_size!r} s gave a non-finite "

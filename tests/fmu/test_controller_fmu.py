@@ -657,9 +657,11 @@ def test_libcosim_closes_the_loop_like_run_inprocess(controller_fmu: Path) -> No
         assert a == pytest.approx(b, abs=1e-12)
 
 
-def test_controller_log_warns_once_per_joint_that_cannot_be_synchronised(make_controller: Make) -> None:
+def test_controller_logs_once_per_joint_that_cannot_be_synchronised_as_information(make_controller: Make) -> None:
+    """An expected condition of the law (a joint riding its drift): information, not a warning."""
     ctrl = started(make_controller, {"sync_every": 10})  # 6 synchronisations in 60 samples
     rows, _ = closed_loop(ctrl, X0_II, 60)
     unmatched = {j + 1 for r in rows for j, ok in enumerate(r[11:]) if not ok}
-    warned = [int(m.split()[1].rstrip(":")) for m in ctrl.logged(WARNING) if "cannot be matched to T_sync" in m]
-    assert unmatched and sorted(warned) == sorted(unmatched)  # each such joint exactly once
+    said = [int(m.split()[1].rstrip(":")) for m in ctrl.logged(OK) if "cannot be matched to T_sync" in m]
+    assert unmatched and sorted(said) == sorted(unmatched)  # each such joint exactly once
+    assert not any("cannot be matched" in m for m in ctrl.logged(WARNING))

@@ -138,3 +138,29 @@ def test_a_sweep_point_failing_the_pi_check_is_refused_unless_forced(fmus, tmp_p
     assert "WARNING: --force" in capsys.readouterr().err
     point = json.loads((out / "points" / "point-000.json").read_text())
     assert point["pi_check"] == "FAILED (forced)" and point["error"] is None
+
+
+def test_an_unusable_out_is_refused_before_anything_runs(tmp_path, capsys):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    for out in (blocker, blocker / "below"):
+        assert main(["run", "case-ii", "--out", str(out)]) == 1
+        err = capsys.readouterr().err
+        assert f"--out {out}: cannot write results there" in err and err.count("\n") == 1
+    assert blocker.read_text() == "not a folder"
+
+
+def test_a_failed_rerun_leaves_no_earlier_figures_beside_its_data(fmus, tmp_path, monkeypatch):
+
+    from orchestrator import mapping, runner, scenario
+
+    out = tmp_path / "out"
+    s = scenario.load("case-ii")
+    good = runner.run_scenario(s, out, fmus)
+    assert good.recording.error is None and (out / "case-ii.png").is_file()
+    bad = mapping.plant_parameters(s) | {"payload.offset": 5.0}  # refused by the plant FMU at t = 0
+    monkeypatch.setattr(mapping, "plant_parameters", lambda _s: bad)
+    failed = runner.run_scenario(s, out, fmus)
+    assert failed.recording.error and "payload.offset = 5.0 refused" in failed.recording.error
+    assert not (out / "case-ii.png").exists() and not (out / "case-ii_phase.png").exists()
+    assert json.loads((out / "case-ii_metrics.json").read_text())["error"] == failed.recording.error

@@ -35,10 +35,28 @@ def test_an_interrupt_inside_do_step_is_refused_logged_and_the_state_kept(monkey
     for _ in range(5):  # pythonfmu's Fatal path crashed the process after three of these
         monkeypatch.setattr(type(slave), "step", interrupted)
         assert slave.do_step(0.0, 1e-3) is False  # fmi2Discard, not an exception into pythonfmu
-    assert logged and all(INTERRUPTED in m and "t = 0.0 s" in m for m in logged)
+    assert logged and all(INTERRUPTED in m for m in logged) and "doStep at t = 0.0 s" in logged[-1]
     assert slave._x == before
     monkeypatch.setattr(type(slave), "step", original)
-    assert slave.do_step(0.0, 1e-3) is True and slave._x != before  # usable afterwards
+    assert slave.do_step(0.0, 1e-3) is False and INTERRUPTED in logged[-1]  # not lost: pending until fmi2Reset
+    fresh = _initialized()  # what fmi2Reset gives: pythonfmu makes the instance again
+    assert fresh.do_step(0.0, 1e-3) is True and fresh._x != before
+
+
+def test_an_interrupt_in_a_getter_is_not_swallowed(monkeypatch) -> None:
+    """The fast path's fallback used to catch it and carry on: the interrupt was lost and the run went on."""
+    slave = _initialized()
+    refs = {v.name: vr for vr, v in slave.vars.items()}
+    class Interrupting:
+        def __getitem__(self, _key):
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(slave, "_interrupting", Interrupting(), raising=False)
+    monkeypatch.setattr(slave, "_plan", lambda *_: (("_interrupting", 0, 2),))  # the fast path, interrupted
+    assert slave.get_real([refs["q[1]"], refs["q[2]"]]) == list(slave._x[:2])  # the general path's values
+    assert INTERRUPTED in slave._pending["interrupt"]
+    monkeypatch.undo()
+    assert slave.do_step(0.0, 1e-3) is False
 
 
 def test_an_interrupt_inside_a_parameter_setter_is_a_refusal_not_a_crash(monkeypatch) -> None:

@@ -124,3 +124,44 @@ def test_the_help_lists_every_key_with_its_unit_and_range():
         for name in keys:
             assert f"{table}.{name} " in text
     assert "controller.lam" in text and "N m, > 0; default 100" in text and "plant.payload_mass" in text
+
+
+CASE_II = (scenario._shipped_dir() / "case-ii.toml").read_text()
+
+
+@pytest.mark.parametrize(("change", "words"), [
+    ('name = "/abs/path"', "name = '/abs/path': a scenario's name names its output files"),
+    ('name = "../../x"', "name = '../../x'"),
+    ('name = ""', "name = ''"),
+    ('name = ".."', "not '.' or '..'"),
+    ('name = "a b"', "letters, digits"),
+])
+def test_a_name_that_could_leave_the_output_folder_is_refused(tmp_path, change, words):
+    path = tmp_path / "s.toml"
+    path.write_text(re.sub(r'^name = .*$', change, CASE_II, count=1, flags=re.M))
+    with pytest.raises(ScenarioError, match=re.escape(words)):
+        scenario.load(path)
+
+
+@pytest.mark.parametrize(("sets", "words"), [
+    (["move.q0_deg=[45, -250, 150]"], "move.q0_deg[2] = -250 deg is outside joint 2's range [-225, 45] deg"),
+    (["move.q_target_deg=[170, -60, 210]"], "move.q_target_deg[1] = 170 deg is outside joint 1's range"),
+    (["plant.payload_offset=5.0"], "plant.payload_offset = 5 m is outside [-0.5, 1] m"),
+    (["controller.model_payload_mass=1000"], "controller.model_payload_mass = 1000 kg is more than the 25 kg"),
+    (["plant.payload_mass=26"], "plant.payload_mass = 26 kg is more than"),
+    (["run.end_time=1e6"], "1e+09 samples"),
+    (["plant.max_step=1e-12"], "plant.max_step must be >= 1e-06, got 1e-12"),
+    (["controller.sample_period=1e-9"], "controller.sample_period must be >= 1e-05"),
+    (["plant.max_step=1e-6", "run.end_time=100"], "plant substeps; a run may have at most"),
+    (["run.plant_steps_per_sample=100000000"], "plant substeps"),
+])
+def test_what_the_fmus_would_refuse_is_refused_at_load_in_the_files_terms(sets, words):
+    with pytest.raises(ScenarioError, match=re.escape(words)):
+        scenario.load("case-ii", sets)
+
+
+def test_every_sweep_point_is_checked_at_load(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text(CASE_II + '\n[sweep]\n"plant.payload_mass" = [0.0, 30.0]\n')
+    with pytest.raises(ScenarioError, match=re.escape("sweep point plant.payload_mass=30: plant.payload_mass = 30")):
+        scenario.load(path)

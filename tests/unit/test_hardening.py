@@ -1,0 +1,63 @@
+"""Hostile and careless inputs to the FMU classes (used in this process, as the FMU's own code): bounded work per
+call, parameters re-applied after initialization, refusals that name the variable."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from nmtf_controller.fmu import MIN_SAMPLE_PERIOD, NmtfController
+from puma_plant.fmu import MAX_SUBSTEPS, MIN_STEP, PumaPlant
+
+
+def _refs(slave) -> dict[str, int]:
+    return {v.name: vr for vr, v in slave.vars.items()}
+
+
+def _started(cls, params: dict[str, float] | None = None):
+    slave = cls(instance_name="hostile")
+    logged: list[str] = []
+    slave.log = lambda msg, status=None, **_: logged.append(msg)  # type: ignore[method-assign]
+    slave.setup_experiment(0.0)
+    slave.enter_initialization_mode()
+    refs = _refs(slave)
+    for name, value in (params or {}).items():
+        slave.set_real([refs[name]], [value])
+    slave.exit_initialization_mode()
+    return slave, logged
+
+
+def test_a_plant_step_that_would_take_too_many_substeps_is_refused_with_the_numbers() -> None:
+    plant, logged = _started(PumaPlant, {"integrator.max_step": MIN_STEP})
+    before = plant._x
+    assert plant.do_step(0.0, 1.0) is False  # 1e6 substeps
+    assert plant._x == before and f"1000000 RK4 substeps of integrator.max_step = {MIN_STEP!r} s" in logged[-1]
+    assert f"more than {MAX_SUBSTEPS}" in logged[-1]
+    assert plant.do_step(0.0, MAX_SUBSTEPS * MIN_STEP) is True  # the limit itself is accepted
+
+
+def test_a_controller_step_that_would_take_too_many_samples_is_refused() -> None:
+    ctrl, logged = _started(NmtfController, {"sample_period": MIN_SAMPLE_PERIOD})
+    assert ctrl.do_step(0.0, 2.0) is False  # 200 000 samples
+    assert "200000 samples of sample_period = 1e-05 s" in logged[-1] and ctrl._state.k == 0
+
+
+@pytest.mark.parametrize(("cls", "name", "low"), [(PumaPlant, "integrator.max_step", MIN_STEP),
+                                                  (NmtfController, "sample_period", MIN_SAMPLE_PERIOD)])
+def test_the_declared_minimum_of_a_work_parameter_is_accepted_and_just_below_refused(cls, name, low) -> None:
+    slave = cls(instance_name="hostile")
+    refs = _refs(slave)
+    slave.set_real([refs[name]], [low])
+    assert name not in slave._pending
+    slave.set_real([refs[name]], [low * (1 - 1e-9)])
+    assert name in slave._pending and name in slave._pending[name]
+
+
+def test_a_fixed_parameter_set_again_to_its_value_after_initialization_is_accepted() -> None:
+    plant, logged = _started(PumaPlant, {"payload.mass": 1.0})
+    refs = _refs(plant)
+    plant.set_real([refs["payload.mass"], refs["q0[2]"]], [1.0, plant._q0[1]])  # a host re-applying its set
+    assert not plant._pending and plant.do_step(0.0, 1e-3) is True
+    plant.set_real([refs["payload.mass"]], [2.0])  # a change is still refused, naming the variable
+    assert "payload.mass = 2.0 refused: a fixed parameter cannot be changed after initialization" in logged[-1]
+    assert plant.do_step(1e-3, 1e-3) is False and math.isfinite(plant._x[0])
