@@ -12,7 +12,10 @@ import contextlib
 import hashlib
 import json
 import math
+import multiprocessing
 import os
+import signal
+import threading
 from collections import Counter
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -46,7 +49,9 @@ _WORKER: list[FmuCache] = []  # in a worker process: the FMU cache it was starte
 
 
 def _start_worker(cache: FmuCache) -> None:
-    """A worker's initializer: it owns ``cache`` for every point it runs (forked: the warmed-up one)."""
+    """A worker's initializer: it owns ``cache`` for every point it runs (forked: the warmed-up one). SIGTERM
+    kills it (the parent's handler, inherited through fork, would make it an interrupt the FMUs catch)."""
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     _WORKER[:] = [cache]
 
 
@@ -132,7 +137,8 @@ def run_sweep(
         n_workers = max(1, min(workers or os.cpu_count() or 1, len(todo)))
         cache = FmuCache()
         warm_up(fmus, [points[i][1] for i in todo], cache)
-        with ProcessPoolExecutor(max_workers=n_workers, initializer=_start_worker, initargs=(cache,)) as pool:
+        with _terminate_as_interrupt(), ProcessPoolExecutor(max_workers=n_workers, initializer=_start_worker,
+                                                            initargs=(cache,)) as pool:
             futures = {
                 pool.submit(_run_point, points[i][1], points[i][0], fmus, out_dir / "points" / f"point-{i:03d}",
                             force): i
@@ -150,10 +156,42 @@ def run_sweep(
                         finished += 1
                         if progress:
                             progress(finished, total, summary["label"])
-            except BaseException:
-                pool.shutdown(wait=False, cancel_futures=True)
+            except BaseException:  # Ctrl-C, SIGTERM or a failure: the finished points are recorded already
+                pool.shutdown(wait=False, cancel_futures=True)  # nothing queued starts
+                children = multiprocessing.active_children()
+                for child in children:
+                    child.terminate()  # nor does a running point go on writing
+                for child in children:
+                    child.join(2.0)
+                    if child.is_alive():
+                        child.kill()
                 raise
     return [x for x in summaries if x is not None]
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM during a sweep, handled as Ctrl-C is."""
+
+    def __init__(self) -> None:
+        super().__init__("terminated (SIGTERM)")
+
+
+@contextlib.contextmanager
+def _terminate_as_interrupt():
+    """SIGTERM raises :class:`Terminated` in this (main) thread while the sweep runs: its workers are stopped
+    and the finished points kept, rather than the parent dying and leaving its workers to run on."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(_signum, _frame):
+        raise Terminated
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 TABLE_COLUMNS = (

@@ -103,3 +103,57 @@ def test_each_fmus_messages_reach_its_own_log_and_its_refusal_names_it(fmus: dic
     lines = [r.getMessage() for r in caplog.records]
     assert any(m.startswith("plant: payload.offset = 5.0 refused") for m in lines)
     assert not any(m.startswith("controller: payload.offset") for m in lines)
+
+
+def _sweep_process(fmus: dict[str, Path], tmp_path: Path) -> tuple[subprocess.Popen, Path]:
+    sweep = tmp_path / "long-sweep.toml"
+    sweep.write_text('name = "long-sweep"\ndescription = "long points"\n[move]\nq0_deg = [45.0, -30.0, 150.0]\n'
+                     'q_target_deg = [0.0, -60.0, 210.0]\n[run]\nend_time = 200.0\n'
+                     '[sweep]\n"controller.lam" = [10.0, 20.0, 30.0, 40.0, 50.0, 60.0]\n')
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "sweep", str(sweep), "--out", str(out),
+                             "--workers", "2", "--fmus", str(fmus["plant"].parent)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    return proc, out
+
+
+def _group_gone(pgid: int, within: float) -> bool:
+    end = time.perf_counter() + within
+    while time.perf_counter() < end:
+        try:
+            os.killpg(pgid, 0)
+        except ProcessLookupError:
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def test_sigterm_to_a_sweep_stops_its_workers_and_exits_within_5_s(fmus: dict[str, Path], tmp_path: Path) -> None:
+    proc, out = _sweep_process(fmus, tmp_path)
+    time.sleep(6.0)  # the workers are inside their first 60 s points
+    sent = time.perf_counter()
+    proc.terminate()  # SIGTERM to the parent only, as a scheduler or `kill` sends it
+    _, err = proc.communicate(timeout=30)
+    assert time.perf_counter() - sent < 5.0
+    assert proc.returncode == 130, err[-2000:]
+    assert "nmtf sweep: terminated (SIGTERM)" in err
+    assert _group_gone(proc.pid, 5.0)  # no worker left running and writing
+    import json
+
+    kept = sorted((out / "points").glob("point-*.json")) if (out / "points").exists() else []
+    assert len(kept) < 6 and all(json.loads(p.read_text())["fingerprint"] for p in kept)  # finished ones, whole
+    assert not list(out.rglob(".point-*"))  # no half-written file
+
+
+def test_ctrl_c_to_a_sweep_stops_it_and_its_workers_within_5_s(fmus: dict[str, Path], tmp_path: Path) -> None:
+    proc, out = _sweep_process(fmus, tmp_path)
+    time.sleep(6.0)
+    sent = time.perf_counter()
+    os.killpg(proc.pid, signal.SIGINT)  # a terminal's Ctrl-C: the parent and its workers
+    _, err = proc.communicate(timeout=30)
+    assert time.perf_counter() - sent < 5.0
+    assert proc.returncode == 130 and "nmtf sweep: " in err and "interrupted" in err, err[-2000:]
+    assert _group_gone(proc.pid, 5.0)
+    kept = {p.name: p.stat().st_mtime_ns for p in (out / "points").glob("point-*.json")} if (out / "points").exists() \
+        else {}
+    assert len(kept) < 6
