@@ -31,6 +31,7 @@ from nmtf_controller import nmtf, pi, pi_design, pi_loop, plan, plus, switching
 PARAMS = load_puma600()
 VARIANTS = switching.VARIANTS  # values 0 and 1 of the `variant` parameter
 LAWS = {0: "nmtf", 1: "nmtf+"}  # values of the `law` parameter
+Q_INPUT, QD_INPUT = 10.0, 1000.0  # rad, rad/s: beyond these a measured input is no measurement of this arm
 MIN_SAMPLE_PERIOD = 1e-5  # s: the shortest sample_period accepted
 MAX_SAMPLES = 100_000  # samples one doStep may take (a few seconds of work at most): bounded work per call
 SAMPLE_TOLERANCE = 1e-9  # in units of sample_period: how close to k * sample_period an instant counts as on it
@@ -141,8 +142,8 @@ VARIABLES = (
              min=_Q_MIN, max=_Q_MAX),
     Variable("qd_target", _PAR, _FIXED, "target angular velocity of joint {j}", unit="rad/s",
              display_unit="deg/s", size=3, attr="_qd_target", start=[0.0, 0.0, 0.0]),
-    Variable("lambda", _PAR, _FIXED, "weight of time in the cost integral of (lambda + |u|) dt, > 0",
-             unit="N.m", attr="_lam", start=100.0, check=_positive),
+    Variable("lambda", _PAR, _FIXED, "weight of time in the cost integral of (lambda + |u|) dt, in [1e-6, 1e9]",
+             unit="N.m", attr="_lam", start=100.0, min=1e-6, max=1e9, check=_positive),
     Variable("eta", _PAR, _FIXED, "averaging weight: p = eta p(k) + (1 - eta) p(final), in [0, 1]", unit="1",
              attr="_eta", start=0.5, min=0.0, max=1.0),
     Variable("sample_period", _PAR, _FIXED, "the law updates u only at t = k * sample_period, whatever the "
@@ -286,9 +287,9 @@ class NmtfController(TableSlave):
         """One ``nmtf.step`` per sample instant in [t, t + h), on the held inputs; the last sample's outputs."""
         q1, q2, q3 = self._q
         w1, w2, w3 = self._qd
-        if not (_isfinite(q1) and _isfinite(q2) and _isfinite(q3) and _isfinite(w1) and _isfinite(w2)
-                and _isfinite(w3)):
-            return self._refuse_measurement(current_time)
+        if not (-Q_INPUT < q1 < Q_INPUT and -Q_INPUT < q2 < Q_INPUT and -Q_INPUT < q3 < Q_INPUT
+                and -QD_INPUT < w1 < QD_INPUT and -QD_INPUT < w2 < QD_INPUT and -QD_INPUT < w3 < QD_INPUT):
+            return self._refuse_measurement(current_time)  # also NaN, which fails every comparison
         ts = self._sample_period
         r = current_time / ts
         k = round(r)
@@ -416,10 +417,11 @@ class NmtfController(TableSlave):
         return gains
 
     def _refuse_measurement(self, t: float) -> bool:
-        bad = [f"{fmi_name('q', j)} = {v!r} rad" for j, v in enumerate(self._q) if not _isfinite(v)]
-        bad += [f"{fmi_name('qd', j)} = {v!r} rad/s" for j, v in enumerate(self._qd) if not _isfinite(v)]
-        return self.refuse(f"measured input {', '.join(bad)} is not finite: doStep from t = {t!r} s refused, "
-                           "state unchanged")
+        bad = [f"{fmi_name('q', j)} = {v!r} rad" for j, v in enumerate(self._q) if not -Q_INPUT < v < Q_INPUT]
+        bad += [f"{fmi_name('qd', j)} = {v!r} rad/s" for j, v in enumerate(self._qd) if not -QD_INPUT < v < QD_INPUT]
+        return self.refuse(f"measured input {', '.join(bad)} is not a measurement of this arm (finite, |q| < "
+                           f"{Q_INPUT:g} rad, |qd| < {QD_INPUT:g} rad/s): doStep from t = {t!r} s refused, state "
+                           "unchanged")
 
     def _note(self, old, new, t: float) -> None:
         """Log hand-offs, synchronisation failures, loss of authority and missed re-plans (once per run each)."""

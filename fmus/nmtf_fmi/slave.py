@@ -285,9 +285,14 @@ class TableSlave(Fmi2Slave):
         self._time = float(start_time)
 
     def enter_initialization_mode(self) -> None:
-        """Log again if the imported code is not the shipped code (doStep will refuse)."""
+        """Log again if the imported code is not the shipped code (doStep will refuse); refuse the call out of
+        order (after initialization), which would otherwise restart the FMU without a reset."""
         if self._refusal is not None:
             self.log(self._refusal, Fmi2Status.error)
+        if self._initialized:
+            self.reject("enterInitializationMode", "enterInitializationMode after initialization is out of order "
+                        "(FMI 2.0: only after instantiate or fmi2Reset); the state is kept and every doStep is "
+                        "refused: call fmi2Reset")
 
     def exit_initialization_mode(self) -> None:
         """Run :meth:`initialize` unless a value was refused; problems are logged and make doStep refuse."""

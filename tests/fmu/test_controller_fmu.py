@@ -438,14 +438,15 @@ def test_no_stable_default_design_refuses_every_step(make_controller: Make) -> N
 # ---- refused input --------------------------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("name", IN)
-@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
-def test_non_finite_measurement_is_refused_and_the_state_kept(make_controller: Make, name: str, bad: float) -> None:
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, 1e308])
+def test_a_measurement_that_is_not_one_is_refused_and_the_state_kept(make_controller: Make, name: str,
+                                                                      bad: float) -> None:
     expected = reference(config(), X0_II, 12).u.tolist()
     ctrl = started(make_controller)
     rows, x = closed_loop(ctrl, X0_II, 5)
     before = outputs(ctrl)
     ctrl.set({**dict(zip(IN, x, strict=True)), name: bad})
-    assert_refused(ctrl, lambda: ctrl.fmu.doStep(5 * H, H), DISCARD, name, "not finite")
+    assert_refused(ctrl, lambda: ctrl.fmu.doStep(5 * H, H), DISCARD, name, "is not a measurement of this arm")
     assert outputs(ctrl) == before
     rows += closed_loop(ctrl, x, 7, k0=5)[0]  # the same step again, with a good measurement
     assert torques(rows) == [tuple(u) for u in expected]

@@ -61,3 +61,21 @@ def test_a_fixed_parameter_set_again_to_its_value_after_initialization_is_accept
     plant.set_real([refs["payload.mass"]], [2.0])  # a change is still refused, naming the variable
     assert "payload.mass = 2.0 refused: a fixed parameter cannot be changed after initialization" in logged[-1]
     assert plant.do_step(1e-3, 1e-3) is False and math.isfinite(plant._x[0])
+
+
+@pytest.mark.parametrize(("cls", "name", "value"), [(PumaPlant, "qd0[1]", 1e308), (NmtfController, "lambda", 5e-324),
+                                                   (NmtfController, "lambda", 1e300)])
+def test_a_value_that_used_to_fail_without_a_name_is_refused_naming_its_variable(cls, name, value) -> None:
+    """qd0 = 1e308 gave 'math domain error' at the first step, lambda = 5e-324 a ZeroDivisionError."""
+    slave = cls(instance_name="hostile")
+    slave.set_real([_refs(slave)[name]], [value])
+    assert name in slave._pending and f"{name} = {value!r} refused" in slave._pending[name]
+
+
+def test_enter_initialization_after_initialization_is_refused_and_the_state_kept() -> None:
+    plant, logged = _started(PumaPlant)
+    assert plant.do_step(0.0, 1e-3)
+    moved = plant._x
+    plant.enter_initialization_mode()  # out of order: it used to restart the plant silently
+    assert plant._x == moved and "enterInitializationMode after initialization is out of order" in logged[-1]
+    assert plant.do_step(1e-3, 1e-3) is False
