@@ -93,9 +93,9 @@ class _Fmu:
         self.fmu: FMU2Slave | None = None
 
     def open(self) -> None:
-        addLoggerProxy(byref(self._callbacks))
-        self.fmu = self.cache.library(self.unpacked, self.label)
-        self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
+        addLoggerProxy(byref(self._callbacks))  # fmpy's proxy now calls this run's _log, whatever callbacks an
+        # instance reused from an earlier run was instantiated with
+        self.fmu = self.cache.instance(self.unpacked, self.label, self._callbacks)
 
     def raw(self, name: str):
         """``name`` from the FMU's library as a bare C function returning int: the hot loop passes ctypes objects

@@ -50,7 +50,7 @@ def test_our_built_fmus_say_that_their_library_may_stay_loaded(fmus: dict[str, P
     for label in ("plant", "controller"):
         u = cache.unpacked(fmus[label])
         real = Path(u.unzipdir, "binaries", "linux64", f"{u.model_identifier}.pythonfmu.so")
-        fmu = cache.library(u, label)
+        fmu = cache.instance(u, label, None)
         assert keeps_library(fmu) == real.is_file() == True  # noqa: E712  (built with the loader here)
         cache.release(fmu, u, label)
         assert cache.idle_libraries == (1 if label == "plant" else 2)
