@@ -475,7 +475,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return args.func(args)
     except KeyboardInterrupt as exc:  # Ctrl-C: one line, status 130; a run writes its results only once complete
-        print(f"{PROG} {args.command}: {exc or 'interrupted'}; no results written for the interrupted run",
+        print(f"{PROG} {args.command}: {str(exc) or 'interrupted'}; no results written for the interrupted run",
               file=sys.stderr)
         return 130
     except Exception as exc:

@@ -14,6 +14,12 @@ from nmtf_fmi.slave import INTERRUPTED
 from puma_plant.fmu import PumaPlant
 
 
+def _as_in_a_terminal() -> None:
+    """SIGINT as a terminal's process has it: a test runner started in the background has it ignored, which its
+    children would inherit (and Python then never raises KeyboardInterrupt)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _initialized() -> PumaPlant:
     slave = PumaPlant(instance_name="interrupt")
     slave.setup_experiment(0.0)
@@ -74,7 +80,7 @@ def test_nmtf_run_stops_on_ctrl_c_within_a_second_with_status_130(fmus: dict[str
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "run", str(long), "--out", str(out),
                              "--fmus", str(fmus["plant"].parent)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, start_new_session=True)
+                            text=True, start_new_session=True, preexec_fn=_as_in_a_terminal)
     time.sleep(4.0)  # well inside the 300 s simulation
     sent = time.perf_counter()
     os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C reaches the whole process group
@@ -113,7 +119,7 @@ def _sweep_process(fmus: dict[str, Path], tmp_path: Path) -> tuple[subprocess.Po
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "sweep", str(sweep), "--out", str(out),
                              "--workers", "2", "--fmus", str(fmus["plant"].parent)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stderr=subprocess.PIPE, text=True, start_new_session=True, preexec_fn=_as_in_a_terminal)
     return proc, out
 
 
