@@ -204,7 +204,8 @@ def phase_plane_figure(
         ax.set_xlabel(f"q{j + 1} - q{j + 1},f (deg)")
         ax.set_ylabel(f"dq{j + 1}/dt (deg/s)")
         ax.set_title(f"joint {j + 1}: case {switching.case(p)}, lambda_j = {p.lam:.3g} N m", fontsize=9)
-        ax.legend(loc="lower left", fontsize=7)
+        if j == 0:
+            fig.legend(*ax.get_legend_handles_labels(), loc="lower center", ncol=5, fontsize=8, frameon=False)
         if box is not None:
             bp, bv = math.degrees(box[0][j]), math.degrees(box[1][j])
             inset = ax.inset_axes((0.63, 0.6, 0.35, 0.35))
@@ -213,11 +214,12 @@ def phase_plane_figure(
             inset.plot(zp[-1], zv[-1], "x", color="k", ms=4)
             inset.set_xlim(-3 * bp, 3 * bp)
             inset.set_ylim(-3 * bv, 3 * bv)
-            inset.tick_params(labelsize=6)
-            inset.set_xlabel(f"hand-off box ±{bp:.2g} deg, ±{bv:.2g} deg/s", fontsize=6, labelpad=1)
+            inset.set_xticks([])
+            inset.set_yticks([])
+            inset.set_xlabel(f"box ±{bp:.2g}°, ±{bv:.2g}°/s; view ±3 boxes", fontsize=6, labelpad=1)
     fig.suptitle(f"{title}: the switching curves for the first sample's parameters (red u_min, grey coast, blue "
                  "u_max); the law recomputes them at every sample, so the trajectory may cross them", fontsize=10)
-    fig.subplots_adjust(left=0.05, right=0.99, top=0.84, bottom=0.12, wspace=0.28)
+    fig.subplots_adjust(left=0.05, right=0.99, top=0.84, bottom=0.17, wspace=0.28)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     return path
