@@ -1,11 +1,20 @@
-"""PUMA 600 parameters loaded from ``puma600.toml``: the only place model numbers live."""
+"""PUMA 600 parameters loaded from ``puma600.toml``: the only place model numbers live.
+
+An FMU carries ``puma600.json`` beside it too, written from the TOML when the FMU is built (``export.build``):
+a host Python without ``tomllib`` (3.10) reads that copy.
+"""
 
 from __future__ import annotations
 
+import json
 import math
-import tomllib
 from dataclasses import dataclass, replace
 from pathlib import Path
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10: the FMU's build wrote the same data as JSON
+    tomllib = None
 
 DATA_FILE = Path(__file__).with_name("puma600.toml")
 
@@ -87,8 +96,11 @@ def load_puma600(path: Path | str | None = None) -> Puma600:
 
 
 def _read(path: Path) -> Puma600:
-    with open(path, "rb") as f:
-        raw = tomllib.load(f)
+    if tomllib is None:
+        raw = json.loads(path.with_suffix(".json").read_text(encoding="utf-8"))
+    else:
+        with open(path, "rb") as f:
+            raw = tomllib.load(f)
     if len(raw["link"]) != 3:
         raise ValueError(f"{path}: expected 3 links, got {len(raw['link'])}")
     links = []

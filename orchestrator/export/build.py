@@ -19,12 +19,14 @@ import contextlib
 import hashlib
 import importlib.metadata
 import importlib.util
+import json
 import logging
 import os
 import platform
 import shutil
 import sys
 import tempfile
+import tomllib
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -189,6 +191,9 @@ def _stage(spec: FmuSpec, stage: Path) -> Path:
     script.write_text(_SCRIPT.format(cls=spec.class_name, module=module), encoding="utf-8")
     for name in spec.ships:
         shutil.copytree(spec.package_dir(name), stage / name, ignore=_IGNORE)
+    for data in stage.glob("*/*.toml"):  # the same data as JSON, for a host Python without tomllib (3.10)
+        data.with_suffix(".json").write_text(json.dumps(tomllib.loads(data.read_text(encoding="utf-8")), indent=1),
+                                             encoding="utf-8")
     if spec.ships_nmtf_plus:
         _stage_nmtf_plus(stage / spec.package)
     return script
