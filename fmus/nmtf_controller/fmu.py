@@ -45,12 +45,12 @@ _MEASURED = ("q", "qd")  # direct feedthrough of every sampled output
 _MODEL = ("model.payload_mass", "model.payload_offset")
 _FIRST_PLAN = ("q", "qd", "q_target", "qd_target", "lambda", "sample_period", "u_min", "u_max", *_MODEL, "law",
                "plan_starts", "input_delay")
-_GAIN_RULE = ("left unset (no PI gain set before exitInitializationMode): derived at initialization by the "
+_GAIN_RULE = ("all twelve gains 0 at exitInitializationMode (their start values, set or not): derived by the "
               "gain rule pi_design.design_pi (the fastest decentralised sampled triple-pole bandwidths whose "
               "coupled loop, sampled at sample_period with input_delay, has gain margins 2 and phase margins "
               "30 deg, stays stable with no payload and the full load, and fits the hand-off box within u_max, "
-              "b_p shrunk where needed) and written here and into b_p; if any PI gain is set, every gain is "
-              "used as set (unset ones stay 0)")
+              "b_p shrunk where needed) and written here and into b_p; if any gain is not 0, every gain is "
+              "used as it is")
 
 
 def _positive(_slave: object, _j: int, value: float) -> str | None:
@@ -92,7 +92,7 @@ def _at_least_one(_slave: object, _j: int, value: int) -> str | None:
 
 def _gain(name: str, unit: str, what: str) -> Variable:
     return Variable(name, _PAR, _FIXED, f"PI stage {what} gain of joint {{j}}, >= 0; {_GAIN_RULE}", unit=unit,
-                    size=3, attr=f"_{name}", start=[0.0, 0.0, 0.0], min=0.0, on_set=lambda s: s.gain_set())
+                    size=3, attr=f"_{name}", start=[0.0, 0.0, 0.0], min=0.0)
 
 
 VARIABLES = (
@@ -182,8 +182,8 @@ VARIABLES = (
              type="Integer", attr="_law", start=0, min=0, max=1, check=_law_code),
     Variable("replan_period", _PAR, _FIXED, "NMTF+: a plan computed from the state measured at t applies from "
              "t + replan_period (one period of latency, whatever the wall time); a whole multiple of "
-             "sample_period, > 0", unit="s", attr="_replan_period", start=plus.DEFAULTS.replan_period,
-             min=0.0, check=_positive),
+             f"sample_period, >= {MIN_SAMPLE_PERIOD} s", unit="s", attr="_replan_period",
+             start=plus.DEFAULTS.replan_period, min=MIN_SAMPLE_PERIOD, check=_positive),
     Variable("plan_max_iter", _PAR, _FIXED, "NMTF+: a re-plan's iteration budget; one that does not converge "
              "within it keeps the previous plan (counted in replans_missed); >= 1", type="Integer",
              attr="_plan_max_iter", start=plus.DEFAULTS.max_iter, min=1, check=_at_least_one),
@@ -218,7 +218,7 @@ class NmtfController(TableSlave):
     state_attributes = ("_q", "_qd", "_q_target", "_qd_target", "_lam", "_eta", "_sample_period", "_u_min",
                         "_u_max", "_b_p", "_b_v", "_kp", "_ki_p", "_ki_v", "_kd", "_payload_mass",
                         "_payload_offset", "_sync", "_sync_every", "_variant", "_law", "_replan_period",
-                        "_plan_max_iter", "_plan_starts", "_input_delay", "_estimate_payload", "_gains_set",
+                        "_plan_max_iter", "_plan_starts", "_input_delay", "_estimate_payload",
                         "_cfg", "_pcfg", "_state")
     derived_attributes = ("_model", "_p_final", "_plus")
     state_classes = (nmtf.ControllerConfig, nmtf.NmtfState, pi.PIGains, plus.PlusConfig, plus.PlusState,
@@ -241,7 +241,6 @@ class NmtfController(TableSlave):
         self._estimate_payload = True
         self._pcfg: plus.PlusConfig | None = None  # NMTF+ settings, built at initialization under law 1
         self._plus: plus.PlusContext | None = None  # NMTF+ models and solvers (derived from _cfg, _pcfg)
-        self._gains_set = False  # some PI gain was set explicitly: use the table as given
         self._cfg: nmtf.ControllerConfig | None = None  # built at initialization
         self._state: nmtf.NmtfState | plus.PlusState = nmtf.NmtfState()  # every bit of the law's hidden state
         self._model: ArmModel | None = None
@@ -378,10 +377,6 @@ class NmtfController(TableSlave):
             return self._state.u_prev[j]
         return gravity(self.arm(), _vec(self._q))[j]
 
-    def gain_set(self) -> None:
-        """A PI gain was set explicitly: all gains are then used as set."""
-        self._gains_set = True
-
     def payload_changed(self) -> None:
         """Forget the arm model: the next use rebuilds it with the new payload."""
         self._model = None
@@ -389,9 +384,10 @@ class NmtfController(TableSlave):
     # ---- helpers ---------------------------------------------------------------------------------------------
 
     def _gains(self) -> pi.PIGains | None:
-        """The gains as set, or (none set) the gain rule's, written into kp..kd and b_p; None (and refused) if the
-        rule finds no design."""
-        if self._gains_set:
+        """The gains as they are, or (all twelve 0: their start values) the gain rule's, written into kp..kd and
+        b_p; None (and refused) if the rule finds no design. Setting every gain to its start value is setting none
+        (FMI 2.0: a start value is the default)."""
+        if any(v != 0.0 for v in (*self._kp, *self._ki_p, *self._ki_v, *self._kd)):
             return pi.PIGains(_vec(self._kp), _vec(self._ki_p), _vec(self._ki_v), _vec(self._kd))
         arm = PARAMS.with_payload(self._payload_mass, self._payload_offset)
         coupling = pi_loop.COUPLINGS[self._input_delay]

@@ -73,8 +73,8 @@ VARIABLES = (
     Variable("payload.offset", _PAR, _FIXED, "payload position along z3 from the frame-3 origin", unit="m",
              attr="_payload_offset", min=PARAMS.payload_offset_range[0], max=PARAMS.payload_offset_range[1],
              on_set=lambda s: s.payload_changed()),
-    Variable("u_max", _PAR, _FIXED, "actuator limit of joint {j}: |u_applied[{j}]| <= u_max[{j}]", unit="N.m",
-             size=3, attr="_u_max", min=0.0, check=_positive),
+    Variable("u_max", _PAR, _FIXED, "actuator limit of joint {j}: |u_applied[{j}]| <= u_max[{j}]; >= 1e-6",
+             unit="N.m", size=3, attr="_u_max", min=1e-6, check=_positive),
     Variable("integrator.max_step", _PAR, _FIXED, "longest internal RK4 substep; a communication step is "
              f"split into equal substeps no longer than this, at most {MAX_SUBSTEPS} per doStep; >= {MIN_STEP} s",
              unit="s", attr="_max_step", min=MIN_STEP, check=_positive),
