@@ -41,7 +41,6 @@ _step = nmtf.step
 
 _IN, _OUT, _PAR = Causality.input, Causality.output, Causality.parameter
 _CONT, _DISC, _FIXED = Variability.continuous, Variability.discrete, Variability.fixed
-_MEASURED = ("q", "qd")  # direct feedthrough of every sampled output
 _MODEL = ("model.payload_mass", "model.payload_offset")
 _FIRST_PLAN = ("q", "qd", "q_target", "qd_target", "lambda", "sample_period", "u_min", "u_max", *_MODEL, "law",
                "plan_starts", "input_delay")
@@ -103,39 +102,39 @@ VARIABLES = (
              unit="rad/s", display_unit="deg/s", size=3, attr="_qd", start=[0.0, 0.0, 0.0]),
     Variable("u", _OUT, _DISC, "torque command of joint {j} from the last sample, held until the next sample "
              "(before the first sample: the holding torque g(q) of the q measured at initialization)",
-             unit="N.m", size=3, get=lambda s, j: s.torque(j), depends_on=_MEASURED,
+             unit="N.m", size=3, get=lambda s, j: s.torque(j), depends_on=(),
              initial_depends_on=("q", *_MODEL)),
     Variable("mode", _OUT, _DISC, "law of joint {j} at the last sample: 0 NMTF, 1 PI (latched once "
              "|q - q_target| < b_p and |qd - qd_target| < b_v); 0 before the first sample", type="Integer",
-             size=3, get=lambda s, j: s._state.mode[j], min=0, max=1, depends_on=_MEASURED,
+             size=3, get=lambda s, j: s._state.mode[j], min=0, max=1, depends_on=(),
              initial_depends_on=()),
     Variable("lambda_j", _OUT, _DISC, "weight of time of joint {j} after synchronisation (lambda where it is "
              "the slowest joint or sync is false); NaN before the first sample", unit="N.m", size=3,
-             get=lambda s, j: s._state.lambdas[j], depends_on=_MEASURED, initial_depends_on=()),
+             get=lambda s, j: s._state.lambdas[j], depends_on=(), initial_depends_on=()),
     Variable("T_sync", _OUT, _DISC, "synchronised final time T from the last synchronisation (the slowest "
              "joint's T_j), measured from that sample; NaN before the first sample", unit="s",
-             get=lambda s, _: s._state.t_sync, depends_on=_MEASURED, initial_depends_on=()),
+             get=lambda s, _: s._state.t_sync, depends_on=(), initial_depends_on=()),
     Variable("sync_ok", _OUT, _DISC, "false where joint {j}'s final time could not be matched to T_sync "
              "(lambda_j left at its floor) or the joint has no authority; true before the first sample",
-             type="Boolean", size=3, get=lambda s, j: s._state.sync_ok[j], depends_on=_MEASURED,
+             type="Boolean", size=3, get=lambda s, j: s._state.sync_ok[j], depends_on=(),
              initial_depends_on=()),
     Variable("samples", _OUT, _DISC, "number of samples taken so far", type="Integer",
              get=lambda s, _: s._state.k, min=0, depends_on=(), initial_depends_on=()),
     Variable("plan_T", _OUT, _DISC, "NMTF+ (law = 1): absolute time at which the plan applied now ends; NaN "
-             "under law 0", unit="s", get=lambda s, _: s.plan_value("t_end"), depends_on=_MEASURED,
+             "under law 0", unit="s", get=lambda s, _: s.plan_value("t_end"), depends_on=(),
              initial_depends_on=_FIRST_PLAN),
     Variable("plan_J", _OUT, _DISC, "NMTF+ (law = 1): the cost integral of (lambda + sum |u|) dt the plan "
              "applied now predicts from its start to its end; NaN under law 0", unit="N.m.s",
-             get=lambda s, _: s.plan_value("J"), depends_on=_MEASURED, initial_depends_on=_FIRST_PLAN),
+             get=lambda s, _: s.plan_value("J"), depends_on=(), initial_depends_on=_FIRST_PLAN),
     Variable("replans", _OUT, _DISC, "NMTF+ (law = 1): re-plans that converged within plan_max_iter so far "
              "(the first plan not counted); 0 under law 0", type="Integer",
-             get=lambda s, _: s.plus_count("replans"), min=0, depends_on=_MEASURED, initial_depends_on=()),
+             get=lambda s, _: s.plus_count("replans"), min=0, depends_on=(), initial_depends_on=()),
     Variable("replans_missed", _OUT, _DISC, "NMTF+ (law = 1): re-plans that did not converge within "
              "plan_max_iter (the previous plan was kept); 0 under law 0", type="Integer",
-             get=lambda s, _: s.plus_count("missed"), min=0, depends_on=_MEASURED, initial_depends_on=()),
+             get=lambda s, _: s.plus_count("missed"), min=0, depends_on=(), initial_depends_on=()),
     Variable("payload_estimate", _OUT, _DISC, "NMTF+ (law = 1): the payload mass its model assumes now, "
              "estimated from the measured motion until the hand-off (model.payload_mass until the motion "
-             "tells); NaN under law 0", unit="kg", get=lambda s, _: s.plan_value("payload"), depends_on=_MEASURED,
+             "tells); NaN under law 0", unit="kg", get=lambda s, _: s.plan_value("payload"), depends_on=(),
              initial_depends_on=("law", "model.payload_mass")),
     Variable("q_target", _PAR, _FIXED, "target angle of joint {j}, within its range", unit="rad",
              display_unit="deg", size=3, attr="_q_target", start=list(PARAMS.target),

@@ -197,11 +197,11 @@ def test_parameter_start_values(controller_md) -> None:
     assert (start["plan_starts"], start["estimate_payload"]) == ("1", "true")
 
 
-def test_outputs_depend_directly_on_the_measurements(controller_md) -> None:
+def test_no_output_depends_directly_on_an_input(controller_md) -> None:
+    """Outputs change only at doStep (which samples q, qd): no direct feedthrough, no algebraic loop."""
     deps = {u.variable.name: sorted(d.name for d in u.dependencies) for u in controller_md.outputs}
     assert set(deps) == {v.name for v in controller_md.modelVariables if v.causality == "output"}
-    assert deps.pop("samples") == []
-    assert all(d == sorted(IN) for d in deps.values()), deps
+    assert all(d == [] for d in deps.values()), deps
 
 
 def test_initial_unknowns(controller_md) -> None:

@@ -7,7 +7,6 @@ import math
 
 import numpy as np
 import pytest
-from conftest import FmuHarness
 from puma_plant.params import load_puma600
 
 OK, ERROR = 0, 3
@@ -22,7 +21,7 @@ def _starts(md) -> dict[str, float | int | bool]:
     return out
 
 
-def _run(fmu: FmuHarness, md, params: dict, inputs: dict[str, float], outputs: list[str]) -> list[list[float]]:
+def _run(fmu, md, params: dict, inputs: dict[str, float], outputs: list[str]) -> list[list[float]]:
     fmu.initialize(params)
     rows = []
     for k in range(200):
