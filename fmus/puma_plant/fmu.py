@@ -128,8 +128,8 @@ class PumaPlant(TableSlave):
         m1, m2, m3 = self._u_max
         within = -m1 <= u1 <= m1 and -m2 <= u2 <= m2 and -m3 <= u3 <= m3
         u = (u1, u2, u3) if within else self._saturated(log=True)
-        substeps = math.ceil(step_size / self._max_step - 1e-9)
-        if substeps > MAX_SUBSTEPS:
+        if step_size > MAX_SUBSTEPS * self._max_step * (1.0 + 1e-9):  # a product, not integrate's division: hot path
+            substeps = math.ceil(step_size / self._max_step - 1e-9)
             return self.refuse(f"doStep at t = {current_time!r} s over {step_size!r} s would take {substeps} RK4 "
                                f"substeps of integrator.max_step = {self._max_step!r} s, more than {MAX_SUBSTEPS} in "
                                "one call: use shorter communication steps; step refused, state unchanged")
