@@ -163,11 +163,14 @@ class TableSlave(Fmi2Slave):
 
     # ---- fast batched access (pythonfmu loops over vrs in Python; this skips its per-variable checks) -----
 
+    # Every callback's body is one try from its first line: a Ctrl-C can land on any line, and one outside the
+    # try would reach pythonfmu as fmi2Fatal (see the module docstring).
+
     def get_real(self, vrs: list[int]) -> list[float]:
         """Values of Real variables ``vrs`` (NaN, with an error logged, for anything unreadable)."""
-        plan = self._plan(vrs, False)
-        if plan is not None:
-            try:
+        try:
+            plan = self._plan(vrs, False)
+            if plan is not None:
                 if len(plan) == 1:
                     attr, a, b = plan[0]
                     return list(getattr(self, attr)[a:b])  # a list: pythonfmu reads it with PyList_GetItem
@@ -175,27 +178,24 @@ class TableSlave(Fmi2Slave):
                 for attr, a, b in plan:
                     out += getattr(self, attr)[a:b]
                 return out
-            except BaseException as exc:
-                self._caught(exc)  # the general path says what is wrong
-        get = self._real_get
-        try:
+            get = self._real_get
             return [get[vr]() for vr in vrs]
         except BaseException as exc:
-            self._caught(exc)
+            self._caught(exc)  # the general path says what is wrong
             return [self._get_one("Real", vr) for vr in vrs]
 
     def set_real(self, vrs: list[int], values: list[float]) -> None:
         """Set Real variables ``vrs`` to ``values`` (an unknown reference is refused, see :meth:`reject`)."""
-        plan = self._plan(vrs, True)
-        if plan is not None and len(values) == len(vrs):
-            try:
+        try:
+            plan = self._plan(vrs, True)
+            if plan is not None and len(values) == len(vrs):
                 i = 0
                 for attr, a, b in plan:
                     getattr(self, attr)[a:b] = values[i:i + b - a]
                     i += b - a
                 return
-            except BaseException as exc:
-                self._caught(exc)  # the general path refuses what cannot be stored, naming it
+        except BaseException as exc:
+            self._caught(exc)  # the general path refuses what cannot be stored, naming it
         self._set_many("Real", vrs, values)
 
     def _plan(self, vrs: list[int], inputs: bool) -> tuple[tuple[str, int, int], ...] | None:
@@ -225,8 +225,8 @@ class TableSlave(Fmi2Slave):
 
     def get_integer(self, vrs: list[int]) -> list[int]:
         """Values of Integer variables ``vrs`` (0, with an error logged, for anything unreadable)."""
-        get = self._getters["Integer"]
         try:
+            get = self._getters["Integer"]
             return [int(get[vr]()) for vr in vrs]
         except BaseException as exc:
             self._caught(exc)
@@ -238,7 +238,11 @@ class TableSlave(Fmi2Slave):
 
     def get_boolean(self, vrs: list[int]) -> list[bool]:
         """Values of Boolean variables ``vrs``."""
-        return [self._get_one("Boolean", vr) for vr in vrs]
+        try:
+            return [self._get_one("Boolean", vr) for vr in vrs]
+        except BaseException as exc:
+            self._caught(exc)
+            return [False] * len(vrs)
 
     def set_boolean(self, vrs: list[int], values: list[bool]) -> None:
         """Set Boolean variables."""
@@ -264,6 +268,12 @@ class TableSlave(Fmi2Slave):
         return _UNREADABLE[kind]
 
     def _set_many(self, kind: str, vrs: list[int], values: list[Any]) -> None:
+        try:
+            self._set_each(kind, vrs, values)
+        except BaseException as exc:
+            self._caught(exc)
+
+    def _set_each(self, kind: str, vrs: list[int], values: list[Any]) -> None:
         put = self._setters[kind]
         for vr, v in zip(vrs, values, strict=False):
             setter = put.get(vr)
@@ -309,6 +319,13 @@ class TableSlave(Fmi2Slave):
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         """Validate the step, run :meth:`step`; False (fmi2Discard) with a logged reason if refused."""
+        try:
+            return self._do_step(current_time, step_size)
+        except BaseException as exc:  # an interrupt outside the step itself (the step's own is handled there)
+            self._caught(exc)
+            return False
+
+    def _do_step(self, current_time: float, step_size: float) -> bool:
         if not 0.0 < step_size < math.inf:  # also False for NaN
             return self.refuse(f"communication step size must be finite and > 0 s, got {step_size!r} s "
                                f"at t = {current_time!r} s; step refused, state unchanged")
