@@ -17,6 +17,8 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
+import signal
+import threading
 import time
 from collections.abc import Mapping
 from ctypes import CFUNCTYPE, byref, c_double, c_int, c_size_t, c_uint, c_void_p, cast, sizeof
@@ -265,6 +267,7 @@ def run(setup: CoSimSetup, cache: FmuCache | None = None) -> Recording:
     if setup.coupling not in COUPLINGS:
         raise ValueError(f"coupling must be one of {', '.join(COUPLINGS)}, got {setup.coupling!r}")
     started = time.perf_counter()
+    sigint = _SigintWatch()
     cache = cache or default_cache()
     h = setup.sample_period
     n = math.floor(setup.end_time / h + 1e-9) + 1
@@ -336,12 +339,15 @@ def run(setup: CoSimSetup, cache: FmuCache | None = None) -> Recording:
     except KeyboardInterrupt:
         interrupted = True
     except FMICallException as exc:
-        interrupted = "KeyboardInterrupt" in current.reason()  # an interrupt the FMU caught inside its call
+        # an interrupt the FMU caught inside its call, or one pythonfmu's wrapper turned into fmi2Fatal (it can land
+        # on a callback's first instruction, before any code of the FMU can catch it)
+        interrupted = sigint.seen or "KeyboardInterrupt" in current.reason()
         status = STATUS.get(getattr(exc, "status", 3), "Error")
         error = (f"{current.label} FMU ({current.path.name}) refused {exc.function} at t = {t:.6g} s "
                  f"(status {status}): {current.reason()}")
         final = {}
     finally:
+        sigint.restore()
         for f in opened:
             f.close()
     if interrupted:
@@ -349,6 +355,26 @@ def run(setup: CoSimSetup, cache: FmuCache | None = None) -> Recording:
     columns = recorder.columns()
     rows = len(next(iter(columns.values()))) if columns else 0
     return Recording(t=np.arange(rows) * h, columns=columns, error=error, final=final, setup_time=setup_time)
+
+
+class _SigintWatch:
+    """While a run is in the main thread with Python's own SIGINT handler: the same KeyboardInterrupt, and a note
+    that it came, so a call that failed because of it (whatever status the FMU's wrapper gave) reads as one."""
+
+    def __init__(self) -> None:
+        self.seen, self._previous = False, None
+        if threading.current_thread() is threading.main_thread() and \
+                signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            self._previous = signal.signal(signal.SIGINT, self._handle)
+
+    def _handle(self, signum, frame) -> None:
+        self.seen = True
+        signal.default_int_handler(signum, frame)
+
+    def restore(self) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+            self._previous = None
 
 
 def _final_outputs(ctrl: _Fmu) -> dict[str, float]:
