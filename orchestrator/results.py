@@ -57,12 +57,13 @@ def write_json(path: Path, data: Mapping) -> Path:
 
 
 @contextlib.contextmanager
-def atomic(path: Path, newline: str | None = None) -> Iterator[IO[str]]:
-    """A text file that appears at ``path`` complete, or not at all (the folder is made if missing)."""
+def atomic(path: Path, newline: str | None = None, binary: bool = False) -> Iterator[IO]:
+    """A file (text, or ``binary``) that appears at ``path`` complete, or not at all (the folder is made if
+    missing)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
     try:
-        with os.fdopen(fd, "w", newline=newline) as f:
+        with os.fdopen(fd, "wb") if binary else os.fdopen(fd, "w", newline=newline) as f:
             yield f
         os.replace(tmp, path)
     except BaseException:

@@ -290,7 +290,7 @@ def _check_nmtf_plus(c: dict[str, Any], run: dict[str, Any], where: str) -> None
         return
     period, dt = c.get("replan_period", defaults.replan_period), c.get("sample_period", defaults.sample_period)
     try:
-        replan_samples(period, dt, 1 if run.get("coupling") == "jacobi" else 0)
+        replan_samples(period, dt, COUPLINGS.index(run.get("coupling", RunSettings().coupling)))  # input_delay
     except ValueError as exc:
         raise ScenarioError(f"{where}: controller.{exc}") from None
 

@@ -8,19 +8,15 @@ extra (casadi); without it the verdict says how to get it.
 
 from __future__ import annotations
 
-import hashlib
-import importlib.metadata
+import functools
 import importlib.util
 import json
 import math
-import os
-import tempfile
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from . import mapping, paper
+from . import disk_cache, mapping, paper
 from . import scenario as scenarios
 from .metrics import MoveMetrics
 
@@ -49,12 +45,12 @@ def optimum_figures(s: scenarios.Scenario, rec, m: MoveMetrics) -> dict[str, Any
     ``rec`` (a ``master.Recording``) warm-starts the solver on a cache miss."""
     if importlib.util.find_spec("casadi") is None:
         return None
-    path = _cache_dir() / f"{_key(s)}.json"
+    path = disk_cache.entry("optima", (s.move, mapping.plant_arm(s), s.controller.lam, GRID), _code_digest(), ".json")
     try:
         found = json.loads(path.read_text())
     except (OSError, ValueError):
         found = _solve(s, rec, m)
-        _store(path, found)
+        disk_cache.store(path, lambda f: json.dump(found, f))
     J, T = found["J_opt"], found["T_opt"]
     out = {**found, "J_ratio": m.cost_to_rest / J if math.isfinite(m.cost_to_rest) else math.nan,
            "T_ratio": m.time_to_rest / T if math.isfinite(m.time_to_rest) else math.nan}
@@ -75,35 +71,11 @@ def _solve(s: scenarios.Scenario, rec, m: MoveMetrics) -> dict[str, Any]:
             "status": fine.status}
 
 
-def _key(s: scenarios.Scenario) -> str:
-    """The move, the real arm, lambda and the code and solver the optimum comes from."""
-    parts = (s.move, mapping.plant_arm(s), s.controller.lam, GRID, _code_digest())
-    return hashlib.sha256(repr(parts).encode()).hexdigest()[:32]
-
-
+@functools.cache
 def _code_digest() -> str:
-    h = hashlib.sha256()
-    for module in ("orchestrator.bench.optimum", "puma_plant.dynamics", "puma_plant.rebound"):
-        h.update(Path(importlib.util.find_spec(module).origin).read_bytes())
-    h.update(importlib.metadata.version("casadi").encode())
-    return h.hexdigest()
-
-
-def _cache_dir() -> Path:
-    from nmtf_controller.plan import cache_dir
-
-    return cache_dir() / "optima"
-
-
-def _store(path: Path, data: dict[str, Any]) -> None:
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".optimum-")
-        with os.fdopen(fd, "w") as f:
-            json.dump(data, f)
-        os.replace(tmp, path)
-    except OSError:
-        pass
+    """Of the code and solver the optimum comes from."""
+    return disk_cache.code_digest(("orchestrator.bench.optimum", "puma_plant.dynamics", "puma_plant.rebound"),
+                                  dists=("casadi",))
 
 
 def lines(m: MoveMetrics, ours_paper: dict[str, Any] | None, opt: dict[str, Any] | None) -> list[str]:

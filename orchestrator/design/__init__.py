@@ -14,16 +14,12 @@ scenario neither designs again nor imports python-control (0.6 s of a 1 s run).
 
 from __future__ import annotations
 
-import hashlib
-import importlib.metadata
-import importlib.util
-import os
 import pickle
-import tempfile
 from functools import cache
-from pathlib import Path
 
 from nmtf_controller.pi_design import Design
+
+from .. import disk_cache
 
 __all__ = ["Design", "design_for_scenario", "design_pi"]
 
@@ -47,7 +43,7 @@ def design_for_scenario(s, sample_period: float | None = None) -> Design:
     from ..mapping import design_inputs
 
     inputs = design_inputs(s, sample_period)
-    path = _cache_dir() / f"{hashlib.sha256(repr((inputs, _code_digest())).encode()).hexdigest()[:32]}.pickle"
+    path = disk_cache.entry("designs", inputs, _code_digest(), ".pickle")
     try:
         with open(path, "rb") as f:
             found = pickle.load(f)
@@ -56,36 +52,14 @@ def design_for_scenario(s, sample_period: float | None = None) -> Design:
     except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ImportError, TypeError):
         pass
     d = design_pi(*inputs)
-    _store(path, d)
+    disk_cache.store(path, lambda f: pickle.dump(d, f, protocol=pickle.HIGHEST_PROTOCOL), binary=True)
     return d
-
-
-def _cache_dir() -> Path:
-    from nmtf_controller.plan import cache_dir
-
-    return cache_dir() / "designs"
-
-
-def _store(path: Path, d: Design) -> None:
-    """Write atomically; a cache that cannot be written is no error (the next run designs again)."""
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".design-")
-        with os.fdopen(fd, "wb") as f:
-            pickle.dump(d, f, protocol=pickle.HIGHEST_PROTOCOL)
-        os.replace(tmp, path)
-    except OSError:
-        pass
 
 
 @cache
 def _code_digest() -> str:
     """Of the code a checked design comes from, and of the numerical packages it runs on."""
-    h = hashlib.sha256()
-    for module in ("nmtf_controller.pi_design", "nmtf_controller.pi_loop", "nmtf_controller.pi", "puma_plant.dynamics",
-                   "puma_plant.params", "orchestrator.design.control_check", "orchestrator.design.verification",
-                   "orchestrator.mapping"):
-        h.update(Path(importlib.util.find_spec(module).origin).read_bytes())
-    h.update(Path(importlib.util.find_spec("puma_plant").submodule_search_locations[0], "puma600.toml").read_bytes())
-    h.update(" ".join(importlib.metadata.version(p) for p in ("control", "numpy", "scipy")).encode())
-    return h.hexdigest()
+    return disk_cache.code_digest(
+        ("nmtf_controller.pi_design", "nmtf_controller.pi_loop", "nmtf_controller.pi", "puma_plant.dynamics",
+         "puma_plant.params", "orchestrator.design.control_check", "orchestrator.design.verification",
+         "orchestrator.mapping"), (("puma_plant", "puma600.toml"),), ("control", "numpy", "scipy"))
