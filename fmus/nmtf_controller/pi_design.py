@@ -1,8 +1,8 @@
 """The one PI gain rule of the hand-off (Section II-D): decentralised gains and the hand-off box they fit.
 
 The paper hands off to a decentralised P + I + D stage near the target but gives no gains and no stability
-argument. This module designs the gains (and the hand-off box they need) and checks them. It needs numpy and
-scipy only, because the controller FMU runs it when a host sets no gains; ``orchestrator.design`` runs the same
+argument. This module designs the gains (and the hand-off box they need) and checks them. It needs numpy
+only, because the controller FMU runs it when a host sets no gains; ``orchestrator.design`` runs the same
 rule and checks its result independently with python-control before a run.
 
 **Design** (decentralised, the paper's structure: kp, ki_p, ki_v, kd per joint). Joint j alone, the others

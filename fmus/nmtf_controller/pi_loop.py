@@ -1,7 +1,7 @@
 """The hand-off PI loop linearised at the target, sampled as it runs, and its check (Section II-D).
 
-What the gain rule (:mod:`.pi_design`) designs against and what decides whether a gain set passes. numpy and
-scipy only: the controller FMU runs it when a host sets no gains.
+What the gain rule (:mod:`.pi_design`) designs against and what decides whether a gain set passes. numpy only
+(the controller FMU runs it when a host sets no gains, and a host's Python needs nothing else).
 
 **Linearisation.** The plant x = (q, q'), x' = (q', D(q)^-1 (u - h(q, q') - g(q))) at the target
 (q_f, 0, u = g(q_f)) is A = [[0, I], [-D^-1 G, 0]], B = [[0], [D^-1]] with the full coupled inertia D(q_f)
@@ -74,11 +74,31 @@ def sampled_plant(lin: Linearisation, dt: float) -> tuple[np.ndarray, np.ndarray
 
 @functools.lru_cache(maxsize=256)
 def _sampled_cached(a: bytes, b: bytes, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    from scipy.linalg import expm  # here: a run that is given its gains never pays for importing scipy.linalg
-
     A, B = np.frombuffer(a).reshape(6, 6), np.frombuffer(b).reshape(6, 3)
     M = expm(np.block([[A, B], [np.zeros((3, 9))]]) * dt)
     return M[:6, :6].copy(), M[:6, 6:].copy()
+
+
+_PADE6 = (1.0, 1.0 / 2.0, 5.0 / 44.0, 1.0 / 66.0, 1.0 / 792.0, 1.0 / 15840.0, 1.0 / 665280.0)
+
+
+def expm(M: np.ndarray) -> np.ndarray:
+    """exp(M) by scaling and squaring with the diagonal [6/6] Pade approximant (Golub & Van Loan, Alg. 11.3.1):
+    M is scaled by 2^-s to a 1-norm <= 1/2, where the approximant's relative error is below 1e-17, then squared
+    s times. The tests hold it to scipy.linalg.expm; here so that the FMU does not need scipy."""
+    norm = float(np.linalg.norm(M, 1))
+    s = math.ceil(math.log2(norm / 0.5)) if norm > 0.5 else 0
+    X = M / 2.0**s
+    eye = np.eye(M.shape[0])
+    power, N, D = eye, eye.copy(), eye.copy()
+    for k, c in enumerate(_PADE6[1:], start=1):
+        power = power @ X
+        N += c * power
+        D += (-c if k % 2 else c) * power
+    E = np.linalg.solve(D, N)
+    for _ in range(s):
+        E = E @ E
+    return E
 
 
 def loop_matrix(lin: Linearisation, gains: PIGains, dt: float, coupling: str = "gauss-seidel",

@@ -150,6 +150,23 @@ def test_the_python_control_loop_is_the_controllers_loop():
     assert np.allclose(pi_loop.loop_matrix(lin, gains, dt), reference, atol=1e-9)
 
 
+@pytest.mark.parametrize("scale", [0.0, 1e-6, 1e-2, 0.4, 3.0, 60.0])
+def test_the_controllers_own_expm_is_scipys(scale: float):
+    """pi_loop.expm (numpy only, so the FMU needs no scipy) equals scipy.linalg.expm: random 9 x 9 matrices of
+    every norm the sampler meets, and the augmented plant of every target at the Table VI sample periods."""
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        M = rng.normal(size=(9, 9)) * scale
+        want = expm(M)
+        assert np.allclose(pi_loop.expm(M), want, rtol=1e-12, atol=1e-12 * np.abs(want).max())
+    for target in TARGETS_DEG.values():
+        lin = pi_loop.linearise(_model(), _rad(target))
+        for dt in (1e-3, 2e-2):
+            M = np.block([[lin.A, lin.B], [np.zeros((3, 9))]]) * dt * max(scale, 1.0)
+            want = expm(M)
+            assert np.allclose(pi_loop.expm(M), want, rtol=1e-12, atol=1e-13 * np.abs(want).max())
+
+
 def test_jacobi_holds_the_torque_one_sample_late():
     model, q, dt = _model(), _rad(TARGETS_DEG["case-ii"]), 1e-3
     lin = pi_loop.linearise(model, q)
