@@ -211,6 +211,7 @@ class NmtfController(TableSlave):
     version = nmtf_controller.__version__
     license = "MIT"
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=1e-3)
+    optional_requirements = (("casadi>=3.6", "law = 1 (NMTF+)"),)
 
     variables = VARIABLES
     shipped_modules = ("puma_plant", "nmtf_controller", "nmtf_fmi")
@@ -300,7 +301,8 @@ class NmtfController(TableSlave):
         if n > MAX_SAMPLES:
             return self.refuse(f"doStep at t = {current_time!r} s over {step_size!r} s would take {n} samples of "
                                f"sample_period = {ts!r} s, more than {MAX_SAMPLES} in one call: use shorter "
-                               "communication steps; step refused, state unchanged")
+                               "communication steps; step refused, state unchanged",
+                               Fmi2Status.discard)
         q, qd = (q1, q2, q3), (w1, w2, w3)
         state = self._state
         events = None

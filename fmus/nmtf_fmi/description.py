@@ -32,7 +32,7 @@ def complete_model_description(root: Element, scalars: Sequence[Scalar],
     by_name = {s.name: s for s in scalars}
     table = {s.row.name: s.row for s in scalars}
     index = _annotate_variables(root, by_name, starts or {})
-    _insert_in_schema_order(root, unit_definitions({s.row.unit for s in scalars if s.row.unit}))
+    insert_in_schema_order(root, unit_definitions({s.row.unit for s in scalars if s.row.unit}))
     old = root.find("ModelStructure")
     if old is not None:
         root.remove(old)
@@ -57,7 +57,8 @@ def _annotate_variables(root: Element, by_name: dict[str, Scalar], starts: Mappi
     return index
 
 
-def _insert_in_schema_order(root: Element, node: Element) -> None:
+def insert_in_schema_order(root: Element, node: Element) -> None:
+    """Insert ``node`` among ``root``'s children where the FMI 2.0 schema wants it."""
     rank = _SCHEMA_ORDER.index(node.tag)
     position = sum(1 for child in root if child.tag in _SCHEMA_ORDER[:rank])
     root.insert(position, node)

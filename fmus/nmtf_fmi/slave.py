@@ -22,7 +22,11 @@ callback, not even ``KeyboardInterrupt`` (a Ctrl-C that lands inside a callback 
 kernel say, is logged as ``INTERRUPTED`` and the call refused; ``orchestrator.cosim.master`` raises it again once
 the call has returned). A refused value (bad parameter, output written, fixed parameter changed after initialization,
 unreadable FMU state) is logged as an error naming the variable, is not stored, and stays *pending*: every
-doStep returns fmi2Discard with the reason until the variable is set to an acceptable value (or fmi2Reset).
+doStep is refused with the reason until the variable is set to an acceptable value (or fmi2Reset).
+The statuses a host sees are set by the native loader (``orchestrator/export/loader.c``), which owns the
+logger: a call during which an error was logged returns fmi2Error (the set that was refused, the
+exitInitializationMode and every doStep after it); a doStep refused with ``Fmi2Status.discard`` (too much work
+for one step) returns fmi2Discard.
 """
 
 from __future__ import annotations
@@ -33,13 +37,13 @@ import sys
 from abc import abstractmethod
 from collections.abc import Callable
 from typing import Any, ClassVar
-from xml.etree.ElementTree import Element
+from xml.etree.ElementTree import Element, SubElement
 
 from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Status
 from pythonfmu.variables import Boolean, Integer, Real, ScalarVariable, String
 
-from .description import complete_model_description
+from .description import complete_model_description, insert_in_schema_order
 from .shipping import shipped_code_problem
 from .state import dump_state, load_state
 from .variables import Causality, Scalar, Variability, Variable, bounds_problem, expand
@@ -48,6 +52,7 @@ _TYPES: dict[str, type[ScalarVariable]] = {"Real": Real, "Integer": Integer, "Bo
 _CONVERT: dict[str, Callable[[Any], Any]] = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
 _UNREADABLE: dict[str, Any] = {"Real": math.nan, "Integer": 0, "Boolean": False, "String": ""}
 _BASE_STATE = ("_initialized", "_time", "_logged", "_pending", "_terminated")
+MIN_PYTHON = (3, 10)  # also orchestrator/export/python_probe.py, which checks it before anything of ours runs
 INTERRUPTED = "interrupted (KeyboardInterrupt)"  # in the logged refusal: a master may raise the interrupt again
 
 
@@ -59,6 +64,8 @@ class TableSlave(Fmi2Slave):
     derived_attributes: ClassVar[tuple[str, ...]] = ()
     state_classes: ClassVar[tuple[type, ...]] = ()  # classes allowed inside a serialized state
     shipped_modules: ClassVar[tuple[str, ...]] = ()
+    requirements: ClassVar[tuple[str, ...]] = ("numpy>=1.22",)  # what the host's Python needs (pythonfmu is shipped)
+    optional_requirements: ClassVar[tuple[tuple[str, str], ...]] = ()  # (requirement, what it is needed for)
     capabilities: ClassVar[dict[str, bool]] = {
         "canHandleVariableCommunicationStepSize": True,
         "canGetAndSetFMUstate": True,
@@ -376,9 +383,11 @@ class TableSlave(Fmi2Slave):
             self.reject("interrupt", f"{INTERRUPTED} inside a call at t = {self._time!r} s; every doStep is "
                         "refused until fmi2Reset")
 
-    def refuse(self, message: str) -> bool:
-        """Log ``message`` as an error and return False (doStep: fmi2Discard)."""
-        self.log(message, Fmi2Status.error)
+    def refuse(self, message: str, status: Fmi2Status = Fmi2Status.error) -> bool:
+        """Log ``message`` and return False. With the native loader the step's status is what was logged: an
+        error (the default) is fmi2Error; ``Fmi2Status.discard`` is fmi2Discard, for a step that a shorter one
+        would replace (pythonfmu alone returns fmi2Discard for both)."""
+        self.log(message, status)
         return False
 
     def reject(self, key: str, message: str) -> None:
@@ -439,6 +448,21 @@ class TableSlave(Fmi2Slave):
 
     # ---- model description -----------------------------------------------------------------------------------
 
+    @classmethod
+    def requirements_line(cls) -> str:
+        """One sentence: what the host's Python needs (the model description's description says it too)."""
+        optional = "".join(f"; {r} for {why}" for r, why in cls.optional_requirements)
+        return (f"runs in CPython >= {MIN_PYTHON[0]}.{MIN_PYTHON[1]} with {', '.join(cls.requirements)}{optional} "
+                "(resources/requirements.txt)")
+
+    @classmethod
+    def requirements_text(cls) -> str:
+        """``resources/requirements.txt``: the required packages, one per line, the optional ones as comments."""
+        lines = [f"# {cls.__name__} FMU: what the Python that runs it needs (CPython >= {MIN_PYTHON[0]}."
+                 f"{MIN_PYTHON[1]}).", "# pip install -r requirements.txt", *cls.requirements]
+        lines += [f"# optional, for {why}: {r}" for r, why in cls.optional_requirements]
+        return "\n".join(lines) + "\n"
+
     def to_xml(self, model_options: dict[str, Any] | None = None) -> Element:
         """pythonfmu's model description completed with units, bounds and ModelStructure dependencies."""
         stray = self.unclassified_attributes()
@@ -447,6 +471,14 @@ class TableSlave(Fmi2Slave):
                             "nor derived_attributes: declare them so that FMU state is complete")
         load_state(self._get_fmu_state(), type(self).__qualname__, self._state_names(), self.state_classes)
         root = super().to_xml({**self.capabilities, **(model_options or {})})
+        root.set("description", f"{root.get('description', '')} [{self.requirements_line()}]".strip())
+        annotations = Element("VendorAnnotations")
+        tool = SubElement(annotations, "Tool", {"name": "puma-nmtf"})
+        SubElement(tool, "Requirements", {"python": f">={MIN_PYTHON[0]}.{MIN_PYTHON[1]}",
+                                          "packages": " ".join(self.requirements),
+                                          "optional": " ".join(r for r, _ in self.optional_requirements),
+                                          "file": "resources/requirements.txt"})
+        insert_in_schema_order(root, annotations)
         starts = {s.name: self._get(s) for s in self._scalars if s.row.attr is not None and s.row.type == "Real"}
         return complete_model_description(root, self._scalars, starts)
 

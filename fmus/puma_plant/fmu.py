@@ -132,7 +132,8 @@ class PumaPlant(TableSlave):
             substeps = math.ceil(step_size / self._max_step - 1e-9)
             return self.refuse(f"doStep at t = {current_time!r} s over {step_size!r} s would take {substeps} RK4 "
                                f"substeps of integrator.max_step = {self._max_step!r} s, more than {MAX_SUBSTEPS} in "
-                               "one call: use shorter communication steps; step refused, state unchanged")
+                               "one call: use shorter communication steps; step refused, state unchanged",
+                               Fmi2Status.discard)
         x = integrate(self._model, self._x, u, step_size, self._max_step)
         if not _isfinite(x[0] + x[1] + x[2] + x[3] + x[4] + x[5]):
             return self.refuse(f"integrating from t = {current_time!r} s over {step_size!r} s gave a non-finite "

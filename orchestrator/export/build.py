@@ -4,6 +4,7 @@ pythonfmu imports the script from its own folder, so each FMU is staged in a tem
 
     <stage>/<module>.py      the FMU script: one import of the FMU class from <package>/fmu.py
     <stage>/<package>/ ...   every package it ships, copied whole (no caches)
+    <stage>/requirements.txt what the host's Python needs (the slave class's ``requirements``)
 
 and everything in ``<stage>`` ends up in the FMU's ``resources/``. The script gets a unique module name
 because all pythonfmu FMUs in one process share ``sys.modules`` (two scripts called ``fmu`` would collide).
@@ -17,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import importlib
 import importlib.metadata
 import importlib.util
 import json
@@ -118,7 +120,7 @@ def cached_fmus(which: Iterable[str] = ("plant", "controller"), root: Path | Non
 
 def build_digest(spec: FmuSpec) -> str:
     """sha256 of everything a built FMU depends on: the files of the packages it ships, this build code and the
-    native loader's source, pythonfmu's version, the building Python (executable, version, libpython) and
+    native loader's source, pythonfmu's version, the building Python (executable, version) and
     machine, and NMTF+'s compiled problem where one would be shipped."""
     from . import native_loader
 
@@ -130,10 +132,11 @@ def build_digest(spec: FmuSpec) -> str:
             if path.is_file() and not {"__pycache__", "_compiled"} & set(rel.parts) and path.suffix != ".pyc":
                 h.update(f"{name}/{rel}".encode())
                 h.update(path.read_bytes())
-    for path in (Path(__file__), Path(native_loader.__file__), Path(native_loader.__file__).with_name("loader.c")):
+    loader = Path(native_loader.__file__)
+    for path in (Path(__file__), loader, loader.with_name("loader.c"), loader.with_name("python_probe.py")):
         h.update(path.read_bytes())
     h.update("|".join((importlib.metadata.version("pythonfmu"), sys.executable, sys.version, platform.machine(),
-                       str(native_loader.libpython()), native_loader.unavailable() or "")).encode())
+                       native_loader.unavailable() or "")).encode())
     if spec.ships_nmtf_plus and importlib.util.find_spec("casadi") is not None:
         from nmtf_controller import plan
 
@@ -153,7 +156,7 @@ def build_one(spec: FmuSpec, out_dir: Path) -> Path:
             built = FmuBuilder.build_FMU(
                 script,
                 dest=out_dir / fmu_filename(spec.key),
-                project_files=[stage / name for name in spec.ships],
+                project_files=[*(stage / name for name in spec.ships), stage / "requirements.txt"],
                 documentation_folder=_documentation(spec, stage),
             )
     _add_native_loader(Path(built), spec.class_name)
@@ -191,6 +194,8 @@ def _stage(spec: FmuSpec, stage: Path) -> Path:
     script.write_text(_SCRIPT.format(cls=spec.class_name, module=module), encoding="utf-8")
     for name in spec.ships:
         shutil.copytree(spec.package_dir(name), stage / name, ignore=_IGNORE)
+    slave = getattr(importlib.import_module(module), spec.class_name)
+    (stage / "requirements.txt").write_text(slave.requirements_text(), encoding="utf-8")  # -> resources/
     for data in stage.glob("*/*.toml"):  # the same data as JSON, for a host Python without tomllib (3.10)
         data.with_suffix(".json").write_text(json.dumps(tomllib.loads(data.read_text(encoding="utf-8")), indent=1),
                                              encoding="utf-8")

@@ -1,28 +1,72 @@
 /* nmtf native loader: what it does and why is in orchestrator/export/native_loader.py.
-   Compiled at build time with -DNMTF_LIBPYTHON, -DNMTF_EXECUTABLE and -DNMTF_REAL_BINARY (string literals). */
-#include <Python.h> /* first, as Python asks; it also defines _GNU_SOURCE (dladdr, RTLD_DEFAULT) */
+   Compiled at build time with -DNMTF_MODEL, -DNMTF_GUID, -DNMTF_BUILD_PYTHON and -DNMTF_REAL_BINARY (string
+   literals) and with probe.h, which defines NMTF_PROBE: the source of python_probe.py as a string literal.
+   It includes no Python header and links no libpython: every Python function is looked up at run time, from
+   the interpreter already in the process or from the one it finds, and only the stable C API is used. */
+#define _GNU_SOURCE /* dladdr, RTLD_DEFAULT */
 #include <dlfcn.h>
+#include <errno.h>
 #include <limits.h>
 #include <pthread.h>
+#include <spawn.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/wait.h>
+#include <unistd.h>
 #include "fmi2Functions.h"
+#include "probe.h"
+
+extern char **environ;
 
 /* Marks a library as this loader: a master may keep it loaded until the process exits (the exit handler below
    makes that safe), where pythonfmu's own binary must be unloaded after use. */
 const int nmtf_native_loader = 1;
 
-static void *real;
-static char failure[4096];
-static pthread_once_t once = PTHREAD_ONCE_INIT;
-static void (*release_state)(void);
+#define ENV_PYTHON "NMTF_FMU_PYTHON"
+#define MAX_PATHS 256
 
-static void release_python_state(void) {
-    if (release_state) release_state();
-    release_state = NULL;
+/* ---- the Python C API, looked up at run time (stable ABI functions only) ---------------------------------- */
+
+typedef struct py_object PyObject;
+static struct {
+    int (*IsInitialized)(void);
+    void (*InitializeEx)(int);
+    void *(*SaveThread)(void);
+    int (*GILEnsure)(void);
+    void (*GILRelease)(int);
+    PyObject *(*RunString)(const char *, int, PyObject *, PyObject *);
+    PyObject *(*DictNew)(void);
+    int (*DictSet)(PyObject *, const char *, PyObject *);
+    PyObject *(*ListNew)(long);
+    int (*ListAppend)(PyObject *, PyObject *);
+    PyObject *(*Decode)(const char *);
+    const char *(*AsUTF8)(PyObject *);
+    void (*DecRef)(PyObject *);
+    void (*ErrPrint)(void);
+} py;
+enum { PY_FILE_INPUT = 257, PY_EVAL_INPUT = 258 };
+
+static int bind_python(void *lib) {
+#define BIND(field, name) if (!(*(void **)&py.field = dlsym(lib, name))) return 0;
+    BIND(IsInitialized, "Py_IsInitialized") BIND(InitializeEx, "Py_InitializeEx")
+    BIND(SaveThread, "PyEval_SaveThread") BIND(GILEnsure, "PyGILState_Ensure") BIND(GILRelease, "PyGILState_Release")
+    BIND(RunString, "PyRun_String") BIND(DictNew, "PyDict_New") BIND(DictSet, "PyDict_SetItemString")
+    BIND(ListNew, "PyList_New") BIND(ListAppend, "PyList_Append") BIND(Decode, "PyUnicode_DecodeFSDefault")
+    BIND(AsUTF8, "PyUnicode_AsUTF8") BIND(DecRef, "Py_DecRef") BIND(ErrPrint, "PyErr_Print")
+    return 1;
 }
+
+/* ---- state ------------------------------------------------------------------------------------------------ */
+
+static char failure[8192];       /* why no instance can be made (logged by every fmi2Instantiate) */
+static char requirements[PATH_MAX];
+static void *real;               /* pythonfmu's binary, once loaded */
+static int python_ready;         /* the FMU's requirements were found in the Python that runs it */
+static int started_failed;       /* a Python was loaded and did not start: final for this process */
+static pthread_mutex_t lock = PTHREAD_MUTEX_INITIALIZER;
+static void (*release_state)(void);
 
 #define POINTERS(X) X(fmi2SetDebugLogging) X(fmi2Instantiate) X(fmi2FreeInstance) X(fmi2SetupExperiment) \
     X(fmi2EnterInitializationMode) X(fmi2ExitInitializationMode) X(fmi2Terminate) X(fmi2Reset) \
@@ -35,6 +79,11 @@ static void release_python_state(void) {
 #define DECLARE(f) static f##TYPE *p_##f;
 POINTERS(DECLARE)
 
+static void release_python_state(void) {
+    if (release_state) release_state();
+    release_state = NULL;
+}
+
 static void fail(const char *format, ...) {
     va_list args;
     va_start(args, format);
@@ -42,66 +91,253 @@ static void fail(const char *format, ...) {
     va_end(args);
 }
 
-static int start_python(void) {
-    void *py = NULL;
-    if (!dlsym(RTLD_DEFAULT, "Py_IsInitialized")) {
-        py = dlopen(NMTF_LIBPYTHON, RTLD_NOW | RTLD_GLOBAL);
-        if (!py) {
-            fail("cannot load the Python library this FMU was built with (%s): %s", NMTF_LIBPYTHON, dlerror());
-            return 0;
+static void append(char *buf, size_t size, const char *format, ...) {
+    size_t used = strlen(buf);
+    if (used + 1 >= size) return;
+    va_list args;
+    va_start(args, format);
+    vsnprintf(buf + used, size - used, format, args);
+    va_end(args);
+}
+
+/* ---- running the probe in a Python ------------------------------------------------------------------------ */
+
+/* Run NMTF_PROBE in a fresh namespace of the current interpreter (GIL held) and evaluate `expression` there,
+   with `requirements_file` and, if given, `paths` and `executable` bound; returns a new reference or NULL. */
+static PyObject *probe_eval(const char *expression, PyObject *paths, const char *executable) {
+    PyObject *g = py.DictNew(), *result = NULL;
+    if (!g) return NULL;
+    PyObject *name = py.Decode("nmtf_probe"), *req = py.Decode(requirements);
+    if (name && req && py.DictSet(g, "__name__", name) == 0 && py.DictSet(g, "requirements_file", req) == 0
+        && (!paths || py.DictSet(g, "paths", paths) == 0)) {
+        PyObject *exe = executable ? py.Decode(executable) : NULL;
+        if (!executable || (exe && py.DictSet(g, "executable", exe) == 0)) {
+            PyObject *module = py.RunString(NMTF_PROBE, PY_FILE_INPUT, g, g);
+            if (module) {
+                py.DecRef(module);
+                result = py.RunString(expression, PY_EVAL_INPUT, g, g);
+            }
         }
+        if (exe) py.DecRef(exe);
     }
-#define SYM(name) ((__typeof__(&name))dlsym(py ? py : RTLD_DEFAULT, #name))
-    __typeof__(&Py_IsInitialized) is_initialized = SYM(Py_IsInitialized);
-    __typeof__(&PyConfig_InitPythonConfig) init_config = SYM(PyConfig_InitPythonConfig);
-    __typeof__(&PyConfig_SetBytesString) set_string = SYM(PyConfig_SetBytesString);
-    __typeof__(&PyConfig_Clear) clear_config = SYM(PyConfig_Clear);
-    __typeof__(&Py_InitializeFromConfig) initialize = SYM(Py_InitializeFromConfig);
-    __typeof__(&PyStatus_Exception) is_error = SYM(PyStatus_Exception);
-    __typeof__(&PyEval_SaveThread) release_gil = SYM(PyEval_SaveThread);
-    if (!is_initialized || !init_config || !set_string || !clear_config || !initialize || !is_error
-        || !release_gil) {
-        fail("the Python library in this process lacks the PyConfig API (Python >= 3.8 is needed)");
+    if (name) py.DecRef(name);
+    if (req) py.DecRef(req);
+    if (!result) py.ErrPrint();
+    py.DecRef(g);
+    return result;
+}
+
+/* The Python in this process can run the FMU: check the requirements there (a Python host). */
+static int check_python_in_process(void) {
+    int gil = py.GILEnsure();
+    PyObject *why = probe_eval("problem(requirements_file)", NULL, NULL);
+    const char *text = why ? py.AsUTF8(why) : NULL;
+    int ok = text && !*text;
+    if (!why || !text) fail(NMTF_MODEL ": checking its requirements (%s) in this process's Python failed (its "
+                            "traceback is on stderr)", requirements);
+    else if (!ok) fail(NMTF_MODEL ": the Python in this process cannot run it: %s", text);
+    if (why) py.DecRef(why);
+    py.GILRelease(gil);
+    return ok;
+}
+
+/* ---- finding a Python (a C/C++ host) ---------------------------------------------------------------------- */
+
+typedef struct {
+    char version[32], executable[PATH_MAX], libpython[PATH_MAX], home[2 * PATH_MAX + 2], problem[2048];
+    char *paths[MAX_PATHS];
+    int npaths, complete;
+} Probe;
+
+static void probe_free(Probe *p) {
+    for (int i = 0; i < p->npaths; i++) free(p->paths[i]);
+    p->npaths = 0;
+}
+
+static void take(char *field, size_t size, const char *value) { snprintf(field, size, "%s", value); }
+
+/* Run `python -c NMTF_PROBE requirements` and read its report; 0 if it could not be run or said nothing. */
+static int probe_run(const char *python, Probe *p, char *why, size_t why_size) {
+    memset(p, 0, sizeof *p);
+    int fds[2];
+    if (pipe(fds) != 0) {
+        snprintf(why, why_size, "pipe: %s", strerror(errno));
         return 0;
     }
-    if (is_initialized()) return 1;
-    PyConfig config;
-    init_config(&config);
-    config.install_signal_handlers = 0;
-    config.parse_argv = 0;
-    PyStatus status = set_string(&config, &config.executable, NMTF_EXECUTABLE);
-    if (!is_error(status)) status = initialize(&config);
-    clear_config(&config);
-    if (is_error(status)) {
-        fail("cannot start Python as %s: %s", NMTF_EXECUTABLE, status.err_msg ? status.err_msg : "unknown error");
+    posix_spawn_file_actions_t actions;
+    posix_spawn_file_actions_init(&actions);
+    posix_spawn_file_actions_adddup2(&actions, fds[1], STDOUT_FILENO);
+    posix_spawn_file_actions_addclose(&actions, fds[0]);
+    posix_spawn_file_actions_addopen(&actions, STDERR_FILENO, "/dev/null", 0, 0);
+    char *argv[] = {(char *)python, "-c", (char *)NMTF_PROBE, requirements, NULL};
+    pid_t pid;
+    int err = strchr(python, '/') ? posix_spawn(&pid, python, &actions, NULL, argv, environ)
+                                  : posix_spawnp(&pid, python, &actions, NULL, argv, environ);
+    posix_spawn_file_actions_destroy(&actions);
+    close(fds[1]);
+    if (err != 0) {
+        close(fds[0]);
+        snprintf(why, why_size, "cannot run it: %s", strerror(err));
         return 0;
     }
-    release_gil();
+    FILE *out = fdopen(fds[0], "r");
+    char line[PATH_MAX + 64];
+    while (out && fgets(line, sizeof line, out)) {
+        line[strcspn(line, "\n")] = 0;
+        char *eq = strchr(line, '=');
+        if (!eq) continue;
+        *eq = 0;
+        const char *key = line, *value = eq + 1;
+        if (!strcmp(key, "version")) take(p->version, sizeof p->version, value);
+        else if (!strcmp(key, "executable")) take(p->executable, sizeof p->executable, value);
+        else if (!strcmp(key, "libpython")) take(p->libpython, sizeof p->libpython, value);
+        else if (!strcmp(key, "home")) take(p->home, sizeof p->home, value);
+        else if (!strcmp(key, "problem")) take(p->problem, sizeof p->problem, value);
+        else if (!strcmp(key, "path") && p->npaths < MAX_PATHS) p->paths[p->npaths++] = strdup(value);
+        else if (!strcmp(key, "end")) p->complete = 1;
+    }
+    if (out) fclose(out); else close(fds[0]);
+    int status = 0;
+    while (waitpid(pid, &status, 0) < 0 && errno == EINTR) {}
+    if (!p->complete) {
+        snprintf(why, why_size, "it did not answer (is it a CPython?)");
+        probe_free(p);
+        return 0;
+    }
     return 1;
 }
 
-static void load(void) {
-    Dl_info self;
-    char path[PATH_MAX];
-    if (!dladdr((void *)&load, &self) || !self.dli_fname) {
-        fail("cannot find the folder of this FMU's binary");
-        return;
+/* Why the probed Python cannot be used, or NULL. */
+static const char *unusable(const Probe *p) {
+    if (*p->problem) return p->problem;
+    if (!*p->libpython) return "it has no shared libpython (it was built without --enable-shared)";
+    return NULL;
+}
+
+/* Load and start the probed interpreter in this process as that interpreter (its stdlib, its sys.path). */
+static int start_python(const Probe *p) {
+    started_failed = 1; /* until it has started: a libpython once loaded stays, so no other can be tried */
+    void *lib = dlopen(p->libpython, RTLD_NOW | RTLD_GLOBAL);
+    if (!lib) {
+        fail(NMTF_MODEL ": cannot load %s: %s", p->libpython, dlerror());
+        return 0;
     }
-    snprintf(path, sizeof path, "%s", self.dli_fname);
-    char *slash = strrchr(path, '/');
-    size_t dir = slash ? (size_t)(slash - path + 1) : 0;
-    snprintf(path + dir, sizeof path - dir, "%s", NMTF_REAL_BINARY);
-    if (!start_python()) return;
+    if (!bind_python(lib)) {
+        fail(NMTF_MODEL ": %s lacks the Python C API functions the loader uses", p->libpython);
+        return 0;
+    }
+    if (!py.IsInitialized()) {
+        /* PYTHONHOME for the start only: the interpreter then finds its own standard library, whatever the host's
+           program name and PATH are. Restored at once (the host's child processes never see it). */
+        const char *before = getenv("PYTHONHOME");
+        char *saved = before ? strdup(before) : NULL;
+        setenv("PYTHONHOME", p->home, 1);
+        py.InitializeEx(0); /* 0: no signal handlers (the host owns SIGINT) */
+        if (saved) { setenv("PYTHONHOME", saved, 1); free(saved); } else unsetenv("PYTHONHOME");
+        PyObject *paths = py.ListNew(0);
+        for (int i = 0; paths && i < p->npaths; i++) {
+            PyObject *item = py.Decode(p->paths[i]);
+            if (item) { py.ListAppend(paths, item); py.DecRef(item); }
+        }
+        PyObject *done = paths ? probe_eval("adopt(paths, executable)", paths, p->executable) : NULL;
+        if (paths) py.DecRef(paths);
+        if (!done) {
+            fail(NMTF_MODEL ": started %s but could not set its sys.path (traceback on stderr)", p->executable);
+            return 0;
+        }
+        py.DecRef(done);
+        py.SaveThread(); /* release the GIL: pythonfmu takes it per call */
+    }
+    started_failed = 0;
+    return 1;
+}
+
+/* The candidates in order: NMTF_FMU_PYTHON (if set, the only one), the build Python, python3 on PATH. */
+static int find_and_start_python(void) {
+    char tried[6144] = "", why[512];
+    const char *chosen = getenv(ENV_PYTHON);
+    const char *candidates[3];
+    const char *labels[3];
+    int n = 0;
+    if (chosen && *chosen) {
+        candidates[n] = chosen, labels[n++] = ENV_PYTHON;
+    } else {
+        candidates[n] = NMTF_BUILD_PYTHON, labels[n++] = "the build Python";
+        candidates[n] = "python3", labels[n++] = "python3 on PATH";
+    }
+    for (int i = 0; i < n; i++) {
+        Probe p;
+        if (candidates[i][0] == '/' && access(candidates[i], X_OK) != 0) {
+            append(tried, sizeof tried, "%s%s %s: %s", *tried ? "; " : "", labels[i], candidates[i], strerror(errno));
+            continue;
+        }
+        if (!probe_run(candidates[i], &p, why, sizeof why)) {
+            append(tried, sizeof tried, "%s%s %s: %s", *tried ? "; " : "", labels[i], candidates[i], why);
+            continue;
+        }
+        const char *bad = unusable(&p);
+        if (bad) {
+            append(tried, sizeof tried, "%s%s %s: %s", *tried ? "; " : "", labels[i], candidates[i], bad);
+            probe_free(&p);
+            continue;
+        }
+        int ok = start_python(&p);
+        probe_free(&p);
+        return ok;
+    }
+    fail(NMTF_MODEL ": no Python can run this FMU (tried %s%s). Set " ENV_PYTHON " to the python of a CPython "
+         "3.10-3.13 (built with --enable-shared, as pyenv, python.org and Linux distributions build it) that has "
+         "the packages in %s", tried, chosen && *chosen ? "" : "; " ENV_PYTHON " is not set", requirements);
+    return 0;
+}
+
+/* ---- loading pythonfmu's binary --------------------------------------------------------------------------- */
+
+static int here(char *dir, size_t size) {
+    Dl_info self;
+    if (!dladdr((void *)&here, &self) || !self.dli_fname) return 0;
+    snprintf(dir, size, "%s", self.dli_fname);
+    char *slash = strrchr(dir, '/');
+    if (!slash) return 0;
+    slash[1] = 0;
+    return 1;
+}
+
+/* Once per process (under `lock`): a Python that can run the FMU, then pythonfmu's binary. */
+static int ready(void) {
+    if (real && python_ready) return 1;
+    char dir[PATH_MAX], path[PATH_MAX];
+    if (!here(dir, sizeof dir)) {
+        fail(NMTF_MODEL ": cannot find the folder of this FMU's binary");
+        return 0;
+    }
+    snprintf(requirements, sizeof requirements, "%s../../resources/requirements.txt", dir);
+    if (!python_ready) {
+        if (started_failed) return 0;
+        void *in_process = dlsym(RTLD_DEFAULT, "Py_IsInitialized");
+        if (in_process && ((int (*)(void))in_process)()) {
+            if (!bind_python(RTLD_DEFAULT)) {
+                fail(NMTF_MODEL ": the Python in this process lacks the C API functions the loader uses");
+                return 0;
+            }
+            if (!check_python_in_process()) return 0; /* checked again next time: the user may install it */
+        } else if (!find_and_start_python()) {
+            return 0; /* tried again next time, unless a Python was loaded and failed (started_failed) */
+        }
+        python_ready = 1; /* for a Python it found, the probe checked the requirements in that interpreter */
+    }
+    if (real) return 1;
+    snprintf(path, sizeof path, "%s%s", dir, NMTF_REAL_BINARY);
     void *handle = dlopen(path, RTLD_NOW | RTLD_LOCAL);
     if (!handle) {
-        fail("cannot load pythonfmu's binary %s: %s", path, dlerror());
-        return;
+        fail(NMTF_MODEL ": cannot load pythonfmu's binary %s: %s", path, dlerror());
+        return 0;
     }
 #define RESOLVE(f) p_##f = (f##TYPE *)dlsym(handle, #f);
     POINTERS(RESOLVE)
     if (!p_fmi2Instantiate || !p_fmi2FreeInstance || !p_fmi2DoStep) {
-        fail("%s does not export the FMI 2.0 functions", path);
-        return;
+        fail(NMTF_MODEL ": %s does not export the FMI 2.0 functions", path);
+        return 0;
     }
     /* pythonfmu 0.7 resets a static shared_ptr in its ELF destructor, which at process exit runs after that
        static was destroyed (use after free; the heap is then corrupted, and e.g. scipy's libgfortran aborts
@@ -110,77 +346,197 @@ static void load(void) {
     release_state = (void (*)(void))dlsym(handle, "finalizePythonInterpreter");
     if (release_state) atexit(release_python_state);
     real = handle;
+    return 1;
 }
+
+/* ---- instances: the host's logger, and statuses that say what was logged ---------------------------------- */
+
+/* Our component: pythonfmu's, and the host's callbacks. pythonfmu's instance always logs (it forwards nothing
+   otherwise); the relay passes a message on when the host asked for its category, and errors always. A call
+   during which the FMU logged an error returns fmi2Error (pythonfmu returns OK or Discard there): a refused
+   value, a configuration error, an unknown value reference. */
+typedef struct {
+    fmi2Component real;
+    fmi2CallbackFunctions host, ours;
+    fmi2Status worst; /* the worst status logged during the current call */
+    int logging;      /* the host's loggingOn */
+    size_t ncategories;
+    char **categories;
+} Instance;
+
+static int wanted(const Instance *in, fmi2Status status, const char *category) {
+    if (status >= fmi2Error) return 1;
+    if (!in->logging) return 0;
+    if (!in->ncategories) return 1;
+    for (size_t i = 0; i < in->ncategories; i++)
+        if (category && !strcmp(in->categories[i], category)) return 1;
+    return 0;
+}
+
+/* pythonfmu passes each message as the format with no arguments: it is forwarded verbatim (as "%s"). */
+static void relay(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
+                  fmi2String message, ...) {
+    Instance *in = (Instance *)env;
+    if (status > in->worst && status <= fmi2Fatal) in->worst = status;
+    if (in->host.logger && wanted(in, status, category))
+        in->host.logger(in->host.componentEnvironment, name, status, category ? category : "logAll", "%s",
+                        message ? message : "");
+}
+
+/* pythonfmu delivers an instance's messages at the end of each call but not of fmi2Instantiate, and its
+   fmi2FreeInstance destroys the logger before the instance, whose destructor then delivers what is left through
+   the destroyed logger (a use after free that crashes once logging is on). An empty fmi2GetReal delivers them. */
+static void flush(Instance *in) {
+    in->worst = fmi2OK;
+    if (p_fmi2GetReal) p_fmi2GetReal(in->real, NULL, 0, NULL);
+}
+
+void fmi2FreeInstance(fmi2Component c);
+
+static void *host_alloc(size_t n, size_t size) { return calloc(n, size); }
+static void host_free(void *p) { free(p); }
 
 const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
 const char *fmi2GetVersion(void) { return fmi2Version; }
 
 fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String resources,
                               const fmi2CallbackFunctions *functions, fmi2Boolean visible, fmi2Boolean loggingOn) {
-    pthread_once(&once, load);
-    if (!real) {
+    char refused[1024] = "";
+    if (type != fmi2CoSimulation)
+        snprintf(refused, sizeof refused, NMTF_MODEL ": fmi2Instantiate refused: this FMU is for co-simulation "
+                 "only (fmi2CoSimulation), fmi2ModelExchange was requested");
+    else if (!guid || strcmp(guid, NMTF_GUID) != 0)
+        snprintf(refused, sizeof refused, NMTF_MODEL ": fmi2Instantiate refused: GUID %s is not this FMU's "
+                 "(%s): the model description and the binary are not from one FMU", guid ? guid : "(null)",
+                 NMTF_GUID);
+    else {
+        pthread_mutex_lock(&lock);
+        if (!ready()) snprintf(refused, sizeof refused, "%s", failure);
+        pthread_mutex_unlock(&lock);
+    }
+    if (*refused) {
         if (functions && functions->logger)
-            functions->logger(functions->componentEnvironment, name, fmi2Error, "logStatusError", "%s", failure);
+            functions->logger(functions->componentEnvironment, name, fmi2Error, "logStatusError", "%s", refused);
         return NULL;
     }
-    return p_fmi2Instantiate(name, type, guid, resources, functions, visible, loggingOn);
+    Instance *in = calloc(1, sizeof *in);
+    if (!in) return NULL;
+    if (functions) in->host = *functions;
+    in->ours = in->host;
+    in->ours.logger = relay;
+    in->ours.componentEnvironment = in;
+    if (!in->ours.allocateMemory || !in->ours.freeMemory) in->ours.allocateMemory = host_alloc,
+                                                          in->ours.freeMemory = host_free;
+    in->logging = loggingOn ? 1 : 0;
+    in->real = p_fmi2Instantiate(name, type, guid, resources, &in->ours, visible, fmi2True);
+    if (!in->real) {
+        free(in);
+        return NULL;
+    }
+    flush(in);
+    if (in->worst >= fmi2Error) { /* the FMU said it cannot run (its shipped code is not what was imported) */
+        fmi2FreeInstance(in);
+        return NULL;
+    }
+    return in;
 }
 
-#define CALL(f, ...) return p_##f ? p_##f(__VA_ARGS__) : fmi2Error
+static fmi2Status mapped(Instance *in, fmi2Status status) {
+    if (status < fmi2Error && in->worst >= fmi2Error) return fmi2Error;
+    if (status == fmi2OK && in->worst == fmi2Warning) return fmi2Warning;
+    return status;
+}
+
+#define CALL(f, ...) do { \
+        Instance *in = (Instance *)c; \
+        if (!in || !p_##f) return fmi2Error; \
+        in->worst = fmi2OK; \
+        return mapped(in, p_##f(in->real, __VA_ARGS__)); \
+    } while (0)
+#define CALL0(f) do { \
+        Instance *in = (Instance *)c; \
+        if (!in || !p_##f) return fmi2Error; \
+        in->worst = fmi2OK; \
+        return mapped(in, p_##f(in->real)); \
+    } while (0)
+
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cats[]) {
-    CALL(fmi2SetDebugLogging, c, on, n, cats); }
-void fmi2FreeInstance(fmi2Component c) { if (p_fmi2FreeInstance) p_fmi2FreeInstance(c); }
+    Instance *in = (Instance *)c;
+    if (!in) return fmi2Error;
+    for (size_t i = 0; i < in->ncategories; i++) free(in->categories[i]);
+    free(in->categories);
+    in->categories = NULL;
+    in->ncategories = 0;
+    in->logging = on ? 1 : 0;
+    if (on && n && cats) {
+        in->categories = calloc(n, sizeof *in->categories);
+        for (size_t i = 0; in->categories && i < n; i++)
+            if (cats[i]) in->categories[in->ncategories++] = strdup(cats[i]);
+    }
+    return fmi2OK;
+}
+
+void fmi2FreeInstance(fmi2Component c) {
+    Instance *in = (Instance *)c;
+    if (!in) return;
+    flush(in);
+    if (p_fmi2FreeInstance) p_fmi2FreeInstance(in->real);
+    for (size_t i = 0; i < in->ncategories; i++) free(in->categories[i]);
+    free(in->categories);
+    free(in);
+}
+
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDefined, fmi2Real tol, fmi2Real start,
                                fmi2Boolean stopDefined, fmi2Real stop) {
-    CALL(fmi2SetupExperiment, c, tolDefined, tol, start, stopDefined, stop); }
-fmi2Status fmi2EnterInitializationMode(fmi2Component c) { CALL(fmi2EnterInitializationMode, c); }
-fmi2Status fmi2ExitInitializationMode(fmi2Component c) { CALL(fmi2ExitInitializationMode, c); }
-fmi2Status fmi2Terminate(fmi2Component c) { CALL(fmi2Terminate, c); }
-fmi2Status fmi2Reset(fmi2Component c) { CALL(fmi2Reset, c); }
+    CALL(fmi2SetupExperiment, tolDefined, tol, start, stopDefined, stop); }
+fmi2Status fmi2EnterInitializationMode(fmi2Component c) { CALL0(fmi2EnterInitializationMode); }
+fmi2Status fmi2ExitInitializationMode(fmi2Component c) { CALL0(fmi2ExitInitializationMode); }
+fmi2Status fmi2Terminate(fmi2Component c) { CALL0(fmi2Terminate); }
+fmi2Status fmi2Reset(fmi2Component c) { CALL0(fmi2Reset); }
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[]) {
-    CALL(fmi2GetReal, c, vr, n, v); }
+    CALL(fmi2GetReal, vr, n, v); }
 fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[]) {
-    CALL(fmi2GetInteger, c, vr, n, v); }
+    CALL(fmi2GetInteger, vr, n, v); }
 fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[]) {
-    CALL(fmi2GetBoolean, c, vr, n, v); }
+    CALL(fmi2GetBoolean, vr, n, v); }
 fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[]) {
-    CALL(fmi2GetString, c, vr, n, v); }
+    CALL(fmi2GetString, vr, n, v); }
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]) {
-    CALL(fmi2SetReal, c, vr, n, v); }
+    CALL(fmi2SetReal, vr, n, v); }
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[]) {
-    CALL(fmi2SetInteger, c, vr, n, v); }
+    CALL(fmi2SetInteger, vr, n, v); }
 fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean v[]) {
-    CALL(fmi2SetBoolean, c, vr, n, v); }
+    CALL(fmi2SetBoolean, vr, n, v); }
 fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[]) {
-    CALL(fmi2SetString, c, vr, n, v); }
-fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) { CALL(fmi2GetFMUstate, c, s); }
-fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) { CALL(fmi2SetFMUstate, c, s); }
-fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s) { CALL(fmi2FreeFMUstate, c, s); }
+    CALL(fmi2SetString, vr, n, v); }
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) { CALL(fmi2GetFMUstate, s); }
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) { CALL(fmi2SetFMUstate, s); }
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s) { CALL(fmi2FreeFMUstate, s); }
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *size) {
-    CALL(fmi2SerializedFMUstateSize, c, s, size); }
+    CALL(fmi2SerializedFMUstateSize, s, size); }
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte bytes[], size_t size) {
-    CALL(fmi2SerializeFMUstate, c, s, bytes, size); }
+    CALL(fmi2SerializeFMUstate, s, bytes, size); }
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size_t size, fmi2FMUstate *s) {
-    CALL(fmi2DeSerializeFMUstate, c, bytes, size, s); }
+    CALL(fmi2DeSerializeFMUstate, bytes, size, s); }
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
                                         const fmi2ValueReference z[], size_t nz, const fmi2Real dv[],
                                         fmi2Real dz[]) {
-    CALL(fmi2GetDirectionalDerivative, c, u, nu, z, nz, dv, dz); }
+    CALL(fmi2GetDirectionalDerivative, u, nu, z, nz, dv, dz); }
 fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                                        const fmi2Integer order[], const fmi2Real v[]) {
-    CALL(fmi2SetRealInputDerivatives, c, vr, n, order, v); }
+    CALL(fmi2SetRealInputDerivatives, vr, n, order, v); }
 fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                                         const fmi2Integer order[], fmi2Real v[]) {
-    CALL(fmi2GetRealOutputDerivatives, c, vr, n, order, v); }
+    CALL(fmi2GetRealOutputDerivatives, vr, n, order, v); }
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean discard) {
-    CALL(fmi2DoStep, c, t, h, discard); }
-fmi2Status fmi2CancelStep(fmi2Component c) { CALL(fmi2CancelStep, c); }
-fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind k, fmi2Status *v) { CALL(fmi2GetStatus, c, k, v); }
+    CALL(fmi2DoStep, t, h, discard); }
+fmi2Status fmi2CancelStep(fmi2Component c) { CALL0(fmi2CancelStep); }
+fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind k, fmi2Status *v) { CALL(fmi2GetStatus, k, v); }
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind k, fmi2Real *v) {
-    CALL(fmi2GetRealStatus, c, k, v); }
+    CALL(fmi2GetRealStatus, k, v); }
 fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind k, fmi2Integer *v) {
-    CALL(fmi2GetIntegerStatus, c, k, v); }
+    CALL(fmi2GetIntegerStatus, k, v); }
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v) {
-    CALL(fmi2GetBooleanStatus, c, k, v); }
+    CALL(fmi2GetBooleanStatus, k, v); }
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind k, fmi2String *v) {
-    CALL(fmi2GetStringStatus, c, k, v); }
+    CALL(fmi2GetStringStatus, k, v); }

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 from fmpy.logging import addLoggerProxy
 from fmpy.model_description import ModelDescription
@@ -19,7 +20,7 @@ _NAMES = {base: [f"{base}[{j}]" for j in (1, 2, 3)] for base in ("q", "qd", "u",
 class FmuHarness:
     """One FMU instance driven with FMU2Slave; the FMU's log messages are kept in ``messages``."""
 
-    def __init__(self, unzipdir: Path, md: ModelDescription, instance_name: str):
+    def __init__(self, unzipdir: Path, md: ModelDescription, instance_name: str, may_fail: bool = False):
         self.md = md
         self.vr = {v.name: v.valueReference for v in md.modelVariables}
         self.types = {v.name: v.type for v in md.modelVariables}
@@ -31,8 +32,22 @@ class FmuHarness:
         addLoggerProxy(byref(self._callbacks))
         self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(unzipdir),
                              modelIdentifier=md.coSimulation.modelIdentifier, instanceName=instance_name)
-        self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
         self.freed = False
+        self.instantiated = True
+        try:
+            self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
+        except Exception:  # fmpy: "Failed to instantiate model" (fmi2Instantiate returned NULL)
+            self.instantiated, self.freed = False, True
+            if not may_fail:
+                raise
+
+    def status_of(self, call: Callable[[], object]) -> int:
+        """The FMI status of ``call`` (fmpy raises for fmi2Discard and worse; 0 if it returned)."""
+        try:
+            call()
+        except FMICallException as exc:
+            return exc.status
+        return 0
 
     def _log(self, _env: object, _name: bytes, status: int, _category: bytes, message: bytes) -> None:
         self.messages.append((status, message.decode("utf-8")))
@@ -114,8 +129,8 @@ def make_fmu() -> Iterator[Callable[[Path, ModelDescription, str], FmuHarness]]:
     """Factory of instantiated (not yet initialized) FMU instances, all freed after the test."""
     made: list[FmuHarness] = []
 
-    def make(unzipdir: Path, md: ModelDescription, name: str) -> FmuHarness:
-        h = FmuHarness(unzipdir, md, f"{name}{len(made)}")
+    def make(unzipdir: Path, md: ModelDescription, name: str, may_fail: bool = False) -> FmuHarness:
+        h = FmuHarness(unzipdir, md, f"{name}{len(made)}", may_fail)
         made.append(h)
         return h
 

@@ -428,7 +428,7 @@ def test_no_stable_default_design_refuses_every_step(make_controller: Make) -> N
     ctrl.initialize({**dict(zip(names("q_target"), QF_I, strict=True)), "sample_period": 0.2})
     assert any("NO STABLE DECENTRALISED PI DESIGN" in m and "sample_period" in m for m in ctrl.logged(ERROR))
     for t in (0.0, 0.2):
-        assert_refused(ctrl, lambda t=t: ctrl.fmu.doStep(t, 0.2), DISCARD, "no PI gain was set",
+        assert_refused(ctrl, lambda t=t: ctrl.fmu.doStep(t, 0.2), ERROR, "no PI gain was set",
                        "NO STABLE DECENTRALISED PI DESIGN")
     ctrl.fmu.reset()  # explicit gains at the same sample period: accepted (stable or not is the user's call)
     ctrl.initialize({**dict(zip(names("q_target"), QF_I, strict=True)), "sample_period": 0.2, "kp[1]": 1.0})
@@ -446,7 +446,7 @@ def test_a_measurement_that_is_not_one_is_refused_and_the_state_kept(make_contro
     rows, x = closed_loop(ctrl, X0_II, 5)
     before = outputs(ctrl)
     ctrl.set({**dict(zip(IN, x, strict=True)), name: bad})
-    assert_refused(ctrl, lambda: ctrl.fmu.doStep(5 * H, H), DISCARD, name, "is not a measurement of this arm")
+    assert_refused(ctrl, lambda: ctrl.fmu.doStep(5 * H, H), ERROR, name, "is not a measurement of this arm")
     assert outputs(ctrl) == before
     rows += closed_loop(ctrl, x, 7, k0=5)[0]  # the same step again, with a good measurement
     assert torques(rows) == [tuple(u) for u in expected]
@@ -455,7 +455,7 @@ def test_a_measurement_that_is_not_one_is_refused_and_the_state_kept(make_contro
 @pytest.mark.parametrize("h", [0.0, -1e-3, math.nan, math.inf])
 def test_bad_communication_step_is_refused(make_controller: Make, h: float) -> None:
     ctrl = started(make_controller)
-    assert_refused(ctrl, lambda: ctrl.fmu.doStep(0.0, h), DISCARD, "communication step size")
+    assert_refused(ctrl, lambda: ctrl.fmu.doStep(0.0, h), ERROR, "communication step size")
     assert torques(closed_loop(ctrl, X0_II, 3)[0]) == [tuple(u) for u in reference(config(), X0_II, 3).u.tolist()]
 
 
@@ -495,8 +495,8 @@ def test_bad_parameter_is_logged_kept_and_stops_the_run(make_controller: Make, n
     assert len(errors) == 1 and name in errors[0] and "refused" in errors[0], ctrl.messages
     assert _get_any(ctrl, name) == old
     ctrl.fmu.exitInitializationMode()
-    assert_refused(ctrl, lambda: ctrl.fmu.doStep(0.0, H), DISCARD, name)
-    assert_refused(ctrl, lambda: ctrl.fmu.doStep(0.0, H), DISCARD, name)  # every step, until fixed
+    assert_refused(ctrl, lambda: ctrl.fmu.doStep(0.0, H), ERROR, name)
+    assert_refused(ctrl, lambda: ctrl.fmu.doStep(0.0, H), ERROR, name)  # every step, until fixed
     ctrl.fmu.reset()  # and the instance is usable again
     ctrl.initialize(dict(zip(IN, X0_II, strict=True)))
     assert torques(closed_loop(ctrl, X0_II, 3)[0]) == [tuple(u) for u in reference(config(), X0_II, 3).u.tolist()]
@@ -518,7 +518,7 @@ def test_non_finite_measurement_at_initialization_fails_it(make_controller: Make
     ctrl = make_controller()
     ctrl.initialize({"q[2]": math.nan})
     assert any("q[2]" in m and "initialization failed" in m for m in ctrl.logged(ERROR))
-    assert_refused(ctrl, lambda: ctrl.fmu.doStep(0.0, H), DISCARD, "not initialized")
+    assert_refused(ctrl, lambda: ctrl.fmu.doStep(0.0, H), ERROR, "not initialized")
 
 
 def test_fixed_parameter_cannot_change_after_initialization(make_controller: Make) -> None:
@@ -526,7 +526,7 @@ def test_fixed_parameter_cannot_change_after_initialization(make_controller: Mak
     ctrl.set({"q_target[1]": 0.2})
     assert "q_target[1]" in ctrl.logged(ERROR)[0] and "after initialization" in ctrl.logged(ERROR)[0]
     assert ctrl.get(["q_target[1]"]) == [QF_II[0]]
-    assert_refused(ctrl, lambda: ctrl.fmu.doStep(0.0, H), DISCARD, "q_target[1]")
+    assert_refused(ctrl, lambda: ctrl.fmu.doStep(0.0, H), ERROR, "q_target[1]")
 
 
 def test_outputs_cannot_be_set(make_controller: Make) -> None:
@@ -534,7 +534,7 @@ def test_outputs_cannot_be_set(make_controller: Make) -> None:
     ctrl.set({"u[1]": 0.0})
     assert "u[1]" in ctrl.logged(ERROR)[0]
     assert ctrl.get(["u[1]"]) == [gravity(MODEL, Q0_II)[0]]
-    assert_refused(ctrl, lambda: ctrl.fmu.doStep(0.0, H), DISCARD, "u[1]")
+    assert_refused(ctrl, lambda: ctrl.fmu.doStep(0.0, H), ERROR, "u[1]")
 
 
 def test_unreadable_fmu_state_is_refused_and_the_state_kept(make_controller: Make) -> None:
@@ -544,7 +544,7 @@ def test_unreadable_fmu_state_is_refused_and_the_state_kept(make_controller: Mak
     good = ctrl.fmu.serializeFMUstate(ctrl.fmu.getFMUstate())
     ctrl.fmu.setFMUstate(ctrl.fmu.deSerializeFMUstate(b"not a state"))
     assert outputs(ctrl) == before and "setFMUstate refused" in ctrl.logged(ERROR)[0]
-    assert_refused(ctrl, lambda: ctrl.fmu.doStep(5 * H, H), DISCARD, "setFMUstate")
+    assert_refused(ctrl, lambda: ctrl.fmu.doStep(5 * H, H), ERROR, "setFMUstate")
     ctrl.fmu.setFMUstate(ctrl.fmu.deSerializeFMUstate(good))
     expected = reference(config(), X0_II, 9).u.tolist()[5:]
     assert torques(closed_loop(ctrl, x, 4, k0=5)[0]) == [tuple(u) for u in expected]
@@ -555,10 +555,9 @@ def test_fmu_refuses_when_the_imported_controller_code_is_not_the_shipped_one(
     unzipped = Path(extract(str(controller_fmu), unzipdir=str(tmp_path / "fmu")))
     law = unzipped / "resources" / "nmtf_controller" / "switching.py"
     law.write_text(law.read_text() + "\n# a different build\n")  # this process already imported the original
-    ctrl = make_fmu(unzipped, read_model_description(str(unzipped)), "stale")
-    ctrl.initialize()
+    ctrl = make_fmu(unzipped, read_model_description(str(unzipped)), "stale", may_fail=True)
+    assert not ctrl.instantiated  # fmi2Instantiate returned NULL, saying why
     assert any("nmtf_controller" in m and "differs" in m for m in ctrl.logged(ERROR))
-    assert_refused(ctrl, lambda: ctrl.fmu.doStep(0.0, H), DISCARD, "nmtf_controller", "differs")
 
 
 _SEQUENTIAL_RUNS = """

@@ -261,7 +261,7 @@ def test_non_finite_torque_is_refused_and_the_state_kept(make_plant: MakePlant, 
     run(plant, steps[:2])
     before = plant.get(STATE)
     plant.set({f"u[{j}]": bad})
-    assert_refused(plant, lambda: plant.fmu.doStep(0.002, 1e-3), DISCARD, f"u[{j}]")
+    assert_refused(plant, lambda: plant.fmu.doStep(0.002, 1e-3), ERROR, f"u[{j}]")
     assert plant.get(STATE) == before
     assert run(plant, steps[2:], t0=0.002) == reference((*Q0_DEFAULT, 0, 0, 0), steps)[2:]
 
@@ -272,7 +272,7 @@ def test_bad_communication_step_is_refused_and_the_state_kept(make_plant: MakePl
     steps = torques(2)
     run(plant, steps[:1])
     before = plant.get(STATE)
-    assert_refused(plant, lambda: plant.fmu.doStep(1e-3, h), DISCARD, "communication step size")
+    assert_refused(plant, lambda: plant.fmu.doStep(1e-3, h), ERROR, "communication step size")
     assert plant.get(STATE) == before
     assert run(plant, steps[1:], t0=1e-3) == reference((*Q0_DEFAULT, 0, 0, 0), steps)[1:]
 
@@ -285,26 +285,27 @@ BAD_PARAMETERS = [
 ]
 
 
-def set_in_initialization_mode(plant: FmuHarness, values: dict[str, float]) -> None:
+def set_in_initialization_mode(plant: FmuHarness, values: dict[str, float]) -> int:
+    """setupExperiment, enterInitializationMode, one setReal of ``values``: its status."""
     plant.fmu.setupExperiment(startTime=0.0)
     plant.fmu.enterInitializationMode()
-    plant.set(values)
+    return plant.status_of(lambda: plant.set(values))
 
 
-# pythonfmu 0.7 gives setReal no non-OK status short of fmi2Fatal, and an exception in the slave corrupts the
-# wrapper's reference counts (the process segfaults a few errors later). So a refused parameter is logged at
-# once, keeps its value, and doStep returns fmi2Discard until it is set to an acceptable value.
+# A refused parameter is refused by its setReal (fmi2Error, the native loader's status for a call that logged an
+# error), logged at once, keeps its value, and exitInitializationMode and every doStep return fmi2Error until it
+# is set to an acceptable value or the FMU is reset.
 
 @pytest.mark.parametrize(("name", "bad"), BAD_PARAMETERS)
 def test_bad_parameter_is_logged_kept_and_stops_the_run(make_plant: MakePlant, name: str, bad: float) -> None:
     plant = make_plant()
     old = plant.get([name])
-    set_in_initialization_mode(plant, {name: bad})
+    assert set_in_initialization_mode(plant, {name: bad}) == ERROR
     errors = plant.logged(ERROR)
     assert len(errors) == 1 and name in errors[0] and "refused" in errors[0]
     assert plant.get([name]) == old
-    plant.fmu.exitInitializationMode()
-    assert_refused(plant, lambda: plant.fmu.doStep(0.0, 1e-3), DISCARD, name)
+    assert_refused(plant, plant.fmu.exitInitializationMode, ERROR, "initialization refused", name)
+    assert_refused(plant, lambda: plant.fmu.doStep(0.0, 1e-3), ERROR, name)
     plant.fmu.reset()  # and the instance is usable again
     steps = torques(3)
     plant.initialize()
@@ -316,7 +317,7 @@ def test_refused_parameter_can_be_corrected_before_initialization(make_plant: Ma
                                                                   bad: float) -> None:
     plant = make_plant()
     good = plant.get([name])[0]
-    set_in_initialization_mode(plant, {name: bad})
+    assert set_in_initialization_mode(plant, {name: bad}) == ERROR
     plant.set({name: good})
     plant.fmu.exitInitializationMode()
     steps = torques(3)
@@ -325,19 +326,19 @@ def test_refused_parameter_can_be_corrected_before_initialization(make_plant: Ma
 
 def test_fixed_parameter_cannot_change_after_initialization(make_plant: MakePlant) -> None:
     plant = started(make_plant)
-    plant.set({"payload.mass": 1.0})
+    assert plant.status_of(lambda: plant.set({"payload.mass": 1.0})) == ERROR
     assert "payload.mass" in plant.logged(ERROR)[0] and "after initialization" in plant.logged(ERROR)[0]
     assert plant.get(["payload.mass"]) == [0.0]
-    assert_refused(plant, lambda: plant.fmu.doStep(0.0, 1e-3), DISCARD, "payload.mass")
+    assert_refused(plant, lambda: plant.fmu.doStep(0.0, 1e-3), ERROR, "payload.mass")
     assert plant.get(STATE) == [*Q0_DEFAULT, 0.0, 0.0, 0.0]
 
 
 def test_outputs_cannot_be_set(make_plant: MakePlant) -> None:
     plant = started(make_plant)
-    plant.set({"q[1]": 0.0})
+    assert plant.status_of(lambda: plant.set({"q[1]": 0.0})) == ERROR
     assert "q[1]" in plant.logged(ERROR)[0]
     assert plant.get(["q[1]"]) == [Q0_DEFAULT[0]]
-    assert_refused(plant, lambda: plant.fmu.doStep(0.0, 1e-3), DISCARD, "q[1]")
+    assert_refused(plant, lambda: plant.fmu.doStep(0.0, 1e-3), ERROR, "q[1]")
 
 
 def test_unreadable_fmu_state_is_refused_and_the_state_kept(make_plant: MakePlant) -> None:
@@ -345,9 +346,10 @@ def test_unreadable_fmu_state_is_refused_and_the_state_kept(make_plant: MakePlan
     run(plant, torques(5))
     before = plant.get(STATE)
     good = plant.fmu.serializeFMUstate(plant.fmu.getFMUstate())
-    plant.fmu.setFMUstate(plant.fmu.deSerializeFMUstate(b"not a state"))
-    assert plant.get(STATE) == before and "setFMUstate refused" in plant.logged(ERROR)[0]
-    assert_refused(plant, lambda: plant.fmu.doStep(0.005, 1e-3), DISCARD, "setFMUstate")
+    assert_refused(plant, lambda: plant.fmu.setFMUstate(plant.fmu.deSerializeFMUstate(b"not a state")), ERROR,
+                   "setFMUstate refused")
+    assert plant.get(STATE) == before
+    assert_refused(plant, lambda: plant.fmu.doStep(0.005, 1e-3), ERROR, "setFMUstate")
     plant.fmu.setFMUstate(plant.fmu.deSerializeFMUstate(good))  # a valid state clears the refusal
     steps = torques(8)
     assert run(plant, steps[5:], t0=0.005) == reference((*Q0_DEFAULT, 0, 0, 0), steps)[5:]
@@ -390,10 +392,9 @@ def test_fmu_refuses_when_the_imported_package_is_not_the_shipped_one(plant_fmu:
     unzipped = Path(extract(str(plant_fmu), unzipdir=str(tmp_path / "fmu")))
     dyn = unzipped / "resources" / "puma_plant" / "dynamics.py"
     dyn.write_text(dyn.read_text() + "\n# a different build\n")  # this process already imported the original
-    plant = make_fmu(unzipped, read_model_description(str(unzipped)), "stale")
-    plant.initialize()
+    plant = make_fmu(unzipped, read_model_description(str(unzipped)), "stale", may_fail=True)
+    assert not plant.instantiated  # fmi2Instantiate returned NULL, saying why
     assert any("puma_plant" in m and "differs" in m for m in plant.logged(ERROR))
-    assert_refused(plant, lambda: plant.fmu.doStep(0.0, 1e-3), DISCARD, "puma_plant", "differs")
 
 
 # ---- other hosts -------------------------------------------------------------------------------------------------

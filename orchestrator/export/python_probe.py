@@ -1,0 +1,139 @@
+"""What the native loader asks of a Python: can it run this FMU, and where are its library and packages?
+
+The loader (``loader.c``) carries this file's source and uses it two ways:
+
+- **A C/C++ host** (no Python in the process): for each candidate interpreter (``NMTF_FMU_PYTHON``, the build
+  Python, ``python3`` on ``PATH``) it runs ``<python> -c <this source> <resources>/requirements.txt`` and reads
+  the ``key=value`` lines :func:`report` prints: the version, the executable, the shared libpython, the home
+  (``PYTHONHOME``), every ``sys.path`` entry and the :func:`problem` (empty if none). It then starts that
+  libpython and calls :func:`adopt` in it with the reported paths, so the FMU sees exactly that interpreter's
+  packages (a virtual environment's too) and nothing else.
+- **A Python host** (fmpy, libcosimpy, ...): it runs this source in the host's interpreter and refuses the
+  instance with :func:`problem`'s text if there is one.
+
+It runs under whatever interpreter it is asked (possibly an old one, so that it can say it is too old): standard
+library only, no syntax newer than Python 3.6 (f-strings, no walrus).
+"""
+
+import os
+import re
+import sys
+
+MIN_VERSION = (3, 10)
+_SPEC = re.compile(r"\s*(==|!=|<=|>=|<|>)\s*([0-9][0-9A-Za-z.]*)\s*$")
+_OPS = {"==": lambda a, b: a == b, "!=": lambda a, b: a != b, "<=": lambda a, b: a <= b,
+        ">=": lambda a, b: a >= b, "<": lambda a, b: a < b, ">": lambda a, b: a > b}
+
+
+def version_tuple(text):
+    """(3, 12, 1) for "3.12.1", (0, 7) for "0.7rc1": the leading integer of each dotted part, at most three."""
+    parts = []
+    for piece in text.split(".")[:3]:
+        digits = re.match(r"\d+", piece)
+        if digits is None:
+            break
+        parts.append(int(digits.group()))
+    return tuple(parts)
+
+
+def requirements(path):
+    """The requirements in ``path`` (one per line, ``name`` or ``name>=a,<b``; ``#`` starts a comment) as
+    (line, name, [(operator, version), ...])."""
+    out = []
+    with open(path, encoding="utf-8") as f:
+        for raw in f:
+            line = raw.split("#", 1)[0].strip()
+            if not line:
+                continue
+            name = re.match(r"[A-Za-z0-9][A-Za-z0-9._-]*", line)
+            if name is None:
+                raise ValueError(f"cannot read requirement {line!r} in {path}")
+            rest = line[name.end():].strip()
+            specs = []
+            for spec in filter(None, (s.strip() for s in rest.split(","))):
+                found = _SPEC.match(spec)
+                if found is None:
+                    raise ValueError(f"cannot read version {spec!r} of requirement {line!r} in {path}")
+                specs.append((found.group(1), version_tuple(found.group(2))))
+            out.append((line, name.group(), specs))
+    return out
+
+
+def _dotted(numbers):
+    return ".".join(str(n) for n in numbers)
+
+
+def _installed_version(name):
+    try:
+        from importlib import metadata
+    except ImportError:  # Python < 3.8: only presence can be checked
+        return None
+    try:
+        return metadata.version(name)
+    except Exception:
+        return None
+
+
+def problem(path):
+    """The empty string if this interpreter can run the FMU whose requirements are in ``path``, else one line saying what is
+    missing and the command that installs it."""
+    here = f"Python {_dotted(sys.version_info[:3])} ({sys.executable or 'embedded'})"
+    if sys.version_info[:2] < MIN_VERSION:
+        return f"{here} is too old: the FMU needs CPython >= {_dotted(MIN_VERSION)}"
+    import importlib.util
+
+    missing = []
+    for line, name, specs in requirements(path):
+        module = name.lower().replace("-", "_")
+        if importlib.util.find_spec(module) is None:
+            missing.append(line)
+            continue
+        have = _installed_version(name)
+        if have is not None and not all(_OPS[op](version_tuple(have), want) for op, want in specs):
+            missing.append(f"{line} (it has {have})")
+    if not missing:
+        return ""
+    wanted = " ".join(f"'{line}'" for line, _, _ in requirements(path))
+    return "{} lacks {}; install with: {} -m pip install {}".format(here, ", ".join(missing),
+                                                                 sys.executable or "python", wanted)
+
+
+def libpython():
+    """The interpreter's shared libpython, or "" (a static build cannot be loaded by a C host)."""
+    import sysconfig
+
+    if not sysconfig.get_config_var("Py_ENABLE_SHARED"):
+        return ""
+    name = sysconfig.get_config_var("INSTSONAME") or sysconfig.get_config_var("LDLIBRARY") or ""
+    path = os.path.join(sysconfig.get_config_var("LIBDIR") or "", name)
+    return path if name and os.path.isfile(path) else ""
+
+
+def report(path):
+    """Print what the loader needs to start this interpreter in a C host, one ``key=value`` per line."""
+    home = sys.base_prefix if sys.base_exec_prefix == sys.base_prefix else sys.base_prefix + ":" + sys.base_exec_prefix
+    try:
+        why = problem(path)
+    except Exception as exc:  # an unreadable requirements file, say: the loader reports it
+        why = f"cannot check the requirements: {type(exc).__name__}: {exc}"
+    lines = ["version=" + _dotted(sys.version_info[:3]), "executable=" + (sys.executable or ""),
+             "libpython=" + libpython(), "home=" + home]
+    lines += ["path=" + p for p in sys.path if p and "\n" not in p]
+    lines += ["problem=" + why.replace("\n", " "), "end=1"]
+    out = getattr(sys.stdout, "buffer", None)
+    for line in lines:
+        if out is not None:
+            out.write(os.fsencode(line) + b"\n")
+        else:
+            print(line)
+
+
+def adopt(paths, executable):
+    """Make the interpreter the loader started look exactly like the one it asked: its ``sys.path`` and
+    executable."""
+    sys.path[:] = list(paths)
+    sys.executable = executable
+
+
+if __name__ == "__main__":
+    report(sys.argv[1])
