@@ -75,8 +75,8 @@ def _installed_version(name):
 
 
 def problem(path):
-    """The empty string if this interpreter can run the FMU whose requirements are in ``path``, else one line saying what is
-    missing and the command that installs it."""
+    """The empty string if this interpreter can run the FMU whose requirements are in ``path``, else one line
+    saying what is missing and the command that installs it."""
     here = f"Python {_dotted(sys.version_info[:3])} ({sys.executable or 'embedded'})"
     if sys.version_info[:2] < MIN_VERSION:
         return f"{here} is too old: the FMU needs CPython >= {_dotted(MIN_VERSION)}"

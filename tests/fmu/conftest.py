@@ -76,6 +76,13 @@ class FmuHarness:
         for kind, (refs, vals) in batches.items():
             setters[kind](refs, vals)
 
+    def try_set_any(self, values: Mapping[str, float | int | bool]) -> int:
+        """:meth:`set_any`, every batch attempted: the worst status (0 OK, 3 fmi2Error for a refused value)."""
+        worst = 0
+        for name, value in values.items():
+            worst = max(worst, self.status_of(lambda n=name, v=value: self.set_any({n: v})))
+        return worst
+
     def get(self, names: Sequence[str]) -> list[float]:
         """One batched getReal."""
         return self.fmu.getReal([self.vr[n] for n in names])

@@ -478,14 +478,14 @@ def test_calls_in_the_wrong_state_are_refused(case: Case, name: str) -> None:
 def test_set_on_an_output_and_unknown_references_are_refused(case: Case) -> None:
     h = _start(case.make(), case.key)
     y = next(v for v in _outputs(case.md) if v.type == "Real")
-    h.fmu.setReal([y.valueReference], [1.0])
+    assert h.status_of(lambda: h.fmu.setReal([y.valueReference], [1.0])) == ERROR
     assert y.name in h.logged(ERROR)[-1]
-    assert h.fmu.getReal([999_999]) != [0.0] and "999999" in h.logged(ERROR)[-1]  # NaN and a message
-    with pytest.raises(FMICallException):
+    assert h.status_of(lambda: h.fmu.getReal([999_999])) == ERROR and "999999" in h.logged(ERROR)[-1]
+    with pytest.raises(FMICallException) as refused:
         h.fmu.doStep(0.0, H)
-    assert y.name in h.logged(ERROR)[-1]
+    assert refused.value.status == ERROR and y.name in h.logged(ERROR)[-1]
     h.fmu.reset()
-    h.fmu.setReal([999_999], [1.0])
+    assert h.status_of(lambda: h.fmu.setReal([999_999], [1.0])) == ERROR
     assert "999999" in h.logged(ERROR)[-1]
     h.fmu.reset()
     _start(h, case.key)
@@ -550,8 +550,9 @@ def bad_input_host(fmus: Mapping[str, str], workdir: str) -> None:
             if kind == "parameter":
                 h.fmu.setupExperiment(startTime=0.0)
                 h.fmu.enterInitializationMode()
-                h.set_any({**GOOD[key], name: value})
-                h.fmu.exitInitializationMode()
+                h.set_any(GOOD[key])
+                result["set_status"] = h.try_set_any({name: value})
+                result["exit_status"] = h.status_of(h.fmu.exitInitializationMode)
             else:
                 h.initialize(GOOD[key])
                 steps(h, key, 0, 2)
@@ -607,10 +608,11 @@ def test_bad_input_is_refused_named_and_survivable(bad_input_results: dict, bad:
     _, kind, name, _ = bad
     r = bad_input_results["cases"][_case_id(bad)]
     assert "exception" not in r, r
-    assert r["status"] not in (0, 4), r  # refused (fmi2Discard), never OK, never fmi2Fatal
+    assert r["status"] == ERROR, r  # refused with fmi2Error (not Discard: a shorter step would not help)
     assert (name if kind != "step" else "communication step size") in r["message"], r
     if kind == "parameter":
         assert r["logged_at_set"], r  # at once, when it was set
+        assert r["set_status"] == ERROR and r["exit_status"] == ERROR, r  # the set, and the initialization
     else:
         assert r["unchanged"], r  # the refused step changed nothing
     assert r["recovered"], r  # and the FMU runs on (the next good step, or after fmi2Reset)

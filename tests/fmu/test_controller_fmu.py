@@ -425,7 +425,8 @@ def test_any_gain_set_means_the_table_is_used_as_given(make_controller: Make) ->
 
 def test_no_stable_default_design_refuses_every_step(make_controller: Make) -> None:
     ctrl = make_controller()
-    ctrl.initialize({**dict(zip(names("q_target"), QF_I, strict=True)), "sample_period": 0.2})
+    assert ctrl.status_of(lambda: ctrl.initialize({**dict(zip(names("q_target"), QF_I, strict=True)),
+                                                   "sample_period": 0.2})) == ERROR  # exitInitializationMode
     assert any("NO STABLE DECENTRALISED PI DESIGN" in m and "sample_period" in m for m in ctrl.logged(ERROR))
     for t in (0.0, 0.2):
         assert_refused(ctrl, lambda t=t: ctrl.fmu.doStep(t, 0.2), ERROR, "no PI gain was set",
@@ -459,6 +460,14 @@ def test_bad_communication_step_is_refused(make_controller: Make, h: float) -> N
     assert torques(closed_loop(ctrl, X0_II, 3)[0]) == [tuple(u) for u in reference(config(), X0_II, 3).u.tolist()]
 
 
+def test_a_step_of_too_many_samples_is_discarded_and_a_shorter_one_accepted(make_controller: Make) -> None:
+    ctrl = started(make_controller)
+    ctrl.messages.clear()
+    assert ctrl.status_of(lambda: ctrl.fmu.doStep(0.0, 1e6)) == DISCARD  # 1e9 samples of 1 ms
+    assert not ctrl.logged(ERROR) and "more than" in ctrl.logged(DISCARD)[0], ctrl.messages
+    assert torques(closed_loop(ctrl, X0_II, 3)[0]) == [tuple(u) for u in reference(config(), X0_II, 3).u.tolist()]
+
+
 BAD_PARAMETERS = [
     ("q_target[1]", math.radians(170.0)), ("q_target[2]", math.radians(50.0)), ("q_target[3]", math.radians(-46.0)),
     ("q_target[3]", math.radians(226.0)), ("q_target[1]", math.nan), ("qd_target[2]", math.inf),
@@ -474,10 +483,11 @@ BAD_PARAMETERS = [
 ]
 
 
-def set_in_initialization_mode(fmu: FmuHarness, values: dict[str, Any]) -> None:
+def set_in_initialization_mode(fmu: FmuHarness, values: dict[str, Any]) -> int:
+    """setupExperiment, enterInitializationMode, set ``values``: the worst status of the sets."""
     fmu.fmu.setupExperiment(startTime=0.0)
     fmu.fmu.enterInitializationMode()
-    fmu.set_any(values)
+    return fmu.try_set_any(values)
 
 
 def _get_any(fmu: FmuHarness, name: str) -> Any:
@@ -490,11 +500,11 @@ def _get_any(fmu: FmuHarness, name: str) -> Any:
 def test_bad_parameter_is_logged_kept_and_stops_the_run(make_controller: Make, name: str, bad: float) -> None:
     ctrl = make_controller()
     old = _get_any(ctrl, name)
-    set_in_initialization_mode(ctrl, {name: bad})
+    assert set_in_initialization_mode(ctrl, {name: bad}) == ERROR  # the set is refused, with fmi2Error
     errors = ctrl.logged(ERROR)
     assert len(errors) == 1 and name in errors[0] and "refused" in errors[0], ctrl.messages
     assert _get_any(ctrl, name) == old
-    ctrl.fmu.exitInitializationMode()
+    assert_refused(ctrl, ctrl.fmu.exitInitializationMode, ERROR, "initialization refused", name)
     assert_refused(ctrl, lambda: ctrl.fmu.doStep(0.0, H), ERROR, name)
     assert_refused(ctrl, lambda: ctrl.fmu.doStep(0.0, H), ERROR, name)  # every step, until fixed
     ctrl.fmu.reset()  # and the instance is usable again
@@ -508,7 +518,7 @@ def test_refused_parameter_can_be_corrected_before_initialization(make_controlle
                                                                   bad: float) -> None:
     ctrl = make_controller()
     good = _get_any(ctrl, name)
-    set_in_initialization_mode(ctrl, {name: bad, **dict(zip(IN, X0_II, strict=True))})
+    assert set_in_initialization_mode(ctrl, {name: bad, **dict(zip(IN, X0_II, strict=True))}) == ERROR
     ctrl.set_any({name: good})
     ctrl.fmu.exitInitializationMode()
     assert torques(closed_loop(ctrl, X0_II, 3)[0]) == [tuple(u) for u in reference(config(), X0_II, 3).u.tolist()]
@@ -516,14 +526,14 @@ def test_refused_parameter_can_be_corrected_before_initialization(make_controlle
 
 def test_non_finite_measurement_at_initialization_fails_it(make_controller: Make) -> None:
     ctrl = make_controller()
-    ctrl.initialize({"q[2]": math.nan})
+    assert ctrl.status_of(lambda: ctrl.initialize({"q[2]": math.nan})) == ERROR
     assert any("q[2]" in m and "initialization failed" in m for m in ctrl.logged(ERROR))
     assert_refused(ctrl, lambda: ctrl.fmu.doStep(0.0, H), ERROR, "not initialized")
 
 
 def test_fixed_parameter_cannot_change_after_initialization(make_controller: Make) -> None:
     ctrl = started(make_controller)
-    ctrl.set({"q_target[1]": 0.2})
+    assert ctrl.status_of(lambda: ctrl.set({"q_target[1]": 0.2})) == ERROR
     assert "q_target[1]" in ctrl.logged(ERROR)[0] and "after initialization" in ctrl.logged(ERROR)[0]
     assert ctrl.get(["q_target[1]"]) == [QF_II[0]]
     assert_refused(ctrl, lambda: ctrl.fmu.doStep(0.0, H), ERROR, "q_target[1]")
@@ -531,7 +541,7 @@ def test_fixed_parameter_cannot_change_after_initialization(make_controller: Mak
 
 def test_outputs_cannot_be_set(make_controller: Make) -> None:
     ctrl = started(make_controller)
-    ctrl.set({"u[1]": 0.0})
+    assert ctrl.status_of(lambda: ctrl.set({"u[1]": 0.0})) == ERROR
     assert "u[1]" in ctrl.logged(ERROR)[0]
     assert ctrl.get(["u[1]"]) == [gravity(MODEL, Q0_II)[0]]
     assert_refused(ctrl, lambda: ctrl.fmu.doStep(0.0, H), ERROR, "u[1]")
@@ -542,8 +552,9 @@ def test_unreadable_fmu_state_is_refused_and_the_state_kept(make_controller: Mak
     _, x = closed_loop(ctrl, X0_II, 5)
     before = outputs(ctrl)
     good = ctrl.fmu.serializeFMUstate(ctrl.fmu.getFMUstate())
-    ctrl.fmu.setFMUstate(ctrl.fmu.deSerializeFMUstate(b"not a state"))
-    assert outputs(ctrl) == before and "setFMUstate refused" in ctrl.logged(ERROR)[0]
+    assert_refused(ctrl, lambda: ctrl.fmu.setFMUstate(ctrl.fmu.deSerializeFMUstate(b"not a state")), ERROR,
+                   "setFMUstate refused")
+    assert outputs(ctrl) == before
     assert_refused(ctrl, lambda: ctrl.fmu.doStep(5 * H, H), ERROR, "setFMUstate")
     ctrl.fmu.setFMUstate(ctrl.fmu.deSerializeFMUstate(good))
     expected = reference(config(), X0_II, 9).u.tolist()[5:]

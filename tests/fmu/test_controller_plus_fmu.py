@@ -14,6 +14,7 @@ import zipfile
 from typing import Any
 
 import pytest
+from fmpy.fmi2 import fmi2Error as ERROR
 from fmpy.fmi2 import fmi2OK as OK
 from nmtf_controller import plus
 from puma_plant.params import load_puma600
@@ -114,10 +115,11 @@ def test_law_0_outputs_of_nmtf_plus_are_neutral(make_controller: Make) -> None:
 
 def test_replan_period_that_is_not_a_multiple_of_the_sample_period_fails_initialization(make_controller: Make
                                                                                         ) -> None:
-    ctrl = started(make_controller, {"law": 1, "replan_period": 0.0205})
+    ctrl = make_controller()
+    assert ctrl.status_of(lambda: ctrl.initialize({**dict(zip(IN, X0_II, strict=True)),
+                                                   "law": 1, "replan_period": 0.0205})) == ERROR
     assert any("whole multiple of sample_period" in m for _, m in ctrl.messages), ctrl.messages
-    with pytest.raises(Exception):  # noqa: B017 - fmpy raises its FMICallException for fmi2Discard
-        ctrl.fmu.doStep(0.0, 1e-3)
+    assert ctrl.status_of(lambda: ctrl.fmu.doStep(0.0, 1e-3)) == ERROR
 
 
 def test_law_1_without_casadi_refuses_naming_the_package(controller_fmu, tmp_path) -> None:
@@ -231,7 +233,8 @@ print("\\n".join(messages))
 
 
 def test_nmtf_plus_with_a_moving_target_fails_initialization_naming_the_variable(make_controller: Make) -> None:
-    ctrl = started(make_controller, {"law": 1, "qd_target[2]": 0.1})
+    ctrl = make_controller()
+    assert ctrl.status_of(lambda: ctrl.initialize({**dict(zip(IN, X0_II, strict=True)),
+                                                   "law": 1, "qd_target[2]": 0.1})) == ERROR
     assert any("plans to rest" in m and "qd_target[2] = 0.1" in m for _, m in ctrl.messages), ctrl.messages
-    with pytest.raises(Exception):  # noqa: B017 - fmpy raises its FMICallException for fmi2Discard
-        ctrl.fmu.doStep(0.0, 1e-3)
+    assert ctrl.status_of(lambda: ctrl.fmu.doStep(0.0, 1e-3)) == ERROR

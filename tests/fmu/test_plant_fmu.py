@@ -266,6 +266,20 @@ def test_non_finite_torque_is_refused_and_the_state_kept(make_plant: MakePlant, 
     assert run(plant, steps[2:], t0=0.002) == reference((*Q0_DEFAULT, 0, 0, 0), steps)[2:]
 
 
+def test_a_step_too_long_for_one_call_is_discarded_and_a_shorter_one_accepted(make_plant: MakePlant) -> None:
+    """fmi2Discard (not Error): a master may retry with a shorter step, and the FMU runs on as if nothing was
+    asked."""
+    plant = started(make_plant)
+    steps = torques(2)
+    run(plant, steps[:1])
+    before = plant.get(STATE)
+    plant.messages.clear()
+    assert plant.status_of(lambda: plant.fmu.doStep(1e-3, 1e6)) == DISCARD
+    assert not plant.logged(ERROR) and "more than" in plant.logged(DISCARD)[0], plant.messages
+    assert plant.get(STATE) == before
+    assert run(plant, steps[1:], t0=1e-3) == reference((*Q0_DEFAULT, 0, 0, 0), steps)[1:]
+
+
 @pytest.mark.parametrize("h", [0.0, -1e-3, math.nan, math.inf])
 def test_bad_communication_step_is_refused_and_the_state_kept(make_plant: MakePlant, h: float) -> None:
     plant = started(make_plant)

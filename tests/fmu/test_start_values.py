@@ -67,6 +67,6 @@ def test_every_declared_bound_is_accepted_and_just_outside_it_refused(which, mak
             fmu.set({v.name: b})
             assert not fmu.logged(ERROR), (v.name, b, fmu.logged(ERROR))
             just = b + outside * max(abs(b), 1.0) * 1e-9
-            fmu.set({v.name: just})
+            assert fmu.status_of(lambda f=fmu, n=v.name, x=just: f.set({n: x})) == ERROR, (v.name, just)
             errors = fmu.logged(ERROR)
             assert errors and v.name in errors[-1] and "refused" in errors[-1], (v.name, just)

@@ -104,7 +104,7 @@ def test_each_fmus_messages_reach_its_own_log_and_its_refusal_names_it(fmus: dic
                                "end_time": 0.01})
     with caplog.at_level("ERROR", logger="orchestrator.fmu"):
         rec = master.run(bad)
-    assert rec.error.startswith("plant FMU (PumaPlant.fmu) refused fmi2DoStep at t = 0 s")
+    assert rec.error.startswith("plant FMU (PumaPlant.fmu) refused fmi2SetReal at t = 0 s (status Error)")
     assert "payload.offset = 5.0 refused" in rec.error and "no message logged" not in rec.error
     lines = [r.getMessage() for r in caplog.records]
     assert any(m.startswith("plant: payload.offset = 5.0 refused") for m in lines)
