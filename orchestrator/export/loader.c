@@ -61,6 +61,7 @@ static int bind_python(void *lib) {
 /* ---- state ------------------------------------------------------------------------------------------------ */
 
 static char failure[8192];       /* why no instance can be made (logged by every fmi2Instantiate) */
+static char started_note[PATH_MAX + 256]; /* which Python this loader started, logged at each instantiate */
 static char requirements[PATH_MAX];
 static void *real;               /* pythonfmu's binary, once loaded */
 static int python_ready;         /* the FMU's requirements were found in the Python that runs it */
@@ -282,6 +283,8 @@ static int find_and_start_python(void) {
             continue;
         }
         int ok = start_python(&p);
+        if (ok) snprintf(started_note, sizeof started_note, NMTF_MODEL ": running in Python %s (%s), found as %s",
+                         p.version, p.executable, labels[i]);
         probe_free(&p);
         return ok;
     }
@@ -438,6 +441,8 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
         fmi2FreeInstance(in);
         return NULL;
     }
+    if (*started_note && in->logging && in->host.logger)
+        in->host.logger(in->host.componentEnvironment, name, fmi2OK, "logAll", "%s", started_note);
     return in;
 }
 

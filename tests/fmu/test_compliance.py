@@ -15,6 +15,7 @@
 
 from __future__ import annotations
 
+import ctypes
 import json
 import math
 import re
@@ -33,7 +34,9 @@ import pytest
 from fmpy import read_model_description, simulate_fmu
 from fmpy.cross_check.validate_vendor_repo import validate_test_fmu
 from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 from fmpy.fmi2 import fmi2Error as ERROR
+from fmpy.logging import addLoggerProxy
 from fmpy.util import read_csv, read_ref_opt_file
 from nmtf_controller import nmtf
 from puma_plant import dynamics
@@ -490,6 +493,29 @@ def test_set_on_an_output_and_unknown_references_are_refused(case: Case) -> None
     h.fmu.reset()
     _start(h, case.key)
     _drive(h, case.key, 3)
+
+
+@pytest.mark.parametrize(("kind", "guid", "said"), [
+    (0, None, "this FMU is for co-simulation only (fmi2CoSimulation), fmi2ModelExchange was requested"),
+    (1, "{00000000-0000-0000-0000-000000000000}", "GUID {00000000-0000-0000-0000-000000000000} is not this FMU's"),
+])
+def test_model_exchange_and_another_fmus_guid_are_refused_at_instantiate(case: Case, request, kind: int,
+                                                                         guid: str | None, said: str) -> None:
+    """fmi2Instantiate returns NULL and logs one error (FMI 2.0: an FMU checks the GUID and the type it supports)."""
+    unzipdir = request.getfixturevalue(f"{case.key}_dir")
+    lib = ctypes.CDLL(str(unzipdir / "binaries" / "linux64" / f"{case.md.coSimulation.modelIdentifier}.so"))
+    messages: list[tuple[int, str]] = []
+    callbacks = fmi2CallbackFunctions()
+    callbacks.logger = fmi2CallbackLoggerTYPE(lambda _e, _n, status, _c, text: messages.append((status, text.decode())))
+    callbacks.allocateMemory, callbacks.freeMemory = defaultCallbacks.allocateMemory, defaultCallbacks.freeMemory
+    addLoggerProxy(ctypes.byref(callbacks))
+    lib.fmi2Instantiate.restype = ctypes.c_void_p
+    lib.fmi2Instantiate.argtypes = [ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_char_p, ctypes.c_void_p,
+                                    ctypes.c_int, ctypes.c_int]
+    c = lib.fmi2Instantiate(b"refused", kind, (guid or case.md.guid).encode(), f"file://{unzipdir}/resources".encode(),
+                            ctypes.addressof(callbacks), 0, 0)  # logging off: errors are delivered all the same
+    assert c is None
+    assert messages == [(ERROR, messages[0][1])] and said in messages[0][1], messages
 
 
 # ---- bad input: a table across both FMUs, in a host process of its own ------------------------------------------

@@ -2,7 +2,8 @@
  *
  *   host UNZIPDIR MODEL_IDENTIFIER GUID STEPS STEP_SIZE OUT_VRS [VR=VALUE | pVR=VALUE ...]
  *
- * loads UNZIPDIR/binaries/linux64/MODEL_IDENTIFIER.so, instantiates it (logging on, messages to stderr),
+ * prints its environment to stderr ("env KEY=VALUE" lines, what the FMU can see), loads
+ * UNZIPDIR/binaries/linux64/MODEL_IDENTIFIER.so, instantiates it (logging on, messages to stderr),
  * sets up the experiment at t = 0, sets the Real inputs VR=VALUE and parameters pVR=VALUE in initialization
  * mode, leaves it, prints the Reals OUT_VRS (comma separated value references) once, then STEPS times sets
  * the inputs again, calls doStep(k * STEP_SIZE, STEP_SIZE) and prints the Reals; then terminate,
@@ -58,11 +59,14 @@ static void print_row(int k, const fmi2Real *v, size_t n) {
         return code;                                                                                            \
     }
 
+extern char **environ;
+
 int main(int argc, char **argv) {
     if (argc < 7) {
         fprintf(stderr, "usage: %s UNZIPDIR MODEL_IDENTIFIER GUID STEPS STEP_SIZE OUT_VRS [VR=VALUE ...]\n", argv[0]);
         return 1;
     }
+    for (char **e = environ; *e; e++) fprintf(stderr, "env %s\n", *e); /* what this host really got */
     const char *dir = argv[1], *id = argv[2], *guid = argv[3];
     int steps = atoi(argv[4]);
     double h = strtod(argv[5], NULL);
