@@ -182,7 +182,8 @@ def add_run(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     _scenario_arg(p)
     p.add_argument("--out", type=Path, metavar="DIR", help="results folder (default: results/<scenario>)")
     p.add_argument("--force", action="store_true",
-                   help="run even if the PI design fails its stability check (loudly; see 'nmtf design-pi')")
+                   help="run even if the PI design fails its stability check (loudly; see 'nmtf design-pi') or the "
+                   "run is longer than the scenario limits allow (recorded to disk as it goes)")
     _fmus_arg(p)
     return p
 
@@ -217,7 +218,7 @@ def _run(args: argparse.Namespace, renderer) -> int:
     from .runner import require_law, run_scenario
     from .scenario import load
 
-    s = load(args.scenario, args.sets)
+    s = load(args.scenario, args.sets, force=args.force)
     if s.sweep:
         raise ValueError(f"{s.name} is a sweep: use 'nmtf sweep {args.scenario}'")
     require_law(s)
@@ -324,7 +325,8 @@ def add_sweep(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     _workers_arg(p)
     _fmus_arg(p)
     p.add_argument("--force", action="store_true",
-                   help="also run points whose PI check fails (loudly: the table says so)")
+                   help="also run points whose PI check fails (loudly: the table says so), and points longer "
+                   "than the scenario limits allow")
     return p
 
 
@@ -332,7 +334,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from .scenario import load
     from .sweep import run_sweep, write_table
 
-    s = load(args.scenario, args.sets)
+    s = load(args.scenario, args.sets, force=args.force)
     out = _writable(args.out or Path("results") / s.name)
     if args.force:
         print(f"{PROG} sweep: WARNING: --force: points whose PI check fails run anyway", file=sys.stderr)

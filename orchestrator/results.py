@@ -18,15 +18,19 @@ from typing import IO
 
 import numpy as np
 
+CSV_CHUNK = 65536  # rows converted at a time
+
 
 def write_timeseries(path: Path, t: np.ndarray, columns: Mapping[str, np.ndarray]) -> Path:
     """CSV with a quoted header ("time", then the variable names as in the model descriptions), no units row."""
     names = list(columns)
-    data = np.column_stack([t, *(np.asarray(columns[n], dtype=float) for n in names)])
     with atomic(path, newline="") as f:
         csv.writer(f, quoting=csv.QUOTE_NONNUMERIC, lineterminator="\n").writerow(["time", *names])
-        # the rows exactly as csv.writer writes floats (repr, unquoted), joined directly: 1.6x faster
-        f.writelines(",".join(map(repr, row)) + "\n" for row in data.tolist())
+        for start in range(0, len(t), CSV_CHUNK):  # in chunks: a long run's columns may be mapped from disk
+            stop = start + CSV_CHUNK
+            data = np.column_stack([t[start:stop], *(np.asarray(columns[n][start:stop], dtype=float) for n in names)])
+            # the rows exactly as csv.writer writes floats (repr, unquoted), joined directly: 1.6x faster
+            f.writelines(",".join(map(repr, row)) + "\n" for row in data.tolist())
     return path
 
 

@@ -205,8 +205,9 @@ def _rad(v: Vec3) -> Vec3:
     return tuple(math.radians(x) for x in v)  # type: ignore[return-value]
 
 
-def parse(raw: dict, where: str) -> Scenario:
-    """Build a Scenario from parsed TOML; ``where`` names the file in every message."""
+def parse(raw: dict, where: str, force: bool = False) -> Scenario:
+    """Build a Scenario from parsed TOML; ``where`` names the file in every message; ``force`` lets a run past
+    the run-length limits (``MAX_SAMPLES``, ``MAX_SUBSTEPS``)."""
     for key in raw:
         if key not in _TOP and key not in _SCHEMA and key != "sweep":
             raise ScenarioError(f"{where}: unknown key {key}")
@@ -243,8 +244,8 @@ def parse(raw: dict, where: str) -> Scenario:
         run=RunSettings(**tables["run"]),
         source=where,
     )
-    _check_point(scenario, where)
-    return replace(scenario, sweep=_parse_sweep(raw.get("sweep", {}), scenario, where))
+    _check_point(scenario, where, force)
+    return replace(scenario, sweep=_parse_sweep(raw.get("sweep", {}), scenario, where, force))
 
 
 NAME = re.compile(r"[A-Za-z0-9._-]+")
@@ -252,9 +253,9 @@ MAX_SAMPLES = 2_000_000  # samples per run: the recording (about 130 B per sampl
 MAX_SUBSTEPS = 50_000_000  # plant RK4 substeps per run (about 10 us each here)
 
 
-def _check_point(s: Scenario, where: str) -> None:
+def _check_point(s: Scenario, where: str, force: bool = False) -> None:
     """What the FMUs would refuse at t = 0, said at load in the file's terms (degrees, TOML keys): the joint
-    ranges, the payload limits, and a run too long to finish or to hold in memory."""
+    ranges, the payload limits, and (unless ``force``) a run too long to finish in reasonable time."""
     for key, value in (("move.q0_deg", s.move.q0), ("move.q_target_deg", s.move.q_target)):
         for j, (v, lo, hi) in enumerate(zip(value, _ARM.q_min, _ARM.q_max, strict=True)):
             if not lo <= v <= hi:
@@ -273,12 +274,12 @@ def _check_point(s: Scenario, where: str) -> None:
     dt = s.controller.sample_period
     samples = s.run.end_time / dt
     per_sample = s.run.plant_steps_per_sample * math.ceil(dt / s.run.plant_steps_per_sample / s.plant.max_step - 1e-9)
-    if samples > MAX_SAMPLES or samples * per_sample > MAX_SUBSTEPS:
+    if not force and (samples > MAX_SAMPLES or samples * per_sample > MAX_SUBSTEPS):
         raise ScenarioError(f"{where}: run.end_time = {s.run.end_time:g} s at controller.sample_period = {dt:g} s "
                             f"and plant.max_step = {s.plant.max_step:g} s is {samples:.3g} samples and "
                             f"{samples * per_sample:.3g} plant substeps; a run may have at most {MAX_SAMPLES:.0e} "
                             f"and {MAX_SUBSTEPS:.0e}: shorten run.end_time or lengthen the sample period or the "
-                            "plant's step")
+                            "plant's step (--force runs it anyway, recording to disk as it goes)")
 
 
 def _check_nmtf_plus(c: dict[str, Any], run: dict[str, Any], where: str) -> None:
@@ -295,7 +296,7 @@ def _check_nmtf_plus(c: dict[str, Any], run: dict[str, Any], where: str) -> None
         raise ScenarioError(f"{where}: controller.{exc}") from None
 
 
-def _parse_sweep(raw: Any, base: Scenario, where: str) -> dict[str, tuple[Any, ...]]:
+def _parse_sweep(raw: Any, base: Scenario, where: str, force: bool = False) -> dict[str, tuple[Any, ...]]:
     if not isinstance(raw, dict):
         raise ScenarioError(f"{where}: sweep must be a table of dotted keys to lists")
     out = {}
@@ -309,7 +310,7 @@ def _parse_sweep(raw: Any, base: Scenario, where: str) -> dict[str, tuple[Any, .
         out[key] = checked
     for assignment in itertools.product(*out.values()):
         _check_point(_assign(base, dict(zip(out, assignment, strict=True))), f"{where}: sweep point "
-                     f"{point_label(dict(zip(out, assignment, strict=True)))}")
+                     f"{point_label(dict(zip(out, assignment, strict=True)))}", force)
     return out
 
 
@@ -335,7 +336,7 @@ def shipped() -> dict[str, str]:
     return out
 
 
-def load(name_or_path: str | Path, sets: Sequence[str] = ()) -> Scenario:
+def load(name_or_path: str | Path, sets: Sequence[str] = (), force: bool = False) -> Scenario:
     """A scenario: shipped (by name) or a TOML file (by path), every key checked by name, type and range.
 
     Parameters
@@ -347,6 +348,9 @@ def load(name_or_path: str | Path, sets: Sequence[str] = ()) -> Scenario:
         ``key=value`` overrides with the file's dotted keys and units (``plant.payload_mass=2.25``,
         ``move.q_target_deg=[0, -60, 200]``, ``controller.variant=paper``), checked like the file's own keys;
         a value is read as TOML, or as a string where it is not TOML.
+    force : bool
+        Accept a run longer than the run-length limits (``MAX_SAMPLES`` samples, ``MAX_SUBSTEPS`` plant substeps);
+        every other check applies.
 
     Returns
     -------
@@ -367,7 +371,7 @@ def load(name_or_path: str | Path, sets: Sequence[str] = ()) -> Scenario:
     if changes:
         where = f"{where} with {', '.join(changes)}"
         raw["description"] = f"{raw.get('description', '')}; here with {', '.join(changes)}"
-    return parse(raw, where)
+    return parse(raw, where, force)
 
 
 def split_lambda(arg: str) -> tuple[str, float | None]:

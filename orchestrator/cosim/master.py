@@ -33,6 +33,7 @@ from nmtf_controller.pi_loop import COUPLINGS
 
 from ..metrics import REST_ANGLE, REST_SPEED
 from .fmu_cache import FmuCache, default_cache
+from .recorder import CHECK_EVERY, Recorder
 
 LOG = logging.getLogger("orchestrator.fmu")
 _LEVELS = {0: logging.INFO, 1: logging.WARNING, 2: logging.WARNING, 3: logging.ERROR, 4: logging.CRITICAL}
@@ -218,29 +219,6 @@ def _stepper(f: _Fmu):
     return step
 
 
-class Recorder:
-    """The recorded samples as named blocks of C values: a block's names are its columns and its byte layout,
-    so the two cannot disagree. Every sample appends one value array to each block."""
-
-    def __init__(self) -> None:
-        self._blocks: list[tuple[list[str], type, bytearray]] = []
-
-    def block(self, names: list[str], ctype: type) -> bytearray:
-        """A new block of columns ``names`` holding ``ctype`` values (c_double or c_int); append to it."""
-        buf = bytearray()
-        self._blocks.append((list(names), ctype, buf))
-        return buf
-
-    def columns(self) -> dict[str, np.ndarray]:
-        """Every column as float64, in block order, over the samples every block has."""
-        arrays = []
-        for names, ctype, buf in self._blocks:
-            dtype = np.float64 if ctype is c_double else np.intc
-            arrays.append((names, np.frombuffer(bytes(buf), dtype=dtype).reshape(-1, len(names))))
-        rows = min((a.shape[0] for _, a in arrays), default=0)
-        return {name: a[:rows, i].astype(np.float64) for names, a in arrays for i, name in enumerate(names)}
-
-
 def run(setup: CoSimSetup, cache: FmuCache | None = None) -> Recording:
     """Run the closed loop of two FMUs.
 
@@ -331,6 +309,8 @@ def run(setup: CoSimSetup, cache: FmuCache | None = None) -> Recording:
                 plant_step(t + i * sub, sub)
             if not gauss_seidel:
                 held[:] = u_view
+            if not k % CHECK_EVERY:
+                recorder.maybe_spill()
             if at_rest is not None:
                 rest_since = (t if rest_since is None else rest_since) if at_rest(*measured) else None
                 if rest_since is not None and t - rest_since >= setup.rest_hold:

@@ -160,6 +160,15 @@ def test_what_the_fmus_would_refuse_is_refused_at_load_in_the_files_terms(sets, 
         scenario.load("case-ii", sets)
 
 
+@pytest.mark.parametrize("sets", [["run.end_time=1e4"], ["plant.max_step=1e-6", "run.end_time=100"]])
+def test_force_lets_a_long_run_past_the_limits_and_nothing_else(sets):
+    with pytest.raises(ScenarioError, match=re.escape("--force runs it anyway")):
+        scenario.load("case-ii", sets)
+    assert scenario.load("case-ii", sets, force=True).run.end_time == float(sets[-1].split("=")[1])
+    with pytest.raises(ScenarioError, match="outside joint 2's range"):  # every other check still applies
+        scenario.load("case-ii", [*sets, "move.q0_deg=[45, -250, 150]"], force=True)
+
+
 def test_every_sweep_point_is_checked_at_load(tmp_path):
     path = tmp_path / "s.toml"
     path.write_text(CASE_II + '\n[sweep]\n"plant.payload_mass" = [0.0, 30.0]\n')
