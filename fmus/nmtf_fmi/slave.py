@@ -32,6 +32,7 @@ for one step) returns fmi2Discard.
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import math
 import sys
 from abc import abstractmethod
@@ -39,6 +40,7 @@ from collections.abc import Callable
 from typing import Any, ClassVar
 from xml.etree.ElementTree import Element, SubElement
 
+import pythonfmu
 from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Status
 from pythonfmu.variables import Boolean, Integer, Real, ScalarVariable, String
@@ -87,6 +89,8 @@ class TableSlave(Fmi2Slave):
         self._elements: dict[int, tuple[str, int, bool]] = {}  # Real vr -> (attr, element, is an input) if plain
         self._plans: dict[tuple[tuple[int, ...], bool], tuple[tuple[str, int, int], ...] | None] = {}
         self._refusal: str | None = None
+        self._wrapped = False  # pythonfmu's C++ wrapper delivers this instance's log queue (see log)
+        self._sent: list[Any] = []  # LogMsg objects logged, until their leaked references are released
         self._own = frozenset(vars(self)) | {"_own"}
 
     # ---- registration ------------------------------------------------------------------------------------
@@ -327,6 +331,8 @@ class TableSlave(Fmi2Slave):
     def do_step(self, current_time: float, step_size: float) -> bool:
         """Validate the step, run :meth:`step`; False (fmi2Discard) with a logged reason if refused."""
         try:
+            if self._sent:
+                self._release_delivered()
             return self._do_step(current_time, step_size)
         except BaseException as exc:  # an interrupt outside the step itself (the step's own is handled there)
             self._caught(exc)
@@ -353,6 +359,7 @@ class TableSlave(Fmi2Slave):
     def terminate(self) -> None:
         """fmi2Terminate: the outputs stay readable; every later doStep is refused until fmi2Reset."""
         self._terminated = True
+        self._release_delivered()
 
     def _why_not(self) -> str:
         if self._refusal is not None:
@@ -394,6 +401,35 @@ class TableSlave(Fmi2Slave):
         """Log ``message`` as an error and keep it pending under ``key`` (doStep refuses until it is cleared)."""
         self._pending[key] = message
         self.log(message, Fmi2Status.error)
+
+    def log(self, msg: str, status: Fmi2Status = Fmi2Status.ok, category: str | None = None,
+            debug: bool | None = None) -> None:
+        """pythonfmu's log, without its leak: pythonfmu 0.7's C++ ``clearLogBuffer`` takes a reference to each
+        delivered message's text and category (``PyObject_GetAttr``) and never releases it, so every logged
+        message stayed in memory for good (about 300 B: all of the soak's growth). Once the wrapper has delivered
+        a message (it is no longer in the queue), those two references are released here, on the next log, doStep
+        or terminate. Only under that wrapper (it asks for the queue: ``_get_log_queue``) and that version."""
+        self._release_delivered()
+        super().log(msg, status, category, debug)
+        if self._wrapped:
+            self._sent.append(self.log_queue[-1])
+
+    def _get_log_queue(self) -> list:
+        self._wrapped = _WRAPPER_LEAKS_LOG_REFERENCES
+        return super()._get_log_queue()
+
+    def _release_delivered(self) -> None:
+        if not self._sent:
+            return
+        queued = {id(m) for m in self.log_queue}
+        kept = []
+        for m in self._sent:
+            if id(m) in queued:
+                kept.append(m)
+            else:
+                _release(m.msg)
+                _release(m.category)
+        self._sent = kept
 
     def log_once(self, key: str, message: str, status: Fmi2Status = Fmi2Status.warning) -> None:
         """Log ``message`` the first time ``key`` is seen in this run (the set of keys is FMU state)."""
@@ -481,6 +517,11 @@ class TableSlave(Fmi2Slave):
         insert_in_schema_order(root, annotations)
         starts = {s.name: self._get(s) for s in self._scalars if s.row.attr is not None and s.row.type == "Real"}
         return complete_model_description(root, self._scalars, starts)
+
+
+_WRAPPER_LEAKS_LOG_REFERENCES = pythonfmu.__version__ == "0.7.0"  # the shipped copy: the same build as its binary
+_release = ctypes.pythonapi.Py_DecRef
+_release.argtypes, _release.restype = [ctypes.py_object], None
 
 
 def _drop_repeated_path(entry: str | None) -> None:

@@ -61,3 +61,39 @@ def test_an_instance_after_the_first_unpacked_copy_was_deleted_still_runs(key: s
                                                                            fmus: dict[str, Path]) -> None:
     first, second = _host(fmus[key], 2, "delete")["outputs"]
     assert first == second
+
+
+# argv: the FMUs' folder. Runs case II (10 samples; the controller logs its sync note for two joints each run) 40
+# times to warm up, then 300 times under tracemalloc, and prints how many objects made on the controller's own
+# lines are still held (pythonfmu 0.7 leaked a reference to every delivered message: 600 here)
+_SOAK = r"""
+import gc, logging, sys, tracemalloc
+from dataclasses import replace
+from orchestrator import scenario
+from orchestrator.cosim import master
+from orchestrator.cosim.fmu_cache import FmuCache
+from orchestrator.runner import setup_for
+logging.disable(logging.WARNING)
+fmus = {"plant": f"{sys.argv[1]}/PumaPlant.fmu", "controller": f"{sys.argv[1]}/NmtfController.fmu"}
+s = scenario.load("case-ii")
+setup = setup_for(replace(s, run=replace(s.run, end_time=0.009)), fmus)
+cache = FmuCache()
+for _ in range(40):
+    master.run(setup, cache)
+gc.collect()
+tracemalloc.start(1)
+before = tracemalloc.take_snapshot()
+for _ in range(300):
+    master.run(setup, cache)
+gc.collect()
+after = tracemalloc.take_snapshot()
+print(sum(max(st.count_diff, 0) for st in after.compare_to(before, "lineno")
+          if st.traceback[-1].filename.endswith("nmtf_controller/fmu.py")))
+"""
+
+
+def test_logged_messages_are_not_leaked_by_the_wrapper(fmus: dict[str, Path]) -> None:
+    done = subprocess.run([sys.executable, "-c", _SOAK, str(fmus["plant"].parent)], capture_output=True, text=True,
+                          timeout=600, check=False)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert int(done.stdout.split()[-1]) < 60, done.stdout  # 600 (2 notes per run) without the release
