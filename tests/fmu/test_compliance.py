@@ -538,6 +538,9 @@ BAD_INPUT = [  # (FMU, kind, variable or "step", value): kind input (at a doStep
     ("controller", "parameter", "model.payload_mass", -2.25), ("controller", "parameter", "sample_period", 0.0),
     ("controller", "parameter", "eta", 1.5), ("controller", "parameter", "lambda", -math.inf),
     ("controller", "parameter", "kp[2]", -1.0), ("controller", "parameter", "variant", 7),
+    # runaway work and values that used to fail inside arithmetic (issue 16): refused by their declared range
+    ("plant", "parameter", "qd0[1]", 1e308), ("plant", "parameter", "integrator.max_step", 1e-12),
+    ("controller", "parameter", "lambda", 5e-324), ("controller", "parameter", "sample_period", 1e-9),
 ]
 
 
@@ -623,7 +626,7 @@ def bad_input_results(plant_fmu: Path, controller_fmu: Path, tmp_path_factory: p
 
 
 def test_bad_input_table_covers_both_fmus_and_the_host_survives(bad_input_results: dict) -> None:
-    assert len(BAD_INPUT) >= 12 and {c[0] for c in BAD_INPUT} == set(KEYS)
+    assert len(BAD_INPUT) >= 30 and {c[0] for c in BAD_INPUT} == set(KEYS)
     assert bad_input_results["returncode"] == 0, bad_input_results["stderr"][-3000:]
     assert bad_input_results["last"] == "host finished"
     assert set(bad_input_results["cases"]) == {_case_id(c) for c in BAD_INPUT}
