@@ -242,7 +242,8 @@ def test_a_bad_gain_set_is_reported_unstable():
     bad = _continuous_triple_pole(_model(), q, 400.0)  # far beyond what a 1 ms sample tolerates at case I
     check = pi_loop.check_gains(arm, q, bad, 1e-3)
     assert not check.ok and not check.believed.stable and check.believed.spectral_radius > 1.0
-    assert any("unstable" in p for p in check.problems)
+    assert check.problems[0].startswith("the sampled coupled loop is unstable for the believed payload (0 kg): "
+                                        "spectral radius ")  # said for the believed plant, not only the others
 
 
 def test_the_rule_shrinks_the_box_where_its_gains_would_saturate_at_case_i():
