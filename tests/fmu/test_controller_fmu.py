@@ -631,10 +631,21 @@ def test_plant_and_controller_fmus_in_one_process(make_controller: Make, make_pl
 
 
 def test_simulate_fmu_runs_the_default_experiment(controller_fmu: Path) -> None:
+    """fmpy's simulate_fmu (0-1 s at 1 ms, inputs held at their start values: case II's start at rest) gives the
+    in-process law's torques and modes fed the same measurement at every sample, bit for bit."""
     result = simulate_fmu(str(controller_fmu), output=[*U, "samples", *MODE])
     assert result["time"][-1] == pytest.approx(1.0)
-    assert result["samples"][-1] >= 1000
-    assert all(math.isfinite(v) for n in U for v in result[n])
+    model, cfg = MODEL, config()
+    p_final, state = nmtf.final_params(model, cfg), nmtf.initial_state(model, Q0_II)
+    want_u, want_mode = [], []
+    for _ in range(len(result["time"]) - 1):  # output k + 1 is the sample at t_k
+        u, state = nmtf.step(model, cfg, p_final, state, Q0_II, (0.0, 0.0, 0.0))
+        want_u.append(tuple(u))
+        want_mode.append(tuple(state.mode))
+    got_u = list(zip(*(result[n][1:] for n in U), strict=True))
+    assert [tuple(map(float, r)) for r in got_u] == want_u
+    assert [tuple(map(int, r)) for r in zip(*(result[n][1:] for n in MODE), strict=True)] == want_mode
+    assert list(result["samples"][1:]) == list(range(1, len(result["time"])))
 
 
 def test_libcosim_closes_the_loop_like_run_inprocess(controller_fmu: Path) -> None:
