@@ -82,11 +82,15 @@ def time_weight(p: JointProblem) -> float:
 
 
 def case(p: JointProblem) -> str:
-    """'A' when Lambda > |beta|, 'B' when beta >= Lambda, 'C' when -beta >= Lambda."""
-    lam = time_weight(p)
-    if p.beta >= lam:
+    """'A' when Lambda > |beta| (Fig. 1), 'B' when beta >= Lambda (Fig. 2: the drift wins), 'C' when
+    -beta >= Lambda (case B mirrored). The law decides by this very function (:func:`_canon`)."""
+    return _case(p.beta, time_weight(p))
+
+
+def _case(beta: float, lam: float) -> str:
+    if beta >= lam:
         return "B"
-    if -p.beta >= lam:
+    if -beta >= lam:
         return "C"
     return "A"
 
@@ -121,7 +125,8 @@ def _canon(p: JointProblem) -> _Canon:
     ld = (lam - beta) ** 2
     dm = 1.0 - 4.0 * lam * sm / ld if ld > 0.0 else _DELTA_CAP
     dp = 1.0 + 4.0 * lam * sp / (lam + beta) ** 2
-    return _Canon(sign, beta, gp, gm, u_plus, u_minus, beta >= lam, min(dm, _DELTA_CAP), dp)
+    drift_wins = _case(p.beta, lam) != "A"  # case B, or C mirrored into B
+    return _Canon(sign, beta, gp, gm, u_plus, u_minus, drift_wins, min(dm, _DELTA_CAP), dp)
 
 
 def _region_law(z: float, v: float, c: _Canon) -> int:

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
-from nmtf_controller.switching import JointProblem, case, control, plan, sampled_control
+from nmtf_controller.switching import JointProblem, _canon, case, control, plan, sampled_control
 from optimum_1d import arc_cost, integrate_arcs, lp_fixed_time, optimum
 
 # --------------------------------------------------------------------------------------------------------------
@@ -239,8 +239,11 @@ def test_problem_table_is_well_posed():
 
 @pytest.mark.parametrize("name", [p.name for p in PROBLEMS])
 def test_case_classification(name):
+    """The case the plot titles name is the one the law runs: canonical drift wins exactly in cases B and C."""
     p = PROB[name]
     assert case(p.joint()) == p.expected_case
+    canon = _canon(p.joint())
+    assert canon.drift_wins == (p.expected_case != "A") and (p.expected_case != "C" or canon.sign == -1.0)
 
 
 @pytest.mark.parametrize(("name", "zp", "zv"), CASES)
