@@ -219,7 +219,7 @@ def _run(args: argparse.Namespace, renderer) -> int:
     from .scenario import load
 
     s = load(args.scenario, args.sets, force=args.force)
-    if s.sweep:
+    if s.is_study:
         raise ValueError(f"{s.name} is a sweep: use 'nmtf sweep {args.scenario}'")
     require_law(s)
     out = _writable(args.out or Path("results") / s.name)

@@ -11,7 +11,7 @@ import itertools
 import math
 import re
 import tomllib
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
@@ -22,6 +22,9 @@ from nmtf_controller.fmu import MIN_SAMPLE_PERIOD
 from nmtf_controller.pi_loop import COUPLINGS
 from puma_plant.fmu import MIN_STEP
 from puma_plant.params import load_puma600
+
+from . import random_moves
+from .random_moves import RandomMoves
 
 Vec3 = tuple[float, float, float]
 _ARM = load_puma600()  # the defaults below that are model numbers come from puma600.toml
@@ -86,18 +89,43 @@ class Scenario:
     run: RunSettings = RunSettings()
     sweep: dict[str, tuple[Any, ...]] = field(default_factory=dict)
     source: str = ""
+    random: RandomMoves | None = None  # [random]: every point of the sweep at each of these moves
 
-    def points(self) -> list[tuple[dict[str, Any], Scenario]]:
-        """Every combination of the sweep values as (assignment, scenario without sweep); [self] if none."""
-        base = replace(self, sweep={})
-        if not self.sweep:
-            return [({}, base)]
+    @property
+    def is_study(self) -> bool:
+        """More than one point: a sweep, random moves, or both (``nmtf sweep`` runs it)."""
+        return bool(self.sweep) or self.random is not None
+
+    def n_points(self) -> int:
+        """How many points :meth:`iter_points` yields, without making them."""
+        combos = math.prod(len(v) for v in self.sweep.values()) if self.sweep else 1
+        return combos * (self.random.moves if self.random else 1)
+
+    def iter_points(self) -> Iterator[tuple[dict[str, Any], Scenario]]:
+        """Every point, lazily, as (assignment, scenario without sweep or random moves): each combination of the
+        sweep values, at each random move (``random.move`` = its index) if there are random moves; [self] if
+        neither. The order is fixed: point i is always the same point."""
+        base = replace(self, sweep={}, random=None)
         keys = list(self.sweep)
-        out = []
         for combo in itertools.product(*(self.sweep[k] for k in keys)):
             assignment = dict(zip(keys, combo, strict=True))
-            out.append((assignment, _assign(base, assignment)))
-        return out
+            point = _assign(base, assignment)
+            if self.random is None:
+                yield assignment, point
+                continue
+            for m in random_moves.moves(self.random, _ARM.q_min, _ARM.q_max):
+                yield {**assignment, "random.move": m.index}, _with_move(point, m)
+
+    def points(self) -> list[tuple[dict[str, Any], Scenario]]:
+        """:meth:`iter_points` as a list (for studies small enough to hold)."""
+        return list(self.iter_points())
+
+
+def _with_move(s: Scenario, m: random_moves.DrawnMove) -> Scenario:
+    """``s`` moving as random move ``m``: its start, target and payload (carried, and known to the controller)."""
+    return replace(s, move=Move(q0=m.q0, q_target=m.q_target),
+                   plant=replace(s.plant, payload_mass=m.payload_mass),
+                   controller=replace(s.controller, model_payload_mass=m.payload_mass))
 
 
 def point_label(assignment: dict[str, Any]) -> str:
@@ -209,7 +237,7 @@ def parse(raw: dict, where: str, force: bool = False) -> Scenario:
     """Build a Scenario from parsed TOML; ``where`` names the file in every message; ``force`` lets a run past
     the run-length limits (``MAX_SAMPLES``, ``MAX_SUBSTEPS``)."""
     for key in raw:
-        if key not in _TOP and key not in _SCHEMA and key != "sweep":
+        if key not in _TOP and key not in _SCHEMA and key not in ("sweep", "random"):
             raise ScenarioError(f"{where}: unknown key {key}")
     for key, kind in _TOP.items():
         if key not in raw:
@@ -221,7 +249,11 @@ def parse(raw: dict, where: str, force: bool = False) -> Scenario:
         if not isinstance(value, dict):
             raise ScenarioError(f"{where}: {table} must be a table")
         tables[table] = _check_table(value, table, where)
+    randoms = _parse_random(raw["random"], where) if "random" in raw else None
     mv = tables["move"]
+    if randoms is not None and not mv:  # the first random move stands for the study where one move is needed
+        first = random_moves.draw(randoms, 0, _ARM.q_min, _ARM.q_max)
+        mv = {"q0_deg": tuple(map(math.degrees, first.q0)), "q_target_deg": tuple(map(math.degrees, first.q_target))}
     for key in ("q0_deg", "q_target_deg"):
         if key not in mv:
             raise ScenarioError(f"{where}: missing key move.{key}")
@@ -243,6 +275,7 @@ def parse(raw: dict, where: str, force: bool = False) -> Scenario:
         plant=PlantSettings(**tables["plant"]),
         run=RunSettings(**tables["run"]),
         source=where,
+        random=randoms,
     )
     _check_point(scenario, where, force)
     return replace(scenario, sweep=_parse_sweep(raw.get("sweep", {}), scenario, where, force))
@@ -312,6 +345,50 @@ def _parse_sweep(raw: Any, base: Scenario, where: str, force: bool = False) -> d
         _check_point(_assign(base, dict(zip(out, assignment, strict=True))), f"{where}: sweep point "
                      f"{point_label(dict(zip(out, assignment, strict=True)))}", force)
     return out
+
+
+_RANDOM = {"moves": (int, _AT_LEAST_ONE, ""), "seed": (int, None, ""), "payload_mass": (list, None, "kg"),
+           "min_move_deg": (float, _POSITIVE, "deg"), "margin_deg": (float, _NON_NEGATIVE, "deg")}
+
+
+def _parse_random(raw: Any, where: str) -> RandomMoves:
+    """The ``[random]`` table (see :mod:`.random_moves`), every key checked; a range that cannot give a move of
+    ``min_move_deg`` inside the margins is refused."""
+    if not isinstance(raw, dict):
+        raise ScenarioError(f"{where}: random must be a table")
+    for key in raw:
+        if key not in _RANDOM:
+            raise ScenarioError(f"{where}: unknown key random.{key} (known: {', '.join(_RANDOM)})")
+    for key in ("moves", "seed"):
+        if key not in raw:
+            raise ScenarioError(f"{where}: missing key random.{key}")
+    values = {}
+    for key, value in raw.items():
+        kind, check, _unit = _RANDOM[key]
+        if kind is list:
+            if not isinstance(value, list) or not value or not all(_is_number(x) for x in value):
+                raise ScenarioError(f"{where}: random.{key} must be a non-empty list of numbers, got {value!r}")
+            for x in value:
+                if not 0 <= x <= _ARM.payload_mass_max:
+                    raise ScenarioError(f"{where}: random.payload_mass = {x:g} kg is outside [0, "
+                                        f"{_ARM.payload_mass_max:g}] kg")
+            values[key] = tuple(float(x) for x in value)
+            continue
+        typed = _typed(value, kind, f"{where}: random.{key}")
+        problem = check(typed) if check else None
+        if problem:
+            raise ScenarioError(f"{where}: random.{key} {problem}, got {value!r}")
+        values[key] = typed
+    spec = RandomMoves(values["moves"], values["seed"], values.get("payload_mass", (0.0,)),
+                       math.radians(values.get("min_move_deg", 10.0)), math.radians(values.get("margin_deg", 5.0)))
+    if any(b - a <= 2 * spec.margin for a, b in zip(_ARM.q_min, _ARM.q_max, strict=True)):
+        raise ScenarioError(f"{where}: random.margin_deg = {math.degrees(spec.margin):g} leaves no room in a "
+                            "joint's range")
+    try:
+        random_moves.draw(spec, 0, _ARM.q_min, _ARM.q_max)
+    except ValueError as exc:
+        raise ScenarioError(f"{where}: random: {exc}; lower random.min_move_deg or random.margin_deg") from None
+    return spec
 
 
 def _assign(base: Scenario, assignment: dict[str, Any]) -> Scenario:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import itertools
 import json
 import math
 import multiprocessing
@@ -17,7 +18,7 @@ import os
 import signal
 import threading
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import Any
@@ -101,13 +102,15 @@ def fingerprint(point: Scenario, code: str) -> str:
     return hashlib.sha256(f"{point!r}|{code}".encode()).hexdigest()
 
 
-def _point_file(out_dir: Path, index: int) -> Path:
-    return out_dir / "points" / f"point-{index:03d}.json"
+def point_file(out_dir: Path, index: int) -> Path:
+    """Point ``index``'s summary: ``points/<index // 1000>/point-<index>.json``, zero-padded so that a million
+    points sort and no folder holds more than a thousand."""
+    return out_dir / "points" / f"{index // 1000:04d}" / f"point-{index:07d}.json"
 
 
 def load_done(out_dir: Path, index: int, assignment: dict[str, Any], print_: str) -> dict[str, Any] | None:
     """A finished point from an earlier run, if it is the same point, ran the same code and had no error."""
-    path = _point_file(out_dir, index)
+    path = point_file(out_dir, index)
     if not path.is_file():
         return None
     try:
@@ -118,42 +121,70 @@ def load_done(out_dir: Path, index: int, assignment: dict[str, Any], print_: str
     return done if same and done.get("error") is None else None
 
 
+IN_FLIGHT = 4  # points queued per worker: the study is made point by point, never all at once
+WARM_SAMPLE = 256  # points looked at before the workers start, for the designs several of them share
+KEEP = 10_000  # studies up to this many points return their summaries; larger ones are read from the files
+
+
 def run_sweep(
     s: Scenario, out_dir: Path, fmus: dict[str, Path], workers: int | None = None,
     progress: ProgressFn | None = None, force: bool = False,
 ) -> list[dict[str, Any]]:
-    """Run (or resume) every point; return one summary per point in sweep order.
+    """Run (or resume) every point of the study (its sweep, at each random move); return one summary per point in
+    study order (for a study of more than ``KEEP`` points: [] — read them with :func:`iter_summaries`).
 
-    A point whose PI check fails is refused (its summary carries the error) unless ``force``."""
-    points = s.points()
+    Points are made lazily and at most ``IN_FLIGHT`` per worker are queued, so memory stays flat whatever the
+    study's size. A point whose PI check fails is refused (its summary carries the error) unless ``force``."""
     code = code_digest()
-    prints = [fingerprint(p, f"{code}|force={force}") for _, p in points]
-    summaries: list[dict[str, Any] | None] = [load_done(out_dir, i, a, prints[i]) for i, (a, _) in enumerate(points)]
-    todo = [i for i, done in enumerate(summaries) if done is None]
-    total, finished = len(points), len(points) - len(todo)
+    total = s.n_points()
+    points = ((i, a, p, fingerprint(p, f"{code}|force={force}")) for i, (a, p) in enumerate(s.iter_points()))
+    kept: dict[int, dict[str, Any]] | None = {} if total <= KEEP else None
+    finished, todo = 0, []
+    for i, a, p, print_ in points:  # the resumed points up to the first WARM_SAMPLE to run
+        done = load_done(out_dir, i, a, print_)
+        if done is None:
+            todo.append((i, a, p, print_))
+            if len(todo) >= WARM_SAMPLE:
+                break
+        else:
+            finished += 1
+            if kept is not None:
+                kept[i] = done
     if progress:
         progress(finished, total, "resumed" if finished else "start")
     if todo:
-        n_workers = max(1, min(workers or os.cpu_count() or 1, len(todo)))
+        n_workers = max(1, min(workers or os.cpu_count() or 1, total - finished))
         cache = FmuCache()
-        warm_up(fmus, [points[i][1] for i in todo], cache)
+        warm_up(fmus, [p for _, _, p, _ in todo], cache)
         with _terminate_as_interrupt(), ProcessPoolExecutor(max_workers=n_workers, initializer=_start_worker,
                                                             initargs=(cache,)) as pool:
-            futures = {
-                pool.submit(_run_point, points[i][1], points[i][0], fmus, out_dir / "points" / f"point-{i:03d}",
-                            force): i
-                for i in todo
-            }
             try:
-                pending = set(futures)
-                while pending:
-                    done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                    for fut in done:
-                        i = futures[fut]
-                        summary = {**fut.result(), "fingerprint": prints[i]}
-                        results.write_json(_point_file(out_dir, i), summary)
-                        summaries[i] = summary
+                pending: dict[Any, tuple[int, str]] = {}
+                queue = itertools.chain(((*t, False) for t in todo), ((*t, True) for t in points))
+                while True:
+                    for i, a, p, print_, unchecked in queue:  # the first todo are known not to be done
+                        done = load_done(out_dir, i, a, print_) if unchecked else None
+                        if done is not None:
+                            finished += 1
+                            if kept is not None:
+                                kept[i] = done
+                            if progress:
+                                progress(finished, total, "resumed")
+                            continue
+                        fut = pool.submit(_run_point, p, a, fmus, point_file(out_dir, i).with_suffix(""), force)
+                        pending[fut] = (i, print_)
+                        if len(pending) >= IN_FLIGHT * n_workers:
+                            break
+                    if not pending:
+                        break
+                    done_now, _ = wait(pending, return_when=FIRST_COMPLETED)
+                    for fut in done_now:
+                        i, print_ = pending.pop(fut)
+                        summary = {**fut.result(), "fingerprint": print_}
+                        results.write_json(point_file(out_dir, i), summary)
                         finished += 1
+                        if kept is not None:
+                            kept[i] = summary
                         if progress:
                             progress(finished, total, summary["label"])
             except BaseException:  # Ctrl-C, SIGTERM or a failure: the finished points are recorded already
@@ -166,7 +197,15 @@ def run_sweep(
                     if child.is_alive():
                         child.kill()
                 raise
-    return [x for x in summaries if x is not None]
+    return [kept[i] for i in sorted(kept)] if kept is not None else []
+
+
+def iter_summaries(out_dir: Path, s: Scenario) -> Iterator[dict[str, Any]]:
+    """The summaries of a finished study, in study order, read one at a time from its point files."""
+    for i in range(s.n_points()):
+        path = point_file(out_dir, i)
+        if path.is_file():
+            yield json.loads(path.read_text())
 
 
 class Terminated(KeyboardInterrupt):

@@ -92,8 +92,8 @@ def export_ssp(s: Scenario, out: Path, fmus: Mapping[str, Path] | None = None, d
     bind the designed PI gains and box (:func:`loop_parameters`); ``gains``, if given, are bound instead
     of any design. Neither: the controller FMU derives its default gains at initialization, as in ``nmtf run``.
     """
-    if s.sweep:
-        raise ValueError(f"{s.name} is a sweep: export one point of it (a scenario without [sweep])")
+    if s.is_study:
+        raise ValueError(f"{s.name} is a sweep: export one point of it (a scenario without [sweep] or [random])")
     out = Path(out)
     if out.suffix != ".ssp":
         raise ValueError(f"an SSP archive must end in .ssp, got {out.name}")

@@ -95,7 +95,7 @@ def test_sweep_runs_in_parallel_and_resumes(fmus, tmp_path, capsys):
     assert table.startswith("## lambda-sweep: Table V") and "\nFixed: controller.sample_period=0.001," in table
     assert "| T_sync (s) |" in table and "| fuel to rest (N m s) |" in table
     assert (out / "lambda-sweep_tradeoff.png").stat().st_size > 10_000  # the time-fuel trade-off, one point per λ
-    points = sorted((out / "points").glob("point-*.json"))
+    points = sorted((out / "points").glob("*/point-*.json"))
     assert len(points) == 4
     kept = points[0].stat().st_mtime_ns
     os.remove(points[2])  # as if interrupted before that point finished
@@ -136,7 +136,7 @@ def test_a_sweep_point_failing_the_pi_check_is_refused_unless_forced(fmus, tmp_p
     assert "PI check failed" in capsys.readouterr().err
     assert main(["sweep", str(path), "--out", str(out), "--workers", "1", "--fmus", _fmu_dir(fmus), "--force"]) == 0
     assert "WARNING: --force" in capsys.readouterr().err
-    point = json.loads((out / "points" / "point-000.json").read_text())
+    point = json.loads((out / "points" / "0000" / "point-0000000.json").read_text())
     assert point["pi_check"] == "FAILED (forced)" and point["error"] is None
 
 

@@ -146,7 +146,7 @@ def test_sigterm_to_a_sweep_stops_its_workers_and_exits_within_5_s(fmus: dict[st
     assert _group_gone(proc.pid, 5.0)  # no worker left running and writing
     import json
 
-    kept = sorted((out / "points").glob("point-*.json")) if (out / "points").exists() else []
+    kept = sorted((out / "points").glob("*/point-*.json")) if (out / "points").exists() else []
     assert len(kept) < 6 and all(json.loads(p.read_text())["fingerprint"] for p in kept)  # finished ones, whole
     assert not list(out.rglob(".point-*"))  # no half-written file
 
@@ -160,6 +160,6 @@ def test_ctrl_c_to_a_sweep_stops_it_and_its_workers_within_5_s(fmus: dict[str, P
     assert time.perf_counter() - sent < 5.0
     assert proc.returncode == 130 and "nmtf sweep: " in err and "interrupted" in err, err[-2000:]
     assert _group_gone(proc.pid, 5.0)
-    kept = {p.name: p.stat().st_mtime_ns for p in (out / "points").glob("point-*.json")} if (out / "points").exists() \
+    kept = {p.name: p.stat().st_mtime_ns for p in (out / "points").glob("*/point-*.json")} if (out / "points").exists() \
         else {}
     assert len(kept) < 6

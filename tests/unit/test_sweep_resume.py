@@ -54,8 +54,9 @@ def test_the_fingerprint_is_of_the_point_and_the_code() -> None:
 ])
 def test_a_finished_point_is_reused_only_if_same_code_same_point_and_no_error(tmp_path, change, reused) -> None:
     summary = {"assignment": {"controller.lam": 100.0}, "fingerprint": "print", "error": None, "label": "x"}
-    path = tmp_path / "points" / "point-000.json"
-    path.parent.mkdir()
+    path = sweep.point_file(tmp_path, 0)
+    assert path == tmp_path / "points" / "0000" / "point-0000000.json"
+    path.parent.mkdir(parents=True)
     path.write_text(json.dumps({**summary, **change}))
     done = sweep.load_done(tmp_path, 0, {"controller.lam": 100.0}, "print")
     assert (done is not None) == reused
