@@ -331,16 +331,20 @@ def add_sweep(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
+    from .progress import StudyProgress
     from .scenario import load
-    from .sweep import run_sweep, write_table
+    from .study import write_study
+    from .sweep import run_sweep
 
     s = load(args.scenario, args.sets, force=args.force)
     out = _writable(args.out or Path("results") / s.name)
     if args.force:
         print(f"{PROG} sweep: WARNING: --force: points whose PI check fails run anyway", file=sys.stderr)
-    summaries = run_sweep(s, out, _fmus(args), args.workers, _progress, force=args.force)
-    files = list(write_table(out, s, summaries))
-    if "controller.lam" in s.sweep:
+    progress = StudyProgress()
+    summaries = run_sweep(s, out, _fmus(args), args.workers, progress, force=args.force)
+    progress.close()
+    files = write_study(out, s, summaries)
+    if "controller.lam" in s.sweep and s.random is None:
         from .plots import tradeoff_figure
 
         points = [(x["assignment"]["controller.lam"], *((x["metrics"] or {}).get(k, math.nan)
@@ -349,9 +353,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     for path in files:
         print(f"wrote {path}")
     failed = [x for x in summaries if x["error"]]
-    for x in failed:
+    for x in failed[:20]:
         print(f"{PROG} sweep: error: {x['label']}: {x['error']}", file=sys.stderr)
-    return 1 if failed else 0
+    if len(failed) > 20:
+        print(f"{PROG} sweep: ... and {len(failed) - 20} more failed points (see {s.name}_table.csv)", file=sys.stderr)
+    return 1 if failed or progress.failed else 0
 
 
 def add_paper(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:

@@ -242,6 +242,31 @@ def tradeoff_figure(path: Path, points: Sequence[tuple[float, float, float]], ti
     return path
 
 
+def study_figure(path: Path, time_to_rest: np.ndarray, cost: np.ndarray, fuel: np.ndarray, title: str) -> Path:
+    """A study's distributions: histograms of time to rest and of J (points at rest), and fuel against time to
+    rest, one dot per point."""
+    fig = _figure((13.0, 4.2))
+    axes = fig.subplots(1, 3)
+    rest = np.isfinite(time_to_rest)
+    for ax, values, label in ((axes[0], time_to_rest, "time to rest (s)"), (axes[1], cost, "J to rest (N m s)")):
+        finite = values[np.isfinite(values)]
+        if finite.size:
+            ax.hist(finite, bins=min(40, max(5, int(np.sqrt(finite.size)))), color=COLORS[0], alpha=0.8)
+            ax.axvline(float(np.median(finite)), color="k", linestyle="--", linewidth=1, label="median")
+            ax.legend(fontsize=8)
+        ax.set_xlabel(label)
+        ax.set_ylabel("points")
+    both = rest & np.isfinite(fuel)
+    axes[2].plot(time_to_rest[both], fuel[both], "o", markersize=3, color=COLORS[1], alpha=0.7)
+    axes[2].set_xlabel("time to rest (s)")
+    axes[2].set_ylabel("fuel to rest, ∫Σ|u| dt (N m s)")
+    fig.suptitle(f"{title}; {int(rest.sum())} reached rest", fontsize=10)
+    fig.subplots_adjust(left=0.06, right=0.98, top=0.88, bottom=0.14, wspace=0.28)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    return path
+
+
 def _figure(size: tuple[float, float]) -> Figure:
     """A figure on the Agg canvas, without pyplot (no global figure registry, no GUI backend chosen)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg

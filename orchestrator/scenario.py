@@ -487,9 +487,9 @@ def _apply_set(raw: dict, item: str, where: str) -> None:
     """One ``table.key=value`` into the parsed TOML (checked later, with the file's own keys)."""
     key, sep, text = item.partition("=")
     table, _, name = key.strip().partition(".")
-    if not sep or not name or table not in _SCHEMA:
+    if not sep or not name or (table not in _SCHEMA and table != "random"):
         raise ScenarioError(f"{where}: --set {item!r}: expected TABLE.KEY=VALUE with TABLE one of "
-                            f"{', '.join(_SCHEMA)}")
+                            f"{', '.join(_SCHEMA)}, random")
     try:
         value = tomllib.loads(f"v = {text.strip()}")["v"]
     except tomllib.TOMLDecodeError:
@@ -509,6 +509,11 @@ def keys_help() -> str:
                                          rule.text if rule else "") if x)
             default = _default(table, name)
             lines.append(f"  {table + '.' + name:33s} {what}" + (f"; default {default}" if default is not None else ""))
+    for name, what in (("moves", "int, >= 1: how many random moves"), ("seed", "int"),
+                       ("payload_mass", "list of kg: each move draws one; default [0]"),
+                       ("min_move_deg", "float, deg: a move's largest joint change at least; default 10"),
+                       ("margin_deg", "float, deg: kept from the joint limits; default 5")):
+        lines.append(f"  {'random.' + name:33s} {what}")
     return "\n".join(lines)
 
 

@@ -186,7 +186,7 @@ def run_sweep(
                         if kept is not None:
                             kept[i] = summary
                         if progress:
-                            progress(finished, total, summary["label"])
+                            progress(finished, total, summary["label"] + (" (error)" if summary["error"] else ""))
             except BaseException:  # Ctrl-C, SIGTERM or a failure: the finished points are recorded already
                 pool.shutdown(wait=False, cancel_futures=True)  # nothing queued starts
                 children = multiprocessing.active_children()

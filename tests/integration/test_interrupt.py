@@ -160,6 +160,6 @@ def test_ctrl_c_to_a_sweep_stops_it_and_its_workers_within_5_s(fmus: dict[str, P
     assert time.perf_counter() - sent < 5.0
     assert proc.returncode == 130 and "nmtf sweep: " in err and "interrupted" in err, err[-2000:]
     assert _group_gone(proc.pid, 5.0)
-    kept = {p.name: p.stat().st_mtime_ns for p in (out / "points").glob("*/point-*.json")} if (out / "points").exists() \
-        else {}
+    points = out / "points"
+    kept = {p.name: p.stat().st_mtime_ns for p in points.glob("*/point-*.json")} if points.exists() else {}
     assert len(kept) < 6

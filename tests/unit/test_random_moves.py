@@ -1,0 +1,80 @@
+"""Random moves: the same seed gives the same moves everywhere (pinned here to the bit), inside the margins, with
+the largest joint change at least min_move_deg; [random] combines with [sweep]; summary.json's statistics."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from orchestrator import scenario, study
+from orchestrator.random_moves import RandomMoves, draw, moves
+from orchestrator.scenario import ScenarioError
+
+ARM = scenario._ARM
+# random-200's move 0: Python's Mersenne Twister from a string seed and float arithmetic, the same on any machine
+FIRST_Q0 = (-2.014260566388498, -0.47841445420327444, 0.041397053466903366)
+FIRST_QF = (0.17780907358547315, -1.8703341239251123, 3.0613694024934985)
+
+
+def test_the_seeded_moves_are_fixed() -> None:
+    spec = scenario.load("random-200").random
+    first = draw(spec, 0, ARM.q_min, ARM.q_max)
+    assert (first.q0, first.q_target, first.payload_mass) == (FIRST_Q0, FIRST_QF, 0.0)
+    assert draw(spec, 137, ARM.q_min, ARM.q_max) == next(moves(spec, ARM.q_min, ARM.q_max, start=137))
+
+
+def test_moves_keep_the_margins_and_the_minimum_move() -> None:
+    spec = RandomMoves(moves=300, seed=7, payload_mass=(0.0, 1.0, 2.25), min_move=math.radians(30.0),
+                       margin=math.radians(10.0))
+    drawn = list(moves(spec, ARM.q_min, ARM.q_max))
+    assert [m.index for m in drawn] == list(range(300))
+    for m in drawn:
+        for q in (m.q0, m.q_target):
+            assert all(lo + spec.margin <= v <= hi - spec.margin
+                       for v, lo, hi in zip(q, ARM.q_min, ARM.q_max, strict=True))
+        assert max(abs(a - b) for a, b in zip(m.q0, m.q_target, strict=True)) >= spec.min_move
+    assert {m.payload_mass for m in drawn} == {0.0, 1.0, 2.25}
+    other = RandomMoves(300, 8, spec.payload_mass, spec.min_move, spec.margin)
+    assert drawn != list(moves(other, ARM.q_min, ARM.q_max))  # another seed, other moves
+
+
+def test_random_combines_with_sweep_point_by_point(tmp_path) -> None:
+    path = tmp_path / "s.toml"
+    path.write_text('name = "rs"\ndescription = "x"\n[random]\nmoves = 3\nseed = 2\npayload_mass = [2.25]\n'
+                    '[sweep]\n"controller.lam" = [10.0, 100.0]\n')
+    s = scenario.load(path)
+    points = s.points()
+    assert s.n_points() == len(points) == 6 and s.is_study
+    assert [a for a, _ in points] == [{"controller.lam": lam, "random.move": k} for lam in (10.0, 100.0)
+                                      for k in range(3)]
+    assert points[1][1].move == points[4][1].move and points[0][1].move != points[1][1].move
+    assert all(p.plant.payload_mass == p.controller.model_payload_mass == 2.25 for _, p in points)
+    assert points[4][1].controller.lam == 100.0 and points[4][1].random is None
+
+
+@pytest.mark.parametrize(("table", "words"), [
+    ("moves = 0\nseed = 1", "random.moves must be >= 1"),
+    ("seed = 1", "missing key random.moves"),
+    ("moves = 3\nseed = 1\npayload_mass = [30.0]", "random.payload_mass = 30 kg is outside"),
+    ("moves = 3\nseed = 1\ncolour = 2", "unknown key random.colour"),
+    ("moves = 3\nseed = 1\nmin_move_deg = 400.0", "no move of at least 400 deg"),
+    ("moves = 3\nseed = 1\nmargin_deg = 170.0", "leaves no room"),
+])
+def test_a_bad_random_table_is_refused_naming_the_key(tmp_path, table, words) -> None:
+    path = tmp_path / "s.toml"
+    path.write_text(f'name = "r"\ndescription = "x"\n[random]\n{table}\n')
+    with pytest.raises(ScenarioError, match=words):
+        scenario.load(path)
+
+
+def test_the_summary_counts_and_ranks_what_the_points_measured() -> None:
+    points = [{"error": None, "metrics": {"time_to_rest": t, "cost_to_rest": 10 * t, "overshoot_pct": [1, 2, 3],
+                                          "peak_torque_ratio": [0.5, 1.0, 0.2]}} for t in (0.1, 0.2, 0.3, 0.4)]
+    points += [{"error": "refused", "metrics": None}, {"error": None, "metrics": {"time_to_rest": None}}]
+    got = study.summarize(points)
+    assert (got["points"], got["failed"], got["reached_rest"]) == (6, 1, 4)
+    t = got["metrics"]["time_to_rest"]
+    assert t["count"] == 4 and t["median"] == pytest.approx(0.25) and t["p90"] == pytest.approx(0.37)
+    assert t["worst"] == 0.4 and got["metrics"]["overshoot_max_pct"]["worst"] == 3
+    assert got["metrics"]["fuel_to_rest"] == {"count": 0, "median": None, "p90": None, "worst": None}
