@@ -327,6 +327,11 @@ def add_sweep(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true",
                    help="also run points whose PI check fails (loudly: the table says so), and points longer "
                    "than the scenario limits allow")
+    p.add_argument("--backend", choices=("processes", "dask"), default="processes",
+                   help="where the points run: local worker processes (default) or a Dask cluster (extra 'dask')")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="with --backend dask: a running Dask scheduler (tcp://host:8786); without it a LocalCluster "
+                   "of --workers processes is started")
     return p
 
 
@@ -341,7 +346,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if args.force:
         print(f"{PROG} sweep: WARNING: --force: points whose PI check fails run anyway", file=sys.stderr)
     progress = StudyProgress()
-    summaries = run_sweep(s, out, _fmus(args), args.workers, progress, force=args.force)
+    if args.scheduler and args.backend != "dask":
+        raise ValueError("--scheduler needs --backend dask")
+    summaries = run_sweep(s, out, _fmus(args), args.workers, progress, force=args.force, backend=args.backend,
+                          scheduler=args.scheduler)
     progress.close()
     files = write_study(out, s, summaries)
     if "controller.lam" in s.sweep and s.random is None:

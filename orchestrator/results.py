@@ -60,6 +60,14 @@ def write_json(path: Path, data: Mapping) -> Path:
     return path
 
 
+def write_bytes(path: Path, data: bytes) -> Path:
+    """``data`` into ``path`` atomically (its folder made if missing)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic(path, binary=True) as f:
+        f.write(data)
+    return path
+
+
 @contextlib.contextmanager
 def atomic(path: Path, newline: str | None = None, binary: bool = False) -> Iterator[IO]:
     """A file (text, or ``binary``) that appears at ``path`` complete, or not at all (the folder is made if

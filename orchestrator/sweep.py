@@ -34,7 +34,8 @@ def _label(assignment: dict[str, Any]) -> str:
     return point_label(assignment) or "base"
 
 
-def _summary(assignment: dict[str, Any], result) -> dict[str, Any]:
+def summary_of(assignment: dict[str, Any], result) -> dict[str, Any]:
+    """A point's summary: its assignment and label, error, metrics, T_sync and PI check."""
     m = result.metrics
     return {
         "assignment": assignment,
@@ -56,12 +57,41 @@ def _start_worker(cache: FmuCache) -> None:
     _WORKER[:] = [cache]
 
 
-def _run_point(point: Scenario, assignment: dict[str, Any], fmus: dict[str, Path], out: Path,
-               force: bool) -> dict[str, Any]:
-    from .runner import run_scenario  # imported in the worker
+def _run_point(point: Scenario, assignment: dict[str, Any], fmus: dict[str, Path],
+               force: bool) -> tuple[dict[str, Any], dict[str, bytes]]:
+    """A worker process's task: one point (see :func:`orchestrator.engines.run_point_files`)."""
+    from .engines import run_point_files
 
-    cache = _WORKER[0] if _WORKER else None
-    return _summary(assignment, run_scenario(point, out, fmus, figures=False, force=force, cache=cache))
+    return run_point_files(point, assignment, fmus, force, _WORKER[0] if _WORKER else None)
+
+
+class ProcessEngine:
+    """Points on local worker processes (forked with the warmed-up FMU cache)."""
+
+    def __init__(self, fmus: dict[str, Path], workers: int, cache: FmuCache) -> None:
+        self._fmus = fmus
+        self._pool = ProcessPoolExecutor(max_workers=workers, initializer=_start_worker, initargs=(cache,))
+
+    def submit(self, point: Scenario, assignment: dict[str, Any], force: bool) -> Any:
+        return self._pool.submit(_run_point, point, assignment, self._fmus, force)
+
+    @staticmethod
+    def wait_any(pending: Any) -> set:
+        return wait(pending, return_when=FIRST_COMPLETED)[0]
+
+    def cancel(self, pending: Any) -> None:
+        """Nothing queued starts, and no running point goes on writing."""
+        self._pool.shutdown(wait=False, cancel_futures=True)
+        children = multiprocessing.active_children()
+        for child in children:
+            child.terminate()
+        for child in children:
+            child.join(2.0)
+            if child.is_alive():
+                child.kill()
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=True)
 
 
 def warm_up(fmus: dict[str, Path], todo: list[Scenario], cache: FmuCache) -> None:
@@ -128,13 +158,16 @@ KEEP = 10_000  # studies up to this many points return their summaries; larger o
 
 def run_sweep(
     s: Scenario, out_dir: Path, fmus: dict[str, Path], workers: int | None = None,
-    progress: ProgressFn | None = None, force: bool = False,
+    progress: ProgressFn | None = None, force: bool = False, backend: str = "processes",
+    scheduler: str | None = None,
 ) -> list[dict[str, Any]]:
     """Run (or resume) every point of the study (its sweep, at each random move); return one summary per point in
     study order (for a study of more than ``KEEP`` points: [] — read them with :func:`iter_summaries`).
 
     Points are made lazily and at most ``IN_FLIGHT`` per worker are queued, so memory stays flat whatever the
-    study's size. A point whose PI check fails is refused (its summary carries the error) unless ``force``."""
+    study's size. A point whose PI check fails is refused (its summary carries the error) unless ``force``.
+    ``backend``: ``processes`` (local worker processes) or ``dask`` (``orchestrator.engines``; ``scheduler``: a
+    running scheduler's address, else a LocalCluster of ``workers`` processes)."""
     code = code_digest()
     total = s.n_points()
     points = ((i, a, p, fingerprint(p, f"{code}|force={force}")) for i, (a, p) in enumerate(s.iter_points()))
@@ -154,12 +187,9 @@ def run_sweep(
         progress(finished, total, "resumed" if finished else "start")
     if todo:
         n_workers = max(1, min(workers or os.cpu_count() or 1, total - finished))
-        cache = FmuCache()
-        warm_up(fmus, [p for _, _, p, _ in todo], cache)
-        with _terminate_as_interrupt(), ProcessPoolExecutor(max_workers=n_workers, initializer=_start_worker,
-                                                            initargs=(cache,)) as pool:
+        with _terminate_as_interrupt(), _engine(backend, fmus, n_workers, scheduler, todo) as engine:
+            pending: dict[Any, tuple[int, str]] = {}
             try:
-                pending: dict[Any, tuple[int, str]] = {}
                 queue = itertools.chain(((*t, False) for t in todo), ((*t, True) for t in points))
                 while True:
                     for i, a, p, print_, unchecked in queue:  # the first todo are known not to be done
@@ -171,33 +201,53 @@ def run_sweep(
                             if progress:
                                 progress(finished, total, "resumed")
                             continue
-                        fut = pool.submit(_run_point, p, a, fmus, point_file(out_dir, i).with_suffix(""), force)
-                        pending[fut] = (i, print_)
+                        pending[engine.submit(p, a, force)] = (i, print_)
                         if len(pending) >= IN_FLIGHT * n_workers:
                             break
                     if not pending:
                         break
-                    done_now, _ = wait(pending, return_when=FIRST_COMPLETED)
-                    for fut in done_now:
+                    for fut in engine.wait_any(pending):
                         i, print_ = pending.pop(fut)
-                        summary = {**fut.result(), "fingerprint": print_}
-                        results.write_json(point_file(out_dir, i), summary)
+                        summary, files = fut.result()
+                        summary = {**summary, "fingerprint": print_}
+                        _record(out_dir, i, summary, files)
                         finished += 1
                         if kept is not None:
                             kept[i] = summary
                         if progress:
                             progress(finished, total, summary["label"] + (" (error)" if summary["error"] else ""))
             except BaseException:  # Ctrl-C, SIGTERM or a failure: the finished points are recorded already
-                pool.shutdown(wait=False, cancel_futures=True)  # nothing queued starts
-                children = multiprocessing.active_children()
-                for child in children:
-                    child.terminate()  # nor does a running point go on writing
-                for child in children:
-                    child.join(2.0)
-                    if child.is_alive():
-                        child.kill()
+                engine.cancel(pending)
                 raise
     return [kept[i] for i in sorted(kept)] if kept is not None else []
+
+
+def _record(out_dir: Path, index: int, summary: dict[str, Any], files: dict[str, bytes]) -> None:
+    """A finished point: the files its run wrote into its folder, then its summary (which marks it done)."""
+    folder = point_file(out_dir, index).with_suffix("")
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    for name, data in files.items():
+        results.write_bytes(folder / name, data)
+    results.write_json(point_file(out_dir, index), summary)
+
+
+@contextlib.contextmanager
+def _engine(backend: str, fmus: dict[str, Path], workers: int, scheduler: str | None, todo: list) -> Iterator[Any]:
+    from .engines import BACKENDS, dask_engine
+
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    if backend == "dask":
+        with dask_engine(fmus, workers, scheduler) as engine:
+            yield engine
+        return
+    cache = FmuCache()
+    warm_up(fmus, [p for _, _, p, _ in todo], cache)
+    engine = ProcessEngine(fmus, workers, cache)
+    try:
+        yield engine
+    finally:
+        engine.close()
 
 
 def iter_summaries(out_dir: Path, s: Scenario) -> Iterator[dict[str, Any]]:

@@ -1,0 +1,121 @@
+"""Where a study's points run: local worker processes (``processes``, the default) or a Dask cluster (``dask``).
+
+Both take a point (its scenario and assignment) and give back its summary and the files its run wrote; the
+study runner (``orchestrator.sweep.run_sweep``) writes them into the study's folder, so a point is recorded once,
+by the parent, whichever worker ran it and however often (Dask runs a point again elsewhere when its worker
+dies). A point's run is a pure function of the point and the code, so both engines give the same results bit
+for bit.
+
+**Dask.** ``scheduler`` is the address of a running scheduler (``dask scheduler``, workers started with
+``dask worker ADDRESS`` on any machine that has puma-nmtf installed at the same version); without one a
+``LocalCluster`` of ``workers`` processes is started and stopped with the study. The FMUs travel to the workers
+as bytes, once (scattered to every worker); a worker unpacks them into a folder of its own and keeps them and
+their loaded libraries for every point it runs. A worker of another puma-nmtf version refuses the point with
+one line naming both versions.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import importlib.metadata
+import tempfile
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+BACKENDS = ("processes", "dask")
+VERSION = importlib.metadata.version("puma-nmtf")
+
+
+class WorkerVersionError(RuntimeError):
+    """A Dask worker runs another puma-nmtf than the study."""
+
+
+def run_point_files(point: Any, assignment: dict[str, Any], fmus: dict[str, Path], force: bool,
+                    cache: Any) -> tuple[dict[str, Any], dict[str, bytes]]:
+    """Run one point in a scratch folder: (its summary, {file name: bytes} of what the run wrote)."""
+    from .runner import run_scenario
+    from .sweep import summary_of
+
+    with tempfile.TemporaryDirectory(prefix="nmtf-point-") as tmp:
+        result = run_scenario(point, Path(tmp), fmus, figures=False, force=force, cache=cache)
+        files = {p.name: p.read_bytes() for p in sorted(Path(tmp).iterdir()) if p.is_file()}
+    return summary_of(assignment, result), files
+
+
+# ---- Dask ---------------------------------------------------------------------------------------------------
+
+_DASK_WORKER: dict[str, Any] = {}  # in a Dask worker: digest of the FMU bytes -> (fmus, FmuCache)
+
+
+def _dask_point(blobs: dict[str, tuple[str, bytes]], point: Any, assignment: dict[str, Any], force: bool,
+                version: str) -> tuple[dict[str, Any], dict[str, bytes]]:
+    """A Dask task: one point, on the FMUs given as bytes (unpacked once per worker process)."""
+    if version != VERSION:
+        raise WorkerVersionError(f"this Dask worker has puma-nmtf {VERSION}, the study needs {version}: install "
+                                 "the same version on every worker")
+    from .cosim.fmu_cache import FmuCache
+
+    digest = hashlib.sha256(b"".join(data for _, data in sorted(blobs.values()))).hexdigest()
+    if digest not in _DASK_WORKER:
+        folder = Path(tempfile.mkdtemp(prefix="nmtf-dask-fmus-"))
+        fmus = {}
+        for key, (name, data) in blobs.items():
+            (folder / name).write_bytes(data)
+            fmus[key] = folder / name
+        _DASK_WORKER[digest] = (fmus, FmuCache())
+    fmus, cache = _DASK_WORKER[digest]
+    return run_point_files(point, assignment, fmus, force, cache)
+
+
+class DaskEngine:
+    """Points on a Dask cluster: ``submit`` returns a distributed future; ``wait_any`` waits for one."""
+
+    def __init__(self, fmus: dict[str, Path], workers: int, scheduler: str | None = None) -> None:
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError as exc:
+            raise RuntimeError("--backend dask needs Dask: pip install 'puma-nmtf[dask]' (dask.distributed)") \
+                from exc
+        self._cluster = None
+        if scheduler is None:
+            self._cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                         dashboard_address=None, silence_logs=40)
+            self.client = Client(self._cluster)
+        else:
+            self.client = Client(scheduler)
+        blobs = {key: (Path(path).name, Path(path).read_bytes()) for key, path in fmus.items()}
+        self._blobs = self.client.scatter(blobs, broadcast=True)
+
+    def submit(self, point: Any, assignment: dict[str, Any], force: bool) -> Any:
+        return self.client.submit(_dask_point, self._blobs, point, assignment, force, VERSION, pure=False)
+
+    @staticmethod
+    def wait_any(pending: Any) -> set:
+        from distributed import wait
+
+        return set(wait(list(pending), return_when="FIRST_COMPLETED").done)
+
+    def cancel(self, pending: Any) -> None:
+        with contextlib.suppress(Exception):
+            self.client.cancel(list(pending))
+
+    def close(self) -> None:
+        with contextlib.suppress(Exception):
+            self.client.close()
+        if self._cluster is not None:
+            with contextlib.suppress(Exception):
+                self._cluster.close()
+
+
+@contextlib.contextmanager
+def dask_engine(fmus: dict[str, Path], workers: int, scheduler: str | None) -> Iterator[DaskEngine]:
+    engine = DaskEngine(fmus, workers, scheduler)
+    try:
+        yield engine
+    finally:
+        engine.close()
+
+
+RunPoint = Callable[..., tuple[dict[str, Any], dict[str, bytes]]]

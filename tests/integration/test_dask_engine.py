@@ -1,0 +1,93 @@
+"""The Dask engine (``nmtf sweep --backend dask``): the same files bit for bit as the processes engine, nothing lost
+or counted twice when a worker dies mid-study, an interrupted study resumes, and a worker of another version
+refuses with one line naming both."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+from pathlib import Path
+
+import pytest
+
+from orchestrator import engines, results, scenario, sweep
+
+distributed = pytest.importorskip("distributed", reason="the Dask engine needs the 'dask' extra (CI installs it)")
+
+
+def _study(tmp_path: Path, moves: int = 20) -> scenario.Scenario:
+    return scenario.load("random-200", [f"random.moves={moves}", "run.end_time=0.6"])
+
+
+def _same(a: list, b: list) -> bool:
+    """Summaries equal as written (NaN is null in JSON, and NaN != NaN in Python)."""
+    return json.dumps(results.json_ready(a)) == json.dumps(results.json_ready(b))
+
+
+def _files(folder: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted((folder / "points").rglob("*")) if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                                  silence_logs=40) as c, distributed.Client(c) as client:
+        yield c, client
+
+
+@pytest.fixture(scope="module")
+def processes_run(fmus, tmp_path_factory) -> tuple[Path, list]:
+    out = tmp_path_factory.mktemp("processes")
+    return out, sweep.run_sweep(_study(out), out, fmus, workers=2)
+
+
+def test_a_local_cluster_gives_the_processes_engines_files_bit_for_bit(fmus, tmp_path, processes_run) -> None:
+    reference, summaries = processes_run
+    out = tmp_path / "dask"
+    got = sweep.run_sweep(_study(out), out, fmus, workers=2, backend="dask")
+    assert _same(got, summaries) and len(got) == 20
+    assert _files(out) == _files(reference)
+
+
+def test_a_worker_that_dies_mid_study_loses_nothing_and_counts_nothing_twice(fmus, tmp_path, cluster,
+                                                                            processes_run) -> None:
+    c, client = cluster
+    pids = list(client.run(os.getpid).values())
+    seen: list[int] = []
+
+    def progress(done: int, total: int, label: str) -> None:
+        seen.append(done)
+        if done == 3:
+            os.kill(pids[0], signal.SIGKILL)  # the nanny starts another; its points run again elsewhere
+
+    out = tmp_path / "killed"
+    got = sweep.run_sweep(_study(out), out, fmus, workers=2, progress=progress, backend="dask",
+                          scheduler=c.scheduler_address)
+    assert seen == list(range(21))  # start, then each point once
+    assert _same(got, processes_run[1]) and _files(out) == _files(processes_run[0])
+
+
+def test_an_interrupted_dask_study_resumes(fmus, tmp_path, cluster, processes_run) -> None:
+    c, _ = cluster
+    out = tmp_path / "interrupted"
+
+    def stop(done: int, total: int, label: str) -> None:
+        if done == 5:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        sweep.run_sweep(_study(out), out, fmus, workers=2, progress=stop, backend="dask",
+                        scheduler=c.scheduler_address)
+    kept = len(list((out / "points").glob("*/point-*.json")))
+    assert 5 <= kept < 20
+    starts: list[tuple[int, str]] = []
+    got = sweep.run_sweep(_study(out), out, fmus, workers=2, backend="dask", scheduler=c.scheduler_address,
+                          progress=lambda d, t, label: starts.append((d, label)))
+    assert starts[0] == (kept, "resumed") and _same(got, processes_run[1])
+
+
+def test_a_worker_of_another_version_refuses_naming_both(fmus) -> None:
+    blobs = {k: (Path(p).name, Path(p).read_bytes()) for k, p in fmus.items()}
+    with pytest.raises(engines.WorkerVersionError, match=f"has puma-nmtf {engines.VERSION}, the study needs 0.0.1"):
+        engines._dask_point(blobs, None, {}, False, "0.0.1")
