@@ -56,7 +56,9 @@ def _dask_point(blobs: dict[str, tuple[str, bytes]], point: Any, assignment: dic
         raise WorkerVersionError(f"this Dask worker has puma-nmtf {VERSION}, the study needs {version}: install "
                                  "the same version on every worker")
     from .cosim.fmu_cache import FmuCache
+    from .sweep import quiet_points
 
+    quiet_points()
     digest = hashlib.sha256(b"".join(data for _, data in sorted(blobs.values()))).hexdigest()
     if digest not in _DASK_WORKER:
         folder = Path(tempfile.mkdtemp(prefix="nmtf-dask-fmus-"))

@@ -52,9 +52,20 @@ _WORKER: list[FmuCache] = []  # in a worker process: the FMU cache it was starte
 
 def _start_worker(cache: FmuCache) -> None:
     """A worker's initializer: it owns ``cache`` for every point it runs (forked: the warmed-up one). SIGTERM
-    kills it (the parent's handler, inherited through fork, would make it an interrupt the FMUs catch)."""
+    kills it (the parent's handler, inherited through fork, would make it an interrupt the FMUs catch). The
+    FMUs' warnings are kept out of the terminal (:func:`quiet_points`)."""
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    quiet_points()
     _WORKER[:] = [cache]
+
+
+def quiet_points() -> None:
+    """In a study's worker: the FMUs' warnings stay out of the terminal (hundreds of points each warn of joint
+    limits and held torques); errors still show, and every point's summary carries its own. ``nmtf run`` on one
+    point shows its warnings."""
+    import logging
+
+    logging.getLogger("orchestrator.fmu").setLevel(logging.ERROR)
 
 
 def _run_point(point: Scenario, assignment: dict[str, Any], fmus: dict[str, Path],
