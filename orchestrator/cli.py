@@ -329,6 +329,9 @@ def add_sweep(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                    "than the scenario limits allow")
     p.add_argument("--backend", choices=("processes", "dask"), default="processes",
                    help="where the points run: local worker processes (default) or a Dask cluster (extra 'dask')")
+    p.add_argument("--optimum", action="store_true",
+                   help="also solve each move's coupled time-fuel optimum (extra 'optimal'; cached per move): the "
+                   "summary gives J/J_opt and T/T_opt")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="with --backend dask: a running Dask scheduler (tcp://host:8786); without it a LocalCluster "
                    "of --workers processes is started")
@@ -349,7 +352,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if args.scheduler and args.backend != "dask":
         raise ValueError("--scheduler needs --backend dask")
     summaries = run_sweep(s, out, _fmus(args), args.workers, progress, force=args.force, backend=args.backend,
-                          scheduler=args.scheduler)
+                          scheduler=args.scheduler, optimum=args.optimum)
     progress.close()
     files = write_study(out, s, summaries)
     if "controller.lam" in s.sweep and s.random is None:

@@ -33,13 +33,14 @@ class WorkerVersionError(RuntimeError):
 
 
 def run_point_files(point: Any, assignment: dict[str, Any], fmus: dict[str, Path], force: bool,
-                    cache: Any) -> tuple[dict[str, Any], dict[str, bytes]]:
-    """Run one point in a scratch folder: (its summary, {file name: bytes} of what the run wrote)."""
+                    cache: Any, optimum: bool = False) -> tuple[dict[str, Any], dict[str, bytes]]:
+    """Run one point in a scratch folder: (its summary, {file name: bytes} of what the run wrote). ``optimum``:
+    also the coupled time-fuel optimum of its move (``verdict.optimum_figures``: solved once per move, cached)."""
     from .runner import run_scenario
     from .sweep import summary_of
 
     with tempfile.TemporaryDirectory(prefix="nmtf-point-") as tmp:
-        result = run_scenario(point, Path(tmp), fmus, figures=False, force=force, cache=cache)
+        result = run_scenario(point, Path(tmp), fmus, figures=False, force=force, cache=cache, judge=optimum)
         files = {p.name: p.read_bytes() for p in sorted(Path(tmp).iterdir()) if p.is_file()}
     return summary_of(assignment, result), files
 
@@ -50,7 +51,7 @@ _DASK_WORKER: dict[str, Any] = {}  # in a Dask worker: digest of the FMU bytes -
 
 
 def _dask_point(blobs: dict[str, tuple[str, bytes]], point: Any, assignment: dict[str, Any], force: bool,
-                version: str) -> tuple[dict[str, Any], dict[str, bytes]]:
+                version: str, optimum: bool = False) -> tuple[dict[str, Any], dict[str, bytes]]:
     """A Dask task: one point, on the FMUs given as bytes (unpacked once per worker process)."""
     if version != VERSION:
         raise WorkerVersionError(f"this Dask worker has puma-nmtf {VERSION}, the study needs {version}: install "
@@ -68,13 +69,15 @@ def _dask_point(blobs: dict[str, tuple[str, bytes]], point: Any, assignment: dic
             fmus[key] = folder / name
         _DASK_WORKER[digest] = (fmus, FmuCache())
     fmus, cache = _DASK_WORKER[digest]
-    return run_point_files(point, assignment, fmus, force, cache)
+    return run_point_files(point, assignment, fmus, force, cache, optimum)
 
 
 class DaskEngine:
     """Points on a Dask cluster: ``submit`` returns a distributed future; ``wait_any`` waits for one."""
 
-    def __init__(self, fmus: dict[str, Path], workers: int, scheduler: str | None = None) -> None:
+    def __init__(self, fmus: dict[str, Path], workers: int, scheduler: str | None = None,
+                 optimum: bool = False) -> None:
+        self._optimum = optimum
         try:
             from distributed import Client, LocalCluster
         except ImportError as exc:
@@ -91,7 +94,8 @@ class DaskEngine:
         self._blobs = self.client.scatter(blobs, broadcast=True)
 
     def submit(self, point: Any, assignment: dict[str, Any], force: bool) -> Any:
-        return self.client.submit(_dask_point, self._blobs, point, assignment, force, VERSION, pure=False)
+        return self.client.submit(_dask_point, self._blobs, point, assignment, force, VERSION, self._optimum,
+                                  pure=False)
 
     @staticmethod
     def wait_any(pending: Any) -> set:
@@ -112,8 +116,9 @@ class DaskEngine:
 
 
 @contextlib.contextmanager
-def dask_engine(fmus: dict[str, Path], workers: int, scheduler: str | None) -> Iterator[DaskEngine]:
-    engine = DaskEngine(fmus, workers, scheduler)
+def dask_engine(fmus: dict[str, Path], workers: int, scheduler: str | None,
+                optimum: bool = False) -> Iterator[DaskEngine]:
+    engine = DaskEngine(fmus, workers, scheduler, optimum)
     try:
         yield engine
     finally:

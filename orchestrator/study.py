@@ -3,7 +3,7 @@
 - ``<name>_table.csv``: one row per point, in study order, streamed from the point files (and ``.md`` as well for
   studies of at most ``MARKDOWN_MAX`` points, with the scenario's title and fixed settings);
 - ``summary.json``: per metric the count, median, p90 and worst over the points that have it, and how many
-  points reached rest and how many failed;
+  points reached rest and how many failed; with ``--optimum`` also the distributions of J/J_opt and T/T_opt;
 - figures for a study of several points: histograms of time to rest and of J, and fuel against time to rest
   (one dot per point); for a lambda sweep, the time-fuel trade-off (``plots.tradeoff_figure``).
 """
@@ -31,6 +31,7 @@ SUMMARY_METRICS = {
     "overshoot_max_pct": (lambda m: max(m["overshoot_pct"]) if m.get("overshoot_pct") else None, True),
     "peak_torque_ratio": (lambda m: max(m["peak_torque_ratio"]) if m.get("peak_torque_ratio") else None, True),
 }
+OPTIMUM_METRICS = ("J_ratio", "T_ratio")  # with --optimum: J / J_opt and T to rest / T_opt
 
 
 def _finite(v: Any) -> float | None:
@@ -49,7 +50,8 @@ def distribution(values: Iterable[float]) -> dict[str, float | int | None]:
 def summarize(summaries: Iterable[dict[str, Any]]) -> dict[str, Any]:
     """summary.json's content: points, failed, at rest, and each metric's distribution over the points with it."""
     columns: dict[str, list[float]] = {k: [] for k in SUMMARY_METRICS}
-    points = failed = at_rest = 0
+    ratios: dict[str, list[float]] = {k: [] for k in OPTIMUM_METRICS}
+    points = failed = at_rest = solved = 0
     for s in summaries:
         points += 1
         failed += bool(s.get("error"))
@@ -59,8 +61,18 @@ def summarize(summaries: Iterable[dict[str, Any]]) -> dict[str, Any]:
             v = _finite(read(m)) if m else None
             if v is not None:
                 columns[key].append(v)
-    return {"points": points, "failed": failed, "reached_rest": at_rest,
-            "metrics": {k: distribution(v) for k, v in columns.items()}}
+        opt = s.get("optimum")
+        if opt:
+            solved += 1
+            for key in OPTIMUM_METRICS:
+                v = _finite(opt.get(key))
+                if v is not None:
+                    ratios[key].append(v)
+    out = {"points": points, "failed": failed, "reached_rest": at_rest,
+           "metrics": {k: distribution(v) for k, v in columns.items()}}
+    if solved:
+        out["against_the_optimum"] = {"points": solved, **{k: distribution(v) for k, v in ratios.items()}}
+    return out
 
 
 def write_study(out_dir: Path, s: Scenario, summaries: list[dict[str, Any]]) -> list[Path]:

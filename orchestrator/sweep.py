@@ -44,6 +44,7 @@ def summary_of(assignment: dict[str, Any], result) -> dict[str, Any]:
         "metrics": m.as_dict() if m else None,
         "T_sync": float(result.recording.columns["T_sync"][0]) if result.recording.t.size else None,
         "pi_check": None if result.pi_design is None else ("passed" if result.pi_design.ok else "FAILED (forced)"),
+        **({"optimum": result.verdict.get("optimum")} if result.verdict else {}),
     }
 
 
@@ -68,23 +69,23 @@ def quiet_points() -> None:
     logging.getLogger("orchestrator.fmu").setLevel(logging.ERROR)
 
 
-def _run_point(point: Scenario, assignment: dict[str, Any], fmus: dict[str, Path],
-               force: bool) -> tuple[dict[str, Any], dict[str, bytes]]:
+def _run_point(point: Scenario, assignment: dict[str, Any], fmus: dict[str, Path], force: bool,
+               optimum: bool) -> tuple[dict[str, Any], dict[str, bytes]]:
     """A worker process's task: one point (see :func:`orchestrator.engines.run_point_files`)."""
     from .engines import run_point_files
 
-    return run_point_files(point, assignment, fmus, force, _WORKER[0] if _WORKER else None)
+    return run_point_files(point, assignment, fmus, force, _WORKER[0] if _WORKER else None, optimum)
 
 
 class ProcessEngine:
     """Points on local worker processes (forked with the warmed-up FMU cache)."""
 
-    def __init__(self, fmus: dict[str, Path], workers: int, cache: FmuCache) -> None:
-        self._fmus = fmus
+    def __init__(self, fmus: dict[str, Path], workers: int, cache: FmuCache, optimum: bool = False) -> None:
+        self._fmus, self._optimum = fmus, optimum
         self._pool = ProcessPoolExecutor(max_workers=workers, initializer=_start_worker, initargs=(cache,))
 
     def submit(self, point: Scenario, assignment: dict[str, Any], force: bool) -> Any:
-        return self._pool.submit(_run_point, point, assignment, self._fmus, force)
+        return self._pool.submit(_run_point, point, assignment, self._fmus, force, self._optimum)
 
     @staticmethod
     def wait_any(pending: Any) -> set:
@@ -170,7 +171,7 @@ KEEP = 10_000  # studies up to this many points return their summaries; larger o
 def run_sweep(
     s: Scenario, out_dir: Path, fmus: dict[str, Path], workers: int | None = None,
     progress: ProgressFn | None = None, force: bool = False, backend: str = "processes",
-    scheduler: str | None = None,
+    scheduler: str | None = None, optimum: bool = False,
 ) -> list[dict[str, Any]]:
     """Run (or resume) every point of the study (its sweep, at each random move); return one summary per point in
     study order (for a study of more than ``KEEP`` points: [] — read them with :func:`iter_summaries`).
@@ -178,10 +179,12 @@ def run_sweep(
     Points are made lazily and at most ``IN_FLIGHT`` per worker are queued, so memory stays flat whatever the
     study's size. A point whose PI check fails is refused (its summary carries the error) unless ``force``.
     ``backend``: ``processes`` (local worker processes) or ``dask`` (``orchestrator.engines``; ``scheduler``: a
-    running scheduler's address, else a LocalCluster of ``workers`` processes)."""
+    running scheduler's address, else a LocalCluster of ``workers`` processes). ``optimum``: each point also gets
+    its move's coupled time-fuel optimum and the ratios J/J_opt, T/T_opt (extra ``optimal``; cached per move)."""
     code = code_digest()
     total = s.n_points()
-    points = ((i, a, p, fingerprint(p, f"{code}|force={force}")) for i, (a, p) in enumerate(s.iter_points()))
+    tag = f"{code}|force={force}|optimum={optimum}"
+    points = ((i, a, p, fingerprint(p, tag)) for i, (a, p) in enumerate(s.iter_points()))
     kept: dict[int, dict[str, Any]] | None = {} if total <= KEEP else None
     finished, todo = 0, []
     for i, a, p, print_ in points:  # the resumed points up to the first WARM_SAMPLE to run
@@ -198,7 +201,7 @@ def run_sweep(
         progress(finished, total, "resumed" if finished else "start")
     if todo:
         n_workers = max(1, min(workers or os.cpu_count() or 1, total - finished))
-        with _terminate_as_interrupt(), _engine(backend, fmus, n_workers, scheduler, todo) as engine:
+        with _terminate_as_interrupt(), _engine(backend, fmus, n_workers, scheduler, todo, optimum) as engine:
             pending: dict[Any, tuple[int, str]] = {}
             try:
                 queue = itertools.chain(((*t, False) for t in todo), ((*t, True) for t in points))
@@ -243,18 +246,24 @@ def _record(out_dir: Path, index: int, summary: dict[str, Any], files: dict[str,
 
 
 @contextlib.contextmanager
-def _engine(backend: str, fmus: dict[str, Path], workers: int, scheduler: str | None, todo: list) -> Iterator[Any]:
+def _engine(backend: str, fmus: dict[str, Path], workers: int, scheduler: str | None, todo: list,
+            optimum: bool) -> Iterator[Any]:
     from .engines import BACKENDS, dask_engine
 
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    if optimum:
+        import importlib.util
+
+        if importlib.util.find_spec("casadi") is None:
+            raise RuntimeError("--optimum needs casadi: pip install -e '.[optimal]'")
     if backend == "dask":
-        with dask_engine(fmus, workers, scheduler) as engine:
+        with dask_engine(fmus, workers, scheduler, optimum) as engine:
             yield engine
         return
     cache = FmuCache()
     warm_up(fmus, [p for _, _, p, _ in todo], cache)
-    engine = ProcessEngine(fmus, workers, cache)
+    engine = ProcessEngine(fmus, workers, cache, optimum)
     try:
         yield engine
     finally:
