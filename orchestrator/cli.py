@@ -360,7 +360,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
         points = [(x["assignment"]["controller.lam"], *((x["metrics"] or {}).get(k, math.nan)
                                                         for k in ("time_to_rest", "fuel_to_rest"))) for x in summaries]
-        files.append(tradeoff_figure(out / f"{s.name}_tradeoff.png", points, s.name))
+        optimum = [(x["assignment"]["controller.lam"], x["optimum"]["T_opt"],
+                    x["optimum"]["J_opt"] - x["assignment"]["controller.lam"] * x["optimum"]["T_opt"])
+                   for x in summaries if x.get("optimum")]  # fuel = J - lambda T
+        files.append(tradeoff_figure(out / f"{s.name}_tradeoff.png", points, s.name, optimum))
     for path in files:
         print(f"wrote {path}")
     failed = [x for x in summaries if x["error"]]

@@ -78,3 +78,10 @@ def test_the_summary_counts_and_ranks_what_the_points_measured() -> None:
     assert t["count"] == 4 and t["median"] == pytest.approx(0.25) and t["p90"] == pytest.approx(0.37)
     assert t["worst"] == 0.4 and got["metrics"]["overshoot_max_pct"]["worst"] == 3
     assert got["metrics"]["fuel_to_rest"] == {"count": 0, "median": None, "p90": None, "worst": None}
+
+
+def test_the_pareto_front_keeps_exactly_the_undominated_points() -> None:
+    from orchestrator.plots import pareto_front
+
+    points = [(0.26, 82.0), (0.27, 115.0), (0.32, 55.0), (0.46, 69.5), (0.32, 55.0), (0.20, 200.0)]
+    assert pareto_front(points) == [True, False, True, False, True, True]  # equal points dominate neither
