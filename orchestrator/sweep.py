@@ -1,9 +1,10 @@
-"""Sweeps: every point of a scenario's sweep in parallel worker processes, resumable, one table at the end.
+"""Studies: every point of a scenario's sweep (at each of its random moves) on worker processes or a Dask
+cluster (:mod:`.engines`), resumable, one table at the end (:mod:`.study`).
 
-Each finished point is written at once to ``<out>/points/point-NNN.json`` (with its assignment and a
-fingerprint of the point's scenario and of the code that ran it), so an interrupted sweep keeps what it
-finished and a rerun into the same folder only runs what is missing; a point run with other settings or
-other code is run again.
+Points are made lazily. Each finished point is written at once to ``<out>/points/NNNN/point-NNNNNNN.json`` (with its
+assignment and a fingerprint of the point's scenario and of the code that ran it) and its run's files beside it,
+so an interrupted study keeps what it finished and a rerun into the same folder only runs what is missing; a point
+run with other settings or other code, or that failed, is run again.
 """
 
 from __future__ import annotations
