@@ -1,0 +1,118 @@
+"""Mutation check: plant small bugs (cosmic-ray's operators) in the modules where a silent bug costs most, run each
+module's own tests on every mutant, and print the score per module and the mutants that survived.
+
+Not part of CI (a module takes 10-60 min here). Needs the ``mutation`` extra (cosmic-ray). It works on a scratch
+clone of this repository (``git clone``; commit first), so the checkout is never touched; the clone's packages
+are put first on ``PYTHONPATH`` (ahead of the editable install) and its FMU cache is its own.
+
+    python tools/mutation.py [MODULE ...] [--list] [--keep DIR]
+
+A mutant that no longer compiles (cosmic-ray's operators can make invalid syntax) counts as incompetent, not
+killed. The score is killed / (killed + survived); a survivor is a test to write or an equivalent mutant to
+explain.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sqlite3
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+# module -> (its file, the tests that are its oracle)
+TARGETS = {
+    "switching": ("fmus/nmtf_controller/switching.py",
+                  ["tests/unit/test_switching_optimal.py", "tests/unit/test_nmtf.py"]),
+    "nmtf": ("fmus/nmtf_controller/nmtf.py",
+             ["tests/unit/test_nmtf.py", "tests/integration/test_closed_loop_inprocess.py"]),
+    "dynamics": ("fmus/puma_plant/dynamics.py", ["tests/unit/test_dynamics.py"]),
+    "slave": ("fmus/nmtf_fmi/slave.py",
+              ["tests/unit/test_table_slave_paths.py", "tests/unit/test_hardening.py", "tests/fmu/test_compliance.py"]),
+    "sweep": ("orchestrator/sweep.py", ["tests/unit/test_sweep_resume.py", "tests/integration/test_cli.py"]),
+    "design": ("fmus/nmtf_controller/pi_loop.py", ["tests/unit/test_design.py"]),
+    "master": ("orchestrator/cosim/master.py",
+               ["tests/integration/test_cosim.py", "tests/integration/test_interrupt.py"]),
+}
+
+
+def config(clone: Path, module_path: str, tests: list[str]) -> str:
+    env = f"PYTHONPATH={clone / 'fmus'}:{clone} PUMA_NMTF_CACHE={clone / '.cache'}"
+    command = f"env {env} {sys.executable} -m pytest -x -q -p no:cacheprovider {' '.join(tests)}"
+    return (f'[cosmic-ray]\nmodule-path = "{module_path}"\ntimeout = 600.0\nexcluded-modules = []\n'
+            f'test-command = "{command}"\n\n[cosmic-ray.distributor]\nname = "local"\n')
+
+
+def score(db: Path) -> tuple[dict[str, int], list[tuple[str, str]]]:
+    """Counts (killed, survived, incompetent, timeout, pending) and the survivors (where, diff)."""
+    counts = dict.fromkeys(("killed", "survived", "incompetent", "timeout", "pending"), 0)
+    survivors = []
+    with sqlite3.connect(db) as c:
+        rows = c.execute("SELECT s.module_path, s.start_pos_row, s.operator_name, r.test_outcome, r.worker_outcome, "
+                         "r.output, r.diff FROM mutation_specs s LEFT JOIN work_results r ON s.job_id = r.job_id")
+        for path, row, operator, test, worker, output, diff in rows:
+            if test is None:
+                counts["pending"] += 1
+            elif worker == "TIMEOUT" or test == "TIMEOUT":
+                counts["timeout"] += 1
+            elif test == "KILLED" and output and ("SyntaxError" in output or "IndentationError" in output):
+                counts["incompetent"] += 1
+            elif test == "KILLED":
+                counts["killed"] += 1
+            elif test == "INCOMPETENT":
+                counts["incompetent"] += 1
+            else:
+                counts["survived"] += 1
+                survivors.append((f"{path}:{row} {operator}", diff or ""))
+    return counts, survivors
+
+
+def run(name: str, clone: Path) -> tuple[dict[str, int], list[tuple[str, str]]]:
+    module_path, tests = TARGETS[name]
+    cfg, db = clone / f"mutation-{name}.toml", clone / f"mutation-{name}.sqlite"
+    cfg.write_text(config(clone, module_path, tests))
+    cosmic = [sys.executable, "-m", "cosmic_ray.cli"]
+    subprocess.run([*cosmic, "init", str(cfg), str(db)], cwd=clone, check=True)
+    subprocess.run([*cosmic, "exec", str(cfg), str(db)], cwd=clone, check=True)
+    return score(db)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("modules", nargs="*", help=f"default: all of {', '.join(TARGETS)}")
+    parser.add_argument("--list", action="store_true", help="the modules and their tests, and stop")
+    parser.add_argument("--keep", type=Path, metavar="DIR", help="clone into DIR and keep it (default: a temp folder)")
+    args = parser.parse_args()
+    if args.list:
+        for name, (path, tests) in TARGETS.items():
+            print(f"{name:10s} {path}  <- {' '.join(tests)}")
+        return 0
+    unknown = [m for m in args.modules if m not in TARGETS]
+    if unknown:
+        print(f"mutation: unknown module {', '.join(unknown)} (known: {', '.join(TARGETS)})", file=sys.stderr)
+        return 2
+    with tempfile.TemporaryDirectory(prefix="nmtf-mutation-") as tmp:
+        clone = args.keep or Path(tmp) / "repo"
+        if not clone.exists():
+            subprocess.run(["git", "clone", "-q", str(ROOT), str(clone)], check=True)
+        env_note = os.environ.get("PYTHONPATH")
+        if env_note:
+            print(f"mutation: note: PYTHONPATH={env_note} is replaced for the tests", file=sys.stderr)
+        for name in args.modules or list(TARGETS):
+            counts, survivors = run(name, clone)
+            judged = counts["killed"] + counts["survived"]
+            pct = 100.0 * counts["killed"] / judged if judged else float("nan")
+            print(f"{name}: {pct:.1f} % killed ({counts['killed']} of {judged}; incompetent "
+                  f"{counts['incompetent']}, timeouts {counts['timeout']}, pending {counts['pending']})")
+            for where, diff in survivors:
+                changed = [line for line in diff.splitlines() if line.startswith(("+", "-")) and
+                           not line.startswith(("+++", "---"))]
+                print(f"  survived {where}: {' / '.join(changed)[:160]}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
