@@ -1,9 +1,10 @@
 """Mutation check: plant small bugs (cosmic-ray's operators) in the modules where a silent bug costs most, run each
 module's own tests on every mutant, and print the score per module and the mutants that survived.
 
-Not part of CI (a module takes 10-60 min here). Needs the ``mutation`` extra (cosmic-ray). It works on a scratch
-clone of this repository (``git clone``; commit first), so the checkout is never touched; the clone's packages
-are put first on ``PYTHONPATH`` (ahead of the editable install) and its FMU cache is its own.
+Not part of CI: cosmic-ray makes 116 (random_moves) to 4,738 (dynamics) mutants per module and each costs a
+test run of 2-8 s here, so a module takes minutes to hours. Needs the ``mutation`` extra (cosmic-ray). It works
+on a scratch clone of this repository (``git clone``; commit first), so the checkout is never touched; the
+clone's packages are put first on ``PYTHONPATH`` (ahead of the editable install) and its FMU cache is its own.
 
     python tools/mutation.py [MODULE ...] [--list] [--keep DIR]
 
@@ -36,6 +37,7 @@ TARGETS = {
     "design": ("fmus/nmtf_controller/pi_loop.py", ["tests/unit/test_design.py"]),
     "master": ("orchestrator/cosim/master.py",
                ["tests/integration/test_cosim.py", "tests/integration/test_interrupt.py"]),
+    "random_moves": ("orchestrator/random_moves.py", ["tests/unit/test_random_moves.py"]),
 }
 
 
