@@ -379,8 +379,9 @@ def _parse_random(raw: Any, where: str) -> RandomMoves:
         if problem:
             raise ScenarioError(f"{where}: random.{key} {problem}, got {value!r}")
         values[key] = typed
-    spec = RandomMoves(values["moves"], values["seed"], values.get("payload_mass", (0.0,)),
-                       math.radians(values.get("min_move_deg", 10.0)), math.radians(values.get("margin_deg", 5.0)))
+    angles = {key[: -len("_deg")]: math.radians(values.pop(key)) for key in ("min_move_deg", "margin_deg")
+              if key in values}
+    spec = RandomMoves(**values, **angles)  # what the table leaves out: RandomMoves' own defaults
     if any(b - a <= 2 * spec.margin for a, b in zip(_ARM.q_min, _ARM.q_max, strict=True)):
         raise ScenarioError(f"{where}: random.margin_deg = {math.degrees(spec.margin):g} leaves no room in a "
                             "joint's range")

@@ -85,3 +85,11 @@ def test_the_pareto_front_keeps_exactly_the_undominated_points() -> None:
 
     points = [(0.26, 82.0), (0.27, 115.0), (0.32, 55.0), (0.46, 69.5), (0.32, 55.0), (0.20, 200.0)]
     assert pareto_front(points) == [True, False, True, False, True, True]  # equal points dominate neither
+
+
+def test_what_a_random_table_leaves_out_takes_the_documented_defaults(tmp_path) -> None:
+    path = tmp_path / "s.toml"
+    path.write_text('name = "r"\ndescription = "x"\n[random]\nmoves = 4\nseed = 3\n')
+    spec = scenario.load(path).random
+    assert (spec.payload_mass, spec.min_move, spec.margin) == ((0.0,), math.radians(10.0), math.radians(5.0))
+    assert scenario.load(path).points()[2][1].plant.payload_mass == 0.0
