@@ -20,7 +20,7 @@ import contextlib
 import hashlib
 import importlib.metadata
 import tempfile
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -123,6 +123,3 @@ def dask_engine(fmus: dict[str, Path], workers: int, scheduler: str | None,
         yield engine
     finally:
         engine.close()
-
-
-RunPoint = Callable[..., tuple[dict[str, Any], dict[str, bytes]]]
