@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 BACKENDS = ("processes", "dask")
+MAX_RESCUES = 20  # times a study re-sends the FMUs' bytes after the cluster lost them, before it gives up
 VERSION = importlib.metadata.version("puma-nmtf")
 
 
@@ -90,18 +91,44 @@ class DaskEngine:
             self.client = Client(self._cluster)
         else:
             self.client = Client(scheduler)
-        blobs = {key: (Path(path).name, Path(path).read_bytes()) for key, path in fmus.items()}
-        self._blobs = self.client.scatter(blobs, broadcast=True)
+        self._bytes = {key: (Path(path).name, Path(path).read_bytes()) for key, path in fmus.items()}
+        self._scatter()
+        self._args: dict[Any, tuple[Any, dict[str, Any], bool]] = {}  # future -> what it runs, to run it again
+        self._rescues = 0
+
+    def _scatter(self) -> None:
+        # hash=False: keys of this study's own (content-hashed keys are shared with an earlier study's client on
+        # the same cluster, whose close would release them under this one)
+        self._blobs = self.client.scatter(self._bytes, broadcast=True, hash=False)
 
     def submit(self, point: Any, assignment: dict[str, Any], force: bool) -> Any:
-        return self.client.submit(_dask_point, self._blobs, point, assignment, force, VERSION, self._optimum,
-                                  pure=False)
+        fut = self.client.submit(_dask_point, self._blobs, point, assignment, force, VERSION, self._optimum,
+                                 pure=False)
+        self._args[fut] = (point, assignment, force)
+        return fut
 
-    @staticmethod
-    def wait_any(pending: Any) -> set:
+    def wait_any(self, pending: dict[Any, Any]) -> set:
+        """The futures of ``pending`` that are done. A point whose FMU bytes were lost with the workers that held
+        them ("lost dependencies") is submitted again, the bytes scattered afresh: its entry in ``pending`` is
+        moved to the new future."""
         from distributed import wait
+        from distributed.client import FuturesCancelledError
 
-        return set(wait(list(pending), return_when="FIRST_COMPLETED").done)
+        while True:
+            try:
+                done = set(wait(list(pending), return_when="FIRST_COMPLETED").done)
+            except FuturesCancelledError:
+                self._rescues += 1
+                if self._rescues > MAX_RESCUES:
+                    raise RuntimeError(f"the Dask cluster lost the FMUs' bytes {MAX_RESCUES} times: is it losing "
+                                       "workers?") from None
+                self._scatter()
+                for fut in [f for f in pending if f.cancelled()]:
+                    pending[self.submit(*self._args.pop(fut))] = pending.pop(fut)
+                continue
+            for fut in done:
+                self._args.pop(fut, None)
+            return done
 
     def cancel(self, pending: Any) -> None:
         with contextlib.suppress(Exception):

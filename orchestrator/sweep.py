@@ -89,7 +89,7 @@ class ProcessEngine:
         return self._pool.submit(_run_point, point, assignment, self._fmus, force, self._optimum)
 
     @staticmethod
-    def wait_any(pending: Any) -> set:
+    def wait_any(pending: dict[Any, Any]) -> set:
         return wait(pending, return_when=FIRST_COMPLETED)[0]
 
     def cancel(self, pending: Any) -> None:
