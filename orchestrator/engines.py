@@ -126,9 +126,23 @@ class DaskEngine:
                 for fut in [f for f in pending if f.cancelled()]:
                     pending[self.submit(*self._args.pop(fut))] = pending.pop(fut)
                 continue
-            for fut in done:
-                self._args.pop(fut, None)
             return done
+
+    def result(self, fut: Any) -> tuple[dict[str, Any], dict[str, bytes]]:
+        """A finished point's (summary, files). A result lost with its worker before it was gathered is computed
+        again (up to twice); an error of the point itself, or of the worker's version, is raised."""
+        args = self._args.pop(fut, None)
+        for attempt in range(3):
+            try:
+                return fut.result()
+            except WorkerVersionError:
+                raise
+            except Exception:
+                if args is None or attempt == 2 or fut.status == "error":  # "error": the point itself raised
+                    raise
+                fut = self.client.submit(_dask_point, self._blobs, *args[:2], args[2], VERSION, self._optimum,
+                                         pure=False)
+        raise AssertionError("unreachable")
 
     def cancel(self, pending: Any) -> None:
         with contextlib.suppress(Exception):

@@ -92,6 +92,10 @@ class ProcessEngine:
     def wait_any(pending: dict[Any, Any]) -> set:
         return wait(pending, return_when=FIRST_COMPLETED)[0]
 
+    @staticmethod
+    def result(fut: Any) -> tuple[dict[str, Any], dict[str, bytes]]:
+        return fut.result()
+
     def cancel(self, pending: Any) -> None:
         """Nothing queued starts, and no running point goes on writing."""
         self._pool.shutdown(wait=False, cancel_futures=True)
@@ -223,7 +227,7 @@ def run_sweep(
                         break
                     for fut in engine.wait_any(pending):
                         i, print_ = pending.pop(fut)
-                        summary, files = fut.result()
+                        summary, files = engine.result(fut)
                         summary = {**summary, "fingerprint": print_}
                         _record(out_dir, i, summary, files)
                         finished += 1

@@ -31,9 +31,10 @@ def _files(folder: Path) -> dict[str, bytes]:
 
 @pytest.fixture(scope="module")
 def cluster():
+    """A running cluster for the studies (each study's engine is its own client of it)."""
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
-                                  silence_logs=40) as c, distributed.Client(c) as client:
-        yield c, client
+                                  silence_logs=40) as c:
+        yield c
 
 
 @pytest.fixture(scope="module")
@@ -52,8 +53,9 @@ def test_a_local_cluster_gives_the_processes_engines_files_bit_for_bit(fmus, tmp
 
 def test_a_worker_that_dies_mid_study_loses_nothing_and_counts_nothing_twice(fmus, tmp_path, cluster,
                                                                             processes_run) -> None:
-    c, client = cluster
-    pids = list(client.run(os.getpid).values())
+    c = cluster
+    with distributed.Client(c) as client:
+        pids = list(client.run(os.getpid).values())
     seen: list[int] = []
 
     def progress(done: int, total: int, label: str) -> None:
@@ -69,7 +71,7 @@ def test_a_worker_that_dies_mid_study_loses_nothing_and_counts_nothing_twice(fmu
 
 
 def test_an_interrupted_dask_study_resumes(fmus, tmp_path, cluster, processes_run) -> None:
-    c, _ = cluster
+    c = cluster
     out = tmp_path / "interrupted"
 
     def stop(done: int, total: int, label: str) -> None:
