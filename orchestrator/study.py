@@ -10,7 +10,6 @@
 
 from __future__ import annotations
 
-import csv
 import math
 from collections.abc import Iterable
 from pathlib import Path
@@ -79,43 +78,16 @@ def write_study(out_dir: Path, s: Scenario, summaries: list[dict[str, Any]]) -> 
     """The table (CSV, and Markdown for small studies), summary.json and the figures; the paths written.
     ``summaries`` is :func:`orchestrator.sweep.run_sweep`'s list, or [] for a study too large to hold: then
     everything is streamed from the point files."""
-    from .sweep import write_table
+    from .sweep import iter_summaries, write_table
 
     def again() -> Iterable[dict[str, Any]]:
-        return summaries if summaries else summaries_again(out_dir, s)
+        return summaries if summaries else iter_summaries(out_dir, s)
 
-    if s.n_points() <= MARKDOWN_MAX:
-        files = list(write_table(out_dir, s, list(again())))
-    else:
-        files = [_write_csv_streamed(out_dir / f"{s.name}_table.csv", again())]
+    files = write_table(out_dir, s, again(), markdown=s.n_points() <= MARKDOWN_MAX)
     files.append(results.write_json(out_dir / "summary.json", summarize(again())))
     if s.n_points() > 1:
         files += _figures(out_dir, s, again())
     return files
-
-
-def summaries_again(out_dir: Path, s: Scenario) -> Iterable[dict[str, Any]]:
-    """The point summaries read once more from their files (large studies hold none in memory)."""
-    from .sweep import iter_summaries
-
-    return iter_summaries(out_dir, s)
-
-
-def _write_csv_streamed(path: Path, summaries: Iterable[dict[str, Any]]) -> Path:
-    from .sweep import table_rows
-
-    header: list[str] | None = None
-    with results.atomic(path, newline="") as f:
-        w = csv.writer(f, lineterminator="\n")
-        for s in summaries:
-            head, (row,) = table_rows([s])
-            if header is None:
-                header = head
-                w.writerow(header)
-            w.writerow(["" if v is None else v for v in row])
-        if header is None:
-            w.writerow(table_rows([])[0])
-    return path
 
 
 def _figures(out_dir: Path, s: Scenario, summaries: Iterable[dict[str, Any]]) -> list[Path]:

@@ -19,7 +19,7 @@ import os
 import signal
 import threading
 from collections import Counter
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import Any
@@ -327,14 +327,13 @@ def _fmt(v: Any) -> str:
     return f"{v:.4g}" if isinstance(v, float) else str(v)
 
 
-def table_rows(summaries: list[dict[str, Any]]) -> tuple[list[str], list[list[Any]]]:
-    header = ["point", *(name for name, _ in TABLE_COLUMNS), "T_sync (s)", "error"]
-    rows = []
-    for s in summaries:
-        m = s["metrics"]
-        rows.append([s["label"], *((f(m) if m else None) for _, f in TABLE_COLUMNS), s.get("T_sync"),
-                     s["error"] or ""])
-    return header, rows
+TABLE_HEADER = ["point", *(name for name, _ in TABLE_COLUMNS), "T_sync (s)", "error"]
+
+
+def table_row(s: dict[str, Any]) -> list[Any]:
+    """One point's row of the study's table (columns :data:`TABLE_HEADER`)."""
+    m = s["metrics"]
+    return [s["label"], *((f(m) if m else None) for _, f in TABLE_COLUMNS), s.get("T_sync"), s["error"] or ""]
 
 
 FIXED = ("controller.lam", "controller.sample_period", "controller.eta", "controller.variant", "controller.law",
@@ -351,27 +350,31 @@ def fixed_settings(s: Scenario) -> str:
     return point_label(values)
 
 
-def write_table(out_dir: Path, s: Scenario, summaries: list[dict[str, Any]]) -> tuple[Path, Path]:
-    """The sweep's table as CSV and Markdown; the Markdown has the scenario's title and fixed settings above it."""
-    header, rows = table_rows(summaries)
-    return write_markdown_csv(out_dir, f"{s.name}_table", header, rows,
-                              [f"## {s.name}: {s.description}", "", f"Fixed: {fixed_settings(s)}.", ""])
+def write_table(out_dir: Path, s: Scenario, summaries: Iterable[dict[str, Any]],
+                markdown: bool = True) -> list[Path]:
+    """The study's table as CSV, streamed from ``summaries``, and (``markdown``) as Markdown, with the scenario's
+    title and fixed settings above it."""
+    return write_markdown_csv(out_dir, f"{s.name}_table", TABLE_HEADER, map(table_row, summaries),
+                              [f"## {s.name}: {s.description}", "", f"Fixed: {fixed_settings(s)}.", ""], markdown)
 
 
-def write_markdown_csv(out_dir: Path, stem: str, header: list[str], rows: list[list[Any]],
-                       preamble: list[str] = ()) -> tuple[Path, Path]:
+def write_markdown_csv(out_dir: Path, stem: str, header: list[str], rows: Iterable[list[Any]],
+                       preamble: Sequence[str] = (), markdown: bool = True) -> list[Path]:
+    """``<stem>.csv`` (the rows written as they come) and, with ``markdown``, ``<stem>.md`` (``preamble`` above)."""
     import csv
 
     out_dir.mkdir(parents=True, exist_ok=True)
     csv_path, md_path = out_dir / f"{stem}.csv", out_dir / f"{stem}.md"
-    with results.atomic(csv_path, newline="") as f:
+    lines = [*preamble, "| " + " | ".join(h.replace("|", "\\|") for h in header) + " |", "|" + "---|" * len(header)]
+    with results.atomic(csv_path, newline="") as f:  # a literal | in a header would split its Markdown column
         w = csv.writer(f, lineterminator="\n")
         w.writerow(header)
         for r in rows:
             w.writerow(["" if v is None else v for v in r])
-    cells = [h.replace("|", "\\|") for h in header]  # a literal | in a header would split its column
-    lines = [*preamble, "| " + " | ".join(cells) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(_fmt(v) for v in r) + " |" for r in rows]
+            if markdown:
+                lines.append("| " + " | ".join(_fmt(v) for v in r) + " |")
+    if not markdown:
+        return [csv_path]
     with results.atomic(md_path) as f:
         f.write("\n".join(lines) + "\n")
-    return csv_path, md_path
+    return [csv_path, md_path]

@@ -93,3 +93,19 @@ def test_what_a_random_table_leaves_out_takes_the_documented_defaults(tmp_path) 
     spec = scenario.load(path).random
     assert (spec.payload_mass, spec.min_move, spec.margin) == ((0.0,), math.radians(10.0), math.radians(5.0))
     assert scenario.load(path).points()[2][1].plant.payload_mass == 0.0
+
+
+def test_a_large_studys_table_is_the_same_csv_without_the_markdown(tmp_path) -> None:
+    from orchestrator import sweep
+
+    s = scenario.load("random-200", ["random.moves=3"])
+    points = [{"label": f"random.move={k}", "error": "refused" if k == 1 else None, "T_sync": 0.3,
+               "metrics": None if k == 1 else {"overshoot_pct": [1, 2, 3], "settling_time_2pct": 0.2,
+                                                "settling_time_half_deg": 0.25, "time_to_rest": 0.3 + k,
+                                                "fuel_to_rest": 50.0, "cost_to_rest": 80.0,
+                                                "peak_torque_ratio": [1.0, 0.5, 0.2]}} for k in range(3)]
+    small = sweep.write_table(tmp_path / "small", s, points)
+    large = sweep.write_table(tmp_path / "large", s, iter(points), markdown=False)  # streamed: read once
+    assert [p.name for p in small] == ["random-200_table.csv", "random-200_table.md"]
+    assert [p.name for p in large] == ["random-200_table.csv"] and large[0].read_bytes() == small[0].read_bytes()
+    assert large[0].read_text().count("\n") == 4 and "refused" in large[0].read_text()
