@@ -198,6 +198,10 @@ def _typed(value: Any, kind: Any, where: str) -> Any:
         if not all(math.isfinite(x) for x in out):
             raise ScenarioError(f"{where}: values must be finite, got {value!r}")
         return out
+    if kind == _LIST:
+        if not (isinstance(value, list) and value and all(_is_number(x) for x in value)):
+            raise ScenarioError(f"{where}: expected a non-empty list of numbers, got {value!r}")
+        return tuple(float(x) for x in value)
     if kind is float:
         if not _is_number(value) or not math.isfinite(float(value)):
             raise ScenarioError(f"{where}: expected a finite number, got {value!r}")
@@ -215,12 +219,14 @@ def _is_number(x: Any) -> bool:
     return isinstance(x, int | float) and not isinstance(x, bool)
 
 
-def _check_table(raw: dict, table: str, where: str) -> dict[str, Any]:
+def _check_table(raw: dict, table: str, where: str, schema: dict | None = None) -> dict[str, Any]:
+    """``raw``'s keys checked by name, type and range against ``schema`` (default: ``_SCHEMA[table]``)."""
+    schema = _SCHEMA[table] if schema is None else schema
     out = {}
     for key, value in raw.items():
-        if key not in _SCHEMA[table]:
-            raise ScenarioError(f"{where}: unknown key {table}.{key} (known: {', '.join(_SCHEMA[table])})")
-        kind, check, _unit = _SCHEMA[table][key]
+        if key not in schema:
+            raise ScenarioError(f"{where}: unknown key {table}.{key} (known: {', '.join(schema)})")
+        kind, check, _unit = schema[key]
         typed = _typed(value, kind, f"{where}: {table}.{key}")
         problem = check(typed) if check else None
         if problem:
@@ -347,8 +353,12 @@ def _parse_sweep(raw: Any, base: Scenario, where: str, force: bool = False) -> d
     return out
 
 
-_RANDOM = {"moves": (int, _AT_LEAST_ONE, ""), "seed": (int, None, ""), "payload_mass": (list, None, "kg"),
-           "min_move_deg": (float, _POSITIVE, "deg"), "margin_deg": (float, _NON_NEGATIVE, "deg")}
+_LIST = "list"  # a non-empty list of numbers
+_RANDOM: dict[str, tuple[Any, _Rule | None, str]] = {
+    "moves": (int, _AT_LEAST_ONE, ""), "seed": (int, None, ""),
+    "payload_mass": (_LIST, None, "kg"),  # each in [0, payload_mass_max], checked below (naming the value)
+    "min_move_deg": (float, _POSITIVE, "deg"), "margin_deg": (float, _NON_NEGATIVE, "deg"),
+}
 
 
 def _parse_random(raw: Any, where: str) -> RandomMoves:
@@ -356,29 +366,13 @@ def _parse_random(raw: Any, where: str) -> RandomMoves:
     ``min_move_deg`` inside the margins is refused."""
     if not isinstance(raw, dict):
         raise ScenarioError(f"{where}: random must be a table")
-    for key in raw:
-        if key not in _RANDOM:
-            raise ScenarioError(f"{where}: unknown key random.{key} (known: {', '.join(_RANDOM)})")
+    values = _check_table(raw, "random", where, _RANDOM)
     for key in ("moves", "seed"):
-        if key not in raw:
+        if key not in values:
             raise ScenarioError(f"{where}: missing key random.{key}")
-    values = {}
-    for key, value in raw.items():
-        kind, check, _unit = _RANDOM[key]
-        if kind is list:
-            if not isinstance(value, list) or not value or not all(_is_number(x) for x in value):
-                raise ScenarioError(f"{where}: random.{key} must be a non-empty list of numbers, got {value!r}")
-            for x in value:
-                if not 0 <= x <= _ARM.payload_mass_max:
-                    raise ScenarioError(f"{where}: random.payload_mass = {x:g} kg is outside [0, "
-                                        f"{_ARM.payload_mass_max:g}] kg")
-            values[key] = tuple(float(x) for x in value)
-            continue
-        typed = _typed(value, kind, f"{where}: random.{key}")
-        problem = check(typed) if check else None
-        if problem:
-            raise ScenarioError(f"{where}: random.{key} {problem}, got {value!r}")
-        values[key] = typed
+    for x in values.get("payload_mass", ()):
+        if not 0 <= x <= _ARM.payload_mass_max:
+            raise ScenarioError(f"{where}: random.payload_mass = {x:g} kg is outside [0, {_ARM.payload_mass_max:g}] kg")
     angles = {key[: -len("_deg")]: math.radians(values.pop(key)) for key in ("min_move_deg", "margin_deg")
               if key in values}
     spec = RandomMoves(**values, **angles)  # what the table leaves out: RandomMoves' own defaults
@@ -504,21 +498,21 @@ def _apply_set(raw: dict, item: str, where: str) -> None:
 def keys_help() -> str:
     """Every scenario key with its type, unit, range and default, from the schema (``nmtf run --help``)."""
     lines = []
-    for table, keys in _SCHEMA.items():
+    for table, keys in {**_SCHEMA, "random": _RANDOM}.items():
         for name, (kind, rule, unit) in keys.items():
-            what = ", ".join(x for x in ("3 numbers" if kind == _VEC else kind.__name__, unit,
-                                         rule.text if rule else "") if x)
+            shape = {_VEC: "3 numbers", _LIST: "list of numbers"}.get(kind) or kind.__name__
+            what = ", ".join(x for x in (shape, unit, rule.text if rule else "") if x)
             default = _default(table, name)
             lines.append(f"  {table + '.' + name:33s} {what}" + (f"; default {default}" if default is not None else ""))
-    for name, what in (("moves", "int, >= 1: how many random moves"), ("seed", "int"),
-                       ("payload_mass", "list of kg: each move draws one; default [0]"),
-                       ("min_move_deg", "float, deg: a move's largest joint change at least; default 10"),
-                       ("margin_deg", "float, deg: kept from the joint limits; default 5")):
-        lines.append(f"  {'random.' + name:33s} {what}")
     return "\n".join(lines)
 
 
 def _default(table: str, name: str) -> Any:
+    if table == "random":  # RandomMoves' defaults, its angles in the file's degrees
+        spec = RandomMoves(moves=1, seed=0)
+        value = {"payload_mass": list(spec.payload_mass), "min_move_deg": math.degrees(spec.min_move),
+                 "margin_deg": math.degrees(spec.margin)}.get(name)
+        return f"{value:g}" if isinstance(value, float) else value
     defaults = {"controller": ControllerSettings(), "plant": PlantSettings(), "run": RunSettings()}.get(table)
     if defaults is None or not hasattr(defaults, name):
         return None
