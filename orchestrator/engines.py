@@ -140,8 +140,8 @@ class DaskEngine:
             except Exception:
                 if args is None or attempt == 2 or fut.status == "error":  # "error": the point itself raised
                     raise
-                fut = self.client.submit(_dask_point, self._blobs, *args[:2], args[2], VERSION, self._optimum,
-                                         pure=False)
+                fut = self.submit(*args)
+                del self._args[fut]  # this call owns it
         raise AssertionError("unreachable")
 
     def cancel(self, pending: Any) -> None:

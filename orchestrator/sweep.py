@@ -192,6 +192,15 @@ def run_sweep(
     points = ((i, a, p, fingerprint(p, tag)) for i, (a, p) in enumerate(s.iter_points()))
     kept: dict[int, dict[str, Any]] | None = {} if total <= KEEP else None
     finished, todo = 0, []
+
+    def finish(i: int, summary: dict[str, Any], label: str | None) -> None:
+        nonlocal finished
+        finished += 1
+        if kept is not None:
+            kept[i] = summary
+        if progress and label is not None:
+            progress(finished, total, label)
+
     for i, a, p, print_ in points:  # the resumed points up to the first WARM_SAMPLE to run
         done = load_done(out_dir, i, a, print_)
         if done is None:
@@ -199,9 +208,7 @@ def run_sweep(
             if len(todo) >= WARM_SAMPLE:
                 break
         else:
-            finished += 1
-            if kept is not None:
-                kept[i] = done
+            finish(i, done, None)
     if progress:
         progress(finished, total, "resumed" if finished else "start")
     if todo:
@@ -214,11 +221,7 @@ def run_sweep(
                     for i, a, p, print_, unchecked in queue:  # the first todo are known not to be done
                         done = load_done(out_dir, i, a, print_) if unchecked else None
                         if done is not None:
-                            finished += 1
-                            if kept is not None:
-                                kept[i] = done
-                            if progress:
-                                progress(finished, total, "resumed")
+                            finish(i, done, "resumed")
                             continue
                         pending[engine.submit(p, a, force)] = (i, print_)
                         if len(pending) >= IN_FLIGHT * n_workers:
@@ -230,11 +233,7 @@ def run_sweep(
                         summary, files = engine.result(fut)
                         summary = {**summary, "fingerprint": print_}
                         _record(out_dir, i, summary, files)
-                        finished += 1
-                        if kept is not None:
-                            kept[i] = summary
-                        if progress:
-                            progress(finished, total, summary["label"] + (" (error)" if summary["error"] else ""))
+                        finish(i, summary, summary["label"] + (" (error)" if summary["error"] else ""))
             except BaseException:  # Ctrl-C, SIGTERM or a failure: the finished points are recorded already
                 engine.cancel(pending)
                 raise
