@@ -304,14 +304,6 @@ def cmd_design_pi(args: argparse.Namespace) -> int:
     return 1 if refused else 0
 
 
-def _progress(done: int, total: int, label: str) -> None:
-    width = 30
-    filled = int(width * done / max(total, 1))
-    print(f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{total} {label[:40]:40s}", end="", file=sys.stderr)
-    if done == total:
-        print(file=sys.stderr)
-
-
 def _workers_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, metavar="N", help="parallel worker processes (default: all cores)")
 
@@ -390,11 +382,14 @@ def add_paper(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 def cmd_paper(args: argparse.Namespace) -> int:
     from .paper import BUILDERS, TABLES
+    from .progress import StudyProgress
 
     which = TABLES if args.table == "all" else (args.table,)
     fmus = _fmus(args)
+    progress = StudyProgress()
     for name in which:
-        csv_path, md_path = BUILDERS[name](args.out, fmus, args.workers, _progress)
+        csv_path, md_path = BUILDERS[name](args.out, fmus, args.workers, progress)
+        progress.close()
         print(md_path.read_text())
         print(f"wrote {md_path}\nwrote {csv_path}")
     return 0

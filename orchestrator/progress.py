@@ -11,8 +11,8 @@ PLAIN_EVERY = 10.0  # s between two plain lines
 
 
 class StudyProgress:
-    """A ``ProgressFn`` (done, total, label) for ``orchestrator.sweep.run_sweep``; ``failed`` counts the points
-    whose label says ``(error)``."""
+    """A ``ProgressFn`` (done, total, label) for ``orchestrator.sweep.run_sweep``, for one study or several in turn;
+    ``failed`` counts the points whose label says ``(error)``."""
 
     def __init__(self, stream: Any = None) -> None:
         self.stream = stream or sys.stderr
@@ -21,8 +21,12 @@ class StudyProgress:
         self._started = time.perf_counter()
         self._first: int | None = None
         self._last_line = 0.0
+        self._total = self._done = 0
 
     def __call__(self, done: int, total: int, label: str) -> None:
+        if self._first is not None and (total != self._total or done < self._done):
+            self._restart()  # the next study of a command that runs several (``nmtf paper all``)
+        self._total, self._done = total, done
         if label.endswith("(error)"):
             self.failed += 1
         if self._first is None:
@@ -42,6 +46,10 @@ class StudyProgress:
             eta = f", ETA {(total - done) / rate:.0f} s" if rate > 0 and done < total else ""
             print(f"{done}/{total} points ({label}), {self.failed} failed, {rate:.2f} points/s{eta}",
                   file=self.stream, flush=True)
+
+    def _restart(self) -> None:
+        self.close()
+        self._bar, self._first, self._started, self._last_line = None, None, time.perf_counter(), 0.0
 
     def close(self) -> None:
         if self._bar is not None:

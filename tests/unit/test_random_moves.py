@@ -109,3 +109,19 @@ def test_a_large_studys_table_is_the_same_csv_without_the_markdown(tmp_path) -> 
     assert [p.name for p in small] == ["random-200_table.csv", "random-200_table.md"]
     assert [p.name for p in large] == ["random-200_table.csv"] and large[0].read_bytes() == small[0].read_bytes()
     assert large[0].read_text().count("\n") == 4 and "refused" in large[0].read_text()
+
+
+def test_progress_counts_failures_and_starts_afresh_for_the_next_study() -> None:
+    import io
+
+    from orchestrator.progress import StudyProgress
+
+    out = io.StringIO()  # not a terminal: plain lines, at the start and the end of each study
+    p = StudyProgress(out)
+    for done, label in ((0, "start"), (1, "a"), (2, "b (error)"), (3, "c")):
+        p(done, 3, label)
+    for done, label in ((0, "start"), (1, "x")):
+        p(done, 1, label)
+    lines = out.getvalue().splitlines()
+    assert [line.split(" points")[0] for line in lines] == ["0/3", "3/3", "0/1", "1/1"]
+    assert p.failed == 1 and "1 failed" in lines[1]
