@@ -82,8 +82,9 @@ def problem(path):
         return f"{here} is too old: the FMU needs CPython >= {_dotted(MIN_VERSION)}"
     import importlib.util
 
+    wanted = requirements(path)
     missing = []
-    for line, name, specs in requirements(path):
+    for line, name, specs in wanted:
         module = name.lower().replace("-", "_")
         if importlib.util.find_spec(module) is None:
             missing.append(line)
@@ -93,9 +94,8 @@ def problem(path):
             missing.append(f"{line} (it has {have})")
     if not missing:
         return ""
-    wanted = " ".join(f"'{line}'" for line, _, _ in requirements(path))
-    return "{} lacks {}; install with: {} -m pip install {}".format(here, ", ".join(missing),
-                                                                 sys.executable or "python", wanted)
+    install = " ".join(f"'{line}'" for line, _, _ in wanted)
+    return f"{here} lacks {', '.join(missing)}; install with: {sys.executable or 'python'} -m pip install {install}"
 
 
 def libpython():
