@@ -2,7 +2,8 @@
 two-process speed-up, and the parent's peak memory for a 10^6-point study stopped after 1000 points.
 
 Prints figures; passes or fails nothing. Each configuration runs into a fresh folder after one warm-up run (the
-PI designs are then on disk for every configuration alike); medians of ``--repeat`` runs.
+PI designs are then on disk for every configuration alike). ``--repeat`` rounds each run every configuration once,
+so that a ratio compares two runs made a few seconds apart on this noisy machine: medians of the rounds.
 
     python benchmarks/bench_study.py [--repeat 3] [--moves 200] [--skip-memory]
 """
@@ -79,18 +80,29 @@ def main() -> None:
     study_seconds(s, fmus, 2, "processes")  # warm-up: the designs go to the disk cache
     one, two = machine_speedup()
     print(f"machine: 8 CPU-bound jobs take {one:.2f} s on 1 process, {two:.2f} s on 2: speed-up {one / two:.2f}")
-    rows = {}
-    for backend, workers in (("processes", 1), ("processes", 2), ("dask", 1), ("dask", 2)):
-        times = [study_seconds(s, fmus, workers, backend) for _ in range(args.repeat)]
-        rows[backend, workers] = statistics.median(times)
-        print(f"{backend:9s} {workers} worker(s): {rows[backend, workers]:6.2f} s median of {args.repeat}, "
-              f"{args.moves / rows[backend, workers]:6.1f} moves/s", flush=True)
+    configs = (("processes", 1), ("processes", 2), ("dask", 1), ("dask", 2))
+    runs: dict[tuple[str, int], list[float]] = {c: [] for c in configs}
+    for _ in range(args.repeat):  # interleaved: each round runs every configuration once, in the same minute
+        for backend, workers in configs:
+            runs[backend, workers].append(study_seconds(s, fmus, workers, backend))
+    for (backend, workers), times in runs.items():
+        median = statistics.median(times)
+        print(f"{backend:9s} {workers} worker(s): {median:6.2f} s median of {args.repeat}, "
+              f"{args.moves / median:6.1f} moves/s")
+
+    def paired(a: tuple[str, int], b: tuple[str, int]) -> float:
+        """The median over rounds of a's time over b's, each round's pair run back to back."""
+        return statistics.median(x / y for x, y in zip(runs[a], runs[b], strict=True))
+
     for backend in ("processes", "dask"):
-        speedup = rows[backend, 1] / rows[backend, 2]
-        print(f"{backend}: 2 workers give {speedup:.2f}x, {speedup / (one / two):.2f} of the machine's own")
-    extra = (rows["dask", 2] - rows["processes", 2]) / args.moves * 1e3
-    print(f"dask costs {100 * (rows['dask', 2] / rows['processes', 2] - 1):+.1f} % against processes on 2 workers "
-          f"({extra:+.2f} ms per point)")
+        speedup = paired((backend, 1), (backend, 2))
+        print(f"{backend}: 2 workers give {speedup:.2f}x (median of the rounds), {speedup / (one / two):.2f} of "
+              "the machine's own")
+    for workers in (1, 2):
+        ratio = paired(("dask", workers), ("processes", workers))
+        extra = (statistics.median(runs["dask", workers]) - statistics.median(runs["processes", workers]))
+        print(f"dask costs {100 * (ratio - 1):+.1f} % against processes on {workers} worker(s) (median of the "
+              f"rounds' ratios; {extra / args.moves * 1e3:+.2f} ms per point)")
     if not args.skip_memory:
         with tempfile.TemporaryDirectory(prefix="nmtf-bench-memory-") as tmp:
             done = subprocess.run([sys.executable, "-c", _MEMORY, tmp], capture_output=True, text=True, check=False)

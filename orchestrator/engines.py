@@ -20,7 +20,7 @@ import contextlib
 import hashlib
 import importlib.metadata
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -51,17 +51,24 @@ def run_point_files(point: Any, assignment: dict[str, Any], fmus: dict[str, Path
 _DASK_WORKER: dict[str, Any] = {}  # in a Dask worker: digest of the FMU bytes -> (fmus, FmuCache)
 
 
-def _dask_point(blobs: dict[str, tuple[str, bytes]], point: Any, assignment: dict[str, Any], force: bool,
-                version: str, optimum: bool = False) -> tuple[dict[str, Any], dict[str, bytes]]:
-    """A Dask task: one point, on the FMUs given as bytes (unpacked once per worker process)."""
+def _dask_points(blobs: dict[str, tuple[str, bytes]], digest: str, batch: list[tuple[Any, dict[str, Any]]],
+                 force: bool, version: str, optimum: bool = False) -> list[tuple[dict[str, Any], dict[str, bytes]]]:
+    """A Dask task: a batch of points (point, assignment), on the FMUs given as bytes, whose sha256 is ``digest``
+    (unpacked once per worker process)."""
     if version != VERSION:
         raise WorkerVersionError(f"this Dask worker has puma-nmtf {VERSION}, the study needs {version}: install "
                                  "the same version on every worker")
-    from .cosim.fmu_cache import FmuCache
     from .sweep import quiet_points
 
     quiet_points()
-    digest = hashlib.sha256(b"".join(data for _, data in sorted(blobs.values()))).hexdigest()
+    fmus, cache = _worker_fmus(blobs, digest)
+    return [run_point_files(point, assignment, fmus, force, cache, optimum) for point, assignment in batch]
+
+
+def _worker_fmus(blobs: dict[str, tuple[str, bytes]], digest: str) -> tuple[dict[str, Path], Any]:
+    """This process's copy of the FMUs ``blobs`` (key -> path) and the cache it runs them with, made once."""
+    from .cosim.fmu_cache import FmuCache
+
     if digest not in _DASK_WORKER:
         folder = Path(tempfile.mkdtemp(prefix="nmtf-dask-fmus-"))
         fmus = {}
@@ -69,46 +76,79 @@ def _dask_point(blobs: dict[str, tuple[str, bytes]], point: Any, assignment: dic
             (folder / name).write_bytes(data)
             fmus[key] = folder / name
         _DASK_WORKER[digest] = (fmus, FmuCache())
-    fmus, cache = _DASK_WORKER[digest]
-    return run_point_files(point, assignment, fmus, force, cache, optimum)
+    return _DASK_WORKER[digest]
+
+
+def blobs_digest(blobs: dict[str, tuple[str, bytes]]) -> str:
+    """sha256 of the FMUs' bytes: which unpacked copy a worker uses."""
+    return hashlib.sha256(b"".join(data for _, data in sorted(blobs.values()))).hexdigest()
 
 
 class DaskEngine:
-    """Points on a Dask cluster: ``submit`` returns a distributed future; ``wait_any`` waits for one."""
+    """Points on a Dask cluster, ``BATCH`` to a task: ``submit`` returns a distributed future; ``wait_any`` waits
+    for one."""
+
+    BATCH = 4  # points per task: a task costs the cluster about 20 ms of its own here, a point 50-100 ms
 
     def __init__(self, fmus: dict[str, Path], workers: int, scheduler: str | None = None,
-                 optimum: bool = False) -> None:
+                 optimum: bool = False, todo: Sequence[Any] = ()) -> None:
+        """``todo``: the first points to run, for the warm-up of a local cluster (see ``_local_cluster``)."""
         self._optimum = optimum
         try:
-            from distributed import Client, LocalCluster
+            from distributed import Client
         except ImportError as exc:
             raise RuntimeError("--backend dask needs Dask: pip install 'puma-nmtf[dask]' (dask.distributed)") \
                 from exc
+        self._bytes = {key: (Path(path).name, Path(path).read_bytes()) for key, path in fmus.items()}
+        self._digest = blobs_digest(self._bytes)
+        self._stack = contextlib.ExitStack()
         self._cluster = None
         if scheduler is None:
-            self._cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                         dashboard_address=None, silence_logs=40)
+            self._cluster = self._local_cluster(workers, todo)
             self.client = Client(self._cluster)
         else:
             self.client = Client(scheduler)
-        self._bytes = {key: (Path(path).name, Path(path).read_bytes()) for key, path in fmus.items()}
         self._scatter()
-        self._args: dict[Any, tuple[Any, dict[str, Any], bool]] = {}  # future -> what it runs, to run it again
+        self._args: dict[Any, tuple[list, bool]] = {}  # future -> what it runs, to run it again
         self._rescues = 0
+
+    def _local_cluster(self, workers: int, todo: Sequence[Any]) -> Any:
+        """A LocalCluster of ``workers`` processes, forked where the platform can fork, as the processes engine's
+        workers are: after this process has done once what every worker would (imports, the FMUs unpacked and
+        loaded, the PI designs several of ``todo`` share; ``orchestrator.sweep.warm_up``). That saves each worker
+        about 1 s of starting here, where Dask's default (spawn) starts every worker afresh. The settings stay
+        for the cluster's life, so a worker the nanny restarts is forked too."""
+        import multiprocessing
+
+        import dask
+        from distributed import LocalCluster
+
+        # no statistical profiler in the workers: it samples every thread's stack each 10 ms, for a dashboard
+        # this cluster does not have
+        settings: dict[str, Any] = {"distributed.worker.profile.enabled": False}
+        if "fork" in multiprocessing.get_all_start_methods():
+            from .sweep import warm_up
+
+            fmus, cache = _worker_fmus(self._bytes, self._digest)
+            warm_up(fmus, todo, cache)
+            settings["distributed.worker.multiprocessing-method"] = "fork"
+        self._stack.enter_context(dask.config.set(settings))
+        return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                            silence_logs=40)
 
     def _scatter(self) -> None:
         # hash=False: keys of this study's own (content-hashed keys are shared with an earlier study's client on
         # the same cluster, whose close would release them under this one)
         self._blobs = self.client.scatter(self._bytes, broadcast=True, hash=False)
 
-    def submit(self, point: Any, assignment: dict[str, Any], force: bool) -> Any:
-        fut = self.client.submit(_dask_point, self._blobs, point, assignment, force, VERSION, self._optimum,
+    def submit(self, batch: list[tuple[Any, dict[str, Any]]], force: bool) -> Any:
+        fut = self.client.submit(_dask_points, self._blobs, self._digest, batch, force, VERSION, self._optimum,
                                  pure=False)
-        self._args[fut] = (point, assignment, force)
+        self._args[fut] = (batch, force)
         return fut
 
     def wait_any(self, pending: dict[Any, Any]) -> set:
-        """The futures of ``pending`` that are done. A point whose FMU bytes were lost with the workers that held
+        """The futures of ``pending`` that are done. A batch whose FMU bytes were lost with the workers that held
         them ("lost dependencies") is submitted again, the bytes scattered afresh: its entry in ``pending`` is
         moved to the new future."""
         from distributed import wait
@@ -128,9 +168,9 @@ class DaskEngine:
                 continue
             return done
 
-    def result(self, fut: Any) -> tuple[dict[str, Any], dict[str, bytes]]:
-        """A finished point's (summary, files). A result lost with its worker before it was gathered is computed
-        again (up to twice); an error of the point itself, or of the worker's version, is raised."""
+    def result(self, fut: Any) -> list[tuple[dict[str, Any], dict[str, bytes]]]:
+        """A finished batch's (summary, files) per point. A result lost with its worker before it was gathered is
+        computed again (up to twice); an error of a point itself, or of the worker's version, is raised."""
         args = self._args.pop(fut, None)
         for attempt in range(3):
             try:
@@ -154,12 +194,13 @@ class DaskEngine:
         if self._cluster is not None:
             with contextlib.suppress(Exception):
                 self._cluster.close()
+        self._stack.close()
 
 
 @contextlib.contextmanager
-def dask_engine(fmus: dict[str, Path], workers: int, scheduler: str | None,
-                optimum: bool = False) -> Iterator[DaskEngine]:
-    engine = DaskEngine(fmus, workers, scheduler, optimum)
+def dask_engine(fmus: dict[str, Path], workers: int, scheduler: str | None, optimum: bool = False,
+                todo: Sequence[Any] = ()) -> Iterator[DaskEngine]:
+    engine = DaskEngine(fmus, workers, scheduler, optimum, todo)
     try:
         yield engine
     finally:

@@ -70,30 +70,33 @@ def quiet_points() -> None:
     logging.getLogger("orchestrator.fmu").setLevel(logging.ERROR)
 
 
-def _run_point(point: Scenario, assignment: dict[str, Any], fmus: dict[str, Path], force: bool,
-               optimum: bool) -> tuple[dict[str, Any], dict[str, bytes]]:
-    """A worker process's task: one point (see :func:`orchestrator.engines.run_point_files`)."""
+def _run_points(batch: list[tuple[Scenario, dict[str, Any]]], fmus: dict[str, Path], force: bool,
+                optimum: bool) -> list[tuple[dict[str, Any], dict[str, bytes]]]:
+    """A worker process's task: a batch of (point, assignment) (see :func:`orchestrator.engines.run_point_files`)."""
     from .engines import run_point_files
 
-    return run_point_files(point, assignment, fmus, force, _WORKER[0] if _WORKER else None, optimum)
+    cache = _WORKER[0] if _WORKER else None
+    return [run_point_files(point, assignment, fmus, force, cache, optimum) for point, assignment in batch]
 
 
 class ProcessEngine:
-    """Points on local worker processes (forked with the warmed-up FMU cache)."""
+    """Points on local worker processes (forked with the warmed-up FMU cache), one to a task."""
+
+    BATCH = 1  # a task costs the pool well under a millisecond
 
     def __init__(self, fmus: dict[str, Path], workers: int, cache: FmuCache, optimum: bool = False) -> None:
         self._fmus, self._optimum = fmus, optimum
         self._pool = ProcessPoolExecutor(max_workers=workers, initializer=_start_worker, initargs=(cache,))
 
-    def submit(self, point: Scenario, assignment: dict[str, Any], force: bool) -> Any:
-        return self._pool.submit(_run_point, point, assignment, self._fmus, force, self._optimum)
+    def submit(self, batch: list[tuple[Scenario, dict[str, Any]]], force: bool) -> Any:
+        return self._pool.submit(_run_points, batch, self._fmus, force, self._optimum)
 
     @staticmethod
     def wait_any(pending: dict[Any, Any]) -> set:
         return wait(pending, return_when=FIRST_COMPLETED)[0]
 
     @staticmethod
-    def result(fut: Any) -> tuple[dict[str, Any], dict[str, bytes]]:
+    def result(fut: Any) -> list[tuple[dict[str, Any], dict[str, bytes]]]:
         return fut.result()
 
     def cancel(self, pending: Any) -> None:
@@ -214,26 +217,34 @@ def run_sweep(
     if todo:
         n_workers = max(1, min(workers or os.cpu_count() or 1, total - finished))
         with _terminate_as_interrupt(), _engine(backend, fmus, n_workers, scheduler, todo, optimum) as engine:
-            pending: dict[Any, tuple[int, str]] = {}
+            pending: dict[Any, list[tuple[int, str]]] = {}  # a task -> its points' (index, fingerprint)
             try:
                 queue = itertools.chain(((*t, False) for t in todo), ((*t, True) for t in points))
+                batch: list[tuple[int, dict[str, Any], Scenario, str]] = []
                 while True:
                     for i, a, p, print_, unchecked in queue:  # the first todo are known not to be done
                         done = load_done(out_dir, i, a, print_) if unchecked else None
                         if done is not None:
                             finish(i, done, "resumed")
                             continue
-                        pending[engine.submit(p, a, force)] = (i, print_)
-                        if len(pending) >= IN_FLIGHT * n_workers:
-                            break
+                        batch.append((i, a, p, print_))
+                        if len(batch) >= engine.BATCH:
+                            pending[engine.submit([(p, a) for _, a, p, _ in batch], force)] = \
+                                [(i, print_) for i, _, _, print_ in batch]
+                            batch = []
+                            if len(pending) >= IN_FLIGHT * n_workers:
+                                break
+                    if batch:  # the study's last points
+                        pending[engine.submit([(p, a) for _, a, p, _ in batch], force)] = \
+                            [(i, print_) for i, _, _, print_ in batch]
+                        batch = []
                     if not pending:
                         break
                     for fut in engine.wait_any(pending):
-                        i, print_ = pending.pop(fut)
-                        summary, files = engine.result(fut)
-                        summary = {**summary, "fingerprint": print_}
-                        _record(out_dir, i, summary, files)
-                        finish(i, summary, summary["label"] + (" (error)" if summary["error"] else ""))
+                        for (i, print_), (summary, files) in zip(pending.pop(fut), engine.result(fut), strict=True):
+                            summary = {**summary, "fingerprint": print_}
+                            _record(out_dir, i, summary, files)
+                            finish(i, summary, summary["label"] + (" (error)" if summary["error"] else ""))
             except BaseException:  # Ctrl-C, SIGTERM or a failure: the finished points are recorded already
                 engine.cancel(pending)
                 raise
@@ -262,7 +273,7 @@ def _engine(backend: str, fmus: dict[str, Path], workers: int, scheduler: str | 
         if importlib.util.find_spec("casadi") is None:
             raise RuntimeError("--optimum needs casadi: pip install -e '.[optimal]'")
     if backend == "dask":
-        with dask_engine(fmus, workers, scheduler, optimum) as engine:
+        with dask_engine(fmus, workers, scheduler, optimum, [p for _, _, p, _ in todo]) as engine:
             yield engine
         return
     cache = FmuCache()

@@ -92,4 +92,22 @@ def test_an_interrupted_dask_study_resumes(fmus, tmp_path, cluster, processes_ru
 def test_a_worker_of_another_version_refuses_naming_both(fmus) -> None:
     blobs = {k: (Path(p).name, Path(p).read_bytes()) for k, p in fmus.items()}
     with pytest.raises(engines.WorkerVersionError, match=f"has puma-nmtf {engines.VERSION}, the study needs 0.0.1"):
-        engines._dask_point(blobs, None, {}, False, "0.0.1")
+        engines._dask_points(blobs, engines.blobs_digest(blobs), [], False, "0.0.1")
+
+
+def _warm() -> tuple[bool, bool]:
+    import sys
+
+    return "orchestrator.runner" in sys.modules, bool(engines._DASK_WORKER)
+
+
+def test_a_local_clusters_workers_start_warm_with_batches_of_points(fmus) -> None:
+    """The study's own LocalCluster forks its workers after the parent has imported the loop and unpacked the
+    FMUs (so a worker's first point does not pay ~1 s of starting), and sends points in batches."""
+    with engines.dask_engine(fmus, 1, None) as engine:
+        assert list(engine.client.run(_warm).values()) == [(True, True)]
+        s = _study(Path("."), moves=3)
+        batch = [(p, a) for a, p in s.iter_points()]
+        fut = engine.submit(batch, False)
+        got = engine.result(engine.wait_any({fut: None}).pop())
+    assert [summary["assignment"] for summary, _ in got] == [a for _, a in batch]
