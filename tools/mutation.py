@@ -86,7 +86,11 @@ def sample(db: Path, n: int, seed: int) -> None:
     from cosmic_ray.work_item import WorkerOutcome, WorkResult
 
     with use_db(str(db)) as work:
-        ids = sorted(item.job_id for item in work.pending_work_items)
+        def where(item) -> tuple:  # a mutant's identity across sessions (job ids are fresh uuids)
+            return tuple((str(m.module_path), m.operator_name, m.occurrence) for m in item.mutations)
+
+        items = sorted(work.pending_work_items, key=where)
+        ids = [item.job_id for item in items]
         keep = set(random.Random(seed).sample(ids, min(n, len(ids))))
         work.set_multiple_results([i for i in ids if i not in keep], WorkResult(worker_outcome=WorkerOutcome.SKIPPED))
 
