@@ -58,7 +58,7 @@ def test_final_parameters_use_the_holding_torque():
 @pytest.mark.parametrize("eta", [0.0, 0.25, 0.5, 1.0])
 def test_averaged_parameters_follow_footnote_3(eta):
     now = nmtf.JointParams((1.0, 2.0, 3.0), (-4.0, 5.0, 6.0))
-    final = nmtf.JointParams((3.0, 2.0, 1.0), (4.0, -5.0, 0.0))
+    final = nmtf.JointParams((3.0, 2.0, 1.0), (4.0, -5.0, 7.0))  # no zero: a sign slip would hide behind it
     p = nmtf.averaged(now, final, eta)
     for j in range(3):
         assert p.alpha[j] == pytest.approx(eta * now.alpha[j] + (1 - eta) * final.alpha[j])
@@ -96,6 +96,54 @@ def test_case_ii_reports_joints_that_cannot_be_slowed():
     assert state.sync_ok[0]
     assert not all(state.sync_ok)
     assert all(lam > 0.0 for lam in state.lambdas)
+
+
+def test_a_joint_that_cannot_be_slowed_keeps_lambda_at_its_case_knee():
+    """Case II, stated variant: joints 2 and 3 have no root of T_j(lambda_j) = T; each keeps lambda_j at
+    |beta_j| / alpha_j (the boundary of cases A and B/C), clipped to [lam * lambda_min_ratio, lam]."""
+    cfg = nmtf.default_config(ARM, CASE_II_QF)
+    p = nmtf.sample_params(MODEL, cfg, nmtf.final_params(MODEL, cfg), nmtf.initial_state(MODEL, CASE_II_Q0),
+                           CASE_II_Q0, (0.0, 0.0, 0.0))
+    lambdas, _, ok = nmtf.synchronise(cfg, p, CASE_II_Q0, (0.0, 0.0, 0.0))
+    assert ok == (True, False, False)
+    for j in (1, 2):
+        knee = abs(p.beta[j]) / p.alpha[j]
+        assert lambdas[j] == min(max(cfg.lam * cfg.lambda_min_ratio, knee), cfg.lam)
+        assert lambdas[j] != pytest.approx(abs(p.beta[j]), rel=1e-3)  # not the paper variant's knee
+
+
+def test_without_synchronisation_every_joint_keeps_lambda_and_T_is_the_slowest_joints():
+    cfg = nmtf.default_config(ARM, CASE_II_QF, sync=False)
+    pf = nmtf.final_params(MODEL, cfg)
+    state0 = nmtf.initial_state(MODEL, CASE_II_Q0)
+    p = nmtf.sample_params(MODEL, cfg, pf, state0, CASE_II_Q0, (0.0, 0.0, 0.0))
+    _, state = nmtf.step(MODEL, cfg, pf, state0, CASE_II_Q0, (0.0, 0.0, 0.0))
+    assert state.lambdas == (cfg.lam,) * 3
+    times = [nmtf.final_time(cfg, p, CASE_II_Q0, (0.0, 0.0, 0.0), j, cfg.lam) for j in range(3)]
+    assert state.t_sync == max(times) and times.index(max(times)) == 0  # joint 1 is the slowest of case II
+
+
+@pytest.mark.parametrize("j", [0, 1, 2])
+def test_the_hand_off_is_per_joint(j):
+    """Only joint j inside its box: only joint j goes to PI, the others stay on the switching law."""
+    cfg = nmtf.default_config(ARM, CASE_II_QF)
+    pf = nmtf.final_params(MODEL, cfg)
+    state = replace(nmtf.initial_state(MODEL, CASE_II_QF), k=5, lambdas=(cfg.lam,) * 3, t_sync=0.1)
+    q = [qf + 0.3 for qf in CASE_II_QF]
+    q[j] = CASE_II_QF[j] + 0.5 * cfg.b_p[j]
+    _, state = nmtf.step(MODEL, cfg, pf, state, tuple(q), (0.0, 0.0, 0.0))
+    assert state.mode == tuple(nmtf.PI if i == j else nmtf.NMTF for i in range(3))
+
+
+def test_the_laws_defaults_are_the_controller_fmus_start_values():
+    """A ControllerConfig built without lam, eta or sample_period behaves as the FMU does when a host sets
+    none of them."""
+    from nmtf_controller.fmu import VARIABLES
+
+    start = {v.name: v.start for v in VARIABLES}
+    cfg = nmtf.ControllerConfig(q_target=CASE_II_QF, u_min=(-1.0,) * 3, u_max=(1.0,) * 3, b_p=(0.1,) * 3,
+                                b_v=(0.1,) * 3, gains=pi.PIGains((0.0,) * 3, (0.0,) * 3, (0.0,) * 3, (0.0,) * 3))
+    assert (cfg.lam, cfg.eta, cfg.sample_period) == (start["lambda"], start["eta"], start["sample_period"])
 
 
 def test_handoff_is_latched_and_bumpless():
