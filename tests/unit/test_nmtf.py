@@ -112,15 +112,19 @@ def test_a_joint_that_cannot_be_slowed_keeps_lambda_at_its_case_knee():
         assert lambdas[j] != pytest.approx(abs(p.beta[j]), rel=1e-3)  # not the paper variant's knee
 
 
-def test_without_synchronisation_every_joint_keeps_lambda_and_T_is_the_slowest_joints():
+JOINT3_LONGEST_Q0 = (CASE_II_QF[0] + 0.05, CASE_II_QF[1], CASE_II_QF[2] - 1.0)  # joint 3 moves most
+
+
+@pytest.mark.parametrize(("q0", "slowest"), [(CASE_II_Q0, 0), (JOINT3_LONGEST_Q0, 2)], ids=["case-ii", "joint-3"])
+def test_without_synchronisation_every_joint_keeps_lambda_and_T_is_the_slowest_joints(q0, slowest):
     cfg = nmtf.default_config(ARM, CASE_II_QF, sync=False)
     pf = nmtf.final_params(MODEL, cfg)
-    state0 = nmtf.initial_state(MODEL, CASE_II_Q0)
-    p = nmtf.sample_params(MODEL, cfg, pf, state0, CASE_II_Q0, (0.0, 0.0, 0.0))
-    _, state = nmtf.step(MODEL, cfg, pf, state0, CASE_II_Q0, (0.0, 0.0, 0.0))
+    state0 = nmtf.initial_state(MODEL, q0)
+    p = nmtf.sample_params(MODEL, cfg, pf, state0, q0, (0.0, 0.0, 0.0))
+    _, state = nmtf.step(MODEL, cfg, pf, state0, q0, (0.0, 0.0, 0.0))
     assert state.lambdas == (cfg.lam,) * 3
-    times = [nmtf.final_time(cfg, p, CASE_II_Q0, (0.0, 0.0, 0.0), j, cfg.lam) for j in range(3)]
-    assert state.t_sync == max(times) and times.index(max(times)) == 0  # joint 1 is the slowest of case II
+    times = [nmtf.final_time(cfg, p, q0, (0.0, 0.0, 0.0), j, cfg.lam) for j in range(3)]
+    assert state.t_sync == max(times) and times.index(max(times)) == slowest
 
 
 @pytest.mark.parametrize("j", [0, 1, 2])
