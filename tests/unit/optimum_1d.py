@@ -511,15 +511,35 @@ def optimum(
     read off the grid, cost = LP upper bound).  Returns an :class:`Optimum` that unpacks as ``(J, T, arcs)``.
     """
     lam_eff = float(lam if cost_lam is None else cost_lam)
-    return _optimum(
-        float(z_p),
-        float(z_v),
-        float(alpha),
-        float(beta),
-        float(u_min),
-        float(u_max),
-        lam_eff,
-        float(fuel_weight),
-        int(N),
-        bool(polish),
-    )
+    args = (float(z_p), float(z_v), float(alpha), float(beta), float(u_min), float(u_max), lam_eff,
+            float(fuel_weight), int(N), bool(polish))
+    return _remembered(args)
+
+
+def _remembered(args: tuple) -> Optimum:
+    """``_optimum(*args)``, kept on disk (``<cache>/oracle``, keyed by the arguments and this file's source): the
+    oracle is a pure function of them and costs 0.1-0.5 s a call, while what it judges changes from run to run
+    (a mutation check runs the same oracle cases against thousands of mutants of the law)."""
+    import hashlib
+    import json
+    import os
+    from pathlib import Path
+
+    from nmtf_controller.plan import cache_dir
+
+    key = hashlib.sha256(Path(__file__).read_bytes() + repr(args).encode()).hexdigest()[:32]
+    path = cache_dir() / "oracle" / f"{key}.json"
+    try:
+        d = json.loads(path.read_text())
+        return Optimum(**{**d, "arcs": tuple(tuple(a) for a in d["arcs"])})
+    except (OSError, ValueError, TypeError, KeyError):
+        pass
+    o = _optimum(*args)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(json.dumps(o.__dict__))
+        os.replace(tmp, path)
+    except OSError:
+        pass  # a read-only cache only costs time
+    return o
