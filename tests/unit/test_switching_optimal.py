@@ -314,6 +314,17 @@ def test_feedback_matches_first_arc(name, zp, zv):
     assert control(zp, zv, jp) == plan(zp, zv, jp).arcs[0].u
 
 
+@pytest.mark.parametrize("name", [p.name for p in PROBLEMS if p.expected_case in ("B", "C")])
+def test_feedback_coasts_exactly_on_the_drift_curve(name):
+    """Cases B and C: a state exactly on the drift curve z_p = z_v^2 / (2 beta), heading for the target, coasts
+    (the drift alone lands it), at the curve itself and not only beside it."""
+    p = PROB[name]
+    s = 1.0 if p.beta >= 0.0 else -1.0
+    v = -2.0  # canonical: heading for the target
+    zp, zv = s * (v * v / (2.0 * abs(p.beta))), s * v
+    assert control(zp, zv, p.joint()) == 0.0
+
+
 @pytest.mark.parametrize(("name", "zp", "zv"), CASES)
 def test_feedback_matches_plan_along_the_arcs(name, zp, zv):
     """control() at the middle of every arc but the last is that arc's torque; the last arc runs on a curve
