@@ -130,6 +130,22 @@ def test_d_h_g_equal_pinocchio(p):
 
 
 @pytest.mark.parametrize("p", ORACLE_PARAMS)
+def test_gravity_gradient_is_the_derivative_of_pinocchios_gravity(p):
+    """G = dg/dq (the PI design's gravity stiffness) against central differences of pinocchio's g, at 50 random
+    configurations in range (where q1 matters nothing and q2, q3 everything)."""
+    arm, model = PinocchioArm(p), dyn.ArmModel.from_params(p)
+    qs, _ = random_states(p, 50, seed=3)
+    h = 1e-6
+    for q in qs:
+        numeric = np.empty((3, 3))
+        for i in range(3):
+            dq = np.zeros(3)
+            dq[i] = h
+            numeric[:, i] = (arm.gravity(q + dq) - arm.gravity(q - dq)) / (2.0 * h)
+        np.testing.assert_allclose(np.array(dyn.gravity_gradient(model, t3(q))), numeric, rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize("p", ORACLE_PARAMS)
 def test_forward_dynamics_equals_aba(p):
     """q'' = D^-1 (u - h - g) against pinocchio's articulated-body algorithm, torques within the bounds."""
     arm, model = PinocchioArm(p), dyn.ArmModel.from_params(p)
