@@ -70,12 +70,13 @@ def _worker_fmus(blobs: dict[str, tuple[str, bytes]], digest: str) -> tuple[dict
     from .cosim.fmu_cache import FmuCache
 
     if digest not in _DASK_WORKER:
-        folder = Path(tempfile.mkdtemp(prefix="nmtf-dask-fmus-"))
+        cache = FmuCache()
+        folder = cache.scratch_folder()  # removed with the cache's copies when this process exits
         fmus = {}
         for key, (name, data) in blobs.items():
             (folder / name).write_bytes(data)
             fmus[key] = folder / name
-        _DASK_WORKER[digest] = (fmus, FmuCache())
+        _DASK_WORKER[digest] = (fmus, cache)
     return _DASK_WORKER[digest]
 
 

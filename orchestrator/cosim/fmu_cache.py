@@ -107,6 +107,11 @@ class FmuCache:
         """Instances (with their libraries) loaded and waiting for the next run."""
         return sum(len(v) for v in self._idle.values())
 
+    def scratch_folder(self) -> Path:
+        """A folder of this cache's own, removed with its copies when the process that made it exits (where FMU
+        files received as bytes can be written)."""
+        return Path(tempfile.mkdtemp(dir=self._own_folder()))
+
     def _own_folder(self) -> Path:
         if self._folder is None or not self._folder.is_dir():
             folder = self._folder = Path(tempfile.mkdtemp(prefix="nmtf-fmus-"))
