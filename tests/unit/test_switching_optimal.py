@@ -323,6 +323,8 @@ def test_feedback_coasts_exactly_on_the_drift_curve(name):
     v = -2.0  # canonical: heading for the target
     zp, zv = s * (v * v / (2.0 * abs(p.beta))), s * v
     assert control(zp, zv, p.joint()) == 0.0
+    arcs = plan(zp, zv, p.joint()).arcs
+    assert [a.u for a in arcs] == [0.0] and arcs[0].duration == pytest.approx(-v / abs(p.beta), rel=1e-12)
 
 
 @pytest.mark.parametrize(("name", "zp", "zv"), CASES)
@@ -503,10 +505,10 @@ def test_paper_and_stated_coincide_at_alpha_one():
         assert np.allclose([x.duration for x in a.arcs], [x.duration for x in b.arcs], rtol=1e-12)
 
 
-@pytest.mark.parametrize("beta", [0.0, 35.0, -35.0, 400.0, -400.0])
+@pytest.mark.parametrize("beta", [0.0, 35.0, -35.0, 200.0, -200.0, 400.0, -400.0])  # A, A, A, B, C, none, none
 def test_region_map_is_the_sign_of_the_law_at_every_grid_point(beta):
-    """The phase-plane figure's map is the law itself, canonicalised once (cases A and B, mirrored, and a drift
-    that beats the bound: no authority, all coast)."""
+    """The phase-plane figure's map is the law itself, canonicalised once (cases A, B and C, and a drift that
+    beats the bound: no authority, all coast), and holds only -1, 0 and +1."""
     from nmtf_controller.switching import NoAuthorityError, region_map
 
     p = JointProblem(alpha=1.5, beta=beta, u_min=-200.0, u_max=250.0, lam=100.0)
@@ -518,4 +520,4 @@ def test_region_map_is_the_sign_of_the_law_at_every_grid_point(beta):
                 want = int(np.sign(control(z, v, p)))
             except NoAuthorityError:
                 want = 0
-            assert got[a][b] == want, (z, v)
+            assert got[a][b] == want and want in (-1, 0, 1), (z, v)
