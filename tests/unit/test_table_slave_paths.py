@@ -81,3 +81,85 @@ def test_nothing_raises_out_of_the_fast_paths_where_an_attribute_is_not_what_the
     assert "u[1]" in plant._pending and "TypeError" in plant._pending["u[1]"]
     plant._x = None  # not a sequence: the getters fail
     assert all(math.isnan(v) for v in plant.get_real(_refs(plant, "q[1]", "q[2]")))
+
+
+def _no_general_path(slave) -> None:
+    def refuse(*_args):
+        raise AssertionError("the general path ran: the fast path did not take this request")
+
+    slave._set_many = refuse
+
+
+@pytest.mark.parametrize("names", [["u[2]", "u[1]"], ["u[3]", "u[1]", "u[2]"], ["u[2]", "u[3]"]])
+def test_set_real_takes_the_fast_path_for_runs_that_start_anywhere(plant: PumaPlant, names) -> None:
+    """Runs that do not start at element 0, or come out of order: each value lands where it belongs, without the
+    general path (which would hide a slicing slip by doing the work again)."""
+    _no_general_path(plant)
+    values = [float(10 + k) for k in range(len(names))]
+    plant.set_real(_refs(plant, *names), values)
+    assert len(plant._u) == 3
+    for name, v in zip(names, values, strict=True):
+        assert plant._u[int(name[2]) - 1] == v
+
+
+@pytest.mark.parametrize("names", [["q[1]", "qd[2]"], ["qd[1]", "q[2]"], ["qd[2]", "qd[3]", "q[1]"]])
+def test_runs_of_two_inputs_side_by_side_are_not_merged(names) -> None:
+    """The controller's q and qd: qd[1] then q[2] are consecutive elements of two lists, two runs, not one."""
+    from nmtf_controller.fmu import NmtfController
+
+    slave = NmtfController(instance_name="unit")
+    by_name = {v.name: vr for vr, v in slave.vars.items()}
+    _no_general_path(slave)
+    values = [float(k + 1) for k in range(len(names))]
+    slave.set_real([by_name[n] for n in names], values)
+    for name, v in zip(names, values, strict=True):
+        attr, j = ("_qd" if name.startswith("qd") else "_q"), int(name[-2]) - 1
+        assert getattr(slave, attr)[j] == v and len(getattr(slave, attr)) == 3
+
+
+def test_a_step_advances_the_time_and_a_refused_one_does_not(plant: PumaPlant) -> None:
+    assert plant._time == pytest.approx(1e-3)  # the fixture's one step from 0
+    assert plant.do_step(1e-3, 2e-3) and plant._time == pytest.approx(3e-3)
+    assert not plant.do_step(3e-3, -1.0) and plant._time == pytest.approx(3e-3)
+
+
+def test_an_error_caught_in_a_call_is_not_taken_for_an_interrupt(plant: PumaPlant) -> None:
+    plant._u = (1.0, 2.0, 3.0)  # slices cannot be assigned: a TypeError inside set_real
+    plant.set_real(_refs(plant, "u[1]"), [4.0])
+    assert "u[1]" in plant._pending and "interrupt" not in plant._pending
+
+
+def test_outside_pythonfmus_wrapper_logged_messages_are_left_alone(plant: PumaPlant) -> None:
+    """The leak fix releases references only under pythonfmu 0.7's C++ wrapper, which takes them; a Python host
+    (these tests, or any caller of the class) keeps its messages as Python made them."""
+    plant.log("a message")
+    plant.log_queue.clear()
+    plant.log("another")
+    assert plant._sent == [] and not plant._wrapped
+
+
+def test_pythonfmus_repeated_resources_entry_is_dropped_but_its_first_kept(monkeypatch) -> None:
+    from nmtf_fmi import slave
+
+    monkeypatch.setattr(slave.sys, "path", ["/a", "/res", "/b", "/res", "/c", "/res"])
+    slave._drop_repeated_path("/res")
+    assert slave.sys.path == ["/a", "/res", "/b", "/c"]
+
+
+def test_the_fmus_python_floor_is_the_probes() -> None:
+    """The FMU's own check and the native loader's probe (which runs before any of our code) agree."""
+    from nmtf_fmi import slave
+
+    from orchestrator.export import python_probe
+
+    assert slave.MIN_PYTHON == python_probe.MIN_VERSION
+
+
+def test_the_requirements_line_names_the_python_floor_and_every_requirement() -> None:
+    from nmtf_controller.fmu import NmtfController
+    from nmtf_fmi import slave
+
+    line = NmtfController.requirements_line()
+    assert line.startswith(f"runs in CPython >= {slave.MIN_PYTHON[0]}.{slave.MIN_PYTHON[1]} with numpy")
+    assert "3.10" in line and all(r in line for r in NmtfController.requirements)
+    assert all(f"{r} for {why}" in line for r, why in NmtfController.optional_requirements)
