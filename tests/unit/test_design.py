@@ -225,6 +225,23 @@ def test_margins_are_where_the_coupled_loop_goes_unstable():
             assert (rho(s) < 1.0) == stable
 
 
+def test_margins_are_reported_in_db_as_they_are_as_factors():
+    d = _design("case-i", 0.0, 1e-3)
+    for m in d.check.believed.margins:
+        report = m.as_dict()
+        assert 0.0 < m.gain_down < 1.0 < m.gain_up  # the coupled loop goes unstable both ways
+        assert report["gain_margin_down_dB"] == pytest.approx(20 * math.log10(m.gain_down))
+        assert report["gain_margin_up_dB"] == pytest.approx(20 * math.log10(m.gain_up))
+
+
+def test_a_margin_short_of_what_the_check_needs_names_its_joint(monkeypatch):
+    d = _design("case-i", 0.0, 1e-3)
+    monkeypatch.setattr(pi_loop, "PHASE_MARGIN_DEG", 179.0)  # more than any joint has
+    check = pi_loop.check_gains(load_puma600(), d.q_target, d.gains, 1e-3, "gauss-seidel", d.b_p, d.b_v)
+    assert not check.ok
+    assert [p.split(":")[0] for p in check.problems if "phase margin" in p] == ["joint 1", "joint 2", "joint 3"]
+
+
 def test_loop_frequency_response_is_python_controls():
     d = _design("case-ii", 0.0, 1e-3)
     lin = pi_loop.linearise(_model(), d.q_target)
