@@ -77,3 +77,71 @@ def test_a_rerun_after_a_code_change_runs_every_point_again(fmus, tmp_path, monk
     monkeypatch.setattr(sweep, "code_digest", lambda: "the code changed")
     sweep.run_sweep(s, out, fmus, 1, progress)
     assert starts == [(0, "start"), (2, "resumed"), (0, "start")]
+
+
+class _CountingEngine:
+    """Runs nothing: records how many points are queued at each submit, and finishes them in order."""
+
+    BATCH = 1
+
+    def __init__(self) -> None:
+        self.queued: list[int] = []
+        self._pending: set = set()
+        self._batches: dict = {}
+
+    def submit(self, batch, force):
+        fut = object()
+        self._pending.add(fut)
+        self.queued.append(len(self._pending))
+        self._batches[fut] = batch
+        return fut
+
+    def wait_any(self, pending):
+        first = next(iter(pending))
+        self._pending.discard(first)
+        return {first}
+
+    def result(self, fut):
+        return [({"assignment": a, "label": "x", "error": None, "metrics": None}, {})
+                for _, a in self._batches.pop(fut)]
+
+    def cancel(self, pending) -> None:
+        pass
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_a_study_keeps_in_flight_workers_times_in_flight_points_and_no_more(tmp_path, monkeypatch, workers) -> None:
+    """Points are made as the study goes: never more than IN_FLIGHT per worker are queued (the memory bound),
+    and the queue is kept that full; the engine is asked for exactly the workers requested."""
+    import contextlib
+
+    engine, asked = _CountingEngine(), []
+
+    @contextlib.contextmanager
+    def fake_engine(backend, fmus, n_workers, scheduler, todo, optimum):
+        asked.append(n_workers)
+        yield engine
+
+    monkeypatch.setattr(sweep, "_engine", fake_engine)
+    s = scenario.load("random-200", ["random.moves=40"])
+    got = sweep.run_sweep(s, tmp_path, {}, workers)
+    assert asked == [workers] and len(got) == 40
+    assert max(engine.queued) == sweep.IN_FLIGHT * workers
+    assert engine.queued.count(sweep.IN_FLIGHT * workers) >= 40 - sweep.IN_FLIGHT * workers
+    assert [json.loads(sweep.point_file(tmp_path, i).read_text())["assignment"] for i in range(40)] == \
+        [a for a, _ in s.iter_points()]
+    assert [x["assignment"] for x in sweep.iter_summaries(tmp_path, s)] == [a for a, _ in s.iter_points()]
+
+
+def test_the_warm_up_designs_only_what_several_points_share(monkeypatch) -> None:
+    from orchestrator import design, mapping
+    from orchestrator.cosim import master
+
+    designed = []
+    monkeypatch.setattr(master, "preload", lambda fmus, cache: None)
+    monkeypatch.setattr(design, "design_pi", lambda *inputs: designed.append(inputs))
+    shared = scenario.load("lambda-sweep")  # its points differ in lambda only: one design for all
+    alone = scenario.load("case-i")
+    points = [p for _, p in shared.iter_points()] + [alone]
+    sweep.warm_up({}, points, None)
+    assert designed == [mapping.design_inputs(shared)]
