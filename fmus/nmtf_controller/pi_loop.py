@@ -90,7 +90,7 @@ def expm(M: np.ndarray) -> np.ndarray:
     s = math.ceil(math.log2(norm / 0.5)) if norm > 0.5 else 0
     X = M / 2.0**s
     eye = np.eye(M.shape[0])
-    power, N, D = eye, eye.copy(), eye.copy()
+    power, N, D = eye, _PADE6[0] * eye, _PADE6[0] * eye
     for k, c in enumerate(_PADE6[1:], start=1):
         power = power @ X
         N += c * power

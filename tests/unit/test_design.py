@@ -234,12 +234,14 @@ def test_margins_are_reported_in_db_as_they_are_as_factors():
         assert report["gain_margin_up_dB"] == pytest.approx(20 * math.log10(m.gain_up))
 
 
-def test_a_margin_short_of_what_the_check_needs_names_its_joint(monkeypatch):
+@pytest.mark.parametrize(("setting", "value", "what"), [("PHASE_MARGIN_DEG", 179.0, "phase margin"),
+                                                      ("GAIN_MARGIN", 1e6, "gain margin")])
+def test_a_margin_short_of_what_the_check_needs_names_its_joint(monkeypatch, setting, value, what):
     d = _design("case-i", 0.0, 1e-3)
-    monkeypatch.setattr(pi_loop, "PHASE_MARGIN_DEG", 179.0)  # more than any joint has
+    monkeypatch.setattr(pi_loop, setting, value)  # more than any joint has
     check = pi_loop.check_gains(load_puma600(), d.q_target, d.gains, 1e-3, "gauss-seidel", d.b_p, d.b_v)
     assert not check.ok
-    assert [p.split(":")[0] for p in check.problems if "phase margin" in p] == ["joint 1", "joint 2", "joint 3"]
+    assert [p.split(":")[0] for p in check.problems if what in p] == ["joint 1", "joint 2", "joint 3"]
 
 
 def test_loop_frequency_response_is_python_controls():
