@@ -221,6 +221,12 @@ def run_sweep(
             try:
                 queue = itertools.chain(((*t, False) for t in todo), ((*t, True) for t in points))
                 batch: list[tuple[int, dict[str, Any], Scenario, str]] = []
+
+                def send() -> None:  # the batch as one task
+                    pending[engine.submit([(p, a) for _, a, p, _ in batch], force)] = \
+                        [(i, print_) for i, _, _, print_ in batch]
+                    batch.clear()
+
                 while True:
                     for i, a, p, print_, unchecked in queue:  # the first todo are known not to be done
                         done = load_done(out_dir, i, a, print_) if unchecked else None
@@ -229,15 +235,11 @@ def run_sweep(
                             continue
                         batch.append((i, a, p, print_))
                         if len(batch) >= engine.BATCH:
-                            pending[engine.submit([(p, a) for _, a, p, _ in batch], force)] = \
-                                [(i, print_) for i, _, _, print_ in batch]
-                            batch = []
+                            send()
                             if len(pending) >= IN_FLIGHT * n_workers:
                                 break
                     if batch:  # the study's last points
-                        pending[engine.submit([(p, a) for _, a, p, _ in batch], force)] = \
-                            [(i, print_) for i, _, _, print_ in batch]
-                        batch = []
+                        send()
                     if not pending:
                         break
                     for fut in engine.wait_any(pending):
