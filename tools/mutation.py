@@ -40,7 +40,8 @@ TARGETS = {
     "sweep": ("orchestrator/sweep.py", ["tests/unit/test_sweep_resume.py", "tests/integration/test_cli.py"]),
     "design": ("fmus/nmtf_controller/pi_loop.py", ["tests/unit/test_design.py"]),
     "master": ("orchestrator/cosim/master.py",
-               ["tests/integration/test_cosim.py", "tests/integration/test_interrupt.py"]),
+               ["tests/integration/test_cosim.py", "tests/integration/test_interrupt.py",
+                "tests/integration/test_long_runs.py"]),
     "random_moves": ("orchestrator/random_moves.py", ["tests/unit/test_random_moves.py"]),
 }
 

@@ -109,3 +109,30 @@ def test_record_all_adds_every_other_output_and_changes_nothing_else(fmus, tmp_p
     header = (tmp_path / "case-ii.csv").read_text().splitlines()[0]
     assert header.endswith('"energy.potential","sync_ok[1]","sync_ok[2]","sync_ok[3]","samples"')
     assert result.recording.error is None
+
+
+class _FakeFmu:
+    """What a _Port needs of an FMU: references, a component and raw functions that return a set status."""
+
+    def __init__(self, status: int) -> None:
+        self.status = status
+        self.fmu = type("Slave", (), {"component": None})()
+
+    def refs(self, names):
+        return list(range(len(names)))
+
+    def raw(self, name):
+        return lambda *args: self.status
+
+
+@pytest.mark.parametrize(("status", "fails"), [(0, False), (1, False), (2, True), (3, True)])
+def test_a_port_takes_fmi2ok_and_fmi2warning_as_done_and_worse_as_failure(status, fails) -> None:
+    """fmi2Warning means the call was carried out (FMI 2.0, 2.1.3): a master that gave up on it would stop a run
+    another tool finishes; fmi2Discard, Error and Fatal are failures."""
+    port = master._Port(_FakeFmu(status), ["a", "b"])
+    for call in (port.get, lambda: port.set(port.values)):
+        if fails:
+            with pytest.raises(master.FMICallException):
+                call()
+        else:
+            call()

@@ -133,6 +133,23 @@ def test_a_study_keeps_in_flight_workers_times_in_flight_points_and_no_more(tmp_
     assert [x["assignment"] for x in sweep.iter_summaries(tmp_path, s)] == [a for a, _ in s.iter_points()]
 
 
+def test_a_study_larger_than_keep_holds_no_summaries_in_memory(tmp_path, monkeypatch) -> None:
+    """Past KEEP points the summaries stay on disk only (run_sweep returns []), so memory does not grow."""
+    import contextlib
+
+    @contextlib.contextmanager
+    def fake_engine(backend, fmus, n_workers, scheduler, todo, optimum):
+        yield _CountingEngine()
+
+    monkeypatch.setattr(sweep, "_engine", fake_engine)
+    monkeypatch.setattr(sweep, "KEEP", 10)
+    s = scenario.load("random-200", ["random.moves=10"])
+    assert len(sweep.run_sweep(s, tmp_path / "at", {}, 1)) == 10
+    s = scenario.load("random-200", ["random.moves=11"])
+    assert sweep.run_sweep(s, tmp_path / "past", {}, 1) == []
+    assert len(list(sweep.iter_summaries(tmp_path / "past", s))) == 11
+
+
 def test_the_warm_up_designs_only_what_several_points_share(monkeypatch) -> None:
     from orchestrator import design, mapping
     from orchestrator.cosim import master
