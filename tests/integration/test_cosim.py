@@ -136,3 +136,30 @@ def test_a_port_takes_fmi2ok_and_fmi2warning_as_done_and_worse_as_failure(status
                 call()
         else:
             call()
+
+
+def test_a_setup_made_by_hand_records_the_loop_only_and_names_the_last_error(fmus):
+    """CoSimSetup's defaults (what a user of the Python API gets): the loop's columns, none of MORE_COLUMNS; and
+    an FMU's reason for a failure is the last error it logged."""
+    s = scenario.load("case-ii")
+    full = setup_for(s, fmus)
+    own = master.CoSimSetup(full.plant_fmu, full.controller_fmu, full.plant_params, full.controller_params,
+                            full.sample_period, 0.01)
+    assert list(master.run(own).columns) == master.COLUMNS
+    f = object.__new__(master._Fmu)
+    f.messages = [(3, "first"), (0, "fine"), (3, "last"), (1, "a warning")]
+    assert f.reason() == "last"
+    f.messages = [(0, "fine")]
+    assert f.reason() == "no message logged"
+
+
+def test_fmu_messages_are_logged_at_the_level_of_their_status(caplog):
+    import logging
+
+    f = object.__new__(master._Fmu)
+    f.label, f.messages, f.peers = "plant", [], {}
+    with caplog.at_level(logging.DEBUG, logger="orchestrator.fmu"):
+        for status in range(5):
+            f._log(None, b"", status, None, f"status {status}".encode())
+    assert [r.levelno for r in caplog.records] == [logging.INFO, logging.WARNING, logging.WARNING, logging.ERROR,
+                                                   logging.CRITICAL]
