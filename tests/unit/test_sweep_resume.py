@@ -56,6 +56,7 @@ def test_a_finished_point_is_reused_only_if_same_code_same_point_and_no_error(tm
     summary = {"assignment": {"controller.lam": 100.0}, "fingerprint": "print", "error": None, "label": "x"}
     path = sweep.point_file(tmp_path, 0)
     assert path == tmp_path / "points" / "0000" / "point-0000000.json"
+    assert sweep.point_file(tmp_path, 1_234_567) == tmp_path / "points" / "1234" / "point-1234567.json"
     path.parent.mkdir(parents=True)
     path.write_text(json.dumps({**summary, **change}))
     done = sweep.load_done(tmp_path, 0, {"controller.lam": 100.0}, "print")
@@ -119,13 +120,13 @@ def test_a_study_keeps_in_flight_workers_times_in_flight_points_and_no_more(tmp_
 
     @contextlib.contextmanager
     def fake_engine(backend, fmus, n_workers, scheduler, todo, optimum):
-        asked.append(n_workers)
+        asked.append((n_workers, len(todo)))  # todo: the points the warm-up looks at, up to WARM_SAMPLE
         yield engine
 
     monkeypatch.setattr(sweep, "_engine", fake_engine)
     s = scenario.load("random-200", ["random.moves=40"])
     got = sweep.run_sweep(s, tmp_path, {}, workers)
-    assert asked == [workers] and len(got) == 40
+    assert asked == [(workers, 40)] and len(got) == 40
     assert max(engine.queued) == sweep.IN_FLIGHT * workers
     assert engine.queued.count(sweep.IN_FLIGHT * workers) >= 40 - sweep.IN_FLIGHT * workers
     assert [json.loads(sweep.point_file(tmp_path, i).read_text())["assignment"] for i in range(40)] == \
