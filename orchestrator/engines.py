@@ -86,10 +86,10 @@ def blobs_digest(blobs: dict[str, tuple[str, bytes]]) -> str:
 
 
 class DaskEngine:
-    """Points on a Dask cluster, ``BATCH`` to a task: ``submit`` returns a distributed future; ``wait_any`` waits
-    for one."""
+    """Points on a Dask cluster, up to ``BATCH`` to a task (fewer in a small study: see ``run_sweep``): ``submit``
+    returns a distributed future; ``wait_any`` waits for one."""
 
-    BATCH = 4  # points per task: a task costs the cluster about 20 ms of its own here, a point 50-100 ms
+    BATCH = 4  # points per task at most (4 and 16 measured the same here; a lost worker costs a whole batch)
 
     def __init__(self, fmus: dict[str, Path], workers: int, scheduler: str | None = None,
                  optimum: bool = False, todo: Sequence[Any] = ()) -> None:

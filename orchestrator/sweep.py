@@ -221,6 +221,8 @@ def run_sweep(
             try:
                 queue = itertools.chain(((*t, False) for t in todo), ((*t, True) for t in points))
                 batch: list[tuple[int, dict[str, Any], Scenario, str]] = []
+                # up to the engine's batch, but small enough that every worker gets its share of a small study
+                batch_size = max(1, min(engine.BATCH, (total - finished) // (IN_FLIGHT * n_workers)))
 
                 def send() -> None:  # the batch as one task
                     pending[engine.submit([(p, a) for _, a, p, _ in batch], force)] = \
@@ -234,7 +236,7 @@ def run_sweep(
                             finish(i, done, "resumed")
                             continue
                         batch.append((i, a, p, print_))
-                        if len(batch) >= engine.BATCH:
+                        if len(batch) >= batch_size:
                             send()
                             if len(pending) >= IN_FLIGHT * n_workers:
                                 break

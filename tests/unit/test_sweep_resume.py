@@ -163,3 +163,29 @@ def test_the_warm_up_designs_only_what_several_points_share(monkeypatch) -> None
     points = [p for _, p in shared.iter_points()] + [alone]
     sweep.warm_up({}, points, None)
     assert designed == [mapping.design_inputs(shared)]
+
+
+@pytest.mark.parametrize(("moves", "sizes"), [(12, {1}), (64, {4})])
+def test_batches_are_the_engines_size_unless_a_small_study_would_leave_a_worker_idle(tmp_path, monkeypatch, moves,
+                                                                                   sizes) -> None:
+    import contextlib
+
+    engine = _CountingEngine()
+    engine.BATCH = 4
+    sent: list[int] = []
+    submit = engine.submit
+
+    def counting_submit(batch, force):
+        sent.append(len(batch))
+        return submit(batch, force)
+
+    engine.submit = counting_submit
+
+    @contextlib.contextmanager
+    def fake_engine(backend, fmus, n_workers, scheduler, todo, optimum):
+        yield engine
+
+    monkeypatch.setattr(sweep, "_engine", fake_engine)
+    s = scenario.load("random-200", [f"random.moves={moves}"])
+    assert len(sweep.run_sweep(s, tmp_path, {}, 2)) == moves
+    assert set(sent) == sizes and sum(sent) == moves
