@@ -110,13 +110,11 @@ class _CountingEngine:
         pass
 
 
-@pytest.mark.parametrize("workers", [1, 2])
-def test_a_study_keeps_in_flight_workers_times_in_flight_points_and_no_more(tmp_path, monkeypatch, workers) -> None:
-    """Points are made as the study goes: never more than IN_FLIGHT per worker are queued (the memory bound),
-    and the queue is kept that full; the engine is asked for exactly the workers requested."""
+def _run_on(engine: _CountingEngine, monkeypatch) -> list[tuple[int, int]]:
+    """Studies in this test run on ``engine``; returns the (workers, warm-up points) each study asked for."""
     import contextlib
 
-    engine, asked = _CountingEngine(), []
+    asked: list[tuple[int, int]] = []
 
     @contextlib.contextmanager
     def fake_engine(backend, fmus, n_workers, scheduler, todo, optimum):
@@ -124,6 +122,15 @@ def test_a_study_keeps_in_flight_workers_times_in_flight_points_and_no_more(tmp_
         yield engine
 
     monkeypatch.setattr(sweep, "_engine", fake_engine)
+    return asked
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_a_study_keeps_in_flight_workers_times_in_flight_points_and_no_more(tmp_path, monkeypatch, workers) -> None:
+    """Points are made as the study goes: never more than IN_FLIGHT per worker are queued (the memory bound),
+    and the queue is kept that full; the engine is asked for exactly the workers requested."""
+    engine = _CountingEngine()
+    asked = _run_on(engine, monkeypatch)
     s = scenario.load("random-200", ["random.moves=40"])
     got = sweep.run_sweep(s, tmp_path, {}, workers)
     assert asked == [(workers, 40)] and len(got) == 40
@@ -136,13 +143,7 @@ def test_a_study_keeps_in_flight_workers_times_in_flight_points_and_no_more(tmp_
 
 def test_a_study_larger_than_keep_holds_no_summaries_in_memory(tmp_path, monkeypatch) -> None:
     """Past KEEP points the summaries stay on disk only (run_sweep returns []), so memory does not grow."""
-    import contextlib
-
-    @contextlib.contextmanager
-    def fake_engine(backend, fmus, n_workers, scheduler, todo, optimum):
-        yield _CountingEngine()
-
-    monkeypatch.setattr(sweep, "_engine", fake_engine)
+    _run_on(_CountingEngine(), monkeypatch)
     monkeypatch.setattr(sweep, "KEEP", 10)
     s = scenario.load("random-200", ["random.moves=10"])
     assert len(sweep.run_sweep(s, tmp_path / "at", {}, 1)) == 10
@@ -168,8 +169,6 @@ def test_the_warm_up_designs_only_what_several_points_share(monkeypatch) -> None
 @pytest.mark.parametrize(("moves", "sizes"), [(12, {1}), (64, {4})])
 def test_batches_are_the_engines_size_unless_a_small_study_would_leave_a_worker_idle(tmp_path, monkeypatch, moves,
                                                                                    sizes) -> None:
-    import contextlib
-
     engine = _CountingEngine()
     engine.BATCH = 4
     sent: list[int] = []
@@ -180,12 +179,7 @@ def test_batches_are_the_engines_size_unless_a_small_study_would_leave_a_worker_
         return submit(batch, force)
 
     engine.submit = counting_submit
-
-    @contextlib.contextmanager
-    def fake_engine(backend, fmus, n_workers, scheduler, todo, optimum):
-        yield engine
-
-    monkeypatch.setattr(sweep, "_engine", fake_engine)
+    _run_on(engine, monkeypatch)
     s = scenario.load("random-200", [f"random.moves={moves}"])
     assert len(sweep.run_sweep(s, tmp_path, {}, 2)) == moves
     assert set(sent) == sizes and sum(sent) == moves
