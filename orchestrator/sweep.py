@@ -366,10 +366,36 @@ def fixed_settings(s: Scenario) -> str:
 
 def write_table(out_dir: Path, s: Scenario, summaries: Iterable[dict[str, Any]],
                 markdown: bool = True) -> list[Path]:
-    """The study's table as CSV, streamed from ``summaries``, and (``markdown``) as Markdown, with the scenario's
-    title and fixed settings above it."""
-    return write_markdown_csv(out_dir, f"{s.name}_table", TABLE_HEADER, map(table_row, summaries),
-                              [f"## {s.name}: {s.description}", "", f"Fixed: {fixed_settings(s)}.", ""], markdown)
+    """The study's table as CSV, streamed from ``summaries``, (``markdown``) as Markdown, with the scenario's
+    title and fixed settings above it, and as Parquet where pyarrow is installed (the ``parquet`` extra)."""
+    files = write_markdown_csv(out_dir, f"{s.name}_table", TABLE_HEADER, map(table_row, summaries),
+                               [f"## {s.name}: {s.description}", "", f"Fixed: {fixed_settings(s)}.", ""], markdown)
+    parquet = write_parquet(files[0])
+    return files if parquet is None else [*files, parquet]
+
+
+TEXT_COLUMNS = ("point", "error")  # the table's other columns are numbers (empty: none)
+
+
+def write_parquet(csv_path: Path) -> Path | None:
+    """The study table ``csv_path`` as ``.parquet`` beside it, converted in batches (memory stays flat for any
+    study size), typed: the point and error as text, every other column float64 with nulls where the CSV is
+    empty. None when pyarrow is not installed."""
+    try:
+        import pyarrow as pa
+        import pyarrow.csv as pacsv
+        import pyarrow.parquet as pq
+    except ImportError:
+        return None
+    types = {name: pa.string() if name in TEXT_COLUMNS else pa.float64() for name in TABLE_HEADER}
+    options = pacsv.ConvertOptions(column_types=types, strings_can_be_null=False)
+    path = csv_path.with_suffix(".parquet")
+    with results.atomic(path, binary=True) as f:
+        reader = pacsv.open_csv(csv_path, convert_options=options)
+        with pq.ParquetWriter(f, reader.schema) as writer:
+            for batch in reader:
+                writer.write_batch(batch)
+    return path
 
 
 def write_markdown_csv(out_dir: Path, stem: str, header: list[str], rows: Iterable[list[Any]],

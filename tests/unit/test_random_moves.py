@@ -3,6 +3,7 @@ the largest joint change at least min_move_deg; [random] combines with [sweep]; 
 
 from __future__ import annotations
 
+import importlib.util
 import math
 
 import pytest
@@ -106,9 +107,34 @@ def test_a_large_studys_table_is_the_same_csv_without_the_markdown(tmp_path) -> 
                                                 "peak_torque_ratio": [1.0, 0.5, 0.2]}} for k in range(3)]
     small = sweep.write_table(tmp_path / "small", s, points)
     large = sweep.write_table(tmp_path / "large", s, iter(points), markdown=False)  # streamed: read once
-    assert [p.name for p in small] == ["random-200_table.csv", "random-200_table.md"]
-    assert [p.name for p in large] == ["random-200_table.csv"] and large[0].read_bytes() == small[0].read_bytes()
+    parquet = ["random-200_table.parquet"] if importlib.util.find_spec("pyarrow") else []
+    assert [p.name for p in small] == ["random-200_table.csv", "random-200_table.md", *parquet]
+    assert [p.name for p in large] == ["random-200_table.csv", *parquet]
+    assert large[0].read_bytes() == small[0].read_bytes()
     assert large[0].read_text().count("\n") == 4 and "refused" in large[0].read_text()
+
+
+def test_a_studys_parquet_table_holds_the_csvs_rows_typed(tmp_path) -> None:
+    pq = pytest.importorskip("pyarrow.parquet", reason="Parquet tables need the 'parquet' extra (CI installs it)")
+    import csv
+
+    from orchestrator import sweep
+
+    s = scenario.load("random-200", ["random.moves=3"])
+    points = [{"label": f"random.move={k}", "error": "refused" if k == 1 else None, "T_sync": 0.3,
+               "metrics": None if k == 1 else {"overshoot_pct": [1, 2, 3], "settling_time_2pct": 0.2,
+                                                "settling_time_half_deg": 0.25, "time_to_rest": 0.3 + k,
+                                                "fuel_to_rest": None, "cost_to_rest": 80.0,
+                                                "peak_torque_ratio": [1.0, 0.5, 0.2]}} for k in range(3)]
+    csv_path, parquet_path = sweep.write_table(tmp_path, s, points, markdown=False)
+    table = pq.read_table(parquet_path).to_pylist()
+    with csv_path.open() as f:
+        rows = list(csv.DictReader(f))
+    assert [r["point"] for r in table] == [r["point"] for r in rows] == [f"random.move={k}" for k in range(3)]
+    assert [r["error"] for r in table] == ["", "refused", ""]
+    assert table[2]["time to rest (s)"] == 2.3 and table[1]["time to rest (s)"] is None
+    assert table[0]["fuel to rest (N m s)"] is None  # a metric the point did not have
+    assert all(isinstance(table[0][name], float) for name in sweep.TABLE_HEADER[1:-2] if "fuel" not in name)
 
 
 def test_progress_counts_failures_and_starts_afresh_for_the_next_study() -> None:
