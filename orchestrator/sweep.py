@@ -171,7 +171,7 @@ def load_done(out_dir: Path, index: int, assignment: dict[str, Any], print_: str
     return done if same and done.get("error") is None else None
 
 
-IN_FLIGHT = 4  # points queued per worker: the study is made point by point, never all at once
+IN_FLIGHT = 4  # tasks (batches of points) queued per worker: the study is made as it runs, never all at once
 WARM_SAMPLE = 256  # points looked at before the workers start, for the designs several of them share
 KEEP = 10_000  # studies up to this many points return their summaries; larger ones are read from the files
 
@@ -184,8 +184,9 @@ def run_sweep(
     """Run (or resume) every point of the study (its sweep, at each random move); return one summary per point in
     study order (for a study of more than ``KEEP`` points: [] — read them with :func:`iter_summaries`).
 
-    Points are made lazily and at most ``IN_FLIGHT`` per worker are queued, so memory stays flat whatever the
-    study's size. A point whose PI check fails is refused (its summary carries the error) unless ``force``.
+    Points are made lazily and at most ``IN_FLIGHT`` tasks (each of up to the engine's ``BATCH`` points) per
+    worker are queued, so memory stays flat whatever the study's size. A point whose PI check fails is refused
+    (its summary carries the error) unless ``force``.
     ``backend``: ``processes`` (local worker processes) or ``dask`` (``orchestrator.engines``; ``scheduler``: a
     running scheduler's address, else a LocalCluster of ``workers`` processes). ``optimum``: each point also gets
     its move's coupled time-fuel optimum and the ratios J/J_opt, T/T_opt (extra ``optimal``; cached per move)."""
