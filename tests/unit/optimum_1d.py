@@ -37,6 +37,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 from scipy.optimize import linprog, minimize, minimize_scalar
@@ -516,6 +517,9 @@ def optimum(
     return _remembered(args)
 
 
+_SOURCE = Path(__file__).read_bytes()  # this file's own text: a change to the oracle is a new key
+
+
 def _remembered(args: tuple) -> Optimum:
     """``_optimum(*args)``, kept on disk (``<cache>/oracle``, keyed by the arguments and this file's source): the
     oracle is a pure function of them and costs 0.1-0.5 s a call, while what it judges changes from run to run
@@ -523,11 +527,10 @@ def _remembered(args: tuple) -> Optimum:
     import hashlib
     import json
     import os
-    from pathlib import Path
 
     from nmtf_controller.plan import cache_dir
 
-    key = hashlib.sha256(Path(__file__).read_bytes() + repr(args).encode()).hexdigest()[:32]
+    key = hashlib.sha256(_SOURCE + repr(args).encode()).hexdigest()[:32]
     path = cache_dir() / "oracle" / f"{key}.json"
     try:
         d = json.loads(path.read_text())

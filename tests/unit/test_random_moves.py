@@ -96,15 +96,20 @@ def test_what_a_random_table_leaves_out_takes_the_documented_defaults(tmp_path) 
     assert scenario.load(path).points()[2][1].plant.payload_mass == 0.0
 
 
+def _three_summaries(fuel: float | None) -> list[dict]:
+    """Three points' summaries as run_sweep gives them; the second refused (no metrics)."""
+    return [{"label": f"random.move={k}", "error": "refused" if k == 1 else None, "T_sync": 0.3,
+             "metrics": None if k == 1 else {"overshoot_pct": [1, 2, 3], "settling_time_2pct": 0.2,
+                                              "settling_time_half_deg": 0.25, "time_to_rest": 0.3 + k,
+                                              "fuel_to_rest": fuel, "cost_to_rest": 80.0,
+                                              "peak_torque_ratio": [1.0, 0.5, 0.2]}} for k in range(3)]
+
+
 def test_a_large_studys_table_is_the_same_csv_without_the_markdown(tmp_path) -> None:
     from orchestrator import sweep
 
     s = scenario.load("random-200", ["random.moves=3"])
-    points = [{"label": f"random.move={k}", "error": "refused" if k == 1 else None, "T_sync": 0.3,
-               "metrics": None if k == 1 else {"overshoot_pct": [1, 2, 3], "settling_time_2pct": 0.2,
-                                                "settling_time_half_deg": 0.25, "time_to_rest": 0.3 + k,
-                                                "fuel_to_rest": 50.0, "cost_to_rest": 80.0,
-                                                "peak_torque_ratio": [1.0, 0.5, 0.2]}} for k in range(3)]
+    points = _three_summaries(fuel=50.0)
     small = sweep.write_table(tmp_path / "small", s, points)
     large = sweep.write_table(tmp_path / "large", s, iter(points), markdown=False)  # streamed: read once
     parquet = ["random-200_table.parquet"] if importlib.util.find_spec("pyarrow") else []
@@ -121,11 +126,7 @@ def test_a_studys_parquet_table_holds_the_csvs_rows_typed(tmp_path) -> None:
     from orchestrator import sweep
 
     s = scenario.load("random-200", ["random.moves=3"])
-    points = [{"label": f"random.move={k}", "error": "refused" if k == 1 else None, "T_sync": 0.3,
-               "metrics": None if k == 1 else {"overshoot_pct": [1, 2, 3], "settling_time_2pct": 0.2,
-                                                "settling_time_half_deg": 0.25, "time_to_rest": 0.3 + k,
-                                                "fuel_to_rest": None, "cost_to_rest": 80.0,
-                                                "peak_torque_ratio": [1.0, 0.5, 0.2]}} for k in range(3)]
+    points = _three_summaries(fuel=None)
     csv_path, parquet_path = sweep.write_table(tmp_path, s, points, markdown=False)
     table = pq.read_table(parquet_path).to_pylist()
     with csv_path.open() as f:

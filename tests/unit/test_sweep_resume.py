@@ -81,12 +81,14 @@ def test_a_rerun_after_a_code_change_runs_every_point_again(fmus, tmp_path, monk
 
 
 class _CountingEngine:
-    """Runs nothing: records how many points are queued at each submit, and finishes them in order."""
+    """Runs nothing: records how many tasks are queued at each submit and each batch's size, and finishes them
+    in order."""
 
     BATCH = 1
 
     def __init__(self) -> None:
         self.queued: list[int] = []
+        self.sizes: list[int] = []
         self._pending: set = set()
         self._batches: dict = {}
 
@@ -94,6 +96,7 @@ class _CountingEngine:
         fut = object()
         self._pending.add(fut)
         self.queued.append(len(self._pending))
+        self.sizes.append(len(batch))
         self._batches[fut] = batch
         return fut
 
@@ -171,15 +174,7 @@ def test_batches_are_the_engines_size_unless_a_small_study_would_leave_a_worker_
                                                                                    sizes) -> None:
     engine = _CountingEngine()
     engine.BATCH = 4
-    sent: list[int] = []
-    submit = engine.submit
-
-    def counting_submit(batch, force):
-        sent.append(len(batch))
-        return submit(batch, force)
-
-    engine.submit = counting_submit
     _run_on(engine, monkeypatch)
     s = scenario.load("random-200", [f"random.moves={moves}"])
     assert len(sweep.run_sweep(s, tmp_path, {}, 2)) == moves
-    assert set(sent) == sizes and sum(sent) == moves
+    assert set(engine.sizes) == sizes and sum(engine.sizes) == moves
