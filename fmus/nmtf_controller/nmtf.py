@@ -7,7 +7,18 @@ At every sample k the controller (Fig. 5):
    p(f) is computed once at (q_f, q_f') with the holding torque g(q_f) as the input;
 4. at the first sample (and every ``sync_every`` samples if asked) synchronises the final times: T_j from
    the exact arc plan, T = max T_j, and lambda_j of the other joints by bisection on T_j(lambda_j) = T;
-5. applies the sampled switching law, or, once |e_p| < b_p and |e_v| < b_v (latched per joint), the PI stage.
+5. applies the sampled switching law, or, once |e_p| < b_p and |e_v| < b_v, the PI stage (latched).
+
+The end game (``end_game``, on by default; off, the law is the paper's as printed, handing off joint by joint):
+- where a joint's exact plan reaches the target inside the coming sample, no bound torque held over the whole
+  sample follows it (the sampled rule leaves up to alpha u_max dT / 2 of velocity there: the chatter near the
+  target). The controller holds instead the torque that brings the joint's velocity error to zero at the end of
+  the sample, as the plan does: acceleration -e_v / dT, solved with the full model D(q)^-1, f(q, q') at this
+  sample and the other joints' torques of this sample (the averaged model and u(k-1) of eq. 12 cannot see
+  torques that change within the end game), clipped to the bounds;
+- the joints hand off to PI together, once every joint is in its box: the PI stage is designed and checked
+  (``pi_loop``) with every joint in PI, and a joint in PI while another still bangs takes that joint's full
+  torque through the coupling, which saturated the PI in a third of the random moves at 1 ms.
 
 Everything is plain floats; :class:`NmtfState` is immutable and holds every bit of hidden state, so an FMU
 can save, restore and serialise it.
@@ -22,12 +33,12 @@ from puma_plant import dynamics
 from puma_plant.params import Puma600
 
 from . import pi_design, switching
-from .pi import DEFAULT_B_P, DEFAULT_B_V, PIGains, pi_output, pi_update
+from .pi import PIGains, pi_output, pi_update
 
 Vec3 = tuple[float, float, float]
+Sym3 = tuple[float, float, float, float, float, float]
 
 NMTF, PI = 0, 1  # values of the mode signal
-# DEFAULT_B_P, DEFAULT_B_V: the hand-off box before the gain rule fits it (defined in .pi)
 
 
 @dataclass(frozen=True, slots=True)
@@ -48,6 +59,7 @@ class ControllerConfig:
     sync_every: int = 0  # 0: synchronise once, at the first sample (the paper's practice)
     lambda_min_ratio: float = 1e-3  # lambda_j is never driven below lam * this
     variant: str = "stated"  # or "paper": the printed law (see switching.py)
+    end_game: bool = True  # stop each joint within the sample its plan ends in; all joints hand off together
 
 
 @dataclass(frozen=True, slots=True)
@@ -73,9 +85,20 @@ class NmtfState:
 
 
 def joint_params(model: dynamics.ArmModel, q: Vec3, qd: Vec3, u_prev: Vec3) -> JointParams:
-    """alpha_j, beta_j of eq. (12) at (q, q') with the other joints' previous torques (hot path: written out)."""
-    d, (f1, f2, f3) = dynamics.mass_and_bias(model, q, qd)
-    a11, a12, a13, a22, a23, a33 = dynamics.invert_symmetric(d)
+    """alpha_j, beta_j of eq. (12) at (q, q') with the other joints' previous torques."""
+    return _params(*model_terms(model, q, qd), u_prev)
+
+
+def model_terms(model: dynamics.ArmModel, q: Vec3, qd: Vec3) -> tuple[Sym3, Vec3]:
+    """D(q)^-1 (upper triangle a11, a12, a13, a22, a23, a33) and f = h + g at (q, q')."""
+    d, f = dynamics.mass_and_bias(model, q, qd)
+    return dynamics.invert_symmetric(d), f
+
+
+def _params(minv: Sym3, f: Vec3, u_prev: Vec3) -> JointParams:
+    """eq. (12) from D^-1 and f (hot path: written out)."""
+    a11, a12, a13, a22, a23, a33 = minv
+    f1, f2, f3 = f
     u1, u2, u3 = u_prev
     return JointParams(
         (a11, a22, a33),
@@ -160,8 +183,9 @@ def synchronise(
 
 def default_config(arm: Puma600, q_target: Vec3, sample_period: float = 1e-3, coupling: str = "gauss-seidel",
                    **settings) -> ControllerConfig:
-    """A configuration with the arm's torque bounds, the default hand-off box and, unless given, the PI gains of
-    the one gain rule (:func:`.pi_design.design_pi`, which may shrink b_p so the PI does not saturate in the box).
+    """A configuration with the arm's torque bounds and, unless given, the hand-off box of the box rule
+    (:func:`.pi_design.hand_off_box`) and the PI gains of the one gain rule (:func:`.pi_design.design_pi`, which
+    may shrink b_p so the PI does not saturate in the box).
 
     Parameters
     ----------
@@ -186,14 +210,16 @@ def default_config(arm: Puma600, q_target: Vec3, sample_period: float = 1e-3, co
         "q_target": tuple(q_target),
         "u_min": tuple(-u for u in arm.u_max),
         "u_max": arm.u_max,
-        "b_p": (DEFAULT_B_P,) * 3,
-        "b_v": (DEFAULT_B_V,) * 3,
         "sample_period": sample_period,
         **settings,
     }
+    u_bound = pi_design.torque_bound(fields["u_min"], fields["u_max"])
+    rule_p, rule_v = pi_design.hand_off_box(arm, fields["q_target"], sample_period, u_bound)
+    fields.setdefault("b_p", rule_p)
+    fields.setdefault("b_v", rule_v)
     if "gains" not in fields:
         d = pi_design.design_pi(arm, fields["q_target"], sample_period, coupling, fields["b_p"], fields["b_v"],
-                                u_bound=pi_design.torque_bound(fields["u_min"], fields["u_max"]))
+                                u_bound=u_bound)
         if not d.ok:
             raise ValueError(d.verdict())
         fields["gains"], fields["b_p"] = d.gains, d.b_p
@@ -214,8 +240,44 @@ def sample_params(
     u(k-1) at the first sample is the holding torque g(q): the arm is taken to have been held where it is
     measured now.
     """
+    return _sample_params(model, cfg, p_final, state, q, model_terms(model, q, qd))
+
+
+def _sample_params(model: dynamics.ArmModel, cfg: ControllerConfig, p_final: JointParams, state: NmtfState,
+                   q: Vec3, terms: tuple[Sym3, Vec3]) -> JointParams:
     u_prev = dynamics.gravity(model, q) if state.k == 0 else state.u_prev
-    return averaged(joint_params(model, q, qd, u_prev), p_final, cfg.eta)
+    return averaged(_params(*terms, u_prev), p_final, cfg.eta)
+
+
+def stopping_torques(terms: tuple[Sym3, Vec3], u: list[float], stop: list[int], accel: list[float],
+                     cfg: ControllerConfig) -> None:
+    """Set u[j] for the joints in ``stop`` so that their accelerations are ``accel`` (same order), the other
+    joints keeping their torques u[i]: rows J of q'' = D^-1 (u - f), solved for u_J, clipped to the bounds."""
+    a11, a12, a13, a22, a23, a33 = terms[0]
+    m = ((a11, a12, a13), (a12, a22, a23), (a13, a23, a33))
+    f = terms[1]
+    rows = []
+    for j, a in zip(stop, accel, strict=True):
+        rhs = a + sum(m[j][i] * f[i] for i in range(3)) - sum(m[j][i] * u[i] for i in range(3) if i not in stop)
+        rows.append([m[j][i] for i in stop] + [rhs])
+    for solved, j in zip(_solve(rows), stop, strict=True):
+        u[j] = min(max(solved, cfg.u_min[j]), cfg.u_max[j])
+
+
+def _solve(rows: list[list[float]]) -> list[float]:
+    """x of the augmented system [A | b] (n <= 3, A a principal block of D^-1: positive definite, so Gaussian
+    elimination needs no pivoting)."""
+    n = len(rows)
+    a = [list(r) for r in rows]
+    for k in range(n):
+        for r in range(k + 1, n):
+            factor = a[r][k] / a[k][k]
+            for c in range(k, n + 1):
+                a[r][c] -= factor * a[k][c]
+    x = [0.0] * n
+    for k in reversed(range(n)):
+        x[k] = (a[k][n] - sum(a[k][c] * x[c] for c in range(k + 1, n))) / a[k][k]
+    return x
 
 
 def pi_torque(cfg: ControllerConfig, j: int, e_p: float, e_v: float, integ: float) -> tuple[float, float]:
@@ -255,7 +317,8 @@ def step(
     state : NmtfState
         The next state (``state`` is not changed: it is immutable).
     """
-    p = sample_params(model, cfg, p_final, state, q, qd)
+    terms = model_terms(model, q, qd)
+    p = _sample_params(model, cfg, p_final, state, q, terms)
     lambdas, t_sync, sync_ok = state.lambdas, state.t_sync, state.sync_ok
     resync = cfg.sync_every > 0 and state.k % cfg.sync_every == 0
     if state.k == 0 or resync:
@@ -264,27 +327,35 @@ def step(
         else:
             lambdas = (cfg.lam,) * 3
             t_sync = max(final_time(cfg, p, q, qd, j, cfg.lam) for j in range(3))
-    u, mode, integ, no_auth = [], list(state.mode), list(state.integ), []
+    mode, integ = list(state.mode), list(state.integ)
+    errors = [_errors(cfg, q, qd, j) for j in range(3)]
+    ready = [mode[j] == PI or (abs(z_p) < cfg.b_p[j] and abs(z_v) < cfg.b_v[j]) for j, (z_p, z_v) in enumerate(errors)]
+    if cfg.end_game and not all(ready):
+        ready = [m == PI for m in mode]  # together: none hands off before every joint is in its box
+    u, no_auth, stop, accel = [0.0, 0.0, 0.0], [False, False, False], [], []
     g_final = None
     for j in range(3):
-        z_p, z_v = _errors(cfg, q, qd, j)
-        if mode[j] == NMTF and abs(z_p) < cfg.b_p[j] and abs(z_v) < cfg.b_v[j]:
+        z_p, z_v = errors[j]
+        if mode[j] == NMTF and ready[j]:
             mode[j] = PI
             if g_final is None:
                 g_final = dynamics.gravity(model, cfg.q_target)
             integ[j] = g_final[j]  # bumpless: start from the holding torque, not the last bang
         if mode[j] == PI:
-            u_j, integ[j] = pi_torque(cfg, j, -z_p, -z_v, integ[j])
-            no_auth.append(False)
-        else:
-            prob = joint_problem(cfg, p, j, lambdas[j])
-            try:
-                u_j = switching.sampled_control(z_p, z_v, prob, cfg.sample_period)
-                no_auth.append(False)
-            except switching.NoAuthorityError:
-                u_j = cfg.u_min[j] if p.beta[j] > 0.0 else cfg.u_max[j]  # fight the drift with all we have
-                no_auth.append(True)
-        u.append(u_j)
+            u[j], integ[j] = pi_torque(cfg, j, -z_p, -z_v, integ[j])
+            continue
+        prob = joint_problem(cfg, p, j, lambdas[j])
+        try:
+            u[j], ends = switching.sampled_step(z_p, z_v, prob, cfg.sample_period)
+        except switching.NoAuthorityError:
+            u[j] = cfg.u_min[j] if p.beta[j] > 0.0 else cfg.u_max[j]  # fight the drift with all we have
+            no_auth[j] = True
+            continue
+        if cfg.end_game and ends:
+            stop.append(j)
+            accel.append(-z_v / cfg.sample_period)
+    if stop:
+        stopping_torques(terms, u, stop, accel, cfg)
     u_out = (u[0], u[1], u[2])
     new = NmtfState(k=state.k + 1, u_prev=u_out, mode=(mode[0], mode[1], mode[2]),
                     integ=(integ[0], integ[1], integ[2]), lambdas=lambdas, t_sync=t_sync, sync_ok=sync_ok,

@@ -5,8 +5,8 @@ Per joint: u = sat(kp e_p + kd e_v + I), I' = ki_p e_p + ki_v e_v, with e_p = q_
 (forward Euler) and starts at the holding torque g_j(q_f), so the hand-off is bumpless; it is clamped
 (anti-windup) while the output saturates in the direction of the error.
 
-The gains (and the hand-off box they fit) come from the one gain rule, :mod:`.pi_design`; this module holds
-the stage itself and the linear loop it closes. It needs numpy only.
+The gains and the hand-off box (the paper gives no values for either) come from the one gain rule,
+:mod:`.pi_design`; this module holds the stage itself and the linear loop it closes. It needs numpy only.
 """
 
 from __future__ import annotations
@@ -17,13 +17,6 @@ import numpy as np
 from puma_plant import dynamics
 
 Vec3 = tuple[float, float, float]
-
-# Hand-off box of Section II-D before the gain rule fits it (the paper gives no values). b_v must exceed the
-# sampled law's velocity chatter near the target, about alpha u_max dt (0.3 rad/s at 1 ms for joint 3), or PI
-# is never entered.
-DEFAULT_B_P = 0.02  # rad
-DEFAULT_B_V = 0.3  # rad/s
-
 
 @dataclass(frozen=True, slots=True)
 class PIGains:

@@ -12,19 +12,27 @@ with the controller's own forward-Euler integrator of e_p. Its three poles are p
 sampled PI the integral of e_v is e_p up to a constant, so ki_v duplicates kp and is not used.
 
 **Bandwidth rule.** omega_j = r_j omega with r_j in {0.5, 0.7, 1} and omega on a geometric grid from
-min(100 rad/s, 0.1 / dT) (at least ten samples per closed-loop time constant) down to 1/50 of that. The
+min(100 rad/s, 0.3 / dT) (at least three samples per closed-loop time constant: the poles are placed on the
+exactly sampled model, so the margins of the check, not a rule of thumb, decide how fast is safe) down to 1/50
+of that. The
 candidates are tried fastest slowest closed-loop mode first (decay rates within 2 % count as equal, then the
 larger product of the omega_j first); the first whose box fits and whose check passes is the design. When
 none passes, no decentralised design exists: the least unstable candidate is returned with ``ok`` False and
 the reasons (``verdict()``).
 
-**Hand-off box.** In the box (|e_p| <= b_p, |e_v| <= b_v) the PI's first torque is kp e_p + kd e_v + g_j(q_f)
-(the integrator starts at the holding torque), so the largest torque it can ask for there is exactly
-(|kp| + |ki_v|) b_p + |kd| b_v + |g_j(q_f)| (ki_v counted like kp). b_v is kept as given (the NMTF phase must
-get below it: its velocity chatter is about alpha u_max dT); b_p is shrunk per joint, where needed, so that
-this torque is at most 90 % of u_max,j. b_p is never made smaller than 3 b_v dT (the distance covered in three
-samples at the box's edge speed, so the sampled trajectory cannot jump across the box); when that floor does
-not fit, the bandwidth is lowered.
+**Hand-off box** (:func:`hand_off_box`). Sized from what the sampled law leaves near the target at this dT.
+Its end game (``nmtf``) stops a joint within the sample its plan ends in, to within a position error of
+a_max dT^2 / 8 (a velocity-exact stop from a plan shorter than a sample; a_max = (D^-1)_jj (u_max,j + |g_j|),
+the joint's largest acceleration at the target). The box is b_p = max(B_P_MIN, 0.5 a_max dT^2), four times
+that, and b_v = max(B_V_MIN, 0.05 a_max dT); the floors (0.005 rad, 0.15 rad/s) keep it reachable against the
+coupling between joints that are still braking (measured: with smaller floors case I's settling, perturbed by
++-0.5 deg, left the paper's band twice as often). Then it is fitted to the gains: in the box (|e_p| <= b_p,
+|e_v| <= b_v) the PI's first torque is kp e_p + kd e_v + g_j(q_f) (the integrator starts at the holding torque),
+at most (|kp| + |ki_v|) b_p + |kd| b_v + |g_j(q_f)|, and the linear transient of the sampled coupled loop from
+any point of the box (every joint in PI at once, as they hand off together) peaks at a torque the check computes
+exactly. b_p is shrunk per joint, where needed, until both are within 90 % of u_max,j, but never below the end
+game's reach (a_max dT^2 / 4) nor 3 b_v dT (so the sampled trajectory cannot jump across the box); when that
+does not fit, the bandwidth is lowered. The tests run the sampled nonlinear loop from every corner of the box.
 
 The loop it is designed against and the check a design must pass are in :mod:`.pi_loop`.
 """
@@ -64,13 +72,18 @@ from .pi_loop import (
 Vec3 = tuple[float, float, float]
 
 OMEGA_MAX = 100.0  # rad/s: no joint bandwidth above this
-SAMPLING_RULE = 0.1  # omega dT at most this
+SAMPLING_RULE = 0.3  # omega dT at most this
 OMEGA_GRID = 48  # common bandwidths on a geometric grid from the cap down to OMEGA_MIN_RATIO times it
 OMEGA_MIN_RATIO = 0.02  # the smallest candidate is this times the cap
 RATIOS = tuple(itertools.product((0.5, 0.7, 1.0), repeat=3))  # per-joint bandwidth ratios omega_j / omega
 RATE_BIN = 0.02  # decay rates within 2 % count as equal (then the larger product of the omega_j wins)
 TORQUE_USE = 0.9  # the designed box asks for at most this fraction of u_max
 BOX_SAMPLES = 3.0  # b_p >= BOX_SAMPLES * b_v * dT
+B_P_MIN = 0.005  # rad: the box's smallest b_p before the fit
+B_V_MIN = 0.15  # rad/s: its smallest b_v
+BOX_P = 0.5  # b_p = max(B_P_MIN, BOX_P a_max dT^2) before the fit
+BOX_V = 0.05  # b_v = max(B_V_MIN, BOX_V a_max dT)
+REACH_P = 0.25  # b_p is never fitted below REACH_P a_max dT^2 (twice the end game's position error)
 SCREEN_CHUNK = 16  # candidates screened per batch
 
 
@@ -140,6 +153,26 @@ def _screen(ab, kp: np.ndarray, ki_p: np.ndarray, ki_v: np.ndarray, kd: np.ndarr
         scale[row::m, j] = k
     M = batch_matrices(*ab, *(np.repeat(a, m, axis=0) for a in (kp, ki_p, ki_v, kd)), dt, coupling, scale)
     return np.all((batch_rho(M) < 1.0).reshape(n, m), axis=1)
+
+
+# ---- the box -----------------------------------------------------------------------------------------------
+
+def max_acceleration(lin: Linearisation, u_bound: Sequence[float]) -> np.ndarray:
+    """a_max,j = (D^-1)_jj (u_bound_j + |g_j(q_f)|), rad/s^2: the joint's largest acceleration at the target
+    (alpha_j u_max,j + |beta_j| of eq. 12 there, the other joints holding)."""
+    return np.diag(np.linalg.inv(lin.inertia)) * (np.asarray(u_bound, dtype=float) + np.abs(lin.holding_torque))
+
+
+def hand_off_box(arm: Puma600, q_target: Sequence[float], sample_period: float,
+                 u_bound: Sequence[float] | None = None) -> tuple[Vec3, Vec3]:
+    """(b_p, b_v) of the box rule before it is fitted to the gains: rad and rad/s per joint (module docstring)."""
+    lin = linearise(dynamics.ArmModel.from_params(arm), tuple(float(v) for v in q_target))
+    return _rule_box(lin, arm.u_max if u_bound is None else u_bound, float(sample_period))
+
+
+def _rule_box(lin: Linearisation, u_bound: Sequence[float], dt: float) -> tuple[Vec3, Vec3]:
+    a = max_acceleration(lin, u_bound)
+    return _floats(np.maximum(B_P_MIN, BOX_P * a * dt * dt)), _floats(np.maximum(B_V_MIN, BOX_V * a * dt))
 
 
 # ---- design + check --------------------------------------------------------------------------------------
@@ -218,31 +251,31 @@ class Design:
 def _fit_box(lin: Linearisation, gains: PIGains, b_p0: Vec3, b_v0: Vec3, u_max: Vec3, dt: float,
              coupling: str) -> tuple[Vec3, bool]:
     """b_p per joint: as requested where the torque fits, else shrunk until both the hand-off torque and the
-    transient peak are within TORQUE_USE u_max; False if that needs b_p below its floor (3 b_v dT)."""
+    transient peak are within TORQUE_USE u_max; False if that needs b_p below its floor (the end game's reach
+    and 3 b_v dT)."""
     holding = np.abs(lin.holding_torque)
     room = TORQUE_USE * np.array(u_max) - holding
     per_rad = np.abs(gains.kp) + np.abs(gains.ki_v)
     b = np.minimum(np.array(b_p0), np.maximum(room - np.abs(gains.kd) * np.array(b_v0), 0.0) / per_rad)
-    floor = np.minimum(np.array(b_p0), BOX_SAMPLES * np.array(b_v0) * dt)
+    reach = REACH_P * max_acceleration(lin, u_max) * dt * dt
+    floor = np.minimum(np.array(b_p0), np.maximum(BOX_SAMPLES * np.array(b_v0) * dt, reach))
     if np.any(b < floor):
-        return (float(b[0]), float(b[1]), float(b[2])), False
+        return _floats(b), False
     if not TRANSIENT_BOX:
-        return (float(b[0]), float(b[1]), float(b[2])), True
+        return _floats(b), True
     M = loop_matrix(lin, gains, dt, coupling)
     if pi.spectral_radius(M) >= 1.0:
-        return (float(b[0]), float(b[1]), float(b[2])), False
+        return _floats(b), False
     resp = peak_responses(M, gains)
     for _ in range(60):
         peak = (resp @ np.concatenate([b, b_v0])).max(axis=0)
         over = peak > room * (1.0 + 1e-9)
         if not over.any():
-            break
+            return _floats(b), True
         b = np.where(over, b * np.clip(room / peak, 0.5, 0.999), b)
         if np.any(b < floor):
-            return (float(b[0]), float(b[1]), float(b[2])), False
-    else:
-        return (float(b[0]), float(b[1]), float(b[2])), False
-    return (float(b[0]), float(b[1]), float(b[2])), True
+            return _floats(b), False
+    return _floats(b), False
 
 
 def design_pi(arm: Puma600, q_target: Sequence[float], sample_period: float, coupling: str = "gauss-seidel",
@@ -261,8 +294,8 @@ def design_pi(arm: Puma600, q_target: Sequence[float], sample_period: float, cou
     coupling : str
         ``"gauss-seidel"`` (the torque reaches the plant in the same sample) or ``"jacobi"`` (one sample late).
     b_p, b_v : sequence of 3 float, optional
-        The requested hand-off box, rad and rad/s (default ``pi.DEFAULT_B_P``, ``pi.DEFAULT_B_V``); b_p may
-        be shrunk so the PI does not saturate in it.
+        The requested hand-off box, rad and rad/s (default: :func:`hand_off_box`, the box rule); b_p may be
+        shrunk so the PI does not saturate in it.
     u_bound : sequence of 3 float, optional
         Torque magnitude the PI may use per joint, N m (default ``arm.u_max``).
 
@@ -281,9 +314,11 @@ def design_pi(arm: Puma600, q_target: Sequence[float], sample_period: float, cou
         raise ValueError(f"coupling must be one of {', '.join(COUPLINGS)}, got {coupling!r}")
     if u_bound is not None:
         arm = replace(arm, u_max=tuple(float(u) for u in u_bound))
-    b_p0 = tuple(float(v) for v in (b_p if b_p is not None else (pi.DEFAULT_B_P,) * 3))
-    b_v0 = tuple(float(v) for v in (b_v if b_v is not None else (pi.DEFAULT_B_V,) * 3))
-    return _design(arm, tuple(float(v) for v in q_target), float(sample_period), coupling, b_p0, b_v0)
+    qf, dt = tuple(float(v) for v in q_target), float(sample_period)
+    rule_p, rule_v = hand_off_box(arm, qf, dt)
+    b_p0 = tuple(float(v) for v in b_p) if b_p is not None else rule_p
+    b_v0 = tuple(float(v) for v in b_v) if b_v is not None else rule_v
+    return _design(arm, qf, dt, coupling, b_p0, b_v0)
 
 
 def _floats(row: np.ndarray) -> Vec3:

@@ -17,9 +17,9 @@ by which that joint's gains may be scaled down and up before the coupled loop go
 closed-loop eigenvalues by bisection: exact) and the phase margin (from the loop's frequency response on the
 unit circle, crossings refined). It passes when, for the believed payload, the loop is stable with every gain
 margin at least 2 (6 dB) upwards and downwards and every phase margin at least 30 deg; the same gains keep the
-loop stable with no payload and with the full load; and the box torque is within u_max for every joint.
-Also reported, not required (``TRANSIENT_BOX`` makes it one): the worst torque over the linear transient from
-anywhere in the box with all joints in PI at once, which can exceed the hand-off torque at case I.
+loop stable with no payload and with the full load; the box torque is within u_max for every joint; and so is
+the worst torque over the linear transient from anywhere in the box with all joints in PI at once (the joints
+hand off together), which can exceed the hand-off torque (``TRANSIENT_BOX``; False only reports it).
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ Vec3 = tuple[float, float, float]
 
 GAIN_MARGIN = 2.0  # required per loop, both ways (6 dB)
 PHASE_MARGIN_DEG = 30.0  # required per loop
-TRANSIENT_BOX = False  # True: also require the linear transient's peak from the box within u_max (stricter)
+TRANSIENT_BOX = True  # also require the linear transient's peak from the box within u_max
 COUPLINGS = ("gauss-seidel", "jacobi")  # how a master couples the FMUs; index = the controller's input_delay
 
 
@@ -316,12 +316,10 @@ def payload_models(arm: Puma600) -> list[tuple[float, dynamics.ArmModel]]:
     return [(m, dynamics.ArmModel.from_params(arm.with_payload(m))) for m in (0.0, arm.full_load_mass)]
 
 
-def check_gains(arm: Puma600, q_target: Sequence[float], gains: PIGains, dt: float,
-                coupling: str = "gauss-seidel", b_p: Sequence[float] | None = None,
-                b_v: Sequence[float] | None = None) -> Check:
-    """Check a gain set and box for the controller's believed arm ``arm`` (its payload) at q_target."""
-    b_p = tuple(b_p) if b_p is not None else (pi.DEFAULT_B_P,) * 3
-    b_v = tuple(b_v) if b_v is not None else (pi.DEFAULT_B_V,) * 3
+def check_gains(arm: Puma600, q_target: Sequence[float], gains: PIGains, dt: float, coupling: str,
+                b_p: Sequence[float], b_v: Sequence[float]) -> Check:
+    """Check a gain set and the hand-off box (b_p, b_v, rad and rad/s) for the controller's believed arm ``arm``
+    (its payload) at q_target."""
     lin = linearise(dynamics.ArmModel.from_params(arm), q_target)
     believed = check_loop(lin, gains, dt, coupling, arm.payload.mass)
     extremes = tuple(check_loop(linearise(m, q_target), gains, dt, coupling, mass)

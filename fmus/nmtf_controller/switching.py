@@ -279,13 +279,25 @@ def sampled_control(z_p: float, z_v: float, p: JointProblem, sample_period: floa
     keeps the offset from the curve constant (coast trajectories are parallel to it) and below one sample's
     worth of correction. Near the target (the whole plan shorter than half a sample) the joint coasts too.
     """
+    return sampled_step(z_p, z_v, p, sample_period)[0]
+
+
+def sampled_step(z_p: float, z_v: float, p: JointProblem, sample_period: float) -> tuple[float, bool]:
+    """:func:`sampled_control`, and whether the exact plan reaches the target within the coming sample.
+
+    The controller's end game (``nmtf``) uses the second: where the plan ends inside the sample, no single
+    bound torque over the whole sample follows it (the rule above rounds the last switch to a sample and leaves
+    up to alpha u_max dT / 2 of velocity, the chatter near the target), so the controller holds instead the
+    torque that stops the joint at the end of the sample, as the plan does.
+    """
     c = _canon(p)
     arcs = [a for a in _canonical_arcs(c.sign * z_p, c.sign * z_v, c) if a[1] > 0.0]
+    ends = sum(a[1] for a in arcs) <= sample_period
     if len(arcs) == 2 and arcs[0][0] != 0 and arcs[1][0] == 0 and arcs[0][1] < sample_period:
-        return 0.0  # a short correction onto the drift curve: coast along it instead
+        return 0.0, ends  # a short correction onto the drift curve: coast along it instead
     half, elapsed = 0.5 * sample_period, 0.0
     for k, duration in arcs:
         elapsed += duration
         if elapsed > half:
-            return _torque(k, c)
-    return 0.0
+            return _torque(k, c), ends
+    return 0.0, ends

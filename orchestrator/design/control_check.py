@@ -16,7 +16,7 @@ from dataclasses import replace
 
 import control as ct
 import numpy as np
-from nmtf_controller import pi, pi_design, pi_loop
+from nmtf_controller import pi_design, pi_loop
 from nmtf_controller.pi import PIGains
 from nmtf_controller.pi_design import Design
 from nmtf_controller.pi_loop import Linearisation
@@ -80,9 +80,10 @@ def design_pi(arm: Puma600, q_target: Sequence[float], sample_period: float, cou
     Design
         ``ok`` only if both the rule's check and python-control's pass. Remembered per process.
     """
-    box = (tuple(float(v) for v in (b if b is not None else (default,) * 3))
-           for b, default in ((b_p, pi.DEFAULT_B_P), (b_v, pi.DEFAULT_B_V)))
-    return _verified(arm, tuple(float(v) for v in q_target), float(sample_period), coupling, *box)
+    qf, dt = tuple(float(v) for v in q_target), float(sample_period)
+    rule = pi_design.hand_off_box(arm, qf, dt)
+    box = (tuple(float(v) for v in b) if b is not None else r for b, r in zip((b_p, b_v), rule, strict=True))
+    return _verified(arm, qf, dt, coupling, *box)
 
 
 @functools.lru_cache(maxsize=32)
