@@ -50,6 +50,12 @@ _GAIN_RULE = ("all twelve gains 0 at exitInitializationMode (their start values,
               "30 deg, stays stable with no payload and the full load, and fits the hand-off box within u_max, "
               "b_p shrunk where needed) and written here and into b_p; if any gain is not 0, every gain is "
               "used as it is")
+_BOX_RULE = ("0 (the start value): sized at exitInitializationMode by the box rule pi_design.hand_off_box from "
+             "sample_period and the arm at q_target, and written here; > 0: as given")
+
+
+def _non_negative(_slave: object, _j: int, value: float) -> str | None:
+    return None if value >= 0.0 else "must be >= 0 (0: sized by the box rule)"
 
 
 def _positive(_slave: object, _j: int, value: float) -> str | None:
@@ -153,12 +159,11 @@ VARIABLES = (
     Variable("u_max", _PAR, _FIXED, "upper torque bound of joint {j} used by the law, > 0", unit="N.m",
              size=3, attr="_u_max", start=list(PARAMS.u_max), check=_above_zero),
     Variable("b_p", _PAR, _FIXED, "hand-off box of joint {j}: PI once |q - q_target| < b_p (and the velocity "
-             "test); > 0; where the gain rule derives the gains it may shrink b_p (logged) and writes it here",
-             unit="rad", display_unit="deg", size=3, attr="_b_p", start=[nmtf.DEFAULT_B_P] * 3,
-             check=_positive),
+             f"test); {_BOX_RULE}; where the gain rule derives the gains it may shrink b_p (logged) and writes it "
+             "here", unit="rad", display_unit="deg", size=3, attr="_b_p", start=[0.0] * 3, check=_non_negative),
     Variable("b_v", _PAR, _FIXED, "hand-off box of joint {j}: PI once |qd - qd_target| < b_v (and the angle "
-             "test); > 0", unit="rad/s", display_unit="deg/s", size=3, attr="_b_v",
-             start=[nmtf.DEFAULT_B_V] * 3, check=_positive),
+             f"test); {_BOX_RULE}", unit="rad/s", display_unit="deg/s", size=3, attr="_b_v", start=[0.0] * 3,
+             check=_non_negative),
     _gain("kp", "N.m/rad", "proportional (position error)"),
     _gain("ki_p", "N.m/(rad.s)", "integral (position error)"),
     _gain("ki_v", "N.m/rad", "integral (velocity error)"),
@@ -169,6 +174,10 @@ VARIABLES = (
     Variable("model.payload_offset", _PAR, _FIXED, "position along z3 of the assumed payload", unit="m",
              attr="_payload_offset", start=PARAMS.payload.offset, min=PARAMS.payload_offset_range[0],
              max=PARAMS.payload_offset_range[1], on_set=lambda s: s.payload_changed()),
+    Variable("end_game", _PAR, _FIXED, "NMTF's end game: true: a joint whose plan ends within the coming "
+             "sample is stopped at its end (the full arm model, the other joints' torques of this sample), and "
+             "the joints hand off to PI together once all are in their boxes; false: the paper's sampled law to "
+             "the end and a hand-off joint by joint", type="Boolean", attr="_end_game", start=True),
     Variable("sync", _PAR, _FIXED, "synchronise the joints' final times (Section II-C); false: every joint "
              "uses lambda", type="Boolean", attr="_sync", start=True),
     Variable("sync_every", _PAR, _FIXED, "0: synchronise once, at the first sample; n > 0: also every n "
@@ -217,7 +226,7 @@ class NmtfController(TableSlave):
     shipped_modules = ("puma_plant", "nmtf_controller", "nmtf_fmi")
     state_attributes = ("_q", "_qd", "_q_target", "_qd_target", "_lam", "_eta", "_sample_period", "_u_min",
                         "_u_max", "_b_p", "_b_v", "_kp", "_ki_p", "_ki_v", "_kd", "_payload_mass",
-                        "_payload_offset", "_sync", "_sync_every", "_variant", "_law", "_replan_period",
+                        "_payload_offset", "_end_game", "_sync", "_sync_every", "_variant", "_law", "_replan_period",
                         "_plan_max_iter", "_plan_starts", "_input_delay", "_estimate_payload",
                         "_cfg", "_pcfg", "_state")
     derived_attributes = ("_model", "_p_final", "_plus")
@@ -232,7 +241,7 @@ class NmtfController(TableSlave):
         self._u_min, self._u_max, self._b_p, self._b_v = list(nan3), list(nan3), list(nan3), list(nan3)
         self._kp, self._ki_p, self._ki_v, self._kd = list(nan3), list(nan3), list(nan3), list(nan3)
         self._payload_mass = self._payload_offset = math.nan
-        self._sync = True
+        self._end_game = self._sync = True
         self._sync_every = 0
         self._variant = 0
         self._law = 0
@@ -266,6 +275,7 @@ class NmtfController(TableSlave):
                              "(the output before the first sample is the holding torque g(q); NMTF+ plans from "
                              "the measured q, qd)")
         self._state = nmtf.initial_state(model, q)
+        self._size_box()
         gains = self._gains()
         if gains is None:
             return  # refused: every doStep says why
@@ -273,7 +283,7 @@ class NmtfController(TableSlave):
             q_target=_vec(self._q_target), u_min=_vec(self._u_min), u_max=_vec(self._u_max), b_p=_vec(self._b_p),
             b_v=_vec(self._b_v), gains=gains, qd_target=_vec(self._qd_target), lam=self._lam, eta=self._eta,
             sample_period=self._sample_period, sync=bool(self._sync), sync_every=int(self._sync_every),
-            variant=VARIANTS[self._variant])
+            variant=VARIANTS[self._variant], end_game=bool(self._end_game))
         self._p_final = nmtf.final_params(model, self._cfg)
         if self._law == 1:
             self._pcfg = plus.PlusConfig(replan_period=self._replan_period, max_iter=int(self._plan_max_iter),
@@ -383,6 +393,20 @@ class NmtfController(TableSlave):
         self._model = None
 
     # ---- helpers ---------------------------------------------------------------------------------------------
+
+    def _size_box(self) -> None:
+        """b_p[j], b_v[j] left at 0: the box rule's, written back (and logged)."""
+        if all(v > 0.0 for v in (*self._b_p, *self._b_v)):
+            return
+        arm = PARAMS.with_payload(self._payload_mass, self._payload_offset)
+        rule = pi_design.hand_off_box(arm, _vec(self._q_target), self._sample_period,
+                                      pi_design.torque_bound(self._u_min, self._u_max))
+        for name, values, sized in (("b_p", self._b_p, rule[0]), ("b_v", self._b_v, rule[1])):
+            for j in range(3):
+                if values[j] == 0.0:
+                    values[j] = sized[j]
+                    self.log(f"{fmi_name(name, j)} = {sized[j]!r} (the box rule at sample_period = "
+                             f"{self._sample_period!r} s)", Fmi2Status.ok)
 
     def _gains(self) -> pi.PIGains | None:
         """The gains as they are, or (all twelve 0: their start values) the gain rule's, written into kp..kd and

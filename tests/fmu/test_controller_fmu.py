@@ -150,6 +150,7 @@ EXPECTED = {  # name: (type, causality, variability, initial, unit)
     **_rows("kd", ("Real", "parameter", "fixed", "exact", "N.m.s/rad")),
     "model.payload_mass": ("Real", "parameter", "fixed", "exact", "kg"),
     "model.payload_offset": ("Real", "parameter", "fixed", "exact", "m"),
+    "end_game": ("Boolean", "parameter", "fixed", "exact", None),
     "sync": ("Boolean", "parameter", "fixed", "exact", None),
     "sync_every": ("Integer", "parameter", "fixed", "exact", None),
     "variant": ("Integer", "parameter", "fixed", "exact", None),
@@ -188,11 +189,11 @@ def test_parameter_start_values(controller_md) -> None:
     assert [real[n] for n in names("q")] == list(Q0_II)
     assert [real[n] for n in names("u_max")] == list(P.u_max)
     assert [real[n] for n in names("u_min")] == [-v for v in P.u_max]
-    assert [real[n] for n in names("b_p") + names("b_v")] == [nmtf.DEFAULT_B_P] * 3 + [nmtf.DEFAULT_B_V] * 3
+    assert [real[n] for n in names("b_p") + names("b_v")] == [0.0] * 6  # 0: sized by the box rule
     assert [real[n] for n in GAINS] == [0.0] * 12
     assert (real["lambda"], real["eta"], real["sample_period"]) == (100.0, 0.5, 1e-3)
     assert (real["model.payload_mass"], real["model.payload_offset"]) == (0.0, P.payload.offset)
-    assert (start["sync"], start["sync_every"], start["variant"]) == ("true", "0", "0")
+    assert (start["sync"], start["sync_every"], start["variant"], start["end_game"]) == ("true", "0", "0", "true")
     assert (start["law"], real["replan_period"], start["plan_max_iter"]) == ("0", 0.02, "15")
     assert (start["plan_starts"], start["estimate_payload"]) == ("1", "true")
 
@@ -340,11 +341,12 @@ def test_sample_instants_in_arbitrary_steps(make_controller: Make) -> None:
 
 # ---- FMU state, reset, instances --------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("checkpoint", [40, 190])  # under the NMTF law; joint 3 (only) already in PI
+@pytest.mark.parametrize("checkpoint", [40, 220])  # mid-move; joint 3 stopped by the end game, waiting for the others
 def test_fmu_state_and_serialized_state_replay_bit_identically(make_controller: Make, checkpoint: int) -> None:
     ctrl = started(make_controller)
     before, x = closed_loop(ctrl, X0_II, checkpoint)
-    assert modes(before)[-1] == ((0, 0, 0) if checkpoint == 40 else (0, 0, 1))
+    assert modes(before)[-1] == (0, 0, 0)
+    assert (abs(x[2] - QF_II[2]) < 1e-3 and abs(x[5]) < 0.15) is (checkpoint == 220)
     state = ctrl.fmu.getFMUstate()
     blob = ctrl.fmu.serializeFMUstate(state)
     ctrl.messages.clear()
@@ -397,19 +399,21 @@ def test_two_instances_do_not_share_state(make_controller: Make) -> None:
 # ---- standalone: derived or explicit PI gains ------------------------------------------------------------------
 
 def test_standalone_default_gains_converge_from_inside_the_hand_off_box(make_controller: Make) -> None:
-    d = pi_design.design_pi(P, QF_I, H)
-    assert d.ok and d.b_p[1] < nmtf.DEFAULT_B_P  # the rule fits the box: joint 2 would saturate in the default
-    x0 = (QF_I[0] + 0.8 * d.b_p[0], QF_I[1] - 0.8 * d.b_p[1], QF_I[2] + 0.8 * d.b_p[2], 0.0, 0.0, 0.0)  # at rest
-    ctrl = started(make_controller, dict(zip(names("q_target"), QF_I, strict=True)), x0=x0)
+    d = pi_design.design_pi(P, QF_II, H)
+    rule_p, rule_v = pi_design.hand_off_box(P, QF_II, H)
+    assert d.ok and d.b_p[0] < rule_p[0] and d.b_v == rule_v  # the rule fits the box: joint 1 would saturate
+    x0 = (QF_II[0] + 0.8 * d.b_p[0], QF_II[1] - 0.8 * d.b_p[1], QF_II[2] + 0.8 * d.b_p[2], 0.0, 0.0, 0.0)  # at rest
+    ctrl = started(make_controller, x0=x0)  # q_target and sample_period only: box and gains are the rules'
     derived = d.gains
     assert ctrl.get(GAINS) == [*derived.kp, *derived.ki_p, *derived.ki_v, *derived.kd]
-    assert ctrl.get(names("b_p")) == list(d.b_p)  # written back, and said
-    assert any("the gain rule shrank b_p[2]" in m for m in ctrl.logged(OK))
+    assert ctrl.get(names("b_p")) == list(d.b_p) and ctrl.get(names("b_v")) == list(d.b_v)  # written back, and said
+    assert any(m.startswith("b_v[3] = ") and "box rule" in m for m in ctrl.logged(OK))
+    assert any("the gain rule shrank b_p[1]" in m for m in ctrl.logged(OK))
     rows, x = closed_loop(ctrl, x0, 1000)
     assert modes(rows)[0] == (1, 1, 1)  # PI from the first sample
-    assert torques(rows) == [tuple(u) for u in reference(config(QF_I), x0, 1000).u.tolist()]
-    assert all(abs(x[j] - QF_I[j]) < 1e-5 and abs(x[3 + j]) < 1e-4 for j in range(3)), x
-    assert max(abs(a - b) for a, b in zip(rows[-1][:3], gravity(MODEL, QF_I), strict=True)) < 1e-2
+    assert torques(rows) == [tuple(u) for u in reference(config(QF_II), x0, 1000).u.tolist()]
+    assert all(abs(x[j] - QF_II[j]) < 1e-5 and abs(x[3 + j]) < 1e-4 for j in range(3)), x
+    assert max(abs(a - b) for a, b in zip(rows[-1][:3], gravity(MODEL, QF_II), strict=True)) < 1e-2
 
 
 def test_any_gain_set_means_the_table_is_used_as_given(make_controller: Make) -> None:
@@ -477,7 +481,7 @@ BAD_PARAMETERS = [
     ("eta", -0.1), ("eta", 1.5), ("eta", math.nan),
     ("lambda", 0.0), ("lambda", -5.0), ("lambda", math.inf),
     ("model.payload_mass", -1.0), ("model.payload_mass", math.nan), ("model.payload_offset", math.inf),
-    ("b_p[1]", 0.0), ("b_p[3]", -0.01), ("b_v[2]", 0.0), ("b_v[1]", math.nan),
+    ("b_p[1]", -1e-3), ("b_p[3]", -0.01), ("b_v[2]", -0.3), ("b_v[1]", math.nan),
     ("kp[1]", -1.0), ("ki_p[2]", math.nan), ("ki_v[3]", math.inf), ("kd[2]", -0.5), ("kp[3]", -math.inf),
     ("sync_every", -1), ("variant", 2), ("variant", -1),
 ]

@@ -75,14 +75,15 @@ def test_every_joint_hands_off_to_pi(run):
         assert np.all(rec.mode[first:, j] == nmtf.PI)
 
 
-CASE_I_GAP = pytest.mark.xfail(strict=True, reason=(
-    "issue 15: under the one PI gain rule joint 3 hands off 0.02 rad out and its PI (omega 50 rad/s, integral "
-    "action) takes until 0.175 s to stay in the 2 % band; the paper's 0.11 s needs the box sized against the "
-    "settling band"))
+def test_every_joint_hands_off_at_once_and_the_pi_never_saturates(run):
+    """The end game hands every joint to PI at the same sample; from then on no torque reaches a bound."""
+    _, arm, _, rec, m, _ = run
+    assert len(set(m.handoff_time)) == 1
+    after = rec.mode[:, 0] == nmtf.PI
+    assert np.all(np.abs(rec.u[after]) < 0.9 * np.array(arm.u_max))
 
 
-@pytest.mark.parametrize("case", [pytest.param(name, marks=CASE_I_GAP) if name == "case-i" else name
-                                  for name, c in CASES.items() if c[3] is not None])
+@pytest.mark.parametrize("case", [name for name, c in CASES.items() if c[3] is not None])
 def test_settling_time_near_the_papers(case):
     """Table IV cases only: the paper prints no settling time for the full-load case (Fig. 8)."""
     name, _, _, _, m, paper_ts = _simulate(case)

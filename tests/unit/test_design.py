@@ -197,13 +197,17 @@ def test_designed_gains_give_a_stable_sampled_coupled_loop(target, payload, dt):
     assert c.believed.spectral_radius < 1.0 and all(e.spectral_radius < 1.0 for e in c.extremes)
     assert len(c.extremes) == 1 and c.extremes[0].payload == (FULL if payload == 0.0 else 0.0)
     assert all(m.gain_up >= 2.0 and m.gain_down <= 0.5 and m.phase_deg >= 30.0 for m in c.believed.margins)
-    assert all(w <= min(100.0, 0.1 / dt) + 1e-9 for w in d.omega)
+    assert all(w <= min(100.0, 0.3 / dt) + 1e-9 for w in d.omega)
     # the torque the PI needs in the box: the exact formula, within the bounds
     assert c.box_torque == pytest.approx(pi_loop.box_torque(d.gains, d.b_p, d.b_v, pi_loop.linearise(
         _model(payload), d.q_target).holding_torque))
     assert all(t <= 0.9 * u + 1e-9 for t, u in zip(c.box_torque, c.u_max, strict=True))
-    assert all(b <= nmtf.DEFAULT_B_P for b in d.b_p) and d.b_v == (nmtf.DEFAULT_B_V,) * 3
-    assert all(b >= 3 * nmtf.DEFAULT_B_V * dt for b in d.b_p)
+    assert all(t <= 0.9 * u + 1e-9 for t, u in zip(c.transient_peak, c.u_max, strict=True))  # from anywhere in it
+    rule_p, rule_v = pi_design.hand_off_box(load_puma600().with_payload(payload), d.q_target, dt)
+    assert all(b <= r for b, r in zip(d.b_p, rule_p, strict=True)) and d.b_v == rule_v
+    reach = pi_design.REACH_P * pi_design.max_acceleration(pi_loop.linearise(_model(payload), d.q_target),
+                                                          c.u_max) * dt * dt
+    assert all(b >= max(3 * v * dt, r) for b, v, r in zip(d.b_p, d.b_v, reach, strict=True))
 
 
 def test_margins_are_where_the_coupled_loop_goes_unstable():
@@ -259,20 +263,24 @@ def test_loop_frequency_response_is_python_controls():
 def test_a_bad_gain_set_is_reported_unstable():
     arm, q = load_puma600(), _rad(TARGETS_DEG["case-i"])
     bad = _continuous_triple_pole(_model(), q, 400.0)  # far beyond what a 1 ms sample tolerates at case I
-    check = pi_loop.check_gains(arm, q, bad, 1e-3)
+    check = pi_loop.check_gains(arm, q, bad, 1e-3, "gauss-seidel", *pi_design.hand_off_box(arm, q, 1e-3))
     assert not check.ok and not check.believed.stable and check.believed.spectral_radius > 1.0
     assert check.problems[0].startswith("the sampled coupled loop is unstable for the believed payload (0 kg): "
                                         "spectral radius ")  # said for the believed plant, not only the others
 
 
-def test_the_rule_shrinks_the_box_where_its_gains_would_saturate_at_case_i():
-    """Stable, but fast: in the default box the PI would ask for more than u_max; in the fitted box it does not."""
-    arm, q = load_puma600(), _rad(TARGETS_DEG["case-i"])
-    d = _design("case-i", 0.0, 1e-3)
-    assert d.ok and any(b < nmtf.DEFAULT_B_P for b in d.b_p) and d.notes
-    check = pi_loop.check_gains(arm, q, d.gains, 1e-3)  # the default box
+def test_the_rule_shrinks_the_box_where_its_gains_would_saturate_at_case_ii():
+    """Stable, but fast: in the box rule's box the PI would ask for more than u_max; in the fitted box it does not."""
+    arm, q = load_puma600(), _rad(TARGETS_DEG["case-ii"])
+    d = _design("case-ii", 0.0, 1e-3)
+    rule_p, rule_v = pi_design.hand_off_box(arm, q, 1e-3)
+    assert d.ok and d.b_v == rule_v and d.notes
+    shrunk = [j for j in range(3) if d.b_p[j] < rule_p[j]]
+    assert shrunk and all(f"joint {j + 1}: b_p shrunk" in " ".join(d.notes) for j in shrunk)
+    check = pi_loop.check_gains(arm, q, d.gains, 1e-3, "gauss-seidel", rule_p, rule_v)
     assert check.believed.stable and not check.ok
-    assert any("more than u_max" in p for p in check.problems)
+    assert [p.split(":")[0] for p in check.problems] == [f"joint {j + 1}" for j in shrunk]
+    assert all("more than u_max" in p for p in check.problems)
     assert pi_loop.check_gains(arm, q, d.gains, 1e-3, "gauss-seidel", d.b_p, d.b_v).ok
 
 
@@ -347,7 +355,7 @@ def test_a_design_is_remembered_per_process_for_equal_arguments_only() -> None:
     arm = load_puma600()
     q = [0.0, math.radians(-60.0), math.radians(210.0)]
     first = design.design_pi(arm, q, 1e-3)
-    assert design.design_pi(arm, tuple(q), 1e-3, "gauss-seidel", [nmtf.DEFAULT_B_P] * 3) is first
+    assert design.design_pi(arm, tuple(q), 1e-3, "gauss-seidel", list(pi_design.hand_off_box(arm, q, 1e-3)[0])) is first
     other = design.design_pi(arm, q, 2e-3)
     assert other is not first and other.sample_period == 2e-3 and first.sample_period == 1e-3
     assert design.design_pi(arm.with_payload(2.25, 0.3), q, 1e-3) is not first

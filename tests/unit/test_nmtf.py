@@ -127,16 +127,87 @@ def test_without_synchronisation_every_joint_keeps_lambda_and_T_is_the_slowest_j
     assert state.t_sync == max(times) and times.index(max(times)) == slowest
 
 
+def _joint_in_its_box(cfg: nmtf.ControllerConfig, j: int) -> tuple[float, float, float]:
+    q = [qf + 0.3 for qf in CASE_II_QF]
+    q[j] = CASE_II_QF[j] + 0.5 * cfg.b_p[j]
+    return q[0], q[1], q[2]
+
+
 @pytest.mark.parametrize("j", [0, 1, 2])
-def test_the_hand_off_is_per_joint(j):
-    """Only joint j inside its box: only joint j goes to PI, the others stay on the switching law."""
+def test_the_joints_hand_off_together(j):
+    """Under the end game, joint j alone inside its box waits on the law; all inside: all go to PI at once."""
     cfg = nmtf.default_config(ARM, CASE_II_QF)
     pf = nmtf.final_params(MODEL, cfg)
     state = replace(nmtf.initial_state(MODEL, CASE_II_QF), k=5, lambdas=(cfg.lam,) * 3, t_sync=0.1)
-    q = [qf + 0.3 for qf in CASE_II_QF]
-    q[j] = CASE_II_QF[j] + 0.5 * cfg.b_p[j]
-    _, state = nmtf.step(MODEL, cfg, pf, state, tuple(q), (0.0, 0.0, 0.0))
+    _, after = nmtf.step(MODEL, cfg, pf, state, _joint_in_its_box(cfg, j), (0.0, 0.0, 0.0))
+    assert after.mode == (nmtf.NMTF,) * 3
+    outside = [0.0, 0.0, 0.0]
+    outside[j] = 1.01 * cfg.b_v[j]  # every angle inside, joint j too fast: still nobody
+    inside = tuple(qf + 0.5 * bp for qf, bp in zip(CASE_II_QF, cfg.b_p, strict=True))
+    assert nmtf.step(MODEL, cfg, pf, state, inside, tuple(outside))[1].mode == (nmtf.NMTF,) * 3
+    outside[j] = 0.99 * cfg.b_v[j]
+    assert nmtf.step(MODEL, cfg, pf, state, inside, tuple(outside))[1].mode == (nmtf.PI,) * 3
+
+
+@pytest.mark.parametrize("j", [0, 1, 2])
+def test_without_the_end_game_the_hand_off_is_per_joint(j):
+    """The paper's law (end_game False): only joint j inside its box goes to PI, the others stay on the law."""
+    cfg = nmtf.default_config(ARM, CASE_II_QF, end_game=False)
+    pf = nmtf.final_params(MODEL, cfg)
+    state = replace(nmtf.initial_state(MODEL, CASE_II_QF), k=5, lambdas=(cfg.lam,) * 3, t_sync=0.1)
+    _, state = nmtf.step(MODEL, cfg, pf, state, _joint_in_its_box(cfg, j), (0.0, 0.0, 0.0))
     assert state.mode == tuple(nmtf.PI if i == j else nmtf.NMTF for i in range(3))
+
+
+def _near_the_target(j: int, z_v: float) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """Joint j a hair from its target, moving at z_v; the others 0.3 rad out, at rest."""
+    q = [qf + 0.3 for qf in CASE_II_QF]
+    q[j] = CASE_II_QF[j] + 1e-6
+    qd = [0.0, 0.0, 0.0]
+    qd[j] = z_v
+    return tuple(q), tuple(qd)
+
+
+@pytest.mark.parametrize("j", [0, 1, 2])
+@pytest.mark.parametrize("z_v", [-0.03, 0.02])
+def test_the_end_game_stops_a_joint_within_the_sample_its_plan_ends_in(j, z_v):
+    """Where joint j's plan ends inside the coming sample, its torque gives it the acceleration -z_v / dT on the
+    full model with the other joints' torques of this sample; the others keep the law's torques. Without the
+    end game it is the sampled law's torque."""
+    cfg = replace(nmtf.default_config(ARM, CASE_II_QF), b_p=(1e-9,) * 3, b_v=(1e-9,) * 3)  # none in its box
+    pf = nmtf.final_params(MODEL, cfg)
+    state = replace(nmtf.initial_state(MODEL, CASE_II_QF), k=5, lambdas=(cfg.lam,) * 3, t_sync=0.1,
+                    u_prev=dynamics.gravity(MODEL, CASE_II_QF))
+    q, qd = _near_the_target(j, z_v)
+    p = nmtf.sample_params(MODEL, cfg, pf, state, q, qd)
+    prob = nmtf.joint_problem(cfg, p, j, cfg.lam)
+    plan = switching.plan(q[j] - CASE_II_QF[j], z_v, prob)
+    assert 0.0 < plan.final_time < cfg.sample_period  # the plan ends inside the sample
+    u, after = nmtf.step(MODEL, cfg, pf, state, q, qd)
+    assert after.mode == (nmtf.NMTF,) * 3 and after.u_prev == u
+    assert cfg.u_min[j] < u[j] < cfg.u_max[j]  # not a bound: the stopping torque
+    assert dynamics.forward_dynamics(MODEL, q, qd, u)[j] == pytest.approx(-z_v / cfg.sample_period, rel=1e-9)
+    law = [switching.sampled_control(q[i] - CASE_II_QF[i], qd[i], nmtf.joint_problem(cfg, p, i, cfg.lam),
+                                     cfg.sample_period) for i in range(3)]
+    assert [u[i] for i in range(3) if i != j] == [law[i] for i in range(3) if i != j]
+    paper = replace(cfg, end_game=False)
+    assert nmtf.step(MODEL, paper, pf, state, q, qd)[0] == tuple(law)
+    assert law[j] != u[j]
+
+
+def test_every_joint_stopped_at_once_is_computed_torque():
+    """All three plans end inside the sample: u = D(q) a + f(q, q') with a = -q' / dT, the full inverse
+    dynamics (within the bounds)."""
+    cfg = replace(nmtf.default_config(ARM, CASE_II_QF), b_p=(1e-9,) * 3, b_v=(1e-9,) * 3)  # none in its box
+    pf = nmtf.final_params(MODEL, cfg)
+    state = replace(nmtf.initial_state(MODEL, CASE_II_QF), k=5, lambdas=(cfg.lam,) * 3, t_sync=0.1,
+                    u_prev=dynamics.gravity(MODEL, CASE_II_QF))
+    q = tuple(qf + 1e-6 for qf in CASE_II_QF)
+    qd = (0.02, -0.03, 0.04)
+    u, after = nmtf.step(MODEL, cfg, pf, state, q, qd)
+    assert after.mode == (nmtf.NMTF,) * 3
+    expected = dynamics.inverse_dynamics(MODEL, q, qd, tuple(-v / cfg.sample_period for v in qd))
+    assert u == pytest.approx(expected, rel=1e-9)
 
 
 def test_the_laws_defaults_are_the_controller_fmus_start_values():
@@ -148,6 +219,7 @@ def test_the_laws_defaults_are_the_controller_fmus_start_values():
     cfg = nmtf.ControllerConfig(q_target=CASE_II_QF, u_min=(-1.0,) * 3, u_max=(1.0,) * 3, b_p=(0.1,) * 3,
                                 b_v=(0.1,) * 3, gains=pi.PIGains((0.0,) * 3, (0.0,) * 3, (0.0,) * 3, (0.0,) * 3))
     assert (cfg.lam, cfg.eta, cfg.sample_period) == (start["lambda"], start["eta"], start["sample_period"])
+    assert cfg.end_game is start["end_game"] is True
 
 
 def test_handoff_is_latched_and_bumpless():

@@ -26,7 +26,8 @@ def _rad(v):
 @pytest.mark.parametrize("payload", [0.0, 2.25])
 @pytest.mark.parametrize("target", list(TARGETS_DEG))
 def test_default_config_takes_the_rules_gains_and_box(target, payload, dt, coupling):
-    """Without gains, the configuration is the rule's design (gains and fitted b_p), whose loop is stable."""
+    """Without gains or box, the configuration is the rule's design (gains and fitted b_p) on the box rule's box,
+    whose loop is stable."""
     arm = load_puma600().with_payload(payload)
     qf = _rad(TARGETS_DEG[target])
     d = pi_design.design_pi(arm, qf, dt, coupling)
@@ -35,7 +36,8 @@ def test_default_config_takes_the_rules_gains_and_box(target, payload, dt, coupl
             nmtf.default_config(arm, qf, dt, coupling)
         return
     cfg = nmtf.default_config(arm, qf, dt, coupling)
-    assert cfg.gains == d.gains and cfg.b_p == d.b_p and cfg.b_v == (nmtf.DEFAULT_B_V,) * 3
+    assert cfg.gains == d.gains and cfg.b_p == d.b_p and cfg.b_v == pi_design.hand_off_box(arm, qf, dt)[1]
+    assert d.b_p_requested == pi_design.hand_off_box(arm, qf, dt)[0]
     lin = pi_loop.linearise(dynamics.ArmModel.from_params(arm), qf)
     assert pi.spectral_radius(pi_loop.loop_matrix(lin, cfg.gains, dt, coupling)) < 1.0
 
