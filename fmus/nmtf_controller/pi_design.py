@@ -62,8 +62,10 @@ from .pi_loop import (
     batch_matrices,
     batch_rho,
     check_gains,
+    end_game_reach,
     linearise,
     loop_matrix,
+    max_acceleration,
     payload_models,
     peak_responses,
     sampled_plant,
@@ -85,6 +87,7 @@ BOX_P = 0.5  # b_p = max(B_P_MIN, BOX_P a_max dT^2) before the fit
 BOX_V = 0.05  # b_v = max(B_V_MIN, BOX_V a_max dT)
 REACH_P = 0.25  # b_p is never fitted below REACH_P a_max dT^2 (twice the end game's position error)
 SCREEN_CHUNK = 16  # candidates screened per batch
+PERIOD_HALVINGS = 8  # a refusal looks for a working sample period down to dT / 2^8
 
 
 # ---- the gains -----------------------------------------------------------------------------------------------
@@ -157,12 +160,6 @@ def _screen(ab, kp: np.ndarray, ki_p: np.ndarray, ki_v: np.ndarray, kd: np.ndarr
 
 # ---- the box -----------------------------------------------------------------------------------------------
 
-def max_acceleration(lin: Linearisation, u_bound: Sequence[float]) -> np.ndarray:
-    """a_max,j = (D^-1)_jj (u_bound_j + |g_j(q_f)|), rad/s^2: the joint's largest acceleration at the target
-    (alpha_j u_max,j + |beta_j| of eq. 12 there, the other joints holding)."""
-    return np.diag(np.linalg.inv(lin.inertia)) * (np.asarray(u_bound, dtype=float) + np.abs(lin.holding_torque))
-
-
 def hand_off_box(arm: Puma600, q_target: Sequence[float], sample_period: float,
                  u_bound: Sequence[float] | None = None) -> tuple[Vec3, Vec3]:
     """(b_p, b_v) of the box rule before it is fitted to the gains: rad and rad/s per joint (module docstring)."""
@@ -194,6 +191,7 @@ class Design:
     b_v_requested: Vec3
     check: Check
     notes: tuple[str, ...] = field(default=())
+    refusal_hint: str = ""  # refused: the sample period that works instead (:func:`largest_working_period`)
     verification: Any = None  # an independent check of this design (``.ok``, ``.problems``, ``.as_dict()``):
     # orchestrator.design attaches python-control's; None where none was run (inside the FMU)
 
@@ -215,7 +213,8 @@ class Design:
         return ("NO STABLE DECENTRALISED PI DESIGN at q_target = "
                 f"{[round(math.degrees(v), 3) for v in self.q_target]} deg, dT = {self.sample_period:g} s, "
                 f"{self.coupling}: " + "; ".join(self.problems)
-                + f" (best candidate tried: omega = {', '.join(f'{w:.3g}' for w in self.omega)} rad/s)")
+                + f" (best candidate tried: omega = {', '.join(f'{w:.3g}' for w in self.omega)} rad/s)"
+                + (f"; {self.refusal_hint}" if self.refusal_hint else ""))
 
     def fmu_parameters(self) -> dict[str, float]:
         """The controller FMU's parameters for these gains and this box (``kp[1]`` ... ``b_v[3]``)."""
@@ -242,7 +241,7 @@ class Design:
             "omega_rad_s": list(self.omega), "omega_cap_rad_s": self.omega_cap,
             "parameters": self.parameter_lists(),
             "box_requested": {"b_p": list(self.b_p_requested), "b_v": list(self.b_v_requested)},
-            "notes": list(self.notes),
+            "notes": list(self.notes), "refusal_hint": self.refusal_hint,
             "check": self.check.as_dict(),
             "verification": None if self.verification is None else self.verification.as_dict(),
         }
@@ -318,7 +317,37 @@ def design_pi(arm: Puma600, q_target: Sequence[float], sample_period: float, cou
     rule_p, rule_v = hand_off_box(arm, qf, dt)
     b_p0 = tuple(float(v) for v in b_p) if b_p is not None else rule_p
     b_v0 = tuple(float(v) for v in b_v) if b_v is not None else rule_v
-    return _design(arm, qf, dt, coupling, b_p0, b_v0)
+    d = _design(arm, qf, dt, coupling, b_p0, b_v0)
+    if d.ok:
+        return d
+    works = largest_working_period(arm, qf, dt, coupling, b_p, b_v)
+    hint = (f"a sample_period of {works:.3g} s works here" if works else
+            f"no sample_period down to {dt / 2.0**PERIOD_HALVINGS:.3g} s works here with this box and these bounds")
+    return replace(d, refusal_hint=hint)
+
+
+def largest_working_period(arm: Puma600, q_target: Vec3, sample_period: float, coupling: str,
+                           b_p: Sequence[float] | None, b_v: Sequence[float] | None) -> float | None:
+    """The longest sample period below ``sample_period`` (within 5 %) at which the rule finds a design for this
+    target and box (None: the box rule's at each period), or None if none down to sample_period / 2^8. For the
+    refusal: the sample period to ask for instead."""
+    def ok(dt: float) -> bool:
+        rule_p, rule_v = hand_off_box(arm, q_target, dt)
+        return _design(arm, q_target, dt, coupling, tuple(b_p) if b_p is not None else rule_p,
+                       tuple(b_v) if b_v is not None else rule_v).ok
+
+    hi = sample_period
+    for _ in range(PERIOD_HALVINGS):
+        lo = hi / 2.0
+        if ok(lo):
+            break
+        hi = lo
+    else:
+        return None
+    while hi / lo > 1.05:  # ok at lo, refused at hi
+        mid = math.sqrt(lo * hi)
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    return lo
 
 
 def _floats(row: np.ndarray) -> Vec3:
@@ -370,6 +399,8 @@ def _design(arm: Puma600, qf: Vec3, dt: float, coupling: str, b_p0: Vec3, b_v0: 
             ranked.append((-round(math.log(decay) / math.log(1.0 + RATE_BIN)), -math.prod(omegas), i))
     ranked.sort()
     order = [i for *_, i in ranked]
+    if np.any(np.array(b_p0) < end_game_reach(lin, arm.u_max, dt)):
+        order = []  # a box the end game may never enter: no gains can help (the check below says so)
     for start in range(0, len(order), SCREEN_CHUNK):
         chunk = order[start:start + SCREEN_CHUNK]
         chunk = [i for i, r in zip(chunk, np.max([rho(chunk, A, B) for A, B in ab[1:]], axis=0), strict=True)

@@ -17,7 +17,8 @@ by which that joint's gains may be scaled down and up before the coupled loop go
 closed-loop eigenvalues by bisection: exact) and the phase margin (from the loop's frequency response on the
 unit circle, crossings refined). It passes when, for the believed payload, the loop is stable with every gain
 margin at least 2 (6 dB) upwards and downwards and every phase margin at least 30 deg; the same gains keep the
-loop stable with no payload and with the full load; the box torque is within u_max for every joint; and so is
+loop stable with no payload and with the full load; b_p is outside the end game's reach (``end_game_reach``: a
+smaller box may never be entered); the box torque is within u_max for every joint; and so is
 the worst torque over the linear transient from anywhere in the box with all joints in PI at once (the joints
 hand off together), which can exceed the hand-off torque (``TRANSIENT_BOX``; False only reports it).
 """
@@ -311,6 +312,18 @@ class Check:
                                "u_max_N_m": list(self.u_max)}}
 
 
+def max_acceleration(lin: Linearisation, u_bound: Sequence[float]) -> np.ndarray:
+    """a_max,j = (D^-1)_jj (u_bound_j + |g_j(q_f)|), rad/s^2: the joint's largest acceleration at the target
+    (alpha_j u_max,j + |beta_j| of eq. 12 there, the other joints holding)."""
+    return np.diag(np.linalg.inv(lin.inertia)) * (np.asarray(u_bound, dtype=float) + np.abs(lin.holding_torque))
+
+
+def end_game_reach(lin: Linearisation, u_bound: Sequence[float], dt: float) -> np.ndarray:
+    """rad per joint: the position error the end game may leave at rest (a velocity-exact stop from a plan that
+    ends inside the sample leaves at most a_max dT^2 / 8); a box with a smaller b_p may never be entered."""
+    return max_acceleration(lin, u_bound) * dt * dt / 8.0
+
+
 def payload_models(arm: Puma600) -> list[tuple[float, dynamics.ArmModel]]:
     """(mass, model) of the plants the check also closes the loop on: no payload and the full load."""
     return [(m, dynamics.ArmModel.from_params(arm.with_payload(m))) for m in (0.0, arm.full_load_mass)]
@@ -342,7 +355,11 @@ def check_gains(arm: Puma600, q_target: Sequence[float], gains: PIGains, dt: flo
         if not c.stable:
             problems.append(f"unstable on the plant with payload {c.payload:g} kg: spectral radius "
                             f"{c.spectral_radius:.5f}")
+    reach = end_game_reach(lin, arm.u_max, dt)
     for j in range(3):
+        if b_p[j] < reach[j]:
+            problems.append(f"joint {j + 1}: b_p {b_p[j]:.3g} rad is inside the end game's reach ({reach[j]:.3g} rad "
+                            f"at dT = {dt:g} s): the joint may stop outside its box and never hand off")
         if need[j] > arm.u_max[j]:
             problems.append(f"joint {j + 1}: the PI asks for up to {need[j]:.1f} N m in the hand-off box "
                             f"(b_p {b_p[j]:.3g} rad, b_v {b_v[j]:.3g} rad/s), more than u_max {arm.u_max[j]:g} N m")

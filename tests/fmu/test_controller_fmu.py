@@ -416,6 +416,21 @@ def test_standalone_default_gains_converge_from_inside_the_hand_off_box(make_con
     assert max(abs(a - b) for a, b in zip(rows[-1][:3], gravity(MODEL, QF_II), strict=True)) < 1e-2
 
 
+@pytest.mark.parametrize("dt", [1e-3, 2e-3, 5e-3, 1e-2, 2e-2])  # Table VI's sample periods
+def test_a_host_that_sets_only_target_and_sample_period_comes_to_rest(make_controller: Make, dt: float) -> None:
+    """Case II through the FMU with nothing set but q_target (its start value) and sample_period: the box rule's
+    box and the gain rule's gains are written back, every joint hands off at once, and the arm comes to rest."""
+    ctrl = started(make_controller, {"sample_period": dt})
+    _rule_p, rule_v = pi_design.hand_off_box(P, QF_II, dt)
+    d = pi_design.design_pi(P, QF_II, dt)
+    assert ctrl.get(names("b_v")) == list(rule_v) and ctrl.get(names("b_p")) == list(d.b_p)
+    rows, x = closed_loop(ctrl, X0_II, round((0.5 if dt <= 5e-3 else 1.0) / dt), h=dt)
+    first = next(i for i, m in enumerate(modes(rows)) if m != (0, 0, 0))
+    assert modes(rows)[first] == (1, 1, 1)  # together
+    assert all(abs(u) < 0.9 * b for r in rows[first:] for u, b in zip(r[:3], P.u_max, strict=True))
+    assert all(abs(x[j] - QF_II[j]) < math.radians(0.05) and abs(x[3 + j]) < 0.01 for j in range(3)), x
+
+
 def test_any_gain_set_means_the_table_is_used_as_given(make_controller: Make) -> None:
     x0 = (QF_I[0] + 0.01, QF_I[1] - 0.015, QF_I[2] + 0.01, 0.0, 0.0, 0.0)
     kd = (300.0, 400.0, 100.0)

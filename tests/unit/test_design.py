@@ -205,7 +205,7 @@ def test_designed_gains_give_a_stable_sampled_coupled_loop(target, payload, dt):
     assert all(t <= 0.9 * u + 1e-9 for t, u in zip(c.transient_peak, c.u_max, strict=True))  # from anywhere in it
     rule_p, rule_v = pi_design.hand_off_box(load_puma600().with_payload(payload), d.q_target, dt)
     assert all(b <= r for b, r in zip(d.b_p, rule_p, strict=True)) and d.b_v == rule_v
-    reach = pi_design.REACH_P * pi_design.max_acceleration(pi_loop.linearise(_model(payload), d.q_target),
+    reach = pi_design.REACH_P * pi_loop.max_acceleration(pi_loop.linearise(_model(payload), d.q_target),
                                                           c.u_max) * dt * dt
     assert all(b >= max(3 * v * dt, r) for b, v, r in zip(d.b_p, d.b_v, reach, strict=True))
 
@@ -282,6 +282,36 @@ def test_the_rule_shrinks_the_box_where_its_gains_would_saturate_at_case_ii():
     assert [p.split(":")[0] for p in check.problems] == [f"joint {j + 1}" for j in shrunk]
     assert all("more than u_max" in p for p in check.problems)
     assert pi_loop.check_gains(arm, q, d.gains, 1e-3, "gauss-seidel", d.b_p, d.b_v).ok
+
+
+def test_the_box_rule_scales_with_the_sample_period_above_its_floors():
+    arm, q = load_puma600(), _rad(TARGETS_DEG["case-ii"])
+    a = pi_loop.max_acceleration(pi_loop.linearise(_model(), q), arm.u_max)
+    minv = pi.full(dynamics.inverse_mass_matrix(_model(), q))
+    g = dynamics.gravity(_model(), q)
+    assert list(a) == pytest.approx([minv[j, j] * (arm.u_max[j] + abs(g[j])) for j in range(3)], rel=1e-12)
+    assert pi_design.hand_off_box(arm, q, 1e-3) == ((0.005,) * 3, (0.15,) * 3)  # the floors
+    b_p, b_v = pi_design.hand_off_box(arm, q, 0.02)
+    assert b_p == pytest.approx(tuple(0.5 * a * 0.02**2)) and b_v == pytest.approx(tuple(0.05 * a * 0.02))
+
+
+def test_a_refusal_names_the_joints_and_a_sample_period_that_works():
+    arm, q = load_puma600(), _rad(TARGETS_DEG["case-i"])
+    d = pi_design.design_pi(arm, q, 0.02)
+    assert not d.ok and "joint 1: gain margin" in d.verdict()
+    works = float(d.verdict().rsplit("a sample_period of ", 1)[1].split(" s works here")[0])
+    assert 0.005 < works < 0.02 and pi_design.design_pi(arm, q, works).ok
+
+
+def test_a_box_inside_the_end_games_reach_is_refused():
+    """The end game may leave a joint up to a_max dT^2 / 8 from its target: a box smaller than that might never
+    be entered, so the check refuses it, naming the joint."""
+    arm, q = load_puma600(), _rad(TARGETS_DEG["case-ii"])
+    reach = pi_loop.end_game_reach(pi_loop.linearise(_model(), q), arm.u_max, 0.02)
+    b_p = (0.5 * reach[0], 0.03, 0.06)
+    d = pi_design.design_pi(arm, q, 0.02, b_p=b_p)
+    assert not d.ok and any(p.startswith("joint 1: b_p") and "end game's reach" in p for p in d.problems)
+    assert not any(p.startswith(("joint 2: b_p", "joint 3: b_p")) for p in d.problems)
 
 
 # ---- python-control's verification -----------------------------------------------------------------------------
