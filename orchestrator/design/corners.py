@@ -1,0 +1,93 @@
+"""The hand-off box certified on the nonlinear arm: the sampled PI loop run from every corner of the box.
+
+The rule (``nmtf_controller.pi_design``) fits the box on the loop linearised at the target. Here the PI stage of
+``nmtf_controller.pi`` runs, sampled at dT (and one sample late under ``jacobi``), on the nonlinear arm
+``puma_plant.dynamics`` (RK4, the plant FMU's integrator), from each of the 64 corners of the box: every joint at
++-b_p from its target, moving at +-b_v, every integrator at the holding torque, as the joints hand off together.
+The corners run side by side (the dynamics on numpy arrays, ``puma_plant.rebound``). A box passes when no corner
+asks for more than u_max (the PI never saturates after the hand-off) and every corner comes to rest and stays
+there (the run ends once all have rested for five closed-loop time constants, or after thirty).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from nmtf_controller.pi_design import Design
+from puma_plant import dynamics, rebound
+from puma_plant.params import Puma600
+
+from ..metrics import REST_ANGLE, REST_SPEED
+
+SETTLE_TIME_CONSTANTS = 30.0  # the run lasts at most this many closed-loop time constants 1 / min(omega_j), >= 1 s
+HOLD_TIME_CONSTANTS = 5.0  # ... and ends once every corner has been at rest this long (at least HOLD_MIN)
+HOLD_MIN = 0.2  # s
+MAX_STEP = 1e-3  # s: the plant FMU's default RK4 substep
+
+
+@dataclass(frozen=True)
+class CornerRun:
+    """The worst of the 64 corners: peak |u_j| (N m), whether all ended at rest, and when the last got there."""
+
+    peak_torque: tuple[float, float, float]
+    u_max: tuple[float, float, float]
+    at_rest: bool
+    time_to_rest: float  # s, of the slowest corner (nan if one never rests)
+    duration: float  # s simulated
+
+    @property
+    def ok(self) -> bool:
+        return self.at_rest and all(p < u for p, u in zip(self.peak_torque, self.u_max, strict=True))
+
+    def as_dict(self) -> dict:
+        return {"ok": self.ok, "peak_torque_N_m": list(self.peak_torque), "u_max_N_m": list(self.u_max),
+                "at_rest": self.at_rest, "time_to_rest_s": self.time_to_rest, "duration_s": self.duration}
+
+
+def corners(b_p, b_v) -> tuple[np.ndarray, np.ndarray]:
+    """(dq, dq') of the 64 corners: arrays of shape (3, 64)."""
+    signs = np.array(list(itertools.product((-1.0, 1.0), repeat=6))).T  # (6, 64)
+    return signs[:3] * np.asarray(b_p)[:, None], signs[3:] * np.asarray(b_v)[:, None]
+
+
+def run_corners(d: Design, plant: Puma600, believed: Puma600) -> CornerRun:
+    """The PI loop of design ``d`` (the controller believing ``believed``) on ``plant`` from the 64 corners."""
+    dt, g = d.sample_period, d.gains
+    f = rebound.numpy_dynamics()
+    model = dynamics.ArmModel.from_params(plant)
+    qf = np.array(d.q_target)[:, None]
+    dq, dqd = corners(d.b_p, d.b_v)
+    q, qd = qf + dq, dqd
+    integ = np.repeat(np.array(dynamics.gravity(dynamics.ArmModel.from_params(believed), d.q_target))[:, None],
+                      q.shape[1], axis=1)
+    kp, ki_p, ki_v, kd = (np.array(v)[:, None] for v in (g.kp, g.ki_p, g.ki_v, g.kd))
+    u_max = np.array(plant.u_max)[:, None]
+    duration = max(1.0, SETTLE_TIME_CONSTANTS / min(d.omega))
+    hold = max(HOLD_MIN, HOLD_TIME_CONSTANTS / min(d.omega))
+    steps, sub = math.ceil(duration / dt), math.ceil(dt / MAX_STEP - 1e-9)
+    h = dt / sub
+    held = integ.copy()  # jacobi: the torque the plant holds over the first sample (the last bang is not known:
+    # the holding torque, as at the hand-off)
+    peak = np.zeros(3)
+    rest_since = np.full(q.shape[1], math.nan)
+    for k in range(steps):
+        e_p, e_v = qf - q, -qd
+        u = kp * e_p + kd * e_v + integ
+        peak = np.maximum(peak, np.abs(u).max(axis=1))
+        integ = integ + dt * (ki_p * e_p + ki_v * e_v)
+        applied = np.clip(held if d.coupling == "jacobi" else u, -u_max, u_max)
+        held = u
+        x = (*q, *qd)
+        for _ in range(sub):
+            x = f.rk4_step(model, x, tuple(applied), h)
+        q, qd = np.array(x[:3]), np.array(x[3:])
+        rest = np.all(np.abs(q - qf) <= REST_ANGLE, axis=0) & np.all(np.abs(qd) <= REST_SPEED, axis=0)
+        rest_since = np.where(rest, np.where(np.isnan(rest_since), (k + 1) * dt, rest_since), math.nan)
+        if not np.any(np.isnan(rest_since)) and (k + 1) * dt - np.max(rest_since) >= hold:
+            break
+    at_rest = bool(np.all(~np.isnan(rest_since)))
+    return CornerRun(tuple(float(p) for p in peak), tuple(float(u) for u in plant.u_max), at_rest,  # type: ignore[arg-type]
+                     float(np.max(rest_since)) if at_rest else math.nan, (k + 1) * dt)
