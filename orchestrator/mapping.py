@@ -82,6 +82,7 @@ def controller_parameters(s: Scenario, gains: PIGains | None = None,
         "sync": c.sync,
         "sync_every": c.sync_every,
         "variant": VARIANT_CODE[c.variant],
+        "end_game": c.end_game,
         "model.payload_mass": c.model_payload_mass,
         "model.payload_offset": c.model_payload_offset,
         "input_delay": input_delay(s),
@@ -116,7 +117,8 @@ def controller_config(s: Scenario, gains: PIGains | None = None, box: Box | None
     if b_v is not None:
         extra["b_v"] = tuple(b_v)
     return nmtf.default_config(believed_arm(s), s.move.q_target, c.sample_period, s.run.coupling, lam=c.lam,
-                               eta=c.eta, sync=c.sync, sync_every=c.sync_every, variant=c.variant, **extra)
+                               eta=c.eta, sync=c.sync, sync_every=c.sync_every, variant=c.variant,
+                               end_game=c.end_game, **extra)
 
 
 def plus_config(s: Scenario) -> plus.PlusConfig | None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import tomllib
 from collections.abc import Callable
+from dataclasses import replace
 from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -51,28 +52,42 @@ def table_iv(out_dir: Path, fmus: dict[str, Path], workers: int | None, progress
     return write_markdown_csv(out_dir, "table-iv", header, rows)
 
 
-def _sweep_table(key: str, label: str) -> Callable:
+def _sweep_table(key: str, label: str, without_end_game: bool = False) -> Callable:
+    """A table over one scenario's sweep; ``without_end_game`` adds the overshoot of the same sweep run with the
+    paper's sampled law to the end (``controller.end_game = false``)."""
     def make(out_dir: Path, fmus: dict[str, Path], workers: int | None, progress: ProgressFn | None):
         from .sweep import run_sweep, write_markdown_csv
 
         ref = reference()[key]
         s = scenarios.load(ref["scenario"])
-        summaries = run_sweep(s, out_dir / ref["scenario"], fmus, workers, progress)
-        by_value = {sm["assignment"][ref["key"]]: sm for sm in summaries}
+        by_value = _by_value(run_sweep(s, out_dir / ref["scenario"], fmus, workers, progress), ref["key"])
         header = [label, *_OS_HEADER, "settling 2% (s)", "time to rest (s)", "J (N m s)"]
+        plain: dict[Any, dict] = {}
+        if without_end_game:
+            s_plain = replace(s, name=f"{s.name}-no-end-game",
+                              controller=replace(s.controller, end_game=False))
+            plain = _by_value(run_sweep(s_plain, out_dir / s_plain.name, fmus, workers, progress), ref["key"])
+            header += [f"no end game: overshoot % j{j}" for j in (1, 2, 3)]
         rows = []
         for value, os_ in zip(ref["values"], ref["overshoot_pct"], strict=True):
-            sm = by_value.get(value)
-            m = sm["metrics"] if sm else None
-            rows.append([value, *_overshoot_cells(m, os_), m["settling_time_2pct"] if m else None,
-                         m["time_to_rest"] if m else None, m["cost_to_rest"] if m else None])
+            m = by_value.get(value)
+            row = [value, *_overshoot_cells(m, os_), m["settling_time_2pct"] if m else None,
+                   m["time_to_rest"] if m else None, m["cost_to_rest"] if m else None]
+            if without_end_game:
+                p = plain.get(value)
+                row += list(p["overshoot_pct"]) if p else [None] * 3
+            rows.append(row)
         return write_markdown_csv(out_dir, key, header, rows)
 
     return make
 
 
+def _by_value(summaries, key: str) -> dict[Any, dict | None]:
+    return {sm["assignment"][key]: sm["metrics"] for sm in summaries}
+
+
 BUILDERS = {
     "table-iv": table_iv,
     "table-v": _sweep_table("table-v", "lambda (N m)"),
-    "table-vi": _sweep_table("table-vi", "sample period (s)"),
+    "table-vi": _sweep_table("table-vi", "sample period (s)", without_end_game=True),
 }

@@ -52,7 +52,8 @@ class ControllerSettings:
     sync: bool = True
     sync_every: int = 0
     variant: str = "stated"
-    b_p: Vec3 | None = None  # rad; None: the controller's default
+    end_game: bool = True  # stop each joint within the sample its plan ends in; all hand off together
+    b_p: Vec3 | None = None  # rad; None: the box rule's
     b_v: Vec3 | None = None  # rad/s
     model_payload_mass: float = 0.0  # kg: what the controller believes
     model_payload_offset: float = _ARM.payload.offset  # m
@@ -167,6 +168,7 @@ _SCHEMA: dict[str, dict[str, tuple[Any, _Rule | None, str]]] = {
         "sync": (bool, None, ""),
         "sync_every": (int, _NON_NEGATIVE, "samples"),
         "variant": (str, _one_of(VARIANTS), ""),
+        "end_game": (bool, None, ""),
         "b_p_deg": (_VEC, _ALL_POSITIVE, "deg"),
         "b_v_deg_s": (_VEC, _ALL_POSITIVE, "deg/s"),
         "model_payload_mass": (float, _NON_NEGATIVE, "kg"),

@@ -3,6 +3,7 @@ also runs when a host sets no gains), checked independently with python-control 
 
 - :mod:`.control_check`: python-control builds the sampled coupled loop itself (``c2d``, ``feedback``, ``damp``)
   and must find the rule's design stable on every plant, with the rule's own poles;
+- :mod:`.corners`: the PI loop on the nonlinear arm from every corner of the hand-off box (within u_max, at rest);
 - :mod:`.linear`: python-control's linearisation of the nonlinear arm (the tests hold the rule's analytic one
   to it);
 - :mod:`.report`: what ``nmtf design-pi`` prints.
@@ -62,4 +63,5 @@ def _code_digest() -> str:
     return disk_cache.code_digest(
         ("nmtf_controller.pi_design", "nmtf_controller.pi_loop", "nmtf_controller.pi", "puma_plant.dynamics",
          "puma_plant.params", "orchestrator.design.control_check", "orchestrator.design.verification",
-         "orchestrator.mapping"), (("puma_plant", "puma600.toml"),), ("control", "numpy", "scipy"))
+         "orchestrator.mapping", "orchestrator.design.corners", "orchestrator.metrics", "puma_plant.rebound"),
+        (("puma_plant", "puma600.toml"),), ("control", "numpy", "scipy"))

@@ -4,7 +4,9 @@ The rule (``nmtf_controller.pi_design``) builds its loop from its own matrix exp
 Here python-control builds the same sampled coupled loop from the continuous linearisation on its own
 (``c2d`` with a zero-order hold, the controller as a discrete ``ss``, ``feedback``; for ``jacobi`` a one-sample
 delay in series) and ``damp`` gives its poles. The design passes only if python-control finds the loop stable on
-every plant the rule checked (believed payload, no payload, full load) and its poles are the rule's.
+every plant the rule checked (believed payload, no payload, full load) and its poles are the rule's, and if the
+PI loop on the nonlinear (believed) arm, run from every corner of the hand-off box (:mod:`.corners`), stays within
+u_max and comes to rest.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from nmtf_controller.pi_loop import Linearisation
 from puma_plant import dynamics
 from puma_plant.params import Puma600
 
+from .corners import run_corners
 from .verification import ControlVerification, PlantVerdict
 
 POLE_TOLERANCE = 1e-6  # largest distance between python-control's and the rule's sorted poles
@@ -68,7 +71,15 @@ def verify(d: Design, arm: Puma600) -> ControlVerification:
         if distance > POLE_TOLERANCE:
             problems.append(f"python-control: its poles with payload {c.payload:g} kg differ from the rule's by "
                             f"{distance:.3g}")
-    return ControlVerification(f"python-control {ct.__version__}", tuple(plants), tuple(problems))
+    run = run_corners(d, arm, arm)
+    if not run.at_rest:
+        problems.append("nonlinear arm: from a corner of the hand-off box the PI loop does not come to rest within "
+                        f"{run.duration:.3g} s")
+    for j, (peak, u) in enumerate(zip(run.peak_torque, run.u_max, strict=True)):
+        if peak >= u:
+            problems.append(f"nonlinear arm: from a corner of the hand-off box joint {j + 1}'s PI asks for "
+                            f"{peak:.1f} N m, u_max {u:g} N m")
+    return ControlVerification(f"python-control {ct.__version__}", tuple(plants), tuple(problems), run.as_dict())
 
 
 def design_pi(arm: Puma600, q_target: Sequence[float], sample_period: float, coupling: str = "gauss-seidel",

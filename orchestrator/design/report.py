@@ -36,6 +36,12 @@ def report_lines(d: Design) -> list[str]:
         for p in d.verification.plants:
             lines.append(f"python-control, payload {p.payload:4.2f} kg: spectral radius {p.spectral_radius:.5f}, "
                          f"poles within {p.pole_distance:.1e} of the rule's")
+        corners = d.verification.corners
+        if corners is not None:
+            peak = ", ".join(f"{t:.1f}" for t in corners["peak_torque_N_m"])
+            rest = (f"all at rest by {corners['time_to_rest_s']:.3g} s" if corners["at_rest"] else
+                    f"NOT all at rest within {corners['duration_s']:.3g} s")
+            lines.append(f"nonlinear arm from the box's 64 corners: peak |u| {peak} N m, {rest}")
     lines.extend(d.notes)
     lines.append(d.verdict())
     return lines

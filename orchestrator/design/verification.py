@@ -1,5 +1,6 @@
-"""python-control's verdict on a design, as data: what :mod:`.control_check` finds, kept without importing
-python-control (a design read back from the disk cache carries it)."""
+"""The independent verdict on a design, as data: what python-control (:mod:`.control_check`) and the nonlinear
+corner runs (:mod:`.corners`) find, kept without importing python-control (a design read back from the disk
+cache carries it)."""
 
 from __future__ import annotations
 
@@ -26,6 +27,7 @@ class ControlVerification:
     by: str  # "python-control <version>"
     plants: tuple[PlantVerdict, ...]
     problems: tuple[str, ...]
+    corners: dict | None = None  # the nonlinear arm from the box's 64 corners (``CornerRun.as_dict``)
 
     @property
     def ok(self) -> bool:
@@ -33,4 +35,4 @@ class ControlVerification:
 
     def as_dict(self) -> dict:
         return {"by": self.by, "ok": self.ok, "problems": list(self.problems),
-                "plants": [p.as_dict() for p in self.plants]}
+                "plants": [p.as_dict() for p in self.plants], "box_corners_nonlinear": self.corners}

@@ -32,6 +32,7 @@ CONTROLLER_CASES = {  # every controller key, moved off its default (and the mov
     "sync": {"sync": False},
     "sync_every": {"sync_every": 25},
     "variant": {"variant": "paper"},
+    "end_game": {"end_game": False},
     "b_p": {"b_p": (0.01, 0.015, 0.03)},
     "b_v": {"b_v": (0.4, 0.5, 0.6)},
     "model_payload_mass": {"model_payload_mass": 2.25},
