@@ -114,6 +114,25 @@ def test_paper_table_iv_puts_the_papers_numbers_beside_ours(fmus, tmp_path, caps
     assert (tmp_path / "table-iv.csv").is_file()
 
 
+def test_paper_table_vi_comes_to_rest_in_every_row(fmus, tmp_path, capsys):
+    """Table VI through the FMUs (issue 15): settling, rest and J in every row from 1 to 20 ms; without the end
+    game the overshoot grows with the sample period as in the paper (it is the last switch rounded to a sample)."""
+    import csv
+
+    assert main(["paper", "table-vi", "--out", str(tmp_path), "--fmus", _fmu_dir(fmus)]) == 0
+    with open(tmp_path / "table-vi.csv", newline="") as f:
+        rows = {float(r["sample period (s)"]): r for r in csv.DictReader(f)}
+    assert sorted(rows) == [0.001, 0.002, 0.005, 0.01, 0.02]
+    for r in rows.values():
+        assert all(r[k] != "" for k in ("settling 2% (s)", "time to rest (s)", "J (N m s)")), r
+        assert float(r["time to rest (s)"]) < 1.5
+    plain = {dt: [float(r[f"no end game: overshoot % j{j}"]) for j in (1, 2, 3)] for dt, r in rows.items()}
+    assert plain[0.02][0] > plain[0.01][0] > plain[0.005][0] > plain[0.001][0]
+    assert max(plain[0.02]) > 4.0 * max(plain[0.001])
+    ours = {dt: [float(r[f"overshoot % ours j{j}"]) for j in (1, 2, 3)] for dt, r in rows.items()}
+    assert ours[0.02][0] > ours[0.01][0] > ours[0.005][0] > ours[0.001][0]  # joint 1 grows with the period too
+
+
 def test_a_sweep_point_run_with_other_settings_is_run_again(fmus, tmp_path):
     from dataclasses import replace
 
