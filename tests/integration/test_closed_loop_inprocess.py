@@ -1,8 +1,9 @@
 """Closed-loop proof before any co-simulation: the pure controller on the pure plant, 1 ms zero-order hold.
 
-Paper, Table IV (lambda = 100, dt = 1 ms, no load) and the full-load case II of Fig. 8. Every case must reach
-rest at the target and stay there, keep every torque within its bound, and (Table IV cases) settle in the
-2 % band within +-35 % of the paper's settling time. The measured figures are recorded as properties.
+Paper, Table IV (lambda = 100, dt = 1 ms, no load), the full-load case II of Fig. 8 and case II at Table V's other
+weights of time. Every case must reach rest at the target and stay there, keep every torque within its bound,
+hand every joint to PI at once with no torque near a bound from then on, and (Table IV cases) settle in the 2 %
+band within +-35 % of the paper's settling time. The measured figures are recorded as properties.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from orchestrator.metrics import REST_ANGLE, REST_SPEED, move_metrics
 
 T_END = 1.0  # s
 HOLD = 0.2  # s: the arm must still be at rest over the last HOLD seconds
+TABLE_V = (10.0, 1000.0, 1e5)  # N m: Table V's other weights of time (case II)
 
 CASES = {
     # name: (q0 deg, q_target deg, payload kg, paper settling time s or None)
@@ -35,18 +37,19 @@ def _rad(v: tuple[float, float, float]) -> tuple[float, float, float]:
 
 
 @functools.cache
-def _simulate(name: str):
+def _simulate(name: str, lam: float = 100.0):
     q0_deg, qf_deg, payload, paper_ts = CASES[name]
     arm = load_puma600().with_payload(payload)
-    cfg = nmtf.default_config(arm, _rad(qf_deg))
+    cfg = nmtf.default_config(arm, _rad(qf_deg), lam=lam)
     rec = run_inprocess(arm, arm, cfg, _rad(q0_deg), (0.0, 0.0, 0.0), T_END)
     m = move_metrics(rec.t, rec.q, rec.qd, rec.u, np.array(cfg.q_target), cfg.lam, np.array(arm.u_max), rec.mode)
     return name, arm, cfg, rec, m, paper_ts
 
 
-@pytest.fixture(params=list(CASES))
+@pytest.fixture(params=[*CASES, *(f"case-ii@{lam:g}" for lam in TABLE_V)])
 def run(request):
-    return _simulate(request.param)
+    name, _, lam = request.param.partition("@")
+    return _simulate(name, float(lam) if lam else 100.0)
 
 
 def test_reaches_rest_and_stays(run, record_property):
