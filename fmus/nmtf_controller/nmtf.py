@@ -18,7 +18,8 @@ The end game (``end_game``, on by default; off, the law is the paper's as printe
   torques that change within the end game), clipped to the bounds;
 - the joints hand off to PI together, once every joint is in its box: the PI stage is designed and checked
   (``pi_loop``) with every joint in PI, and a joint in PI while another still bangs takes that joint's full
-  torque through the coupling, which saturated the PI in a third of the random moves at 1 ms.
+  torque through the coupling (without the end game the PI saturated after the hand-off in 8 of 30 random moves
+  at 1 ms: ``benchmarks/bench_end_game.py``).
 
 Everything is plain floats; :class:`NmtfState` is immutable and holds every bit of hidden state, so an FMU
 can save, restore and serialise it.
@@ -249,7 +250,7 @@ def _sample_params(model: dynamics.ArmModel, cfg: ControllerConfig, p_final: Joi
     return averaged(_params(*terms, u_prev), p_final, cfg.eta)
 
 
-def stopping_torques(terms: tuple[Sym3, Vec3], u: list[float], stop: list[int], accel: list[float],
+def _stopping_torques(terms: tuple[Sym3, Vec3], u: list[float], stop: list[int], accel: list[float],
                      cfg: ControllerConfig) -> None:
     """Set u[j] for the joints in ``stop`` so that their accelerations are ``accel`` (same order), the other
     joints keeping their torques u[i]: rows J of q'' = D^-1 (u - f), solved for u_J, clipped to the bounds."""
@@ -355,7 +356,7 @@ def step(
             stop.append(j)
             accel.append(-z_v / cfg.sample_period)
     if stop:
-        stopping_torques(terms, u, stop, accel, cfg)
+        _stopping_torques(terms, u, stop, accel, cfg)
     u_out = (u[0], u[1], u[2])
     new = NmtfState(k=state.k + 1, u_prev=u_out, mode=(mode[0], mode[1], mode[2]),
                     integ=(integ[0], integ[1], integ[2]), lambdas=lambdas, t_sync=t_sync, sync_ok=sync_ok,

@@ -25,14 +25,15 @@ Its end game (``nmtf``) stops a joint within the sample its plan ends in, to wit
 a_max dT^2 / 8 (a velocity-exact stop from a plan shorter than a sample; a_max = (D^-1)_jj (u_max,j + |g_j|),
 the joint's largest acceleration at the target). The box is b_p = max(B_P_MIN, 0.5 a_max dT^2), four times
 that, and b_v = max(B_V_MIN, 0.05 a_max dT); the floors (0.005 rad, 0.15 rad/s) keep it reachable against the
-coupling between joints that are still braking (measured: with smaller floors case I's settling, perturbed by
-+-0.5 deg, left the paper's band twice as often). Then it is fitted to the gains: in the box (|e_p| <= b_p,
-|e_v| <= b_v) the PI's first torque is kp e_p + kd e_v + g_j(q_f) (the integrator starts at the holding torque),
+coupling between joints that are still braking (``benchmarks/bench_end_game.py``'s 20 case I starts: with floors
+of 5e-4 rad and 0.01 rad/s, 10 settled within the paper's +-35 %, with these 17). Then it is fitted to the
+gains: in the box (|e_p| <= b_p, |e_v| <= b_v) the PI's first torque is kp e_p + kd e_v + g_j(q_f) (the integrator starts at the holding torque),
 at most (|kp| + |ki_v|) b_p + |kd| b_v + |g_j(q_f)|, and the linear transient of the sampled coupled loop from
 any point of the box (every joint in PI at once, as they hand off together) peaks at a torque the check computes
 exactly. b_p is shrunk per joint, where needed, until both are within 90 % of u_max,j, but never below the end
 game's reach (a_max dT^2 / 4) nor 3 b_v dT (so the sampled trajectory cannot jump across the box); when that
-does not fit, the bandwidth is lowered. The tests run the sampled nonlinear loop from every corner of the box.
+does not fit, the bandwidth is lowered. ``orchestrator.design.corners`` runs the sampled nonlinear loop from every
+corner of the box before every run, and the tests do for every shipped scenario.
 
 The loop it is designed against and the check a design must pass are in :mod:`.pi_loop`.
 """
@@ -236,8 +237,10 @@ class Design:
             "method": ("per-joint triple pole at z = exp(-omega dT) by control.acker on the ZOH-sampled, "
                        "integral-augmented joint model D_jj e'' + G_jj e = u; ki_v = 0"),
             "bandwidth_rule": (f"largest common omega <= min({OMEGA_MAX:g} rad/s, {SAMPLING_RULE:g} / dT) passing "
-                               f"the check; b_p shrunk so the box torque <= {TORQUE_USE:g} u_max, b_p >= "
-                               f"{BOX_SAMPLES:g} b_v dT"),
+                               f"the check; b_p shrunk so the box torque and the transient peak <= {TORQUE_USE:g} "
+                               f"u_max, b_p >= {BOX_SAMPLES:g} b_v dT and >= {REACH_P:g} a_max dT^2"),
+            "box_rule": (f"b_p = max({B_P_MIN:g} rad, {BOX_P:g} a_max dT^2), b_v = max({B_V_MIN:g} rad/s, "
+                         f"{BOX_V:g} a_max dT), a_max = (D^-1)_jj (u_max + |g_j(q_f)|)"),
             "omega_rad_s": list(self.omega), "omega_cap_rad_s": self.omega_cap,
             "parameters": self.parameter_lists(),
             "box_requested": {"b_p": list(self.b_p_requested), "b_v": list(self.b_v_requested)},
@@ -359,7 +362,7 @@ def torque_bound(u_min: Sequence[float], u_max: Sequence[float]) -> Vec3:
     return tuple(min(-lo, hi) for lo, hi in zip(u_min, u_max, strict=True))  # type: ignore[return-value]
 
 
-@functools.lru_cache(maxsize=32)
+@functools.lru_cache(maxsize=64)
 def _design(arm: Puma600, qf: Vec3, dt: float, coupling: str, b_p0: Vec3, b_v0: Vec3) -> Design:
     """:func:`design_pi` on normalised arguments, remembered per process: a design is a pure function of
     them, and the points of a lambda sweep (or the repeated runs of one scenario) all need the same one
