@@ -23,17 +23,17 @@ the reasons (``verdict()``).
 **Hand-off box** (:func:`hand_off_box`). Sized from what the sampled law leaves near the target at this dT. Its end
 game (``nmtf``) stops a joint within the sample its plan ends in, to within a position error of a_max dT^2 / 8 (a
 velocity-exact stop from a plan shorter than a sample; a_max = (D^-1)_jj (u_max,j + |g_j|), the joint's largest
-acceleration at the target). The box is b_p = max(B_P_MIN, 0.5 a_max dT^2), four times that, and b_v = max(B_V_MIN,
-0.05 a_max dT); the floors (0.005 rad, 0.15 rad/s) keep it reachable against the coupling between joints that are
-still braking (``benchmarks/bench_end_game.py``'s 20 case I starts: with floors of 5e-4 rad and 0.01 rad/s, 10
-settled within the paper's +-35 %, with these 17). Then it is fitted to the gains: in the box (|e_p| <= b_p, |e_v|
-<= b_v) the PI's first torque is kp e_p + kd e_v + g_j(q_f) (the integrator starts at the holding torque), at most
-(|kp| + |ki_v|) b_p + |kd| b_v + |g_j(q_f)|, and the linear transient of the sampled coupled loop from any point of
-the box (every joint in PI at once, as they hand off together) peaks at a torque the check computes exactly. b_p is
-shrunk per joint, where needed, until both are within 90 % of u_max,j, but never below the end game's reach (a_max
-dT^2 / 4) nor 3 b_v dT (so the sampled trajectory cannot jump across the box); when that does not fit, the bandwidth
-is lowered. ``orchestrator.design.corners`` runs the sampled nonlinear loop from every corner of the box before
-every run, and the tests do for every shipped scenario.
+acceleration at the target). The box is b_p = max(B_P_MIN, 0.5 a_max dT^2) (four times that error) and b_v =
+max(B_V_MIN, 0.05 a_max dT); the floors (0.005 rad, 0.15 rad/s) keep it reachable against the coupling between
+joints that are still braking (``benchmarks/bench_end_game.py``'s 20 case I starts: with floors of 5e-4 rad and 0.01
+rad/s, 10 settled within the paper's +-35 %, with these 17). Then it is fitted to the gains: in the box (|e_p| <=
+b_p, |e_v| <= b_v) the PI's first torque is kp e_p + kd e_v + g_j(q_f) (the integrator starts at the holding
+torque), at most (|kp| + |ki_v|) b_p + |kd| b_v + |g_j(q_f)|, and the linear transient of the sampled coupled loop
+from any point of the box (every joint in PI at once, as they hand off together) peaks at a torque the check
+computes exactly. b_p is shrunk per joint, where needed, until both are within 90 % of u_max,j, but never below the
+end game's reach (a_max dT^2 / 4) nor 3 b_v dT (so the sampled trajectory cannot jump across the box); when that
+does not fit, the bandwidth is lowered. ``orchestrator.design.corners`` runs the sampled nonlinear loop from every
+corner of the box before every run, and the tests do for every shipped scenario.
 
 The loop it is designed against and the check a design must pass are in :mod:`.pi_loop`.
 """
