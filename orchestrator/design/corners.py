@@ -1,12 +1,13 @@
 """The hand-off box certified on the nonlinear arm: the sampled PI loop run from every corner of the box.
 
 The rule (``nmtf_controller.pi_design``) fits the box on the loop linearised at the target. Here the PI stage of
-``nmtf_controller.pi`` runs, sampled at dT (and one sample late under ``jacobi``), on the nonlinear arm
-``puma_plant.dynamics`` (RK4, the plant FMU's integrator), from each of the 64 corners of the box: every joint at
-+-b_p from its target, moving at +-b_v, every integrator at the holding torque, as the joints hand off together.
-The corners run side by side (the dynamics on numpy arrays, ``puma_plant.rebound``). A box passes when no corner
-asks for more than u_max (the PI never saturates after the hand-off) and every corner comes to rest and stays
-there (the run ends once all have rested for five closed-loop time constants, or after thirty).
+``nmtf_controller.pi`` itself (``pi_update``, anti-windup included) runs, sampled at dT (and one sample late under
+``jacobi``), on the nonlinear arm ``puma_plant.dynamics`` (RK4, the plant FMU's integrator), from each of the 64
+corners of the box: every joint at +-b_p from its target, moving at +-b_v, every integrator at the holding torque,
+as the joints hand off together. The corners run side by side (the dynamics on numpy arrays,
+``puma_plant.rebound``). A box passes when no corner asks for more than u_max (the PI never saturates after the
+hand-off) and every corner comes to rest and stays there (the run ends once all have rested for five closed-loop
+time constants, or after thirty).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from nmtf_controller import pi
 from nmtf_controller.pi_design import Design
 from puma_plant import dynamics, rebound
 from puma_plant.params import Puma600
@@ -61,23 +63,26 @@ def run_corners(d: Design, plant: Puma600, believed: Puma600) -> CornerRun:
     qf = np.array(d.q_target)[:, None]
     dq, dqd = corners(d.b_p, d.b_v)
     q, qd = qf + dq, dqd
-    integ = np.repeat(np.array(dynamics.gravity(dynamics.ArmModel.from_params(believed), d.q_target))[:, None],
-                      q.shape[1], axis=1)
-    kp, ki_p, ki_v, kd = (np.array(v)[:, None] for v in (g.kp, g.ki_p, g.ki_v, g.kd))
+    holding = dynamics.gravity(dynamics.ArmModel.from_params(believed), d.q_target)
+    integ = [[holding[j]] * q.shape[1] for j in range(3)]
     u_max = np.array(plant.u_max)[:, None]
     duration = max(1.0, SETTLE_TIME_CONSTANTS / min(d.omega))
     hold = max(HOLD_MIN, HOLD_TIME_CONSTANTS / min(d.omega))
     steps, sub = math.ceil(duration / dt), math.ceil(dt / MAX_STEP - 1e-9)
     h = dt / sub
-    held = integ.copy()  # jacobi: the torque the plant holds over the first sample (the last bang is not known:
+    held = np.array(integ)  # jacobi: the torque the plant holds over the first sample (the last bang is not known:
     # the holding torque, as at the hand-off)
     peak = np.zeros(3)
     rest_since = np.full(q.shape[1], math.nan)
     for k in range(steps):
-        e_p, e_v = qf - q, -qd
-        u = kp * e_p + kd * e_v + integ
-        peak = np.maximum(peak, np.abs(u).max(axis=1))
-        integ = integ + dt * (ki_p * e_p + ki_v * e_v)
+        e_p, e_v = (qf - q).tolist(), (-qd).tolist()
+        u = np.empty_like(q)
+        for j in range(3):
+            lo, hi = -plant.u_max[j], plant.u_max[j]
+            for c, (ep, ev, i) in enumerate(zip(e_p[j], e_v[j], integ[j], strict=True)):
+                raw = pi.pi_output(j, g, ep, ev, i)
+                u[j, c], integ[j][c] = pi.pi_update(j, g, ep, ev, i, raw, lo, hi, dt)
+                peak[j] = max(peak[j], abs(raw))
         applied = np.clip(held if d.coupling == "jacobi" else u, -u_max, u_max)
         held = u
         x = (*q, *qd)
