@@ -9,6 +9,7 @@ from the box's 64 corners on the plant as it is (``orchestrator.design.corners``
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import pytest
 
@@ -48,8 +49,28 @@ def test_the_corners_are_the_boxs():
 
 @pytest.mark.parametrize("name", list(LOOPS))
 def test_from_every_corner_the_pi_stays_within_u_max_and_comes_to_rest(name: str):
+    """The checked design's own corner runs (on the arm the controller believes), and where the plant differs
+    (an unknown load) the corners run again on the plant as it is."""
     point = LOOPS[name]
     d = design_for_scenario(point)
     assert d.ok, d.verdict()
-    run = run_corners(d, mapping.plant_arm(point), mapping.believed_arm(point))
-    assert run.ok, run.as_dict()
+    assert d.verification.corners["ok"], d.verification.corners
+    plant, believed = mapping.plant_arm(point), mapping.believed_arm(point)
+    if plant != believed:
+        run = run_corners(d, plant, believed)
+        assert run.ok, run.as_dict()
+
+
+def test_a_box_too_large_for_the_gains_fails_the_corner_runs():
+    """The corner runs can fail: the case II design's gains from a box twice as large saturate the PI."""
+    point = scenario.load("case-ii")
+    d = design_for_scenario(point)
+    big = replace(d, b_p=tuple(2.0 * b for b in d.b_p))
+    run = run_corners(big, mapping.plant_arm(point), mapping.believed_arm(point))
+    assert run.at_rest and not run.ok
+    assert [p >= u for p, u in zip(run.peak_torque, run.u_max, strict=True)][:2] == [True, True]
+    from orchestrator.design.control_check import verify
+
+    problems = verify(big, mapping.believed_arm(point)).problems  # a design's check refuses it
+    assert [p.split("'s PI")[0] for p in problems] == [
+        f"nonlinear arm: from a corner of the hand-off box joint {j}" for j in (1, 2)]
