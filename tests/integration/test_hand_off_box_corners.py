@@ -68,9 +68,10 @@ def test_a_box_too_large_for_the_gains_fails_the_corner_runs():
     big = replace(d, b_p=tuple(2.0 * b for b in d.b_p))
     run = run_corners(big, mapping.plant_arm(point), mapping.believed_arm(point))
     assert run.at_rest and not run.ok
-    assert [p >= u for p, u in zip(run.peak_torque, run.u_max, strict=True)][:2] == [True, True]
+    saturated = [j + 1 for j, (p, u) in enumerate(zip(run.peak_torque, run.u_max, strict=True)) if p >= u]
+    assert saturated[:2] == [1, 2]
     from orchestrator.design.control_check import verify
 
     problems = verify(big, mapping.believed_arm(point)).problems  # a design's check refuses it
     assert [p.split("'s PI")[0] for p in problems] == [
-        f"nonlinear arm: from a corner of the hand-off box joint {j}" for j in (1, 2)]
+        f"nonlinear arm: from a corner of the hand-off box joint {j}" for j in saturated]
