@@ -251,18 +251,23 @@ def _sample_params(model: dynamics.ArmModel, cfg: ControllerConfig, p_final: Joi
 
 
 def _stopping_torques(terms: tuple[Sym3, Vec3], u: list[float], stop: list[int], accel: list[float],
-                     cfg: ControllerConfig) -> None:
+                      cfg: ControllerConfig) -> None:
     """Set u[j] for the joints in ``stop`` so that their accelerations are ``accel`` (same order), the other
     joints keeping their torques u[i]: rows J of q'' = D^-1 (u - f), solved for u_J, clipped to the bounds."""
     a11, a12, a13, a22, a23, a33 = terms[0]
     m = ((a11, a12, a13), (a12, a22, a23), (a13, a23, a33))
-    f = terms[1]
+    f1, f2, f3 = terms[1]
     rows = []
     for j, a in zip(stop, accel, strict=True):
-        rhs = a + sum(m[j][i] * f[i] for i in range(3)) - sum(m[j][i] * u[i] for i in range(3) if i not in stop)
-        rows.append([m[j][i] for i in stop] + [rhs])
-    for solved, j in zip(_solve(rows), stop, strict=True):
-        u[j] = min(max(solved, cfg.u_min[j]), cfg.u_max[j])
+        mj = m[j]
+        rhs = a + mj[0] * f1 + mj[1] * f2 + mj[2] * f3
+        for i in range(3):
+            if i not in stop:
+                rhs -= mj[i] * u[i]
+        rows.append([mj[i] for i in stop] + [rhs])
+    solved = [rows[0][1] / rows[0][0]] if len(rows) == 1 else _solve(rows)  # one joint: the common case
+    for x, j in zip(solved, stop, strict=True):
+        u[j] = min(max(x, cfg.u_min[j]), cfg.u_max[j])
 
 
 def _solve(rows: list[list[float]]) -> list[float]:
@@ -329,10 +334,11 @@ def step(
             lambdas = (cfg.lam,) * 3
             t_sync = max(final_time(cfg, p, q, qd, j, cfg.lam) for j in range(3))
     mode, integ = list(state.mode), list(state.integ)
-    errors = [_errors(cfg, q, qd, j) for j in range(3)]
-    ready = [mode[j] == PI or (abs(z_p) < cfg.b_p[j] and abs(z_v) < cfg.b_v[j]) for j, (z_p, z_v) in enumerate(errors)]
-    if cfg.end_game and not all(ready):
-        ready = [m == PI for m in mode]  # together: none hands off before every joint is in its box
+    qf, vf, b_p, b_v = cfg.q_target, cfg.qd_target, cfg.b_p, cfg.b_v
+    errors = ((q[0] - qf[0], qd[0] - vf[0]), (q[1] - qf[1], qd[1] - vf[1]), (q[2] - qf[2], qd[2] - vf[2]))
+    ready = [mode[j] == PI or (abs(z_p) < b_p[j] and abs(z_v) < b_v[j]) for j, (z_p, z_v) in enumerate(errors)]
+    if cfg.end_game and not (ready[0] and ready[1] and ready[2]):
+        ready = [False, False, False]  # together: none hands off before every joint is in its box (PI is latched)
     u, no_auth, stop, accel = [0.0, 0.0, 0.0], [False, False, False], [], []
     g_final = None
     for j in range(3):

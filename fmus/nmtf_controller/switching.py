@@ -292,7 +292,10 @@ def sampled_step(z_p: float, z_v: float, p: JointProblem, sample_period: float) 
     """
     c = _canon(p)
     arcs = [a for a in _canonical_arcs(c.sign * z_p, c.sign * z_v, c) if a[1] > 0.0]
-    ends = sum(a[1] for a in arcs) <= sample_period
+    total = 0.0
+    for a in arcs:
+        total += a[1]
+    ends = total <= sample_period
     if len(arcs) == 2 and arcs[0][0] != 0 and arcs[1][0] == 0 and arcs[0][1] < sample_period:
         return 0.0, ends  # a short correction onto the drift curve: coast along it instead
     half, elapsed = 0.5 * sample_period, 0.0
