@@ -168,6 +168,14 @@ def hand_off_box(arm: Puma600, q_target: Sequence[float], sample_period: float,
     return _rule_box(lin, arm.u_max if u_bound is None else u_bound, float(sample_period))
 
 
+def requested_box(arm: Puma600, q_target: Vec3, sample_period: float, b_p: Sequence[float] | None,
+                  b_v: Sequence[float] | None) -> tuple[Vec3, Vec3]:
+    """The box a design starts from: b_p, b_v as given, the box rule's where None (computed only then)."""
+    rule = hand_off_box(arm, q_target, sample_period) if b_p is None or b_v is None else (None, None)
+    return (tuple(float(v) for v in b_p) if b_p is not None else rule[0],  # type: ignore[return-value]
+            tuple(float(v) for v in b_v) if b_v is not None else rule[1])
+
+
 def _rule_box(lin: Linearisation, u_bound: Sequence[float], dt: float) -> tuple[Vec3, Vec3]:
     a = max_acceleration(lin, u_bound)
     return _floats(np.maximum(B_P_MIN, BOX_P * a * dt * dt)), _floats(np.maximum(B_V_MIN, BOX_V * a * dt))
@@ -317,10 +325,7 @@ def design_pi(arm: Puma600, q_target: Sequence[float], sample_period: float, cou
     if u_bound is not None:
         arm = replace(arm, u_max=tuple(float(u) for u in u_bound))
     qf, dt = tuple(float(v) for v in q_target), float(sample_period)
-    rule_p, rule_v = hand_off_box(arm, qf, dt)
-    b_p0 = tuple(float(v) for v in b_p) if b_p is not None else rule_p
-    b_v0 = tuple(float(v) for v in b_v) if b_v is not None else rule_v
-    d = _design(arm, qf, dt, coupling, b_p0, b_v0)
+    d = _design(arm, qf, dt, coupling, *requested_box(arm, qf, dt, b_p, b_v))
     if d.ok:
         return d
     works = largest_working_period(arm, qf, dt, coupling, b_p, b_v)
@@ -335,9 +340,7 @@ def largest_working_period(arm: Puma600, q_target: Vec3, sample_period: float, c
     target and box (None: the box rule's at each period), or None if none down to sample_period / 2^8. For the
     refusal: the sample period to ask for instead."""
     def ok(dt: float) -> bool:
-        rule_p, rule_v = hand_off_box(arm, q_target, dt)
-        return _design(arm, q_target, dt, coupling, tuple(b_p) if b_p is not None else rule_p,
-                       tuple(b_v) if b_v is not None else rule_v).ok
+        return _design(arm, q_target, dt, coupling, *requested_box(arm, q_target, dt, b_p, b_v)).ok
 
     hi = sample_period
     for _ in range(PERIOD_HALVINGS):

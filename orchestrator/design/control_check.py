@@ -92,9 +92,7 @@ def design_pi(arm: Puma600, q_target: Sequence[float], sample_period: float, cou
         ``ok`` only if both the rule's check and python-control's pass. Remembered per process.
     """
     qf, dt = tuple(float(v) for v in q_target), float(sample_period)
-    rule = pi_design.hand_off_box(arm, qf, dt)
-    box = (tuple(float(v) for v in b) if b is not None else r for b, r in zip((b_p, b_v), rule, strict=True))
-    return _verified(arm, qf, dt, coupling, *box)
+    return _verified(arm, qf, dt, coupling, *pi_design.requested_box(arm, qf, dt, b_p, b_v))
 
 
 @functools.lru_cache(maxsize=32)

@@ -127,6 +127,11 @@ def test_without_synchronisation_every_joint_keeps_lambda_and_T_is_the_slowest_j
     assert state.t_sync == max(times) and times.index(max(times)) == slowest
 
 
+def _mid_move(cfg: nmtf.ControllerConfig, **changes) -> nmtf.NmtfState:
+    """A state five samples into case II, synchronised at lam."""
+    return replace(nmtf.initial_state(MODEL, CASE_II_QF), k=5, lambdas=(cfg.lam,) * 3, t_sync=0.1, **changes)
+
+
 def _joint_in_its_box(cfg: nmtf.ControllerConfig, j: int) -> tuple[float, float, float]:
     q = [qf + 0.3 for qf in CASE_II_QF]
     q[j] = CASE_II_QF[j] + 0.5 * cfg.b_p[j]
@@ -138,7 +143,7 @@ def test_the_joints_hand_off_together(j):
     """Under the end game, joint j alone inside its box waits on the law; all inside: all go to PI at once."""
     cfg = nmtf.default_config(ARM, CASE_II_QF)
     pf = nmtf.final_params(MODEL, cfg)
-    state = replace(nmtf.initial_state(MODEL, CASE_II_QF), k=5, lambdas=(cfg.lam,) * 3, t_sync=0.1)
+    state = _mid_move(cfg)
     _, after = nmtf.step(MODEL, cfg, pf, state, _joint_in_its_box(cfg, j), (0.0, 0.0, 0.0))
     assert after.mode == (nmtf.NMTF,) * 3
     outside = [0.0, 0.0, 0.0]
@@ -154,7 +159,7 @@ def test_without_the_end_game_the_hand_off_is_per_joint(j):
     """The paper's law (end_game False): only joint j inside its box goes to PI, the others stay on the law."""
     cfg = nmtf.default_config(ARM, CASE_II_QF, end_game=False)
     pf = nmtf.final_params(MODEL, cfg)
-    state = replace(nmtf.initial_state(MODEL, CASE_II_QF), k=5, lambdas=(cfg.lam,) * 3, t_sync=0.1)
+    state = _mid_move(cfg)
     _, state = nmtf.step(MODEL, cfg, pf, state, _joint_in_its_box(cfg, j), (0.0, 0.0, 0.0))
     assert state.mode == tuple(nmtf.PI if i == j else nmtf.NMTF for i in range(3))
 
@@ -176,8 +181,7 @@ def test_the_end_game_stops_a_joint_within_the_sample_its_plan_ends_in(j, z_v):
     end game it is the sampled law's torque."""
     cfg = replace(nmtf.default_config(ARM, CASE_II_QF), b_p=(1e-9,) * 3, b_v=(1e-9,) * 3)  # none in its box
     pf = nmtf.final_params(MODEL, cfg)
-    state = replace(nmtf.initial_state(MODEL, CASE_II_QF), k=5, lambdas=(cfg.lam,) * 3, t_sync=0.1,
-                    u_prev=dynamics.gravity(MODEL, CASE_II_QF))
+    state = _mid_move(cfg, u_prev=dynamics.gravity(MODEL, CASE_II_QF))
     q, qd = _near_the_target(j, z_v)
     p = nmtf.sample_params(MODEL, cfg, pf, state, q, qd)
     prob = nmtf.joint_problem(cfg, p, j, cfg.lam)
@@ -200,8 +204,7 @@ def test_every_joint_stopped_at_once_is_computed_torque():
     dynamics (within the bounds)."""
     cfg = replace(nmtf.default_config(ARM, CASE_II_QF), b_p=(1e-9,) * 3, b_v=(1e-9,) * 3)  # none in its box
     pf = nmtf.final_params(MODEL, cfg)
-    state = replace(nmtf.initial_state(MODEL, CASE_II_QF), k=5, lambdas=(cfg.lam,) * 3, t_sync=0.1,
-                    u_prev=dynamics.gravity(MODEL, CASE_II_QF))
+    state = _mid_move(cfg, u_prev=dynamics.gravity(MODEL, CASE_II_QF))
     q = tuple(qf + 1e-6 for qf in CASE_II_QF)
     qd = (0.02, -0.03, 0.04)
     u, after = nmtf.step(MODEL, cfg, pf, state, q, qd)
@@ -225,7 +228,7 @@ def test_the_laws_defaults_are_the_controller_fmus_start_values():
 def test_handoff_is_latched_and_bumpless():
     cfg = nmtf.default_config(ARM, CASE_II_QF)
     pf = nmtf.final_params(MODEL, cfg)
-    state = replace(nmtf.initial_state(MODEL, CASE_II_QF), k=5, lambdas=(cfg.lam,) * 3, t_sync=0.1)
+    state = _mid_move(cfg)
     inside = tuple(qf + 0.5 * bp for qf, bp in zip(CASE_II_QF, cfg.b_p, strict=True))
     u, state = nmtf.step(MODEL, cfg, pf, state, inside, (0.0, 0.0, 0.0))
     assert state.mode == (nmtf.PI,) * 3
