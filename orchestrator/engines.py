@@ -1,10 +1,12 @@
 """Where a study's points run: local worker processes (``processes``, the default) or a Dask cluster (``dask``).
 
-Both take a point (its scenario and assignment) and give back its summary and the files its run wrote; the
-study runner (``orchestrator.sweep.run_sweep``) writes them into the study's folder, so a point is recorded once,
-by the parent, whichever worker ran it and however often (Dask runs a point again elsewhere when its worker
-dies). A point's run is a pure function of the point and the code, so both engines give the same results bit
-for bit.
+Both take a point (its scenario, assignment and index in the study) and give back its summary. The files its run
+wrote (a ``random-200`` point's CSV is ~135 kB) go straight into the point's folder from the worker that ran it
+when that worker sees the study's folder (:class:`StudyFolder`: always on this machine), else they travel back
+with the summary. The study runner (``orchestrator.sweep.run_sweep``) writes the summary, which marks the point
+done, so a point is recorded once, by the parent, whichever worker ran it and however often (Dask runs a point
+again elsewhere when its worker dies; each file is written whole or not at all). A point's run is a pure function
+of the point and the code, so both engines give the same results bit for bit.
 
 **Dask.** ``scheduler`` is the address of a running scheduler (``dask scheduler``, workers started with
 ``dask worker ADDRESS`` on any machine that has puma-nmtf installed at the same version); without one a
@@ -19,8 +21,10 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import importlib.metadata
+import secrets
 import tempfile
 from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -33,17 +37,82 @@ class WorkerVersionError(RuntimeError):
     """A Dask worker runs another puma-nmtf than the study."""
 
 
+@dataclass(frozen=True)
+class StudyFolder:
+    """A study's folder as the parent names it, and a token the parent wrote into it for this run. A worker that
+    reads the same token there sees the folder, and writes its points' files into it itself: shipped back instead,
+    random-200's 27 MB cost the Dask engine about 6 % here, its workers' event loops sending them beside the
+    points they ran."""
+
+    path: str
+    token: str
+
+    NAME = ".nmtf-study-token"  # in the study's folder while the study runs
+
+    @classmethod
+    def create(cls, out_dir: Path) -> StudyFolder:
+        token = secrets.token_hex(16)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        (out_dir / cls.NAME).write_text(token)
+        return cls(str(out_dir.resolve()), token)
+
+    def remove(self) -> None:
+        with contextlib.suppress(OSError):
+            if (Path(self.path) / self.NAME).read_text() == self.token:
+                (Path(self.path) / self.NAME).unlink()
+
+    def visible(self) -> bool:
+        """Whether this process sees the folder (asked once per process and study)."""
+        if self not in _VISIBLE:
+            try:
+                _VISIBLE[self] = (Path(self.path) / self.NAME).read_text() == self.token
+            except OSError:
+                _VISIBLE[self] = False
+        return _VISIBLE[self]
+
+    def point_folder(self, index: int) -> Path:
+        from .sweep import point_file
+
+        return point_file(Path(self.path), index).with_suffix("")
+
+
+_VISIBLE: dict[StudyFolder, bool] = {}
+
+
 def run_point_files(point: Any, assignment: dict[str, Any], fmus: dict[str, Path], force: bool,
-                    cache: Any, optimum: bool = False) -> tuple[dict[str, Any], dict[str, bytes]]:
-    """Run one point in a scratch folder: (its summary, {file name: bytes} of what the run wrote). ``optimum``:
-    also the coupled time-fuel optimum of its move (``verdict.optimum_figures``: solved once per move, cached)."""
+                    cache: Any, optimum: bool = False, dest: Path | None = None
+                    ) -> tuple[dict[str, Any], dict[str, bytes]]:
+    """Run one point in a scratch folder: (its summary, {file name: bytes} of what the run wrote), the files
+    written into ``dest`` instead where given (then {}). ``optimum``: also the coupled time-fuel optimum of its
+    move (``verdict.optimum_figures``: solved once per move, cached)."""
     from .runner import run_scenario
     from .sweep import summary_of
 
     with tempfile.TemporaryDirectory(prefix="nmtf-point-") as tmp:
         result = run_scenario(point, Path(tmp), fmus, figures=False, force=force, cache=cache, judge=optimum)
         files = {p.name: p.read_bytes() for p in sorted(Path(tmp).iterdir()) if p.is_file()}
+    if dest is not None:
+        write_files(dest, files)
+        files = {}
     return summary_of(assignment, result), files
+
+
+def write_files(folder: Path, files: dict[str, bytes]) -> None:
+    """A point's files into its folder, each whole or not at all (``results.write_bytes``: a hidden temporary
+    renamed into place)."""
+    from . import results
+
+    for name, data in files.items():
+        results.write_bytes(folder / name, data)
+
+
+def run_batch(batch: list[tuple[Any, dict[str, Any], int]], fmus: dict[str, Path], force: bool, cache: Any,
+              optimum: bool, study: StudyFolder | None) -> list[tuple[dict[str, Any], dict[str, bytes]]]:
+    """A task of either engine: each (point, assignment, index) of ``batch``, its files into ``study``'s folder
+    where this process sees it."""
+    folder = study.point_folder if study is not None and study.visible() else None
+    return [run_point_files(point, assignment, fmus, force, cache, optimum, folder(index) if folder else None)
+            for point, assignment, index in batch]
 
 
 # ---- Dask ---------------------------------------------------------------------------------------------------
@@ -51,10 +120,11 @@ def run_point_files(point: Any, assignment: dict[str, Any], fmus: dict[str, Path
 _DASK_WORKER: dict[str, Any] = {}  # in a Dask worker: digest of the FMU bytes -> (fmus, FmuCache)
 
 
-def _dask_points(blobs: dict[str, tuple[str, bytes]], digest: str, batch: list[tuple[Any, dict[str, Any]]],
-                 force: bool, version: str, optimum: bool = False) -> list[tuple[dict[str, Any], dict[str, bytes]]]:
-    """A Dask task: a batch of points (point, assignment), on the FMUs given as bytes, whose sha256 is ``digest``
-    (unpacked once per worker process)."""
+def _dask_points(blobs: dict[str, tuple[str, bytes]], digest: str, batch: list[tuple[Any, dict[str, Any], int]],
+                 force: bool, version: str, optimum: bool = False, study: StudyFolder | None = None
+                 ) -> list[tuple[dict[str, Any], dict[str, bytes]]]:
+    """A Dask task: a batch of points (point, assignment, index) (:func:`run_batch`), on the FMUs given as bytes,
+    whose sha256 is ``digest`` (unpacked once per worker process)."""
     if version != VERSION:
         raise WorkerVersionError(f"this Dask worker has puma-nmtf {VERSION}, the study needs {version}: install "
                                  "the same version on every worker")
@@ -62,7 +132,7 @@ def _dask_points(blobs: dict[str, tuple[str, bytes]], digest: str, batch: list[t
 
     quiet_points()
     fmus, cache = _worker_fmus(blobs, digest)
-    return [run_point_files(point, assignment, fmus, force, cache, optimum) for point, assignment in batch]
+    return run_batch(batch, fmus, force, cache, optimum, study)
 
 
 def _worker_fmus(blobs: dict[str, tuple[str, bytes]], digest: str) -> tuple[dict[str, Path], Any]:
@@ -80,16 +150,33 @@ def _worker_fmus(blobs: dict[str, tuple[str, bytes]], digest: str) -> tuple[dict
     return _DASK_WORKER[digest]
 
 
+@contextlib.contextmanager
+def _quiet_logger(name: str) -> Iterator[None]:
+    """Logger ``name`` at ERROR: its records are dropped before any handler sees them. A nanny forks its worker
+    from one of its threads while the event loop thread runs: had that thread been writing a record through a
+    handler (``silence_logs`` quiets only Dask's own handlers, not the root's of a host or of pytest), the
+    child would inherit the stream's lock held, and hang at its own first record."""
+    import logging
+
+    logger = logging.getLogger(name)
+    level = logger.level
+    logger.setLevel(logging.ERROR)
+    try:
+        yield
+    finally:
+        logger.setLevel(level)
+
+
 def blobs_digest(blobs: dict[str, tuple[str, bytes]]) -> str:
     """sha256 of the FMUs' bytes: which unpacked copy a worker uses."""
     return hashlib.sha256(b"".join(data for _, data in sorted(blobs.values()))).hexdigest()
 
 
 class DaskEngine:
-    """Points on a Dask cluster, up to ``BATCH`` to a task (fewer in a small study: see ``run_sweep``): ``submit``
-    returns a distributed future; ``wait_any`` waits for one."""
+    """Points on a Dask cluster, up to ``BATCH`` to a task (about a second's worth: ``orchestrator.batching``):
+    ``submit`` returns a distributed future; ``wait_any`` waits for one."""
 
-    BATCH = 4  # points per task at most (4 and 16 measured the same here; a lost worker costs a whole batch)
+    BATCH = 32  # points per task at most: a task's result (32 x ~135 kB for random-200) stays a few MB
 
     def __init__(self, fmus: dict[str, Path], workers: int, scheduler: str | None = None,
                  optimum: bool = False, todo: Sequence[Any] = ()) -> None:
@@ -110,7 +197,7 @@ class DaskEngine:
         else:
             self.client = Client(scheduler)
         self._scatter()
-        self._args: dict[Any, tuple[list, bool]] = {}  # future -> what it runs, to run it again
+        self._args: dict[Any, tuple[list, bool, StudyFolder | None]] = {}  # future -> what it runs, to run it again
         self._rescues = 0
 
     def _local_cluster(self, workers: int, todo: Sequence[Any]) -> Any:
@@ -124,15 +211,23 @@ class DaskEngine:
         import dask
         from distributed import LocalCluster
 
-        # no statistical profiler in the workers: it samples every thread's stack each 10 ms, for a dashboard
-        # this cluster does not have
-        settings: dict[str, Any] = {"distributed.worker.profile.enabled": False}
+        settings: dict[str, Any] = {
+            # no statistical profiler in the workers: it samples every thread's stack each 10 ms, for a dashboard
+            # this cluster does not have
+            "distributed.worker.profile.enabled": False,
+            # every server (scheduler, nannies, workers) wakes each 20 ms to time its own event loop, and each
+            # 0.5 s to poll psutil for the dashboard: 14 % of a core for an idle 2-worker cluster here, taken from
+            # the points on a machine with as many cores as workers. Dask's own tests tick every 0.5 s.
+            "distributed.admin.tick.interval": "1s",
+            "distributed.admin.system-monitor.interval": "5s",
+        }
         if "fork" in multiprocessing.get_all_start_methods():
             from .sweep import warm_up
 
             fmus, cache = _worker_fmus(self._bytes, self._digest)
             warm_up(fmus, todo, cache)
             settings["distributed.worker.multiprocessing-method"] = "fork"
+            self._stack.enter_context(_quiet_logger("distributed"))
         self._stack.enter_context(dask.config.set(settings))
         return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
                             silence_logs=40)
@@ -142,10 +237,11 @@ class DaskEngine:
         # the same cluster, whose close would release them under this one)
         self._blobs = self.client.scatter(self._bytes, broadcast=True, hash=False)
 
-    def submit(self, batch: list[tuple[Any, dict[str, Any]]], force: bool) -> Any:
+    def submit(self, batch: list[tuple[Any, dict[str, Any], int]], force: bool,
+               study: StudyFolder | None = None) -> Any:
         fut = self.client.submit(_dask_points, self._blobs, self._digest, batch, force, VERSION, self._optimum,
-                                 pure=False)
-        self._args[fut] = (batch, force)
+                                 study, pure=False)
+        self._args[fut] = (batch, force, study)
         return fut
 
     def wait_any(self, pending: dict[Any, Any]) -> set:

@@ -25,7 +25,9 @@ from pathlib import Path
 from typing import Any
 
 from . import results
+from .batching import BatchSizer
 from .cosim.fmu_cache import FmuCache
+from .engines import StudyFolder, write_files
 from .scenario import Scenario, point_label
 
 ProgressFn = Callable[[int, int, str], None]  # (done, total, label)
@@ -70,13 +72,12 @@ def quiet_points() -> None:
     logging.getLogger("orchestrator.fmu").setLevel(logging.ERROR)
 
 
-def _run_points(batch: list[tuple[Scenario, dict[str, Any]]], fmus: dict[str, Path], force: bool,
-                optimum: bool) -> list[tuple[dict[str, Any], dict[str, bytes]]]:
-    """A worker process's task: a batch of (point, assignment) (see :func:`orchestrator.engines.run_point_files`)."""
-    from .engines import run_point_files
+def _run_points(batch: list[tuple[Scenario, dict[str, Any], int]], fmus: dict[str, Path], force: bool,
+                optimum: bool, study: StudyFolder | None) -> list[tuple[dict[str, Any], dict[str, bytes]]]:
+    """A worker process's task: a batch of (point, assignment, index) (see :func:`orchestrator.engines.run_batch`)."""
+    from .engines import run_batch
 
-    cache = _WORKER[0] if _WORKER else None
-    return [run_point_files(point, assignment, fmus, force, cache, optimum) for point, assignment in batch]
+    return run_batch(batch, fmus, force, _WORKER[0] if _WORKER else None, optimum, study)
 
 
 class ProcessEngine:
@@ -88,8 +89,9 @@ class ProcessEngine:
         self._fmus, self._optimum = fmus, optimum
         self._pool = ProcessPoolExecutor(max_workers=workers, initializer=_start_worker, initargs=(cache,))
 
-    def submit(self, batch: list[tuple[Scenario, dict[str, Any]]], force: bool) -> Any:
-        return self._pool.submit(_run_points, batch, self._fmus, force, self._optimum)
+    def submit(self, batch: list[tuple[Scenario, dict[str, Any], int]], force: bool,
+               study: StudyFolder | None = None) -> Any:
+        return self._pool.submit(_run_points, batch, self._fmus, force, self._optimum, study)
 
     @staticmethod
     def wait_any(pending: dict[Any, Any]) -> set:
@@ -184,9 +186,10 @@ def run_sweep(
     """Run (or resume) every point of the study (its sweep, at each random move); return one summary per point in
     study order (for a study of more than ``KEEP`` points: [] — read them with :func:`iter_summaries`).
 
-    Points are made lazily and at most ``IN_FLIGHT`` tasks (each of up to the engine's ``BATCH`` points) per
-    worker are queued, so memory stays flat whatever the study's size. A point whose PI check fails is refused
-    (its summary carries the error) unless ``force``.
+    Points are made lazily and at most ``IN_FLIGHT`` tasks (each of up to the engine's ``BATCH`` points, about a
+    second of work: :mod:`.batching`) per worker are queued, so memory stays flat whatever the study's size. A
+    point whose PI check fails is refused (its summary carries the error) unless ``force``. Workers that see
+    ``out_dir`` write their points' files into it themselves (:class:`.engines.StudyFolder`).
     ``backend``: ``processes`` (local worker processes) or ``dask`` (``orchestrator.engines``; ``scheduler``: a
     running scheduler's address, else a LocalCluster of ``workers`` processes). ``optimum``: each point also gets
     its move's coupled time-fuel optimum and the ratios J/J_opt, T/T_opt (extra ``optimal``; cached per move)."""
@@ -217,16 +220,16 @@ def run_sweep(
         progress(finished, total, "resumed" if finished else "start")
     if todo:
         n_workers = max(1, min(workers or os.cpu_count() or 1, total - finished))
+        study = StudyFolder.create(out_dir)
         with _terminate_as_interrupt(), _engine(backend, fmus, n_workers, scheduler, todo, optimum) as engine:
             pending: dict[Any, list[tuple[int, str]]] = {}  # a task -> its points' (index, fingerprint)
             try:
                 queue = itertools.chain(((*t, False) for t in todo), ((*t, True) for t in points))
                 batch: list[tuple[int, dict[str, Any], Scenario, str]] = []
-                # up to the engine's batch, but small enough that every worker gets its share of a small study
-                batch_size = max(1, min(engine.BATCH, (total - finished) // (IN_FLIGHT * n_workers)))
+                sizer = BatchSizer(engine.BATCH, total, n_workers)
 
                 def send() -> None:  # the batch as one task
-                    pending[engine.submit([(p, a) for _, a, p, _ in batch], force)] = \
+                    pending[engine.submit([(p, a, i) for i, a, p, _ in batch], force, study)] = \
                         [(i, print_) for i, _, _, print_ in batch]
                     batch.clear()
 
@@ -237,7 +240,7 @@ def run_sweep(
                             finish(i, done, "resumed")
                             continue
                         batch.append((i, a, p, print_))
-                        if len(batch) >= batch_size:
+                        if len(batch) >= sizer.size(i):
                             send()
                             if len(pending) >= IN_FLIGHT * n_workers:
                                 break
@@ -246,22 +249,27 @@ def run_sweep(
                     if not pending:
                         break
                     for fut in engine.wait_any(pending):
-                        for (i, print_), (summary, files) in zip(pending.pop(fut), engine.result(fut), strict=True):
+                        ran = engine.result(fut)
+                        sizer.ran(len(ran))
+                        for (i, print_), (summary, files) in zip(pending.pop(fut), ran, strict=True):
                             summary = {**summary, "fingerprint": print_}
                             _record(out_dir, i, summary, files)
                             finish(i, summary, summary["label"] + (" (error)" if summary["error"] else ""))
             except BaseException:  # Ctrl-C, SIGTERM or a failure: the finished points are recorded already
                 engine.cancel(pending)
                 raise
+            finally:
+                study.remove()
     return [kept[i] for i in sorted(kept)] if kept is not None else []
 
 
 def _record(out_dir: Path, index: int, summary: dict[str, Any], files: dict[str, bytes]) -> None:
-    """A finished point: the files its run wrote into its folder, then its summary (which marks it done)."""
+    """A finished point: the files its run wrote into its folder (those its worker did not write there itself),
+    then its summary (which marks it done). A temporary left by an attempt killed mid-write goes."""
     folder = point_file(out_dir, index).with_suffix("")
-    folder.parent.mkdir(parents=True, exist_ok=True)
-    for name, data in files.items():
-        results.write_bytes(folder / name, data)
+    write_files(folder, files)
+    for stray in folder.glob(".*"):
+        stray.unlink(missing_ok=True)
     results.write_json(point_file(out_dir, index), summary)
 
 

@@ -49,6 +49,21 @@ def test_a_local_cluster_gives_the_processes_engines_files_bit_for_bit(fmus, tmp
     got = sweep.run_sweep(_study(out), out, fmus, workers=2, backend="dask")
     assert _same(got, summaries) and len(got) == 20
     assert _files(out) == _files(reference)
+    assert not (out / engines.StudyFolder.NAME).exists()  # the token lives as long as the study runs
+
+
+def test_a_worker_that_cannot_see_the_studys_folder_sends_the_files_back(fmus, tmp_path) -> None:
+    """On another machine the study's folder is not there, or is another folder of the same name (its token
+    differs): the files travel back with the summary. Where the worker sees it, it writes them there itself."""
+    assignment, point = next(iter(_study(tmp_path, moves=1).iter_points()))
+    seen = engines.StudyFolder.create(tmp_path / "study")
+    elsewhere = engines.StudyFolder(seen.path, "another folder of the same name")
+    [(summary, files)] = engines.run_batch([(point, assignment, 7)], fmus, False, None, False, elsewhere)
+    folder = seen.point_folder(7)
+    assert "random-200.csv" in files and not folder.exists()
+    [(again, none)] = engines.run_batch([(point, assignment, 7)], fmus, False, None, False, seen)
+    assert none == {} and {f.name: f.read_bytes() for f in folder.iterdir()} == files
+    assert _same([again], [summary])
 
 
 def test_a_worker_that_dies_mid_study_loses_nothing_and_counts_nothing_twice(fmus, tmp_path, cluster,
@@ -107,7 +122,8 @@ def test_a_local_clusters_workers_start_warm_with_batches_of_points(fmus) -> Non
     with engines.dask_engine(fmus, 1, None) as engine:
         assert list(engine.client.run(_warm).values()) == [(True, True)]
         s = _study(Path("."), moves=3)
-        batch = [(p, a) for a, p in s.iter_points()]
+        batch = [(p, a, i) for i, (a, p) in enumerate(s.iter_points())]
         fut = engine.submit(batch, False)
         got = engine.result(engine.wait_any({fut: None}).pop())
-    assert [summary["assignment"] for summary, _ in got] == [a for _, a in batch]
+    assert [summary["assignment"] for summary, _ in got] == [a for _, a, _ in batch]
+    assert all(files for _, files in got)  # no study folder given: the files come back

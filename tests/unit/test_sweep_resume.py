@@ -92,7 +92,7 @@ class _CountingEngine:
         self._pending: set = set()
         self._batches: dict = {}
 
-    def submit(self, batch, force):
+    def submit(self, batch, force, study=None):
         fut = object()
         self._pending.add(fut)
         self.queued.append(len(self._pending))
@@ -107,7 +107,7 @@ class _CountingEngine:
 
     def result(self, fut):
         return [({"assignment": a, "label": "x", "error": None, "metrics": None}, {})
-                for _, a in self._batches.pop(fut)]
+                for _, a, _ in self._batches.pop(fut)]
 
     def cancel(self, pending) -> None:
         pass
@@ -169,12 +169,18 @@ def test_the_warm_up_designs_only_what_several_points_share(monkeypatch) -> None
     assert designed == [mapping.design_inputs(shared)]
 
 
-@pytest.mark.parametrize(("moves", "sizes"), [(12, {1}), (64, {4})])
-def test_batches_are_the_engines_size_unless_a_small_study_would_leave_a_worker_idle(tmp_path, monkeypatch, moves,
-                                                                                   sizes) -> None:
+@pytest.mark.parametrize("moves", [12, 64])
+def test_batches_grow_to_the_engines_size_and_shrink_to_single_points_at_the_studys_end(tmp_path, monkeypatch,
+                                                                                       moves) -> None:
+    """Single points until the first come back (no rate yet), then up to the engine's size (this engine returns
+    at once: its points take no time), and single points again at the end, so that no worker waits idle on
+    another's last batch: with 2 workers, the last 4 points are one to a task."""
     engine = _CountingEngine()
     engine.BATCH = 4
     _run_on(engine, monkeypatch)
     s = scenario.load("random-200", [f"random.moves={moves}"])
     assert len(sweep.run_sweep(s, tmp_path, {}, 2)) == moves
-    assert set(engine.sizes) == sizes and sum(engine.sizes) == moves
+    assert sum(engine.sizes) == moves
+    first = sweep.IN_FLIGHT * 2
+    assert engine.sizes[:first] == [1] * first and engine.sizes[-4:] == [1] * 4
+    assert max(engine.sizes) == (4 if moves == 64 else 1)
