@@ -40,9 +40,9 @@ class WorkerVersionError(RuntimeError):
 @dataclass(frozen=True)
 class StudyFolder:
     """A study's folder as the parent names it, and a token the parent wrote into it for this run. A worker that
-    reads the same token there sees the folder, and writes its points' files into it itself: shipped back instead,
-    random-200's 27 MB cost the Dask engine about 6 % here, its workers' event loops sending them beside the
-    points they ran."""
+    reads the same token there sees the folder, and writes its points' files into it itself. Shipped back through
+    Dask instead, random-200's 27 MB of files made the Dask engine +10.6 % slower than the processes engine in one
+    A/B run here, against +4.1 % written by the workers (6 rounds each, on a noisy machine)."""
 
     path: str
     token: str
