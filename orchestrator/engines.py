@@ -56,6 +56,16 @@ class StudyFolder:
         (out_dir / cls.NAME).write_text(token)
         return cls(str(out_dir.resolve()), token)
 
+    @classmethod
+    @contextlib.contextmanager
+    def during(cls, out_dir: Path) -> Iterator[StudyFolder]:
+        """The study's folder with its token, removed when the study ends however it ends."""
+        study = cls.create(out_dir)
+        try:
+            yield study
+        finally:
+            study.remove()
+
     def remove(self) -> None:
         with contextlib.suppress(OSError):
             if (Path(self.path) / self.NAME).read_text() == self.token:

@@ -27,7 +27,7 @@ from typing import Any
 from . import results
 from .batching import BatchSizer
 from .cosim.fmu_cache import FmuCache
-from .engines import StudyFolder, write_files
+from .engines import StudyFolder, run_batch, write_files
 from .scenario import Scenario, point_label
 
 ProgressFn = Callable[[int, int, str], None]  # (done, total, label)
@@ -75,8 +75,6 @@ def quiet_points() -> None:
 def _run_points(batch: list[tuple[Scenario, dict[str, Any], int]], fmus: dict[str, Path], force: bool,
                 optimum: bool, study: StudyFolder | None) -> list[tuple[dict[str, Any], dict[str, bytes]]]:
     """A worker process's task: a batch of (point, assignment, index) (see :func:`orchestrator.engines.run_batch`)."""
-    from .engines import run_batch
-
     return run_batch(batch, fmus, force, _WORKER[0] if _WORKER else None, optimum, study)
 
 
@@ -220,8 +218,8 @@ def run_sweep(
         progress(finished, total, "resumed" if finished else "start")
     if todo:
         n_workers = max(1, min(workers or os.cpu_count() or 1, total - finished))
-        study = StudyFolder.create(out_dir)
-        with _terminate_as_interrupt(), _engine(backend, fmus, n_workers, scheduler, todo, optimum) as engine:
+        with StudyFolder.during(out_dir) as study, _terminate_as_interrupt(), \
+                _engine(backend, fmus, n_workers, scheduler, todo, optimum) as engine:
             pending: dict[Any, list[tuple[int, str]]] = {}  # a task -> its points' (index, fingerprint)
             try:
                 queue = itertools.chain(((*t, False) for t in todo), ((*t, True) for t in points))
@@ -258,8 +256,6 @@ def run_sweep(
             except BaseException:  # Ctrl-C, SIGTERM or a failure: the finished points are recorded already
                 engine.cancel(pending)
                 raise
-            finally:
-                study.remove()
     return [kept[i] for i in sorted(kept)] if kept is not None else []
 
 
