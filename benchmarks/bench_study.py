@@ -8,7 +8,13 @@ few seconds apart on this noisy machine, neither always first: medians of the ro
 CPU seconds of the parent and of its worker processes, which say where an engine's extra time goes. Importing
 Dask, which a study on the dask engine pays once per process, is timed apart.
 
-    python benchmarks/bench_study.py [--repeat 3] [--moves 200] [--skip-memory]
+Where a run's time goes: every point's start, end and CPU are logged by the workers (forked from this process,
+which wraps the runner of one point), so that a run's wall time splits into the points' own time and the time
+its workers held no point (starting, between tasks, stopping). Bursts where this shared machine runs the same
+point 1.5x slower than usual last seconds and hit either engine; the ratio of the best runs is printed beside
+the median of the rounds' ratios.
+
+    python benchmarks/bench_study.py [--repeat 3] [--moves 200] [--skip-memory] [--workers 1,2] [--verbose]
 """
 
 from __future__ import annotations
@@ -16,15 +22,18 @@ from __future__ import annotations
 import argparse
 import logging
 import multiprocessing
+import os
 import resource
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import NamedTuple
 
-from orchestrator import scenario
+from orchestrator import engines, scenario
 from orchestrator.export.build import cached_fmus
 from orchestrator.sweep import run_sweep
 
@@ -53,14 +62,45 @@ def _cpu(who: int) -> float:
     return usage.ru_utime + usage.ru_stime
 
 
-def study_seconds(s: scenario.Scenario, fmus: dict, workers: int, backend: str) -> tuple[float, float, float]:
-    """(wall s, the parent's CPU s, its workers' CPU s) of one study into a fresh folder."""
+class Run(NamedTuple):
+    """One study: wall s; the parent's and its workers' CPU s; per worker, the points' wall s and CPU s."""
+
+    wall: float
+    parent: float
+    children: float
+    points: float
+    points_cpu: float
+
+
+def log_points(folder: Path) -> None:
+    """Wrap the runner of one point, here and so in every worker forked from this process (both engines' local
+    workers on Linux), to append each point's start and end (``perf_counter``: one clock for every process) and
+    thread CPU to ``folder/<pid>``."""
+    inner = engines.run_point_files
+
+    def logged(*args, **kwargs):
+        started, cpu = time.perf_counter(), time.thread_time()
+        out = inner(*args, **kwargs)
+        with open(folder / str(os.getpid()), "a") as log:
+            log.write(f"{started} {time.perf_counter()} {time.thread_time() - cpu}\n")
+        return out
+
+    engines.run_point_files = logged
+
+
+def study_seconds(s: scenario.Scenario, fmus: dict, workers: int, backend: str, log: Path) -> Run:
+    """One study into a fresh folder (``log``: where its workers log their points, emptied first)."""
+    for old in log.iterdir():
+        old.unlink()
     with tempfile.TemporaryDirectory(prefix="nmtf-bench-study-") as tmp:
         parent, children = _cpu(resource.RUSAGE_SELF), _cpu(resource.RUSAGE_CHILDREN)
         started = time.perf_counter()
         run_sweep(s, Path(tmp), fmus, workers=workers, backend=backend)
         wall = time.perf_counter() - started
-        return wall, _cpu(resource.RUSAGE_SELF) - parent, _cpu(resource.RUSAGE_CHILDREN) - children
+    points = [tuple(map(float, line.split())) for path in log.iterdir() for line in path.read_text().splitlines()]
+    n = max(1, len({path.name for path in log.iterdir()}))  # processes that ran points
+    return Run(wall, _cpu(resource.RUSAGE_SELF) - parent, _cpu(resource.RUSAGE_CHILDREN) - children,
+               sum(end - start for start, end, _ in points) / n, sum(cpu for _, _, cpu in points) / n)
 
 
 def import_seconds(module: str, runs: int = 5) -> float:
@@ -91,6 +131,20 @@ print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
 """
 
 
+def rounds(args: argparse.Namespace, s: scenario.Scenario, fmus: dict, configs: tuple[tuple[str, int], ...],
+           measured: dict[tuple[str, int], list[Run]], log: Path) -> None:
+    """``args.repeat`` rounds into ``measured``, each running every configuration once, in the same minute, every
+    other round in reverse order."""
+    for round_ in range(args.repeat):
+        for backend, workers in configs if round_ % 2 == 0 else configs[::-1]:
+            run = study_seconds(s, fmus, workers, backend, log)
+            measured[backend, workers].append(run)
+            if args.verbose:
+                print(f"  round {round_ + 1}: {backend:9s} {workers}: {run.wall:6.2f} s, CPU parent {run.parent:5.2f} "
+                      f"s, workers {run.children:6.2f} s; per worker: points {run.points:6.2f} s "
+                      f"(CPU {run.points_cpu:6.2f} s), no point {run.wall - run.points:5.2f} s", flush=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=3)
@@ -102,43 +156,53 @@ def main() -> None:
     logging.disable(logging.WARNING)
     fmus = cached_fmus()
     s = scenario.load("random-200", [f"random.moves={args.moves}"])
-    study_seconds(s, fmus, 2, "processes")  # warm-up: the designs go to the disk cache
-    print(f"importing dask.distributed costs a study on the dask engine {import_seconds('distributed'):.2f} s once "
-          "per process (median of 5; not in the times below)")
-    import distributed  # noqa: F401  (imported once, as a long-lived process would)
-    one, two = machine_speedup()
-    print(f"machine: 8 CPU-bound jobs take {one:.2f} s on 1 process, {two:.2f} s on 2: speed-up {one / two:.2f}")
     counts = [int(n) for n in args.workers.split(",")]
     configs = tuple((backend, n) for backend in ("processes", "dask") for n in counts)
-    measured: dict[tuple[str, int], list[tuple[float, float, float]]] = {c: [] for c in configs}
-    for round_ in range(args.repeat):  # interleaved: each round runs every configuration once, in the same minute
-        for backend, workers in configs if round_ % 2 == 0 else configs[::-1]:
-            measured[backend, workers].append(study_seconds(s, fmus, workers, backend))
-            if args.verbose:
-                wall, parent, children = measured[backend, workers][-1]
-                print(f"  round {round_ + 1}: {backend:9s} {workers}: {wall:6.2f} s, CPU parent {parent:5.2f} s, "
-                      f"workers {children:6.2f} s", flush=True)
-    runs = {c: [wall for wall, _, _ in m] for c, m in measured.items()}
-    for (backend, workers), times in runs.items():
-        median = statistics.median(times)
-        parent = statistics.median(p for _, p, _ in measured[backend, workers])
-        children = statistics.median(c for _, _, c in measured[backend, workers])
-        print(f"{backend:9s} {workers} worker(s): {median:6.2f} s median of {args.repeat}, "
-              f"{args.moves / median:6.1f} moves/s; CPU: parent {parent:5.2f} s, workers {children:6.2f} s")
+    measured: dict[tuple[str, int], list[Run]] = {c: [] for c in configs}
+    with tempfile.TemporaryDirectory(prefix="nmtf-bench-points-") as tmp:
+        log = Path(tmp)
+        log_points(log)
+        study_seconds(s, fmus, 2, "processes", log)  # warm-up: the designs go to the disk cache
+        print(f"importing dask.distributed costs a study on the dask engine {import_seconds('distributed'):.2f} s "
+              "once per process (median of 5; not in the times below)")
+        import distributed  # noqa: F401  (imported once, as a long-lived process would)
+        one, two = machine_speedup()
+        print(f"machine: 8 CPU-bound jobs take {one:.2f} s on 1 process, {two:.2f} s on 2: speed-up {one / two:.2f}")
+        rounds(args, s, fmus, configs, measured, log)
+
+    def median(config: tuple[str, int], field: Callable[[Run], float]) -> float:
+        return statistics.median(field(r) for r in measured[config])
+
+    for config in configs:
+        wall = median(config, lambda r: r.wall)
+        print(f"{config[0]:9s} {config[1]} worker(s): {wall:6.2f} s median of {args.repeat}, "
+              f"{args.moves / wall:6.1f} moves/s; per worker: points {median(config, lambda r: r.points):6.2f} s "
+              f"(CPU {median(config, lambda r: r.points_cpu):6.2f} s), no point "
+              f"{median(config, lambda r: r.wall - r.points):5.2f} s; CPU: parent "
+              f"{median(config, lambda r: r.parent):5.2f} s, workers {median(config, lambda r: r.children):6.2f} s")
 
     def paired(a: tuple[str, int], b: tuple[str, int]) -> float:
         """The median over rounds of a's time over b's, each round's pair run back to back."""
-        return statistics.median(x / y for x, y in zip(runs[a], runs[b], strict=True))
+        return statistics.median(x.wall / y.wall for x, y in zip(measured[a], measured[b], strict=True))
 
     for backend in ("processes", "dask") if {1, 2} <= set(counts) else ():
         speedup = paired((backend, 1), (backend, 2))
         print(f"{backend}: 2 workers give {speedup:.2f}x (median of the rounds), {speedup / (one / two):.2f} of "
               "the machine's own")
+
+    def per_point(workers: int, field: Callable[[Run], float]) -> float:
+        """ms of a worker's time per point, the dask engine's median run less the processes engine's."""
+        return (median(("dask", workers), field) - median(("processes", workers), field)) / args.moves * 1e3 * workers
+
     for workers in counts:
-        ratio = paired(("dask", workers), ("processes", workers))
-        extra = (statistics.median(runs["dask", workers]) - statistics.median(runs["processes", workers]))
-        print(f"dask costs {100 * (ratio - 1):+.1f} % against processes on {workers} worker(s) (median of the "
-              f"rounds' ratios; {extra / args.moves * 1e3:+.2f} ms per point)")
+        dask, processes = ("dask", workers), ("processes", workers)
+        best = min(r.wall for r in measured[dask]) / min(r.wall for r in measured[processes])
+        print(f"dask costs {100 * (paired(dask, processes) - 1):+.1f} % against processes on {workers} worker(s) "
+              f"(median of the rounds' ratios; best run against best run {100 * (best - 1):+.1f} %); per point "
+              f"{per_point(workers, lambda r: r.wall):+.2f} ms, of which the workers' time with no point "
+              f"{per_point(workers, lambda r: r.wall - r.points):+.2f} ms and the points' own "
+              f"{per_point(workers, lambda r: r.points):+.2f} ms (their CPU "
+              f"{per_point(workers, lambda r: r.points_cpu):+.2f} ms)")
     if not args.skip_memory:
         with tempfile.TemporaryDirectory(prefix="nmtf-bench-memory-") as tmp:
             done = subprocess.run([sys.executable, "-c", _MEMORY, tmp], capture_output=True, text=True, check=False)
