@@ -181,9 +181,9 @@ def main() -> None:
               f"{median(config, lambda r: r.wall - r.points):5.2f} s; CPU: parent "
               f"{median(config, lambda r: r.parent):5.2f} s, workers {median(config, lambda r: r.children):6.2f} s")
 
-    def paired(a: tuple[str, int], b: tuple[str, int]) -> float:
+    def paired(a: tuple[str, int], b: tuple[str, int], field: Callable[[Run], float] = lambda r: r.wall) -> float:
         """The median over rounds of a's time over b's, each round's pair run back to back."""
-        return statistics.median(x.wall / y.wall for x, y in zip(measured[a], measured[b], strict=True))
+        return statistics.median(field(x) / field(y) for x, y in zip(measured[a], measured[b], strict=True))
 
     for backend in ("processes", "dask") if {1, 2} <= set(counts) else ():
         speedup = paired((backend, 1), (backend, 2))
@@ -202,7 +202,8 @@ def main() -> None:
               f"{per_point(workers, lambda r: r.wall):+.2f} ms, of which the workers' time with no point "
               f"{per_point(workers, lambda r: r.wall - r.points):+.2f} ms and the points' own "
               f"{per_point(workers, lambda r: r.points):+.2f} ms (their CPU "
-              f"{per_point(workers, lambda r: r.points_cpu):+.2f} ms)")
+              f"{per_point(workers, lambda r: r.points_cpu):+.2f} ms; the same points' CPU, median of the rounds' "
+              f"ratios: {paired(dask, processes, lambda r: r.points_cpu):.3f}x)")
     if not args.skip_memory:
         with tempfile.TemporaryDirectory(prefix="nmtf-bench-memory-") as tmp:
             done = subprocess.run([sys.executable, "-c", _MEMORY, tmp], capture_output=True, text=True, check=False)
