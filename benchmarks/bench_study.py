@@ -4,14 +4,15 @@ two-process speed-up, and the parent's peak memory for a 10^6-point study stoppe
 Prints figures; passes or fails nothing. Each configuration runs into a fresh folder after one warm-up run (the
 PI designs are then on disk for every configuration alike, and Dask is imported). ``--repeat`` rounds each run
 every configuration once, every other round in reverse order (ABBA), so that a ratio compares two runs made a
-few seconds apart on this noisy machine, neither always first: medians of the rounds. Beside the wall time, the
-CPU seconds of the parent and of its worker processes, which say where an engine's extra time goes. Importing
-Dask, which a study on the dask engine pays once per process, is timed apart.
+few seconds apart on this noisy machine, neither always first: medians of the rounds. Each round also measures
+the machine's own two-process speed-up (CPU-bound jobs with no I/O), the control for the engines'. Beside the
+wall time, the CPU seconds of the parent and of its worker processes, which say where an engine's extra time
+goes. Importing Dask, which a study on the dask engine pays once per process, is timed apart.
 
 Where a run's time goes: every point's start, end and CPU are logged by the workers (forked from this process,
 which wraps the runner of one point), so that a run's wall time splits into the points' own time and the time
 its workers held no point (starting, between tasks, stopping). Bursts where this shared machine runs the same
-point 1.5x slower than usual last seconds and hit either engine; the ratio of the best runs is printed beside
+point up to 1.7x slower than usual last seconds and hit either engine; the ratio of the best runs is printed beside
 the median of the rounds' ratios.
 
     python benchmarks/bench_study.py [--repeat 3] [--moves 200] [--skip-memory] [--workers 1,2] [--verbose]
@@ -21,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import multiprocessing
 import os
 import resource
@@ -46,7 +48,7 @@ def _spin(n: int) -> int:
     return x
 
 
-def machine_speedup(n: int = 3_000_000, jobs: int = 8) -> tuple[float, float]:
+def machine_speedup(n: int = 1_000_000, jobs: int = 8) -> tuple[float, float]:
     """(seconds for ``jobs`` units on 1 process, on 2 processes)."""
     out = []
     for workers in (1, 2):
@@ -98,9 +100,10 @@ def study_seconds(s: scenario.Scenario, fmus: dict, workers: int, backend: str, 
         run_sweep(s, Path(tmp), fmus, workers=workers, backend=backend)
         wall = time.perf_counter() - started
     points = [tuple(map(float, line.split())) for path in log.iterdir() for line in path.read_text().splitlines()]
-    n = max(1, len({path.name for path in log.iterdir()}))  # processes that ran points
+    n = len({path.name for path in log.iterdir()})  # processes that ran points (none logged: workers not forked)
     return Run(wall, _cpu(resource.RUSAGE_SELF) - parent, _cpu(resource.RUSAGE_CHILDREN) - children,
-               sum(end - start for start, end, _ in points) / n, sum(cpu for _, _, cpu in points) / n)
+               sum(end - start for start, end, _ in points) / n if n else math.nan,
+               sum(cpu for _, _, cpu in points) / n if n else math.nan)
 
 
 def import_seconds(module: str, runs: int = 5) -> float:
@@ -132,10 +135,15 @@ print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
 
 
 def rounds(args: argparse.Namespace, s: scenario.Scenario, fmus: dict, configs: tuple[tuple[str, int], ...],
-           measured: dict[tuple[str, int], list[Run]], log: Path) -> None:
+           measured: dict[tuple[str, int], list[Run]], machine: list[float], log: Path) -> None:
     """``args.repeat`` rounds into ``measured``, each running every configuration once, in the same minute, every
-    other round in reverse order."""
+    other round in reverse order, and the machine's own two-process speed-up into ``machine``."""
     for round_ in range(args.repeat):
+        one, two = machine_speedup()
+        machine.append(one / two)
+        if args.verbose:
+            print(f"  round {round_ + 1}: machine: 8 CPU-bound jobs take {one:.2f} s on 1 process, {two:.2f} s on 2",
+                  flush=True)
         for backend, workers in configs if round_ % 2 == 0 else configs[::-1]:
             run = study_seconds(s, fmus, workers, backend, log)
             measured[backend, workers].append(run)
@@ -166,9 +174,8 @@ def main() -> None:
         print(f"importing dask.distributed costs a study on the dask engine {import_seconds('distributed'):.2f} s "
               "once per process (median of 5; not in the times below)")
         import distributed  # noqa: F401  (imported once, as a long-lived process would)
-        one, two = machine_speedup()
-        print(f"machine: 8 CPU-bound jobs take {one:.2f} s on 1 process, {two:.2f} s on 2: speed-up {one / two:.2f}")
-        rounds(args, s, fmus, configs, measured, log)
+        machine: list[float] = []  # the machine's own two-process speed-up, per round
+        rounds(args, s, fmus, configs, measured, machine, log)
 
     def median(config: tuple[str, int], field: Callable[[Run], float]) -> float:
         return statistics.median(field(r) for r in measured[config])
@@ -185,10 +192,13 @@ def main() -> None:
         """The median over rounds of a's time over b's, each round's pair run back to back."""
         return statistics.median(field(x) / field(y) for x, y in zip(measured[a], measured[b], strict=True))
 
+    print(f"machine: 8 CPU-bound jobs on 2 processes give {statistics.median(machine):.2f}x their time on 1 "
+          "(median of the rounds)")
     for backend in ("processes", "dask") if {1, 2} <= set(counts) else ():
-        speedup = paired((backend, 1), (backend, 2))
-        print(f"{backend}: 2 workers give {speedup:.2f}x (median of the rounds), {speedup / (one / two):.2f} of "
-              "the machine's own")
+        speedups = [x.wall / y.wall for x, y in zip(measured[backend, 1], measured[backend, 2], strict=True)]
+        print(f"{backend}: 2 workers give {statistics.median(speedups):.2f}x (median of the rounds), "
+              f"{statistics.median(a / b for a, b in zip(speedups, machine, strict=True)):.2f} of the machine's own "
+              "(median of the rounds' ratios)")
 
     def per_point(workers: int, field: Callable[[Run], float]) -> float:
         """ms of a worker's time per point, the dask engine's median run less the processes engine's."""
