@@ -33,7 +33,7 @@ import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 from orchestrator import engines, scenario
 from orchestrator.export.build import cached_fmus
@@ -80,7 +80,7 @@ def log_points(folder: Path) -> None:
     thread CPU to ``folder/<pid>``."""
     inner = engines.run_point_files
 
-    def logged(*args, **kwargs):
+    def logged(*args: Any, **kwargs: Any) -> Any:
         started, cpu = time.perf_counter(), time.thread_time()
         out = inner(*args, **kwargs)
         with open(folder / str(os.getpid()), "a") as log:
