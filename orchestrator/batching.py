@@ -2,8 +2,8 @@
 own time, few enough that the workers finish together.
 
 A Dask task costs about 10 ms of CPU here (6 ms in the parent's scheduler and client, 4 ms in the worker),
-whatever its points return; a ``random-200`` point takes about 80 ms. One point per task would spend 12 % of the
-machine on messages, a fixed batch of 16 would be far too coarse for points that take seconds (``--optimum``).
+whatever its points return; a ``random-200`` point takes 80-100 ms. One point per task would spend 10-12 % of
+the machine on messages, a fixed batch of 16 would be far too coarse for points that take seconds (``--optimum``).
 So a task gets about ``TASK_SECONDS`` of points, from the rate the study has run at so far, and fewer towards the
 study's end, so that no worker waits idle on another's last batch.
 """

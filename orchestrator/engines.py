@@ -81,9 +81,9 @@ class StudyFolder:
         return _VISIBLE[self]
 
     def point_folder(self, index: int) -> Path:
-        from .sweep import point_file
+        from .sweep import point_folder
 
-        return point_file(Path(self.path), index).with_suffix("")
+        return point_folder(Path(self.path), index)
 
 
 _VISIBLE: dict[StudyFolder, bool] = {}

@@ -158,6 +158,11 @@ def point_file(out_dir: Path, index: int) -> Path:
     return out_dir / "points" / f"{index // 1000:04d}" / f"point-{index:07d}.json"
 
 
+def point_folder(out_dir: Path, index: int) -> Path:
+    """The folder of point ``index``'s run files, beside its summary (:func:`point_file`)."""
+    return point_file(out_dir, index).with_suffix("")
+
+
 def load_done(out_dir: Path, index: int, assignment: dict[str, Any], print_: str) -> dict[str, Any] | None:
     """A finished point from an earlier run, if it is the same point, ran the same code and had no error."""
     path = point_file(out_dir, index)
@@ -262,7 +267,7 @@ def run_sweep(
 def _record(out_dir: Path, index: int, summary: dict[str, Any], files: dict[str, bytes]) -> None:
     """A finished point: the files its run wrote into its folder (those its worker did not write there itself),
     then its summary (which marks it done). A temporary left by an attempt killed mid-write goes."""
-    folder = point_file(out_dir, index).with_suffix("")
+    folder = point_folder(out_dir, index)
     write_files(folder, files)
     for stray in folder.glob(".*"):
         stray.unlink(missing_ok=True)

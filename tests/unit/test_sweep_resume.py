@@ -189,7 +189,7 @@ def test_batches_grow_to_the_engines_size_and_shrink_to_single_points_at_the_stu
 def test_recording_a_point_clears_what_an_attempt_killed_mid_write_left(tmp_path) -> None:
     """A worker killed while writing a point's file leaves its hidden temporary; the attempt that finishes the
     point leaves the folder holding its files and nothing else."""
-    folder = sweep.point_file(tmp_path, 3).with_suffix("")
+    folder = sweep.point_folder(tmp_path, 3)
     folder.mkdir(parents=True)
     (folder / ".random-200.csv.k1ll3d").write_bytes(b"half a CS")
     sweep._record(tmp_path, 3, {"assignment": {}, "error": None}, {"random-200.csv": b"a,b\n"})
