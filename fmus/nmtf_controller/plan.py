@@ -60,6 +60,23 @@ class Plan:
     u: tuple[float, ...]  # N * 3, N m
     J: float  # predicted cost to go, N m s
     iterations: int
+    costate: tuple[float, ...] = ()  # (N + 1) * 6: dJ/dx at the nodes (the solver's multipliers), N m s per unit
+
+    def state_at(self, model: dynamics.ArmModel, t: float) -> tuple[float, ...]:
+        """The state the plan predicts at absolute time t in [t0, t_end]: from the node before t, one RK4 step of
+        the model under that interval's torque (the plan's own transcription, cut short)."""
+        h = self.T / N
+        i = min(max(int((t - self.t0) / h), 0), N - 1)
+        node = tuple(self.x[6 * i:6 * i + 6])
+        rest = t - (self.t0 + i * h)
+        return node if rest <= 0.0 else dynamics.rk4_step(model, node, self.torque(i), rest)
+
+    def sensitivity_at(self, t: float) -> tuple[float, ...]:
+        """dJ/dx of the cost to go at time t: the costate of the node before t (zeros where none was solved)."""
+        if not self.costate:
+            return (0.0,) * 6
+        i = min(max(int((t - self.t0) / (self.T / N)), 0), N)
+        return self.costate[6 * i:6 * i + 6]
 
     @property
     def t_end(self) -> float:
@@ -279,5 +296,10 @@ class Solver:
             if k < N:
                 pm = [min(max(v, 0.0), 1.0) for v in w[base + 7:base + 13]]  # the solver relaxes bounds by ~1e-8
                 us += [u_hi[j] * pm[j] - lo_abs[j] * pm[3 + j] for j in range(3)]
-        plan = Plan(t0, w[6], tuple(xs), tuple(us), float(out["f"]), iterations)
+        lam = out["lam_g"].full().ravel().tolist()  # g: [x_1 - F(x_0) (7), x_0 - x0 (6), x_2 - F(x_1) (7), ...]
+        costate = [-v for v in lam[7:13]]  # dJ/dx0 = -(multiplier of x_0 = x0)
+        for k in range(1, N + 1):  # dJ/dx_k = -(multiplier of x_k - F(x_{k-1}) = 0)
+            base = 0 if k == 1 else 13 + 7 * (k - 2)
+            costate += [-v for v in lam[base:base + 6]]
+        plan = Plan(t0, w[6], tuple(xs), tuple(us), float(out["f"]), iterations, tuple(costate))
         return plan, bool(stats.get("success", False)) and all(math.isfinite(v) for v in w)

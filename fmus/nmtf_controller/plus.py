@@ -27,16 +27,21 @@ The law (``law = 1`` of the controller FMU), as pure functions over an immutable
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 
 from puma_plant import dynamics
 from puma_plant.params import Puma600
 
+from . import nmtf
 from . import plan as nlp
-from .nmtf import NMTF, PI, ControllerConfig, pi_torque
+from .nmtf import NMTF, PI, ControllerConfig, NmtfState, pi_torque
 
 Vec3 = tuple[float, float, float]
 _NAN3 = (math.nan, math.nan, math.nan)
+import os
+
+_TRACE = bool(os.environ.get('PLUS_TRACE'))
 HANDOFF_TOLERANCE = 1e-6  # in sample periods: a plan ending this close after a sample ends at it
 STARTS = (1.0, 1.5, 0.75)  # the first plan's starts: straight lines of these times a rough duration
 EXCITATION_MIN = 1e-3  # sum of b' W b before the payload estimate is trusted (W = diag(1 / u_max^2))
@@ -53,8 +58,10 @@ class PlusConfig:
     first_max_iter: int = 300  # the first plan's, per start
     starts: int = 1  # the first plan compares the first `starts` of STARTS (the others only where these fail)
     estimate_payload: bool = True
-    min_horizon: float = 0.04  # s: no re-plan that would leave less than this
+    min_horizon: float = 0.02  # s: no re-plan that would leave less than this
     input_delay: int = 0  # samples from an output to the plant applying it: 0 Gauss-Seidel, 1 Jacobi (parallel)
+    stale_tolerance: float = 0.01  # re-plan at once when the prediction's error is worth this share of the plan's J
+    drop_tolerance: float = 0.1  # drop the plan for the paper's law when it is worth this share
 
 
 DEFAULTS = PlusConfig()
@@ -78,6 +85,14 @@ class PlusState:
     s_bb: float = 0.0  # estimator sums
     s_br: float = 0.0
     payload: float = 0.0  # kg, the mass the model now assumes
+    origin: tuple[float, ...] | None = None  # the state the first plan was made from (as measured)
+    bridge: NmtfState | None = None  # the paper's law in charge while no plan may be followed, with its state
+    stale: int = 0  # plans dropped because the measured state left their prediction
+    bridged: int = 0  # samples the paper's law was in charge
+    next_replan: int = 0  # the sample of the next scheduled re-plan
+    forced: bool = False  # the re-plan under way was asked for by the guard (another firing does not restart it)
+    replan_wall_max: float = 0.0  # s: the longest re-plan's wall time (not part of the law: it never acts on it)
+    replans_late: int = 0  # re-plans whose wall time exceeded replan_period
 
     # the paper law's outputs (lambda_j, T_sync, sync_ok) have no meaning here: their neutral values
     @property
@@ -108,6 +123,7 @@ class PlusContext:
     every: int = field(init=False)  # samples per re-plan
     _models: dict[float, tuple[dynamics.ArmModel, Vec3]] = field(init=False, default_factory=dict, compare=False,
                                                                  repr=False)
+    _finals: dict[float, nmtf.JointParams] = field(init=False, default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         off = self.arm.payload.offset
@@ -126,6 +142,15 @@ class PlusContext:
     def holding(self, payload: float) -> Vec3:
         """g(q_target) of that model: the torque that holds the arm at the target."""
         return self._model_and_holding(payload)[1]
+
+    def final_params(self, payload: float) -> nmtf.JointParams:
+        """The paper's p(final) on that model (for the paper's law when it bridges)."""
+        known = self._finals.get(payload)
+        if known is None:
+            if len(self._finals) > 64:
+                self._finals.clear()
+            known = self._finals[payload] = nmtf.final_params(self.model(payload), self.cfg)
+        return known
 
     def _model_and_holding(self, payload: float) -> tuple[dynamics.ArmModel, Vec3]:
         """Both, remembered (pure functions of the payload; the estimate changes rarely once converged)."""
@@ -244,7 +269,7 @@ def first_plan(ctx: PlusContext, q0: Vec3, qd0: Vec3) -> PlusState:
         raise ValueError(f"no NMTF+ plan from q = {list(q0)!r} rad to q_target = {list(ctx.cfg.q_target)!r} rad "
                          f"converged within {ctx.pcfg.first_max_iter} iterations from any of {len(STARTS)} "
                          "starts")
-    return PlusState(u_prev=hold, u_prev2=hold, plan=best, payload=payload)
+    return PlusState(u_prev=hold, u_prev2=hold, plan=best, payload=payload, origin=(*q0, *qd0))
 
 
 # ---- the sampled law -----------------------------------------------------------------------------------------
@@ -280,16 +305,34 @@ def _near_stop(arm: Puma600, x: tuple[float, ...]) -> bool:
 
 
 def _predict(ctx: PlusContext, payload: float, p: nlp.Plan, x: tuple[float, ...], t: float, sent: Vec3
-             ) -> tuple[float, ...]:
+             ) -> tuple[tuple[float, ...], float]:
     """The state one re-plan period after t under the torques the plant will hold until then (with an input
-    delay, first the output ``sent`` at the previous sample), on the model carrying ``payload``."""
-    dt = ctx.cfg.sample_period
+    delay, first the output ``sent`` at the previous sample), on the model carrying ``payload``; and the cost
+    int (lambda + sum |u|) dt incurred meanwhile."""
+    dt, lam = ctx.cfg.sample_period, ctx.cfg.lam
     model, g_f = ctx.model(payload), ctx.holding(payload)
+    cost = 0.0
     for i in range(ctx.every):
         planned = i >= ctx.pcfg.input_delay
         u = _clipped(ctx.cfg, p.mean_torque(t + i * dt, t + (i + 1) * dt, g_f)) if planned else sent
         x = dynamics.rk4_step(model, x, u, dt)
-    return x
+        cost += dt * (lam + abs(u[0]) + abs(u[1]) + abs(u[2]))
+    return x, cost
+
+
+def _predict_bridge(ctx: PlusContext, payload: float, bridge: NmtfState, x: tuple[float, ...], sent: Vec3
+                    ) -> tuple[tuple[float, ...], float]:
+    """The same with the paper's law in charge from the bridge's state before this sample's output."""
+    dt, lam, model = ctx.cfg.sample_period, ctx.cfg.lam, ctx.model(payload)
+    p_final = ctx.final_params(payload)
+    cost = 0.0
+    for i in range(ctx.every):
+        u, bridge = nmtf.step(model, ctx.cfg, p_final, bridge, x[:3], x[3:])
+        held = sent if i < ctx.pcfg.input_delay else u
+        x = dynamics.rk4_step(model, x, held, dt)
+        cost += dt * (lam + abs(held[0]) + abs(held[1]) + abs(held[2]))
+        sent = u
+    return x, cost
 
 
 def _clipped(cfg: ControllerConfig, u: Vec3) -> Vec3:
@@ -297,30 +340,99 @@ def _clipped(cfg: ControllerConfig, u: Vec3) -> Vec3:
             min(max(u[2], cfg.u_min[2]), cfg.u_max[2]))
 
 
+def deviation_cost(ctx: PlusContext, state: PlusState, p: nlp.Plan, x: tuple[float, ...], t: float,
+                   payload: float) -> float:
+    """What the measured state's departure from the plan's prediction for now is worth, N m s: the first-order
+    change of the plan's cost to go, sum_i |dJ/dx_i| |x_i - x_plan,i| (the solver's costates), 0 where the plan
+    predicts nothing for t (before its start, after its end). At the first sample the plan's prediction is the
+    state it was made from."""
+    if state.k == 0 and state.origin is not None:
+        ref, sens = state.origin, p.costate[:6] or (0.0,) * 6
+    elif p.t0 - 1e-12 <= t <= p.t_end:
+        ref, sens = p.state_at(ctx.model(payload), t), p.sensitivity_at(t)
+    else:
+        return 0.0
+    return sum(abs(sens[i]) * abs(x[i] - ref[i]) for i in range(6))
+
+
+def _replan(ctx: PlusContext, payload: float, x_a: tuple[float, ...], t_a: float, warm: nlp.Plan | None
+            ) -> tuple[nlp.Plan | None, bool]:
+    """A plan from x_a at t_a: warm-started from ``warm`` (resampled) within the re-plan budget, and where that
+    fails (or there is no warm start) at once from a straight line with the first plan's budget."""
+    new, ok = None, False
+    if warm is not None and warm.t_end > t_a + ctx.pcfg.min_horizon:
+        new, ok = _solve(ctx, ctx.replan, payload, x_a, resampled(warm, t_a), t_a)
+    if not ok:
+        model = ctx.model(payload)
+        cold, ok = _solve(ctx, ctx.first, payload, x_a, straight_guess(model, ctx.cfg, x_a,
+                                                                       bang_time(model, ctx.cfg, x_a)), t_a)
+        new = cold if ok or new is None else new
+    return new, ok
+
+
 def step(ctx: PlusContext, state: PlusState, q: Vec3, qd: Vec3) -> tuple[Vec3, PlusState]:
-    """One sample of NMTF+: the torque to hold over the next sample and the next state."""
-    cfg, dt = ctx.cfg, ctx.cfg.sample_period
+    """One sample of NMTF+: the torque to hold over the next sample and the next state.
+
+    Following a plan, the law compares the measured state with the plan's prediction for now
+    (:func:`deviation_cost`); past ``stale_tolerance`` of the plan's cost the plan (and any plan made from its
+    prediction) is dropped, the paper's law takes over from the measured state, and a re-plan starts at once from
+    the state that law will reach one period later. A re-plan that misses its budget is tried again at once from a
+    straight line; where that fails too, the law keeps what it applies (a plan still guarded, or the paper's law).
+    """
+    cfg, pc, dt = ctx.cfg, ctx.pcfg, ctx.cfg.sample_period
     t = state.k * dt
     x = (*q, *qd)
     s_bb, s_br, payload = _estimate(ctx, state, x)
-    plan, pending = state.plan, state.pending
-    replans, missed, draft = state.replans, state.missed, state.draft
-    lead = ctx.pcfg.input_delay * dt  # the output of this sample is held by the plant from t + lead
+    plan, pending, bridge, draft = state.plan, state.pending, state.bridge, state.draft
+    replans, missed, stale, bridged = state.replans, state.missed, state.stale, state.bridged
+    wall_max, late, next_replan = state.replan_wall_max, state.replans_late, state.next_replan
+    lead = pc.input_delay * dt  # the output of this sample is held by the plant from t + lead
+    forced = state.forced
     if pending is not None and t + lead >= pending.t0 - 0.5 * dt:
-        plan, pending = pending, None
-    planning = state.mode == (NMTF, NMTF, NMTF) and plan is not None
-    if planning and state.k % ctx.every == 0 and plan.t_end - (t + ctx.pcfg.replan_period) >= ctx.pcfg.min_horizon:
-        t_a = t + ctx.pcfg.replan_period
-        x_a = _predict(ctx, payload, plan, x, t, state.u_prev)
-        start = draft if draft is not None and draft.t_end > t_a + ctx.pcfg.min_horizon else plan
-        new, ok = _solve(ctx, ctx.replan, payload, x_a, resampled(start, t_a), t_a)
+        if bridge is None or bridge.mode == (NMTF, NMTF, NMTF):  # a bridge in its PI stage finishes the move
+            plan, bridge = pending, None
+        pending, forced = None, False  # the guard watches the plan it asked for from now
+    moving = state.mode == (NMTF, NMTF, NMTF)
+    due, surprised = state.k >= next_replan, False
+    if moving and bridge is None and plan is not None and not forced:
+        cost = deviation_cost(ctx, state, plan, x, t, payload)
+        if _TRACE:
+            print(f"t {t:.3f} dev {cost:.4g} J {plan.J:.4g}")
+        surprised = cost > pc.stale_tolerance * plan.J
+    if moving and (surprised or (due and (bridge is not None or plan.t_end - (t + pc.replan_period)
+                                          >= pc.min_horizon))):
+        t_a = t + pc.replan_period
+        started = time.perf_counter()
+        if surprised:  # act on the measured state: keep the plan, or hand over to the paper's law, whichever
+            # leaves the arm (on the model, one period on) where the incurred cost plus the optimum is lower
+            x_a, spent = _predict(ctx, payload, plan, x, t, state.u_prev)
+            kept, ok = _replan(ctx, payload, x_a, t_a, plan)
+            x_b, spent_b = _predict_bridge(ctx, payload, NmtfState(), x, state.u_prev)
+            handed, ok_b = _replan(ctx, payload, x_b, t_a, None)
+            if (ok_b and (not ok or spent_b + handed.J < spent + kept.J)) or not (ok or ok_b):
+                plan, bridge, new, ok = None, NmtfState(), handed, ok_b
+            else:
+                new = kept
+            stale, forced, draft, pending = stale + 1, True, None, None
+        else:
+            if bridge is None:
+                x_a, _ = _predict(ctx, payload, plan, x, t, state.u_prev)
+            else:
+                x_a, _ = _predict_bridge(ctx, payload, bridge, x, state.u_prev)
+            new, ok = _replan(ctx, payload, x_a, t_a, draft if draft is not None else plan)
+        wall = time.perf_counter() - started
+        wall_max, late = max(wall_max, wall), late + (wall > pc.replan_period)
         if ok:
             pending, draft, replans = new, None, replans + 1
         else:
             draft, missed = new, missed + 1
+        next_replan = state.k + ctx.every
     mode, integ = list(state.mode), list(state.integ)
     g_f = ctx.holding(payload)
-    if planning and t + lead < plan.t_end - HANDOFF_TOLERANCE * dt:
+    if bridge is not None:
+        u, bridge = nmtf.step(ctx.model(payload), cfg, ctx.final_params(payload), bridge, q, qd)
+        mode, bridged = list(bridge.mode), bridged + 1
+    elif moving and plan is not None and t + lead < plan.t_end - HANDOFF_TOLERANCE * dt:
         u = _clipped(cfg, plan.mean_torque(t + lead, t + lead + dt, g_f))
     else:
         if mode != [PI, PI, PI]:
@@ -334,6 +446,7 @@ def step(ctx: PlusContext, state: PlusState, q: Vec3, qd: Vec3) -> tuple[Vec3, P
         u = (out[0], out[1], out[2])
     new_state = PlusState(k=state.k + 1, u_prev=u, u_prev2=state.u_prev, mode=(mode[0], mode[1], mode[2]),
                           integ=(integ[0], integ[1], integ[2]), plan=plan, pending=pending, draft=draft,
-                          replans=replans, missed=missed, x_prev=x, s_bb=s_bb, s_br=s_br,
-                          payload=payload)
+                          replans=replans, missed=missed, x_prev=x, s_bb=s_bb, s_br=s_br, payload=payload,
+                          bridge=bridge, stale=stale, bridged=bridged, next_replan=next_replan, forced=forced,
+                          replan_wall_max=wall_max, replans_late=late)
     return u, new_state

@@ -199,3 +199,45 @@ def replay(sol: Solution, max_step: float = PLANT_MAX_STEP, hold: float = 0.2, h
         x = dynamics.integrate(model, x, g_f, hold_step, max_step)
     xa = np.array(xs)
     return Replay(np.array(ts), xa[:, :3], xa[:, 3:], np.array(us), math.degrees(err), math.degrees(speed))
+
+
+@dataclass(frozen=True)
+class Hindsight:
+    """The honest reference for a causal controller hit by a disturbance it was not told of: the cost its run
+    incurred until the disturbance ended, plus the coupled optimum from the state the run was in at that
+    instant (free T, the joint ranges, the same bounds)."""
+
+    t: float  # s, when the disturbance ended (a sample instant of the run)
+    incurred: float  # N m s, int (lam + sum |u|) dt of the run over [0, t)
+    J_rest: float  # N m s, the optimum from the run's state at t
+    T_rest: float  # s, its duration
+    success: bool
+
+    @property
+    def J(self) -> float:
+        return self.incurred + self.J_rest
+
+    @property
+    def T(self) -> float:
+        return self.t + self.T_rest
+
+
+def hindsight(arm: Puma600, qf: Vec3, lam: float, t: np.ndarray, q: np.ndarray, qd: np.ndarray, u: np.ndarray,
+              t_end: float, N: int, t_rest: float = math.nan) -> Hindsight:
+    """:class:`Hindsight` of a run recorded at t (u held over [t_k, t_k+1]) whose disturbance ended at ``t_end``.
+
+    The optimum from the run's state at the first sample at or after t_end is warm-started from the run's own
+    remainder (to ``t_rest``, its time to rest, where finite) on N intervals and refined on 2 N.
+    """
+    k = int(np.searchsorted(t, t_end - 1e-9))
+    dt = float(t[1] - t[0])
+    incurred = float(dt * (lam * k + np.abs(u[:k]).sum()))
+    x0 = (*map(float, q[k]), *map(float, qd[k]))
+    end = t_rest if math.isfinite(t_rest) and t_rest > t[k] + 10 * dt else float(t[-1])
+    problem = Problem(arm, x0[:3], qf, lam, x0[3:])
+    rest_t = t[k:] - t[k]
+    coarse = solve(problem, N, guess_from_samples(rest_t, q[k:], qd[k:], u[k:], end - float(t[k]), N))
+    fine = solve(problem, 2 * N, guess_from_solution(coarse) if coarse.success else
+                 guess_from_samples(rest_t, q[k:], qd[k:], u[k:], end - float(t[k]), 2 * N))
+    best = fine if fine.success or not coarse.success else coarse
+    return Hindsight(float(t[k]), incurred, best.cost(lam), best.T, bool(best.success))

@@ -1,7 +1,9 @@
 """The closed loop of controller and plant in one process, without FMI: the reference for the co-simulation.
 
 At t_k = k dt the controller reads the plant's q, q' and its torque is held over [t_k, t_k + dt]
-(the paper's sampled-data loop, no added delay).
+(the paper's sampled-data loop, no added delay). The plant's actuator fault and the master's external torque
+act as in the co-simulation (``puma_plant.actuator``), and ``start_inputs`` plays a host that leaves the
+controller's inputs at their start values until the first step.
 """
 
 from __future__ import annotations
@@ -10,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from nmtf_controller import nmtf, plus
-from puma_plant import dynamics
+from puma_plant import actuator, dynamics
 from puma_plant.params import Puma600
 
 
@@ -35,22 +37,28 @@ def run_inprocess(
     t_end: float,
     max_step: float = 1e-3,
     plus_ctx: plus.PlusContext | None = None,
+    fault: actuator.ActuatorFault = actuator.NO_FAULT,
+    pulse: actuator.TorquePulse = actuator.NO_PULSE,
+    start_inputs: tuple[tuple[float, ...], tuple[float, ...]] | None = None,
 ) -> Record:
     """Simulate the sampled closed loop to t_end; ``believed`` is the controller's model of the arm.
 
     With ``plus_ctx`` (``plus.make_context(cfg, PlusConfig(...), believed)``) the controller is NMTF+, whose
-    first plan is made here, before t = 0; otherwise the paper's law.
+    first plan is made here, before t = 0; otherwise the paper's law. ``start_inputs`` = (q, qd): what the
+    controller measures at initialisation (a host that does not propagate the plant's initial outputs gives it
+    the inputs' start values); None: the plant's initial state.
     """
+    q_init, qd_init = start_inputs if start_inputs is not None else (q0, qd0)
     plant_model = dynamics.ArmModel.from_params(plant)
     ctrl_model = dynamics.ArmModel.from_params(believed)
     if plus_ctx is None:
         p_final = nmtf.final_params(ctrl_model, cfg)
-        state = nmtf.initial_state(ctrl_model, q0)
+        state = nmtf.initial_state(ctrl_model, q_init)
 
         def law(state, q, qd):
             return nmtf.step(ctrl_model, cfg, p_final, state, q, qd)
     else:
-        state = plus.first_plan(plus_ctx, q0, qd0)
+        state = plus.first_plan(plus_ctx, q_init, qd_init)
 
         def law(state, q, qd):
             return plus.step(plus_ctx, state, q, qd)
@@ -64,6 +72,6 @@ def run_inprocess(
         uk, state = law(state, qk, qdk)
         q[k], qd[k], u[k], mode[k] = qk, qdk, uk, state.mode
         held = tuple(min(max(v, -m), m) for v, m in zip(uk, plant.u_max, strict=True))
-        x = dynamics.integrate(plant_model, x, held, dt, max_step)
+        x, _ = actuator.advance(plant_model, x, held, k * dt, dt, max_step, fault, pulse.at(k * dt))
         x, _ = dynamics.clamp_to_range(x, plant.q_min, plant.q_max)
     return Record(t, q, qd, u, mode, state)

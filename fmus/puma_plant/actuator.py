@@ -1,0 +1,123 @@
+"""What reaches the joints: the saturated command, an actuator fault and an external torque (pure math, no FMI).
+
+The plant integrates ``D(q) q'' + h(q, q') + g(q) = u_a + tau_ext`` with the actuator torque
+``u_a[j] = s_j(t) sat(u[j])``: ``s_j(t)`` is the fault's ``scale`` on the faulty joint while the fault lasts
+(``start <= t < start + duration``) and 1 otherwise; ``scale = 0`` is a dropout. ``tau_ext`` is an external
+torque at the joints (a collision, a cable, a hand), not limited by the actuator. A step that crosses the fault's
+start or end is integrated piecewise, so the fault acts exactly over its window whatever the step.
+
+Both default to nothing: with no fault and ``tau_ext = 0`` :func:`advance` is ``dynamics.integrate`` itself.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from . import dynamics
+
+Vec3 = tuple[float, float, float]
+NO_TORQUE: Vec3 = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True, slots=True)
+class ActuatorFault:
+    """Joint ``joint`` (1-3; 0: no fault) delivers ``scale`` times its command over [start, start + duration)."""
+
+    joint: int = 0
+    start: float = 0.0  # s
+    duration: float = 0.0  # s
+    scale: float = 0.0  # share of the commanded torque delivered; 0: a dropout
+
+    def __post_init__(self) -> None:
+        problem = self.problem()
+        if problem:
+            raise ValueError(problem)
+
+    def problem(self) -> str | None:
+        """Why these values are not a fault (None where they are)."""
+        if self.joint not in (0, 1, 2, 3):
+            return f"fault.joint = {self.joint!r} must be 0 (none) or a joint 1..3"
+        for name in ("start", "duration", "scale"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0.0):
+                return f"fault.{name} = {v!r} must be finite and >= 0"
+        if self.scale > 1.0:
+            return f"fault.scale = {self.scale!r} must be in [0, 1] (the share of the command delivered)"
+        return None
+
+    @property
+    def end(self) -> float:
+        return self.start + self.duration
+
+    @property
+    def declared(self) -> bool:
+        """A fault that acts at all (a joint, a window, and less than the full command)."""
+        return self.joint != 0 and self.duration > 0.0 and self.scale != 1.0
+
+    def active(self, t: float) -> bool:
+        return self.declared and self.start <= t < self.end
+
+    def delivered(self, u: Vec3, t: float) -> Vec3:
+        """The actuator torque at time t for the (saturated) command u."""
+        if not self.active(t):
+            return u
+        j = self.joint - 1
+        out = list(u)
+        out[j] = self.scale * u[j]
+        return out[0], out[1], out[2]
+
+    def describe(self) -> str:
+        what = "no torque (a dropout)" if self.scale == 0.0 else f"{self.scale:g} of its command"
+        return (f"actuator fault declared: joint {self.joint} delivers {what} over [{self.start!r}, {self.end!r}) s")
+
+
+NO_FAULT = ActuatorFault()
+
+
+def pieces(fault: ActuatorFault, t: float, h: float) -> list[tuple[float, float]]:
+    """[t, t + h] cut at the fault's start and end: (start, length) of each piece."""
+    cuts = [t]
+    if fault.declared:
+        cuts += [c for c in (fault.start, fault.end) if t < c < t + h]
+    cuts.append(t + h)
+    return [(a, b - a) for a, b in zip(cuts, cuts[1:], strict=False)]
+
+
+def advance(model: dynamics.ArmModel, x: tuple[float, ...], u: Vec3, t: float, h: float, max_step: float,
+            fault: ActuatorFault = NO_FAULT, tau_ext: Vec3 = NO_TORQUE) -> tuple[tuple[float, ...], Vec3]:
+    """Integrate the state over [t, t + h] under the saturated command u, the fault and tau_ext.
+
+    Returns the state at t + h and the actuator torque of the step's last piece (what ``u_applied`` reports).
+    With no fault and tau_ext = 0 it is ``dynamics.integrate(model, x, u, h, max_step)``, bit for bit.
+    """
+    if not fault.declared and tau_ext == NO_TORQUE:
+        return dynamics.integrate(model, x, u, h, max_step), u
+    applied = u
+    for start, length in pieces(fault, t, h):
+        applied = fault.delivered(u, start + 0.5 * length)
+        total = (applied[0] + tau_ext[0], applied[1] + tau_ext[1], applied[2] + tau_ext[2])
+        x = dynamics.integrate(model, x, total, length, max_step)
+    return x, applied
+
+
+@dataclass(frozen=True, slots=True)
+class TorquePulse:
+    """An external torque ``torque`` (N m) on joint ``joint`` (1-3; 0: none) over [start, start + duration): what a
+    master feeds into the plant's ``tau_ext``, held over each communication step that starts inside the window."""
+
+    joint: int = 0
+    start: float = 0.0  # s
+    duration: float = 0.0  # s
+    torque: float = 0.0  # N m
+
+    def at(self, t: float) -> Vec3:
+        """tau_ext for the step that starts at t."""
+        if self.joint == 0 or not self.start <= t < self.start + self.duration:
+            return NO_TORQUE
+        out = [0.0, 0.0, 0.0]
+        out[self.joint - 1] = self.torque
+        return out[0], out[1], out[2]
+
+
+NO_PULSE = TorquePulse()
