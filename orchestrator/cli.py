@@ -246,6 +246,10 @@ def _run(args: argparse.Namespace, renderer) -> int:
         print(f"NMTF+                 plan ends at {f['plan_T']:.4g} s, predicted J {f['plan_J']:.4g} N m s; "
               f"{f['replans']:.0f} re-plans, {f['replans_missed']:.0f} missed their budget; payload estimate "
               f"{f['payload_estimate']:.3g} kg")
+        if "replans_surprised" in f:
+            print(f"NMTF+ robustness      {f['replans_surprised']:.0f} surprises (the arm left the plan: re-planned at "
+                  f"once), {f['bridged_samples']:.0f} samples under the paper's law; longest re-plan "
+                  f"{1e3 * f['replan_wall_max']:.3g} ms, {f['replans_late']:.0f} longer than replan_period")
     for path in (design_file, *result.files):
         print(f"wrote {path}")
     if result.recording.error:

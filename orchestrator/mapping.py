@@ -51,14 +51,26 @@ def design_inputs(s: Scenario, sample_period: float | None = None) -> tuple:
 
 
 def plant_parameters(s: Scenario) -> dict[str, float]:
-    """The plant FMU's parameters for a scenario."""
-    return {
+    """The plant FMU's parameters for a scenario (``fault.*`` only where a fault is declared)."""
+    out: dict[str, float] = {
         **indexed("q0", s.move.q0),
         **indexed("qd0", s.move.qd0),
         "payload.mass": s.plant.payload_mass,
         "payload.offset": s.plant.payload_offset,
         "integrator.max_step": s.plant.max_step,
     }
+    if s.fault.joint:
+        out.update({"fault.joint": s.fault.joint, "fault.start": s.fault.start, "fault.duration": s.fault.duration,
+                    "fault.scale": s.fault.scale})
+    return out
+
+
+def start_inputs(s: Scenario) -> tuple[tuple[float, ...], tuple[float, ...]] | None:
+    """What the controller measures at initialisation under ``run.initial_inputs``: None where the host propagates
+    the plant's initial outputs; else the controller FMU's start values of q and qd."""
+    if s.run.initial_inputs == "propagate":
+        return None
+    return tuple(load_puma600().start), (0.0, 0.0, 0.0)
 
 
 def controller_parameters(s: Scenario, gains: PIGains | None = None,

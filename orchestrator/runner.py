@@ -51,6 +51,8 @@ def setup_for(s: Scenario, fmus: dict[str, Path], gains: nmtf.PIGains | None = N
         rest_hold=s.run.rest_hold,
         q_target=s.move.q_target,
         record_all=s.run.record == "all",
+        disturbance=s.disturbance,
+        initial_inputs=s.run.initial_inputs,
     )
 
 

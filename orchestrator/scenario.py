@@ -20,6 +20,7 @@ from typing import Any
 from nmtf_controller import switching
 from nmtf_controller.fmu import MIN_SAMPLE_PERIOD
 from nmtf_controller.pi_loop import COUPLINGS
+from puma_plant.actuator import NO_FAULT, NO_PULSE, ActuatorFault, TorquePulse
 from puma_plant.fmu import MIN_STEP
 from puma_plant.params import load_puma600
 
@@ -29,6 +30,7 @@ from .random_moves import RandomMoves
 Vec3 = tuple[float, float, float]
 _ARM = load_puma600()  # the defaults below that are model numbers come from puma600.toml
 RECORDS = ("loop", "all")  # run.record: what the master records every sample
+INITIAL_INPUTS = ("propagate", "start-values")  # run.initial_inputs: the host's initialisation of the inputs
 VARIANTS = switching.VARIANTS
 LAWS = ("nmtf", "nmtf+")  # controller.law: the paper's law, or the re-planned coupled optimum (law 0 / 1 of the FMU)
 
@@ -78,6 +80,8 @@ class RunSettings:
     plant_steps_per_sample: int = 1
     rest_hold: float = 0.0  # s; > 0: stop once at rest for this long
     record: str = "loop"  # "loop": the connected signals, mode and sync; "all": every output of both FMUs
+    initial_inputs: str = "propagate"  # or "start-values": a host that leaves the controller's inputs at their start
+    # values until the first step
 
 
 @dataclass(frozen=True)
@@ -88,9 +92,25 @@ class Scenario:
     controller: ControllerSettings = ControllerSettings()
     plant: PlantSettings = PlantSettings()
     run: RunSettings = RunSettings()
+    fault: ActuatorFault = NO_FAULT  # [fault]: the plant's actuator fault (fault.* of the plant FMU)
+    disturbance: TorquePulse = NO_PULSE  # [disturbance]: an external torque the master feeds into tau_ext
     sweep: dict[str, tuple[Any, ...]] = field(default_factory=dict)
     source: str = ""
     random: RandomMoves | None = None  # [random]: every point of the sweep at each of these moves
+
+    @property
+    def disturbed(self) -> bool:
+        """A fault or an external torque acts: the run is judged against the hindsight bound."""
+        return self.fault.declared or (self.disturbance.joint != 0 and self.disturbance.duration > 0
+                                       and self.disturbance.torque != 0)
+
+    @property
+    def disturbance_end(self) -> float:
+        """s: when the last declared disturbance ends (0 for none)."""
+        ends = [self.fault.end] if self.fault.declared else []
+        if self.disturbance.joint != 0:
+            ends.append(self.disturbance.start + self.disturbance.duration)
+        return max(ends, default=0.0)
 
     @property
     def is_study(self) -> bool:
@@ -187,7 +207,14 @@ _SCHEMA: dict[str, dict[str, tuple[Any, _Rule | None, str]]] = {
         "plant_steps_per_sample": (int, _AT_LEAST_ONE, ""),
         "rest_hold": (float, _NON_NEGATIVE, "s"),
         "record": (str, _one_of(RECORDS), ""),
+        "initial_inputs": (str, _one_of(INITIAL_INPUTS), ""),
     },
+    "fault": {"joint": (int, _Rule("in 0..3 (0: none)", lambda v: 0 <= v <= 3), ""),
+              "start": (float, _NON_NEGATIVE, "s"), "duration": (float, _NON_NEGATIVE, "s"),
+              "scale": (float, _Rule("in [0, 1] (0: a dropout)", lambda v: 0 <= v <= 1), "")},
+    "disturbance": {"joint": (int, _Rule("in 0..3 (0: none)", lambda v: 0 <= v <= 3), ""),
+                    "start": (float, _NON_NEGATIVE, "s"), "duration": (float, _NON_NEGATIVE, "s"),
+                    "torque": (float, None, "N m")},
 }
 _TOP = {"name": str, "description": str}
 
@@ -282,6 +309,8 @@ def parse(raw: dict, where: str, force: bool = False) -> Scenario:
         controller=ControllerSettings(**c),
         plant=PlantSettings(**tables["plant"]),
         run=RunSettings(**tables["run"]),
+        fault=ActuatorFault(**tables["fault"]),
+        disturbance=TorquePulse(**tables["disturbance"]),
         source=where,
         random=randoms,
     )
@@ -337,14 +366,17 @@ def _check_nmtf_plus(c: dict[str, Any], run: dict[str, Any], where: str) -> None
         raise ScenarioError(f"{where}: controller.{exc}") from None
 
 
+_SWEEPABLE = ("controller", "plant", "run", "fault", "disturbance")
+
+
 def _parse_sweep(raw: Any, base: Scenario, where: str, force: bool = False) -> dict[str, tuple[Any, ...]]:
     if not isinstance(raw, dict):
         raise ScenarioError(f"{where}: sweep must be a table of dotted keys to lists")
     out = {}
     for key, values in raw.items():
         table, _, name = key.partition(".")
-        if table not in ("controller", "plant", "run") or name not in _SCHEMA[table] or "_deg" in name:
-            raise ScenarioError(f"{where}: sweep.{key} is not a sweepable key (controller.*, plant.*, run.*)")
+        if table not in _SWEEPABLE or name not in _SCHEMA[table] or "_deg" in name:
+            raise ScenarioError(f"{where}: sweep.{key} is not a sweepable key ({', '.join(t + '.*' for t in _SWEEPABLE)})")
         if not isinstance(values, list) or not values:
             raise ScenarioError(f"{where}: sweep.{key} must be a non-empty list")
         checked = tuple(_check_table({name: v}, table, f"{where}: sweep")[name] for v in values)
@@ -515,7 +547,8 @@ def _default(table: str, name: str) -> Any:
         value = {"payload_mass": list(spec.payload_mass), "min_move_deg": math.degrees(spec.min_move),
                  "margin_deg": math.degrees(spec.margin)}.get(name)
         return f"{value:g}" if isinstance(value, float) else value
-    defaults = {"controller": ControllerSettings(), "plant": PlantSettings(), "run": RunSettings()}.get(table)
+    defaults = {"controller": ControllerSettings(), "plant": PlantSettings(), "run": RunSettings(),
+                "fault": NO_FAULT, "disturbance": NO_PULSE}.get(table)
     if defaults is None or not hasattr(defaults, name):
         return None
     value = getattr(defaults, name)

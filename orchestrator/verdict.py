@@ -4,6 +4,10 @@ The optimum (``bench.optimum``: the three joints' time-fuel problem, free final 
 grids of 100 and 200 intervals warm-started from the run itself) takes a few seconds; it is kept on disk
 (``<cache>/optima``) per move, payload, lambda and code, so a rerun reports it at once. It needs the ``optimal``
 extra (casadi); without it the verdict says how to get it.
+
+A disturbed run (an actuator fault or an external torque) is also judged against the hindsight bound
+(``bench.optimum.hindsight``): what the run spent until the disturbance ended plus the optimum from the state it
+was then in, the honest reference for a controller that was not told of the disturbance.
 """
 
 from __future__ import annotations
@@ -54,7 +58,19 @@ def optimum_figures(s: scenarios.Scenario, rec, m: MoveMetrics) -> dict[str, Any
     J, T = found["J_opt"], found["T_opt"]
     out = {**found, "J_ratio": m.cost_to_rest / J if math.isfinite(m.cost_to_rest) else math.nan,
            "T_ratio": m.time_to_rest / T if math.isfinite(m.time_to_rest) else math.nan}
+    if s.disturbed:
+        out["hindsight"] = hindsight_figures(s, rec, m)
     return out
+
+
+def hindsight_figures(s: scenarios.Scenario, rec, m: MoveMetrics) -> dict[str, Any]:
+    """The hindsight bound of a disturbed run (N m s, s) and the run's J against it."""
+    from .bench import optimum
+
+    h = optimum.hindsight(mapping.plant_arm(s), s.move.q_target, s.controller.lam, rec.t, rec.column_block("q"),
+                          rec.column_block("qd"), rec.column_block("u"), s.disturbance_end, GRID, m.time_to_rest)
+    return {"J": h.J, "T": h.T, "t": h.t, "incurred": h.incurred, "J_rest": h.J_rest, "success": h.success,
+            "J_ratio": m.cost_to_rest / h.J if math.isfinite(m.cost_to_rest) else math.nan}
 
 
 def _solve(s: scenarios.Scenario, rec, m: MoveMetrics) -> dict[str, Any]:
@@ -95,6 +111,11 @@ def lines(m: MoveMetrics, ours_paper: dict[str, Any] | None, opt: dict[str, Any]
         out.append(f"against the optimum  J / J_opt {_f(opt['J_ratio'])}, T to rest / T_opt {_f(opt['T_ratio'])} "
                    f"(J_opt {opt['J_opt']:.4g} N m s, T_opt {opt['T_opt']:.4g} s: the coupled time-fuel optimum "
                    "of this move)")
+        h = opt.get("hindsight")
+        if h is not None:
+            out.append(f"against hindsight    J / J_bound {_f(h['J_ratio'])} (J_bound {h['J']:.4g} N m s: "
+                       f"{h['incurred']:.4g} spent until the disturbance ended at {h['t']:.4g} s, plus the optimum "
+                       f"{h['J_rest']:.4g} from the state then" + ("" if h["success"] else "; did not converge") + ")")
     return out
 
 

@@ -138,6 +138,21 @@ VARIABLES = (
     Variable("replans_missed", _OUT, _DISC, "NMTF+ (law = 1): re-plans that did not converge within "
              "plan_max_iter (the previous plan was kept); 0 under law 0", type="Integer",
              get=lambda s, _: s.plus_count("missed"), min=0, depends_on=(), initial_depends_on=()),
+    Variable("replans_surprised", _OUT, _DISC, "NMTF+ (law = 1): samples at which the measured state had left "
+             "the applied plan's prediction by more than 1 % of the plan's cost (first-order, from the solver's "
+             "costates): the law then re-planned at once from the measured state, keeping the plan or handing "
+             "over to the paper's law meanwhile, whichever completes cheaper; 0 under law 0", type="Integer",
+             get=lambda s, _: s.plus_count("stale"), min=0, depends_on=(), initial_depends_on=()),
+    Variable("bridged_samples", _OUT, _DISC, "NMTF+ (law = 1): samples at which the paper's law was in charge "
+             "because no plan could be followed; 0 under law 0", type="Integer",
+             get=lambda s, _: s.plus_count("bridged"), min=0, depends_on=(), initial_depends_on=()),
+    Variable("replan_wall_max", _OUT, _DISC, "NMTF+ (law = 1): the longest wall time one re-plan took so far on "
+             "this machine (the law models replan_period of latency whatever it takes); 0 under law 0",
+             unit="s", get=lambda s, _: s.plus_wall(), min=0.0, depends_on=(), initial_depends_on=()),
+    Variable("replans_late", _OUT, _DISC, "NMTF+ (law = 1): re-plans whose wall time exceeded replan_period, "
+             "where the modelled latency is optimistic on this machine (logged once per run as a warning); 0 "
+             "under law 0", type="Integer", get=lambda s, _: s.plus_count("replans_late"), min=0,
+             depends_on=(), initial_depends_on=()),
     Variable("payload_estimate", _OUT, _DISC, "NMTF+ (law = 1): the payload mass its model assumes now, "
              "estimated from the measured motion until the hand-off (model.payload_mass until the motion "
              "tells); NaN under law 0", unit="kg", get=lambda s, _: s.plan_value("payload"), depends_on=(),
@@ -320,7 +335,8 @@ class NmtfController(TableSlave):
             ctx = self._plus
             for i in range(n):
                 u, new = plus.step(ctx, state, q, qd)
-                if new.mode != state.mode or new.missed != state.missed:
+                if (new.mode != state.mode or new.missed != state.missed or new.stale != state.stale
+                        or new.replans_late != state.replans_late):
                     events = [*(events or ()), (state, new, (first + i) * ts)]
                 state = new
         else:
@@ -379,8 +395,12 @@ class NmtfController(TableSlave):
         return math.nan if state.plan is None else getattr(state.plan, name)
 
     def plus_count(self, name: str) -> int:
-        """replans or replans_missed; 0 under law 0."""
+        """An NMTF+ counter (replans, missed, stale, bridged, replans_late); 0 under law 0."""
         return getattr(self._state, name) if isinstance(self._state, plus.PlusState) else 0
+
+    def plus_wall(self) -> float:
+        """replan_wall_max; 0 under law 0."""
+        return self._state.replan_wall_max if isinstance(self._state, plus.PlusState) else 0.0
 
     def torque(self, j: int) -> float:
         """u[j]: the last sample's torque; before initialization the holding torque of the current input q."""
@@ -452,8 +472,19 @@ class NmtfController(TableSlave):
                          Fmi2Status.ok)
             if new.missed != old.missed:
                 self.log_once("replan-missed", f"NMTF+: the re-plan at t = {t!r} s did not converge within "
-                              f"plan_max_iter = {self._plan_max_iter} iterations; the previous plan is kept "
+                              f"plan_max_iter = {self._plan_max_iter} iterations, nor from a straight line within "
+                              f"{plus.DEFAULTS.first_max_iter}; the law keeps what it applies (a plan still "
+                              "watched against the measured state, or the paper's law) and re-plans one period on "
                               "(counted in replans_missed; logged once per run)")
+            if new.stale != old.stale:
+                how = "the paper's law bridges" if new.bridge is not None else "the plan is kept"
+                self.log(f"NMTF+: at t = {t!r} s the measured state had left the plan's prediction by more than "
+                         f"{100 * plus.DEFAULTS.stale_tolerance:g} % of its cost: re-planned from it at once ({how} "
+                         f"until the new plan applies at t = {t + self._replan_period!r} s)", Fmi2Status.ok)
+            if new.replans_late and not old.replans_late:
+                self.log_once("replan-late", f"NMTF+: a re-plan took {new.replan_wall_max!r} s of wall time at t = "
+                              f"{t!r} s, more than replan_period = {self._replan_period!r} s: the modelled latency "
+                              "is optimistic on this machine (counted in replans_late; logged once per run)")
             return
         for j in range(3):
             if new.mode[j] != old.mode[j]:

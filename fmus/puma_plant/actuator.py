@@ -11,6 +11,7 @@ Both default to nothing: with no fault and ``tau_ext = 0`` :func:`advance` is ``
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -69,7 +70,7 @@ class ActuatorFault:
 
     def describe(self) -> str:
         what = "no torque (a dropout)" if self.scale == 0.0 else f"{self.scale:g} of its command"
-        return (f"actuator fault declared: joint {self.joint} delivers {what} over [{self.start!r}, {self.end!r}) s")
+        return f"joint {self.joint} delivers {what} over [{self.start!r}, {self.end!r}) s"
 
 
 NO_FAULT = ActuatorFault()
@@ -81,7 +82,7 @@ def pieces(fault: ActuatorFault, t: float, h: float) -> list[tuple[float, float]
     if fault.declared:
         cuts += [c for c in (fault.start, fault.end) if t < c < t + h]
     cuts.append(t + h)
-    return [(a, b - a) for a, b in zip(cuts, cuts[1:], strict=False)]
+    return [(a, b - a) for a, b in itertools.pairwise(cuts)]
 
 
 def advance(model: dynamics.ArmModel, x: tuple[float, ...], u: Vec3, t: float, h: float, max_step: float,

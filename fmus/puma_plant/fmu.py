@@ -2,7 +2,8 @@
 
 Each doStep holds the (saturated) torque over the step and integrates with ``dynamics.integrate``
 (equal RK4 substeps <= ``integrator.max_step``); a joint past its range stops at the limit
-(``dynamics.clamp_to_range``). See ``readme.md`` for the equations and the variable table.
+(``dynamics.clamp_to_range``). A declared actuator fault (``fault.*``) and the external torque ``tau_ext``
+act as ``actuator.advance`` says. See ``readme.md`` for the equations and the variable table.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from nmtf_fmi import (
 )
 
 import puma_plant
+from puma_plant import actuator
 from puma_plant.dynamics import (
     ArmModel,
     clamp_to_range,
@@ -46,6 +48,14 @@ def _positive(_slave: object, _j: int, value: float) -> str | None:
     return None if value > 0.0 else "must be > 0"
 
 
+def _fault_joint(_slave: object, _j: int, value: int) -> str | None:
+    return None if value in (0, 1, 2, 3) else "must be 0 (no fault) or a joint 1..3"
+
+
+def _non_negative(_slave: object, _j: int, value: float) -> str | None:
+    return None if value >= 0.0 else "must be >= 0"
+
+
 VARIABLES = (
     Variable("q", _OUT, _CONT, "joint {j} angle", unit="rad", display_unit="deg", size=3, attr="_x",
              min=_Q_MIN, max=_Q_MAX, initial_depends_on=("q0[j]",)),
@@ -55,10 +65,16 @@ VARIABLES = (
              size=3, attr="_u", start=0.0),
     Variable("qdd", _OUT, _CONT, "joint {j} angular acceleration under the torque u_applied", unit="rad/s2",
              display_unit="deg/s2", size=3, get=lambda s, j: s.acceleration()[j],
-             initial_depends_on=(*_ARM, "u", "u_max")),
-    Variable("u_applied", _OUT, _CONT, "joint {j} torque held over the last step: u[{j}] saturated to "
-             "+-u_max[{j}]", unit="N.m", size=3, get=lambda s, j: s.applied_torque()[j],
-             initial_depends_on=("u[j]", "u_max[j]")),
+             initial_depends_on=(*_ARM, "u", "u_max", "tau_ext", "fault.joint", "fault.start",
+                                                    "fault.duration", "fault.scale")),
+    Variable("tau_ext", _IN, _CONT, "external torque added at joint {j} (a collision, a cable, a hand; not "
+             "limited by the actuator), held over each communication step", unit="N.m", size=3, attr="_tau_ext",
+             start=0.0),
+    Variable("u_applied", _OUT, _CONT, "joint {j} actuator torque over the last step: u[{j}] saturated to "
+             "+-u_max[{j}], times fault.scale while a fault of joint {j} lasts (the last part of a step the fault "
+             "starts or ends in); tau_ext not included", unit="N.m", size=3, get=lambda s, j: s.applied_torque()[j],
+             initial_depends_on=("u[j]", "u_max[j]", "fault.joint", "fault.start", "fault.duration",
+                                 "fault.scale")),
     Variable("energy.kinetic", _OUT, _CONT, "kinetic energy 1/2 qd' D(q) qd", unit="J",
              get=lambda s, _: kinetic_energy(s.arm(), s._x[:3], s._x[3:]), initial_depends_on=_ARM),
     Variable("energy.potential", _OUT, _CONT, "gravitational potential energy: sum of m g z, z measured "
@@ -75,6 +91,17 @@ VARIABLES = (
              on_set=lambda s: s.payload_changed()),
     Variable("u_max", _PAR, _FIXED, "actuator limit of joint {j}: |u_applied[{j}]| <= u_max[{j}]; >= 1e-6",
              unit="N.m", size=3, attr="_u_max", min=1e-6, check=_positive),
+    Variable("fault.joint", _PAR, _FIXED, "actuator fault: the joint whose actuator delivers only fault.scale of "
+             "its command over [fault.start, fault.start + fault.duration); 0: no fault (the default). A declared "
+             "fault is logged at initialization and when it starts and ends", type="Integer", attr="_fault_joint",
+             min=0, max=3, check=_fault_joint),
+    Variable("fault.start", _PAR, _FIXED, "actuator fault: when it starts (simulation time)", unit="s",
+             attr="_fault_start", min=0.0, check=_non_negative),
+    Variable("fault.duration", _PAR, _FIXED, "actuator fault: how long it lasts", unit="s",
+             attr="_fault_duration", min=0.0, check=_non_negative),
+    Variable("fault.scale", _PAR, _FIXED, "actuator fault: the share of the commanded (saturated) torque the "
+             "faulty joint delivers meanwhile, in [0, 1]; 0: a dropout", unit="1", attr="_fault_scale", min=0.0,
+             max=1.0),
     Variable("integrator.max_step", _PAR, _FIXED, "longest internal RK4 substep; a communication step is "
              f"split into equal substeps no longer than this, at most {MAX_SUBSTEPS} per doStep; >= {MIN_STEP} s",
              unit="s", attr="_max_step", min=MIN_STEP, check=_positive),
@@ -93,8 +120,9 @@ class PumaPlant(TableSlave):
     variables = VARIABLES
     shipped_modules = ("puma_plant", "nmtf_fmi")
     state_attributes = ("_q0", "_qd0", "_payload_mass", "_payload_offset", "_u_max", "_max_step",
-                        "_u", "_x", "_u_held", "_pinned")
-    derived_attributes = ("_model", "_qdd_cache")
+                        "_u", "_x", "_u_held", "_pinned", "_tau_ext", "_fault_joint", "_fault_start",
+                        "_fault_duration", "_fault_scale", "_fault_was")
+    derived_attributes = ("_model", "_qdd_cache", "_fault")
 
     def __init__(self, **kwargs: object) -> None:
         super().__init__(**kwargs)
@@ -108,6 +136,10 @@ class PumaPlant(TableSlave):
         self._x = (*self._q0, *self._qd0)  # (q1, q2, q3, qd1, qd2, qd3)
         self._u_held = (0.0, 0.0, 0.0)  # torque applied over the last step
         self._pinned: tuple[int, ...] = ()  # joints (0-based) stopped at a limit in the last step
+        self._tau_ext = [0.0, 0.0, 0.0]
+        self._fault_joint, self._fault_start, self._fault_duration, self._fault_scale = 0, 0.0, 0.0, 0.0
+        self._fault: actuator.ActuatorFault | None = None  # built at initialization where one is declared
+        self._fault_was = False  # the fault acted over the last step (for its start and end messages)
         self._model: ArmModel | None = None
         self._qdd_cache: tuple | None = None
         self.register_table()
@@ -119,12 +151,19 @@ class PumaPlant(TableSlave):
         self._x = (*self._q0, *self._qd0)
         self._model = self.arm()
         self._u_held = self._saturated(log=False)
+        self._fault, self._fault_was = self.fault(), False
+        if self._fault is not None:
+            self.log(f"actuator fault declared: {self._fault.describe()} (fault.joint = {self._fault.joint})",
+                     Fmi2Status.warning)
 
     def step(self, current_time: float, step_size: float) -> bool:
         """Hold the saturated torque over the step, integrate, stop joints at their limits."""
         u1, u2, u3 = self._u
         if not (_isfinite(u1) and _isfinite(u2) and _isfinite(u3)):
             return self._refuse_torque(current_time)
+        e1, e2, e3 = self._tau_ext
+        if not (_isfinite(e1) and _isfinite(e2) and _isfinite(e3)):
+            return self._refuse_torque(current_time, "tau_ext")
         m1, m2, m3 = self._u_max
         within = -m1 <= u1 <= m1 and -m2 <= u2 <= m2 and -m3 <= u3 <= m3
         u = (u1, u2, u3) if within else self._saturated(log=True)
@@ -134,22 +173,31 @@ class PumaPlant(TableSlave):
                                f"substeps of integrator.max_step = {self._max_step!r} s, more than {MAX_SUBSTEPS} in "
                                "one call: use shorter communication steps; step refused, state unchanged",
                                Fmi2Status.discard)
-        x = integrate(self._model, self._x, u, step_size, self._max_step)
+        fault = self._fault
+        if fault is None and e1 == 0.0 and e2 == 0.0 and e3 == 0.0:  # the ideal actuator: the hot path
+            x, applied = integrate(self._model, self._x, u, step_size, self._max_step), u
+        else:
+            fault = fault or actuator.NO_FAULT
+            x, applied = actuator.advance(self._model, self._x, u, current_time, step_size, self._max_step, fault,
+                                          (e1, e2, e3))
         if not _isfinite(x[0] + x[1] + x[2] + x[3] + x[4] + x[5]):
             return self.refuse(f"integrating from t = {current_time!r} s over {step_size!r} s gave a non-finite "
                                "state; step refused, state unchanged (try a smaller integrator.max_step)")
         x, hit = clamp_to_range(x, _Q_MIN, _Q_MAX)
         if hit or self._pinned:
             self._note_limits(hit, x, current_time + step_size)
+        if fault is not None and fault.declared:
+            self._note_fault(fault, current_time, step_size)
         self._x = x
-        self._u_held = u
+        self._u_held = applied
         return True
 
     def state_restored(self) -> None:
-        """Rebuild the arm model and drop the acceleration cache."""
+        """Rebuild the arm model and the fault and drop the acceleration cache."""
         self._model = None
         self._model = self.arm()
         self._qdd_cache = None
+        self._fault = self.fault() if self._initialized else None
 
     # ---- values for the outputs and setters ------------------------------------------------------------------
 
@@ -158,6 +206,12 @@ class PumaPlant(TableSlave):
         if self._model is None:
             self._model = ArmModel.from_params(PARAMS.with_payload(self._payload_mass, self._payload_offset))
         return self._model
+
+    def fault(self) -> actuator.ActuatorFault | None:
+        """The declared actuator fault, None where the parameters declare none."""
+        f = actuator.ActuatorFault(int(self._fault_joint), self._fault_start, self._fault_duration,
+                                   self._fault_scale)
+        return f if f.declared else None
 
     def applied_torque(self) -> tuple[float, float, float]:
         """Torque held over the last step; before initialization, the saturated current input."""
@@ -192,9 +246,20 @@ class PumaPlant(TableSlave):
             out.append(v)
         return out[0], out[1], out[2]
 
-    def _refuse_torque(self, t: float) -> bool:
-        bad = ", ".join(f"{fmi_name('u', j)} = {v!r}" for j, v in enumerate(self._u) if not _isfinite(v))
+    def _refuse_torque(self, t: float, base: str = "u") -> bool:
+        values = self._u if base == "u" else self._tau_ext
+        bad = ", ".join(f"{fmi_name(base, j)} = {v!r}" for j, v in enumerate(values) if not _isfinite(v))
         return self.refuse(f"torque input {bad} N.m is not finite: step from t = {t!r} s refused, state unchanged")
+
+    def _note_fault(self, fault: actuator.ActuatorFault, t: float, h: float) -> None:
+        """Log the fault's start and end as the steps cross them."""
+        acting = any(fault.active(a + 0.5 * n) for a, n in actuator.pieces(fault, t, h))
+        if acting and not self._fault_was:
+            self.log(f"actuator fault active from t = {max(t, fault.start)!r} s: {fault.describe()}",
+                     Fmi2Status.warning)
+        elif self._fault_was and not acting:
+            self.log(f"actuator fault of joint {fault.joint} ended at t = {fault.end!r} s", Fmi2Status.warning)
+        self._fault_was = acting
 
     def _note_limits(self, hit: tuple[int, ...], x: tuple[float, ...], t: float) -> None:
         for j in hit:

@@ -9,6 +9,11 @@ Ordering at every sample t_k = k h (h = the controller's sample period):
   the end of the previous step, so the loop has one sample of delay (what a parallel master such as
   libcosim's fixed-step algorithm does).
 
+The master can play two things of the real world: an external torque pulse (``disturbance``), fed into the plant's
+``tau_ext`` over the communication steps that start inside its window, and a host that leaves the controller's
+inputs at their start values until the first step (``initial_inputs = "start-values"``; the default,
+``"propagate"``, sets them to the plant's initial outputs before ``exitInitializationMode``).
+
 Nothing here prints; the FMUs' log messages go to the ``orchestrator.fmu`` logger.
 """
 
@@ -30,6 +35,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 from fmpy.logging import addLoggerProxy
 from nmtf_controller.pi_loop import COUPLINGS
+from puma_plant.actuator import NO_PULSE, NO_TORQUE, TorquePulse
 
 from ..metrics import REST_ANGLE, REST_SPEED
 from .fmu_cache import FmuCache, default_cache
@@ -42,6 +48,8 @@ _RAW = CFUNCTYPE(c_int)  # a C function returning fmi2Status, arguments as given
 
 PLANT_OUT = [f"q[{j}]" for j in (1, 2, 3)] + [f"qd[{j}]" for j in (1, 2, 3)]
 U = [f"u[{j}]" for j in (1, 2, 3)]
+TAU_EXT = [f"tau_ext[{j}]" for j in (1, 2, 3)]
+INITIAL_INPUTS = ("propagate", "start-values")  # how the controller's inputs are set at initialisation
 SYNC_OUT = [f"lambda_j[{j}]" for j in (1, 2, 3)] + ["T_sync"]
 CTRL_OUT_REAL = [*U, *SYNC_OUT]  # one getReal per sample
 CTRL_OUT_INT = [f"mode[{j}]" for j in (1, 2, 3)]
@@ -52,8 +60,8 @@ PLANT_MORE = ([f"qdd[{j}]" for j in (1, 2, 3)] + [f"u_applied[{j}]" for j in (1,
 CTRL_MORE_BOOL = [f"sync_ok[{j}]" for j in (1, 2, 3)]
 CTRL_MORE_INT = ["samples"]
 MORE_COLUMNS = [*PLANT_MORE, *CTRL_MORE_BOOL, *CTRL_MORE_INT]
-CTRL_FINAL_REAL = ["plan_T", "plan_J", "payload_estimate"]  # read once, at the end of a run (NMTF+)
-CTRL_FINAL_INT = ["replans", "replans_missed"]
+CTRL_FINAL_REAL = ["plan_T", "plan_J", "payload_estimate", "replan_wall_max"]  # read once, at the end of a run (NMTF+)
+CTRL_FINAL_INT = ["replans", "replans_missed", "replans_surprised", "bridged_samples", "replans_late"]
 
 
 class CoSimError(RuntimeError):
@@ -156,6 +164,8 @@ class CoSimSetup:
     rest_hold: float = 0.0  # s; > 0: stop once every joint is at rest at q_target for this long
     q_target: tuple[float, float, float] | None = None  # rad, for the rest test
     record_all: bool = False  # also record MORE_COLUMNS (two more FMI calls and the plant's qdd per sample)
+    disturbance: TorquePulse = NO_PULSE  # fed into the plant's tau_ext
+    initial_inputs: str = "propagate"  # or "start-values": the controller's inputs are not set before its first step
 
 
 @dataclass
@@ -244,6 +254,8 @@ def run(setup: CoSimSetup, cache: FmuCache | None = None) -> Recording:
     """
     if setup.coupling not in COUPLINGS:
         raise ValueError(f"coupling must be one of {', '.join(COUPLINGS)}, got {setup.coupling!r}")
+    if setup.initial_inputs not in INITIAL_INPUTS:
+        raise ValueError(f"initial_inputs must be one of {', '.join(INITIAL_INPUTS)}, got {setup.initial_inputs!r}")
     started = time.perf_counter()
     sigint = _SigintWatch()
     cache = cache or default_cache()
@@ -270,12 +282,16 @@ def run(setup: CoSimSetup, cache: FmuCache | None = None) -> Recording:
         c_in, c_out = _Port(ctrl, PLANT_OUT), _Port(ctrl, CTRL_OUT_REAL)
         c_mode = _Port(ctrl, CTRL_OUT_INT, "Integer")
         more = _more_ports(plant, ctrl) if setup.record_all else None
+        pulse = setup.disturbance
+        ext = _Port(plant, TAU_EXT) if pulse.joint else None
+        ext_now = NO_TORQUE
         plant_step, ctrl_step = _stepper(plant), _stepper(ctrl)
         # initialise the plant first, then the controller with the plant's initial outputs as its inputs
         current = plant
         _initialise(plant, setup.plant_params)
         current = ctrl
-        _initialise(ctrl, {**dict(zip(PLANT_OUT, y.get(), strict=True)), **setup.controller_params})
+        start_inputs = {} if setup.initial_inputs == "start-values" else dict(zip(PLANT_OUT, y.get(), strict=True))
+        _initialise(ctrl, {**start_inputs, **setup.controller_params})
         u_view, tail = c_out.view(U), c_out.view(SYNC_OUT)
         held = (c_double * 3)(*c_out.get()[:3])  # jacobi: what the plant holds over the first sample
         gauss_seidel, sub, m = setup.coupling == "gauss-seidel", h / setup.plant_steps, setup.plant_steps
@@ -306,6 +322,9 @@ def run(setup: CoSimSetup, cache: FmuCache | None = None) -> Recording:
             current = plant
             u_in.set(applied)
             for i in range(m):
+                if ext is not None and pulse.at(t + i * sub) != ext_now:
+                    ext_now = pulse.at(t + i * sub)
+                    ext.set((c_double * 3)(*ext_now))
                 plant_step(t + i * sub, sub)
             if not gauss_seidel:
                 held[:] = u_view
