@@ -426,6 +426,10 @@ def add_bench(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--random", type=int, default=0, metavar="N",
                    help="also NMTF and NMTF+ on N seeded random moves (seed 1, every other one with the full load) "
                    "against each move's optimum; docs/benchmarks.md uses 30 (about 6 min)")
+    p.add_argument("--robustness", action="store_true",
+                   help="also the robustness table: 20 ms actuator dropouts of each joint of cases I-III and a host "
+                   "that leaves the controller's inputs at their start values, NMTF and NMTF+ against each run's "
+                   "hindsight bound (and, with --random, the random moves again with that host)")
     _fmus_arg(p)
     return p
 
@@ -446,11 +450,12 @@ def cmd_bench(args: argparse.Namespace) -> int:
             raise FileNotFoundError(f"no FMU at {fmu} (build it with 'nmtf build-fmus')")
     options = [*(["--doc", str(args.doc)] if args.doc else []), *(["--grid", str(args.grid)]
                                                                    if args.grid != DEFAULT_GRID else []),
-               *(["--random", str(random_moves)] if random_moves else [])]
+               *(["--random", str(random_moves)] if random_moves else []),
+               *(["--robustness"] if args.robustness else [])]
     command = " ".join(["nmtf bench", *args.cases, *options])
     text, files = run_bench(args.cases, args.out, args.doc, args.grid, not args.no_optimum, not args.no_timing,
                             fmu, args.episodes, command, log=lambda m: print(m, file=sys.stderr),
-                            random_moves=random_moves)
+                            random_moves=random_moves, robust=args.robustness)
     print(text)
     for path in files:
         print(f"wrote {path}")

@@ -65,6 +65,12 @@ def plant_parameters(s: Scenario) -> dict[str, float]:
     return out
 
 
+def world(s: Scenario) -> dict[str, Any]:
+    """What departs from the plan in ``s``, as ``run_inprocess`` takes it: the fault, the external torque and the
+    controller's inputs at initialisation."""
+    return {"fault": s.fault, "pulse": s.disturbance, "start_inputs": start_inputs(s)}
+
+
 def start_inputs(s: Scenario) -> tuple[tuple[float, ...], tuple[float, ...]] | None:
     """What the controller measures at initialisation under ``run.initial_inputs``: None where the host propagates
     the plant's initial outputs; else the controller FMU's start values of q and qd."""

@@ -117,6 +117,7 @@ class PlusContext:
     arm: Puma600  # the believed arm (its payload is the estimate's start)
     first: nlp.Solver
     replan: nlp.Solver
+    rescue: nlp.Solver  # a re-plan's second try, from a straight line with the first plan's budget
     basis: tuple[dynamics.ArmModel, dynamics.ArmModel] = field(init=False)  # the arm with 0 and `unit` kg
     unit: float = field(init=False)  # kg, the basis payload
     weights: Vec3 = field(init=False)  # the estimator's 1 / u_max^2 per joint
@@ -124,6 +125,8 @@ class PlusContext:
     _models: dict[float, tuple[dynamics.ArmModel, Vec3]] = field(init=False, default_factory=dict, compare=False,
                                                                  repr=False)
     _finals: dict[float, nmtf.JointParams] = field(init=False, default_factory=dict, compare=False, repr=False)
+    timings: list[tuple[str, float]] | None = field(default=None, compare=False, repr=False)  # a benchmark sets a
+    # list: ("regular" or "surprise", wall s) of every re-plan (all the solves it took)
 
     def __post_init__(self) -> None:
         off = self.arm.payload.offset
@@ -180,14 +183,15 @@ def replan_samples(replan_period: float, sample_period: float, input_delay: int 
 def make_context(cfg: ControllerConfig, pcfg: PlusConfig, arm: Puma600) -> PlusContext:
     """Solvers from the compiled problem (compiled on this machine once if it is not shipped)."""
     lib = nlp.find_library()
-    return PlusContext(cfg, pcfg, arm, _solver(pcfg.first_max_iter, lib, True), _solver(pcfg.max_iter, lib, False))
+    return PlusContext(cfg, pcfg, arm, _solver(pcfg.first_max_iter, lib, True), _solver(pcfg.max_iter, lib, False),
+                       _solver(pcfg.first_max_iter, lib, True, "rescue"))
 
 
-_SOLVERS: dict[tuple[int, bool, str], nlp.Solver] = {}  # per process: loading the library takes ~20 ms
+_SOLVERS: dict[tuple[int, bool, str, str], nlp.Solver] = {}  # per process: loading the library takes ~20 ms
 
 
-def _solver(max_iter: int, lib, cold: bool) -> nlp.Solver:
-    key = (max_iter, cold, str(lib))
+def _solver(max_iter: int, lib, cold: bool, role: str = "") -> nlp.Solver:
+    key = (max_iter, cold, str(lib), role)
     if key not in _SOLVERS:
         _SOLVERS[key] = nlp.Solver(max_iter, lib, cold)
     return _SOLVERS[key]
@@ -364,7 +368,7 @@ def _replan(ctx: PlusContext, payload: float, x_a: tuple[float, ...], t_a: float
         new, ok = _solve(ctx, ctx.replan, payload, x_a, resampled(warm, t_a), t_a)
     if not ok:
         model = ctx.model(payload)
-        cold, ok = _solve(ctx, ctx.first, payload, x_a, straight_guess(model, ctx.cfg, x_a,
+        cold, ok = _solve(ctx, ctx.rescue, payload, x_a, straight_guess(model, ctx.cfg, x_a,
                                                                        bang_time(model, ctx.cfg, x_a)), t_a)
         new = cold if ok or new is None else new
     return new, ok
@@ -422,6 +426,8 @@ def step(ctx: PlusContext, state: PlusState, q: Vec3, qd: Vec3) -> tuple[Vec3, P
             new, ok = _replan(ctx, payload, x_a, t_a, draft if draft is not None else plan)
         wall = time.perf_counter() - started
         wall_max, late = max(wall_max, wall), late + (wall > pc.replan_period)
+        if ctx.timings is not None:
+            ctx.timings.append(("surprise" if surprised else "regular", wall))
         if ok:
             pending, draft, replans = new, None, replans + 1
         else:

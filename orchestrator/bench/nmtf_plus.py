@@ -30,7 +30,7 @@ from puma_plant.params import Puma600, load_puma600
 
 from .. import scenario as scenarios
 from ..cosim.inprocess import Record, run_inprocess
-from ..mapping import believed_arm, controller_config, plant_arm, plus_config
+from ..mapping import believed_arm, controller_config, plant_arm, plus_config, world
 from .cases import metrics
 
 REST_WITHIN = 2.0  # s: every random move must be at rest by then
@@ -76,19 +76,21 @@ def run_plus(s: scenarios.Scenario, plant: Puma600, believed: Puma600, cfg: nmtf
     """NMTF+ on the scenario (its controller.* NMTF+ settings, or the defaults), timed."""
     pcfg = plus_config(with_plus(s))
     started = time.perf_counter()
-    ctx = plus.make_context(cfg, pcfg, believed)
+    ctx = replace(plus.make_context(cfg, pcfg, believed), timings=[])
     context_s = time.perf_counter() - started
-    ctx.first.timings, ctx.replan.timings = [], []
-    rec = run_inprocess(plant, believed, cfg, s.move.q0, s.move.qd0, t_end, s.plant.max_step, plus_ctx=ctx)
-    first, replans = ctx.first.timings, ctx.replan.timings
-    ctx.first.timings = ctx.replan.timings = None
+    ctx.first.timings, ctx.replan.timings, ctx.rescue.timings = [], [], []
+    rec = run_inprocess(plant, believed, cfg, s.move.q0, s.move.qd0, t_end, s.plant.max_step, plus_ctx=ctx,
+                        **world(s))
+    first, iterations = ctx.first.timings, ctx.replan.timings + ctx.rescue.timings
+    replans = [sec for _, sec in ctx.timings]  # each re-plan's wall time, all its solves
+    ctx.first.timings = ctx.replan.timings = ctx.rescue.timings = None
     first_plan = plus.first_plan(ctx, s.move.q0, s.move.qd0).plan  # the same (deterministic) plan, untimed
     lam = s.controller.lam
     m = metrics(rec.t, rec.q, rec.qd, rec.u, s.move.q_target, lam, plant.u_max)
     t_dead = sum(sec for _, sec in first)
     g0 = dynamics.gravity(dynamics.ArmModel.from_params(plant), s.move.q0)
-    return PlusRun(rec, m, t_dead, sum(it for it, _ in first), tuple(sec for _, sec in replans),
-                   tuple(it for it, _ in replans), context_s, first_plan, t_dead * (lam + sum(abs(v) for v in g0)))
+    return PlusRun(rec, m, t_dead, sum(it for it, _ in first), tuple(replans), tuple(it for it, _ in iterations),
+                   context_s, first_plan, t_dead * (lam + sum(abs(v) for v in g0)))
 
 
 # ---- random moves --------------------------------------------------------------------------------------------
@@ -143,7 +145,7 @@ def study(moves: list[scenarios.Scenario], grid: int, log=lambda _m: None) -> li
         plant, believed = plant_arm(s), believed_arm(s)
         cfg = controller_config(s)
         lam, qf = s.controller.lam, s.move.q_target
-        rec = run_inprocess(plant, believed, cfg, s.move.q0, s.move.qd0, REST_WITHIN, s.plant.max_step)
+        rec = run_inprocess(plant, believed, cfg, s.move.q0, s.move.qd0, REST_WITHIN, s.plant.max_step, **world(s))
         m = metrics(rec.t, rec.q, rec.qd, rec.u, qf, lam, plant.u_max)
         p = run_plus(s, plant, believed, cfg, REST_WITHIN)
         problem = optimum.Problem(plant, s.move.q0, qf, lam, s.move.qd0)

@@ -49,10 +49,11 @@ def to_json(results: list[CaseResult], costs, env) -> dict[str, Any]:
 
 def run_bench(args: Sequence[str], out_dir: Path, doc: Path | None = None, grid: int = DEFAULT_GRID,
               optimal: bool = True, timing: bool = True, fmu_path: Path | None = None, episodes: int = 5,
-              command: str = "nmtf bench", log: Log = lambda _m: None, random_moves: int = 0
-              ) -> tuple[str, list[Path]]:
-    """Run every case (and ``random_moves`` seeded random moves, with CasADi), write ``bench.md`` and
-    ``bench.json`` into out_dir (and the doc region); return the Markdown and the files written."""
+              command: str = "nmtf bench", log: Log = lambda _m: None, random_moves: int = 0,
+              robust: bool = False) -> tuple[str, list[Path]]:
+    """Run every case (and ``random_moves`` seeded random moves, with CasADi; with ``robust`` the robustness
+    table, and the random moves again with the start-value host), write ``bench.md`` and ``bench.json`` into
+    out_dir (and the doc region); return the Markdown and the files written."""
     started = time.perf_counter()
     cases = cases_from_args(args)
     cache: dict = {}
@@ -61,6 +62,18 @@ def run_bench(args: Sequence[str], out_dir: Path, doc: Path | None = None, grid:
     if random_moves and optimal and have("casadi"):
         study = nmtf_plus.study(nmtf_plus.random_moves(random_moves, RANDOM_SEED), grid, log)
         random_lines = nmtf_plus.study_lines(study, RANDOM_SEED)
+    robust_rows, robust_lines, start_study = [], None, []
+    if robust and optimal and have("casadi"):
+        from . import robustness  # needs casadi
+
+        robust_rows = robustness.study(grid, log)
+        robust_lines = robustness.lines(robust_rows)
+        if random_moves:
+            moves = [dataclasses.replace(m, run=dataclasses.replace(m.run, initial_inputs="start-values"))
+                     for m in nmtf_plus.random_moves(random_moves, RANDOM_SEED)]
+            start_study = nmtf_plus.study(moves, grid, log)
+            robust_lines += ["", "The same random moves with the start-value host:", "",
+                             *nmtf_plus.study_lines(start_study, RANDOM_SEED)]
     costs = online_costs(fmu_path, episodes, log=log) if timing else None
     solves = [c["fine"]["seconds"] for r in results for c in r.convergence if c["problem"] == "time-fuel"]
     if costs is not None and solves:
@@ -68,12 +81,14 @@ def run_bench(args: Sequence[str], out_dir: Path, doc: Path | None = None, grid:
                       "p99_us": None, "once_ms": 1e3 * float(np.median(solves)),
                       "note": f"median over the {len(solves)} cases; open loop, no feedback"})
     env = environment()
-    text = render(results, costs, env, command, time.perf_counter() - started, grid, random_lines)
+    text = render(results, costs, env, command, time.perf_counter() - started, grid, random_lines, robust_lines)
     out_dir.mkdir(parents=True, exist_ok=True)
     md, js = out_dir / "bench.md", out_dir / "bench.json"
     md.write_text("# nmtf bench\n\n" + text + "\n")
     data = to_json(results, costs, env)
     data["random_moves"] = json_ready([dataclasses.asdict(m) for m in study])
+    data["robustness"] = json_ready([dataclasses.asdict(r) for r in robust_rows])
+    data["random_moves_start_values"] = json_ready([dataclasses.asdict(m) for m in start_study])
     js.write_text(json.dumps(data, indent=1))
     files = [md, js]
     if doc is not None:
