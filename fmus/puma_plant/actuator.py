@@ -77,11 +77,12 @@ NO_FAULT = ActuatorFault()
 
 
 def pieces(fault: ActuatorFault, t: float, h: float) -> list[tuple[float, float]]:
-    """[t, t + h] cut at the fault's start and end: (start, length) of each piece."""
-    cuts = [t]
-    if fault.declared:
-        cuts += [c for c in (fault.start, fault.end) if t < c < t + h]
-    cuts.append(t + h)
+    """[t, t + h] cut at the fault's start and end: (start, length) of each piece (one piece of exactly h where the
+    step crosses neither)."""
+    inner = [c for c in (fault.start, fault.end) if t < c < t + h] if fault.declared else []
+    if not inner:
+        return [(t, h)]
+    cuts = [t, *inner, t + h]
     return [(a, b - a) for a, b in itertools.pairwise(cuts)]
 
 

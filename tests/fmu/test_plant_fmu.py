@@ -91,6 +91,11 @@ EXPECTED = {  # name: (causality, variability, initial, unit)
     "payload.offset": ("parameter", "fixed", "exact", "m"),
     **{f"u_max[{j}]": ("parameter", "fixed", "exact", "N.m") for j in (1, 2, 3)},
     "integrator.max_step": ("parameter", "fixed", "exact", "s"),
+    **{f"tau_ext[{j}]": ("input", "continuous", "exact", "N.m") for j in (1, 2, 3)},
+    "fault.joint": ("parameter", "fixed", "exact", None),
+    "fault.start": ("parameter", "fixed", "exact", "s"),
+    "fault.duration": ("parameter", "fixed", "exact", "s"),
+    "fault.scale": ("parameter", "fixed", "exact", "1"),
 }
 
 

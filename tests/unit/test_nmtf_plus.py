@@ -74,7 +74,7 @@ def test_the_uncompiled_problem_gives_the_compiled_solution() -> None:
     """Without a compiled library NMTF+ solves the same problem, only slower."""
     ctx = context()
     compiled = plus.first_plan(ctx, Q0, (0.0, 0.0, 0.0)).plan
-    slow = plus.PlusContext(ctx.cfg, ctx.pcfg, ARM, plan.Solver(300, None, cold=True), ctx.replan)
+    slow = plus.PlusContext(ctx.cfg, ctx.pcfg, ARM, plan.Solver(300, None, cold=True), ctx.replan, ctx.rescue)
     assert ctx.first.compiled and not slow.first.compiled
     other = plus.first_plan(slow, Q0, (0.0, 0.0, 0.0)).plan
     assert abs(other.J - compiled.J) < 1e-6 * compiled.J and abs(other.T - compiled.T) < 1e-5 * compiled.T
@@ -126,16 +126,34 @@ def test_without_estimation_the_believed_payload_is_kept() -> None:
     assert state.payload == 0.0
 
 
-def test_a_re_plan_that_misses_its_budget_keeps_the_applied_plan_and_is_counted() -> None:
-    ctx = context(max_iter=1)  # no re-plan converges in one iteration
+def test_a_re_plan_that_misses_its_budget_is_tried_again_at_once_from_a_straight_line() -> None:
+    ctx = context(max_iter=1)  # no warm re-plan converges in one iteration; the straight-line retry does
     state = plus.first_plan(ctx, Q0, (0.0, 0.0, 0.0))
     first = state.plan
     x = (*Q0, 0.0, 0.0, 0.0)
     for _ in range(45):
         u, state = plus.step(ctx, state, x[:3], x[3:])
         x = dynamics.rk4_step(MODEL, x, u, 1e-3)
-    assert state.plan is first and state.pending is None
-    assert state.missed == 3 and state.replans == 0 and state.draft is not None
+    assert state.plan is not first and state.plan.t0 == pytest.approx(0.04)
+    assert state.missed == 0 and state.replans == 3 and state.bridge is None
+
+
+def starved(ctx: plus.PlusContext) -> plus.PlusContext:
+    """The context with re-plans that never converge (one iteration for the warm try and for the retry)."""
+    lib = plan.find_library()
+    return plus.PlusContext(ctx.cfg, ctx.pcfg, ARM, ctx.first, plan.Solver(1, lib), plan.Solver(1, lib, cold=True))
+
+
+def test_when_no_re_plan_converges_the_plan_is_kept_while_the_arm_follows_it() -> None:
+    ctx = starved(context())
+    state = plus.first_plan(ctx, Q0, (0.0, 0.0, 0.0))
+    first = state.plan
+    x = (*Q0, 0.0, 0.0, 0.0)
+    for _ in range(45):
+        u, state = plus.step(ctx, state, x[:3], x[3:])
+        x = dynamics.rk4_step(MODEL, x, u, 1e-3)
+    assert state.plan is first and state.pending is None and state.bridge is None
+    assert state.missed == 3 and state.replans == 0 and state.stale == 0 and state.draft is not None
 
 
 def test_replan_period_must_be_a_multiple_of_the_sample_period() -> None:
