@@ -376,7 +376,8 @@ def _parse_sweep(raw: Any, base: Scenario, where: str, force: bool = False) -> d
     for key, values in raw.items():
         table, _, name = key.partition(".")
         if table not in _SWEEPABLE or name not in _SCHEMA[table] or "_deg" in name:
-            raise ScenarioError(f"{where}: sweep.{key} is not a sweepable key ({', '.join(t + '.*' for t in _SWEEPABLE)})")
+            tables = ", ".join(f"{t}.*" for t in _SWEEPABLE)
+            raise ScenarioError(f"{where}: sweep.{key} is not a sweepable key ({tables})")
         if not isinstance(values, list) or not values:
             raise ScenarioError(f"{where}: sweep.{key} must be a non-empty list")
         checked = tuple(_check_table({name: v}, table, f"{where}: sweep")[name] for v in values)

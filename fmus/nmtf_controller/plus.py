@@ -10,8 +10,10 @@ The law (``law = 1`` of the controller FMU), as pure functions over an immutable
 3. **Re-plans** every ``replan_period`` P: at t_k the controller predicts, with its model, the state at
    t_k + P under the torques it will apply until then, and solves from that state; the new plan applies from
    t_k + P. The latency is one period whatever the wall time, so a run is deterministic. A solve that does not
-   converge within ``max_iter`` iterations keeps the previous plan and is counted as missed. Re-planning stops
-   once less than ``min_horizon`` would remain.
+   converge within ``max_iter`` iterations is tried again at once from a straight line with the first plan's
+   budget; where that fails too the re-plan is counted as missed and the law keeps what it applies (a plan
+   still watched by the guard, or the paper's law). Re-planning stops once less than ``min_horizon`` would
+   remain.
 4. **Payload estimate**: the dynamics are affine in the payload mass m (at the believed offset):
    u = tau_0(q, q', q'') + m b(q, q', q''). Over every sample interval the torque held is known and the
    motion measured (q'' from the difference of velocities, q and q' at the midpoint), so m is the weighted
@@ -22,6 +24,15 @@ The law (``law = 1`` of the controller FMU), as pure functions over an immutable
 6. **Input delay**: a parallel (Jacobi) master such as libcosim holds each output one sample later than it
    was computed. With ``input_delay = 1`` the law outputs at t the plan's torque for [t + dt, t + 2 dt], and
    the estimator and the prediction pair every interval with the torque the plant really held over it.
+7. **Never a stale plan**: at every sample the measured state is compared with the state the applied plan
+   predicts for now (at the first sample: the state the first plan was made from). The departure's worth is its
+   first-order effect on the plan's cost, sum_i |dJ/dx_i| |dx_i| with the costates the solver returns
+   (:func:`deviation_cost`). Past ``stale_tolerance`` (1 %) of the plan's J the law acts on the measured state
+   at once: it predicts, on its model, the state one period on under two feedback actions, keeping the plan or
+   handing over to the paper's law (pure state feedback, from the measured state), solves from both, and takes
+   the action whose cost over the period plus the new plan's J is lower; the new plan applies one period later,
+   as every plan does. Where neither converges the paper's law is in charge until a plan does. The re-plan a
+   surprise asks for is not restarted by the next sample's surprise (one solve at a time).
 """
 
 from __future__ import annotations
@@ -39,9 +50,6 @@ from .nmtf import NMTF, PI, ControllerConfig, NmtfState, pi_torque
 
 Vec3 = tuple[float, float, float]
 _NAN3 = (math.nan, math.nan, math.nan)
-import os
-
-_TRACE = bool(os.environ.get('PLUS_TRACE'))
 HANDOFF_TOLERANCE = 1e-6  # in sample periods: a plan ending this close after a sample ends at it
 STARTS = (1.0, 1.5, 0.75)  # the first plan's starts: straight lines of these times a rough duration
 EXCITATION_MIN = 1e-3  # sum of b' W b before the payload estimate is trusted (W = diag(1 / u_max^2))
@@ -61,7 +69,6 @@ class PlusConfig:
     min_horizon: float = 0.02  # s: no re-plan that would leave less than this
     input_delay: int = 0  # samples from an output to the plant applying it: 0 Gauss-Seidel, 1 Jacobi (parallel)
     stale_tolerance: float = 0.01  # re-plan at once when the prediction's error is worth this share of the plan's J
-    drop_tolerance: float = 0.1  # drop the plan for the paper's law when it is worth this share
 
 
 DEFAULTS = PlusConfig()
@@ -378,10 +385,10 @@ def step(ctx: PlusContext, state: PlusState, q: Vec3, qd: Vec3) -> tuple[Vec3, P
     """One sample of NMTF+: the torque to hold over the next sample and the next state.
 
     Following a plan, the law compares the measured state with the plan's prediction for now
-    (:func:`deviation_cost`); past ``stale_tolerance`` of the plan's cost the plan (and any plan made from its
-    prediction) is dropped, the paper's law takes over from the measured state, and a re-plan starts at once from
-    the state that law will reach one period later. A re-plan that misses its budget is tried again at once from a
-    straight line; where that fails too, the law keeps what it applies (a plan still guarded, or the paper's law).
+    (:func:`deviation_cost`); past ``stale_tolerance`` of the plan's cost it re-plans at once, keeping the plan or
+    handing over to the paper's law meanwhile, whichever completes cheaper on the model (item 7 of the module's
+    docstring). A re-plan that misses its budget is tried again at once from a straight line; where that fails
+    too, the law keeps what it applies (a plan still guarded, or the paper's law).
     """
     cfg, pc, dt = ctx.cfg, ctx.pcfg, ctx.cfg.sample_period
     t = state.k * dt
@@ -400,8 +407,6 @@ def step(ctx: PlusContext, state: PlusState, q: Vec3, qd: Vec3) -> tuple[Vec3, P
     due, surprised = state.k >= next_replan, False
     if moving and bridge is None and plan is not None and not forced:
         cost = deviation_cost(ctx, state, plan, x, t, payload)
-        if _TRACE:
-            print(f"t {t:.3f} dev {cost:.4g} J {plan.J:.4g}")
         surprised = cost > pc.stale_tolerance * plan.J
     if moving and (surprised or (due and (bridge is not None or plan.t_end - (t + pc.replan_period)
                                           >= pc.min_horizon))):
@@ -412,7 +417,7 @@ def step(ctx: PlusContext, state: PlusState, q: Vec3, qd: Vec3) -> tuple[Vec3, P
             x_a, spent = _predict(ctx, payload, plan, x, t, state.u_prev)
             kept, ok = _replan(ctx, payload, x_a, t_a, plan)
             x_b, spent_b = _predict_bridge(ctx, payload, NmtfState(), x, state.u_prev)
-            handed, ok_b = _replan(ctx, payload, x_b, t_a, None)
+            handed, ok_b = _replan(ctx, payload, x_b, t_a, plan)
             if (ok_b and (not ok or spent_b + handed.J < spent + kept.J)) or not (ok or ok_b):
                 plan, bridge, new, ok = None, NmtfState(), handed, ok_b
             else:

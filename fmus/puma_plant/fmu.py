@@ -63,18 +63,17 @@ VARIABLES = (
              attr="_x", offset=3, initial_depends_on=("qd0[j]",)),
     Variable("u", _IN, _CONT, "joint {j} actuator torque command (saturated to +-u_max[{j}])", unit="N.m",
              size=3, attr="_u", start=0.0),
-    Variable("qdd", _OUT, _CONT, "joint {j} angular acceleration under the torque u_applied", unit="rad/s2",
+    Variable("qdd", _OUT, _CONT, "joint {j} angular acceleration under the torques held over the last step, "
+             "u_applied + tau_ext", unit="rad/s2",
              display_unit="deg/s2", size=3, get=lambda s, j: s.acceleration()[j],
-             initial_depends_on=(*_ARM, "u", "u_max", "tau_ext", "fault.joint", "fault.start",
-                                                    "fault.duration", "fault.scale")),
+             initial_depends_on=(*_ARM, "u", "u_max", "tau_ext")),
     Variable("tau_ext", _IN, _CONT, "external torque added at joint {j} (a collision, a cable, a hand; not "
              "limited by the actuator), held over each communication step", unit="N.m", size=3, attr="_tau_ext",
              start=0.0),
     Variable("u_applied", _OUT, _CONT, "joint {j} actuator torque over the last step: u[{j}] saturated to "
              "+-u_max[{j}], times fault.scale while a fault of joint {j} lasts (the last part of a step the fault "
              "starts or ends in); tau_ext not included", unit="N.m", size=3, get=lambda s, j: s.applied_torque()[j],
-             initial_depends_on=("u[j]", "u_max[j]", "fault.joint", "fault.start", "fault.duration",
-                                 "fault.scale")),
+             initial_depends_on=("u[j]", "u_max[j]")),
     Variable("energy.kinetic", _OUT, _CONT, "kinetic energy 1/2 qd' D(q) qd", unit="J",
              get=lambda s, _: kinetic_energy(s.arm(), s._x[:3], s._x[3:]), initial_depends_on=_ARM),
     Variable("energy.potential", _OUT, _CONT, "gravitational potential energy: sum of m g z, z measured "
@@ -121,7 +120,7 @@ class PumaPlant(TableSlave):
     shipped_modules = ("puma_plant", "nmtf_fmi")
     state_attributes = ("_q0", "_qd0", "_payload_mass", "_payload_offset", "_u_max", "_max_step",
                         "_u", "_x", "_u_held", "_pinned", "_tau_ext", "_fault_joint", "_fault_start",
-                        "_fault_duration", "_fault_scale", "_fault_was")
+                        "_fault_duration", "_fault_scale", "_fault_was", "_tau_held")
     derived_attributes = ("_model", "_qdd_cache", "_fault")
 
     def __init__(self, **kwargs: object) -> None:
@@ -137,6 +136,7 @@ class PumaPlant(TableSlave):
         self._u_held = (0.0, 0.0, 0.0)  # torque applied over the last step
         self._pinned: tuple[int, ...] = ()  # joints (0-based) stopped at a limit in the last step
         self._tau_ext = [0.0, 0.0, 0.0]
+        self._tau_held = (0.0, 0.0, 0.0)  # tau_ext held over the last step
         self._fault_joint, self._fault_start, self._fault_duration, self._fault_scale = 0, 0.0, 0.0, 0.0
         self._fault: actuator.ActuatorFault | None = None  # built at initialization where one is declared
         self._fault_was = False  # the fault acted over the last step (for its start and end messages)
@@ -151,6 +151,7 @@ class PumaPlant(TableSlave):
         self._x = (*self._q0, *self._qd0)
         self._model = self.arm()
         self._u_held = self._saturated(log=False)
+        self._tau_held = tuple(self._tau_ext)
         self._fault, self._fault_was = self.fault(), False
         if self._fault is not None:
             self.log(f"actuator fault declared: {self._fault.describe()} (fault.joint = {self._fault.joint})",
@@ -190,6 +191,7 @@ class PumaPlant(TableSlave):
             self._note_fault(fault, current_time, step_size)
         self._x = x
         self._u_held = applied
+        self._tau_held = (e1, e2, e3)
         return True
 
     def state_restored(self) -> None:
@@ -220,9 +222,11 @@ class PumaPlant(TableSlave):
     def acceleration(self) -> tuple[float, float, float]:
         """qdd at the current state under :meth:`applied_torque` (cached per step)."""
         x, u, c = self._x, self.applied_torque(), self._qdd_cache
-        if c is None or c[0] is not x or c[1] is not u:
-            c = self._qdd_cache = (x, u, forward_dynamics(self.arm(), x[:3], x[3:], u))
-        return c[2]
+        e = self._tau_held if self._initialized else tuple(self._tau_ext)
+        if c is None or c[0] is not x or c[1] is not u or c[2] != e:
+            total = (u[0] + e[0], u[1] + e[1], u[2] + e[2])
+            c = self._qdd_cache = (x, u, e, forward_dynamics(self.arm(), x[:3], x[3:], total))
+        return c[3]
 
     def sync_start(self) -> None:
         """Before initialization the outputs show the start state (q0, qd0)."""

@@ -52,12 +52,12 @@ def grid(start: float = START_TIME, stop: float = STOP_TIME, step: float = STEP_
 
 
 def plant_inputs(times: Sequence[float]) -> Signals:
-    """u[j](t) = g_j(q0) + A_j sin(2 pi f_j t) at ``times``."""
+    """u[j](t) = g_j(q0) + A_j sin(2 pi f_j t) at ``times``, and no external torque (every input is listed)."""
     arm = dynamics.ArmModel.from_params(load_puma600())
     hold = dynamics.gravity(arm, load_puma600().start)
-    rows = [[hold[j] + _AMPLITUDE[j] * math.sin(2.0 * math.pi * _FREQUENCY[j] * t) for j in range(3)]
-            for t in times]
-    return ["u[1]", "u[2]", "u[3]"], rows
+    rows = [[*(hold[j] + _AMPLITUDE[j] * math.sin(2.0 * math.pi * _FREQUENCY[j] * t) for j in range(3)), 0.0, 0.0,
+             0.0] for t in times]
+    return ["u[1]", "u[2]", "u[3]", "tau_ext[1]", "tau_ext[2]", "tau_ext[3]"], rows
 
 
 def controller_inputs(times: Sequence[float]) -> Signals:

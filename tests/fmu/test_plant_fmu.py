@@ -107,9 +107,12 @@ def test_model_variables_are_the_declared_interface(plant_md) -> None:
 def test_every_real_has_a_defined_unit_and_a_description(plant_md) -> None:
     units = {u.name for u in plant_md.unitDefinitions}
     for v in plant_md.modelVariables:
+        assert v.description, v.name
+        if v.name == "fault.joint":
+            assert v.type == "Integer"
+            continue
         assert v.type == "Real"
         assert v.unit in units, v.name
-        assert v.description, v.name
 
 
 def test_parameter_start_values_come_from_the_data_file(plant_md) -> None:

@@ -71,7 +71,7 @@ def test_the_guard_fires_at_the_knock_and_the_law_recovers() -> None:
     adopted = states[KNOCK[0] + 20].plan  # the plan made then applies one period later
     assert adopted is not None and adopted.t0 == pytest.approx((KNOCK[0] + 20) * DT)
     assert math.isfinite(cost) and at_rest(x)
-    blind, _, blind_states, _ = run(context(stale_tolerance=math.inf, drop_tolerance=math.inf), knock=KNOCK)
+    blind, _, blind_states, _ = run(context(stale_tolerance=math.inf), knock=KNOCK)
     assert blind_states[-1].stale == 0
     assert cost < blind  # acting on the measured state at once beats waiting for the next scheduled re-plan
     assert cost <= paper_law_cost(knock=KNOCK)
