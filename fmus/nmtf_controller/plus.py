@@ -94,6 +94,7 @@ class PlusState:
     payload: float = 0.0  # kg, the mass the model now assumes
     origin: tuple[float, ...] | None = None  # the state the first plan was made from (as measured)
     bridge: NmtfState | None = None  # the paper's law in charge while no plan may be followed, with its state
+    braking: bool = False  # the brake in charge while no plan may be followed
     stale: int = 0  # plans dropped because the measured state left their prediction
     bridged: int = 0  # samples the paper's law was in charge
     next_replan: int = 0  # the sample of the next scheduled re-plan
@@ -346,6 +347,29 @@ def _predict_bridge(ctx: PlusContext, payload: float, bridge: NmtfState, x: tupl
     return x, cost
 
 
+def brake(ctx: PlusContext, payload: float, q: Vec3, qd: Vec3) -> Vec3:
+    """The brake: the torque (within the bounds) that decelerates every joint as q'' = -q' / P (P the re-plan
+    period) on the model, gravity and coupling compensated; at rest it is the holding torque g(q). State feedback
+    that stops the arm where it is while a plan is being made."""
+    P = ctx.pcfg.replan_period
+    u = dynamics.inverse_dynamics(ctx.model(payload), q, qd, (-qd[0] / P, -qd[1] / P, -qd[2] / P))
+    return _clipped(ctx.cfg, u)
+
+
+def _predict_brake(ctx: PlusContext, payload: float, x: tuple[float, ...], sent: Vec3
+                   ) -> tuple[tuple[float, ...], float]:
+    """The state one re-plan period ahead with the brake in charge, and the cost incurred meanwhile."""
+    dt, lam, model = ctx.cfg.sample_period, ctx.cfg.lam, ctx.model(payload)
+    cost = 0.0
+    for i in range(ctx.every):
+        u = brake(ctx, payload, x[:3], x[3:])
+        held = sent if i < ctx.pcfg.input_delay else u
+        x = dynamics.rk4_step(model, x, held, dt)
+        cost += dt * (lam + abs(held[0]) + abs(held[1]) + abs(held[2]))
+        sent = u
+    return x, cost
+
+
 def _clipped(cfg: ControllerConfig, u: Vec3) -> Vec3:
     return (min(max(u[0], cfg.u_min[0]), cfg.u_max[0]), min(max(u[1], cfg.u_min[1]), cfg.u_max[1]),
             min(max(u[2], cfg.u_min[2]), cfg.u_max[2]))
@@ -381,6 +405,36 @@ def _replan(ctx: PlusContext, payload: float, x_a: tuple[float, ...], t_a: float
     return new, ok
 
 
+ACTIONS = ("keep", "brake", "paper")  # what the arm does while a surprise's re-plan is made
+
+
+def _surprise(ctx: PlusContext, payload: float, p: nlp.Plan, x: tuple[float, ...], t: float, t_a: float,
+              sent: Vec3, hopeless: bool) -> tuple[str, nlp.Plan | None, bool]:
+    """The action for the coming period and the plan from where it leaves the arm: every action's end state
+    predicted on the model, a re-plan from each, the cheapest completion (cost over the period plus the plan's J)
+    among those that converged; the paper's law where none did. ``hopeless``: the departure is worth more than
+    the whole plan, so keeping it is not tried."""
+    best: tuple[float, str, nlp.Plan | None] | None = None
+    fallback = None
+    for action in ACTIONS:
+        if action == "keep" and hopeless:
+            continue
+        if action == "keep":
+            x_a, spent = _predict(ctx, payload, p, x, t, sent)
+        elif action == "brake":
+            x_a, spent = _predict_brake(ctx, payload, x, sent)
+        else:
+            x_a, spent = _predict_bridge(ctx, payload, NmtfState(), x, sent)
+        new, ok = _replan(ctx, payload, x_a, t_a, p)
+        if ok and (best is None or spent + new.J < best[0]):
+            best = (spent + new.J, action, new)
+        if action == "paper":
+            fallback = new
+    if best is None:
+        return "paper", fallback, False
+    return best[1], best[2], True
+
+
 def step(ctx: PlusContext, state: PlusState, q: Vec3, qd: Vec3) -> tuple[Vec3, PlusState]:
     """One sample of NMTF+: the torque to hold over the next sample and the next state.
 
@@ -399,32 +453,29 @@ def step(ctx: PlusContext, state: PlusState, q: Vec3, qd: Vec3) -> tuple[Vec3, P
     wall_max, late, next_replan = state.replan_wall_max, state.replans_late, state.next_replan
     lead = pc.input_delay * dt  # the output of this sample is held by the plant from t + lead
     forced = state.forced
+    braking = state.braking
     if pending is not None and t + lead >= pending.t0 - 0.5 * dt:
         if bridge is None or bridge.mode == (NMTF, NMTF, NMTF):  # a bridge in its PI stage finishes the move
-            plan, bridge = pending, None
+            plan, bridge, braking = pending, None, False
         pending, forced = None, False  # the guard watches the plan it asked for from now
     moving = state.mode == (NMTF, NMTF, NMTF)
     due, surprised = state.k >= next_replan, False
-    if moving and bridge is None and plan is not None and not forced:
+    if moving and bridge is None and not braking and plan is not None and not forced:
         cost = deviation_cost(ctx, state, plan, x, t, payload)
         surprised = cost > pc.stale_tolerance * plan.J
-    if moving and (surprised or (due and (bridge is not None or plan.t_end - (t + pc.replan_period)
+    if moving and (surprised or (due and (bridge is not None or braking or plan.t_end - (t + pc.replan_period)
                                           >= pc.min_horizon))):
         t_a = t + pc.replan_period
         started = time.perf_counter()
-        if surprised:  # act on the measured state: keep the plan, or hand over to the paper's law, whichever
-            # leaves the arm (on the model, one period on) where the incurred cost plus the optimum is lower
-            x_a, spent = _predict(ctx, payload, plan, x, t, state.u_prev)
-            kept, ok = _replan(ctx, payload, x_a, t_a, plan)
-            x_b, spent_b = _predict_bridge(ctx, payload, NmtfState(), x, state.u_prev)
-            handed, ok_b = _replan(ctx, payload, x_b, t_a, plan)
-            if (ok_b and (not ok or spent_b + handed.J < spent + kept.J)) or not (ok or ok_b):
-                plan, bridge, new, ok = None, NmtfState(), handed, ok_b
-            else:
-                new = kept
+        if surprised:  # act on the measured state (module docstring, item 7)
+            action, new, ok = _surprise(ctx, payload, plan, x, t, t_a, state.u_prev, cost > plan.J)
+            if action != "keep":
+                plan, bridge, braking = None, NmtfState() if action == "paper" else None, action == "brake"
             stale, forced, draft, pending = stale + 1, True, None, None
         else:
-            if bridge is None:
+            if braking:
+                x_a, _ = _predict_brake(ctx, payload, x, state.u_prev)
+            elif bridge is None:
                 x_a, _ = _predict(ctx, payload, plan, x, t, state.u_prev)
             else:
                 x_a, _ = _predict_bridge(ctx, payload, bridge, x, state.u_prev)
@@ -443,6 +494,8 @@ def step(ctx: PlusContext, state: PlusState, q: Vec3, qd: Vec3) -> tuple[Vec3, P
     if bridge is not None:
         u, bridge = nmtf.step(ctx.model(payload), cfg, ctx.final_params(payload), bridge, q, qd)
         mode, bridged = list(bridge.mode), bridged + 1
+    elif braking:
+        u, bridged = brake(ctx, payload, q, qd), bridged + 1
     elif moving and plan is not None and t + lead < plan.t_end - HANDOFF_TOLERANCE * dt:
         u = _clipped(cfg, plan.mean_torque(t + lead, t + lead + dt, g_f))
     else:
@@ -458,6 +511,7 @@ def step(ctx: PlusContext, state: PlusState, q: Vec3, qd: Vec3) -> tuple[Vec3, P
     new_state = PlusState(k=state.k + 1, u_prev=u, u_prev2=state.u_prev, mode=(mode[0], mode[1], mode[2]),
                           integ=(integ[0], integ[1], integ[2]), plan=plan, pending=pending, draft=draft,
                           replans=replans, missed=missed, x_prev=x, s_bb=s_bb, s_br=s_br, payload=payload,
-                          bridge=bridge, stale=stale, bridged=bridged, next_replan=next_replan, forced=forced,
+                          bridge=bridge, braking=braking, stale=stale, bridged=bridged, next_replan=next_replan,
+                          forced=forced,
                           replan_wall_max=wall_max, replans_late=late)
     return u, new_state

@@ -142,3 +142,34 @@ def test_the_deviation_cost_is_the_first_order_change_of_the_plan_s_cost() -> No
         assert (other.J - p.J) / d == pytest.approx(p.costate[i], rel=0.05)
         assert plus.deviation_cost(ctx, state, p, tuple(x), 0.0, 0.0) == pytest.approx(abs(p.costate[i]) * d)
     assert plus.deviation_cost(ctx, replace(state, k=1), p, p.state_at(MODEL, 0.001), 0.001, 0.0) == 0.0
+
+
+def test_the_brake_holds_the_arm_at_rest_and_stops_it_in_motion() -> None:
+    ctx = context()
+    q = (0.3, math.radians(-40), math.radians(160))
+    assert plus.brake(ctx, 0.0, q, (0.0, 0.0, 0.0)) == pytest.approx(dynamics.gravity(MODEL, q), abs=1e-12)
+    x = (*q, 0.5, -0.4, 0.3)
+    for _ in range(100):  # 0.1 s: five times the brake's time constant (one re-plan period)
+        x = dynamics.rk4_step(MODEL, x, plus.brake(ctx, 0.0, x[:3], x[3:]), DT)
+    assert max(map(abs, x[3:])) < 0.01 * 0.5
+    assert all(lo <= u <= hi for u, lo, hi in zip(plus.brake(ctx, 0.0, q, (50.0, -50.0, 50.0)), CFG.u_min, CFG.u_max,
+                                                  strict=True))
+
+
+def test_a_surprise_takes_the_action_that_completes_cheapest_on_the_model() -> None:
+    """At a first sample far from the first plan's start every action is re-planned from; the one taken has the
+    lowest predicted cost over the period plus its plan's J."""
+    ctx = context()
+    elsewhere = tuple(math.radians(v) for v in (-45, -150, 200))
+    state = plus.first_plan(ctx, elsewhere, (0.0, 0.0, 0.0))
+    x = (*Q0, 0.0, 0.0, 0.0)
+    costs = {}
+    for action, predict in (("brake", lambda: plus._predict_brake(ctx, 0.0, x, state.u_prev)),
+                            ("paper", lambda: plus._predict_bridge(ctx, 0.0, nmtf.NmtfState(), x, state.u_prev))):
+        x_a, spent = predict()
+        new, ok = plus._replan(ctx, 0.0, x_a, 0.02, state.plan)
+        assert ok
+        costs[action] = spent + new.J
+    _, after = plus.step(ctx, state, x[:3], x[3:])
+    taken = "paper" if after.bridge is not None else "brake" if after.braking else "keep"
+    assert taken in costs and costs[taken] == min(costs.values())
