@@ -28,11 +28,13 @@ The law (``law = 1`` of the controller FMU), as pure functions over an immutable
    predicts for now (at the first sample: the state the first plan was made from). The departure's worth is its
    first-order effect on the plan's cost, sum_i |dJ/dx_i| |dx_i| with the costates the solver returns
    (:func:`deviation_cost`). Past ``stale_tolerance`` (1 %) of the plan's J the law acts on the measured state
-   at once: it predicts, on its model, the state one period on under two feedback actions, keeping the plan or
-   handing over to the paper's law (pure state feedback, from the measured state), solves from both, and takes
-   the action whose cost over the period plus the new plan's J is lower; the new plan applies one period later,
-   as every plan does. Where neither converges the paper's law is in charge until a plan does. The re-plan a
-   surprise asks for is not restarted by the next sample's surprise (one solve at a time).
+   at once: it predicts, on its model, the state one period on under three feedback actions (:data:`ACTIONS`:
+   keep the plan; the brake, which decelerates every joint with gravity compensated; the paper's law, pure state
+   feedback from the measured state), re-plans from each, and takes the action whose cost over the period plus
+   the new plan's J is lowest; the new plan applies one period later, as every plan does. Where none converges
+   the paper's law is in charge until a plan does; a brake whose next re-plan fails hands over to it too, so the
+   arm never waits at rest away from its target. The re-plan a surprise asks for is not restarted by the next
+   sample's surprise (one solve at a time).
 """
 
 from __future__ import annotations
@@ -439,9 +441,9 @@ def step(ctx: PlusContext, state: PlusState, q: Vec3, qd: Vec3) -> tuple[Vec3, P
     """One sample of NMTF+: the torque to hold over the next sample and the next state.
 
     Following a plan, the law compares the measured state with the plan's prediction for now
-    (:func:`deviation_cost`); past ``stale_tolerance`` of the plan's cost it re-plans at once, keeping the plan or
-    handing over to the paper's law meanwhile, whichever completes cheaper on the model (item 7 of the module's
-    docstring). A re-plan that misses its budget is tried again at once from a straight line; where that fails
+    (:func:`deviation_cost`); past ``stale_tolerance`` of the plan's cost it re-plans at once, keeping the plan,
+    braking or handing over to the paper's law meanwhile, whichever completes cheapest on the model (item 7 of the
+    module's docstring). A re-plan that misses its budget is tried again at once from a straight line; where that fails
     too, the law keeps what it applies (a plan still guarded, or the paper's law).
     """
     cfg, pc, dt = ctx.cfg, ctx.pcfg, ctx.cfg.sample_period
@@ -488,6 +490,8 @@ def step(ctx: PlusContext, state: PlusState, q: Vec3, qd: Vec3) -> tuple[Vec3, P
             pending, draft, replans = new, None, replans + 1
         else:
             draft, missed = new, missed + 1
+            if braking:  # no plan from where the brake holds the arm: the paper's law takes it to the target
+                braking, bridge = False, NmtfState()
         next_replan = state.k + ctx.every
     mode, integ = list(state.mode), list(state.integ)
     g_f = ctx.holding(payload)
@@ -512,6 +516,5 @@ def step(ctx: PlusContext, state: PlusState, q: Vec3, qd: Vec3) -> tuple[Vec3, P
                           integ=(integ[0], integ[1], integ[2]), plan=plan, pending=pending, draft=draft,
                           replans=replans, missed=missed, x_prev=x, s_bb=s_bb, s_br=s_br, payload=payload,
                           bridge=bridge, braking=braking, stale=stale, bridged=bridged, next_replan=next_replan,
-                          forced=forced,
-                          replan_wall_max=wall_max, replans_late=late)
+                          forced=forced, replan_wall_max=wall_max, replans_late=late)
     return u, new_state

@@ -173,3 +173,15 @@ def test_a_surprise_takes_the_action_that_completes_cheapest_on_the_model() -> N
     _, after = plus.step(ctx, state, x[:3], x[3:])
     taken = "paper" if after.bridge is not None else "brake" if after.braking else "keep"
     assert taken in costs and costs[taken] == min(costs.values())
+
+
+def test_a_brake_whose_re_plan_fails_hands_over_to_the_paper_s_law() -> None:
+    """The arm never waits at rest away from its target: braking, a failed re-plan brings in the paper's law."""
+    lib = plan.find_library()
+    ctx = context()
+    starved = plus.PlusContext(ctx.cfg, ctx.pcfg, ARM, ctx.first, plan.Solver(1, lib), plan.Solver(1, lib, cold=True))
+    braking = replace(plus.first_plan(starved, Q0, (0.0, 0.0, 0.0)), plan=None, braking=True)
+    u, after = plus.step(starved, braking, Q0, (0.0, 0.0, 0.0))
+    assert not after.braking and after.bridge is not None and after.missed == 1
+    expected, _ = nmtf.step(MODEL, CFG, nmtf.final_params(MODEL, CFG), nmtf.NmtfState(), Q0, (0.0, 0.0, 0.0))
+    assert u == expected
