@@ -7,17 +7,20 @@ proves that the controller FMU builds exactly :func:`controller_config` from :fu
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 from nmtf_controller import nmtf, plus, switching
 from nmtf_controller.pi import PIGains
 from nmtf_controller.pi_loop import COUPLINGS
-from puma_plant.params import Puma600, load_puma600
+from puma_plant.drive import VELOCITY_OUTPUTS, Drive
+from puma_plant.params import Puma600, load_drive_preset, load_puma600
 
 from .scenario import Scenario
 
 VARIANT_CODE = {name: code for code, name in enumerate(switching.VARIANTS)}  # the controller FMU's `variant`
 LAW_CODE = {"nmtf": 0, "nmtf+": 1}  # the controller FMU's `law`
+VELOCITY_CODE = {name: code for code, name in enumerate(VELOCITY_OUTPUTS)}  # the plant FMU's `velocity_output`
 GAIN_NAMES = ("kp", "ki_p", "ki_v", "kd")
 Vec3 = tuple[float, float, float]
 Box = tuple[Vec3, Vec3]  # (b_p, b_v), rad and rad/s
@@ -31,6 +34,16 @@ def indexed(base: str, values) -> dict[str, float]:
 def plant_arm(s: Scenario) -> Puma600:
     """The arm as it is (the plant FMU's payload)."""
     return load_puma600().with_payload(s.plant.payload_mass, s.plant.payload_offset)
+
+
+def plant_drive(s: Scenario) -> Drive:
+    """The plant's drives: the preset's, with every item the scenario sets in its place."""
+    p = s.plant
+    base = load_drive_preset(p.preset)
+    given = {"viscous": p.viscous, "coulomb": p.coulomb, "armature": p.armature,
+             "time_constant": p.actuator_time_constant, "resolution": p.encoder_resolution,
+             "velocity_output": p.velocity_output}
+    return replace(base, **{k: v for k, v in given.items() if v is not None})
 
 
 def believed_arm(s: Scenario) -> Puma600:
@@ -62,13 +75,19 @@ def plant_parameters(s: Scenario) -> dict[str, float]:
     if s.fault.joint:
         out.update({"fault.joint": s.fault.joint, "fault.start": s.fault.start, "fault.duration": s.fault.duration,
                     "fault.scale": s.fault.scale})
+    d = plant_drive(s)
+    if not d.ideal:
+        out.update({**indexed("friction.viscous", d.viscous), **indexed("friction.coulomb", d.coulomb),
+                    **indexed("armature", d.armature), **indexed("actuator.time_constant", d.time_constant),
+                    **indexed("encoder.resolution", d.resolution),
+                    "velocity_output": VELOCITY_CODE[d.velocity_output]})
     return out
 
 
 def world(s: Scenario) -> dict[str, Any]:
     """What departs from the plan in ``s``, as ``run_inprocess`` takes it: the fault, the external torque and the
     controller's inputs at initialisation."""
-    return {"fault": s.fault, "pulse": s.disturbance, "start_inputs": start_inputs(s)}
+    return {"fault": s.fault, "pulse": s.disturbance, "start_inputs": start_inputs(s), "arm_drive": plant_drive(s)}
 
 
 def start_inputs(s: Scenario) -> tuple[tuple[float, ...], tuple[float, ...]] | None:

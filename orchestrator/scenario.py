@@ -21,8 +21,9 @@ from nmtf_controller import switching
 from nmtf_controller.fmu import MIN_SAMPLE_PERIOD
 from nmtf_controller.pi_loop import COUPLINGS
 from puma_plant.actuator import NO_FAULT, NO_PULSE, ActuatorFault, TorquePulse
+from puma_plant.drive import VELOCITY_OUTPUTS
 from puma_plant.fmu import MIN_STEP
-from puma_plant.params import load_puma600
+from puma_plant.params import DRIVE_PRESETS, load_puma600
 
 from . import random_moves
 from .random_moves import RandomMoves
@@ -71,6 +72,13 @@ class PlantSettings:
     payload_mass: float = 0.0  # kg: what the arm really carries
     payload_offset: float = _ARM.payload.offset  # m
     max_step: float = 1e-3  # s, the integrator's largest internal step
+    preset: str = "ideal"  # the drives: "ideal" (the paper's arm) or "puma560_like" (puma_plant/puma560_like.toml)
+    viscous: Vec3 | None = None  # N m s/rad; None: the preset's (likewise below)
+    coulomb: Vec3 | None = None  # N m
+    armature: Vec3 | None = None  # kg m^2
+    actuator_time_constant: Vec3 | None = None  # s
+    encoder_resolution: Vec3 | None = None  # rad
+    velocity_output: str | None = None  # "exact" | "difference"
 
 
 @dataclass(frozen=True)
@@ -171,6 +179,7 @@ _POSITIVE = _Rule("> 0", lambda v: v > 0)
 _NON_NEGATIVE = _Rule(">= 0", lambda v: v >= 0)
 _ALL_POSITIVE = _Rule("> 0 (each)", lambda v: all(x > 0 for x in v))
 _AT_LEAST_ONE = _Rule(">= 1", lambda v: v >= 1)
+_ALL_NON_NEGATIVE = _Rule(">= 0 (each)", lambda v: all(x >= 0 for x in v))
 
 
 def _one_of(options: tuple[str, ...]) -> _Rule:
@@ -200,7 +209,13 @@ _SCHEMA: dict[str, dict[str, tuple[Any, _Rule | None, str]]] = {
         "estimate_payload": (bool, None, ""),
     },
     "plant": {"payload_mass": (float, _NON_NEGATIVE, "kg"), "payload_offset": (float, None, "m"),
-              "max_step": (float, _Rule(f">= {MIN_STEP:g}", lambda v: v >= MIN_STEP), "s")},
+              "max_step": (float, _Rule(f">= {MIN_STEP:g}", lambda v: v >= MIN_STEP), "s"),
+              "preset": (str, _one_of(DRIVE_PRESETS), ""),
+              "viscous": (_VEC, _ALL_NON_NEGATIVE, "N m s/rad"), "coulomb": (_VEC, _ALL_NON_NEGATIVE, "N m"),
+              "armature": (_VEC, _ALL_NON_NEGATIVE, "kg m^2"),
+              "actuator_time_constant": (_VEC, _ALL_NON_NEGATIVE, "s"),
+              "encoder_resolution_deg": (_VEC, _ALL_NON_NEGATIVE, "deg"),
+              "velocity_output": (str, _one_of(VELOCITY_OUTPUTS), "")},
     "run": {
         "end_time": (float, _POSITIVE, "s"),
         "coupling": (str, _one_of(COUPLINGS), ""),
@@ -264,6 +279,14 @@ def _check_table(raw: dict, table: str, where: str, schema: dict | None = None) 
     return out
 
 
+def _plant_table(p: dict[str, Any]) -> dict[str, Any]:
+    """The [plant] table with the encoder resolution in radians."""
+    p = dict(p)
+    if "encoder_resolution_deg" in p:
+        p["encoder_resolution"] = _rad(p.pop("encoder_resolution_deg"))
+    return p
+
+
 def _rad(v: Vec3) -> Vec3:
     return tuple(math.radians(x) for x in v)  # type: ignore[return-value]
 
@@ -307,7 +330,7 @@ def parse(raw: dict, where: str, force: bool = False) -> Scenario:
         description=raw["description"],
         move=move,
         controller=ControllerSettings(**c),
-        plant=PlantSettings(**tables["plant"]),
+        plant=PlantSettings(**_plant_table(tables["plant"])),
         run=RunSettings(**tables["run"]),
         fault=ActuatorFault(**tables["fault"]),
         disturbance=TorquePulse(**tables["disturbance"]),

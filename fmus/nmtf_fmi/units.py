@@ -23,6 +23,7 @@ UNITS: dict[str, Unit] = {
     "s": Unit((("s", 1),)),
     "m": Unit((("m", 1),)),
     "kg": Unit((("kg", 1),)),
+    "kg.m2": Unit((("kg", 1), ("m", 2))),
     "rad": Unit((("rad", 1),), (("deg", _DEG),)),
     "rad/s": Unit((("rad", 1), ("s", -1)), (("deg/s", _DEG),)),
     "rad/s2": Unit((("rad", 1), ("s", -2)), (("deg/s2", _DEG),)),

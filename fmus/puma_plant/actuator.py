@@ -15,6 +15,7 @@ import itertools
 import math
 from dataclasses import dataclass
 
+from . import drive as drives
 from . import dynamics
 
 Vec3 = tuple[float, float, float]
@@ -87,19 +88,28 @@ def pieces(fault: ActuatorFault, t: float, h: float) -> list[tuple[float, float]
 
 
 def advance(model: dynamics.ArmModel, x: tuple[float, ...], u: Vec3, t: float, h: float, max_step: float,
-            fault: ActuatorFault = NO_FAULT, tau_ext: Vec3 = NO_TORQUE) -> tuple[tuple[float, ...], Vec3]:
-    """Integrate the state over [t, t + h] under the saturated command u, the fault and tau_ext.
+            fault: ActuatorFault = NO_FAULT, tau_ext: Vec3 = NO_TORQUE, drive: drives.Drive = drives.IDEAL,
+            u_a: Vec3 = NO_TORQUE) -> tuple[tuple[float, ...], Vec3]:
+    """Integrate the state over [t, t + h] under the saturated command u, the fault, tau_ext and the drive's
+    friction, armature and actuator lag (``drive.advance``; ``u_a``: the applied torque at t, the lag's state).
 
-    Returns the state at t + h and the actuator torque of the step's last piece (what ``u_applied`` reports).
-    With no fault and tau_ext = 0 it is ``dynamics.integrate(model, x, u, h, max_step)``, bit for bit.
+    Returns the state at t + h and the actuator torque at its end (what ``u_applied`` reports: the lag's state, or
+    without a lag the last piece's command). With no fault, tau_ext = 0 and the ideal drive it is
+    ``dynamics.integrate(model, x, u, h, max_step)``, bit for bit.
     """
-    if not fault.declared and tau_ext == NO_TORQUE:
+    ideal = drive.ideal_dynamics
+    if ideal and not fault.declared and tau_ext == NO_TORQUE:
         return dynamics.integrate(model, x, u, h, max_step), u
     applied = u
     for start, length in pieces(fault, t, h):
-        applied = fault.delivered(u, start + 0.5 * length)
-        total = (applied[0] + tau_ext[0], applied[1] + tau_ext[1], applied[2] + tau_ext[2])
-        x = dynamics.integrate(model, x, total, length, max_step)
+        command = fault.delivered(u, start + 0.5 * length)
+        if ideal:
+            applied = command
+            total = (applied[0] + tau_ext[0], applied[1] + tau_ext[1], applied[2] + tau_ext[2])
+            x = dynamics.integrate(model, x, total, length, max_step)
+        else:
+            x, applied = drives.advance(model, drive, x, u_a, command, tau_ext, length, max_step)
+            u_a = applied
     return x, applied
 
 

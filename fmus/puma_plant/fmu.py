@@ -22,7 +22,7 @@ from nmtf_fmi import (
 )
 
 import puma_plant
-from puma_plant import actuator
+from puma_plant import actuator, drive
 from puma_plant.dynamics import (
     ArmModel,
     clamp_to_range,
@@ -56,17 +56,30 @@ def _non_negative(_slave: object, _j: int, value: float) -> str | None:
     return None if value >= 0.0 else "must be >= 0"
 
 
+def _velocity_code(_slave: object, _j: int, value: int) -> str | None:
+    return None if value in (0, 1) else "must be 0 (exact) or 1 (difference)"
+
+
+def _drive_item(name: str, unit: str, what: str) -> Variable:
+    return Variable(name, _PAR, _FIXED, f"{what} of joint {{j}}, >= 0; 0 (the default): none, the paper's ideal "
+                    "arm", unit=unit, size=3, attr="_" + name.replace(".", "_"), start=[0.0, 0.0, 0.0], min=0.0,
+                    check=_non_negative)
+
+
 VARIABLES = (
-    Variable("q", _OUT, _CONT, "joint {j} angle", unit="rad", display_unit="deg", size=3, attr="_x",
-             min=_Q_MIN, max=_Q_MAX, initial_depends_on=("q0[j]",)),
-    Variable("qd", _OUT, _CONT, "joint {j} angular velocity", unit="rad/s", display_unit="deg/s", size=3,
-             attr="_x", offset=3, initial_depends_on=("qd0[j]",)),
+    Variable("q", _OUT, _CONT, "joint {j} angle as the encoder reads it (a whole multiple of "
+             "encoder.resolution[{j}]; exact where it is 0)", unit="rad", display_unit="deg", size=3, attr="_y",
+             min=_Q_MIN, max=_Q_MAX, initial_depends_on=("q0[j]", "encoder.resolution[j]")),
+    Variable("qd", _OUT, _CONT, "joint {j} angular velocity: exact (velocity_output = 0), or the backward "
+             "difference of the output q over the last communication step (1; 0 before the first step)",
+             unit="rad/s", display_unit="deg/s", size=3,
+             attr="_y", offset=3, initial_depends_on=("qd0[j]", "velocity_output")),
     Variable("u", _IN, _CONT, "joint {j} actuator torque command (saturated to +-u_max[{j}])", unit="N.m",
              size=3, attr="_u", start=0.0),
     Variable("qdd", _OUT, _CONT, "joint {j} angular acceleration under the torques held over the last step, "
              "u_applied + tau_ext", unit="rad/s2",
              display_unit="deg/s2", size=3, get=lambda s, j: s.acceleration()[j],
-             initial_depends_on=(*_ARM, "u", "u_max", "tau_ext")),
+             initial_depends_on=(*_ARM, "u", "u_max", "tau_ext", "friction.viscous", "friction.coulomb", "armature")),
     Variable("tau_ext", _IN, _CONT, "external torque added at joint {j} (a collision, a cable, a hand; not "
              "limited by the actuator), held over each communication step", unit="N.m", size=3, attr="_tau_ext",
              start=0.0),
@@ -101,6 +114,15 @@ VARIABLES = (
     Variable("fault.scale", _PAR, _FIXED, "actuator fault: the share of the commanded (saturated) torque the "
              "faulty joint delivers meanwhile, in [0, 1]; 0: a dropout", unit="1", attr="_fault_scale", min=0.0,
              max=1.0),
+    _drive_item("friction.viscous", "N.m.s/rad", "viscous friction"),
+    _drive_item("friction.coulomb", "N.m", "Coulomb friction (also the breakaway level: a joint at rest under less "
+                "torque sticks exactly)"),
+    _drive_item("armature", "kg.m2", "motor inertia reflected through the gears, added to D's diagonal,"),
+    _drive_item("actuator.time_constant", "s", "first-order lag from the commanded to the applied torque"),
+    _drive_item("encoder.resolution", "rad", "encoder count: the output q is quantised to it"),
+    Variable("velocity_output", _PAR, _FIXED, "0 (exact): qd is the arm's velocity; 1 (difference): the backward "
+             "difference of the quantised q over the communication step, as a drive without tachometer computes it",
+             type="Integer", attr="_velocity_output", start=0, min=0, max=1, check=_velocity_code),
     Variable("integrator.max_step", _PAR, _FIXED, "longest internal RK4 substep; a communication step is "
              f"split into equal substeps no longer than this, at most {MAX_SUBSTEPS} per doStep; >= {MIN_STEP} s",
              unit="s", attr="_max_step", min=MIN_STEP, check=_positive),
@@ -120,8 +142,10 @@ class PumaPlant(TableSlave):
     shipped_modules = ("puma_plant", "nmtf_fmi")
     state_attributes = ("_q0", "_qd0", "_payload_mass", "_payload_offset", "_u_max", "_max_step",
                         "_u", "_x", "_u_held", "_pinned", "_tau_ext", "_fault_joint", "_fault_start",
-                        "_fault_duration", "_fault_scale", "_fault_was", "_tau_held")
-    derived_attributes = ("_model", "_qdd_cache", "_fault")
+                        "_fault_duration", "_fault_scale", "_fault_was", "_tau_held", "_friction_viscous",
+                        "_friction_coulomb", "_armature", "_actuator_time_constant", "_encoder_resolution",
+                        "_velocity_output", "_y")
+    derived_attributes = ("_model", "_qdd_cache", "_fault", "_drive")
 
     def __init__(self, **kwargs: object) -> None:
         super().__init__(**kwargs)
@@ -140,6 +164,11 @@ class PumaPlant(TableSlave):
         self._fault_joint, self._fault_start, self._fault_duration, self._fault_scale = 0, 0.0, 0.0, 0.0
         self._fault: actuator.ActuatorFault | None = None  # built at initialization where one is declared
         self._fault_was = False  # the fault acted over the last step (for its start and end messages)
+        self._friction_viscous, self._friction_coulomb, self._armature = [0.0] * 3, [0.0] * 3, [0.0] * 3
+        self._actuator_time_constant, self._encoder_resolution = [0.0] * 3, [0.0] * 3
+        self._velocity_output = 0
+        self._drive: drive.Drive | None = None  # built at initialization where the drive is not ideal
+        self._y = self._x  # the outputs q, qd: the state, or what the encoders and the drive report
         self._model: ArmModel | None = None
         self._qdd_cache: tuple | None = None
         self.register_table()
@@ -150,6 +179,8 @@ class PumaPlant(TableSlave):
         """Start at (q0, qd0) with the arm model for the chosen payload."""
         self._x = (*self._q0, *self._qd0)
         self._model = self.arm()
+        self._drive = self.drive()
+        self._y = self._x if self._drive is None else self._measured(self._x, None, 0.0)
         self._u_held = self._saturated(log=False)
         self._tau_held = tuple(self._tau_ext)
         self._fault, self._fault_was = self.fault(), False
@@ -174,13 +205,13 @@ class PumaPlant(TableSlave):
                                f"substeps of integrator.max_step = {self._max_step!r} s, more than {MAX_SUBSTEPS} in "
                                "one call: use shorter communication steps; step refused, state unchanged",
                                Fmi2Status.discard)
-        fault = self._fault
-        if fault is None and e1 == 0.0 and e2 == 0.0 and e3 == 0.0:  # the ideal actuator: the hot path
+        fault, arm_drive = self._fault, self._drive
+        if fault is None and arm_drive is None and e1 == 0.0 and e2 == 0.0 and e3 == 0.0:  # the ideal arm: hot path
             x, applied = integrate(self._model, self._x, u, step_size, self._max_step), u
         else:
             fault = fault or actuator.NO_FAULT
             x, applied = actuator.advance(self._model, self._x, u, current_time, step_size, self._max_step, fault,
-                                          (e1, e2, e3))
+                                          (e1, e2, e3), arm_drive or drive.IDEAL, self._u_held)
         if not _isfinite(x[0] + x[1] + x[2] + x[3] + x[4] + x[5]):
             return self.refuse(f"integrating from t = {current_time!r} s over {step_size!r} s gave a non-finite "
                                "state; step refused, state unchanged (try a smaller integrator.max_step)")
@@ -189,6 +220,7 @@ class PumaPlant(TableSlave):
             self._note_limits(hit, x, current_time + step_size)
         if fault is not None and fault.declared:
             self._note_fault(fault, current_time, step_size)
+        self._y = x if arm_drive is None else self._measured(x, self._y, step_size)
         self._x = x
         self._u_held = applied
         self._tau_held = (e1, e2, e3)
@@ -200,6 +232,7 @@ class PumaPlant(TableSlave):
         self._model = self.arm()
         self._qdd_cache = None
         self._fault = self.fault() if self._initialized else None
+        self._drive = self.drive() if self._initialized else None
 
     # ---- values for the outputs and setters ------------------------------------------------------------------
 
@@ -208,6 +241,17 @@ class PumaPlant(TableSlave):
         if self._model is None:
             self._model = ArmModel.from_params(PARAMS.with_payload(self._payload_mass, self._payload_offset))
         return self._model
+
+    def drive(self) -> drive.Drive | None:
+        """The drive the parameters declare, None for the ideal one."""
+        d = drive.Drive(tuple(self._friction_viscous), tuple(self._friction_coulomb), tuple(self._armature),
+                        tuple(self._actuator_time_constant), tuple(self._encoder_resolution),
+                        drive.VELOCITY_OUTPUTS[int(self._velocity_output)])
+        return None if d.ideal else d
+
+    def _measured(self, x: tuple[float, ...], before: tuple[float, ...] | None, h: float) -> tuple[float, ...]:
+        """The outputs q, qd as the drive reports them (``drive.measured``)."""
+        return drive.measured(self._drive, x, before, h, _Q_MIN, _Q_MAX)
 
     def fault(self) -> actuator.ActuatorFault | None:
         """The declared actuator fault, None where the parameters declare none."""
@@ -225,13 +269,16 @@ class PumaPlant(TableSlave):
         e = self._tau_held if self._initialized else tuple(self._tau_ext)
         if c is None or c[0] is not x or c[1] is not u or c[2] != e:
             total = (u[0] + e[0], u[1] + e[1], u[2] + e[2])
-            c = self._qdd_cache = (x, u, e, forward_dynamics(self.arm(), x[:3], x[3:], total))
+            d = self._drive if self._initialized else self.drive()
+            qdd = (forward_dynamics(self.arm(), x[:3], x[3:], total) if d is None or d.rigid
+                   else drive.acceleration(self.arm(), d, x, total))
+            c = self._qdd_cache = (x, u, e, qdd)
         return c[3]
 
     def sync_start(self) -> None:
         """Before initialization the outputs show the start state (q0, qd0)."""
         if not self._initialized:
-            self._x = (*self._q0, *self._qd0)
+            self._x = self._y = (*self._q0, *self._qd0)
 
     def payload_changed(self) -> None:
         """Forget the arm model: the next use rebuilds it with the new payload."""

@@ -141,3 +141,27 @@ def _radians(values: list, name: str) -> tuple[float, float, float]:
 
 
 _SHIPPED = _read(DATA_FILE)
+
+
+DRIVE_PRESETS = ("ideal", "puma560_like")  # the plant's drive presets (scenario key plant.preset)
+
+
+def load_drive_preset(name: str):
+    """The drive preset ``name`` (:data:`DRIVE_PRESETS`) as a ``drive.Drive``: ``ideal`` is the paper's arm,
+    ``puma560_like`` reads ``puma560_like.toml`` (friction, motor inertia, lag and encoders with provenance).
+    Needs ``tomllib`` (Python 3.11+): the FMUs themselves take the drive as parameters and never call this."""
+    from .drive import IDEAL, Drive
+
+    if name not in DRIVE_PRESETS:
+        raise ValueError(f"unknown drive preset {name!r} (known: {', '.join(DRIVE_PRESETS)})")
+    if name == "ideal":
+        return IDEAL
+    with open(DATA_FILE.with_name(f"{name}.toml"), "rb") as f:
+        raw = tomllib.load(f)
+    return Drive(viscous=_triple(raw["friction"]["viscous"], "friction.viscous"),
+                 coulomb=_triple(raw["friction"]["coulomb"], "friction.coulomb"),
+                 armature=_triple(raw["motor"]["armature"], "motor.armature"),
+                 time_constant=_triple(raw["motor"]["time_constant"], "motor.time_constant"),
+                 resolution=tuple(math.radians(1.0 / c) for c in _triple(raw["encoder"]["counts_per_degree"],
+                                                                           "encoder.counts_per_degree")),
+                 velocity_output=raw["encoder"]["velocity_output"])

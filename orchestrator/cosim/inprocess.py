@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from nmtf_controller import nmtf, plus
-from puma_plant import actuator, dynamics
+from puma_plant import actuator, drive, dynamics
 from puma_plant.params import Puma600
 
 
@@ -40,13 +40,15 @@ def run_inprocess(
     fault: actuator.ActuatorFault = actuator.NO_FAULT,
     pulse: actuator.TorquePulse = actuator.NO_PULSE,
     start_inputs: tuple[tuple[float, ...], tuple[float, ...]] | None = None,
+    arm_drive: drive.Drive = drive.IDEAL,
 ) -> Record:
     """Simulate the sampled closed loop to t_end; ``believed`` is the controller's model of the arm.
 
     With ``plus_ctx`` (``plus.make_context(cfg, PlusConfig(...), believed)``) the controller is NMTF+, whose
     first plan is made here, before t = 0; otherwise the paper's law. ``start_inputs`` = (q, qd): what the
     controller measures at initialisation (a host that does not propagate the plant's initial outputs gives it
-    the inputs' start values); None: the plant's initial state.
+    the inputs' start values); None: the plant's initial state. ``arm_drive``: the plant's friction, motor inertia,
+    actuator lag and encoders (``puma_plant.drive``); the controller reads what the drive reports.
     """
     q_init, qd_init = start_inputs if start_inputs is not None else (q0, qd0)
     plant_model = dynamics.ArmModel.from_params(plant)
@@ -67,11 +69,16 @@ def run_inprocess(
     x = (*q0, *qd0)
     t = np.arange(n) * dt
     q, qd, u, mode = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3), dtype=int)
+    real = not arm_drive.ideal
+    y = drive.measured(arm_drive, x, None, dt, plant.q_min, plant.q_max) if real else x
+    applied = (0.0, 0.0, 0.0)  # the lag's state at the start: the plant FMU's u before the first step (its start value)
     for k in range(n):
-        qk, qdk = x[:3], x[3:]
+        qk, qdk = y[:3], y[3:]
         uk, state = law(state, qk, qdk)
         q[k], qd[k], u[k], mode[k] = qk, qdk, uk, state.mode
         held = tuple(min(max(v, -m), m) for v, m in zip(uk, plant.u_max, strict=True))
-        x, _ = actuator.advance(plant_model, x, held, k * dt, dt, max_step, fault, pulse.at(k * dt))
+        x, applied = actuator.advance(plant_model, x, held, k * dt, dt, max_step, fault, pulse.at(k * dt), arm_drive,
+                                      applied)
         x, _ = dynamics.clamp_to_range(x, plant.q_min, plant.q_max)
+        y = drive.measured(arm_drive, x, y, dt, plant.q_min, plant.q_max) if real else x
     return Record(t, q, qd, u, mode, state)

@@ -134,7 +134,8 @@ def test_start_values_where_required_and_absent_where_forbidden(case: Case) -> N
 
 SI = {"N.m": {"kg": 1, "m": 2, "s": -2}, "J": {"kg": 1, "m": 2, "s": -2}, "rad": {"rad": 1},
       "rad/s": {"rad": 1, "s": -1}, "rad/s2": {"rad": 1, "s": -2}, "s": {"s": 1}, "m": {"m": 1}, "kg": {"kg": 1},
-      "1": {}, "N.m/rad": {"kg": 1, "m": 2, "s": -2, "rad": -1}, "N.m.s/rad": {"kg": 1, "m": 2, "s": -1, "rad": -1},
+      "1": {}, "kg.m2": {"kg": 1, "m": 2}, "N.m/rad": {"kg": 1, "m": 2, "s": -2, "rad": -1},
+      "N.m.s/rad": {"kg": 1, "m": 2, "s": -1, "rad": -1},
       "N.m/(rad.s)": {"kg": 1, "m": 2, "s": -3, "rad": -1}, "N.m.s": {"kg": 1, "m": 2, "s": -1}}
 
 

@@ -96,6 +96,12 @@ EXPECTED = {  # name: (causality, variability, initial, unit)
     "fault.start": ("parameter", "fixed", "exact", "s"),
     "fault.duration": ("parameter", "fixed", "exact", "s"),
     "fault.scale": ("parameter", "fixed", "exact", "1"),
+    **{f"friction.viscous[{j}]": ("parameter", "fixed", "exact", "N.m.s/rad") for j in (1, 2, 3)},
+    **{f"friction.coulomb[{j}]": ("parameter", "fixed", "exact", "N.m") for j in (1, 2, 3)},
+    **{f"armature[{j}]": ("parameter", "fixed", "exact", "kg.m2") for j in (1, 2, 3)},
+    **{f"actuator.time_constant[{j}]": ("parameter", "fixed", "exact", "s") for j in (1, 2, 3)},
+    **{f"encoder.resolution[{j}]": ("parameter", "fixed", "exact", "rad") for j in (1, 2, 3)},
+    "velocity_output": ("parameter", "fixed", "exact", None),
 }
 
 
@@ -108,7 +114,7 @@ def test_every_real_has_a_defined_unit_and_a_description(plant_md) -> None:
     units = {u.name for u in plant_md.unitDefinitions}
     for v in plant_md.modelVariables:
         assert v.description, v.name
-        if v.name == "fault.joint":
+        if v.name in ("fault.joint", "velocity_output"):
             assert v.type == "Integer"
             continue
         assert v.type == "Real"
@@ -132,7 +138,7 @@ def test_outputs_have_no_direct_feedthrough(plant_md) -> None:
 def test_initial_unknowns_depend_on_the_start_values(plant_md) -> None:
     deps = {u.variable.name: sorted(d.name for d in u.dependencies) for u in plant_md.initialUnknowns}
     assert set(deps) == {v.name for v in plant_md.modelVariables if v.causality == "output"}
-    assert deps["q[2]"] == ["q0[2]"] and deps["qd[3]"] == ["qd0[3]"]
+    assert deps["q[2]"] == ["encoder.resolution[2]", "q0[2]"] and deps["qd[3]"] == ["qd0[3]", "velocity_output"]
     assert deps["u_applied[1]"] == ["u[1]", "u_max[1]"]
 
 

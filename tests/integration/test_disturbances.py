@@ -41,6 +41,7 @@ def inprocess(s: scenario.Scenario):
     ("fault.joint=1", "fault.start=0.0105", "fault.duration=0.0333", "fault.scale=0.4"),
     ("disturbance.joint=3", "disturbance.start=0.03", "disturbance.duration=0.01", "disturbance.torque=-150"),
     ("run.initial_inputs=start-values",),
+    ("plant.preset=puma560_like",),
 ])
 @pytest.mark.parametrize("law", ["nmtf", "nmtf+"])
 def test_the_co_simulation_equals_the_inprocess_loop_under_every_departure(fmus, sets, law) -> None:

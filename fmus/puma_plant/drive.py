@@ -1,0 +1,226 @@
+"""What a real arm's drives add to the rigid links: joint friction, motor inertia, actuator lag and encoders (pure
+math, no FMI). With every item at 0 (:data:`IDEAL`) nothing here runs and the plant is the paper's, bit for bit.
+
+The joint equations become
+
+    (D(q) + diag(J_m)) q'' + h(q, q') + g(q) = u_a + tau_ext + tau_f
+    T_j u_a,j' = u_j - u_a,j                                         (first-order actuator lag; T_j = 0: u_a = u)
+    tau_f,j = -b_j q_j' - F_j sign(q_j')       while joint j slips,
+    |tau_f,j| <= F_j, q_j' = 0, q_j'' = 0     while it sticks
+
+with the motor inertia J_m reflected through the gears (the armature), viscous friction b and Coulomb friction F.
+
+Friction is integrated by a stick-slip scheme made for a fixed-step solver (Karnopp's idea, sticking as a
+constraint rather than a steep smooth curve, so nothing is stiff and nothing chatters at the plant's 1 ms step):
+
+1. At the start of each RK4 substep, a joint at rest (q' exactly 0) with F > 0 is *stuck*. The stuck joints are
+   held (q'' = 0); the torque that holds each is computed from the others' accelerations, and the joint whose
+   holding torque exceeds its Coulomb level the most breaks away, in the direction of the net torque, until every
+   joint still stuck is held within its level.
+2. Over the substep a slipping joint's Coulomb torque keeps the sign it had at the start (the sign of q', or of the
+   breakaway torque), so the right-hand side is smooth within the step and RK4 keeps its order.
+3. A slipping joint whose velocity changed sign during the substep is set at rest at its end: it sticks, and the
+   next substep decides again whether it breaks away (it reverses only if the torque beats its Coulomb level).
+
+So a joint at rest under a torque below its Coulomb level stays at rest exactly, and a joint above it accelerates
+by exactly (torque - F) / inertia. The actuator lag is integrated exactly: over a substep the lagged torque is an
+exponential towards the command, and the dynamics see its mean over the substep.
+
+Encoders quantise the angle to whole multiples of their resolution; a drive that has no tachometer reports the
+backward difference of the quantised angle over the communication step as the velocity.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from . import dynamics
+
+Vec3 = tuple[float, float, float]
+State = tuple[float, float, float, float, float, float]
+ZERO: Vec3 = (0.0, 0.0, 0.0)
+VELOCITY_OUTPUTS = ("exact", "difference")  # the plant FMU's velocity_output, codes 0 and 1
+
+
+@dataclass(frozen=True, slots=True)
+class Drive:
+    """The drives of joints 1-3 (SI, link side); every item 0 is the ideal drive."""
+
+    viscous: Vec3 = ZERO  # N m s/rad
+    coulomb: Vec3 = ZERO  # N m, also the breakaway level
+    armature: Vec3 = ZERO  # kg m^2, motor inertia reflected through the gears
+    time_constant: Vec3 = ZERO  # s, first-order lag from the command to the applied torque
+    resolution: Vec3 = ZERO  # rad, the encoders' count (0: exact angles)
+    velocity_output: str = "exact"  # or "difference": q' reported as the backward difference of the quantised q
+
+    def __post_init__(self) -> None:
+        for name in ("viscous", "coulomb", "armature", "time_constant", "resolution"):
+            values = getattr(self, name)
+            if len(values) != 3 or not all(math.isfinite(v) and v >= 0.0 for v in values):
+                raise ValueError(f"{name} = {values!r} must be three finite values >= 0")
+        if self.velocity_output not in VELOCITY_OUTPUTS:
+            raise ValueError(f"velocity_output = {self.velocity_output!r} must be one of {', '.join(VELOCITY_OUTPUTS)}")
+
+    @property
+    def ideal_dynamics(self) -> bool:
+        """No friction, armature or lag: the rigid links' own integrator applies."""
+        return self.viscous == ZERO and self.coulomb == ZERO and self.armature == ZERO and self.time_constant == ZERO
+
+    @property
+    def rigid(self) -> bool:
+        """No friction and no armature: the accelerations are the rigid links' own."""
+        return self.viscous == ZERO and self.coulomb == ZERO and self.armature == ZERO
+
+    @property
+    def ideal(self) -> bool:
+        return self.ideal_dynamics and self.resolution == ZERO and self.velocity_output == "exact"
+
+
+IDEAL = Drive()
+
+
+def lagged(u_a: Vec3, u: Vec3, time_constant: Vec3, h: float) -> tuple[Vec3, Vec3]:
+    """The applied torque after h and its mean over [0, h] for the command u held from the applied torque u_a
+    (exact solution of T u_a' = u - u_a; T = 0: the command itself)."""
+    end, mean = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
+    for j in range(3):
+        T = time_constant[j]
+        if T <= 0.0:
+            end[j] = mean[j] = u[j]
+            continue
+        decay = math.exp(-h / T)
+        end[j] = u[j] + (u_a[j] - u[j]) * decay
+        mean[j] = u[j] + (u_a[j] - u[j]) * T / h * (1.0 - decay)
+    return (end[0], end[1], end[2]), (mean[0], mean[1], mean[2])
+
+
+def _solve(a: list[list[float]], b: list[float]) -> list[float]:
+    """x of the symmetric positive definite system a x = b (n <= 3, Gaussian elimination without pivoting)."""
+    n = len(b)
+    a = [row[:] for row in a]
+    b = b[:]
+    for k in range(n):
+        for r in range(k + 1, n):
+            factor = a[r][k] / a[k][k]
+            for c in range(k, n):
+                a[r][c] -= factor * a[k][c]
+            b[r] -= factor * b[k]
+    x = [0.0] * n
+    for k in reversed(range(n)):
+        x[k] = (b[k] - sum(a[k][c] * x[c] for c in range(k + 1, n))) / a[k][k]
+    return x
+
+
+def _full(d: dynamics.Sym3, armature: Vec3) -> list[list[float]]:
+    d11, d12, d13, d22, d23, d33 = d
+    return [[d11 + armature[0], d12, d13], [d12, d22 + armature[1], d23], [d13, d23, d33 + armature[2]]]
+
+
+def accelerations(model: dynamics.ArmModel, drive: Drive, x: State, tau: Vec3, signs: Vec3,
+                  stuck: tuple[int, ...]) -> tuple[Vec3, list[float]]:
+    """q'' with the ``stuck`` joints held and the others slipping (Coulomb torque -F_j signs_j, viscous -b_j q_j'),
+    and the torque needed to hold each joint (its friction; 0 for those slipping)."""
+    d, f = dynamics.mass_and_bias(model, x[:3], x[3:])
+    m = _full(d, drive.armature)
+    net = [tau[j] - f[j] - drive.viscous[j] * x[3 + j] - drive.coulomb[j] * signs[j] for j in range(3)]
+    free = [j for j in range(3) if j not in stuck]
+    acc = [0.0, 0.0, 0.0]
+    if free:
+        solved = _solve([[m[i][j] for j in free] for i in free], [net[i] for i in free])
+        for i, v in zip(free, solved, strict=True):
+            acc[i] = v
+    holding = [0.0, 0.0, 0.0]
+    for j in stuck:  # the friction that keeps joint j at rest: D_jF a_F + f_j - tau_j
+        holding[j] = sum(m[j][i] * acc[i] for i in free) + f[j] - tau[j]
+    return (acc[0], acc[1], acc[2]), holding
+
+
+def _stick_or_slip(model: dynamics.ArmModel, drive: Drive, x: State, tau: Vec3) -> tuple[Vec3, tuple[int, ...]]:
+    """The Coulomb signs for the substep and the joints that stay stuck (step 1 of the module's scheme)."""
+    signs = [math.copysign(1.0, x[3 + j]) if x[3 + j] != 0.0 else 0.0 for j in range(3)]
+    stuck = [j for j in range(3) if x[3 + j] == 0.0 and drive.coulomb[j] > 0.0]
+    while stuck:
+        _, holding = accelerations(model, drive, x, tau, (signs[0], signs[1], signs[2]), tuple(stuck))
+        excess = [(abs(holding[j]) - drive.coulomb[j], j) for j in stuck]
+        worst, j = max(excess)
+        if worst <= 0.0:
+            break
+        stuck.remove(j)
+        signs[j] = -math.copysign(1.0, holding[j])  # it slips the way the torque beyond its holding pushes it
+    return (signs[0], signs[1], signs[2]), tuple(stuck)
+
+
+def acceleration(model: dynamics.ArmModel, drive: Drive, x: State, tau: Vec3) -> Vec3:
+    """q'' at the state x under the joint torque tau, friction and armature included (a stuck joint's is 0)."""
+    signs, stuck = _stick_or_slip(model, drive, x, tau)
+    return accelerations(model, drive, x, tau, signs, stuck)[0]
+
+
+def substep(model: dynamics.ArmModel, drive: Drive, x: State, tau: Vec3, h: float) -> State:
+    """One RK4 substep of the arm with friction and armature under the joint torque tau (actuator + external)."""
+    signs, stuck = _stick_or_slip(model, drive, x, tau)
+
+    def rate(s: State) -> State:
+        a, _ = accelerations(model, drive, s, tau, signs, stuck)
+        return (s[3], s[4], s[5], a[0], a[1], a[2])
+
+    k1 = rate(x)
+    k2 = rate(tuple(x[i] + 0.5 * h * k1[i] for i in range(6)))  # type: ignore[arg-type]
+    k3 = rate(tuple(x[i] + 0.5 * h * k2[i] for i in range(6)))  # type: ignore[arg-type]
+    k4 = rate(tuple(x[i] + h * k3[i] for i in range(6)))  # type: ignore[arg-type]
+    out = [x[i] + h / 6.0 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]) for i in range(6)]
+    for j in range(3):
+        if j in stuck:
+            out[3 + j] = 0.0  # held exactly (RK4 of q'' = 0 from rest)
+            out[j] = x[j]
+        elif drive.coulomb[j] > 0.0 and signs[j] != 0.0 and out[3 + j] * signs[j] < 0.0:
+            out[3 + j] = 0.0  # its velocity reversed within the step: it sticks (step 3)
+    return (out[0], out[1], out[2], out[3], out[4], out[5])
+
+
+def advance(model: dynamics.ArmModel, drive: Drive, x: State, u_a: Vec3, u: Vec3, tau_ext: Vec3, h: float,
+            max_step: float) -> tuple[State, Vec3]:
+    """The state and the applied (lagged) torque after h under the command u (already saturated and faulted) held
+    from the applied torque u_a, in equal substeps of at most max_step."""
+    n = max(1, math.ceil(h / max_step - 1e-9))
+    dt = h / n
+    for _ in range(n):
+        u_a, mean = lagged(u_a, u, drive.time_constant, dt)
+        x = substep(model, drive, x, (mean[0] + tau_ext[0], mean[1] + tau_ext[1], mean[2] + tau_ext[2]), dt)
+    return x, u_a
+
+
+def quantised(q: Vec3, resolution: Vec3, q_min: Vec3 | None = None, q_max: Vec3 | None = None) -> Vec3:
+    """The encoders' angles: the nearest whole multiple of each resolution (0: exact), within [q_min, q_max] where
+    given (at an end stop, the nearest multiple inside the range)."""
+    out = []
+    for j in range(3):
+        r = resolution[j]
+        if r <= 0.0:
+            out.append(q[j])
+            continue
+        k = math.floor(q[j] / r + 0.5)
+        if q_max is not None and k * r > q_max[j]:
+            k = math.floor(q_max[j] / r)
+        if q_min is not None and k * r < q_min[j]:
+            k = math.ceil(q_min[j] / r)
+        out.append(k * r)
+    return out[0], out[1], out[2]
+
+
+def differenced(q_now: Vec3, q_before: Vec3, h: float) -> Vec3:
+    """The velocity a drive without tachometer reports: (q_k - q_(k-1)) / h of its (quantised) readings."""
+    return (q_now[0] - q_before[0]) / h, (q_now[1] - q_before[1]) / h, (q_now[2] - q_before[2]) / h
+
+
+def measured(drive: Drive, x: State, before: tuple[float, ...] | None, h: float, q_min: Vec3, q_max: Vec3
+             ) -> State:
+    """What the drive reports for the state x: the encoders' angles (within the joint ranges) and the exact
+    velocity, or the backward difference of the angles over h from the report ``before`` (0 where there is none
+    yet, as at power-up)."""
+    q = quantised(x[:3], drive.resolution, q_min, q_max)
+    if drive.velocity_output == "exact":
+        return (q[0], q[1], q[2], x[3], x[4], x[5])
+    qd = ZERO if before is None else differenced(q, (before[0], before[1], before[2]), h)
+    return (q[0], q[1], q[2], qd[0], qd[1], qd[2])
