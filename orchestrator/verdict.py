@@ -60,6 +60,7 @@ def optimum_figures(s: scenarios.Scenario, rec, m: MoveMetrics) -> dict[str, Any
            "T_ratio": m.time_to_rest / T if math.isfinite(m.time_to_rest) else math.nan}
     if s.disturbed:
         out["hindsight"] = hindsight_figures(s, rec, m)
+    out["rigid_plant"] = mapping.plant_drive(s).ideal_dynamics
     return out
 
 
@@ -108,9 +109,11 @@ def lines(m: MoveMetrics, ours_paper: dict[str, Any] | None, opt: dict[str, Any]
     elif not opt["success"]:
         out.append(f"against the optimum  the coupled optimum did not converge for this move ({opt['status']})")
     else:
+        what = ("the coupled time-fuel optimum of this move" if opt.get("rigid_plant", True) else
+                "the coupled time-fuel optimum of this move on the ideal arm: it does not model this plant's "
+                "friction, motor inertia and actuator lag yet")
         out.append(f"against the optimum  J / J_opt {_f(opt['J_ratio'])}, T to rest / T_opt {_f(opt['T_ratio'])} "
-                   f"(J_opt {opt['J_opt']:.4g} N m s, T_opt {opt['T_opt']:.4g} s: the coupled time-fuel optimum "
-                   "of this move)")
+                   f"(J_opt {opt['J_opt']:.4g} N m s, T_opt {opt['T_opt']:.4g} s: {what})")
         h = opt.get("hindsight")
         if h is not None:
             out.append(f"against hindsight    J / J_bound {_f(h['J_ratio'])} (J_bound {h['J']:.4g} N m s: "

@@ -15,6 +15,7 @@ import pytest
 from nmtf_controller import pi_design
 from nmtf_controller.fmu import NmtfController
 from nmtf_controller.pi import PIGains
+from puma_plant.drive import IDEAL
 from puma_plant.dynamics import ArmModel
 from puma_plant.fmu import PumaPlant
 
@@ -99,6 +100,10 @@ PLANT_CASES = {
     "payload_mass": {"payload_mass": 2.25},
     "payload_offset": {"payload_mass": 1.0, "payload_offset": 0.2},
     "max_step": {"max_step": 2e-4},
+    "preset": {"preset": "puma560_like"},
+    "drive items": {"viscous": (1.0, 2.0, 3.0), "coulomb": (4.0, 5.0, 6.0), "armature": (0.1, 0.2, 0.3),
+                    "actuator_time_constant": (0.001, 0.002, 0.0), "encoder_resolution": (1e-4, 2e-4, 0.0),
+                    "velocity_output": "difference"},
 }
 assert set(PlantSettings.__dataclass_fields__) <= {k for c in PLANT_CASES.values() for k in c}
 
@@ -118,6 +123,7 @@ def test_every_plant_key_builds_the_same_plant(case: str) -> None:
     assert slave.arm() == ArmModel.from_params(mapping.plant_arm(s))
     assert slave._x == (*s.move.q0, *s.move.qd0)
     assert slave._max_step == s.plant.max_step
+    assert (slave.drive() or IDEAL) == mapping.plant_drive(s)
 
 
 @pytest.mark.parametrize("name", ["case-i", "case-ii", "case-iii", "case-ii-full-load"])
