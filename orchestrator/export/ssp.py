@@ -94,6 +94,13 @@ def export_ssp(s: Scenario, out: Path, fmus: Mapping[str, Path] | None = None, d
     """
     if s.is_study:
         raise ValueError(f"{s.name} is a sweep: export one point of it (a scenario without [sweep] or [random])")
+    if s.disturbance.joint:
+        raise ValueError(f"{s.name} has a [disturbance], which our master feeds into the plant's tau_ext: an SSP "
+                         "archive has no master of ours to do it (connect a signal to tau_ext in your tool instead), "
+                         "so it is not exported; remove the [disturbance] table to export the rest")
+    if s.run.initial_inputs != "propagate":
+        raise ValueError(f"{s.name} sets run.initial_inputs = {s.run.initial_inputs!r}, a behaviour of the host, not "
+                         "of the system: the host that runs the archive decides it; remove the key to export")
     out = Path(out)
     if out.suffix != ".ssp":
         raise ValueError(f"an SSP archive must end in .ssp, got {out.name}")

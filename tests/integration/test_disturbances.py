@@ -112,3 +112,13 @@ def test_scenario_keys_for_departures_are_checked() -> None:
     swept = scenario.load("case-ii", sets=["fault.start=0.02", "fault.duration=0.02"])
     swept = replace(swept, sweep={"fault.joint": (1, 2, 3)})
     assert [p.fault.joint for _, p in swept.points()] == [1, 2, 3]
+
+
+def test_export_ssp_refuses_what_only_our_master_does(tmp_path) -> None:
+    from orchestrator.export.ssp import export_ssp
+
+    for sets, match in ((("disturbance.joint=1", "disturbance.torque=10", "disturbance.duration=0.1"), "tau_ext"),
+                        (("run.initial_inputs=start-values",), "initial_inputs")):
+        with pytest.raises(ValueError, match=match):
+            export_ssp(disturbed("case-ii", *sets), tmp_path / "loop.ssp")
+        assert not (tmp_path / "loop.ssp").exists()
