@@ -54,6 +54,7 @@ _TYPES: dict[str, type[ScalarVariable]] = {"Real": Real, "Integer": Integer, "Bo
 _CONVERT: dict[str, Callable[[Any], Any]] = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
 _UNREADABLE: dict[str, Any] = {"Real": math.nan, "Integer": 0, "Boolean": False, "String": ""}
 _BASE_STATE = ("_initialized", "_time", "_logged", "_pending", "_terminated")
+TIME_TOLERANCE = 1e-9  # relative: a communication point this close before the FMU's time is its time (rounding)
 MIN_PYTHON = (3, 10)  # also orchestrator/export/python_probe.py, which checks it before anything of ours runs
 INTERRUPTED = "interrupted (KeyboardInterrupt)"  # in the logged refusal: a master may raise the interrupt again
 
@@ -342,6 +343,13 @@ class TableSlave(Fmi2Slave):
         if not 0.0 < step_size < math.inf:  # also False for NaN
             return self.refuse(f"communication step size must be finite and > 0 s, got {step_size!r} s "
                                f"at t = {current_time!r} s; step refused, state unchanged")
+        if not -math.inf < current_time < math.inf:
+            return self.refuse(f"doStep's current communication point must be finite, got t = {current_time!r} s; "
+                               "step refused, state unchanged")
+        if current_time < self._time - TIME_TOLERANCE * max(1.0, abs(self._time)):
+            return self.refuse(f"doStep at t = {current_time!r} s goes back in time: the FMU is at t = "
+                               f"{self._time!r} s (restore an earlier FMU state with fmi2SetFMUstate, or fmi2Reset, "
+                               "to go back); step refused, state unchanged")
         if self._pending or not self._initialized or self._terminated or self._refusal is not None:
             return self.refuse(f"doStep at t = {current_time!r} s refused: {self._why_not()}")
         try:

@@ -210,7 +210,7 @@ def test_fmu_state_includes_the_logged_once_flags(make_plant: MakePlant) -> None
     run(plant, hard)
     assert len(plant.logged(WARNING)) == 6  # not yet logged in `before`: logged again
     plant.fmu.setFMUstate(after)
-    run(plant, hard)
+    run(plant, hard, t0=3e-3)  # from the restored state's time
     assert len(plant.logged(WARNING)) == 6  # already logged in `after`
 
 
@@ -223,11 +223,12 @@ def test_restored_state_replays_trajectory_and_log_messages(make_plant: MakePlan
     run(plant, push[:checkpoint])
     state = plant.fmu.serializeFMUstate(plant.fmu.getFMUstate())
     plant.messages.clear()
-    first, first_log = run(plant, push[checkpoint:]), list(plant.messages)
-    run(plant, pull)  # leave the stop: the live flags now differ from the saved ones
+    t_c = checkpoint * 1e-3
+    first, first_log = run(plant, push[checkpoint:], t0=t_c), list(plant.messages)
+    run(plant, pull, t0=0.04)  # leave the stop: the live flags now differ from the saved ones
     plant.messages.clear()
     plant.fmu.setFMUstate(plant.fmu.deSerializeFMUstate(state))
-    assert run(plant, push[checkpoint:]) == first
+    assert run(plant, push[checkpoint:], t0=t_c) == first
     assert plant.messages == first_log
     assert len(first_log) == (2 if checkpoint == 0 else 0)
 

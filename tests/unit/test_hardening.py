@@ -79,3 +79,24 @@ def test_enter_initialization_after_initialization_is_refused_and_the_state_kept
     plant.enter_initialization_mode()  # out of order: it used to restart the plant silently
     assert plant._x == moved and "enterInitializationMode after initialization is out of order" in logged[-1]
     assert plant.do_step(1e-3, 1e-3) is False
+
+
+@pytest.mark.parametrize("cls", [PumaPlant, NmtfController])
+@pytest.mark.parametrize(("times", "refused", "why"), [
+    ((0.0, 0.001, 0.0), 2, "goes back in time"),  # the third step goes back to t = 0
+    ((0.0, 0.001, -5.0), 2, "goes back in time"),
+    ((0.0, math.nan), 1, "must be finite"),
+    ((0.0, math.inf), 1, "must be finite"),
+    ((0.0, 0.001, 0.002 - 1e-15), None, ""),  # rounding of the host's own sum: the same point
+])
+def test_a_step_whose_time_goes_back_or_is_not_finite_is_refused_and_the_state_kept(cls, times, refused,
+                                                                                     why) -> None:
+    slave, logged = _started(cls)
+    for i, t in enumerate(times):
+        before = slave._get_fmu_state() if i == refused else None
+        ok = slave.do_step(t, 1e-3)
+        if i == refused:
+            assert ok is False and why in logged[-1] and repr(t) in logged[-1]
+            assert slave._get_fmu_state() == before  # state unchanged
+        else:
+            assert ok is True

@@ -79,7 +79,7 @@ def test_nothing_raises_out_of_the_fast_paths_where_an_attribute_is_not_what_the
     plant._u = (1.0, 2.0, 3.0)  # not a list: slices cannot be assigned
     plant.set_real(refs, [4.0, 5.0, 6.0])  # refused by the general path, naming the variable; no exception
     assert "u[1]" in plant._pending and "TypeError" in plant._pending["u[1]"]
-    plant._x = None  # not a sequence: the getters fail
+    plant._y = None  # not a sequence: the getters of q, qd (the reported state) fail
     assert all(math.isnan(v) for v in plant.get_real(_refs(plant, "q[1]", "q[2]")))
 
 
