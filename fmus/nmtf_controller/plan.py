@@ -231,9 +231,9 @@ def find_library(compile_missing: bool = True) -> Path | None:
 
 
 COLD = {"fatrop.tol": 1e-5, "fatrop.mu_init": 1.0}  # a first plan from a rough start: 16 ms median, 22 worst
-WARM = {"fatrop.tol": 1e-5, "fatrop.mu_init": 1e-6,  # a re-plan from the shifted plan, whose torques sit on their
-        "fatrop.bound_push": 1e-6, "fatrop.bound_frac": 1e-6}  # bounds: not pushed 1 % inside them, and a small
-# barrier: median 12 -> 9 iterations over the paper's cases and 8 random moves, J within 0.1 %
+WARM = {"fatrop.tol": 1e-5, "fatrop.mu_init": 1e-4}  # a re-plan from the shifted plan: misses 28 -> 5 of 218 vs 1e-7
+# (bound_push = bound_frac = 1e-6 with mu_init = 1e-6 cut the median from 12 to 8 iterations over the paper's cases and
+# 30 random moves, but a late short-horizon re-plan of random move 10 then failed warm and J rose 5.4 %: not taken)
 
 
 def _options(n_g: int, max_iter: int, cold: bool = False) -> dict:

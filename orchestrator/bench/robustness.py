@@ -110,7 +110,7 @@ def lines(rows: list[Row]) -> list[str]:
     for r in rows:
         a, b = r.nmtf, r.plus
         out.append(f"| {r.case} | {r.what} | {_g(a.J)} | {_g(a.T, 3)} | {_g(b.J)} | {_g(b.T, 3)} | {_g(b.reference)}"
-                   f"{'' if b.solved else ' (not converged)'} | {_g(b.ratio, 3)} | {_g(b.T / b.reference_T, 3)} | "
+                   f"{'' if b.solved else ' (not converged)'} | {_r(b.ratio)} | {_r(b.T / b.reference_T)} | "
                    f"{b.surprises} / {b.bridged} |")
     drops = [r for r in rows if r.what.startswith("dropout")]
     starts = [r for r in rows if not r.what.startswith("dropout")]
@@ -121,11 +121,11 @@ def lines(rows: list[Row]) -> list[str]:
     if drops:
         out.append(f"Dropouts: {sum(math.isfinite(r.plus.J) for r in drops)} of {len(drops)} NMTF+ runs at rest; "
                    f"NMTF+ J <= NMTF J in {sum(r.plus.J <= r.nmtf.J for r in drops)} of {len(drops)}; NMTF+ J / its "
-                   f"bound: worst {_g(max(r.plus.ratio for r in drops), 3)}, NMTF's J / its own bound: worst "
-                   f"{_g(max(r.nmtf.ratio for r in drops), 3)}.")
+                   f"bound: worst {_r(max(r.plus.ratio for r in drops))}, NMTF's J / its own bound: worst "
+                   f"{_r(max(r.nmtf.ratio for r in drops))}.")
     if starts:
-        out.append(f"Start values: NMTF+ J / J_opt worst {_g(max(r.plus.ratio for r in starts), 3)}, T / T_opt "
-                   f"worst {_g(max(r.plus.T / r.plus.reference_T for r in starts), 3)}.")
+        out.append(f"Start values: NMTF+ J / J_opt worst {_r(max(r.plus.ratio for r in starts))}, T / T_opt "
+                   f"worst {_r(max(r.plus.T / r.plus.reference_T for r in starts))}.")
     out.append(f"NMTF+ re-plans in these runs: median {np.median(walls):.1f} ms, p99 "
                f"{np.percentile(walls, 99):.1f} ms, worst {walls.max():.1f} ms (wall time, this machine).")
     return out
@@ -133,3 +133,8 @@ def lines(rows: list[Row]) -> list[str]:
 
 def _g(v: float, digits: int = 4) -> str:
     return "-" if not math.isfinite(v) else f"{v:.{digits}g}"
+
+
+def _r(v: float) -> str:
+    """A ratio, to the third decimal."""
+    return "-" if not math.isfinite(v) else f"{v:.3f}"
