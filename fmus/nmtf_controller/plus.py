@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from puma_plant import dynamics
@@ -318,37 +319,6 @@ def _near_stop(arm: Puma600, x: tuple[float, ...]) -> bool:
     return any(x[j] - arm.q_min[j] < NEAR_STOP or arm.q_max[j] - x[j] < NEAR_STOP for j in range(3))
 
 
-def _predict(ctx: PlusContext, payload: float, p: nlp.Plan, x: tuple[float, ...], t: float, sent: Vec3
-             ) -> tuple[tuple[float, ...], float]:
-    """The state one re-plan period after t under the torques the plant will hold until then (with an input
-    delay, first the output ``sent`` at the previous sample), on the model carrying ``payload``; and the cost
-    int (lambda + sum |u|) dt incurred meanwhile."""
-    dt, lam = ctx.cfg.sample_period, ctx.cfg.lam
-    model, g_f = ctx.model(payload), ctx.holding(payload)
-    cost = 0.0
-    for i in range(ctx.every):
-        planned = i >= ctx.pcfg.input_delay
-        u = _clipped(ctx.cfg, p.mean_torque(t + i * dt, t + (i + 1) * dt, g_f)) if planned else sent
-        x = dynamics.rk4_step(model, x, u, dt)
-        cost += dt * (lam + abs(u[0]) + abs(u[1]) + abs(u[2]))
-    return x, cost
-
-
-def _predict_bridge(ctx: PlusContext, payload: float, bridge: NmtfState, x: tuple[float, ...], sent: Vec3
-                    ) -> tuple[tuple[float, ...], float]:
-    """The same with the paper's law in charge from the bridge's state before this sample's output."""
-    dt, lam, model = ctx.cfg.sample_period, ctx.cfg.lam, ctx.model(payload)
-    p_final = ctx.final_params(payload)
-    cost = 0.0
-    for i in range(ctx.every):
-        u, bridge = nmtf.step(model, ctx.cfg, p_final, bridge, x[:3], x[3:])
-        held = sent if i < ctx.pcfg.input_delay else u
-        x = dynamics.rk4_step(model, x, held, dt)
-        cost += dt * (lam + abs(held[0]) + abs(held[1]) + abs(held[2]))
-        sent = u
-    return x, cost
-
-
 def brake(ctx: PlusContext, payload: float, q: Vec3, qd: Vec3) -> Vec3:
     """The brake: the torque (within the bounds) that decelerates every joint as q'' = -q' / P (P the re-plan
     period) on the model, gravity and coupling compensated; at rest it is the holding torque g(q). State feedback
@@ -358,14 +328,38 @@ def brake(ctx: PlusContext, payload: float, q: Vec3, qd: Vec3) -> Vec3:
     return _clipped(ctx.cfg, u)
 
 
-def _predict_brake(ctx: PlusContext, payload: float, x: tuple[float, ...], sent: Vec3
-                   ) -> tuple[tuple[float, ...], float]:
-    """The state one re-plan period ahead with the brake in charge, and the cost incurred meanwhile."""
-    dt, lam, model = ctx.cfg.sample_period, ctx.cfg.lam, ctx.model(payload)
+Output = Callable[[int, tuple[float, ...]], Vec3]  # (sample i of the period, state) -> the law's output
+
+
+def _law(ctx: PlusContext, payload: float, action: str, p: nlp.Plan | None, t: float,
+         bridge: NmtfState | None = None) -> Output:
+    """What ``action`` (:data:`ACTIONS`) has the plant hold over sample i of the coming period from t: the plan's
+    torque over that interval, the brake, or the paper's law continuing from ``bridge`` (a fresh one where None)."""
+    cfg, dt = ctx.cfg, ctx.cfg.sample_period
+    if action == "keep":
+        g_f = ctx.holding(payload)
+        return lambda i, _x: _clipped(cfg, p.mean_torque(t + i * dt, t + (i + 1) * dt, g_f))
+    if action == "brake":
+        return lambda _i, x: brake(ctx, payload, x[:3], x[3:])
+    model, p_final, state = ctx.model(payload), ctx.final_params(payload), [bridge or NmtfState()]
+
+    def paper(_i: int, x: tuple[float, ...]) -> Vec3:
+        u, state[0] = nmtf.step(model, cfg, p_final, state[0], x[:3], x[3:])
+        return u
+
+    return paper
+
+
+def predicted(ctx: PlusContext, payload: float, output: Output, x: tuple[float, ...], sent: Vec3
+              ) -> tuple[tuple[float, ...], float]:
+    """The state one re-plan period on, on the model carrying ``payload``, with the law ``output`` in charge (the
+    plant holding each output one sample late with an input delay, first ``sent``, the output before this
+    sample's), and the cost int (lambda + sum |u|) dt incurred meanwhile."""
+    dt, lam, model, delay = ctx.cfg.sample_period, ctx.cfg.lam, ctx.model(payload), ctx.pcfg.input_delay
     cost = 0.0
     for i in range(ctx.every):
-        u = brake(ctx, payload, x[:3], x[3:])
-        held = sent if i < ctx.pcfg.input_delay else u
+        u = output(i, x)
+        held = sent if i < delay else u
         x = dynamics.rk4_step(model, x, held, dt)
         cost += dt * (lam + abs(held[0]) + abs(held[1]) + abs(held[2]))
         sent = u
@@ -421,12 +415,7 @@ def _surprise(ctx: PlusContext, payload: float, p: nlp.Plan, x: tuple[float, ...
     for action in ACTIONS:
         if action == "keep" and hopeless:
             continue
-        if action == "keep":
-            x_a, spent = _predict(ctx, payload, p, x, t, sent)
-        elif action == "brake":
-            x_a, spent = _predict_brake(ctx, payload, x, sent)
-        else:
-            x_a, spent = _predict_bridge(ctx, payload, NmtfState(), x, sent)
+        x_a, spent = predicted(ctx, payload, _law(ctx, payload, action, p, t), x, sent)
         new, ok = _replan(ctx, payload, x_a, t_a, p)
         if ok and (best is None or spent + new.J < best[0]):
             best = (spent + new.J, action, new)
@@ -475,12 +464,8 @@ def step(ctx: PlusContext, state: PlusState, q: Vec3, qd: Vec3) -> tuple[Vec3, P
                 plan, bridge, braking = None, NmtfState() if action == "paper" else None, action == "brake"
             stale, forced, draft, pending = stale + 1, True, None, None
         else:
-            if braking:
-                x_a, _ = _predict_brake(ctx, payload, x, state.u_prev)
-            elif bridge is None:
-                x_a, _ = _predict(ctx, payload, plan, x, t, state.u_prev)
-            else:
-                x_a, _ = _predict_bridge(ctx, payload, bridge, x, state.u_prev)
+            action = "paper" if bridge is not None else "brake" if braking else "keep"
+            x_a, _ = predicted(ctx, payload, _law(ctx, payload, action, plan, t, bridge), x, state.u_prev)
             new, ok = _replan(ctx, payload, x_a, t_a, draft if draft is not None else plan)
         wall = time.perf_counter() - started
         wall_max, late = max(wall_max, wall), late + (wall > pc.replan_period)

@@ -164,9 +164,8 @@ def test_a_surprise_takes_the_action_that_completes_cheapest_on_the_model() -> N
     state = plus.first_plan(ctx, elsewhere, (0.0, 0.0, 0.0))
     x = (*Q0, 0.0, 0.0, 0.0)
     costs = {}
-    for action, predict in (("brake", lambda: plus._predict_brake(ctx, 0.0, x, state.u_prev)),
-                            ("paper", lambda: plus._predict_bridge(ctx, 0.0, nmtf.NmtfState(), x, state.u_prev))):
-        x_a, spent = predict()
+    for action in ("brake", "paper"):
+        x_a, spent = plus.predicted(ctx, 0.0, plus._law(ctx, 0.0, action, state.plan, 0.0), x, state.u_prev)
         new, ok = plus._replan(ctx, 0.0, x_a, 0.02, state.plan)
         assert ok
         costs[action] = spent + new.J
