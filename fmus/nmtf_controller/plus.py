@@ -333,12 +333,13 @@ Output = Callable[[int, tuple[float, ...]], Vec3]  # (sample i of the period, st
 
 def _law(ctx: PlusContext, payload: float, action: str, p: nlp.Plan | None, t: float,
          bridge: NmtfState | None = None) -> Output:
-    """What ``action`` (:data:`ACTIONS`) has the plant hold over sample i of the coming period from t: the plan's
-    torque over that interval, the brake, or the paper's law continuing from ``bridge`` (a fresh one where None)."""
-    cfg, dt = ctx.cfg, ctx.cfg.sample_period
+    """The outputs of ``action`` (:data:`ACTIONS`) at sample i of the coming period from t: the plan's torque for
+    the interval the plant will hold it over (one sample later with an input delay), the brake, or the paper's law
+    continuing from ``bridge`` (a fresh one where None)."""
+    cfg, dt, d = ctx.cfg, ctx.cfg.sample_period, ctx.pcfg.input_delay
     if action == "keep":
         g_f = ctx.holding(payload)
-        return lambda i, _x: _clipped(cfg, p.mean_torque(t + i * dt, t + (i + 1) * dt, g_f))
+        return lambda i, _x: _clipped(cfg, p.mean_torque(t + (i + d) * dt, t + (i + d + 1) * dt, g_f))
     if action == "brake":
         return lambda _i, x: brake(ctx, payload, x[:3], x[3:])
     model, p_final, state = ctx.model(payload), ctx.final_params(payload), [bridge or NmtfState()]
@@ -352,14 +353,14 @@ def _law(ctx: PlusContext, payload: float, action: str, p: nlp.Plan | None, t: f
 
 def predicted(ctx: PlusContext, payload: float, output: Output, x: tuple[float, ...], sent: Vec3
               ) -> tuple[tuple[float, ...], float]:
-    """The state one re-plan period on, on the model carrying ``payload``, with the law ``output`` in charge (the
-    plant holding each output one sample late with an input delay, first ``sent``, the output before this
-    sample's), and the cost int (lambda + sum |u|) dt incurred meanwhile."""
+    """The state one re-plan period on, on the model carrying ``payload``, with the law ``output`` in charge (with
+    an input delay the plant holds each output one sample late, first ``sent``, the output before this sample's),
+    and the cost int (lambda + sum |u|) dt incurred meanwhile."""
     dt, lam, model, delay = ctx.cfg.sample_period, ctx.cfg.lam, ctx.model(payload), ctx.pcfg.input_delay
     cost = 0.0
     for i in range(ctx.every):
         u = output(i, x)
-        held = sent if i < delay else u
+        held = sent if delay else u
         x = dynamics.rk4_step(model, x, held, dt)
         cost += dt * (lam + abs(held[0]) + abs(held[1]) + abs(held[2]))
         sent = u

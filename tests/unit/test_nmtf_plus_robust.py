@@ -184,3 +184,21 @@ def test_a_brake_whose_re_plan_fails_hands_over_to_the_paper_s_law() -> None:
     assert not after.braking and after.bridge is not None and after.missed == 1
     expected, _ = nmtf.step(MODEL, CFG, nmtf.final_params(MODEL, CFG), nmtf.NmtfState(), Q0, (0.0, 0.0, 0.0))
     assert u == expected
+
+
+@pytest.mark.parametrize("action", ["keep", "brake", "paper"])
+def test_with_an_input_delay_a_prediction_holds_every_output_one_sample_late(action: str) -> None:
+    """A parallel master: the plant holds at sample i what the law output at i - 1 (at i = 0, the output sent
+    before); the prediction a surprise is judged by must be that loop, whatever the action."""
+    ctx = context(input_delay=1)
+    state = plus.first_plan(ctx, Q0, (0.0, 0.0, 0.0))
+    x0, sent = (*Q0, 0.2, -0.3, 0.1), (5.0, -80.0, 20.0)
+    law = plus._law(ctx, 0.0, action, state.plan, 0.0)
+    x, held, cost = x0, sent, 0.0
+    for i in range(20):
+        out = law(i, x)
+        x = dynamics.rk4_step(MODEL, x, held, DT)
+        cost += DT * (LAM + sum(abs(v) for v in held))
+        held = out
+    got = plus.predicted(ctx, 0.0, plus._law(ctx, 0.0, action, state.plan, 0.0), x0, sent)
+    assert got == (x, pytest.approx(cost, rel=1e-12))
