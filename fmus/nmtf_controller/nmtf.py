@@ -265,25 +265,10 @@ def _stopping_torques(terms: tuple[Sym3, Vec3], u: list[float], stop: list[int],
             if i not in stop:
                 rhs -= mj[i] * u[i]
         rows.append([mj[i] for i in stop] + [rhs])
-    solved = [rows[0][1] / rows[0][0]] if len(rows) == 1 else _solve(rows)  # one joint: the common case
+    solved = ([rows[0][1] / rows[0][0]] if len(rows) == 1  # one joint: the common case
+              else dynamics.solve_spd([r[:-1] for r in rows], [r[-1] for r in rows]))
     for x, j in zip(solved, stop, strict=True):
         u[j] = min(max(x, cfg.u_min[j]), cfg.u_max[j])
-
-
-def _solve(rows: list[list[float]]) -> list[float]:
-    """x of the augmented system [A | b] (n <= 3, A a principal block of D^-1: positive definite, so Gaussian
-    elimination needs no pivoting)."""
-    n = len(rows)
-    a = [list(r) for r in rows]
-    for k in range(n):
-        for r in range(k + 1, n):
-            factor = a[r][k] / a[k][k]
-            for c in range(k, n + 1):
-                a[r][c] -= factor * a[k][c]
-    x = [0.0] * n
-    for k in reversed(range(n)):
-        x[k] = (a[k][n] - sum(a[k][c] * x[c] for c in range(k + 1, n))) / a[k][k]
-    return x
 
 
 def pi_torque(cfg: ControllerConfig, j: int, e_p: float, e_v: float, integ: float) -> tuple[float, float]:

@@ -95,23 +95,6 @@ def lagged(u_a: Vec3, u: Vec3, time_constant: Vec3, h: float) -> tuple[Vec3, Vec
     return (end[0], end[1], end[2]), (mean[0], mean[1], mean[2])
 
 
-def _solve(a: list[list[float]], b: list[float]) -> list[float]:
-    """x of the symmetric positive definite system a x = b (n <= 3, Gaussian elimination without pivoting)."""
-    n = len(b)
-    a = [row[:] for row in a]
-    b = b[:]
-    for k in range(n):
-        for r in range(k + 1, n):
-            factor = a[r][k] / a[k][k]
-            for c in range(k, n):
-                a[r][c] -= factor * a[k][c]
-            b[r] -= factor * b[k]
-    x = [0.0] * n
-    for k in reversed(range(n)):
-        x[k] = (b[k] - sum(a[k][c] * x[c] for c in range(k + 1, n))) / a[k][k]
-    return x
-
-
 def _full(d: dynamics.Sym3, armature: Vec3) -> list[list[float]]:
     d11, d12, d13, d22, d23, d33 = d
     return [[d11 + armature[0], d12, d13], [d12, d22 + armature[1], d23], [d13, d23, d33 + armature[2]]]
@@ -127,7 +110,7 @@ def accelerations(model: dynamics.ArmModel, drive: Drive, x: State, tau: Vec3, s
     free = [j for j in range(3) if j not in stuck]
     acc = [0.0, 0.0, 0.0]
     if free:
-        solved = _solve([[m[i][j] for j in free] for i in free], [net[i] for i in free])
+        solved = dynamics.solve_spd([[m[i][j] for j in free] for i in free], [net[i] for i in free])
         for i, v in zip(free, solved, strict=True):
             acc[i] = v
     holding = [0.0, 0.0, 0.0]

@@ -128,6 +128,24 @@ def invert_symmetric(d: Sym3) -> Sym3:
             (d11 * d22 - d12 * d12) * r)
 
 
+def solve_spd(a: list[list[float]], b: list[float]) -> list[float]:
+    """x of a x = b for a small symmetric positive definite a (n <= 3: a principal block of D or of D^-1), by
+    Gaussian elimination without pivoting."""
+    n = len(b)
+    a = [row[:] for row in a]
+    b = b[:]
+    for k in range(n):
+        for r in range(k + 1, n):
+            factor = a[r][k] / a[k][k]
+            for c in range(k, n):
+                a[r][c] -= factor * a[k][c]
+            b[r] -= factor * b[k]
+    x = [0.0] * n
+    for k in reversed(range(n)):
+        x[k] = (b[k] - sum(a[k][c] * x[c] for c in range(k + 1, n))) / a[k][k]
+    return x
+
+
 def _matvec(s: Sym3, v: Vec3) -> Vec3:
     a11, a12, a13, a22, a23, a33 = s
     x, y, z = v
