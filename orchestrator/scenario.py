@@ -26,12 +26,12 @@ from puma_plant.fmu import MIN_STEP
 from puma_plant.params import DRIVE_PRESETS, load_puma600
 
 from . import random_moves
+from .cosim import INITIAL_INPUTS
 from .random_moves import RandomMoves
 
 Vec3 = tuple[float, float, float]
 _ARM = load_puma600()  # the defaults below that are model numbers come from puma600.toml
 RECORDS = ("loop", "all")  # run.record: what the master records every sample
-INITIAL_INPUTS = ("propagate", "start-values")  # run.initial_inputs: the host's initialisation of the inputs
 VARIANTS = switching.VARIANTS
 LAWS = ("nmtf", "nmtf+")  # controller.law: the paper's law, or the re-planned coupled optimum (law 0 / 1 of the FMU)
 

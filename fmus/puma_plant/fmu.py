@@ -52,18 +52,13 @@ def _fault_joint(_slave: object, _j: int, value: int) -> str | None:
     return None if value in (0, 1, 2, 3) else "must be 0 (no fault) or a joint 1..3"
 
 
-def _non_negative(_slave: object, _j: int, value: float) -> str | None:
-    return None if value >= 0.0 else "must be >= 0"
-
-
 def _velocity_code(_slave: object, _j: int, value: int) -> str | None:
     return None if value in (0, 1) else "must be 0 (exact) or 1 (difference)"
 
 
 def _drive_item(name: str, unit: str, what: str) -> Variable:
     return Variable(name, _PAR, _FIXED, f"{what} of joint {{j}}, >= 0; 0 (the default): none, the paper's ideal "
-                    "arm", unit=unit, size=3, attr="_" + name.replace(".", "_"), start=[0.0, 0.0, 0.0], min=0.0,
-                    check=_non_negative)
+                    "arm", unit=unit, size=3, attr="_" + name.replace(".", "_"), start=[0.0, 0.0, 0.0], min=0.0)
 
 
 VARIABLES = (
@@ -108,9 +103,9 @@ VARIABLES = (
              "fault is logged at initialization and when it starts and ends", type="Integer", attr="_fault_joint",
              min=0, max=3, check=_fault_joint),
     Variable("fault.start", _PAR, _FIXED, "actuator fault: when it starts (simulation time)", unit="s",
-             attr="_fault_start", min=0.0, check=_non_negative),
+             attr="_fault_start", min=0.0),
     Variable("fault.duration", _PAR, _FIXED, "actuator fault: how long it lasts", unit="s",
-             attr="_fault_duration", min=0.0, check=_non_negative),
+             attr="_fault_duration", min=0.0),
     Variable("fault.scale", _PAR, _FIXED, "actuator fault: the share of the commanded (saturated) torque the "
              "faulty joint delivers meanwhile, in [0, 1]; 0: a dropout", unit="1", attr="_fault_scale", min=0.0,
              max=1.0),
@@ -162,12 +157,12 @@ class PumaPlant(TableSlave):
         self._tau_ext = [0.0, 0.0, 0.0]
         self._tau_held = (0.0, 0.0, 0.0)  # tau_ext held over the last step
         self._fault_joint, self._fault_start, self._fault_duration, self._fault_scale = 0, 0.0, 0.0, 0.0
-        self._fault: actuator.ActuatorFault | None = None  # built at initialization where one is declared
+        self._fault = actuator.NO_FAULT  # the declared fault, built at initialization
         self._fault_was = False  # the fault acted over the last step (for its start and end messages)
         self._friction_viscous, self._friction_coulomb, self._armature = [0.0] * 3, [0.0] * 3, [0.0] * 3
         self._actuator_time_constant, self._encoder_resolution = [0.0] * 3, [0.0] * 3
         self._velocity_output = 0
-        self._drive: drive.Drive | None = None  # built at initialization where the drive is not ideal
+        self._drive = drive.IDEAL  # the declared drive, built at initialization
         self._y = self._x  # the outputs q, qd: the state, or what the encoders and the drive report
         self._model: ArmModel | None = None
         self._qdd_cache: tuple | None = None
@@ -180,11 +175,11 @@ class PumaPlant(TableSlave):
         self._x = (*self._q0, *self._qd0)
         self._model = self.arm()
         self._drive = self.drive()
-        self._y = self._x if self._drive is None else self._measured(self._x, None, 0.0)
+        self._y = self._x if self._drive is drive.IDEAL else self._measured(self._x, None, 0.0)
         self._u_held = self._saturated(log=False)
         self._tau_held = tuple(self._tau_ext)
         self._fault, self._fault_was = self.fault(), False
-        if self._fault is not None:
+        if self._fault is not actuator.NO_FAULT:
             self.log(f"actuator fault declared: {self._fault.describe()} (fault.joint = {self._fault.joint})",
                      Fmi2Status.warning)
 
@@ -206,21 +201,21 @@ class PumaPlant(TableSlave):
                                "one call: use shorter communication steps; step refused, state unchanged",
                                Fmi2Status.discard)
         fault, arm_drive = self._fault, self._drive
-        if fault is None and arm_drive is None and e1 == 0.0 and e2 == 0.0 and e3 == 0.0:  # the ideal arm: hot path
+        ideal = fault is actuator.NO_FAULT and arm_drive is drive.IDEAL
+        if ideal and e1 == 0.0 and e2 == 0.0 and e3 == 0.0:  # the ideal arm: the hot path
             x, applied = integrate(self._model, self._x, u, step_size, self._max_step), u
         else:
-            fault = fault or actuator.NO_FAULT
             x, applied = actuator.advance(self._model, self._x, u, current_time, step_size, self._max_step, fault,
-                                          (e1, e2, e3), arm_drive or drive.IDEAL, self._u_held)
+                                          (e1, e2, e3), arm_drive, self._u_held)
         if not _isfinite(x[0] + x[1] + x[2] + x[3] + x[4] + x[5]):
             return self.refuse(f"integrating from t = {current_time!r} s over {step_size!r} s gave a non-finite "
                                "state; step refused, state unchanged (try a smaller integrator.max_step)")
         x, hit = clamp_to_range(x, _Q_MIN, _Q_MAX)
         if hit or self._pinned:
             self._note_limits(hit, x, current_time + step_size)
-        if fault is not None and fault.declared:
+        if fault is not actuator.NO_FAULT:
             self._note_fault(fault, current_time, step_size)
-        self._y = x if arm_drive is None else self._measured(x, self._y, step_size)
+        self._y = x if arm_drive is drive.IDEAL else self._measured(x, self._y, step_size)
         self._x = x
         self._u_held = applied
         self._tau_held = (e1, e2, e3)
@@ -231,8 +226,8 @@ class PumaPlant(TableSlave):
         self._model = None
         self._model = self.arm()
         self._qdd_cache = None
-        self._fault = self.fault() if self._initialized else None
-        self._drive = self.drive() if self._initialized else None
+        self._fault = self.fault() if self._initialized else actuator.NO_FAULT
+        self._drive = self.drive() if self._initialized else drive.IDEAL
 
     # ---- values for the outputs and setters ------------------------------------------------------------------
 
@@ -242,22 +237,22 @@ class PumaPlant(TableSlave):
             self._model = ArmModel.from_params(PARAMS.with_payload(self._payload_mass, self._payload_offset))
         return self._model
 
-    def drive(self) -> drive.Drive | None:
-        """The drive the parameters declare, None for the ideal one."""
+    def drive(self) -> drive.Drive:
+        """The drive the parameters declare (``drive.IDEAL`` itself for the ideal one)."""
         d = drive.Drive(tuple(self._friction_viscous), tuple(self._friction_coulomb), tuple(self._armature),
                         tuple(self._actuator_time_constant), tuple(self._encoder_resolution),
                         drive.VELOCITY_OUTPUTS[int(self._velocity_output)])
-        return None if d.ideal else d
+        return drive.IDEAL if d.ideal else d
 
     def _measured(self, x: tuple[float, ...], before: tuple[float, ...] | None, h: float) -> tuple[float, ...]:
         """The outputs q, qd as the drive reports them (``drive.measured``)."""
         return drive.measured(self._drive, x, before, h, _Q_MIN, _Q_MAX)
 
-    def fault(self) -> actuator.ActuatorFault | None:
-        """The declared actuator fault, None where the parameters declare none."""
+    def fault(self) -> actuator.ActuatorFault:
+        """The declared actuator fault (``actuator.NO_FAULT`` itself where the parameters declare none)."""
         f = actuator.ActuatorFault(int(self._fault_joint), self._fault_start, self._fault_duration,
                                    self._fault_scale)
-        return f if f.declared else None
+        return f if f.declared else actuator.NO_FAULT
 
     def applied_torque(self) -> tuple[float, float, float]:
         """Torque held over the last step; before initialization, the saturated current input."""
@@ -270,7 +265,7 @@ class PumaPlant(TableSlave):
         if c is None or c[0] is not x or c[1] is not u or c[2] != e:
             total = (u[0] + e[0], u[1] + e[1], u[2] + e[2])
             d = self._drive if self._initialized else self.drive()
-            qdd = (forward_dynamics(self.arm(), x[:3], x[3:], total) if d is None or d.rigid
+            qdd = (forward_dynamics(self.arm(), x[:3], x[3:], total) if d.rigid
                    else drive.acceleration(self.arm(), d, x, total))
             c = self._qdd_cache = (x, u, e, qdd)
         return c[3]

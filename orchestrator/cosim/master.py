@@ -38,6 +38,7 @@ from nmtf_controller.pi_loop import COUPLINGS
 from puma_plant.actuator import NO_PULSE, NO_TORQUE, TorquePulse
 
 from ..metrics import REST_ANGLE, REST_SPEED
+from . import INITIAL_INPUTS
 from .fmu_cache import FmuCache, default_cache
 from .recorder import CHECK_EVERY, Recorder
 
@@ -49,7 +50,6 @@ _RAW = CFUNCTYPE(c_int)  # a C function returning fmi2Status, arguments as given
 PLANT_OUT = [f"q[{j}]" for j in (1, 2, 3)] + [f"qd[{j}]" for j in (1, 2, 3)]
 U = [f"u[{j}]" for j in (1, 2, 3)]
 TAU_EXT = [f"tau_ext[{j}]" for j in (1, 2, 3)]
-INITIAL_INPUTS = ("propagate", "start-values")  # how the controller's inputs are set at initialisation
 SYNC_OUT = [f"lambda_j[{j}]" for j in (1, 2, 3)] + ["T_sync"]
 CTRL_OUT_REAL = [*U, *SYNC_OUT]  # one getReal per sample
 CTRL_OUT_INT = [f"mode[{j}]" for j in (1, 2, 3)]
@@ -322,9 +322,11 @@ def run(setup: CoSimSetup, cache: FmuCache | None = None) -> Recording:
             current = plant
             u_in.set(applied)
             for i in range(m):
-                if ext is not None and pulse.at(t + i * sub) != ext_now:
-                    ext_now = pulse.at(t + i * sub)
-                    ext.set((c_double * 3)(*ext_now))
+                if ext is not None:
+                    now = pulse.at(t + i * sub)
+                    if now != ext_now:
+                        ext.set((c_double * 3)(*now))
+                        ext_now = now
                 plant_step(t + i * sub, sub)
             if not gauss_seidel:
                 held[:] = u_view

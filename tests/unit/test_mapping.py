@@ -15,7 +15,6 @@ import pytest
 from nmtf_controller import pi_design
 from nmtf_controller.fmu import NmtfController
 from nmtf_controller.pi import PIGains
-from puma_plant.drive import IDEAL
 from puma_plant.dynamics import ArmModel
 from puma_plant.fmu import PumaPlant
 
@@ -123,7 +122,7 @@ def test_every_plant_key_builds_the_same_plant(case: str) -> None:
     assert slave.arm() == ArmModel.from_params(mapping.plant_arm(s))
     assert slave._x == (*s.move.q0, *s.move.qd0)
     assert slave._max_step == s.plant.max_step
-    assert (slave.drive() or IDEAL) == mapping.plant_drive(s)
+    assert slave.drive() == mapping.plant_drive(s)
 
 
 @pytest.mark.parametrize("name", ["case-i", "case-ii", "case-iii", "case-ii-full-load"])
