@@ -140,11 +140,14 @@ VARIABLES = (
              get=lambda s, _: s.plus_count("missed"), min=0, depends_on=(), initial_depends_on=()),
     Variable("replans_surprised", _OUT, _DISC, "NMTF+ (law = 1): samples at which the measured state had left "
              "the applied plan's prediction by more than 1 % of the plan's cost (first-order, from the solver's "
-             "costates): the law then re-planned at once from the measured state, keeping the plan, braking or "
-             "handing over to the paper's law meanwhile, whichever completes cheapest; 0 under law 0", type="Integer",
+             "costates): the law then re-planned at once from the measured state, keeping the plan, braking, tracking "
+             "a straight line or handing over to the paper's law meanwhile, whichever completes cheapest; 0 under "
+             "law 0",
+             type="Integer",
              get=lambda s, _: s.plus_count("stale"), min=0, depends_on=(), initial_depends_on=()),
-    Variable("bridged_samples", _OUT, _DISC, "NMTF+ (law = 1): samples at which a bridging feedback (the brake or "
-             "the paper's law) was in charge because no plan could be followed; 0 under law 0", type="Integer",
+    Variable("bridged_samples", _OUT, _DISC, "NMTF+ (law = 1): samples at which a bridging feedback (the brake, "
+             "the tracker or the paper's law) was in charge because no plan could be followed; 0 under law 0",
+             type="Integer",
              get=lambda s, _: s.plus_count("bridged"), min=0, depends_on=(), initial_depends_on=()),
     Variable("replan_wall_max", _OUT, _DISC, "NMTF+ (law = 1): the longest wall time one re-plan took so far on "
              "this machine (the law models replan_period of latency whatever it takes); 0 under law 0",
@@ -478,7 +481,8 @@ class NmtfController(TableSlave):
                               "(counted in replans_missed; logged once per run)")
             if new.stale != old.stale:
                 how = ("the paper's law bridges" if new.bridge is not None else "the brake holds the arm"
-                       if new.braking else "the plan is kept")
+                       if new.braking else "the arm tracks a straight line to the target" if new.line is not None
+                       else "the plan is kept")
                 self.log(f"NMTF+: at t = {t!r} s the measured state had left the plan's prediction by more than "
                          f"{100 * plus.DEFAULTS.stale_tolerance:g} % of its cost: re-planned from it at once ({how} "
                          f"until the new plan applies at t = {t + self._replan_period!r} s)", Fmi2Status.ok)

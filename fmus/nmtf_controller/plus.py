@@ -28,13 +28,14 @@ The law (``law = 1`` of the controller FMU), as pure functions over an immutable
    predicts for now (at the first sample: the state the first plan was made from). The departure's worth is its
    first-order effect on the plan's cost, sum_i |dJ/dx_i| |dx_i| with the costates the solver returns
    (:func:`deviation_cost`). Past ``stale_tolerance`` (1 %) of the plan's J the law acts on the measured state
-   at once: it predicts, on its model, the state one period on under three feedback actions (:data:`ACTIONS`:
+   at once: it predicts, on its model, the state one period on under four feedback actions (:data:`ACTIONS`:
    keep the plan; the brake, which decelerates every joint with gravity compensated; the paper's law, pure state
-   feedback from the measured state), re-plans from each, and takes the action whose cost over the period plus
-   the new plan's J is lowest; the new plan applies one period later, as every plan does. Where none converges
-   the paper's law is in charge until a plan does; a brake whose next re-plan fails hands over to it too, so the
-   arm never waits at rest away from its target. The re-plan a surprise asks for is not restarted by the next
-   sample's surprise (one solve at a time).
+   feedback from the measured state; the tracker, computed torque along a straight line from the measured state
+   to the target, which starts the move the way a plan would), re-plans from each, and takes the action
+   whose cost over the period plus the new plan's J is lowest; the new plan applies one period later, as every
+   plan does. Where none converges the paper's law is in charge until a plan does; a brake or a tracker whose
+   next re-plan fails hands over to it too, so the arm never waits away from its target. The re-plan a surprise
+   asks for is not restarted by the next sample's surprise (one solve at a time).
 """
 
 from __future__ import annotations
@@ -58,6 +59,7 @@ STARTS = (1.0, 1.5, 0.75)  # the first plan's starts: straight lines of these ti
 EXCITATION_MIN = 1e-3  # sum of b' W b before the payload estimate is trusted (W = diag(1 / u_max^2))
 RANGE_MARGIN = math.radians(0.2)  # plans keep this far from the end stops, which the sampled arm would hit
 NEAR_STOP = math.radians(0.1)  # the estimator skips intervals that end this close to an end stop
+TRACK_FACTOR = 1.25  # the tracked line's duration in rough durations (bang_time); case I's start values: 1.0-2.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -75,6 +77,16 @@ class PlusConfig:
 
 
 DEFAULTS = PlusConfig()
+
+
+@dataclass(frozen=True, slots=True)
+class Line:
+    """A straight line in joint space from ``q0`` to the target over ``T`` s from ``t0``, with the smooth scaling
+    3s^2 - 2s^3 (at rest at both ends): the reference the tracker follows while a surprise's re-plan is made."""
+
+    q0: Vec3
+    t0: float  # s
+    T: float  # s
 
 
 @dataclass(frozen=True, slots=True)
@@ -98,6 +110,7 @@ class PlusState:
     origin: tuple[float, ...] | None = None  # the state the first plan was made from (as measured)
     bridge: NmtfState | None = None  # the paper's law in charge while no plan may be followed, with its state
     braking: bool = False  # the brake in charge while no plan may be followed
+    line: Line | None = None  # the line tracked while no plan may be followed
     stale: int = 0  # plans dropped because the measured state left their prediction
     bridged: int = 0  # samples the paper's law was in charge
     next_replan: int = 0  # the sample of the next scheduled re-plan
@@ -328,20 +341,45 @@ def brake(ctx: PlusContext, payload: float, q: Vec3, qd: Vec3) -> Vec3:
     return _clipped(ctx.cfg, u)
 
 
+def line_from(ctx: PlusContext, payload: float, x: tuple[float, ...], t: float) -> Line:
+    """The line a surprise at t would track from the measured state x: TRACK_FACTOR rough durations long."""
+    return Line(x[:3], t, TRACK_FACTOR * bang_time(ctx.model(payload), ctx.cfg, x))
+
+
+def track(ctx: PlusContext, payload: float, line: Line, t: float, q: Vec3, qd: Vec3) -> Vec3:
+    """The tracker: computed torque on the model (within the bounds) that follows ``line`` at time t, its errors
+    closed critically damped at 1 / P rad/s (P the re-plan period). State feedback that starts the move the way a
+    plan would while the plan is being made."""
+    cfg, w = ctx.cfg, 1.0 / ctx.pcfg.replan_period
+    s = (t - line.t0) / line.T
+    if 0.0 <= s < 1.0:
+        pos, vel, acc = 3 * s * s - 2 * s ** 3, (6 * s - 6 * s * s) / line.T, (6 - 12 * s) / (line.T * line.T)
+    else:  # before or after the line: at rest at its start or at the target
+        pos, vel, acc = float(s >= 1.0), 0.0, 0.0
+    qdd = []
+    for j in range(3):
+        move = cfg.q_target[j] - line.q0[j]
+        qdd.append(move * acc + w * w * (line.q0[j] + move * pos - q[j]) + 2.0 * w * (move * vel - qd[j]))
+    return _clipped(cfg, dynamics.inverse_dynamics(ctx.model(payload), q, qd, (qdd[0], qdd[1], qdd[2])))
+
+
 Output = Callable[[int, tuple[float, ...]], Vec3]  # (sample i of the period, state) -> the law's output
 
 
 def _law(ctx: PlusContext, payload: float, action: str, p: nlp.Plan | None, t: float,
-         bridge: NmtfState | None = None) -> Output:
+         bridge: NmtfState | None = None, line: Line | None = None) -> Output:
     """The outputs of ``action`` (:data:`ACTIONS`) at sample i of the coming period from t: the plan's torque for
-    the interval the plant will hold it over (one sample later with an input delay), the brake, or the paper's law
-    continuing from ``bridge`` (a fresh one where None)."""
+    the interval the plant will hold it over (one sample later with an input delay), the brake, the tracker on
+    ``line`` (at the time the plant will hold its torque from), or the paper's law continuing from ``bridge`` (a
+    fresh one where None)."""
     cfg, dt, d = ctx.cfg, ctx.cfg.sample_period, ctx.pcfg.input_delay
     if action == "keep":
         g_f = ctx.holding(payload)
         return lambda i, _x: _clipped(cfg, p.mean_torque(t + (i + d) * dt, t + (i + d + 1) * dt, g_f))
     if action == "brake":
         return lambda _i, x: brake(ctx, payload, x[:3], x[3:])
+    if action == "track":
+        return lambda i, x: track(ctx, payload, line, t + (i + d) * dt, x[:3], x[3:])
     model, p_final, state = ctx.model(payload), ctx.final_params(payload), [bridge or NmtfState()]
 
     def paper(_i: int, x: tuple[float, ...]) -> Vec3:
@@ -402,11 +440,11 @@ def _replan(ctx: PlusContext, payload: float, x_a: tuple[float, ...], t_a: float
     return new, ok
 
 
-ACTIONS = ("keep", "brake", "paper")  # what the arm does while a surprise's re-plan is made
+ACTIONS = ("keep", "brake", "paper", "track")  # what the arm does while a surprise's re-plan is made
 
 
 def _surprise(ctx: PlusContext, payload: float, p: nlp.Plan, x: tuple[float, ...], t: float, t_a: float,
-              sent: Vec3, hopeless: bool) -> tuple[str, nlp.Plan | None, bool]:
+              sent: Vec3, hopeless: bool, line: Line) -> tuple[str, nlp.Plan | None, bool]:
     """The action for the coming period and the plan from where it leaves the arm: every action's end state
     predicted on the model, a re-plan from each, the cheapest completion (cost over the period plus the plan's J)
     among those that converged; the paper's law where none did. ``hopeless``: the departure is worth more than
@@ -416,7 +454,7 @@ def _surprise(ctx: PlusContext, payload: float, p: nlp.Plan, x: tuple[float, ...
     for action in ACTIONS:
         if action == "keep" and hopeless:
             continue
-        x_a, spent = predicted(ctx, payload, _law(ctx, payload, action, p, t), x, sent)
+        x_a, spent = predicted(ctx, payload, _law(ctx, payload, action, p, t, line=line), x, sent)
         new, ok = _replan(ctx, payload, x_a, t_a, p)
         if ok and (best is None or spent + new.J < best[0]):
             best = (spent + new.J, action, new)
@@ -432,9 +470,9 @@ def step(ctx: PlusContext, state: PlusState, q: Vec3, qd: Vec3) -> tuple[Vec3, P
 
     Following a plan, the law compares the measured state with the plan's prediction for now
     (:func:`deviation_cost`); past ``stale_tolerance`` of the plan's cost it re-plans at once, keeping the plan,
-    braking or handing over to the paper's law meanwhile, whichever completes cheapest on the model (item 7 of the
-    module's docstring). A re-plan that misses its budget is tried again at once from a straight line; where that fails
-    too, the law keeps what it applies (a plan still guarded, or the paper's law).
+    braking, tracking a straight line or handing over to the paper's law meanwhile, whichever completes cheapest
+    on the model (item 7 of the module's docstring). A re-plan that misses its budget is tried again at once from a
+    straight line; where that fails too, the law keeps what it applies (a plan still guarded, or the paper's law).
     """
     cfg, pc, dt = ctx.cfg, ctx.pcfg, ctx.cfg.sample_period
     t = state.k * dt
@@ -444,29 +482,30 @@ def step(ctx: PlusContext, state: PlusState, q: Vec3, qd: Vec3) -> tuple[Vec3, P
     replans, missed, stale, bridged = state.replans, state.missed, state.stale, state.bridged
     wall_max, late, next_replan = state.replan_wall_max, state.replans_late, state.next_replan
     lead = pc.input_delay * dt  # the output of this sample is held by the plant from t + lead
-    forced = state.forced
-    braking = state.braking
+    forced, braking, line = state.forced, state.braking, state.line
     if pending is not None and t + lead >= pending.t0 - 0.5 * dt:
         if bridge is None or bridge.mode == (NMTF, NMTF, NMTF):  # a bridge in its PI stage finishes the move
-            plan, bridge, braking = pending, None, False
+            plan, bridge, braking, line = pending, None, False, None
         pending, forced = None, False  # the guard watches the plan it asked for from now
     moving = state.mode == (NMTF, NMTF, NMTF)
     due, surprised = state.k >= next_replan, False
-    if moving and bridge is None and not braking and plan is not None and not forced:
+    if moving and bridge is None and plan is not None and not forced:  # (no plan while braking or tracking)
         cost = deviation_cost(ctx, state, plan, x, t, payload)
         surprised = cost > pc.stale_tolerance * plan.J
-    if moving and (surprised or (due and (bridge is not None or braking or plan.t_end - (t + pc.replan_period)
-                                          >= pc.min_horizon))):
+    if moving and (surprised or (due and (plan is None or plan.t_end - (t + pc.replan_period) >= pc.min_horizon))):
         t_a = t + pc.replan_period
         started = time.perf_counter()
         if surprised:  # act on the measured state (module docstring, item 7)
-            action, new, ok = _surprise(ctx, payload, plan, x, t, t_a, state.u_prev, cost > plan.J)
+            line = line_from(ctx, payload, x, t + lead)
+            action, new, ok = _surprise(ctx, payload, plan, x, t, t_a, state.u_prev, cost > plan.J, line)
             if action != "keep":
                 plan, bridge, braking = None, NmtfState() if action == "paper" else None, action == "brake"
+            line = line if action == "track" else None
             stale, forced, draft, pending = stale + 1, True, None, None
         else:
-            action = "paper" if bridge is not None else "brake" if braking else "keep"
-            x_a, _ = predicted(ctx, payload, _law(ctx, payload, action, plan, t, bridge), x, state.u_prev)
+            action = ("paper" if bridge is not None else "brake" if braking else "track" if line is not None
+                      else "keep")
+            x_a, _ = predicted(ctx, payload, _law(ctx, payload, action, plan, t, bridge, line), x, state.u_prev)
             new, ok = _replan(ctx, payload, x_a, t_a, draft if draft is not None else plan)
         wall = time.perf_counter() - started
         wall_max, late = max(wall_max, wall), late + (wall > pc.replan_period)
@@ -476,8 +515,8 @@ def step(ctx: PlusContext, state: PlusState, q: Vec3, qd: Vec3) -> tuple[Vec3, P
             pending, draft, replans = new, None, replans + 1
         else:
             draft, missed = new, missed + 1
-            if braking:  # no plan from where the brake holds the arm: the paper's law takes it to the target
-                braking, bridge = False, NmtfState()
+            if braking or line is not None:  # no plan from where the brake or the tracker leaves the arm: the
+                braking, line, bridge = False, None, NmtfState()  # paper's law takes it to the target
         next_replan = state.k + ctx.every
     mode, integ = list(state.mode), list(state.integ)
     g_f = ctx.holding(payload)
@@ -486,6 +525,8 @@ def step(ctx: PlusContext, state: PlusState, q: Vec3, qd: Vec3) -> tuple[Vec3, P
         mode, bridged = list(bridge.mode), bridged + 1
     elif braking:
         u, bridged = brake(ctx, payload, q, qd), bridged + 1
+    elif line is not None:
+        u, bridged = track(ctx, payload, line, t + lead, q, qd), bridged + 1
     elif moving and plan is not None and t + lead < plan.t_end - HANDOFF_TOLERANCE * dt:
         u = _clipped(cfg, plan.mean_torque(t + lead, t + lead + dt, g_f))
     else:
@@ -501,6 +542,6 @@ def step(ctx: PlusContext, state: PlusState, q: Vec3, qd: Vec3) -> tuple[Vec3, P
     new_state = PlusState(k=state.k + 1, u_prev=u, u_prev2=state.u_prev, mode=(mode[0], mode[1], mode[2]),
                           integ=(integ[0], integ[1], integ[2]), plan=plan, pending=pending, draft=draft,
                           replans=replans, missed=missed, x_prev=x, s_bb=s_bb, s_br=s_br, payload=payload,
-                          bridge=bridge, braking=braking, stale=stale, bridged=bridged, next_replan=next_replan,
-                          forced=forced, replan_wall_max=wall_max, replans_late=late)
+                          bridge=bridge, braking=braking, line=line, stale=stale, bridged=bridged,
+                          next_replan=next_replan, forced=forced, replan_wall_max=wall_max, replans_late=late)
     return u, new_state

@@ -85,6 +85,23 @@ def test_nmtf_plus_comes_to_rest_and_costs_no_more_than_the_paper_s_law(name, se
     assert costs["nmtf+"] <= costs["nmtf"]
 
 
+@pytest.mark.parametrize("name", ["case-i", "case-iii"])
+def test_the_start_value_host_costs_nmtf_plus_little_beside_a_host_that_propagates(name) -> None:
+    """The issue's targets with the nominal NMTF+ run (1.00-1.01 x the optimum) as the yardstick: J within 10 %
+    and the time to rest within 15 %, though the first 20 ms run on a feedback while the right plan is made
+    (measured: case I 1.07 and 0.98 with the tracker, 1.13 and 1.21 when the brake was the best it had)."""
+    from orchestrator.bench.cases import metrics
+
+    got = {}
+    for sets in ((), ("run.initial_inputs=start-values",)):
+        s = disturbed(name, *sets, "controller.law=nmtf+", end=1.0)
+        rec = inprocess(s)
+        got[sets] = metrics(rec.t, rec.q, rec.qd, rec.u, s.move.q_target, s.controller.lam, ARM.u_max)
+    nominal, host = got[()], got[("run.initial_inputs=start-values",)]
+    assert host["cost_to_rest"] <= 1.10 * nominal["cost_to_rest"]
+    assert host["time_to_rest"] <= 1.15 * nominal["time_to_rest"]
+
+
 def test_nmtf_run_judges_a_disturbed_run_against_the_hindsight_bound(tmp_path, capsys) -> None:
     code = main(["run", "case-ii-plus", "--set", "fault.joint=2", "--set", "fault.start=0.02", "--set",
                  "fault.duration=0.02", "--out", str(tmp_path)])

@@ -156,6 +156,21 @@ def test_the_brake_holds_the_arm_at_rest_and_stops_it_in_motion() -> None:
                                                   strict=True))
 
 
+def test_the_tracker_follows_its_line_to_the_target_and_starts_on_its_feedforward() -> None:
+    """On the model, from rest at the line's start, the tracker's first torque is the line's own inverse dynamics
+    (no error to close), and it brings the arm to rest at the target by the line's end."""
+    ctx = context()
+    x = (*Q0, 0.0, 0.0, 0.0)
+    line = plus.line_from(ctx, 0.0, x, 0.0)
+    assert plus.TRACK_FACTOR * plus.bang_time(MODEL, CFG, x) == line.T
+    acc = tuple(6.0 * (QF[j] - Q0[j]) / line.T ** 2 for j in range(3))
+    expected = plus._clipped(CFG, dynamics.inverse_dynamics(MODEL, Q0, (0.0, 0.0, 0.0), acc))
+    assert plus.track(ctx, 0.0, line, 0.0, Q0, (0.0, 0.0, 0.0)) == pytest.approx(expected, rel=1e-12)
+    for k in range(round(line.T / DT) + 100):
+        x = dynamics.rk4_step(MODEL, x, plus.track(ctx, 0.0, line, k * DT, x[:3], x[3:]), DT)
+    assert at_rest(x)
+
+
 def test_a_surprise_takes_the_action_that_completes_cheapest_on_the_model() -> None:
     """At a first sample far from the first plan's start every action is re-planned from; the one taken has the
     lowest predicted cost over the period plus its plan's J."""
@@ -163,42 +178,50 @@ def test_a_surprise_takes_the_action_that_completes_cheapest_on_the_model() -> N
     elsewhere = tuple(math.radians(v) for v in (-45, -150, 200))
     state = plus.first_plan(ctx, elsewhere, (0.0, 0.0, 0.0))
     x = (*Q0, 0.0, 0.0, 0.0)
-    costs = {}
-    for action in ("brake", "paper"):
-        x_a, spent = plus.predicted(ctx, 0.0, plus._law(ctx, 0.0, action, state.plan, 0.0), x, state.u_prev)
+    costs, line = {}, plus.line_from(ctx, 0.0, x, 0.0)
+    for action in ("brake", "paper", "track"):
+        law = plus._law(ctx, 0.0, action, state.plan, 0.0, line=line)
+        x_a, spent = plus.predicted(ctx, 0.0, law, x, state.u_prev)
         new, ok = plus._replan(ctx, 0.0, x_a, 0.02, state.plan)
         assert ok
         costs[action] = spent + new.J
     _, after = plus.step(ctx, state, x[:3], x[3:])
-    taken = "paper" if after.bridge is not None else "brake" if after.braking else "keep"
+    taken = ("paper" if after.bridge is not None else "brake" if after.braking else "track"
+             if after.line is not None else "keep")
     assert taken in costs and costs[taken] == min(costs.values())
+    assert after.line is None or after.line == line
 
 
-def test_a_brake_whose_re_plan_fails_hands_over_to_the_paper_s_law() -> None:
-    """The arm never waits at rest away from its target: braking, a failed re-plan brings in the paper's law."""
+@pytest.mark.parametrize("action", ["brake", "track"])
+def test_a_brake_or_tracker_whose_re_plan_fails_hands_over_to_the_paper_s_law(action: str) -> None:
+    """The arm never waits away from its target on a feedback meant for one period: braking or tracking, a failed
+    re-plan brings in the paper's law."""
     lib = plan.find_library()
     ctx = context()
     starved = plus.PlusContext(ctx.cfg, ctx.pcfg, ARM, ctx.first, plan.Solver(1, lib), plan.Solver(1, lib, cold=True))
-    braking = replace(plus.first_plan(starved, Q0, (0.0, 0.0, 0.0)), plan=None, braking=True)
-    u, after = plus.step(starved, braking, Q0, (0.0, 0.0, 0.0))
-    assert not after.braking and after.bridge is not None and after.missed == 1
+    holding = (dict(braking=True) if action == "brake"
+               else dict(line=plus.line_from(ctx, 0.0, (*Q0, 0.0, 0.0, 0.0), 0.0)))
+    before = replace(plus.first_plan(starved, Q0, (0.0, 0.0, 0.0)), plan=None, **holding)
+    u, after = plus.step(starved, before, Q0, (0.0, 0.0, 0.0))
+    assert not after.braking and after.line is None and after.bridge is not None and after.missed == 1
     expected, _ = nmtf.step(MODEL, CFG, nmtf.final_params(MODEL, CFG), nmtf.NmtfState(), Q0, (0.0, 0.0, 0.0))
     assert u == expected
 
 
-@pytest.mark.parametrize("action", ["keep", "brake", "paper"])
+@pytest.mark.parametrize("action", plus.ACTIONS)
 def test_with_an_input_delay_a_prediction_holds_every_output_one_sample_late(action: str) -> None:
     """A parallel master: the plant holds at sample i what the law output at i - 1 (at i = 0, the output sent
     before); the prediction a surprise is judged by must be that loop, whatever the action."""
     ctx = context(input_delay=1)
     state = plus.first_plan(ctx, Q0, (0.0, 0.0, 0.0))
     x0, sent = (*Q0, 0.2, -0.3, 0.1), (5.0, -80.0, 20.0)
-    law = plus._law(ctx, 0.0, action, state.plan, 0.0)
+    line = plus.line_from(ctx, 0.0, x0, DT)
+    law = plus._law(ctx, 0.0, action, state.plan, 0.0, line=line)
     x, held, cost = x0, sent, 0.0
     for i in range(20):
         out = law(i, x)
         x = dynamics.rk4_step(MODEL, x, held, DT)
         cost += DT * (LAM + sum(abs(v) for v in held))
         held = out
-    got = plus.predicted(ctx, 0.0, plus._law(ctx, 0.0, action, state.plan, 0.0), x0, sent)
+    got = plus.predicted(ctx, 0.0, plus._law(ctx, 0.0, action, state.plan, 0.0, line=line), x0, sent)
     assert got == (x, pytest.approx(cost, rel=1e-12))
