@@ -231,9 +231,12 @@ def find_library(compile_missing: bool = True) -> Path | None:
 
 
 COLD = {"fatrop.tol": 1e-5, "fatrop.mu_init": 1.0}  # a first plan from a rough start: 16 ms median, 22 worst
-WARM = {"fatrop.tol": 1e-5, "fatrop.mu_init": 1e-4}  # a re-plan from the shifted plan: misses 28 -> 5 of 218 vs 1e-7
-# (bound_push = bound_frac = 1e-6 with mu_init = 1e-6 cut the median from 12 to 8 iterations over the paper's cases and
-# 30 random moves, but a late short-horizon re-plan of random move 10 then failed warm and J rose 5.4 %: not taken)
+WARM = {"fatrop.tol": 1e-3, "fatrop.mu_init": 1e-4, "fatrop.bound_push": 1e-6, "fatrop.bound_frac": 1e-6}
+# a re-plan from the shifted plan, which is close: a small barrier parameter (1e-7 missed 28 of 218 re-plans, 1e-4 5),
+# the start kept at the shifted plan's active bounds (fatrop pushes it 1e-2 inside by default), and the tolerance of the
+# plan a 20 ms period needs (1e-3: J within 0.15 % of 1e-5's on the paper's cases and 40 random moves, both ways).
+# The three cut a re-plan's median from 12 iterations to 6 (benchmarks/bench_replan.py). The duals of the shifted plan
+# would be the better warm start still, but this fatrop (CasADi 3.8) ignores lam_x0 and lam_g0.
 
 
 def _options(n_g: int, max_iter: int, cold: bool = False) -> dict:
