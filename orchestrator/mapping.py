@@ -46,6 +46,13 @@ def plant_drive(s: Scenario) -> Drive:
     return replace(base, **{k: v for k, v in given.items() if v is not None})
 
 
+def rest_counts(s: Scenario) -> Vec3 | None:
+    """The encoder counts (rad) by which rest is judged where the plant reports the differenced velocity of
+    quantised angles (``metrics.at_rest``); None where its velocities are exact."""
+    drive = plant_drive(s)
+    return drive.resolution if drive.velocity_output == "difference" else None
+
+
 def believed_arm(s: Scenario) -> Puma600:
     """The arm as the controller believes it (``controller.model_payload_*``)."""
     return load_puma600().with_payload(s.controller.model_payload_mass, s.controller.model_payload_offset)

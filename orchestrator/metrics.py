@@ -67,6 +67,30 @@ def first_time_for_good(t: np.ndarray, inside: np.ndarray) -> float:
     return float(t[0] if outside.size == 0 else t[outside[-1] + 1])
 
 
+def at_rest(t: np.ndarray, q: np.ndarray, qd: np.ndarray, q_target: np.ndarray,
+            counts: np.ndarray | None = None) -> np.ndarray:
+    """Per sample: every |q_j - q_f,j| <= REST_ANGLE and every joint's speed <= REST_SPEED.
+
+    A joint whose velocity is the backward difference of angles quantised to ``counts[j]`` rad (an encoder without
+    a tachometer) has no speed below one count per sample period to report. Its speed is judged from the angle
+    over the window in which REST_SPEED moves one count, n = ceil(count / (REST_SPEED h)) samples: at most one
+    count of motion over it, |q_j[k] - q_j[k - n]| <= count. A joint that dithers between two counts is at rest
+    in this sense (nothing finer can be measured), one that creeps faster than REST_SPEED is not.
+    """
+    rest = np.all(np.abs(q - q_target) <= REST_ANGLE, axis=1)
+    h = float(t[1] - t[0]) if t.size > 1 else 0.0
+    for j in range(q.shape[1]):
+        count = 0.0 if counts is None else float(counts[j])
+        if count > 0.0 and h > 0.0:
+            n = max(1, math.ceil(count / (REST_SPEED * h) - 1e-9))
+            before = np.full(q.shape[0], q[0, j])  # the angle n samples earlier (the first one before that)
+            before[n:] = q[:-n, j][:max(q.shape[0] - n, 0)]
+            rest &= np.abs(q[:, j] - before) <= 1.5 * count  # one count, whatever the rounding of its multiples
+        else:
+            rest &= np.abs(qd[:, j]) <= REST_SPEED
+    return rest
+
+
 def move_metrics(
     t: np.ndarray,
     q: np.ndarray,
@@ -76,14 +100,17 @@ def move_metrics(
     lam: float,
     u_max: np.ndarray,
     mode: np.ndarray | None = None,
+    counts: np.ndarray | None = None,
 ) -> MoveMetrics:
-    """Metrics of a move from q[0] to q_target; arrays are (n_samples,) and (n_samples, 3)."""
+    """Metrics of a move from q[0] to q_target; arrays are (n_samples,) and (n_samples, 3). ``counts``: per joint
+    the encoder resolution (rad) where the recorded velocity is the backward difference of the quantised angle
+    (:func:`at_rest`); None or 0 where velocities are exact."""
     q0 = q[0]
     err = q - q_target
     move = np.abs(q_target - q0)
     band2 = np.all(np.abs(err) <= np.maximum(0.02 * move, 1e-12), axis=1)
     band_half = np.all(np.abs(err) <= math.radians(0.5), axis=1)
-    rest = np.all(np.abs(err) <= REST_ANGLE, axis=1) & np.all(np.abs(qd) <= REST_SPEED, axis=1)
+    rest = at_rest(t, q, qd, q_target, counts)
     t_rest = first_time_for_good(t, rest)
     h = np.diff(t)
     h = np.append(h, h[-1] if h.size else 0.0)

@@ -81,6 +81,7 @@ def compute_metrics(s: Scenario, rec: master.Recording) -> MoveMetrics | None:
     return move_metrics(
         rec.t, rec.column_block("q"), rec.column_block("qd"), rec.column_block("u"),
         np.array(s.move.q_target), s.controller.lam, np.array(arm.u_max), rec.column_block("mode"),
+        counts=mapping.rest_counts(s),
     )
 
 

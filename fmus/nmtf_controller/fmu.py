@@ -486,6 +486,11 @@ class NmtfController(TableSlave):
                 self.log(f"NMTF+: at t = {t!r} s the measured state had left the plan's prediction by more than "
                          f"{100 * plus.DEFAULTS.stale_tolerance:g} % of its cost: re-planned from it at once ({how} "
                          f"until the new plan applies at t = {t + self._replan_period!r} s)", Fmi2Status.ok)
+            if new.distrusted and not old.distrusted:
+                self.log(f"NMTF+: at t = {t!r} s the measured state had left {plus.DEFAULTS.distrust_after} plans in a "
+                         "row at their first sample: the controller's model does not predict this arm (an unmodelled "
+                         "drive or a lasting fault), so the paper's law, pure state feedback, finishes the move",
+                         Fmi2Status.warning)
             if new.replans_late and not old.replans_late:
                 self.log_once("replan-late", f"NMTF+: a re-plan took {new.replan_wall_max!r} s of wall time at t = "
                               f"{t!r} s, more than replan_period = {self._replan_period!r} s: the modelled latency "

@@ -36,6 +36,12 @@ The law (``law = 1`` of the controller FMU), as pure functions over an immutable
    plan does. Where none converges the paper's law is in charge until a plan does; a brake or a tracker whose
    next re-plan fails hands over to it too, so the arm never waits away from its target. The re-plan a surprise
    asks for is not restarted by the next sample's surprise (one solve at a time).
+8. **A model that does not predict the arm**: where the plan a surprise asked for is itself missed at its first
+   sample, ``distrust_after`` (3) times in a row, the departures are not a passing event (a 20 ms dropout gives at
+   most two) but the model's: an unmodelled drive (friction, motor inertia, lag, encoders) or a lasting fault. The
+   law then stops planning and the paper's law, pure state feedback that needs no prediction, finishes the move
+   (logged as a warning by the FMU). Without this, on ``puma560_like`` the guard fired every period to the end
+   and the arm stuck short of its target.
 """
 
 from __future__ import annotations
@@ -74,6 +80,8 @@ class PlusConfig:
     min_horizon: float = 0.02  # s: no re-plan that would leave less than this
     input_delay: int = 0  # samples from an output to the plant applying it: 0 Gauss-Seidel, 1 Jacobi (parallel)
     stale_tolerance: float = 0.01  # re-plan at once when the prediction's error is worth this share of the plan's J
+    distrust_after: int = 3  # surprises in a row, each at the first sample of the plan the one before asked for, after
+    # which the model is not trusted for the rest of the move: the paper's law finishes it
 
 
 DEFAULTS = PlusConfig()
@@ -117,6 +125,9 @@ class PlusState:
     forced: bool = False  # the re-plan under way was asked for by the guard (another firing does not restart it)
     replan_wall_max: float = 0.0  # s: the longest re-plan's wall time (not part of the law: it never acts on it)
     replans_late: int = 0  # re-plans whose wall time exceeded replan_period
+    streak: int = 0  # surprises in a row, each at the first sample of the plan the one before asked for
+    last_surprise: int = -(2 ** 31)  # the sample of the last surprise
+    distrusted: bool = False  # the model failed `distrust_after` plans in a row: the paper's law finishes the move
 
     # the paper law's outputs (lambda_j, T_sync, sync_ok) have no meaning here: their neutral values
     @property
@@ -483,6 +494,7 @@ def step(ctx: PlusContext, state: PlusState, q: Vec3, qd: Vec3) -> tuple[Vec3, P
     wall_max, late, next_replan = state.replan_wall_max, state.replans_late, state.next_replan
     lead = pc.input_delay * dt  # the output of this sample is held by the plant from t + lead
     forced, braking, line = state.forced, state.braking, state.line
+    streak, last_surprise, distrusted = state.streak, state.last_surprise, state.distrusted
     if pending is not None and t + lead >= pending.t0 - 0.5 * dt:
         if bridge is None or bridge.mode == (NMTF, NMTF, NMTF):  # a bridge in its PI stage finishes the move
             plan, bridge, braking, line = pending, None, False, None
@@ -492,7 +504,14 @@ def step(ctx: PlusContext, state: PlusState, q: Vec3, qd: Vec3) -> tuple[Vec3, P
     if moving and bridge is None and plan is not None and not forced:  # (no plan while braking or tracking)
         cost = deviation_cost(ctx, state, plan, x, t, payload)
         surprised = cost > pc.stale_tolerance * plan.J
-    if moving and (surprised or (due and (plan is None or plan.t_end - (t + pc.replan_period) >= pc.min_horizon))):
+    if surprised:
+        streak = streak + 1 if state.k - last_surprise <= ctx.every + 1 else 1  # the plan it asked for failed at once
+        last_surprise = state.k
+        if streak >= pc.distrust_after:  # plans made from the measured state keep missing it: this model does not
+            plan, bridge, pending, draft = None, NmtfState(), None, None  # predict the arm (an unmodelled drive,
+            distrusted, surprised, stale = True, False, stale + 1  # a lasting fault); pure state feedback from now
+    if moving and not distrusted and (surprised or (due and (plan is None or plan.t_end - (t + pc.replan_period)
+                                                                >= pc.min_horizon))):
         t_a = t + pc.replan_period
         started = time.perf_counter()
         if surprised:  # act on the measured state (module docstring, item 7)
@@ -543,5 +562,6 @@ def step(ctx: PlusContext, state: PlusState, q: Vec3, qd: Vec3) -> tuple[Vec3, P
                           integ=(integ[0], integ[1], integ[2]), plan=plan, pending=pending, draft=draft,
                           replans=replans, missed=missed, x_prev=x, s_bb=s_bb, s_br=s_br, payload=payload,
                           bridge=bridge, braking=braking, line=line, stale=stale, bridged=bridged,
-                          next_replan=next_replan, forced=forced, replan_wall_max=wall_max, replans_late=late)
+                          next_replan=next_replan, forced=forced, replan_wall_max=wall_max, replans_late=late,
+                          streak=streak, last_surprise=last_surprise, distrusted=distrusted)
     return u, new_state

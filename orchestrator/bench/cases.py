@@ -84,6 +84,7 @@ class CaseResult:
         return None
 
 
-def metrics(t, q, qd, u, qf, lam: float, u_max) -> dict[str, Any]:
-    """``orchestrator.metrics.move_metrics`` of a record, as a plain dict."""
-    return move_metrics(t, q, qd, u, np.array(qf), lam, np.array(u_max)).as_dict()
+def metrics(t, q, qd, u, qf, lam: float, u_max, counts=None) -> dict[str, Any]:
+    """``orchestrator.metrics.move_metrics`` of a record, as a plain dict (``counts``: see ``metrics.at_rest``)."""
+    return move_metrics(t, q, qd, u, np.array(qf), lam, np.array(u_max),
+                        counts=None if counts is None else np.array(counts)).as_dict()

@@ -66,3 +66,32 @@ def test_fuel_to_rest_is_j_to_rest_without_the_time_weight():
     assert m.time_to_rest == pytest.approx(0.2)
     assert m.cost_to_rest == pytest.approx(m.fuel_to_rest + 100.0 * m.time_to_rest)
     assert m.fuel_to_rest == pytest.approx(30.0 * 0.2) and m.fuel > m.fuel_to_rest
+
+
+def _encoded(t: np.ndarray, q: np.ndarray, count: float) -> tuple[np.ndarray, np.ndarray]:
+    """Angles quantised to ``count`` and their backward difference over the sample period, as the plant reports
+    them with ``velocity_output = difference``."""
+    qq = np.round(q / count) * count
+    qd = np.vstack([np.zeros((1, q.shape[1])), np.diff(qq, axis=0) / np.diff(t)[:, None]])
+    return qq, qd
+
+
+def test_rest_with_encoders_is_judged_over_the_window_one_count_takes_at_the_rest_speed():
+    """A joint dithering between two counts at the target has differenced velocities of 0.1 rad/s: at rest, as
+    far as the encoder can tell. One creeping at twice the rest speed is never at rest, though it stays within the
+    angle band for the whole record."""
+    from orchestrator.metrics import REST_SPEED, at_rest
+
+    count, t = 1e-4, np.arange(400) * 1e-3
+    dither = np.where(np.arange(400) % 3 == 0, 0.6, -0.4) * count  # the counts 1 and 0, back and forth
+    creep = -4e-4 + 2 * REST_SPEED * t  # 8 counts over the record, all inside 0.05 deg of the target
+    q, qd = _encoded(t, np.column_stack([dither, creep, np.zeros_like(t)]), count)
+    assert np.abs(qd[:, 0]).max() == pytest.approx(count / 1e-3)  # one count a sample: 0.1 rad/s
+    counts = np.array([count, count, count])
+    assert at_rest(t, q[:, [0, 2, 2]], qd[:, [0, 2, 2]], np.zeros(3), counts).all()
+    exact_rule = at_rest(t, q[:, [0, 2, 2]], qd[:, [0, 2, 2]], np.zeros(3))
+    assert math.isnan(first_time_for_good(t, exact_rule))  # |q'| <= 0.01 rad/s: never at rest for good
+    assert not at_rest(t, q, qd, np.zeros(3), counts)[100:].any()
+    m = move_metrics(t, q[:, [0, 2, 2]], qd[:, [0, 2, 2]], np.zeros((400, 3)), np.zeros(3), 100.0,
+                     np.array([1.0, 1.0, 1.0]), counts=counts)
+    assert m.time_to_rest == 0.0

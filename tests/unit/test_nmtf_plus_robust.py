@@ -127,6 +127,19 @@ def test_a_dropout_costs_no_more_than_under_the_paper_s_law(joint: int) -> None:
     cost, x, states, _ = run(context(), fault=fault)
     assert at_rest(x) and states[-1].stale >= 1
     assert cost <= paper_law_cost(fault=fault)
+    assert not states[-1].distrusted  # a fault of one period is re-planned around, the model still trusted
+
+
+def test_a_lasting_fault_hands_the_move_to_the_paper_s_law() -> None:
+    """Joint 2 delivering 60 % of its torque for good: every plan made from the measured state misses it at its
+    first sample, so after three in a row NMTF+ stops planning and the paper's law brings the arm to rest."""
+    fault = actuator.ActuatorFault(2, 0.0, 10.0, 0.6)
+    cost, x, states, _ = run(context(), steps=1500, fault=fault)
+    assert math.isfinite(cost) and at_rest(x)
+    k = next(i for i, st in enumerate(states) if st.distrusted)
+    assert states[k].stale == plus.DEFAULTS.distrust_after and states[k].plan is None and states[k].bridge is not None
+    assert all(st.distrusted and st.plan is None and st.pending is None for st in states[k:])
+    assert states[-1].replans == states[k].replans  # no plan after it
 
 
 def test_the_deviation_cost_is_the_first_order_change_of_the_plan_s_cost() -> None:
