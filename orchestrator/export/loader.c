@@ -13,6 +13,8 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <strings.h>
+#include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
 #include "fmi2Functions.h"
@@ -358,14 +360,140 @@ static int ready(void) {
    otherwise); the relay passes a message on when the host asked for its category, and errors always. A call
    during which the FMU logged an error returns fmi2Error (pythonfmu returns OK or Discard there): a refused
    value, a configuration error, an unknown value reference. */
-typedef struct {
+typedef struct Instance {
     fmi2Component real;
     fmi2CallbackFunctions host, ours;
     fmi2Status worst; /* the worst status logged during the current call */
     int logging;      /* the host's loggingOn */
     size_t ncategories;
     char **categories;
+    struct Instance *next; /* the live instances, a list (alive()) */
 } Instance;
+
+/* Every instance this library made and has not freed. A host that frees an instance twice, or calls into one
+   it freed, gets fmi2Error (or nothing, for the free) instead of a crash inside pythonfmu; the check costs one
+   uncontended lock and a walk over the live instances (a few, in any host). */
+static Instance *live;
+static pthread_mutex_t live_lock = PTHREAD_MUTEX_INITIALIZER;
+
+static int alive(const Instance *in) {
+    int found = 0;
+    pthread_mutex_lock(&live_lock);
+    for (const Instance *i = live; i && !found; i = i->next) found = i == in;
+    pthread_mutex_unlock(&live_lock);
+    return found;
+}
+
+static void enlist(Instance *in) {
+    pthread_mutex_lock(&live_lock);
+    in->next = live;
+    live = in;
+    pthread_mutex_unlock(&live_lock);
+}
+
+static int delist(const Instance *in) { /* 1 where in was alive */
+    int found = 0;
+    pthread_mutex_lock(&live_lock);
+    for (Instance **i = &live; *i; i = &(*i)->next)
+        if (*i == in) {
+            *i = in->next;
+            found = 1;
+            break;
+        }
+    pthread_mutex_unlock(&live_lock);
+    return found;
+}
+
+/* ---- the resource location: RFC 3986 file URIs, decoded and checked before pythonfmu sees them ------------- */
+
+static int hex(char c) {
+    return c >= '0' && c <= '9' ? c - '0' : c >= 'a' && c <= 'f' ? c - 'a' + 10 : c >= 'A' && c <= 'F' ? c - 'A' + 10
+                                                                                                          : -1;
+}
+
+/* The local folder of a resource URI: file:///p, file:/p and file://localhost/p, percent-decoded, the query and
+   fragment cut off (or a plain absolute path, taken as it is), checked to hold the FMU's resources; or 0 with why
+   set. pythonfmu itself only strips "file://" and turns %20 into spaces, so any
+   other form or escape (fmpy escapes every non-ASCII byte, '#', '%', '?') gave it a folder that does not exist,
+   and then a NULL class it called. */
+static int file_uri_path(const char *uri, const char *p, char *out, size_t size, char *why, size_t why_size);
+
+static int resource_folder(const char *uri, char *out, size_t size, char *why, size_t why_size) {
+    const char *p = uri;
+    if (p[0] == '/') { /* not a URI but a plain absolute path, which some hosts pass: taken as it is */
+        if (strlen(p) >= size) {
+            snprintf(why, why_size, "fmuResourceLocation \"%.200s...\" is longer than a path can be", uri);
+            return 0;
+        }
+        strcpy(out, p);
+    } else if (strncmp(p, "file:", 5) != 0) {
+        snprintf(why, why_size, "fmuResourceLocation \"%.200s\" is not a file: URI (the FMU's resources must be a "
+                 "local folder, as file:///path)", uri);
+        return 0;
+    } else if (!file_uri_path(uri, p + 5, out, size, why, why_size))
+        return 0;
+    size_t k = strlen(out);
+    while (k > 1 && out[k - 1] == '/') k--;
+    out[k] = '\0';
+    if (strstr(out, "%20")) { /* pythonfmu would read it as a space */
+        snprintf(why, why_size, "the resource folder %.300s has \"%%20\" in its name, which pythonfmu reads as a "
+                 "space: unzip the FMU elsewhere", out);
+        return 0;
+    }
+    char marker[PATH_MAX + 32];
+    struct stat st;
+    snprintf(marker, sizeof marker, "%s/slavemodule.txt", out);
+    if (stat(out, &st) != 0 || !S_ISDIR(st.st_mode) || access(marker, R_OK) != 0) {
+        snprintf(why, why_size, "fmuResourceLocation \"%.200s\" is not this FMU's resources folder (%.300s has no "
+                 "readable slavemodule.txt)", uri, out);
+        return 0;
+    }
+    return 1;
+}
+
+/* The decoded path of a file URI after its "file:" (p), into out; or 0 with why set. */
+static int file_uri_path(const char *uri, const char *p, char *out, size_t size, char *why, size_t why_size) {
+    if (p[0] == '/' && p[1] == '/') { /* an authority: empty or localhost */
+        p += 2;
+        const char *end = strchr(p, '/');
+        size_t n = end ? (size_t)(end - p) : strlen(p);
+        if (n && !(n == 9 && strncasecmp(p, "localhost", 9) == 0)) {
+            snprintf(why, why_size, "fmuResourceLocation \"%.200s\" names the host \"%.*s\": only local folders "
+                     "(file:///path or file://localhost/path) can be read", uri, (int)(n < 100 ? n : 100), p);
+            return 0;
+        }
+        p += n;
+    }
+    if (*p != '/') {
+        snprintf(why, why_size, "fmuResourceLocation \"%.200s\" has no absolute path", uri);
+        return 0;
+    }
+    size_t k = 0;
+    for (; *p && *p != '?' && *p != '#'; p++) {
+        char c = *p;
+        if (c == '%') {
+            int a = hex(p[1]), b = a < 0 ? -1 : hex(p[2]);
+            if (b < 0) {
+                snprintf(why, why_size, "fmuResourceLocation \"%.200s\" has a malformed escape (RFC 3986: %% and "
+                         "two hex digits)", uri);
+                return 0;
+            }
+            c = (char)(16 * a + b);
+            p += 2;
+            if (c == '\0') {
+                snprintf(why, why_size, "fmuResourceLocation \"%.200s\" has an escaped NUL", uri);
+                return 0;
+            }
+        }
+        if (k + 1 >= size) {
+            snprintf(why, why_size, "fmuResourceLocation \"%.200s...\" is longer than a path can be", uri);
+            return 0;
+        }
+        out[k++] = c;
+    }
+    out[k] = '\0';
+    return 1;
+}
 
 static int wanted(const Instance *in, fmi2Status status, const char *category) {
     if (status >= fmi2Error) return 1;
@@ -404,8 +532,12 @@ const char *fmi2GetVersion(void) { return fmi2Version; }
 
 fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String resources,
                               const fmi2CallbackFunctions *functions, fmi2Boolean visible, fmi2Boolean loggingOn) {
-    char refused[1024] = "";
-    if (type != fmi2CoSimulation)
+    char refused[1024] = "", folder[PATH_MAX], uri[PATH_MAX + 8];
+    if (!name)
+        snprintf(refused, sizeof refused, NMTF_MODEL ": fmi2Instantiate refused: instanceName is NULL");
+    else if (!resources)
+        snprintf(refused, sizeof refused, NMTF_MODEL ": fmi2Instantiate refused: fmuResourceLocation is NULL");
+    else if (type != fmi2CoSimulation)
         snprintf(refused, sizeof refused, NMTF_MODEL ": fmi2Instantiate refused: this FMU is for co-simulation "
                  "only (fmi2CoSimulation), fmi2ModelExchange was requested");
     else if (!guid || strcmp(guid, NMTF_GUID) != 0)
@@ -413,13 +545,20 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
                  "(%s): the model description and the binary are not from one FMU", guid ? guid : "(null)",
                  NMTF_GUID);
     else {
-        pthread_mutex_lock(&lock);
-        if (!ready()) snprintf(refused, sizeof refused, "%s", failure);
-        pthread_mutex_unlock(&lock);
+        char why[900];
+        if (!resource_folder(resources, folder, sizeof folder, why, sizeof why))
+            snprintf(refused, sizeof refused, NMTF_MODEL ": fmi2Instantiate refused: %s", why);
+        else {
+            snprintf(uri, sizeof uri, "file://%s", folder);
+            pthread_mutex_lock(&lock);
+            if (!ready()) snprintf(refused, sizeof refused, "%s", failure);
+            pthread_mutex_unlock(&lock);
+        }
     }
     if (*refused) {
         if (functions && functions->logger)
-            functions->logger(functions->componentEnvironment, name, fmi2Error, "logStatusError", "%s", refused);
+            functions->logger(functions->componentEnvironment, name ? name : "", fmi2Error, "logStatusError", "%s",
+                              refused);
         return NULL;
     }
     Instance *in = calloc(1, sizeof *in);
@@ -431,11 +570,12 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     if (!in->ours.allocateMemory || !in->ours.freeMemory) in->ours.allocateMemory = host_alloc,
                                                           in->ours.freeMemory = host_free;
     in->logging = loggingOn ? 1 : 0;
-    in->real = p_fmi2Instantiate(name, type, guid, resources, &in->ours, visible, fmi2True);
+    in->real = p_fmi2Instantiate(name, type, guid, uri, &in->ours, visible, fmi2True);
     if (!in->real) {
         free(in);
         return NULL;
     }
+    enlist(in);
     flush(in);
     if (in->worst >= fmi2Error) { /* the FMU said it cannot run (its shipped code is not what was imported) */
         fmi2FreeInstance(in);
@@ -454,20 +594,20 @@ static fmi2Status mapped(Instance *in, fmi2Status status) {
 
 #define CALL(f, ...) do { \
         Instance *in = (Instance *)c; \
-        if (!in || !p_##f) return fmi2Error; \
+        if (!in || !p_##f || !alive(in)) return fmi2Error; \
         in->worst = fmi2OK; \
         return mapped(in, p_##f(in->real, __VA_ARGS__)); \
     } while (0)
 #define CALL0(f) do { \
         Instance *in = (Instance *)c; \
-        if (!in || !p_##f) return fmi2Error; \
+        if (!in || !p_##f || !alive(in)) return fmi2Error; \
         in->worst = fmi2OK; \
         return mapped(in, p_##f(in->real)); \
     } while (0)
 
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cats[]) {
     Instance *in = (Instance *)c;
-    if (!in) return fmi2Error;
+    if (!in || !alive(in)) return fmi2Error;
     for (size_t i = 0; i < in->ncategories; i++) free(in->categories[i]);
     free(in->categories);
     in->categories = NULL;
@@ -483,7 +623,7 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const 
 
 void fmi2FreeInstance(fmi2Component c) {
     Instance *in = (Instance *)c;
-    if (!in) return;
+    if (!in || !delist(in)) return; /* NULL, freed already, or never ours */
     flush(in);
     if (p_fmi2FreeInstance) p_fmi2FreeInstance(in->real);
     for (size_t i = 0; i < in->ncategories; i++) free(in->categories[i]);
