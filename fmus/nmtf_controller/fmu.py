@@ -377,15 +377,16 @@ class NmtfController(TableSlave):
     def plus_context(self) -> plus.PlusContext:
         """NMTF+'s models and solvers for the configuration (the compiled problem is found or built here)."""
         if self._plus is None:
-            if plan.find_library(compile_missing=False) is None:
-                self.log("NMTF+: compiling its problem for this machine, once (20-30 s; cached in "
+            lib, why = plan.locate_library(compile_missing=False)
+            if lib is None and plan.c_compiler() is not None:
+                self.log(f"NMTF+: {why}; compiling its problem for this machine, once (20-30 s; cached in "
                          f"{plan.cache_dir()})", Fmi2Status.ok)
             arm = PARAMS.with_payload(self._payload_mass, self._payload_offset)
             self._plus = plus.make_context(self._cfg, self._pcfg, arm)
             if not self._plus.first.compiled:
-                self.log_once("uncompiled", "NMTF+: no compiled problem and no C compiler here: it runs the "
-                              "uncompiled problem (the same plans, several times slower; re-plans may then take "
-                              "longer than replan_period in wall time)")
+                self.log_once("uncompiled", f"NMTF+: {self._plus.missing}: it runs the uncompiled problem (the "
+                              "same plans, several times slower; re-plans may then take longer than replan_period "
+                              "in wall time)", Fmi2Status.warning)
         return self._plus
 
     def plan_value(self, name: str) -> float:

@@ -19,6 +19,7 @@ uncompiled problem is used (the same solutions within the solver's tolerance, se
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import importlib.metadata
@@ -194,10 +195,11 @@ def cache_dir() -> Path:
 
 
 def compile_library(dest: Path) -> Path:
-    """Generate the problem's C code and compile it into ``dest`` (atomically); needs a C compiler."""
+    """Generate the problem's C code and compile it into ``dest`` (atomically), with its manifest (size and
+    SHA-256, :func:`verified`); needs a C compiler."""
     import casadi as ca
 
-    compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    compiler = c_compiler()
     if compiler is None:
         raise SolverUnavailable("no C compiler (cc or gcc, or $CC) to compile the NMTF+ problem")
     nlp, n_g = _nlp()
@@ -212,22 +214,69 @@ def compile_library(dest: Path) -> Path:
         out = Path(tmp) / dest.name
         subprocess.run([compiler, "-O1", "-fPIC", "-shared", str(source), "-o", str(out), "-lm"], check=True,
                        capture_output=True)
+        manifest = Path(tmp) / manifest_of(dest).name
+        manifest.write_text(_fingerprint(out) + "\n", encoding="utf-8")
         os.replace(out, dest)
+        os.replace(manifest, manifest_of(dest))
     return dest
 
 
-def find_library(compile_missing: bool = True) -> Path | None:
-    """The compiled problem: shipped beside this module, else in the machine's cache (compiled if missing)."""
-    name = library_name()
-    for folder in (COMPILED_DIR, cache_dir()):
-        if (folder / name).is_file():
-            return folder / name
-    if not compile_missing:
-        return None
+def c_compiler() -> str | None:
+    """``$CC``, else ``cc`` or ``gcc`` on PATH, else None."""
+    return os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+
+
+def manifest_of(library: Path) -> Path:
+    """Where a compiled library's size and digest are kept: beside it."""
+    return library.with_name(library.name + ".sha256")
+
+
+def _fingerprint(path: Path) -> str:
+    data = path.read_bytes()
+    return f"{hashlib.sha256(data).hexdigest()} {len(data)}"
+
+
+def verified(library: Path) -> bool:
+    """The library is whole: its size and SHA-256 are those recorded when it was compiled. A truncated or
+    overwritten library must never be loaded (dlopen of a truncated one dies of SIGBUS) nor shipped."""
     try:
-        return compile_library(cache_dir() / name)
-    except (SolverUnavailable, OSError, subprocess.CalledProcessError):
-        return None
+        return manifest_of(library).read_text(encoding="utf-8").strip() == _fingerprint(library)
+    except OSError:
+        return False
+
+
+def locate_library(compile_missing: bool = True) -> tuple[Path | None, str]:
+    """The compiled problem, verified: shipped beside this module, else in the machine's cache (compiled there
+    if missing, or rebuilt if it fails its check); else None and why, in words for a log."""
+    name = library_name()
+    shipped, cached = COMPILED_DIR / name, cache_dir() / name
+    why = f"no compiled problem {name} is shipped or cached in {cache_dir()}"
+    if shipped.is_file():
+        if verified(shipped):
+            return shipped, ""
+        why = f"the shipped {shipped} fails its size and digest check"
+    if cached.is_file():
+        if verified(cached):
+            return cached, ""
+        why = f"the cached {cached} failed its size and digest check (removed)"
+        for stale in (cached, manifest_of(cached)):  # never loaded: a damaged file would crash the process
+            with contextlib.suppress(OSError):
+                stale.unlink()
+    if not compile_missing:
+        return None, why
+    try:
+        return compile_library(cached), ""
+    except SolverUnavailable as exc:
+        return None, f"{why}, and it cannot be compiled here: {exc}"
+    except OSError as exc:
+        return None, f"{why}, and it cannot be compiled into {cache_dir()}: {exc.strerror or exc}"
+    except subprocess.CalledProcessError as exc:
+        return None, f"{why}, and compiling it failed: {(exc.stderr or b'').decode(errors='replace')[-300:]}"
+
+
+def find_library(compile_missing: bool = True) -> Path | None:
+    """:func:`locate_library`'s library, or None."""
+    return locate_library(compile_missing)[0]
 
 
 COLD = {"fatrop.tol": 1e-5, "fatrop.mu_init": 1.0}  # a first plan from a rough start: 16 ms median, 22 worst

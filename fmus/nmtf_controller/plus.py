@@ -153,6 +153,7 @@ class PlusContext:
     first: nlp.Solver
     replan: nlp.Solver
     rescue: nlp.Solver  # a re-plan's second try, from a straight line with the first plan's budget
+    missing: str = ""  # why the solvers run the uncompiled problem ("" where they have the compiled one)
     basis: tuple[dynamics.ArmModel, dynamics.ArmModel] = field(init=False)  # the arm with 0 and `unit` kg
     unit: float = field(init=False)  # kg, the basis payload
     weights: Vec3 = field(init=False)  # the estimator's 1 / u_max^2 per joint
@@ -217,9 +218,9 @@ def replan_samples(replan_period: float, sample_period: float, input_delay: int 
 
 def make_context(cfg: ControllerConfig, pcfg: PlusConfig, arm: Puma600) -> PlusContext:
     """Solvers from the compiled problem (compiled on this machine once if it is not shipped)."""
-    lib = nlp.find_library()
+    lib, why = nlp.locate_library()
     return PlusContext(cfg, pcfg, arm, _solver(pcfg.first_max_iter, lib, True), _solver(pcfg.max_iter, lib, False),
-                       _solver(pcfg.first_max_iter, lib, True, "rescue"))
+                       _solver(pcfg.first_max_iter, lib, True, "rescue"), why)
 
 
 _SOLVERS: dict[tuple[int, bool, str, str], nlp.Solver] = {}  # per process: loading the library takes ~20 ms

@@ -229,7 +229,8 @@ def _stage_nmtf_plus(package: Path) -> None:
         return
     target = package / plan.COMPILED_DIR.name
     target.mkdir(exist_ok=True)
-    shutil.copy2(lib, target / lib.name)
+    shutil.copy2(lib, target / lib.name)  # verified by find_library; its manifest lets the FMU verify it again
+    shutil.copy2(plan.manifest_of(lib), target / plan.manifest_of(lib).name)
 
 
 def _documentation(spec: FmuSpec, stage: Path) -> Path | None:

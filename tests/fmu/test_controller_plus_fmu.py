@@ -230,6 +230,7 @@ print("\\n".join(messages))
     assert out.returncode == 0, out.stderr
     assert "compiling its problem for this machine" in out.stdout
     assert "runs the uncompiled problem" in out.stdout
+    assert "and compiling it failed" in out.stdout  # the reason, not "no C compiler" where there is one
     assert int(out.stdout.split("re-plans tried")[1].split()[0]) >= 2  # at 0 and 20 ms, and the guard's
 
 
