@@ -110,7 +110,7 @@ def cmd_export_ssp(args: argparse.Namespace) -> int:
     from .export.ssp import export_ssp
     from .scenario import load
 
-    s = load(args.scenario, args.sets)
+    s = _checked(load(args.scenario, args.sets))
     print(export_ssp(s, args.out, _fmus(args), design=not args.no_design))
     return 0
 
@@ -135,6 +135,18 @@ def _scenario_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="sets",
                    help="override one scenario key, repeatable, with the file's keys and units "
                    "(plant.payload_mass=2.25, move.q_target_deg=[0,-60,200], controller.variant=paper)")
+
+
+def _checked(s, assignment: dict | None = None):
+    """``s``, or ValueError naming what its FMUs would refuse (``mapping.parameter_problems``): before anything
+    is written or run."""
+    from .mapping import parameter_problems
+
+    problems = parameter_problems(s)
+    if problems:
+        point = f" at the point {', '.join(f'{k}={v}' for k, v in assignment.items())}" if assignment else ""
+        raise ValueError(f"{s.name}{point}: " + "; ".join(problems))
+    return s
 
 
 def _writable(out: Path) -> Path:
@@ -222,6 +234,7 @@ def _run(args: argparse.Namespace, renderer) -> int:
     if s.is_study:
         raise ValueError(f"{s.name} is a sweep: use 'nmtf sweep {args.scenario}'")
     require_law(s)
+    _checked(s)
     out = _writable(args.out or Path("results") / s.name)
     pi = design_for_scenario(s)  # designed and checked before every run (README "PI design")
     if not pi.ok and not args.force:
@@ -232,7 +245,7 @@ def _run(args: argparse.Namespace, renderer) -> int:
     result = run_scenario(s, out, _fmus(args), pi_design=pi, force=args.force, cache=FmuCache(), renderer=renderer,
                           judge=True)
     out.mkdir(parents=True, exist_ok=True)
-    design_file = _write_design(out / f"{s.name}_pi_design.json", pi)
+    design_file = None if result.kept_earlier else _write_design(out / f"{s.name}_pi_design.json", pi)
     print(f"{s.name}: {s.description}")
     print(f"PI design: omega {', '.join(f'{w:.3g}' for w in pi.omega)} rad/s, box b_p "
           f"{', '.join(f'{b:.3g}' for b in pi.b_p)} rad; {'check passed' if pi.ok else 'CHECK FAILED (forced)'}")
@@ -250,10 +263,11 @@ def _run(args: argparse.Namespace, renderer) -> int:
             print(f"NMTF+ robustness      {f['replans_surprised']:.0f} surprises (the arm left the plan: re-planned at "
                   f"once), {f['bridged_samples']:.0f} samples under the paper's law; longest re-plan "
                   f"{1e3 * f['replan_wall_max']:.3g} ms, {f['replans_late']:.0f} longer than replan_period")
-    for path in (design_file, *result.files):
+    for path in (design_file, *result.files) if design_file else result.files:
         print(f"wrote {path}")
     if result.recording.error:
-        print(f"{PROG} run: error: {result.recording.error}", file=sys.stderr)
+        kept = f" ({out}'s earlier results of {s.name} are left as they were)" if result.kept_earlier else ""
+        print(f"{PROG} run: error: {result.recording.error}{kept}", file=sys.stderr)
         return 1
     return 0
 
@@ -341,6 +355,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from .sweep import run_sweep
 
     s = load(args.scenario, args.sets, force=args.force)
+    for assignment, point in s.iter_points():  # every point, before anything runs
+        _checked(point, assignment)
     out = _writable(args.out or Path("results") / s.name)
     if args.force:
         print(f"{PROG} sweep: WARNING: --force: points whose PI check fails run anyway", file=sys.stderr)

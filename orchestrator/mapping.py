@@ -7,6 +7,7 @@ proves that the controller FMU builds exactly :func:`controller_config` from :fu
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 from typing import Any
 
@@ -89,6 +90,57 @@ def plant_parameters(s: Scenario) -> dict[str, float]:
                     **indexed("encoder.resolution", d.resolution),
                     "velocity_output": VELOCITY_CODE[d.velocity_output]})
     return out
+
+
+_DEG = math.pi / 180.0
+# each FMU parameter a scenario sets: its scenario key, and the FMU's unit per the scenario's (rad per deg)
+SCENARIO_KEYS: dict[str, tuple[str, float, str]] = {
+    "q0": ("move.q0_deg", _DEG, "deg"), "qd0": ("move.qd0_deg_s", _DEG, "deg/s"),
+    "q_target": ("move.q_target_deg", _DEG, "deg"),
+    "payload.mass": ("plant.payload_mass", 1.0, "kg"), "payload.offset": ("plant.payload_offset", 1.0, "m"),
+    "integrator.max_step": ("plant.max_step", 1.0, "s"),
+    "fault.joint": ("fault.joint", 1.0, ""), "fault.start": ("fault.start", 1.0, "s"),
+    "fault.duration": ("fault.duration", 1.0, "s"), "fault.scale": ("fault.scale", 1.0, ""),
+    "friction.viscous": ("plant.viscous", 1.0, "N m s/rad"), "friction.coulomb": ("plant.coulomb", 1.0, "N m"),
+    "armature": ("plant.armature", 1.0, "kg m^2"),
+    "actuator.time_constant": ("plant.actuator_time_constant", 1.0, "s"),
+    "encoder.resolution": ("plant.encoder_resolution_deg", _DEG, "deg"),
+    "lambda": ("controller.lam", 1.0, "N m"), "eta": ("controller.eta", 1.0, ""),
+    "sample_period": ("controller.sample_period", 1.0, "s"), "sync_every": ("controller.sync_every", 1.0, ""),
+    "model.payload_mass": ("controller.model_payload_mass", 1.0, "kg"),
+    "model.payload_offset": ("controller.model_payload_offset", 1.0, "m"),
+    "replan_period": ("controller.replan_period", 1.0, "s"), "plan_starts": ("controller.plan_starts", 1.0, ""),
+    "plan_max_iter": ("controller.plan_max_iter", 1.0, ""),
+    "b_p": ("controller.b_p_deg", _DEG, "deg"), "b_v": ("controller.b_v_deg_s", _DEG, "deg/s"),
+}
+
+
+def parameter_problems(s: Scenario) -> list[str]:
+    """Every parameter of ``s`` that one of the FMUs would refuse by what it declares (type, 32-bit Integers,
+    finite, min/max: ``nmtf_fmi.variables.declared_problem`` on the FMUs' own variable tables), in the scenario's
+    terms. Checked before a run touches anything (issue 32: the scenario's checks and the FMUs' cannot drift)."""
+    from nmtf_controller.fmu import VARIABLES as CONTROLLER
+    from nmtf_fmi.variables import declared_problem, expand, parse_fmi_name
+    from puma_plant.fmu import VARIABLES as PLANT
+
+    problems = []
+    for fmu, table, params in (("plant", PLANT, plant_parameters(s)), ("controller", CONTROLLER,
+                                                                       controller_parameters(s))):
+        scalars = {x.name: x for x in expand(table)}
+        for name, value in params.items():
+            why = declared_problem(scalars[name], value) if name in scalars else f"is not a parameter of the {fmu} FMU"
+            if why is None:
+                continue
+            base, index = parse_fmi_name(name)
+            key, per, unit = SCENARIO_KEYS.get(base, (None, 1.0, ""))
+            where = f"the {fmu} FMU's {name} = {value!r} {why}"
+            if key is None:
+                problems.append(where)
+            else:
+                shown = f"{value / per:.6g}" if isinstance(value, float) and per != 1.0 else repr(value)
+                element = f" (joint {index + 1})" if index is not None else ""
+                problems.append(f"{key} = {shown}{' ' + unit if unit else ''}{element} is refused: {where}")
+    return problems
 
 
 def world(s: Scenario) -> dict[str, Any]:

@@ -68,6 +68,10 @@ def write_bytes(path: Path, data: bytes) -> Path:
     return path
 
 
+UMASK = os.umask(0o022)  # the process's umask, read once (reading it means setting it) at import, then restored
+os.umask(UMASK)
+
+
 @contextlib.contextmanager
 def atomic(path: Path, newline: str | None = None, binary: bool = False) -> Iterator[IO]:
     """A file (text, or ``binary``) that appears at ``path`` complete, or not at all (the folder is made if
@@ -77,6 +81,7 @@ def atomic(path: Path, newline: str | None = None, binary: bool = False) -> Iter
     try:
         with os.fdopen(fd, "wb") if binary else os.fdopen(fd, "w", newline=newline) as f:
             yield f
+        os.chmod(tmp, 0o666 & ~UMASK)  # mkstemp makes it 0600: the mode any other file written here gets
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):

@@ -5,8 +5,12 @@ No printing here: the CLI formats what :func:`run_scenario` returns.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
+import os
+import shutil
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -64,6 +68,7 @@ class RunResult:
     files: tuple[Path, ...]
     pi_design: Design | None = None  # the PI design the run used (None: gains given, or the FMU ran the rule)
     verdict: dict | None = None  # {"paper": Table IV's figures or None, "optimum": J_opt, T_opt, ratios or None}
+    kept_earlier: bool = False  # the run failed, and the earlier results in its folder were left as they were
 
 
 def build_fmus_into(folder: Path) -> dict[str, Path]:
@@ -174,11 +179,9 @@ def run_scenario(
         from . import verdict
 
         judged = {"paper": verdict.paper_figures(s), "optimum": verdict.optimum_figures(s, rec, m)}
-    files: list[Path] = []
-    if out_dir is not None:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        _forget_earlier_run(out_dir, s.name)
-        files.append(results.write_timeseries(out_dir / f"{s.name}.csv", rec.t, rec.columns))
+    files: tuple[Path, ...] = ()
+    kept = out_dir is not None and rec.error is not None and has_results(out_dir, s.name)
+    if out_dir is not None and not kept:
         summary = {"scenario": s.name, "description": s.description, "error": rec.error,
                    "metrics": m.as_dict() if m else None,
                    "lambda_j": [float(rec.columns[f"lambda_j[{j}]"][0]) for j in (1, 2, 3)] if rec.t.size else None,
@@ -186,37 +189,63 @@ def run_scenario(
                    "pi_design": _design_summary(pi_design) if box is not None else None,
                    "law": s.controller.law,
                    "nmtf_plus": rec.final if s.controller.law == "nmtf+" else None, "verdict": judged}
-        files.append(results.write_json(out_dir / f"{s.name}_metrics.json", summary))
-        if figures and m is not None:
-            response = out_dir / f"{s.name}.png"
-            jobs: list[plots.Job] = [(response, functools.partial(
-                plots.response_figure, response, rec.t, rec.column_block("q"), rec.column_block("u"),
-                s.move.q_target, m.handoff_time, s.name, mapping.plant_arm(s).u_max, m.time_to_rest,
-                m.torque_reversals))]
-            jobs += _phase_figure(s, rec, out_dir, gains, box)
-            files.extend(renderer.finish(jobs) if renderer is not None else plots.draw(jobs))
-    return RunResult(s, rec, m, tuple(files), pi_design if box is not None else None, judged)
+        with staged(out_dir, s.name) as stage:
+            written = [results.write_timeseries(stage / f"{s.name}.csv", rec.t, rec.columns),
+                       results.write_json(stage / f"{s.name}_metrics.json", summary)]
+            if figures and m is not None:
+                response = stage / f"{s.name}.png"
+                jobs: list[plots.Job] = [(response, functools.partial(
+                    plots.response_figure, response, rec.t, rec.column_block("q"), rec.column_block("u"),
+                    s.move.q_target, m.handoff_time, s.name, mapping.plant_arm(s).u_max, m.time_to_rest,
+                    m.torque_reversals))]
+                jobs += _phase_figure(s, rec, stage, gains, box)
+                written.extend(renderer.finish(jobs) if renderer is not None else plots.draw(jobs))
+            files = tuple(out_dir / p.name for p in written)
+    return RunResult(s, rec, m, files, pi_design if box is not None else None, judged, kept)
+
+
+RESULT_FILES = ("{}.csv", "{}_metrics.json", "{}.png", "{}_phase.png")  # what a run of scenario {} writes
+
+
+def has_results(out_dir: Path, name: str) -> bool:
+    """``out_dir`` holds an earlier run's results of scenario ``name``."""
+    return any((out_dir / f.format(name)).exists() for f in RESULT_FILES)
+
+
+@contextlib.contextmanager
+def staged(out_dir: Path, name: str):
+    """A hidden folder in ``out_dir`` that a run writes into; when the block ends without an exception its files
+    replace the earlier run's of ``name`` (each atomically, and the earlier files it did not write removed, so no
+    figure of another run sits beside this run's data); on an exception the earlier results stay as they were."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    stage = Path(tempfile.mkdtemp(dir=out_dir, prefix=f".{name}.staging-"))
+    try:
+        yield stage
+        fresh = {p.name for p in stage.iterdir()}
+        for pattern in RESULT_FILES:
+            old = pattern.format(name)
+            if old not in fresh:
+                (out_dir / old).unlink(missing_ok=True)
+        for new in sorted(fresh):
+            os.replace(stage / new, out_dir / new)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
 
 
 def _design_summary(d: Design) -> dict:
     return {"ok": d.ok, "verdict": d.verdict(), "omega_rad_s": list(d.omega), "parameters": d.parameter_lists()}
 
 
-def _forget_earlier_run(out_dir: Path, name: str) -> None:
-    """Remove an earlier run's data and figures of this name: they must not sit beside this run's results."""
-    for old in (f"{name}.csv", f"{name}.png", f"{name}_phase.png"):
-        (out_dir / old).unlink(missing_ok=True)
-
-
 def _refused(s: Scenario, out_dir: Path | None, d: Design) -> RunResult:
-    """The result of a run refused because its PI design failed the check: the error, no simulation."""
+    """The result of a run refused because its PI design failed the check: the error, no simulation (its summary
+    written only where no earlier run's results are there to keep)."""
     error = f"PI check failed, run refused (--force runs it anyway): {d.verdict()}"
     rec = master.Recording(t=np.zeros(0), columns={}, error=error)
-    files: list[Path] = []
-    if out_dir is not None:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        _forget_earlier_run(out_dir, s.name)
+    kept = out_dir is not None and has_results(out_dir, s.name)
+    files: tuple[Path, ...] = ()
+    if out_dir is not None and not kept:
         summary = {"scenario": s.name, "description": s.description, "error": error, "metrics": None,
                    "lambda_j": None, "T_sync": None, "pi_design": _design_summary(d)}
-        files.append(results.write_json(out_dir / f"{s.name}_metrics.json", summary))
-    return RunResult(s, rec, None, tuple(files), d)
+        with staged(out_dir, s.name) as stage:
+            files = (out_dir / results.write_json(stage / f"{s.name}_metrics.json", summary).name,)
+    return RunResult(s, rec, None, files, d, None, kept)

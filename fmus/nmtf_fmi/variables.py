@@ -175,6 +175,30 @@ def expand(rows: Sequence[Variable]) -> Iterator[Scalar]:
             yield Scalar(fmi_name(row.name, i), row, i)
 
 
+INT32 = (-(2 ** 31), 2 ** 31 - 1)  # what an FMI 2.0 Integer holds (fmi2Integer is a C int)
+
+
+def declared_problem(s: Scalar, value: Any) -> str | None:
+    """Why ``value`` is not a value parameter ``s`` declares: of its type (an Integer within 32 bits, a Boolean,
+    a finite Real) and within its ``min``/``max``; None where it is. What a host, or a scenario checked before a
+    run, can know without the FMU (its ``check`` rules may refuse more)."""
+    row = s.row
+    if row.type == "Boolean":
+        return None if isinstance(value, bool) else "must be true or false"
+    if row.type == "Integer":
+        if isinstance(value, bool) or not isinstance(value, int):
+            return "must be an integer"
+        lo, hi = s.bound("min"), s.bound("max")
+        if not INT32[0] <= value <= INT32[1]:
+            return f"must fit in an FMI Integer, {INT32[0]}..{INT32[1]} (a host would cut it to 32 bits)"
+        if lo is not None and value < lo:
+            return f"must be >= {lo!r}"
+        if hi is not None and value > hi:
+            return f"must be <= {hi!r}"
+        return None
+    return bounds_problem(s, value)
+
+
 def bounds_problem(s: Scalar, value: Any) -> str | None:
     """Why ``value`` is outside what parameter ``s`` declares (finite, ``min``/``max``), or None."""
     row = s.row

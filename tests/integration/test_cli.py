@@ -57,11 +57,27 @@ def test_nmtf_plus_without_casadi_is_refused_before_anything_runs_in_one_line(mo
     (["run", "nope"], "unknown scenario 'nope'"),
     (["run", "missing.toml"], "no such scenario file"),
     (["run", "lambda-sweep"], "is a sweep"),
+    # refused in the scenario's terms by what the FMUs declare, before anything is written (issue 32 D1, W1, W2)
+    (["run", "case-ii@1e-300"], "controller.lam = 1e-300 N m is refused: the controller FMU's lambda"),
+    (["run", "case-ii", "--set", "controller.sync_every=4294967297"], "controller.sync_every = 4294967297 is "
+     "refused: the controller FMU's sync_every = 4294967297 must fit in an FMI Integer"),
+    (["run", "case-ii-plus", "--set", "controller.plan_max_iter=4294967296"], "controller.plan_max_iter = "
+     "4294967296 is refused"),
+    (["run", "case-ii", "--set", "move.qd0_deg_s=[1e6, 0, 0]"], "move.qd0_deg_s = 1e+06 deg/s (joint 1) is "
+     "refused: the plant FMU's qd0[1]"),
+    (["run", "case-ii", "--set", "controller.model_payload_offset=5"], "controller.model_payload_offset = 5 m is "
+     "outside [-0.5, 1] m"),
+    (["export-ssp", "case-ii@1e-300", "--out", "never.ssp"], "controller.lam = 1e-300 N m is refused"),
+    (["sweep", "lambda-sweep", "--set", "controller.sync_every=-1"], "controller.sync_every must be >= 0"),
+    (["sweep", "lambda-sweep", "--set", "controller.sync_every=4294967297"], "lambda-sweep at the point "
+     "controller.lam=10.0: controller.sync_every = 4294967297 is refused"),
 ])
-def test_bad_input_exits_nonzero_with_one_line(argv, expected, capsys):
+def test_bad_input_exits_nonzero_with_one_line(argv, expected, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # a refused run writes nothing, here or in results/
     assert main(argv) == 1
     err = capsys.readouterr().err
     assert expected in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_bad_scenario_file_names_key_and_file(tmp_path, capsys):
@@ -169,17 +185,23 @@ def test_an_unusable_out_is_refused_before_anything_runs(tmp_path, capsys):
     assert blocker.read_text() == "not a folder"
 
 
-def test_a_failed_rerun_leaves_no_earlier_figures_beside_its_data(fmus, tmp_path, monkeypatch):
-
-    from orchestrator import mapping, runner, scenario
+def test_a_failed_rerun_leaves_the_earlier_results_as_they_were(fmus, tmp_path, monkeypatch):
+    """Issue 32 D1: a rerun that fails (here refused by the plant FMU at t = 0) changes no file of the earlier run;
+    a run into an empty folder that fails writes its error; files appear with the mode the process's umask gives."""
+    from orchestrator import mapping, results, runner, scenario
 
     out = tmp_path / "out"
     s = scenario.load("case-ii")
     good = runner.run_scenario(s, out, fmus)
-    assert good.recording.error is None and (out / "case-ii.png").is_file()
+    assert good.recording.error is None and (out / "case-ii.png").is_file() and not good.kept_earlier
+    before = {p.name: (p.read_bytes(), p.stat().st_mode) for p in out.iterdir()}
+    assert all(mode & 0o777 == 0o666 & ~results.UMASK for _, mode in before.values()), before.keys()
     bad = mapping.plant_parameters(s) | {"payload.offset": 5.0}  # refused by the plant FMU at t = 0
     monkeypatch.setattr(mapping, "plant_parameters", lambda _s: bad)
     failed = runner.run_scenario(s, out, fmus)
     assert failed.recording.error and "payload.offset = 5.0 refused" in failed.recording.error
-    assert not (out / "case-ii.png").exists() and not (out / "case-ii_phase.png").exists()
-    assert json.loads((out / "case-ii_metrics.json").read_text())["error"] == failed.recording.error
+    assert failed.kept_earlier and failed.files == ()
+    assert {p.name: (p.read_bytes(), p.stat().st_mode) for p in out.iterdir()} == before
+    fresh = runner.run_scenario(s, tmp_path / "fresh", fmus)
+    assert not fresh.kept_earlier
+    assert json.loads((tmp_path / "fresh" / "case-ii_metrics.json").read_text())["error"] == failed.recording.error

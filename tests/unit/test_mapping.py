@@ -142,3 +142,14 @@ def test_every_command_sets_the_same_gains_for_a_scenario(name: str) -> None:
     assert exported == mapping.controller_parameters(ssp.as_jacobi(s), jacobi.gains, (jacobi.b_p, jacobi.b_v))
     assert _controller(ssp.as_jacobi(s))._cfg == mapping.controller_config(ssp.as_jacobi(s))
     assert mapping.controller_config(ssp.as_jacobi(s)).gains == jacobi.gains
+
+
+def test_every_shipped_scenario_and_point_passes_the_fmus_declarations() -> None:
+    """The check before a run (``parameter_problems``) refuses nothing the FMUs accept: every shipped scenario,
+    every point of every shipped study."""
+    from orchestrator import scenario
+    from orchestrator.mapping import parameter_problems
+
+    for name in scenario.shipped():
+        for _, point in scenario.load(name).iter_points():
+            assert parameter_problems(point) == [], name
