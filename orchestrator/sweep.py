@@ -17,6 +17,7 @@ import math
 import multiprocessing
 import os
 import signal
+import sys
 import threading
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -59,8 +60,31 @@ def _start_worker(cache: FmuCache) -> None:
     kills it (the parent's handler, inherited through fork, would make it an interrupt the FMUs catch). The
     FMUs' warnings are kept out of the terminal (:func:`quiet_points`)."""
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    die_with_parent()
     quiet_points()
     _WORKER[:] = [cache]
+
+
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+def die_with_parent() -> None:
+    """Ask the kernel to SIGKILL this process when its parent dies, however it dies (kill -9 included: the
+    pool's own clean-up never runs then, and its workers stayed alive with parent 1, issue 32 H5). Linux only;
+    elsewhere nothing is done. A parent already gone by now is caught at once."""
+    import ctypes
+    import ctypes.util
+
+    if not sys.platform.startswith("linux"):
+        return
+    parent = os.getppid()
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    except (OSError, AttributeError):
+        return
+    if os.getppid() != parent:  # the parent died before the request: nobody would ever collect this worker
+        os._exit(1)
 
 
 def quiet_points() -> None:

@@ -163,3 +163,39 @@ def test_ctrl_c_to_a_sweep_stops_it_and_its_workers_within_5_s(fmus: dict[str, P
     points = out / "points"
     kept = {p.name: p.stat().st_mtime_ns for p in points.glob("*/point-*.json")} if points.exists() else {}
     assert len(kept) < 6
+
+
+def _children(pid: int) -> list[int]:
+    """The processes whose parent is ``pid`` (Linux /proc)."""
+    out = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                out.append(int(entry.name))
+    return out
+
+
+def test_the_workers_of_a_killed_sweep_die_with_it(tmp_path) -> None:
+    """Issue 32 H5: kill -9 of `nmtf sweep --workers 2` left both workers running for good (parent 1, ~140 MB
+    each); they now ask the kernel for SIGKILL when their parent dies."""
+    parent = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "sweep", "random-200", "--workers", "2",
+                               "--out", str(tmp_path / "study")], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline, workers = time.monotonic() + 120, []
+        while time.monotonic() < deadline and len(workers) < 2 and parent.poll() is None:
+            time.sleep(0.2)
+            workers = [p for p in _children(parent.pid) if "python" in Path(f"/proc/{p}/cmdline").read_bytes().decode()]
+        assert len(workers) >= 2, "the sweep never started its workers"
+    finally:
+        parent.kill()
+        parent.wait()
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and any(Path(f"/proc/{w}").exists() for w in workers):
+        time.sleep(0.1)
+    alive = [w for w in workers if Path(f"/proc/{w}").exists()
+             and "Z" not in (Path(f"/proc/{w}/stat").read_text().rsplit(")", 1)[1].split()[0])]
+    assert alive == [], f"workers {alive} outlived their killed parent"
