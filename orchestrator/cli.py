@@ -137,6 +137,21 @@ def _scenario_arg(p: argparse.ArgumentParser) -> None:
                    "(plant.payload_mass=2.25, move.q_target_deg=[0,-60,200], controller.variant=paper)")
 
 
+RANDOM_KEYS = ("move.q0_deg", "move.q_target_deg", "plant.payload_mass", "controller.model_payload_mass")  # what a
+# [random] study draws for every point
+
+
+def _no_overridden_sets(s, sets) -> None:
+    """ValueError where a --set names a key the study sets at every point (it would change nothing)."""
+    swept = set(s.sweep) | (set(RANDOM_KEYS) if s.random is not None else set())
+    for item in sets:
+        key = item.partition("=")[0].strip()
+        if key in swept:
+            raise ValueError(f"--set {item}: {s.name} sets {key} at every point ("
+                             f"{'its [random] moves' if key in RANDOM_KEYS and s.random is not None else 'its [sweep]'}"
+                             "), so this would change nothing; edit the study's file instead")
+
+
 def _checked(s, assignment: dict | None = None):
     """``s``, or ValueError naming what its FMUs would refuse (``mapping.parameter_problems``): before anything
     is written or run."""
@@ -355,6 +370,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from .sweep import run_sweep
 
     s = load(args.scenario, args.sets, force=args.force)
+    _no_overridden_sets(s, args.sets)
     for assignment, point in s.iter_points():  # every point, before anything runs
         _checked(point, assignment)
     out = _writable(args.out or Path("results") / s.name)

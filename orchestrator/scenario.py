@@ -520,12 +520,13 @@ def split_lambda(arg: str) -> tuple[str, float | None]:
 
 def _read_raw(name_or_path: str | Path) -> tuple[dict, str]:
     path = Path(name_or_path)
-    if path.suffix == ".toml" or path.exists():
+    shipped_entry = _shipped_dir() / f"{name_or_path}.toml"
+    if path.suffix == ".toml" or path.is_file() or (path.exists() and not shipped_entry.is_file()):
         if not path.is_file():
-            raise ScenarioError(f"{path}: no such scenario file")
+            raise ScenarioError(f"{path}: no such scenario file" + (" (a folder)" if path.is_dir() else ""))
         text, where = path.read_bytes(), str(path)
-    else:
-        entry = _shipped_dir() / f"{name_or_path}.toml"
+    else:  # a shipped name, even where a folder of that name is here (nmtf sweep NAME's own results folder)
+        entry = shipped_entry
         if not entry.is_file():
             names = ", ".join(n[:-5] for n in sorted(e.name for e in _shipped_dir().iterdir()) if n.endswith(".toml"))
             raise ScenarioError(f"unknown scenario {name_or_path!r} (shipped: {names})")

@@ -69,6 +69,10 @@ def test_nmtf_plus_without_casadi_is_refused_before_anything_runs_in_one_line(mo
      "outside [-0.5, 1] m"),
     (["export-ssp", "case-ii@1e-300", "--out", "never.ssp"], "controller.lam = 1e-300 N m is refused"),
     (["sweep", "lambda-sweep", "--set", "controller.sync_every=-1"], "controller.sync_every must be >= 0"),
+    (["sweep", "lambda-sweep", "--set", "controller.lam=5"], "lambda-sweep sets controller.lam at every point (its "
+     "[sweep]), so this would change nothing"),
+    (["sweep", "random-200", "--set", "plant.payload_mass=1"], "random-200 sets plant.payload_mass at every point "
+     "(its [random] moves)"),
     (["sweep", "lambda-sweep", "--set", "controller.sync_every=4294967297"], "lambda-sweep at the point "
      "controller.lam=10.0: controller.sync_every = 4294967297 is refused"),
 ])
@@ -205,3 +209,18 @@ def test_a_failed_rerun_leaves_the_earlier_results_as_they_were(fmus, tmp_path, 
     fresh = runner.run_scenario(s, tmp_path / "fresh", fmus)
     assert not fresh.kept_earlier
     assert json.loads((tmp_path / "fresh" / "case-ii_metrics.json").read_text())["error"] == failed.recording.error
+
+
+def test_a_folder_named_like_a_shipped_scenario_does_not_hide_it(tmp_path, monkeypatch):
+    """Issue 32 P1: `mkdir case-i; nmtf run case-i` said "no such scenario file", and a study's default results
+    folder (named after it) broke its resume; a file of that name is still read as the file."""
+    from orchestrator import scenario
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "case-i").mkdir()
+    assert scenario.load("case-i").name == "case-i"
+    (tmp_path / "lambda-sweep").mkdir()
+    assert scenario.load("lambda-sweep").sweep
+    (tmp_path / "mine").mkdir()
+    with pytest.raises(scenario.ScenarioError, match=r"mine: no such scenario file \(a folder\)"):
+        scenario.load("mine")
