@@ -250,10 +250,10 @@ def _run(args: argparse.Namespace, renderer) -> int:
         raise ValueError(f"{s.name} is a sweep: use 'nmtf sweep {args.scenario}'")
     require_law(s)
     _checked(s)
-    out = _writable(args.out or Path("results") / s.name)
     pi = design_for_scenario(s)  # designed and checked before every run (README "PI design")
     if not pi.ok and not args.force:
         raise ValueError(f"PI check failed, run refused (--force runs it anyway): {pi.verdict()}")
+    out = _writable(args.out or Path("results") / s.name)  # a refused run writes nothing, not even its folder
     if not pi.ok:
         print(f"{PROG} run: WARNING: --force: running with PI gains that FAILED the stability check: "
               f"{pi.verdict()}", file=sys.stderr)
@@ -320,8 +320,7 @@ def cmd_design_pi(args: argparse.Namespace) -> int:
     if args.sample_period is not None and not args.sample_period > 0:
         raise ValueError(f"--sample-period must be > 0 s, got {args.sample_period!r}")
     points = [({}, replace(s, sweep={}))] if args.sample_period is not None else s.points()
-    out = args.out or Path("results") / s.name
-    out.mkdir(parents=True, exist_ok=True)
+    out = args.out or Path("results") / s.name  # made by the first design written (none where the rule raises)
     refused = []
     for i, (assignment, point) in enumerate(points, start=1):
         label = point_label(assignment)

@@ -33,6 +33,8 @@ VARIANTS = switching.VARIANTS  # values 0 and 1 of the `variant` parameter
 LAWS = {0: "nmtf", 1: "nmtf+"}  # values of the `law` parameter
 Q_INPUT, QD_INPUT = 10.0, 1000.0  # rad, rad/s: beyond these a measured input is no measurement of this arm
 MIN_SAMPLE_PERIOD = 1e-5  # s: the shortest sample_period accepted
+TORQUE_LIMIT = 1e5  # N m: the largest |u_min|, u_max accepted (the PUMA's are 165-400; the gain rule's searches
+# scale with the bound, and 1e300 kept exitInitializationMode busy for good: issue 32 H2)
 MAX_SAMPLES = 100_000  # samples one doStep may take (a few seconds of work at most): bounded work per call
 SAMPLE_TOLERANCE = 1e-9  # in units of sample_period: how close to k * sample_period an instant counts as on it
 _Q_MIN, _Q_MAX = PARAMS.q_min, PARAMS.q_max
@@ -172,16 +174,18 @@ VARIABLES = (
     Variable("sample_period", _PAR, _FIXED, "the law updates u only at t = k * sample_period, whatever the "
              f"communication step; >= {MIN_SAMPLE_PERIOD} s, at most {MAX_SAMPLES} samples per doStep", unit="s",
              attr="_sample_period", start=1e-3, min=MIN_SAMPLE_PERIOD, check=_positive),
-    Variable("u_min", _PAR, _FIXED, "lower torque bound of joint {j} used by the law, < 0", unit="N.m",
-             size=3, attr="_u_min", start=[-v for v in PARAMS.u_max], check=_below_zero),
-    Variable("u_max", _PAR, _FIXED, "upper torque bound of joint {j} used by the law, > 0", unit="N.m",
-             size=3, attr="_u_max", start=list(PARAMS.u_max), check=_above_zero),
+    Variable("u_min", _PAR, _FIXED, f"lower torque bound of joint {{j}} used by the law, < 0 and >= {-TORQUE_LIMIT:g}",
+             unit="N.m", size=3, attr="_u_min", start=[-v for v in PARAMS.u_max], min=-TORQUE_LIMIT,
+             check=_below_zero),
+    Variable("u_max", _PAR, _FIXED, f"upper torque bound of joint {{j}} used by the law, > 0 and <= {TORQUE_LIMIT:g}",
+             unit="N.m", size=3, attr="_u_max", start=list(PARAMS.u_max), max=TORQUE_LIMIT, check=_above_zero),
     Variable("b_p", _PAR, _FIXED, "hand-off box of joint {j}: PI once |q - q_target| < b_p (and the velocity "
              f"test); {_BOX_RULE}; where the gain rule derives the gains it may shrink b_p (logged) and writes it "
-             "here", unit="rad", display_unit="deg", size=3, attr="_b_p", start=[0.0] * 3, check=_non_negative),
+             "here", unit="rad", display_unit="deg", size=3, attr="_b_p", start=[0.0] * 3, min=0.0,
+             check=_non_negative),
     Variable("b_v", _PAR, _FIXED, "hand-off box of joint {j}: PI once |qd - qd_target| < b_v (and the angle "
              f"test); {_BOX_RULE}", unit="rad/s", display_unit="deg/s", size=3, attr="_b_v", start=[0.0] * 3,
-             check=_non_negative),
+             min=0.0, check=_non_negative),
     _gain("kp", "N.m/rad", "proportional (position error)"),
     _gain("ki_p", "N.m/(rad.s)", "integral (position error)"),
     _gain("ki_v", "N.m/rad", "integral (velocity error)"),

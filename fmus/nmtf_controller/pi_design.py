@@ -318,14 +318,18 @@ def design_pi(arm: Puma600, q_target: Sequence[float], sample_period: float, cou
     Raises
     ------
     ValueError
-        An unknown ``coupling``.
+        An unknown ``coupling``, or a sample period at which the sampled joint model overflows.
     """
     if coupling not in COUPLINGS:
         raise ValueError(f"coupling must be one of {', '.join(COUPLINGS)}, got {coupling!r}")
     if u_bound is not None:
         arm = replace(arm, u_max=tuple(float(u) for u in u_bound))
     qf, dt = tuple(float(v) for v in q_target), float(sample_period)
-    d = _design(arm, qf, dt, coupling, *requested_box(arm, qf, dt, b_p, b_v))
+    try:
+        d = _design(arm, qf, dt, coupling, *requested_box(arm, qf, dt, b_p, b_v))
+    except OverflowError:  # cosh(w dT) of the sampled joint model: a period far beyond any design
+        raise ValueError(f"sample_period = {dt!r} s: the joints' sampled model overflows at this period (no PI "
+                         "design can hold the arm sampled this slowly); try one of a few ms") from None
     if d.ok:
         return d
     works = largest_working_period(arm, qf, dt, coupling, b_p, b_v)

@@ -97,8 +97,9 @@ def expm(M: np.ndarray) -> np.ndarray:
         N += c * power
         D += (-c if k % 2 else c) * power
     E = np.linalg.solve(D, N)
-    for _ in range(s):
-        E = E @ E
+    with np.errstate(over="ignore", invalid="ignore"):  # a sample period far too long overflows to inf/nan, which
+        for _ in range(s):  # the design then refuses with its reason
+            E = E @ E
     return E
 
 

@@ -72,7 +72,9 @@ def verify(d: Design, arm: Puma600) -> ControlVerification:
             problems.append(f"python-control: its poles with payload {c.payload:g} kg differ from the rule's by "
                             f"{distance:.3g}")
     run = run_corners(d, arm, arm)
-    if not run.at_rest:
+    if run.refused:
+        problems.append(f"nonlinear arm: the hand-off box is not certified: {run.refused}")
+    elif not run.at_rest:
         problems.append("nonlinear arm: from a corner of the hand-off box the PI loop does not come to rest within "
                         f"{run.duration:.3g} s")
     for j, (peak, u) in enumerate(zip(run.peak_torque, run.u_max, strict=True)):

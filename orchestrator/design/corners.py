@@ -28,6 +28,9 @@ SETTLE_TIME_CONSTANTS = 30.0  # the run lasts at most this many closed-loop time
 HOLD_TIME_CONSTANTS = 5.0  # ... and ends once every corner has been at rest this long (at least HOLD_MIN)
 HOLD_MIN = 0.2  # s
 MAX_STEP = 1e-3  # s: the plant FMU's default RK4 substep
+MAX_SUBSTEPS = 20_000  # RK4 substeps (of all 64 corners at once, ~0.5 ms each here: about 10 s) the check may take,
+# ten times what the shipped scenarios need (1,000-2,000); beyond it the box is not certified and the check says so
+# at once instead of running for hours (a 2 s sample period asked for 20 million, 0.5 s for 50,000: 25 s)
 
 
 @dataclass(frozen=True)
@@ -39,14 +42,17 @@ class CornerRun:
     at_rest: bool
     time_to_rest: float  # s, of the slowest corner (nan if one never rests)
     duration: float  # s simulated
+    refused: str = ""  # why the check was not run (its work bound): the box is then not certified
 
     @property
     def ok(self) -> bool:
-        return self.at_rest and all(p < u for p, u in zip(self.peak_torque, self.u_max, strict=True))
+        return not self.refused and self.at_rest and all(p < u for p, u in zip(self.peak_torque, self.u_max,
+                                                                               strict=True))
 
     def as_dict(self) -> dict:
         return {"ok": self.ok, "peak_torque_N_m": list(self.peak_torque), "u_max_N_m": list(self.u_max),
-                "at_rest": self.at_rest, "time_to_rest_s": self.time_to_rest, "duration_s": self.duration}
+                "at_rest": self.at_rest, "time_to_rest_s": self.time_to_rest, "duration_s": self.duration,
+                "refused": self.refused or None}
 
 
 def corners(b_p, b_v) -> tuple[np.ndarray, np.ndarray]:
@@ -69,6 +75,11 @@ def run_corners(d: Design, plant: Puma600, believed: Puma600) -> CornerRun:
     duration = max(1.0, SETTLE_TIME_CONSTANTS / min(d.omega))
     hold = max(HOLD_MIN, HOLD_TIME_CONSTANTS / min(d.omega))
     steps, sub = math.ceil(duration / dt), math.ceil(dt / MAX_STEP - 1e-9)
+    if steps * sub > MAX_SUBSTEPS:
+        return CornerRun((math.nan,) * 3, tuple(float(u) for u in plant.u_max), False, math.nan, 0.0,
+                         f"the corner check would take {steps * sub:,} RK4 substeps ({duration:.3g} s of the loop at "
+                         f"sample period {dt:g} s, {MAX_STEP:g} s substeps), more than its bound of "
+                         f"{MAX_SUBSTEPS:,} (design.corners.MAX_SUBSTEPS)")  # type: ignore[arg-type]
     h = dt / sub
     held = np.array(integ)  # jacobi: the torque the plant holds over the first sample (the last bang is not known:
     # the holding torque, as at the hand-off)

@@ -542,6 +542,9 @@ BAD_INPUT = [  # (FMU, kind, variable or "step", value): kind input (at a doStep
     # runaway work and values that used to fail inside arithmetic (issue 16): refused by their declared range
     ("plant", "parameter", "qd0[1]", 1e308), ("plant", "parameter", "integrator.max_step", 1e-12),
     ("controller", "parameter", "lambda", 5e-324), ("controller", "parameter", "sample_period", 1e-9),
+    # bounds declared where the gain rule's searches scale with the value (issue 32 H2: 1e300 never returned)
+    ("controller", "parameter", "u_max[1]", 1e300), ("controller", "parameter", "u_min[3]", -1e300),
+    ("controller", "parameter", "b_v[2]", -0.5),
 ]
 
 

@@ -69,6 +69,11 @@ def test_nmtf_plus_without_casadi_is_refused_before_anything_runs_in_one_line(mo
      "outside [-0.5, 1] m"),
     (["export-ssp", "case-ii@1e-300", "--out", "never.ssp"], "controller.lam = 1e-300 N m is refused"),
     (["sweep", "lambda-sweep", "--set", "controller.sync_every=-1"], "controller.sync_every must be >= 0"),
+    # every search bounded, and its bound named (issue 32 H1, P3): these ran for hours, or ended in "math range error"
+    (["run", "case-ii", "--set", "controller.sample_period=2"], "the hand-off box is not certified: the corner "
+     "check would take 20,000,000 RK4 substeps"),
+    (["design-pi", "case-ii", "--sample-period", "1e6"], "sample_period = 1000000.0 s: the joints' sampled model "
+     "overflows at this period"),
     (["sweep", "lambda-sweep", "--set", "controller.lam=5"], "lambda-sweep sets controller.lam at every point (its "
      "[sweep]), so this would change nothing"),
     (["sweep", "random-200", "--set", "plant.payload_mass=1"], "random-200 sets plant.payload_mass at every point "
