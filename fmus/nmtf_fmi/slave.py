@@ -48,7 +48,7 @@ from pythonfmu.variables import Boolean, Integer, Real, ScalarVariable, String
 from .description import complete_model_description, insert_in_schema_order
 from .shipping import shipped_code_problem
 from .state import dump_state, load_state
-from .variables import Causality, Scalar, Variability, Variable, bounds_problem, expand
+from .variables import Causality, Scalar, Variability, Variable, bounds_problem, declared_problem, expand
 
 _TYPES: dict[str, type[ScalarVariable]] = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 _CONVERT: dict[str, Callable[[Any], Any]] = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
@@ -472,7 +472,16 @@ class TableSlave(Fmi2Slave):
         try:
             values = load_state(state, type(self).__qualname__, self._state_names(), self.state_classes)
             for name, value in values.items():
+                problem = _state_type_problem(name, current[name], value, self.state_classes)
+                if problem:
+                    raise TypeError(problem)
+            for name, value in values.items():
                 setattr(self, name, value)
+            for sc in self._scalars:  # the parameters it restores must be values they could have been set to
+                if sc.row.causality == Causality.parameter and sc.row.attr is not None:
+                    why = declared_problem(sc, self._get(sc))
+                    if why:
+                        raise ValueError(f"{sc.name} = {self._get(sc)!r} in it {why}")
             self.state_restored()
         except BaseException as exc:
             self._caught(exc)
@@ -549,3 +558,18 @@ def _same(a: Any, b: Any) -> bool:
 
 def _is_seq(x: Any) -> bool:
     return isinstance(x, list | tuple)
+
+
+def _state_type_problem(name: str, old: Any, new: Any, classes: tuple[type, ...] = ()) -> str | None:
+    """Why a restored attribute value cannot be what this instance held (None where it can): the same type (None
+    on either side allowed: optional state; one of the FMU's state ``classes`` for another: a state of another
+    configuration, such as another law), and numbers where the instance holds a sequence of numbers. A state of
+    the right names but wrong types (``_x = "abcdef"``) was accepted and failed later, inside a host's call."""
+    if old is None or new is None or (type(old) in classes and type(new) in classes):
+        return None
+    if type(new) is not type(old) and not (isinstance(old, float) and type(new) is int):
+        return f"{name} is a {type(new).__name__}, where this FMU holds a {type(old).__name__}"
+    numbers = isinstance(old, tuple | list) and old and all(type(v) is float for v in old)
+    if numbers and not all(type(v) in (float, int) for v in new):
+        return f"{name} holds non-numbers, where this FMU holds numbers"
+    return None

@@ -100,3 +100,33 @@ def test_a_step_whose_time_goes_back_or_is_not_finite_is_refused_and_the_state_k
             assert slave._get_fmu_state() == before  # state unchanged
         else:
             assert ok is True
+
+
+@pytest.mark.parametrize(("cls", "name", "value", "why"), [
+    (PumaPlant, "_x", "abcdef", "_x is a str, where this FMU holds a tuple"),
+    (PumaPlant, "_x", ("a", "b", "c", "d", "e", "f"), "_x holds non-numbers"),
+    (PumaPlant, "_max_step", -1.0, "integrator.max_step = -1.0 in it must be >= "),
+    (NmtfController, "_lam", "100", "_lam is a str, where this FMU holds a float"),
+    (NmtfController, "_sample_period", 0.0, "sample_period = 0.0 in it must be >= "),
+])
+def test_a_state_of_the_right_names_but_wrong_types_or_values_is_refused_and_the_state_kept(cls, name, value, why,
+                                                                                           monkeypatch) -> None:
+    """Issue 32 W6: such a state returned OK, and a TypeError then leaked into the host as a SystemError."""
+    from nmtf_fmi.state import dump_state, load_state
+
+    logged: list[str] = []
+    monkeypatch.setattr(cls, "log", lambda _self, msg, status=None, **_: logged.append(msg))  # not on the instance:
+    slave = cls(instance_name="hostile")  # an attribute of its own would be refused from the state
+    slave.setup_experiment(0.0)
+    slave.enter_initialization_mode()
+    slave.exit_initialization_mode()
+    assert slave.do_step(0.0, 1e-3)
+    good = slave._get_fmu_state()
+    assert good != b"", logged
+    values = load_state(good, cls.__qualname__, slave._state_names(), slave.state_classes)
+    slave._set_fmu_state(dump_state(cls.__qualname__, {**values, name: value}))
+    assert "setFMUstate refused, state unchanged" in logged[-1] and why in logged[-1], logged[-1]
+    after = load_state(slave._get_fmu_state(), cls.__qualname__, slave._state_names(), slave.state_classes)
+    pending = after.pop("_pending")
+    assert list(pending) == ["FMU state"]  # the refusal is pending: doStep refuses until a good state or a reset
+    assert after == {k: v for k, v in values.items() if k != "_pending"}
