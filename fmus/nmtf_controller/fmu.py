@@ -11,6 +11,7 @@ See ``readme.md`` for the variable table and the rules (sampling, unset PI gains
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 from nmtf_fmi import (
     Causality,
@@ -126,7 +127,8 @@ VARIABLES = (
              "(lambda_j left at its floor) or the joint has no authority; true before the first sample",
              type="Boolean", size=3, get=lambda s, j: s._state.sync_ok[j], depends_on=(),
              initial_depends_on=()),
-    Variable("samples", _OUT, _DISC, "number of samples taken so far", type="Integer",
+    Variable("samples", _OUT, _DISC, "sample instants since the start time so far (under NMTF+ including any "
+             "the host skipped: the law keeps the host's clock)", type="Integer",
              get=lambda s, _: s._state.k, min=0, depends_on=(), initial_depends_on=()),
     Variable("plan_T", _OUT, _DISC, "NMTF+ (law = 1): absolute time at which the plan applied now ends; NaN "
              "under law 0", unit="s", get=lambda s, _: s.plan_value("t_end"), depends_on=(),
@@ -250,7 +252,7 @@ class NmtfController(TableSlave):
                         "_u_max", "_b_p", "_b_v", "_kp", "_ki_p", "_ki_v", "_kd", "_payload_mass",
                         "_payload_offset", "_end_game", "_sync", "_sync_every", "_variant", "_law", "_replan_period",
                         "_plan_max_iter", "_plan_starts", "_input_delay", "_estimate_payload",
-                        "_cfg", "_pcfg", "_state")
+                        "_cfg", "_pcfg", "_state", "_origin")
     derived_attributes = ("_model", "_p_final", "_plus")
     state_classes = (nmtf.ControllerConfig, nmtf.NmtfState, pi.PIGains, plus.PlusConfig, plus.PlusState,
                      plan.Plan)
@@ -274,6 +276,8 @@ class NmtfController(TableSlave):
         self._plus: plus.PlusContext | None = None  # NMTF+ models and solvers (derived from _cfg, _pcfg)
         self._cfg: nmtf.ControllerConfig | None = None  # built at initialization
         self._state: nmtf.NmtfState | plus.PlusState = nmtf.NmtfState()  # every bit of the law's hidden state
+        self._origin = 0.0  # s: the first sample instant of the host's run, the law's t = 0 (its sample k is at
+        # origin + k sample_period): NMTF+'s plans are timed from it, plan_T is host time
         self._model: ArmModel | None = None
         self._p_final: nmtf.JointParams | None = None
         self.register_table()
@@ -297,6 +301,9 @@ class NmtfController(TableSlave):
                              "(the output before the first sample is the holding torque g(q); NMTF+ plans from "
                              "the measured q, qd)")
         self._state = nmtf.initial_state(model, q)
+        r = self._time / self._sample_period  # the first sample instant at or after setupExperiment's start time:
+        k0 = round(r) if abs(r - round(r)) <= SAMPLE_TOLERANCE else _floor(r) + 1  # the law's t = 0
+        self._origin = k0 * self._sample_period
         self._size_box()
         gains = self._gains()
         if gains is None:
@@ -340,6 +347,10 @@ class NmtfController(TableSlave):
         events = None
         if self._plus is not None:
             ctx = self._plus
+            behind = first - round(self._origin / ts) - state.k  # samples the host never asked for
+            if behind > 0:  # the host skipped samples (a first doStep after its start time, or a gap): the law's
+                state = replace(state, k=state.k + behind, x_prev=None)  # clock follows the host's, the estimator
+                # skips the gap, and the guard compares the arm with what the plan predicts for now
             for i in range(n):
                 u, new = plus.step(ctx, state, q, qd)
                 if (new.mode != state.mode or new.missed != state.missed or new.stale != state.stale
@@ -400,7 +411,9 @@ class NmtfController(TableSlave):
             return math.nan
         if name == "payload":
             return state.payload
-        return math.nan if state.plan is None else getattr(state.plan, name)
+        if state.plan is None:
+            return math.nan
+        return self._origin + state.plan.t_end if name == "t_end" else getattr(state.plan, name)
 
     def plus_count(self, name: str) -> int:
         """An NMTF+ counter (replans, missed, stale, bridged, replans_late); 0 under law 0."""

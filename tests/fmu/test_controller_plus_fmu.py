@@ -240,3 +240,32 @@ def test_nmtf_plus_with_a_moving_target_fails_initialization_naming_the_variable
                                                    "law": 1, "qd_target[2]": 0.1})) == ERROR
     assert any("plans to rest" in m and "qd_target[2] = 0.1" in m for _, m in ctrl.messages), ctrl.messages
     assert ctrl.status_of(lambda: ctrl.fmu.doStep(0.0, 1e-3)) == ERROR
+
+
+def test_nmtf_plus_keeps_the_host_s_time(make_controller: Make) -> None:
+    """Issue 32 W4: NMTF+ counted samples and ignored the host's time. Started at t = 0.5 s it gives the torques
+    of a start at 0 (the move does not depend on the clock) and plan_T in the host's time; a host that skips the
+    first 100 samples finds the law 100 samples on, and the arm, still at its start, leaves the plan: re-planned."""
+    from test_controller_fmu import H, plant_step
+
+    def run(start: float, skip: int = 0) -> tuple[list, float, int, int]:
+        ctrl = make_controller()
+        ctrl.fmu.setupExperiment(startTime=start)
+        ctrl.fmu.enterInitializationMode()
+        ctrl.set_any({**dict(zip(IN, X0_II, strict=True)), "law": 1})
+        ctrl.fmu.exitInitializationMode()
+        x, rows = X0_II, []
+        for k in range(skip, skip + 60):
+            ctrl.set(dict(zip(IN, x, strict=True)))
+            ctrl.fmu.doStep(start + k * H, H)
+            rows.append(tuple(ctrl.get(U)))
+            x = plant_step(x, rows[-1], H)
+        samples, surprised = ctrl.fmu.getInteger([ctrl.vr["samples"], ctrl.vr["replans_surprised"]])
+        return rows, ctrl.get(["plan_T"])[0], samples, surprised
+
+    at0, t_end0, n0, s0 = run(0.0)
+    at5, t_end5, n5, s5 = run(0.5)
+    assert at5 == at0 and n5 == n0 == 60 and s5 == s0 == 0
+    assert t_end5 == pytest.approx(0.5 + t_end0, abs=1e-12)
+    _, _, n_late, s_late = run(0.0, skip=100)
+    assert n_late == 160 and s_late >= 1  # its clock at the host's, and the stale plan caught at once
