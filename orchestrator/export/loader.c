@@ -7,12 +7,15 @@
 #include <dlfcn.h>
 #include <errno.h>
 #include <limits.h>
+#include <poll.h>
 #include <pthread.h>
+#include <signal.h>
 #include <spawn.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 #include <strings.h>
 #include <sys/stat.h>
 #include <sys/wait.h>
@@ -159,7 +162,37 @@ static void probe_free(Probe *p) {
 
 static void take(char *field, size_t size, const char *value) { snprintf(field, size, "%s", value); }
 
-/* Run `python -c NMTF_PROBE requirements` and read its report; 0 if it could not be run or said nothing. */
+/* The probe's first stage, valid Python 2 and 3: it says the version before the probe itself (Python >= 3.6 syntax)
+   is compiled, so an old interpreter is named as too old instead of "not answering". */
+static const char PROBE_STAGE[] =
+    "import sys; v = sys.version_info; sys.stdout.write('version=%d.%d.%d\\n' % (v[0], v[1], v[2])); "
+    "sys.stdout.flush(); source = sys.argv.pop(1); exec(compile(source, 'nmtf_probe', 'exec'))";
+#define PROBE_TIMEOUT_S 20 /* s: a candidate that has not answered by then is killed and passed over */
+#define ENV_PROBE_TIMEOUT "NMTF_FMU_PROBE_TIMEOUT" /* overrides it (s) */
+
+static long probe_timeout_ms(void) {
+    const char *given = getenv(ENV_PROBE_TIMEOUT);
+    double s = given && *given ? atof(given) : 0.0;
+    return (long)(1000.0 * (s > 0.0 && s < 3600.0 ? s : PROBE_TIMEOUT_S));
+}
+
+static void parse_report_line(char *line, Probe *p) {
+    char *eq = strchr(line, '=');
+    if (!eq) return;
+    *eq = 0;
+    const char *key = line, *value = eq + 1;
+    if (!strcmp(key, "version")) take(p->version, sizeof p->version, value);
+    else if (!strcmp(key, "executable")) take(p->executable, sizeof p->executable, value);
+    else if (!strcmp(key, "libpython")) take(p->libpython, sizeof p->libpython, value);
+    else if (!strcmp(key, "home")) take(p->home, sizeof p->home, value);
+    else if (!strcmp(key, "problem")) take(p->problem, sizeof p->problem, value);
+    else if (!strcmp(key, "path") && p->npaths < MAX_PATHS) p->paths[p->npaths++] = strdup(value);
+    else if (!strcmp(key, "end")) p->complete = 1;
+}
+
+/* Run `python -c PROBE_STAGE NMTF_PROBE requirements` and read its report until its "end" line, for at most
+   PROBE_TIMEOUT_S (a candidate that hangs, or leaves a child holding its stdout, is killed); 0 if it could not be
+   run, or did not answer in full (why says which, and names a Python older than 3.10 as too old). */
 static int probe_run(const char *python, Probe *p, char *why, size_t why_size) {
     memset(p, 0, sizeof *p);
     int fds[2];
@@ -172,7 +205,7 @@ static int probe_run(const char *python, Probe *p, char *why, size_t why_size) {
     posix_spawn_file_actions_adddup2(&actions, fds[1], STDOUT_FILENO);
     posix_spawn_file_actions_addclose(&actions, fds[0]);
     posix_spawn_file_actions_addopen(&actions, STDERR_FILENO, "/dev/null", 0, 0);
-    char *argv[] = {(char *)python, "-c", (char *)NMTF_PROBE, requirements, NULL};
+    char *argv[] = {(char *)python, "-c", (char *)PROBE_STAGE, (char *)NMTF_PROBE, requirements, NULL};
     pid_t pid;
     int err = strchr(python, '/') ? posix_spawn(&pid, python, &actions, NULL, argv, environ)
                                   : posix_spawnp(&pid, python, &actions, NULL, argv, environ);
@@ -183,27 +216,51 @@ static int probe_run(const char *python, Probe *p, char *why, size_t why_size) {
         snprintf(why, why_size, "cannot run it: %s", strerror(err));
         return 0;
     }
-    FILE *out = fdopen(fds[0], "r");
     char line[PATH_MAX + 64];
-    while (out && fgets(line, sizeof line, out)) {
-        line[strcspn(line, "\n")] = 0;
-        char *eq = strchr(line, '=');
-        if (!eq) continue;
-        *eq = 0;
-        const char *key = line, *value = eq + 1;
-        if (!strcmp(key, "version")) take(p->version, sizeof p->version, value);
-        else if (!strcmp(key, "executable")) take(p->executable, sizeof p->executable, value);
-        else if (!strcmp(key, "libpython")) take(p->libpython, sizeof p->libpython, value);
-        else if (!strcmp(key, "home")) take(p->home, sizeof p->home, value);
-        else if (!strcmp(key, "problem")) take(p->problem, sizeof p->problem, value);
-        else if (!strcmp(key, "path") && p->npaths < MAX_PATHS) p->paths[p->npaths++] = strdup(value);
-        else if (!strcmp(key, "end")) p->complete = 1;
+    size_t used = 0;
+    int timed_out = 0;
+    struct timespec start, now;
+    long timeout_ms = probe_timeout_ms();
+    clock_gettime(CLOCK_MONOTONIC, &start);
+    while (!p->complete) {
+        clock_gettime(CLOCK_MONOTONIC, &now);
+        long left = timeout_ms - ((now.tv_sec - start.tv_sec) * 1000L +
+                                                (now.tv_nsec - start.tv_nsec) / 1000000L);
+        if (left <= 0) {
+            timed_out = 1;
+            break;
+        }
+        struct pollfd pfd = {fds[0], POLLIN, 0};
+        int ready = poll(&pfd, 1, (int)left);
+        if (ready < 0 && errno == EINTR) continue;
+        if (ready <= 0) continue; /* the deadline is checked above */
+        char chunk[4096];
+        ssize_t got = read(fds[0], chunk, sizeof chunk);
+        if (got < 0 && errno == EINTR) continue;
+        if (got <= 0) break; /* end of its output */
+        for (ssize_t i = 0; i < got && !p->complete; i++) {
+            if (chunk[i] == '\n') {
+                line[used] = 0;
+                parse_report_line(line, p);
+                used = 0;
+            } else if (used + 1 < sizeof line) {
+                line[used++] = chunk[i];
+            }
+        }
     }
-    if (out) fclose(out); else close(fds[0]);
+    close(fds[0]);
     int status = 0;
+    if (timed_out || !p->complete) kill(pid, SIGKILL); /* it hangs, or said all it will: no zombie, no hang */
     while (waitpid(pid, &status, 0) < 0 && errno == EINTR) {}
     if (!p->complete) {
-        snprintf(why, why_size, "it did not answer (is it a CPython?)");
+        int major = 0, minor = 0;
+        if (sscanf(p->version, "%d.%d", &major, &minor) == 2 && (major < 3 || (major == 3 && minor < 10)))
+            snprintf(why, why_size, "it is Python %s, too old: this FMU needs CPython 3.10-3.13", p->version);
+        else if (timed_out)
+            snprintf(why, why_size, "it did not answer within %g s (killed; " ENV_PROBE_TIMEOUT " sets the bound)",
+                     timeout_ms / 1000.0);
+        else
+            snprintf(why, why_size, "it did not answer (is it a CPython?)");
         probe_free(p);
         return 0;
     }

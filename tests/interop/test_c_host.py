@@ -159,6 +159,28 @@ def test_a_python_without_the_requirements_is_refused_in_one_line(fmus: dict[str
     assert f"install with: {python} -m pip install 'numpy>=1.22'" in errors[0]
 
 
+@pytest.mark.parametrize(("script", "said"), [
+    ("sleep 30", "it did not answer within 2 s (killed; NMTF_FMU_PROBE_TIMEOUT sets the bound)"),
+    ("sleep 30 & exit 0", "it did not answer within 2 s (killed"),  # gone, its child holding the probe's stdout
+    ("echo version=2.7.18; exit 1", "it is Python 2.7.18, too old: this FMU needs CPython 3.10-3.13"),
+    ("exit 3", "it did not answer (is it a CPython?)"),
+])
+def test_a_candidate_python_that_hangs_or_is_too_old_is_refused_in_bounded_time(
+        fmus: dict[str, Path], fresh_extract, c_host: Path, bare_env: dict[str, str], tmp_path: Path, script: str,
+        said: str) -> None:
+    """Issue 32 H4, P11: the probe of NMTF_FMU_PYTHON had no timeout (fmi2Instantiate never returned), and a
+    Python 2.7 was "not answering"; the probe's first stage now says the version in any Python."""
+    fake = tmp_path / "python"
+    fake.write_text(f"#!/bin/sh\n{script}\n")
+    fake.chmod(0o755)
+    inputs, params, outputs, _ = CASES["PumaPlant"]
+    env = {**bare_env, "NMTF_FMU_PYTHON": str(fake), "NMTF_FMU_PROBE_TIMEOUT": "2"}
+    done = run_c_host(c_host, fresh_extract(fmus["plant"]), env, inputs, params, outputs, 1)
+    assert done.returncode == 4, done.stderr[-2000:]  # fmi2Instantiate returned NULL
+    errors = [m for m in _logged(done.stderr) if "status 3" in m]
+    assert len(errors) == 1 and f"NMTF_FMU_PYTHON {fake}: {said}" in errors[0], errors
+
+
 def test_with_no_python_at_all_the_refusal_says_what_was_tried(fmus: dict[str, Path], fresh_extract,
                                                                c_host: Path, tmp_path: Path) -> None:
     why = can_hide()
