@@ -205,7 +205,7 @@ class DaskEngine:
             self._cluster = self._local_cluster(workers, todo)
             self.client = Client(self._cluster)
         else:
-            self.client = Client(scheduler)
+            self.client = connect_scheduler(Client, scheduler)
         self._scatter()
         self._args: dict[Any, tuple[list, bool, StudyFolder | None]] = {}  # future -> what it runs, to run it again
         self._rescues = 0
@@ -307,6 +307,39 @@ class DaskEngine:
             with contextlib.suppress(Exception):
                 self._cluster.close()
         self._stack.close()
+
+
+SCHEDULER_TIMEOUT = 15.0  # s: to connect to a --scheduler and hear it answer as one
+
+
+def connect_scheduler(client_class: Any, address: str) -> Any:
+    """A Dask client of the scheduler at ``address``, or RuntimeError naming the address and the bound: a server
+    that accepts and never answers hung the sweep for good, and an HTTP server gave "Unable to allocate 3.07 EiB"
+    (its reply read as a frame length) (issue 32 H3, P4)."""
+    import threading
+
+    got: dict[str, Any] = {}
+
+    def attempt() -> None:  # Dask's own timeout covers the connect, not a handshake that never comes
+        try:
+            got["client"] = client_class(address, timeout=SCHEDULER_TIMEOUT)
+        except BaseException as exc:  # reported below, in the caller's thread
+            got["error"] = exc
+
+    worker = threading.Thread(target=attempt, name="connect-scheduler", daemon=True)
+    worker.start()
+    worker.join(SCHEDULER_TIMEOUT + 1.0)
+    exc = got.get("error")
+    if worker.is_alive() or isinstance(exc, OSError | TimeoutError):
+        detail = f": {type(exc).__name__}: {exc}" if exc is not None else " (no answer)"
+        raise RuntimeError(f"--scheduler {address}: no Dask scheduler answered within {SCHEDULER_TIMEOUT:g} s "
+                           f"(engines.SCHEDULER_TIMEOUT){detail}")
+    if isinstance(exc, MemoryError | ValueError | TypeError | EOFError):  # what a non-Dask reply decodes to
+        raise RuntimeError(f"--scheduler {address}: the server there is not a Dask scheduler (its reply could not "
+                           f"be read: {type(exc).__name__})")
+    if exc is not None:
+        raise exc
+    return got["client"]
 
 
 @contextlib.contextmanager

@@ -127,3 +127,41 @@ def test_a_local_clusters_workers_start_warm_with_batches_of_points(fmus) -> Non
         got = engine.result(engine.wait_any({fut: None}).pop())
     assert [summary["assignment"] for summary, _ in got] == [a for _, a, _ in batch]
     assert all(files for _, files in got)  # no study folder given: the files come back
+
+
+@pytest.mark.parametrize(("reply", "said"), [
+    (None, "no Dask scheduler answered within 2 s (engines.SCHEDULER_TIMEOUT) (no answer)"),
+    (b"HTTP/1.1 400 Bad Request\r\nContent-Length: 0\r\n\r\n" + b"\xff" * 64, "is not a Dask scheduler"),
+])
+def test_a_scheduler_address_that_is_not_a_scheduler_is_refused_in_bounded_time(monkeypatch, reply, said) -> None:
+    """Issue 32 H3, P4: a server that accepts and never answers hung `nmtf sweep --scheduler` for good; an HTTP
+    server gave "Unable to allocate 3.07 EiB"."""
+    import socket
+    import threading
+
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen(4)
+    held = []
+
+    def serve() -> None:
+        while True:
+            try:
+                conn, _ = server.accept()
+            except OSError:
+                return
+            held.append(conn)
+            if reply is not None:
+                conn.recv(65536)
+                conn.sendall(reply)
+
+    threading.Thread(target=serve, daemon=True).start()
+    monkeypatch.setattr(engines, "SCHEDULER_TIMEOUT", 2.0)
+    address = f"tcp://127.0.0.1:{server.getsockname()[1]}"
+    try:
+        with pytest.raises(RuntimeError, match=f"--scheduler {address}: .*{said.split(' (')[0]}"):
+            engines.connect_scheduler(distributed.Client, address)
+    finally:
+        server.close()
+        for conn in held:
+            conn.close()
