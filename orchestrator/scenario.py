@@ -237,25 +237,25 @@ _TOP = {"name": str, "description": str}
 def _typed(value: Any, kind: Any, where: str) -> Any:
     if kind == _VEC:
         if not (isinstance(value, list) and len(value) == 3 and all(_is_number(x) for x in value)):
-            raise ScenarioError(f"{where}: expected a list of 3 numbers, got {value!r}")
+            raise ScenarioError(f"{where}: expected a list of 3 numbers, got {_shown(value)}")
         out = tuple(float(x) for x in value)
         if not all(math.isfinite(x) for x in out):
-            raise ScenarioError(f"{where}: values must be finite, got {value!r}")
+            raise ScenarioError(f"{where}: values must be finite, got {_shown(value)}")
         return out
     if kind == _LIST:
         if not (isinstance(value, list) and value and all(_is_number(x) for x in value)):
-            raise ScenarioError(f"{where}: expected a non-empty list of numbers, got {value!r}")
+            raise ScenarioError(f"{where}: expected a non-empty list of numbers, got {_shown(value)}")
         return tuple(float(x) for x in value)
     if kind is float:
         if not _is_number(value) or not math.isfinite(float(value)):
-            raise ScenarioError(f"{where}: expected a finite number, got {value!r}")
+            raise ScenarioError(f"{where}: expected a finite number, got {_shown(value)}")
         return float(value)
     if kind is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ScenarioError(f"{where}: expected an integer, got {value!r}")
+            raise ScenarioError(f"{where}: expected an integer, got {_shown(value)}")
         return value
     if not isinstance(value, kind):
-        raise ScenarioError(f"{where}: expected {kind.__name__}, got {value!r}")
+        raise ScenarioError(f"{where}: expected {kind.__name__}, got {_shown(value)}")
     return value
 
 
@@ -274,7 +274,7 @@ def _check_table(raw: dict, table: str, where: str, schema: dict | None = None) 
         typed = _typed(value, kind, f"{where}: {table}.{key}")
         problem = check(typed) if check else None
         if problem:
-            raise ScenarioError(f"{where}: {table}.{key} {problem}, got {value!r}")
+            raise ScenarioError(f"{where}: {table}.{key} {problem}, got {_shown(value)}")
         out[key] = typed
     return out
 
@@ -514,8 +514,15 @@ def split_lambda(arg: str) -> tuple[str, float | None]:
     except ValueError:
         return arg, None
     if not (math.isfinite(lam) and lam > 0):
-        raise ScenarioError(f"{arg}: lambda must be a finite number > 0 N m, got {tail!r}")
+        raise ScenarioError(f"{arg}: lambda must be a finite number > 0 N m, got {_shown(tail)}")
     return head, lam
+
+
+def _shown(value: Any, limit: int = 120) -> str:
+    """``repr(value)``, cut where it is long: a refused value is named, not echoed whole (a million-element list
+    made a 3 MB line)."""
+    text = repr(value)
+    return text if len(text) <= limit else f"{text[:limit - 20]}... ({len(text):,} characters)"
 
 
 def _read_raw(name_or_path: str | Path) -> tuple[dict, str]:
@@ -535,6 +542,9 @@ def _read_raw(name_or_path: str | Path) -> tuple[dict, str]:
         return tomllib.loads(text.decode("utf-8")), where
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ScenarioError(f"{where}: not valid TOML: {exc}") from None
+    except RecursionError:
+        raise ScenarioError(f"{where}: not a scenario: its TOML nests deeper than Python's parser can follow") \
+            from None
 
 
 def _apply_set(raw: dict, item: str, where: str) -> None:
@@ -546,6 +556,9 @@ def _apply_set(raw: dict, item: str, where: str) -> None:
                             f"{', '.join(_SCHEMA)}, random")
     try:
         value = tomllib.loads(f"v = {text.strip()}")["v"]
+    except RecursionError:
+        raise ScenarioError(f"{where}: --set {_shown(item)}: its value nests deeper than Python's parser can "
+                            "follow") from None
     except tomllib.TOMLDecodeError:
         value = text.strip()  # a bare word: a string (controller.variant=paper)
     entry = raw.setdefault(table, {})

@@ -229,3 +229,17 @@ def test_a_folder_named_like_a_shipped_scenario_does_not_hide_it(tmp_path, monke
     (tmp_path / "mine").mkdir()
     with pytest.raises(scenario.ScenarioError, match=r"mine: no such scenario file \(a folder\)"):
         scenario.load("mine")
+
+
+@pytest.mark.parametrize(("body", "said"), [
+    ("[controller]\nlam = " + "[" * 5000 + "]" * 5000, "its TOML nests deeper than Python's parser can follow"),
+    ("[move]\nq0_deg = [" + ", ".join(["0"] * 100_000) + "]", "expected a list of 3 numbers, got [0, 0, 0"),
+])
+def test_a_hostile_scenario_file_is_refused_in_one_short_line(tmp_path, capsys, body: str, said: str):
+    """Issue 32 P2: 5000-deep nesting gave "maximum recursion depth exceeded" naming no file, and a long list was
+    echoed whole (a 5 MB line)."""
+    path = tmp_path / "hostile.toml"
+    path.write_text('name = "x"\ndescription = "y"\n' + body + "\n")
+    assert main(["run", str(path)]) == 1
+    err = capsys.readouterr().err
+    assert said in err and str(path) in err and len(err) < 600 and err.count("\n") == 1
