@@ -194,7 +194,13 @@ def load_done(out_dir: Path, index: int, assignment: dict[str, Any], print_: str
         return None
     try:
         done = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError):
+        problem = None if isinstance(done, dict) else f"it holds a JSON {type(done).__name__}, not a point's summary"
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        done, problem = None, f"it cannot be read ({type(exc).__name__}: {exc})"
+    if problem is None and not {"assignment", "fingerprint", "error", "metrics"} <= set(done):
+        problem = f"it lacks {', '.join(sorted({'assignment', 'fingerprint', 'error', 'metrics'} - set(done)))}"
+    if problem is not None:
+        print(f"nmtf sweep: warning: {path}: not a point file ({problem}); the point runs again", file=sys.stderr)
         return None
     same = done.get("assignment") == json.loads(json.dumps(assignment)) and done.get("fingerprint") == print_
     return done if same and done.get("error") is None else None

@@ -53,7 +53,8 @@ def test_the_fingerprint_is_of_the_point_and_the_code() -> None:
     ({"error": "controller FMU refused fmi2DoStep"}, False),  # a point that failed runs again
 ])
 def test_a_finished_point_is_reused_only_if_same_code_same_point_and_no_error(tmp_path, change, reused) -> None:
-    summary = {"assignment": {"controller.lam": 100.0}, "fingerprint": "print", "error": None, "label": "x"}
+    summary = {"assignment": {"controller.lam": 100.0}, "fingerprint": "print", "error": None, "label": "x",
+               "metrics": None}
     path = sweep.point_file(tmp_path, 0)
     assert path == tmp_path / "points" / "0000" / "point-0000000.json"
     assert sweep.point_file(tmp_path, 1_234_567) == tmp_path / "points" / "1234" / "point-1234567.json"
@@ -63,6 +64,22 @@ def test_a_finished_point_is_reused_only_if_same_code_same_point_and_no_error(tm
     assert (done is not None) == reused
     path.write_text('{"assignment": ')  # cut short by a crash: runs again
     assert sweep.load_done(tmp_path, 0, {"controller.lam": 100.0}, "print") is None
+
+
+@pytest.mark.parametrize(("text", "why"), [
+    ("[]", "it holds a JSON list, not a point's summary"), ("null", "it holds a JSON NoneType"),
+    ('{"assignment": {}, "fingerprint": "print", "error": null}', "it lacks metrics"),
+    ("\udcff", "it cannot be read"),
+])
+def test_a_point_file_that_is_not_one_is_named_and_its_point_runs_again(tmp_path, capsys, text, why) -> None:
+    """Issue 32 P5: such a file gave "'list' object has no attribute 'get'" or "error: 'metrics'", and the study
+    could not resume until the user found it."""
+    path = sweep.point_file(tmp_path, 0)
+    path.parent.mkdir(parents=True)
+    path.write_bytes(text.encode("utf-8", "surrogateescape"))
+    assert sweep.load_done(tmp_path, 0, {"controller.lam": 100.0}, "print") is None
+    err = capsys.readouterr().err
+    assert f"{path}: not a point file ({why}" in err and "the point runs again" in err
 
 
 def test_a_rerun_after_a_code_change_runs_every_point_again(fmus, tmp_path, monkeypatch) -> None:
