@@ -188,6 +188,12 @@ def _fmus(args: argparse.Namespace) -> dict[str, Path]:
         missing = [str(p) for p in found.values() if not p.is_file()]
         if missing:
             raise FileNotFoundError(f"no FMU at {', '.join(missing)} (build them with 'nmtf build-fmus')")
+        from .export.build import fmu_problem
+
+        for path in found.values():
+            problem = fmu_problem(path)
+            if problem:
+                raise ValueError(f"--fmus {args.fmus}: {problem}")
         return found
     return cached_fmus()
 

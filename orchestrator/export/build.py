@@ -29,6 +29,7 @@ import shutil
 import sys
 import tempfile
 import tomllib
+import zipfile
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -105,6 +106,8 @@ def cached_fmus(which: Iterable[str] = ("plant", "controller"), root: Path | Non
         spec = _spec(key)
         folder = root / f"{spec.class_name}-{build_digest(spec)[:20]}"
         fmu = folder / fmu_filename(key)
+        if fmu.is_file() and fmu_problem(fmu):  # damaged in the cache: built again
+            shutil.rmtree(folder, ignore_errors=True)
         if not fmu.is_file():
             root.mkdir(parents=True, exist_ok=True)
             staging = Path(tempfile.mkdtemp(prefix=f".{spec.key}-", dir=root))
@@ -149,18 +152,37 @@ def build_one(spec: FmuSpec, out_dir: Path) -> Path:
     """Stage and build one FMU into ``out_dir`` (named ``<class_name>.fmu``)."""
     from pythonfmu import FmuBuilder  # imported here: `nmtf --help` should not pay for it
 
+    from ..results import write_bytes
+
     with tempfile.TemporaryDirectory(prefix=f"nmtf_{spec.key}_") as tmp:
         stage = Path(tmp)
         script = _stage(spec, stage)
+        (stage / "out").mkdir()
         with _restored_imports(stage):
-            built = FmuBuilder.build_FMU(
+            built = Path(FmuBuilder.build_FMU(
                 script,
-                dest=out_dir / fmu_filename(spec.key),
+                dest=stage / "out" / fmu_filename(spec.key),
                 project_files=[*(stage / name for name in spec.ships), stage / "requirements.txt"],
                 documentation_folder=_documentation(spec, stage),
-            )
-    _add_native_loader(Path(built), spec.class_name)
-    return Path(built)
+            ))
+        _add_native_loader(built, spec.class_name)
+        problem = fmu_problem(built)
+        if problem:
+            raise RuntimeError(f"building {fmu_filename(spec.key)} gave a damaged archive: {problem}")
+        # whole or not at all: a full disk leaves the earlier FMU (or none), never a truncated one (issue 32 D2)
+        return write_bytes(out_dir / fmu_filename(spec.key), built.read_bytes())
+
+
+def fmu_problem(fmu: Path) -> str | None:
+    """Why ``fmu`` is not a whole FMU archive (a zip whose members all read back with their CRC), or None."""
+    try:
+        with zipfile.ZipFile(fmu) as zf:
+            bad = zf.testzip()
+            if "modelDescription.xml" not in zf.namelist():
+                return f"{fmu} has no modelDescription.xml"
+    except (OSError, zipfile.BadZipFile) as exc:
+        return f"{fmu} is not a whole FMU archive ({exc}); build it again with 'nmtf build-fmus'"
+    return f"{fmu}: its member {bad} is damaged; build it again with 'nmtf build-fmus'" if bad else None
 
 
 def _add_native_loader(fmu: Path, model_identifier: str) -> None:

@@ -243,3 +243,46 @@ def test_a_hostile_scenario_file_is_refused_in_one_short_line(tmp_path, capsys, 
     assert main(["run", str(path)]) == 1
     err = capsys.readouterr().err
     assert said in err and str(path) in err and len(err) < 600 and err.count("\n") == 1
+
+
+def test_a_build_onto_a_full_disk_leaves_the_earlier_fmu_and_a_damaged_fmu_is_named(tmp_path, monkeypatch, capsys):
+    """Issue 32 D2: `nmtf build-fmus` onto a full filesystem left a truncated PumaPlant.fmu, which a later
+    `--fmus` run reported as "File is not a zip file" without naming it."""
+    import errno
+    import os
+
+    from orchestrator.export import build
+
+    out = tmp_path / "fmus"
+    assert main(["build-fmus", "--out", str(out)]) == 0
+    earlier = (out / "PumaPlant.fmu").read_bytes()
+    real_fdopen = os.fdopen
+
+    class Full:  # the disk fills up 100 kB into the new archive
+        def __init__(self, f):
+            self.f = f
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            self.f.close()
+
+        def write(self, data):
+            self.f.write(data[:100_000])
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+    def fdopen(fd, *args, **kwargs):
+        f = real_fdopen(fd, *args, **kwargs)
+        return Full(f) if ".PumaPlant.fmu." in os.readlink(f"/proc/self/fd/{fd}") else f
+
+    monkeypatch.setattr(os, "fdopen", fdopen)
+    with pytest.raises(OSError, match="No space left"):
+        build.build_fmus(out, ("plant",))
+    monkeypatch.undo()
+    assert (out / "PumaPlant.fmu").read_bytes() == earlier and sorted(p.name for p in out.iterdir()) == [
+        "NmtfController.fmu", "PumaPlant.fmu"]  # no temporary left either
+    (out / "PumaPlant.fmu").write_bytes(earlier[:100_000])  # truncated by other means
+    assert main(["run", "case-ii", "--fmus", str(out), "--out", str(tmp_path / "r")]) == 1
+    err = capsys.readouterr().err
+    assert f"{out / 'PumaPlant.fmu'} is not a whole FMU archive" in err and err.count("\n") == 1
