@@ -139,3 +139,16 @@ def test_export_ssp_refuses_what_only_our_master_does(tmp_path) -> None:
         with pytest.raises(ValueError, match=match):
             export_ssp(disturbed("case-ii", *sets), tmp_path / "loop.ssp")
         assert not (tmp_path / "loop.ssp").exists()
+
+
+def test_nmtf_plus_believing_a_heavy_payload_it_does_not_carry_comes_to_rest_near_the_optimum() -> None:
+    """Issue 32 W3: believing 25 kg on case II (the arm carries none), every joint hit its end stop and the arm never
+    came to rest, though the estimate was a correct 0 kg. The guard now catches the first plan's departure."""
+    from orchestrator.bench.cases import metrics
+
+    s = disturbed("case-ii", "controller.law=nmtf+", "controller.model_payload_mass=25", end=1.0)
+    rec = inprocess(s)
+    m = metrics(rec.t, rec.q, rec.qd, rec.u, s.move.q_target, s.controller.lam, ARM.u_max)
+    assert math.isfinite(m["time_to_rest"]) and max(m["overshoot_pct"]) < 5.0
+    assert m["cost_to_rest"] <= 1.05 * 64.59  # case II's coupled optimum (docs/benchmarks.md); measured 64.84
+    assert rec.final_state.payload == pytest.approx(0.0, abs=0.05)
