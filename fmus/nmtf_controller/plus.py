@@ -65,6 +65,8 @@ STARTS = (1.0, 1.5, 0.75)  # the first plan's starts: straight lines of these ti
 EXCITATION_MIN = 1e-3  # sum of b' W b before the payload estimate is trusted (W = diag(1 / u_max^2))
 RANGE_MARGIN = math.radians(0.2)  # plans keep this far from the end stops, which the sampled arm would hit
 NEAR_STOP = math.radians(0.1)  # the estimator skips intervals that end this close to an end stop
+LAM_CONVERGES_MAX = 1e6  # N m: the largest lambda at which every paper case's first plan converged (5e6: case III
+# did not); there each case is within 1 % of its minimum time already, so a larger lambda buys nothing
 TRACK_FACTOR = 1.25  # the tracked line's duration in rough durations (bang_time); case I's start values: 1.0-2.0
 
 
@@ -280,8 +282,9 @@ def resampled(p: nlp.Plan, t_a: float) -> tuple[float, list[float], list[float]]
 
 def _solve(ctx: PlusContext, solver: nlp.Solver, payload: float, x0: tuple[float, ...], guess, t0: float):
     c = ctx.cfg
-    q_min = tuple(min(v + RANGE_MARGIN, x0[j]) for j, v in enumerate(ctx.arm.q_min))  # never cut off the start
-    q_max = tuple(max(v - RANGE_MARGIN, x0[j]) for j, v in enumerate(ctx.arm.q_max))
+    qf = c.q_target  # the margin never cuts off the start or the target (a target next to a stop is reachable)
+    q_min = tuple(min(v + RANGE_MARGIN, x0[j], qf[j]) for j, v in enumerate(ctx.arm.q_min))
+    q_max = tuple(max(v - RANGE_MARGIN, x0[j], qf[j]) for j, v in enumerate(ctx.arm.q_max))
     return solver.solve(nlp.model_vector(ctx.model(payload)), c.lam, x0, c.q_target, c.u_max, c.u_min, q_min,
                         q_max, guess, t0)
 
@@ -306,10 +309,22 @@ def first_plan(ctx: PlusContext, q0: Vec3, qd0: Vec3) -> PlusState:
         if ok and (best is None or p.J < best.J):
             best = p
     if best is None:
-        raise ValueError(f"no NMTF+ plan from q = {list(q0)!r} rad to q_target = {list(ctx.cfg.q_target)!r} rad "
-                         f"converged within {ctx.pcfg.first_max_iter} iterations from any of {len(STARTS)} "
-                         "starts")
+        raise ValueError(no_plan_reason(ctx, q0))
     return PlusState(u_prev=hold, u_prev2=hold, plan=best, payload=payload, origin=(*q0, *qd0))
+
+
+def no_plan_reason(ctx: PlusContext, q0: Vec3) -> str:
+    """Why no first plan converged, in the FMU's terms: the move, the budget, and the cause where it is known."""
+    c = ctx.cfg
+    deg = ", ".join(f"{math.degrees(v):.6g}" for v in q0), ", ".join(f"{math.degrees(v):.6g}" for v in c.q_target)
+    text = (f"no NMTF+ plan from q = [{deg[0]}] deg to q_target = [{deg[1]}] deg converged within "
+            f"{ctx.pcfg.first_max_iter} iterations from any of {len(STARTS)} starts")
+    if c.lam > LAM_CONVERGES_MAX:
+        return (f"{text}: lambda = {c.lam:g} N.m is above {LAM_CONVERGES_MAX:g}, the largest at which NMTF+'s plans "
+                "are known to converge (at 1e6 the paper's cases are within 1 % of their minimum time already): "
+                "lower lambda, or use the paper's law (law = 0), which takes any lambda")
+    return (f"{text} (the plans keep {math.degrees(RANGE_MARGIN):g} deg from the end stops, except where the move "
+            "starts or ends nearer): use the paper's law (law = 0) for this move")
 
 
 # ---- the sampled law -----------------------------------------------------------------------------------------

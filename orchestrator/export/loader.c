@@ -424,6 +424,7 @@ typedef struct Instance {
     int logging;      /* the host's loggingOn */
     size_t ncategories;
     char **categories;
+    char *name;            /* the host's instanceName, for the messages this library logs itself */
     struct Instance *next; /* the live instances, a list (alive()) */
 } Instance;
 
@@ -454,6 +455,50 @@ static int delist(const Instance *in) { /* 1 where in was alive */
     for (Instance **i = &live; *i; i = &(*i)->next)
         if (*i == in) {
             *i = in->next;
+            found = 1;
+            break;
+        }
+    pthread_mutex_unlock(&live_lock);
+    return found;
+}
+
+/* Every FMU state this library handed out (fmi2GetFMUstate, fmi2DeSerializeFMUstate) and that was not freed. A
+   state freed twice, used after its fmi2FreeFMUstate, or not made by this FMU gets fmi2Error and a logged reason
+   instead of a crash inside pythonfmu. A state outlives the instance that made it (it holds its own copy), so
+   another instance of this FMU may still set it or free it. */
+typedef struct State {
+    fmi2FMUstate state;
+    struct State *next;
+} State;
+static State *states;
+
+static int known_state(fmi2FMUstate s) {
+    int found = 0;
+    pthread_mutex_lock(&live_lock);
+    for (const State *i = states; i && !found; i = i->next) found = i->state == s;
+    pthread_mutex_unlock(&live_lock);
+    return found;
+}
+
+static void enlist_state(fmi2FMUstate s) {
+    if (!s || known_state(s)) return;
+    State *node = malloc(sizeof *node);
+    if (!node) return; /* not guarded then, but not lost: the host holds it */
+    node->state = s;
+    pthread_mutex_lock(&live_lock);
+    node->next = states;
+    states = node;
+    pthread_mutex_unlock(&live_lock);
+}
+
+static int delist_state(fmi2FMUstate s) { /* 1 where s was known */
+    int found = 0;
+    pthread_mutex_lock(&live_lock);
+    for (State **i = &states; *i; i = &(*i)->next)
+        if ((*i)->state == s) {
+            State *gone = *i;
+            *i = gone->next;
+            free(gone);
             found = 1;
             break;
         }
@@ -627,8 +672,10 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     if (!in->ours.allocateMemory || !in->ours.freeMemory) in->ours.allocateMemory = host_alloc,
                                                           in->ours.freeMemory = host_free;
     in->logging = loggingOn ? 1 : 0;
+    in->name = strdup(name);
     in->real = p_fmi2Instantiate(name, type, guid, uri, &in->ours, visible, fmi2True);
     if (!in->real) {
+        free(in->name);
         free(in);
         return NULL;
     }
@@ -685,6 +732,7 @@ void fmi2FreeInstance(fmi2Component c) {
     if (p_fmi2FreeInstance) p_fmi2FreeInstance(in->real);
     for (size_t i = 0; i < in->ncategories; i++) free(in->categories[i]);
     free(in->categories);
+    free(in->name);
     free(in);
 }
 
@@ -711,15 +759,54 @@ fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
     CALL(fmi2SetBoolean, vr, n, v); }
 fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[]) {
     CALL(fmi2SetString, vr, n, v); }
-fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) { CALL(fmi2GetFMUstate, s); }
-fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) { CALL(fmi2SetFMUstate, s); }
-fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s) { CALL(fmi2FreeFMUstate, s); }
+/* A state argument that is not a live state of this FMU: logged (naming the call) and refused. */
+static fmi2Status unknown_state(Instance *in, const char *call) {
+    if (in->host.logger)
+        in->host.logger(in->host.componentEnvironment, in->name ? in->name : "", fmi2Error, "logStatusError",
+                        NMTF_MODEL ": %s refused: the FMU state is not one this FMU handed out, or it was freed "
+                        "already (fmi2FreeFMUstate)", call);
+    return fmi2Error;
+}
+
+#define CALL_STATE(f, s, ...) do { \
+        Instance *in = (Instance *)c; \
+        if (!in || !p_##f || !alive(in)) return fmi2Error; \
+        if (!known_state(s)) return unknown_state(in, #f); \
+        in->worst = fmi2OK; \
+        return mapped(in, p_##f(in->real, __VA_ARGS__)); \
+    } while (0)
+
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) {
+    Instance *in = (Instance *)c;
+    if (!in || !p_fmi2GetFMUstate || !alive(in) || !s) return fmi2Error;
+    in->worst = fmi2OK;
+    fmi2Status status = mapped(in, p_fmi2GetFMUstate(in->real, s));
+    if (status <= fmi2Warning) enlist_state(*s);
+    return status;
+}
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) { CALL_STATE(fmi2SetFMUstate, s, s); }
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s) {
+    Instance *in = (Instance *)c;
+    if (!in || !p_fmi2FreeFMUstate || !alive(in)) return fmi2Error;
+    if (!s || !*s) return fmi2OK; /* FMI 2.0: freeing NULL does nothing */
+    if (!delist_state(*s)) return unknown_state(in, "fmi2FreeFMUstate");
+    in->worst = fmi2OK;
+    fmi2Status status = mapped(in, p_fmi2FreeFMUstate(in->real, s));
+    *s = NULL;
+    return status;
+}
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *size) {
-    CALL(fmi2SerializedFMUstateSize, s, size); }
+    CALL_STATE(fmi2SerializedFMUstateSize, s, s, size); }
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte bytes[], size_t size) {
-    CALL(fmi2SerializeFMUstate, s, bytes, size); }
+    CALL_STATE(fmi2SerializeFMUstate, s, s, bytes, size); }
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size_t size, fmi2FMUstate *s) {
-    CALL(fmi2DeSerializeFMUstate, bytes, size, s); }
+    Instance *in = (Instance *)c;
+    if (!in || !p_fmi2DeSerializeFMUstate || !alive(in) || !s) return fmi2Error;
+    in->worst = fmi2OK;
+    fmi2Status status = mapped(in, p_fmi2DeSerializeFMUstate(in->real, bytes, size, s));
+    if (status <= fmi2Warning) enlist_state(*s);
+    return status;
+}
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
                                         const fmi2ValueReference z[], size_t nz, const fmi2Real dv[],
                                         fmi2Real dz[]) {

@@ -5,6 +5,7 @@ CasADi is in the test extra (CI runs all of this); without it only the tests of 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import pytest
@@ -193,3 +194,26 @@ def test_ignoring_the_delay_costs_more_than_planning_for_it() -> None:
         x = dynamics.integrate(MODEL, x, held, 1e-3, 1e-3)
         held = u
     assert max(abs(x[j] - QF[j]) for j in range(3)) > math.radians(0.05) or max(abs(v) for v in x[3:]) > 0.01
+
+
+def test_a_target_next_to_an_end_stop_is_planned_to() -> None:
+    """Issue 32 P8: a target 0.1 deg inside joint 3's stop (225 deg) gave "no plan converged": the plans' 0.2 deg
+    margin cut the target off. The margin never cuts off the target now (nor the start)."""
+    qf = (QF[0], QF[1], math.radians(224.9))
+    cfg = nmtf.default_config(ARM, qf, 1e-3)
+    p = plus.first_plan(plus.make_context(cfg, plus.PlusConfig(), ARM), Q0, (0.0, 0.0, 0.0)).plan
+    x = (*Q0, 0.0, 0.0, 0.0)
+    for k in range(plan.N):
+        x = dynamics.integrate(MODEL, x, p.torque(k), p.T / plan.N, 1e-3)
+    assert abs(x[2] - qf[2]) < math.radians(0.05) and x[2] < ARM.q_max[2]
+    assert max(p.x[6 * k + 2] for k in range(plan.N + 1)) <= qf[2] + 1e-6  # never nearer the stop than the target
+
+
+def test_a_lambda_past_the_converging_range_is_named_when_no_plan_converges() -> None:
+    """Issue 32 P8: lambda = 1e7 (inside the FMU's declared range) said only "no plan converged", in radians."""
+    cfg = dataclasses.replace(CFG, lam=1e7)
+    with pytest.raises(ValueError) as refused:
+        plus.first_plan(plus.make_context(cfg, plus.PlusConfig(first_max_iter=40), ARM), Q0, (0.0, 0.0, 0.0))
+    text = str(refused.value)
+    assert "q_target = [0, -60, 210] deg" in text and "within 40 iterations" in text
+    assert "lambda = 1e+07 N.m is above 1e+06" in text and "law = 0" in text
