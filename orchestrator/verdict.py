@@ -49,7 +49,9 @@ def optimum_figures(s: scenarios.Scenario, rec, m: MoveMetrics) -> dict[str, Any
     ``rec`` (a ``master.Recording``) warm-starts the solver on a cache miss."""
     if importlib.util.find_spec("casadi") is None:
         return None
-    path = disk_cache.entry("optima", (s.move, mapping.plant_arm(s), s.controller.lam, GRID), _code_digest(), ".json")
+    drive = mapping.plant_drive(s)
+    key = (s.move, mapping.plant_arm(s), s.controller.lam, GRID) + (() if drive.rigid else (drive,))
+    path = disk_cache.entry("optima", key, _code_digest(), ".json")
     try:
         found = json.loads(path.read_text())
     except (OSError, ValueError):
@@ -60,7 +62,9 @@ def optimum_figures(s: scenarios.Scenario, rec, m: MoveMetrics) -> dict[str, Any
            "T_ratio": m.time_to_rest / T if math.isfinite(m.time_to_rest) else math.nan}
     if s.disturbed:
         out["hindsight"] = hindsight_figures(s, rec, m)
-    out["rigid_plant"] = mapping.plant_drive(s).ideal_dynamics
+    drive = mapping.plant_drive(s)
+    out["rigid_plant"] = drive.ideal_dynamics
+    out["lag_ignored"] = drive.time_constant != (0.0, 0.0, 0.0)
     return out
 
 
@@ -69,7 +73,8 @@ def hindsight_figures(s: scenarios.Scenario, rec, m: MoveMetrics) -> dict[str, A
     from .bench import optimum
 
     h = optimum.hindsight(mapping.plant_arm(s), s.move.q_target, s.controller.lam, rec.t, rec.column_block("q"),
-                          rec.column_block("qd"), rec.column_block("u"), s.disturbance_end, GRID, m.time_to_rest)
+                          rec.column_block("qd"), rec.column_block("u"), s.disturbance_end, GRID, m.time_to_rest,
+                          mapping.plant_drive(s))
     return {"J": h.J, "T": h.T, "t": h.t, "incurred": h.incurred, "J_rest": h.J_rest, "success": h.success,
             "J_ratio": m.cost_to_rest / h.J if math.isfinite(m.cost_to_rest) else math.nan}
 
@@ -80,7 +85,7 @@ def _solve(s: scenarios.Scenario, rec, m: MoveMetrics) -> dict[str, Any]:
     plant = mapping.plant_arm(s)
     t, q, qd, u = rec.t, rec.column_block("q"), rec.column_block("qd"), rec.column_block("u")
     t_warm = m.time_to_rest if math.isfinite(m.time_to_rest) else float(t[-1])
-    problem = optimum.Problem(plant, s.move.q0, s.move.q_target, s.controller.lam, s.move.qd0)
+    problem = optimum.Problem(plant, s.move.q0, s.move.q_target, s.controller.lam, s.move.qd0, mapping.plant_drive(s))
     coarse = optimum.solve(problem, GRID, optimum.guess_from_samples(t, q, qd, u, t_warm, GRID))
     fine = optimum.solve(problem, 2 * GRID, optimum.guess_from_solution(coarse) if coarse.success
                          else optimum.guess_from_samples(t, q, qd, u, t_warm, 2 * GRID))
@@ -91,7 +96,8 @@ def _solve(s: scenarios.Scenario, rec, m: MoveMetrics) -> dict[str, Any]:
 @functools.cache
 def _code_digest() -> str:
     """Of the code and solver the optimum comes from."""
-    return disk_cache.code_digest(("orchestrator.bench.optimum", "puma_plant.dynamics", "puma_plant.rebound"),
+    return disk_cache.code_digest(("orchestrator.bench.optimum", "puma_plant.dynamics", "puma_plant.rebound",
+                                   "puma_plant.drive"),
                                   dists=("casadi",))
 
 
@@ -110,8 +116,9 @@ def lines(m: MoveMetrics, ours_paper: dict[str, Any] | None, opt: dict[str, Any]
         out.append(f"against the optimum  the coupled optimum did not converge for this move ({opt['status']})")
     else:
         what = ("the coupled time-fuel optimum of this move" if opt.get("rigid_plant", True) else
-                "the coupled time-fuel optimum of this move on the ideal arm: it does not model this plant's "
-                "friction, motor inertia and actuator lag yet")
+                "the coupled time-fuel optimum of this move on this plant, its friction (Coulomb smoothed below "
+                "0.01 rad/s) and motor inertia included" + ("; not its actuator lag" if opt.get("lag_ignored")
+                                                            else ""))
         out.append(f"against the optimum  J / J_opt {_f(opt['J_ratio'])}, T to rest / T_opt {_f(opt['T_ratio'])} "
                    f"(J_opt {opt['J_opt']:.4g} N m s, T_opt {opt['T_opt']:.4g} s: {what})")
         h = opt.get("hindsight")

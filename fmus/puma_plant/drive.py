@@ -207,3 +207,37 @@ def measured(drive: Drive, x: State, before: tuple[float, ...] | None, h: float,
         return (q[0], q[1], q[2], x[3], x[4], x[5])
     qd = ZERO if before is None else differenced(q, (before[0], before[1], before[2]), h)
     return (q[0], q[1], q[2], qd[0], qd[1], qd[2])
+
+
+# ---- the drive smoothed for an optimiser (the benchmark's optimum) --------------------------------------------
+
+SMOOTH_SPEED = 0.01  # rad/s: the Coulomb sign is tanh(q' / this), the speed under which metrics call a joint at rest
+
+
+def smooth_acceleration(model: dynamics.ArmModel, drive: Drive, x, tau, tanh=math.tanh,
+                        mass_and_bias=dynamics.mass_and_bias, eps: float = SMOOTH_SPEED):
+    """q'' of the arm with friction and armature, the Coulomb sign smoothed to tanh(q' / eps), for a solver that
+    needs derivatives: (D + diag(J_m)) q'' = tau - h - g - b q' - F tanh(q' / eps). Written for any number type
+    (``tanh`` and ``mass_and_bias`` given for it: CasADi's and ``rebound``'s for symbols). Away from rest
+    (|q'| >> eps) it is the plant's slipping motion; below eps the Coulomb torque fades to 0 instead of sticking."""
+    d, f = mass_and_bias(model, x[:3], x[3:])
+    jm = drive.armature
+    inv = dynamics.invert_symmetric((d[0] + jm[0], d[1], d[2], d[3] + jm[1], d[4], d[5] + jm[2]))
+    net = tuple(tau[j] - f[j] - drive.viscous[j] * x[3 + j] - drive.coulomb[j] * tanh(x[3 + j] / eps)
+                for j in range(3))
+    return dynamics._matvec(inv, net)
+
+
+def smooth_rk4_step(model: dynamics.ArmModel, drive: Drive, x, tau, h, tanh=math.tanh,
+                    mass_and_bias=dynamics.mass_and_bias):
+    """One RK4 step of :func:`smooth_acceleration`'s arm under the torque tau held over h."""
+
+    def rate(s):
+        a = smooth_acceleration(model, drive, s, tau, tanh, mass_and_bias)
+        return (s[3], s[4], s[5], a[0], a[1], a[2])
+
+    k1 = rate(x)
+    k2 = rate(tuple(x[i] + 0.5 * h * k1[i] for i in range(6)))
+    k3 = rate(tuple(x[i] + 0.5 * h * k2[i] for i in range(6)))
+    k4 = rate(tuple(x[i] + h * k3[i] for i in range(6)))
+    return tuple(x[i] + h / 6.0 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]) for i in range(6))

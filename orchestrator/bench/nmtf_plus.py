@@ -30,7 +30,7 @@ from puma_plant.params import Puma600, load_puma600
 
 from .. import scenario as scenarios
 from ..cosim.inprocess import Record, run_inprocess
-from ..mapping import believed_arm, controller_config, plant_arm, plus_config, world
+from ..mapping import believed_arm, controller_config, plant_arm, plant_drive, plus_config, world
 from .cases import metrics
 
 REST_WITHIN = 2.0  # s: every random move must be at rest by then
@@ -148,7 +148,7 @@ def study(moves: list[scenarios.Scenario], grid: int, log=lambda _m: None) -> li
         rec = run_inprocess(plant, believed, cfg, s.move.q0, s.move.qd0, REST_WITHIN, s.plant.max_step, **world(s))
         m = metrics(rec.t, rec.q, rec.qd, rec.u, qf, lam, plant.u_max)
         p = run_plus(s, plant, believed, cfg, REST_WITHIN)
-        problem = optimum.Problem(plant, s.move.q0, qf, lam, s.move.qd0)
+        problem = optimum.Problem(plant, s.move.q0, qf, lam, s.move.qd0, plant_drive(s))
         guesses = []
         for r, mm in ((rec, m), (p.record, p.metrics)):
             T = mm["time_to_rest"] if math.isfinite(mm["time_to_rest"]) else REST_WITHIN

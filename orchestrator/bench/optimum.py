@@ -20,6 +20,14 @@ problem on grids N and 2N (both warm-started from NMTF), a second start far from
 trapezoid's inverse-dynamics torques) at N, and the optimal input replayed open loop on our plant
 (``dynamics.integrate`` with the plant's 1 ms maximum step, and with 10 us steps) reaching the target.
 It is a local method: agreement of the starts is evidence, not a proof, of a global optimum.
+
+A plant with real drives (``Problem.drive``: friction and motor inertia) is transcribed with
+``puma_plant.drive.smooth_rk4_step``, the same rigid-link code (``mass_and_bias`` re-bound) with the armature on
+D's diagonal, viscous friction, and the Coulomb sign smoothed to tanh(q' / 0.01 rad/s), since the plant's
+stick-slip switching has no derivatives. Above 0.01 rad/s, the speed under which the metrics call a joint at rest,
+that is the plant's slipping motion; below it the Coulomb torque fades to 0, so the optimum is, if anything,
+slightly optimistic. The actuator lag (1 ms in ``puma560_like``) is not modelled: it delays every torque by about
+a millisecond, which costs about lambda x 1 ms. The replay runs on the plant's own stick-slip drive.
 """
 
 from __future__ import annotations
@@ -29,6 +37,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from puma_plant import drive as drives
 from puma_plant import dynamics
 from puma_plant.params import Puma600
 from puma_plant.rebound import casadi_dynamics
@@ -47,6 +56,7 @@ class Problem:
     qf: Vec3
     lam: float | None  # None: minimum time
     qd0: Vec3 = (0.0, 0.0, 0.0)
+    drive: drives.Drive = drives.IDEAL  # the plant's friction and armature (its lag and encoders are not modelled)
 
 
 @dataclass(frozen=True)
@@ -105,8 +115,13 @@ def _transcription(problem: Problem, N: int, substeps: int):
     u_max = np.array(problem.arm.u_max)
     xs, us, hs = ca.SX.sym("x", 6), ca.SX.sym("u", 3), ca.SX.sym("h")
     x_next = tuple(xs[i] for i in range(6))
+    tau = tuple(us[i] for i in range(3))
     for _ in range(substeps):
-        x_next = sym.rk4_step(model, x_next, tuple(us[i] for i in range(3)), hs / substeps)
+        if problem.drive.rigid:
+            x_next = sym.rk4_step(model, x_next, tau, hs / substeps)
+        else:
+            x_next = drives.smooth_rk4_step(model, problem.drive, x_next, tau, hs / substeps, ca.tanh,
+                                            sym.mass_and_bias)
     phi = ca.Function("phi", [xs, us, hs], [ca.vertcat(*x_next)])
     # the interval map is one SX function, called N times from an MX graph: the NLP's derivatives (exact
     # Hessian included) are built once for one interval instead of N times
@@ -181,6 +196,7 @@ def replay(sol: Solution, max_step: float = PLANT_MAX_STEP, hold: float = 0.2, h
     n_sub = max(1, math.ceil(sol.h / max_step - 1e-9))
     dt = sol.h / n_sub
     x = (*p.q0, *p.qd0)
+    u_a = tuple(float(v) for v in sol.u[0])  # the lag's state (a drive with a lag starts from the first torque)
     ts, xs, us = [], [], []
     for k in range(sol.N):
         uk = tuple(float(v) for v in sol.u[k])
@@ -188,7 +204,7 @@ def replay(sol: Solution, max_step: float = PLANT_MAX_STEP, hold: float = 0.2, h
             ts.append((k * n_sub + i) * dt)
             xs.append(x)
             us.append(uk)
-            x = dynamics.integrate(model, x, uk, dt, dt)
+            x, u_a = _advance(model, p.drive, x, u_a, uk, dt, dt)
     err = max(abs(x[j] - p.qf[j]) for j in range(3))
     speed = max(abs(v) for v in x[3:])
     g_f = dynamics.gravity(model, p.qf)
@@ -196,9 +212,16 @@ def replay(sol: Solution, max_step: float = PLANT_MAX_STEP, hold: float = 0.2, h
         ts.append(sol.T + i * hold_step)
         xs.append(x)
         us.append(g_f)
-        x = dynamics.integrate(model, x, g_f, hold_step, max_step)
+        x, u_a = _advance(model, p.drive, x, u_a, g_f, hold_step, max_step)
     xa = np.array(xs)
     return Replay(np.array(ts), xa[:, :3], xa[:, 3:], np.array(us), math.degrees(err), math.degrees(speed))
+
+
+def _advance(model: dynamics.ArmModel, drive: drives.Drive, x, u_a, u, h: float, max_step: float):
+    """The plant's state (and applied torque) after h under u: the rigid links', or with the plant's drives."""
+    if drive.ideal_dynamics:
+        return dynamics.integrate(model, x, u, h, max_step), u
+    return drives.advance(model, drive, x, u_a, u, (0.0, 0.0, 0.0), h, max_step)
 
 
 @dataclass(frozen=True)
@@ -223,7 +246,7 @@ class Hindsight:
 
 
 def hindsight(arm: Puma600, qf: Vec3, lam: float, t: np.ndarray, q: np.ndarray, qd: np.ndarray, u: np.ndarray,
-              t_end: float, N: int, t_rest: float = math.nan) -> Hindsight:
+              t_end: float, N: int, t_rest: float = math.nan, drive: drives.Drive = drives.IDEAL) -> Hindsight:
     """:class:`Hindsight` of a run recorded at t (u held over [t_k, t_k+1]) whose disturbance ended at ``t_end``.
 
     The optimum from the run's state at the first sample at or after t_end is warm-started from the run's own
@@ -234,7 +257,7 @@ def hindsight(arm: Puma600, qf: Vec3, lam: float, t: np.ndarray, q: np.ndarray, 
     incurred = float(dt * (lam * k + np.abs(u[:k]).sum()))
     x0 = (*map(float, q[k]), *map(float, qd[k]))
     end = t_rest if math.isfinite(t_rest) and t_rest > t[k] + 10 * dt else float(t[-1])
-    problem = Problem(arm, x0[:3], qf, lam, x0[3:])
+    problem = Problem(arm, x0[:3], qf, lam, x0[3:], drive)
     rest_t = t[k:] - t[k]
     coarse = solve(problem, N, guess_from_samples(rest_t, q[k:], qd[k:], u[k:], end - float(t[k]), N))
     fine = solve(problem, 2 * N, guess_from_solution(coarse) if coarse.success else

@@ -20,7 +20,7 @@ from puma_plant.actuator import ActuatorFault
 
 from .. import scenario as scenarios
 from ..cosim.inprocess import run_inprocess
-from ..mapping import believed_arm, controller_config, plant_arm, world
+from ..mapping import believed_arm, controller_config, plant_arm, plant_drive, world
 from . import optimum
 from .cases import metrics
 from .nmtf_plus import run_plus
@@ -68,7 +68,7 @@ def _judge(s: scenarios.Scenario, rec_t, q, qd, u, m: dict[str, Any], grid: int)
     """(J, T, converged) of the reference for one run."""
     t_end = s.disturbance_end if s.disturbed else 0.0
     h = optimum.hindsight(plant_arm(s), s.move.q_target, s.controller.lam, rec_t, q, qd, u, t_end, grid,
-                          m["time_to_rest"])
+                          m["time_to_rest"], plant_drive(s))
     return h.J, h.T, h.success
 
 

@@ -13,7 +13,7 @@ from puma_plant.params import Puma600, load_puma600
 
 from .. import scenario as scenarios
 from ..cosim.inprocess import run_inprocess
-from ..mapping import believed_arm, controller_config, plant_arm
+from ..mapping import believed_arm, controller_config, plant_arm, plant_drive
 from . import DEFAULT_GRID, nmtf_plus, planners, tracking
 from .cases import BenchCase, CaseResult, Log, Row, have, metrics
 
@@ -104,7 +104,8 @@ def _optimum_rows(result: CaseResult, plant: Puma600, s: scenarios.Scenario, rec
 
     q0, qd0, qf, lam = s.move.q0, s.move.qd0, s.move.q_target, s.controller.lam
     t_warm = m_nmtf["time_to_rest"] if math.isfinite(m_nmtf["time_to_rest"]) else float(rec.t[-1])
-    problem = optimum.Problem(plant, q0, qf, lam, qd0)
+    drive = plant_drive(s)
+    problem = optimum.Problem(plant, q0, qf, lam, qd0, drive)
     sols = {}
     for N in (grid, 2 * grid):
         log(f"{result.label}: optimum, N = {N}")
@@ -123,10 +124,10 @@ def _optimum_rows(result: CaseResult, plant: Puma600, s: scenarios.Scenario, rec
         "replay_end_error_deg": rp.end_error_deg, "replay_end_speed_deg_s": rp.end_speed_deg_s,
         "fine_replay_end_error_deg": rp_fine.end_error_deg, "fine_replay_end_speed_deg_s": rp_fine.end_speed_deg_s,
     })
-    key = (plant, q0, qd0, qf)
+    key = (plant, q0, qd0, qf, drive)
     cache = min_time_cache if min_time_cache is not None else {}
     if key not in cache:
-        mt = optimum.Problem(plant, q0, qf, None, qd0)
+        mt = optimum.Problem(plant, q0, qf, None, qd0, drive)
         mts = {}
         for N in (grid, 2 * grid):
             log(f"{result.label}: minimum time, N = {N}")

@@ -76,3 +76,25 @@ def test_minimum_time_is_faster_and_costlier():
     assert mt.success
     assert mt.T < tf.T and mt.cost(LAM) > tf.objective
     assert mt.objective == pytest.approx(mt.T)
+
+
+def test_the_optimum_on_a_real_drive_is_reached_by_that_plant_and_costs_more() -> None:
+    """Issue 28: the optimum knows the plant's friction and motor inertia (``puma560_like``, Coulomb smoothed below
+    0.01 rad/s, lag not modelled): its input, replayed open loop on the plant's own stick-slip drive, ends at the
+    target, and it costs more and takes longer than the ideal arm's optimum of the same move."""
+    from puma_plant.drive import Drive
+    from puma_plant.params import load_drive_preset
+
+    preset = load_drive_preset("puma560_like")
+    real = Drive(viscous=preset.viscous, coulomb=preset.coulomb, armature=preset.armature)
+    ideal = _solve(N)
+    problem = optimum.Problem(ARM, Q0, QF, LAM, drive=real)
+    sol = optimum.solve(problem, N, optimum.guess_from_solution(ideal))
+    assert sol.success, sol.status
+    assert sol.T > ideal.T and sol.cost(LAM) > ideal.cost(LAM)
+    rp = optimum.replay(sol, hold=0.05)
+    assert rp.end_error_deg < 0.05 and rp.end_speed_deg_s < math.degrees(0.01)  # at rest, as the metrics judge it
+    rigid = optimum.replay(optimum.Solution(optimum.Problem(ARM, Q0, QF, LAM), sol.N, sol.substeps, sol.T,
+                                            sol.objective, sol.x, sol.u, sol.status, sol.success, sol.iterations,
+                                            sol.seconds), hold=0.05)
+    assert rigid.end_error_deg > 10 * rp.end_error_deg  # the same input on the ideal arm misses: the drive matters

@@ -124,3 +124,37 @@ def test_the_preset_holds_the_published_link_side_values() -> None:
 def test_a_drive_that_is_not_one_is_refused(kwargs, match) -> None:
     with pytest.raises(ValueError, match=match):
         drive.Drive(**kwargs)
+
+
+# ---- the drive smoothed for the benchmark's optimum -------------------------------------------------------------
+
+PRESET = load_drive_preset("puma560_like")
+
+
+def test_the_smoothed_drive_without_friction_or_armature_is_the_rigid_arm() -> None:
+    x, u = (0.2, -0.4, 2.1, 0.5, -1.0, 2.0), (30.0, -80.0, 20.0)
+    smooth = drive.smooth_rk4_step(MODEL, drive.IDEAL, x, u, 2e-3)
+    assert smooth == pytest.approx(dynamics.rk4_step(MODEL, x, u, 2e-3), rel=1e-12, abs=1e-12)
+
+
+def test_the_smoothed_drive_is_the_plant_s_while_the_joints_slip() -> None:
+    """Away from rest (|q'| >> 0.01 rad/s) the smoothed Coulomb sign is the sign: the stick-slip plant's motion."""
+    x, u = (0.2, -0.4, 2.1, 0.5, -1.0, 2.0), (30.0, -80.0, 20.0)
+    assert drive.smooth_acceleration(MODEL, PRESET, x, u) == pytest.approx(
+        drive.acceleration(MODEL, PRESET, x, u), rel=1e-12)
+    near = (0.2, -0.4, 2.1, 0.005, -1.0, 2.0)  # joint 1 below the smoothing speed: its Coulomb torque fades
+    a_smooth, a_plant = drive.smooth_acceleration(MODEL, PRESET, near, u), drive.acceleration(MODEL, PRESET, near, u)
+    assert a_smooth[0] != pytest.approx(a_plant[0], rel=1e-3)
+
+
+def test_the_smoothed_drive_re_bound_to_casadi_is_the_float_one() -> None:
+    ca = pytest.importorskip("casadi", reason="the 'optimal' extra (CasADi) is not installed")
+    from puma_plant.rebound import casadi_dynamics
+
+    xs, us = ca.SX.sym("x", 6), ca.SX.sym("u", 3)
+    step = drive.smooth_rk4_step(MODEL, PRESET, tuple(xs[i] for i in range(6)), tuple(us[i] for i in range(3)),
+                                 1e-3, ca.tanh, casadi_dynamics().mass_and_bias)
+    f = ca.Function("f", [xs, us], [ca.vertcat(*step)])
+    x, u = (0.2, -0.4, 2.1, 0.004, -1.0, 2.0), (30.0, -80.0, 20.0)
+    assert f(x, u).full().ravel().tolist() == pytest.approx(drive.smooth_rk4_step(MODEL, PRESET, x, u, 1e-3),
+                                                           rel=1e-12, abs=1e-12)
