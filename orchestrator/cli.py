@@ -70,7 +70,8 @@ def add_build_fmus(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--fmu", action="append", choices=list(FMUS), metavar="NAME",
                    help=f"FMU to build, repeatable ({', '.join(FMUS)}); default: all of them")
     p.add_argument("--cross-check", type=Path, metavar="DIR", dest="cross_check",
-                   help="also write FMI Cross-Check files per FMU: DIR/<Model>/<Model>{.fmu,_in.csv,_ref.csv,_ref.opt}")
+                   help="also write FMI Cross-Check files per FMU, in the rules' layout: "
+                        "DIR/fmus/2.0/cs/linux64/puma-nmtf/<version>/<Model>/<Model>{.fmu,_in.csv,_ref.csv,_ref.opt}")
     return p
 
 

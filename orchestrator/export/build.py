@@ -136,7 +136,8 @@ def build_digest(spec: FmuSpec) -> str:
                 h.update(f"{name}/{rel}".encode())
                 h.update(path.read_bytes())
     loader = Path(native_loader.__file__)
-    for path in (Path(__file__), loader, loader.with_name("loader.c"), loader.with_name("python_probe.py")):
+    for path in (Path(__file__), loader, loader.with_name("loader.c"), loader.with_name("python_probe.py"),
+                 loader.with_name("archive.py")):
         h.update(path.read_bytes())
     h.update("|".join((importlib.metadata.version("pythonfmu"), sys.executable, sys.version, platform.machine(),
                        native_loader.unavailable() or "")).encode())
@@ -153,6 +154,7 @@ def build_one(spec: FmuSpec, out_dir: Path) -> Path:
     from pythonfmu import FmuBuilder  # imported here: `nmtf --help` should not pay for it
 
     from ..results import write_bytes
+    from . import archive
 
     with tempfile.TemporaryDirectory(prefix=f"nmtf_{spec.key}_") as tmp:
         stage = Path(tmp)
@@ -165,6 +167,7 @@ def build_one(spec: FmuSpec, out_dir: Path) -> Path:
                 project_files=[*(stage / name for name in spec.ships), stage / "requirements.txt"],
                 documentation_folder=_documentation(spec, stage),
             ))
+        archive.finish(built)  # linux64 only, a GUID from the content, our generation tool and copyright
         _add_native_loader(built, spec.class_name)
         problem = fmu_problem(built)
         if problem:

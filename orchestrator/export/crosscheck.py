@@ -23,6 +23,7 @@ inputs at StartTime set in initialization mode, which is how a cross-check impor
 
 from __future__ import annotations
 
+import importlib.metadata
 import math
 import shutil
 import tempfile
@@ -36,6 +37,7 @@ from puma_plant import dynamics
 from puma_plant.params import load_puma600
 
 from ..cosim.inprocess import run_inprocess
+from .native_loader import PLATFORM
 
 START_TIME, STOP_TIME, STEP_SIZE, REL_TOL = 0.0, 0.5, 1e-3, 1e-6
 MODELS = {"plant": "PumaPlant", "controller": "NmtfController"}
@@ -141,15 +143,22 @@ def opt_text(start: float = START_TIME, stop: float = STOP_TIME, step: float = S
     return f"StartTime, {start!r}\nStopTime, {stop!r}\nStepSize, {step!r}\nRelTol, {rel_tol!r}\n"
 
 
+def model_dir(out_dir: Path, model: str) -> Path:
+    """Where the FMI Cross-Check rules put an exported FMU's files in a vendor repository ``out_dir``:
+    ``fmus/2.0/cs/linux64/<tool>/<version>/<Model>/``, the tool this project and its version."""
+    return (Path(out_dir) / "fmus" / "2.0" / "cs" / PLATFORM / "puma-nmtf" / importlib.metadata.version("puma-nmtf")
+            / model)
+
+
 def write_cross_check(fmus: Mapping[str, Path], out_dir: Path) -> list[Path]:
-    """Write ``out_dir/<Model>/{<Model>.fmu, _in.csv, _ref.csv, _ref.opt}`` for every FMU in ``fmus``
-    (keys ``plant``, ``controller``); return the files written."""
+    """Write ``<Model>.fmu``, ``_in.csv``, ``_ref.csv`` and ``_ref.opt`` for every FMU in ``fmus`` (keys ``plant``,
+    ``controller``) into its :func:`model_dir` of the vendor repository ``out_dir``; return the files written."""
     times = grid()
     written: list[Path] = []
     with tempfile.TemporaryDirectory(prefix="nmtf_xc_") as tmp:
         for key, fmu in fmus.items():
             model = MODELS[key]
-            folder = Path(out_dir) / model
+            folder = model_dir(out_dir, model)
             folder.mkdir(parents=True, exist_ok=True)
             inputs = INPUTS[key](times)
             outputs = OUTPUTS[key]

@@ -21,6 +21,7 @@ import math
 import re
 import subprocess
 import sys
+import uuid
 import xml.etree.ElementTree as ET
 import zipfile
 from collections.abc import Callable, Mapping, Sequence
@@ -44,7 +45,7 @@ from puma_plant.params import load_puma600
 
 from orchestrator.cli import main
 from orchestrator.cosim.inprocess import run_inprocess
-from orchestrator.export import crosscheck
+from orchestrator.export import archive, crosscheck
 from orchestrator.export.native_loader import REAL_SUFFIX
 
 FmuHarness = Any  # tests/fmu/conftest.py: FmuHarness
@@ -99,6 +100,22 @@ LEGAL = {
 def effective_initial(sv: ET.Element) -> str | None:
     allowed = LEGAL[(sv.get("causality", "local"), sv.get("variability", "continuous"))]
     return sv.get("initial") or (allowed[0] if allowed else None)
+
+
+def test_the_archive_ships_only_the_tested_platform_and_says_who_made_it(case: Case) -> None:
+    """Issue 31: pythonfmu's untested win64 and darwin64 binaries are dropped; the generation tool names this
+    project and pythonfmu; a copyright; a GUID made from the content (a UUID, not a UUID1 with a MAC address)."""
+    with zipfile.ZipFile(case.fmu) as zf:
+        platforms = {name.split("/")[1] for name in zf.namelist() if name.startswith("binaries/") and "/" in name[9:]}
+        members = {name: zf.read(name) for name in zf.namelist()}
+    assert platforms == {"linux64"}
+    assert case.root.get("generationTool").startswith("puma-nmtf ") and "PythonFMU" in case.root.get("generationTool")
+    assert case.root.get("copyright") and case.root.get("license") == "MIT"
+    guid = case.root.get("guid")
+    assert uuid.UUID(guid.strip("{}")).version == 5
+    assert archive.content_guid(members) == guid  # the content's, recomputed (its own GUID is left out of the hash)
+    changed = {**members, "resources/requirements.txt": members["resources/requirements.txt"] + b"\n"}
+    assert archive.content_guid(changed) != guid
 
 
 def test_causality_variability_initial_are_legal(case: Case) -> None:
@@ -661,8 +678,8 @@ def cross_check_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.mark.parametrize("model", ["PumaPlant", "NmtfController"])
-def test_cross_check_files_follow_the_rules(cross_check_dir: Path, model: str, tmp_path: Path) -> None:
-    folder = cross_check_dir / model
+def test_cross_check_files_follow_the_rules(cross_check_dir: Path, model: str) -> None:
+    folder = crosscheck.model_dir(cross_check_dir, model)
     files = {p.name for p in folder.iterdir()}
     assert files == {f"{model}{s}" for s in (".fmu", "_in.csv", "_ref.csv", "_ref.opt")}
     md = read_model_description(str(folder / f"{model}.fmu"))
@@ -686,15 +703,22 @@ def test_cross_check_files_follow_the_rules(cross_check_dir: Path, model: str, t
     assert (opt["StartTime"], opt["StopTime"], opt["StepSize"]) == (0.0, crosscheck.STOP_TIME, crosscheck.STEP_SIZE)
     ref = read_csv(str(folder / f"{model}_ref.csv"))
     assert ref["time"][0] == opt["StartTime"] and ref["time"][-1] == opt["StopTime"]
-    repo = tmp_path / "fmus" / "2.0" / "cs" / "linux64" / "puma-nmtf" / "0.1.0" / model  # the XC repository layout
-    repo.parent.mkdir(parents=True)
-    repo.symlink_to(folder, target_is_directory=True)
-    assert validate_test_fmu(str(repo)) == []  # fmpy's checker of exported cross-check FMUs
+    assert validate_test_fmu(str(folder)) == []  # fmpy's checker of exported cross-check FMUs
+
+
+def test_fmpy_s_vendor_repository_validator_validates_both_fmus(cross_check_dir: Path) -> None:
+    """Issue 31: laid out as XC/<Model>/ the validator found nothing to check ("Validated 0 FMUs")."""
+    done = subprocess.run([sys.executable, "-m", "fmpy.cross_check.validate_vendor_repo", str(cross_check_dir)],
+                          capture_output=True, text=True, timeout=300, check=False)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "0 problems found" in done.stdout and "Validated 2 FMUs" in done.stdout, done.stdout
+    assert crosscheck.model_dir(cross_check_dir, "PumaPlant").parts[-6:-1] == (
+        "fmus", "2.0", "cs", "linux64", "puma-nmtf")
 
 
 @pytest.mark.parametrize("model", ["PumaPlant", "NmtfController"])
 def test_replaying_the_input_file_reproduces_the_reference(cross_check_dir: Path, model: str) -> None:
-    folder = cross_check_dir / model
+    folder = crosscheck.model_dir(cross_check_dir, model)
     opt = read_ref_opt_file(str(folder / f"{model}_ref.opt"))
     ref = read_csv(str(folder / f"{model}_ref.csv"))
     names = list(ref.dtype.names[1:])
@@ -708,8 +732,8 @@ def test_replaying_the_input_file_reproduces_the_reference(cross_check_dir: Path
 
 def test_the_references_are_the_models_own_numbers(cross_check_dir: Path) -> None:
     """The plant reference is puma_plant.dynamics; the controller's is the in-process loop's torque, shifted."""
-    inp = read_csv(str(cross_check_dir / "PumaPlant" / "PumaPlant_in.csv"))
-    ref = read_csv(str(cross_check_dir / "PumaPlant" / "PumaPlant_ref.csv"))
+    inp = read_csv(str(crosscheck.model_dir(cross_check_dir, "PumaPlant") / "PumaPlant_in.csv"))
+    ref = read_csv(str(crosscheck.model_dir(cross_check_dir, "PumaPlant") / "PumaPlant_ref.csv"))
     arm = dynamics.ArmModel.from_params(P)
     x = (*P.start, 0.0, 0.0, 0.0)
     t = list(ref["time"])
@@ -717,7 +741,7 @@ def test_the_references_are_the_models_own_numbers(cross_check_dir: Path) -> Non
         u = tuple(min(max(float(inp[f"u[{j}]"][k]), -m), m) for j, m in zip((1, 2, 3), P.u_max, strict=True))
         x, _ = dynamics.clamp_to_range(dynamics.integrate(arm, x, u, t[k + 1] - t[k], 1e-3), P.q_min, P.q_max)
         assert [ref[n][k + 1] for n in PLANT_Y] == list(x), k
-    ctrl = read_csv(str(cross_check_dir / "NmtfController" / "NmtfController_ref.csv"))
+    ctrl = read_csv(str(crosscheck.model_dir(cross_check_dir, "NmtfController") / "NmtfController_ref.csv"))
     q0 = P.start
     qf = P.target
     rec = run_inprocess(P, P, nmtf.default_config(P, qf, H), q0, (0.0, 0.0, 0.0), crosscheck.STOP_TIME)
