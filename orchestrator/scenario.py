@@ -106,6 +106,11 @@ class Scenario:
     source: str = ""
     random: RandomMoves | None = None  # [random]: every point of the sweep at each of these moves
 
+    def identity(self) -> Scenario:
+        """What decides a run's results: the scenario without its description and source (which say how it was
+        reached: a point of a study grown by ``--set random.moves=...`` is the same point)."""
+        return replace(self, description="", source="")
+
     @property
     def disturbed(self) -> bool:
         """A fault or an external torque acts: the run is judged against the hindsight bound."""
@@ -131,19 +136,20 @@ class Scenario:
         return combos * (self.random.moves if self.random else 1)
 
     def iter_points(self) -> Iterator[tuple[dict[str, Any], Scenario]]:
-        """Every point, lazily, as (assignment, scenario without sweep or random moves): each combination of the
-        sweep values, at each random move (``random.move`` = its index) if there are random moves; [self] if
-        neither. The order is fixed: point i is always the same point."""
+        """Every point, lazily, as (assignment, scenario without sweep or random moves): at each random move
+        (``random.move`` = its index) if there are random moves, each combination of the sweep values; [self] if
+        neither. The order is fixed: point i is always the same point, and the moves are the outer loop, so a
+        study grown by more moves keeps its points' numbers and only the new moves' points are new."""
         base = replace(self, sweep={}, random=None)
         keys = list(self.sweep)
-        for combo in itertools.product(*(self.sweep[k] for k in keys)):
-            assignment = dict(zip(keys, combo, strict=True))
-            point = _assign(base, assignment)
-            if self.random is None:
-                yield assignment, point
-                continue
-            for m in random_moves.moves(self.random, _ARM.q_min, _ARM.q_max):
-                yield {**assignment, "random.move": m.index}, _with_move(point, m)
+        combos = [dict(zip(keys, combo, strict=True)) for combo in itertools.product(*(self.sweep[k] for k in keys))]
+        if self.random is None:
+            for assignment in combos:
+                yield assignment, _assign(base, assignment)
+            return
+        for m in random_moves.moves(self.random, _ARM.q_min, _ARM.q_max):
+            for assignment in combos:
+                yield {**assignment, "random.move": m.index}, _with_move(_assign(base, assignment), m)
 
     def points(self) -> list[tuple[dict[str, Any], Scenario]]:
         """:meth:`iter_points` as a list (for studies small enough to hold)."""

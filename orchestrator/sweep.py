@@ -173,7 +173,7 @@ def code_digest() -> str:
 
 
 def fingerprint(point: Scenario, code: str) -> str:
-    return hashlib.sha256(f"{point!r}|{code}".encode()).hexdigest()
+    return hashlib.sha256(f"{point.identity()!r}|{code}".encode()).hexdigest()
 
 
 def point_file(out_dir: Path, index: int) -> Path:

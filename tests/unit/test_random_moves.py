@@ -47,11 +47,14 @@ def test_random_combines_with_sweep_point_by_point(tmp_path) -> None:
     s = scenario.load(path)
     points = s.points()
     assert s.n_points() == len(points) == 6 and s.is_study
-    assert [a for a, _ in points] == [{"controller.lam": lam, "random.move": k} for lam in (10.0, 100.0)
-                                      for k in range(3)]
-    assert points[1][1].move == points[4][1].move and points[0][1].move != points[1][1].move
+    assert [a for a, _ in points] == [{"controller.lam": lam, "random.move": k} for k in range(3)
+                                      for lam in (10.0, 100.0)]  # the moves outside: a grown study keeps its numbers
+    assert points[2][1].move == points[3][1].move and points[1][1].move != points[2][1].move
     assert all(p.plant.payload_mass == p.controller.model_payload_mass == 2.25 for _, p in points)
-    assert points[4][1].controller.lam == 100.0 and points[4][1].random is None
+    assert points[3][1].controller.lam == 100.0 and points[3][1].random is None
+    grown = scenario.load(path, ["random.moves=4"]).points()
+    assert [(a, p.identity()) for a, p in grown[:6]] == [(a, p.identity()) for a, p in points]
+    assert [a["random.move"] for a, _ in grown[6:]] == [3, 3]
 
 
 @pytest.mark.parametrize(("table", "words"), [

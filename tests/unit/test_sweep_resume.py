@@ -212,3 +212,19 @@ def test_recording_a_point_clears_what_an_attempt_killed_mid_write_left(tmp_path
     sweep._record(tmp_path, 3, {"assignment": {}, "error": None}, {"random-200.csv": b"a,b\n"})
     assert sorted(p.name for p in folder.iterdir()) == ["random-200.csv"]
     assert json.loads(sweep.point_file(tmp_path, 3).read_text())["error"] is None
+
+
+def test_a_study_grown_by_more_moves_runs_only_the_new_points(tmp_path, monkeypatch) -> None:
+    """Issue 29: growing a study from 20 moves to 22 ran all 22 again. The moves are the outer loop of the points
+    and a point's fingerprint leaves out how it was reached (the description says "here with random.moves=22")."""
+    path = tmp_path / "grow.toml"
+    path.write_text('name = "grow"\ndescription = "x"\n[random]\nmoves = 20\nseed = 3\n'
+                    '[sweep]\n"controller.law" = ["nmtf", "nmtf+"]\n')
+    engine = _CountingEngine()
+    _run_on(engine, monkeypatch)
+    out = tmp_path / "out"
+    sweep.run_sweep(scenario.load(path), out, {}, 1)
+    assert sum(engine.sizes) == 40
+    engine.sizes.clear()
+    summaries = sweep.run_sweep(scenario.load(path, ["random.moves=22"]), out, {}, 1)
+    assert sum(engine.sizes) == 4 and len(summaries) == 44  # 2 new moves x 2 laws
