@@ -6,6 +6,7 @@ To add a subcommand, write both functions and list the pair in :data:`SUBCOMMAND
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import sys
@@ -372,7 +373,7 @@ def add_sweep(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 def cmd_sweep(args: argparse.Namespace) -> int:
     from .progress import StudyProgress
     from .scenario import load
-    from .study import write_study
+    from .study import comparison_lines, write_study
     from .sweep import run_sweep
 
     s = load(args.scenario, args.sets, force=args.force)
@@ -389,6 +390,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                           scheduler=args.scheduler, optimum=args.optimum)
     progress.close()
     files = write_study(out, s, summaries)
+    print(f"{s.name}: {s.n_points()} points in {out}")
+    print("\n".join(comparison_lines(json.loads((out / "summary.json").read_text(encoding="utf-8")))))
     if "controller.lam" in s.sweep and s.random is None:
         from .plots import tradeoff_figure
 

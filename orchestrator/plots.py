@@ -283,6 +283,69 @@ def study_figure(path: Path, time_to_rest: np.ndarray, cost: np.ndarray, fuel: n
     return path
 
 
+GroupData = dict[str, dict[str, np.ndarray]]  # group label -> "J", "ratio", "time", "size", "index": one per point
+
+
+def _ecdf(ax, values: np.ndarray, label: str, color: str) -> None:
+    finite = np.sort(values[np.isfinite(values)])
+    if finite.size:  # from 0 at the smallest value up to 1
+        ax.step(np.concatenate([finite[:1], finite]), np.arange(finite.size + 1) / finite.size, where="post",
+                color=color, label=label)
+
+
+def cdf_figure(path: Path, groups: GroupData, title: str) -> Path:
+    """Per group, the empirical CDFs of J / J_opt (of J where no optimum was solved) and of the time to rest, one
+    colour and label per group (points that never came to rest are missing from the curves: the legend counts
+    them)."""
+    fig = _figure((12.0, 4.4))
+    axes = fig.subplots(1, 2)
+    with_opt = any(np.isfinite(g["ratio"]).any() for g in groups.values())
+    for i, (label, g) in enumerate(groups.items()):
+        color = COLORS[i % len(COLORS)]
+        rest = int(np.isfinite(g["time"]).sum())
+        name = f"{label} ({rest} / {g['time'].size} at rest)"
+        _ecdf(axes[0], g["ratio"] if with_opt else g["J"], name, color)
+        _ecdf(axes[1], g["time"], name, color)
+    axes[0].set_xlabel("J / J_opt (the move's coupled optimum)" if with_opt else "J to rest (N m s)")
+    axes[1].set_xlabel("time to rest (s)")
+    for ax in axes:
+        ax.set_ylabel("share of points")
+        ax.set_ylim(0.0, 1.02)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="lower right")
+    fig.suptitle(title, fontsize=10)
+    fig.subplots_adjust(left=0.06, right=0.98, top=0.9, bottom=0.13, wspace=0.22)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    return path
+
+
+def scatter_figure(path: Path, groups: GroupData, title: str, outliers: int = 3) -> Path:
+    """Each point's J / J_opt (J without an optimum) against its move's size, one colour per group; the
+    ``outliers`` worst points of each group labelled with their point number (``nmtf run STUDY --point N``)."""
+    fig = _figure((8.0, 5.0))
+    ax = fig.subplots()
+    with_opt = any(np.isfinite(g["ratio"]).any() for g in groups.values())
+    for i, (label, g) in enumerate(groups.items()):
+        y = g["ratio"] if with_opt else g["J"]
+        ok = np.isfinite(y) & np.isfinite(g["size"])
+        color = COLORS[i % len(COLORS)]
+        ax.plot(g["size"][ok], y[ok], "o", markersize=4, alpha=0.7, color=color, label=label)
+        for k in np.argsort(np.where(ok, y, -np.inf))[::-1][:outliers]:
+            if ok[k]:
+                ax.annotate(f"#{int(g['index'][k])}", (g["size"][k], y[k]), fontsize=7, xytext=(3, 3),
+                            textcoords="offset points", color=color)
+    ax.set_xlabel("move size: the largest joint change (deg)")
+    ax.set_ylabel("J / J_opt" if with_opt else "J to rest (N m s)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(title, fontsize=10)
+    fig.subplots_adjust(left=0.1, right=0.98, top=0.92, bottom=0.11)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    return path
+
+
 def _figure(size: tuple[float, float]) -> Figure:
     """A figure on the Agg canvas, without pyplot (no global figure registry, no GUI backend chosen)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg

@@ -10,6 +10,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Iterable
 from pathlib import Path
@@ -18,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from . import results
-from .scenario import Scenario
+from .scenario import Scenario, point_label
 
 MARKDOWN_MAX = 1000
 # summary.json: metric -> how to read it from a point's metrics, and whether larger is worse
@@ -46,32 +47,106 @@ def distribution(values: Iterable[float]) -> dict[str, float | int | None]:
             "worst": float(a.max())}
 
 
-def summarize(summaries: Iterable[dict[str, Any]]) -> dict[str, Any]:
-    """summary.json's content: points, failed, at rest, and each metric's distribution over the points with it."""
-    columns: dict[str, list[float]] = {k: [] for k in SUMMARY_METRICS}
-    ratios: dict[str, list[float]] = {k: [] for k in OPTIMUM_METRICS}
-    points = failed = at_rest = solved = 0
-    for s in summaries:
-        points += 1
-        failed += bool(s.get("error"))
+class _Tally:
+    """The running counts and metric values of a set of points (one group, or the whole study)."""
+
+    def __init__(self) -> None:
+        self.columns: dict[str, list[float]] = {k: [] for k in SUMMARY_METRICS}
+        self.ratios: dict[str, list[float]] = {k: [] for k in OPTIMUM_METRICS}
+        self.points = self.failed = self.at_rest = self.solved = 0
+
+    def add(self, s: dict[str, Any]) -> None:
+        self.points += 1
+        self.failed += bool(s.get("error"))
         m = s.get("metrics") or {}
-        at_rest += _finite(m.get("time_to_rest")) is not None
+        self.at_rest += _finite(m.get("time_to_rest")) is not None
         for key, (read, _) in SUMMARY_METRICS.items():
             v = _finite(read(m)) if m else None
             if v is not None:
-                columns[key].append(v)
+                self.columns[key].append(v)
         opt = s.get("optimum")
         if opt:
-            solved += 1
+            self.solved += 1
             for key in OPTIMUM_METRICS:
                 v = _finite(opt.get(key))
                 if v is not None:
-                    ratios[key].append(v)
-    out = {"points": points, "failed": failed, "reached_rest": at_rest,
-           "metrics": {k: distribution(v) for k, v in columns.items()}}
-    if solved:
-        out["against_the_optimum"] = {"points": solved, **{k: distribution(v) for k, v in ratios.items()}}
-    return out
+                    self.ratios[key].append(v)
+
+    def result(self) -> dict[str, Any]:
+        out = {"points": self.points, "failed": self.failed, "reached_rest": self.at_rest,
+               "metrics": {k: distribution(v) for k, v in self.columns.items()}}
+        if self.solved:
+            out["against_the_optimum"] = {"points": self.solved,
+                                          **{k: distribution(v) for k, v in self.ratios.items()}}
+        return out
+
+
+def summarize(summaries: Iterable[dict[str, Any]]) -> dict[str, Any]:
+    """summary.json's content for one set of points: points, failed, at rest, and each metric's distribution over
+    the points with it (with the optimum: J/J_opt and T/T_opt's)."""
+    tally = _Tally()
+    for s in summaries:
+        tally.add(s)
+    return tally.result()
+
+
+def group_of(s: Scenario, summary: dict[str, Any]) -> dict[str, Any]:
+    """The point's group: its values of the swept keys (not its random move)."""
+    return {k: summary["assignment"][k] for k in s.sweep}
+
+
+def grouped(s: Scenario, summaries: Iterable[dict[str, Any]]) -> dict[str, Any]:
+    """summary.json: for a study that sweeps keys, the totals and one entry per group (per combination of the swept
+    keys' values, in the sweep's order), pooled distributions left out (a median over two laws describes neither);
+    for a study that sweeps nothing (random moves only), the one set's :func:`summarize`."""
+    if not s.sweep:
+        return summarize(summaries)
+    tallies: dict[str, tuple[dict[str, Any], _Tally]] = {}
+    total = _Tally()
+    for x in summaries:
+        group = group_of(s, x)
+        label = point_label(group)
+        if label not in tallies:
+            tallies[label] = (group, _Tally())
+        tallies[label][1].add(x)
+        total.add(x)
+    order = [point_label(dict(zip(s.sweep, combo, strict=True)))
+             for combo in itertools.product(*s.sweep.values())]
+    groups = [{"group": tallies[label][0], "label": label, **tallies[label][1].result()}
+              for label in order if label in tallies]
+    return {"points": total.points, "failed": total.failed, "reached_rest": total.at_rest,
+            "grouped_by": list(s.sweep), "groups": groups}
+
+
+def comparison_rows(summary: dict[str, Any]) -> tuple[list[str], list[list[str]]]:
+    """The study's comparison (its end's first words): per group the points at rest, then the median, p90 and
+    worst of J/J_opt (where the optimum was solved), time to rest and fuel."""
+    groups = summary.get("groups") or [{"label": "all points", **summary}]
+    with_opt = any("against_the_optimum" in g for g in groups)
+    header = ["group", "at rest", *(["J/J_opt median", "p90", "worst"] if with_opt else []),
+              "time to rest (s) median", "p90", "worst", "fuel (N m s) median", "p90", "worst"]
+
+    def three(d: dict[str, Any] | None) -> list[str]:
+        d = d or {}
+        return [_num(d.get(k)) for k in ("median", "p90", "worst")]
+
+    rows = []
+    for g in groups:
+        opt = three((g.get("against_the_optimum") or {}).get("J_ratio")) if with_opt else []
+        rows.append([g["label"], f"{g['reached_rest']} / {g['points']}", *opt,
+                     *three(g["metrics"]["time_to_rest"]), *three(g["metrics"]["fuel_to_rest"])])
+    return header, rows
+
+
+def comparison_lines(summary: dict[str, Any]) -> list[str]:
+    """:func:`comparison_rows` as aligned text for the terminal."""
+    header, rows = comparison_rows(summary)
+    widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
+    return ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip() for r in [header, *rows]]
+
+
+def _num(v: Any) -> str:
+    return "-" if v is None else f"{v:.4g}"
 
 
 def write_study(out_dir: Path, s: Scenario, summaries: list[dict[str, Any]]) -> list[Path]:
@@ -84,20 +159,37 @@ def write_study(out_dir: Path, s: Scenario, summaries: list[dict[str, Any]]) -> 
         return summaries if summaries else iter_summaries(out_dir, s)
 
     files = write_table(out_dir, s, again(), markdown=s.n_points() <= MARKDOWN_MAX)
-    files.append(results.write_json(out_dir / "summary.json", summarize(again())))
+    files.append(results.write_json(out_dir / "summary.json", grouped(s, again())))
     if s.n_points() > 1:
         files += _figures(out_dir, s, again())
     return files
 
 
 def _figures(out_dir: Path, s: Scenario, summaries: Iterable[dict[str, Any]]) -> list[Path]:
-    from .plots import study_figure
+    """The distributions (histograms, all points), and per group the CDFs and, where the moves differ, J/J_opt
+    against the move's size."""
+    from .plots import cdf_figure, scatter_figure, study_figure
 
     t, j, fuel = [], [], []
-    for x in summaries:
+    groups: dict[str, dict[str, list[float]]] = {}
+    for i, x in enumerate(summaries):
         m = x.get("metrics") or {}
         t.append(_finite(m.get("time_to_rest")) or math.nan)
         j.append(_finite(m.get("cost_to_rest")) or math.nan)
         fuel.append(_finite(m.get("fuel_to_rest")) or math.nan)
-    return [study_figure(out_dir / f"{s.name}_distribution.png", np.array(t), np.array(j), np.array(fuel),
-                         f"{s.name}: {len(t)} points")]
+        label = point_label(group_of(s, x)) or s.name
+        g = groups.setdefault(label, {"J": [], "ratio": [], "time": [], "size": [], "index": []})
+        g["J"].append(j[-1])
+        g["time"].append(t[-1])
+        g["ratio"].append(_finite((x.get("optimum") or {}).get("J_ratio")) or math.nan)
+        g["size"].append(_finite((x.get("move") or {}).get("size_deg")) or math.nan)
+        g["index"].append(x.get("index", i))
+    arrays = {label: {k: np.array(v, dtype=float) for k, v in g.items()} for label, g in groups.items()}
+    title = f"{s.name}: {len(t)} points" + (f", by {', '.join(s.sweep)}" if s.sweep else "")
+    files = [study_figure(out_dir / f"{s.name}_distribution.png", np.array(t), np.array(j), np.array(fuel),
+                          f"{s.name}: {len(t)} points"),
+             cdf_figure(out_dir / f"{s.name}_cdf.png", arrays, title)]
+    sizes = np.concatenate([g["size"] for g in arrays.values()])
+    if np.isfinite(sizes).any() and np.nanmax(sizes) - np.nanmin(sizes) > 1e-9:
+        files.append(scatter_figure(out_dir / f"{s.name}_scatter.png", arrays, title))
+    return files

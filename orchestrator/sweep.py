@@ -38,12 +38,23 @@ def _label(assignment: dict[str, Any]) -> str:
     return point_label(assignment) or "base"
 
 
+def move_of(point: Scenario) -> dict[str, Any]:
+    """Which move a point is: start and target (deg), its size (the largest joint change, deg), and the payload
+    the arm carries and the one its controller believes (kg)."""
+    q0, qf = (math.degrees(v) for v in point.move.q0), (math.degrees(v) for v in point.move.q_target)
+    q0, qf = list(q0), list(qf)
+    return {"q0_deg": q0, "q_target_deg": qf, "size_deg": max(abs(a - b) for a, b in zip(q0, qf, strict=True)),
+            "payload_carried_kg": point.plant.payload_mass, "payload_believed_kg": point.controller.model_payload_mass}
+
+
 def summary_of(assignment: dict[str, Any], result) -> dict[str, Any]:
-    """A point's summary: its assignment and label, error, metrics, T_sync and PI check."""
+    """A point's summary: its assignment and label, its move, error, metrics, T_sync and PI check (and the
+    optimum's figures where the study asked for them)."""
     m = result.metrics
     return {
         "assignment": assignment,
         "label": _label(assignment),
+        "move": move_of(result.scenario),
         "error": result.recording.error,
         "metrics": m.as_dict() if m else None,
         "T_sync": float(result.recording.columns["T_sync"][0]) if result.recording.t.size else None,
@@ -285,7 +296,7 @@ def run_sweep(
                         ran = engine.result(fut)
                         sizer.ran(len(ran))
                         for (i, print_), (summary, files) in zip(pending.pop(fut), ran, strict=True):
-                            summary = {**summary, "fingerprint": print_}
+                            summary = {**summary, "fingerprint": print_, "index": i}
                             _record(out_dir, i, summary, files)
                             finish(i, summary, summary["label"] + (" (error)" if summary["error"] else ""))
             except BaseException:  # Ctrl-C, SIGTERM or a failure: the finished points are recorded already
@@ -381,40 +392,60 @@ def _fmt(v: Any) -> str:
     return f"{v:.4g}" if isinstance(v, float) else str(v)
 
 
-TABLE_HEADER = ["point", *(name for name, _ in TABLE_COLUMNS), "T_sync (s)", "error"]
+MOVE_COLUMNS = (  # which move a point is (its summary's "move")
+    *((f"q0 j{j + 1} (deg)", lambda mv, j=j: mv["q0_deg"][j]) for j in range(3)),
+    *((f"q_target j{j + 1} (deg)", lambda mv, j=j: mv["q_target_deg"][j]) for j in range(3)),
+    ("move size (deg)", lambda mv: mv["size_deg"]),
+    ("payload carried (kg)", lambda mv: mv["payload_carried_kg"]),
+    ("payload believed (kg)", lambda mv: mv["payload_believed_kg"]),
+)
+OPTIMUM_COLUMNS = (("J_opt (N m s)", "J_opt"), ("T_opt (s)", "T_opt"), ("J/J_opt", "J_ratio"), ("T/T_opt", "T_ratio"))
+TABLE_HEADER = ["#", "point", *(name for name, _ in MOVE_COLUMNS), *(name for name, _ in TABLE_COLUMNS),
+                "T_sync (s)", *(name for name, _ in OPTIMUM_COLUMNS), "error"]
 
 
-def table_row(s: dict[str, Any]) -> list[Any]:
-    """One point's row of the study's table (columns :data:`TABLE_HEADER`)."""
-    m = s["metrics"]
-    return [s["label"], *((f(m) if m else None) for _, f in TABLE_COLUMNS), s.get("T_sync"), s["error"] or ""]
+def table_row(s: dict[str, Any], index: int) -> list[Any]:
+    """Point ``index``'s row of the study's table (columns :data:`TABLE_HEADER`; the optimum's columns empty
+    where the study did not solve it)."""
+    m, mv, opt = s["metrics"], s.get("move"), s.get("optimum") or {}
+    return [index, s["label"], *((f(mv) if mv else None) for _, f in MOVE_COLUMNS),
+            *((f(m) if m else None) for _, f in TABLE_COLUMNS), s.get("T_sync"),
+            *(opt.get(key) for _, key in OPTIMUM_COLUMNS), s["error"] or ""]
 
 
 FIXED = ("controller.lam", "controller.sample_period", "controller.eta", "controller.variant", "controller.law",
          "controller.model_payload_mass", "plant.payload_mass", "run.coupling")  # shown above a sweep's table
+RANDOM_SET = ("controller.model_payload_mass", "plant.payload_mass")  # what each random move sets (and the move)
 
 
 def fixed_settings(s: Scenario) -> str:
-    """The settings every point of ``s``'s sweep shares (of those in :data:`FIXED`), as one line."""
-    values = {}
+    """The settings every point of ``s`` shares (of those in :data:`FIXED`), as one line: neither a swept key nor
+    one the random moves set (their payloads are named instead)."""
+    values: dict[str, Any] = {}
     for key in FIXED:
-        if key not in s.sweep:
+        if key not in s.sweep and not (s.random is not None and key in RANDOM_SET):
             table, _, name = key.partition(".")
             values[key] = getattr(getattr(s, table), name)
-    return point_label(values)
+    line = point_label(values)
+    if s.random is not None:
+        payloads = ", ".join(f"{v:g}" for v in s.random.payload_mass)
+        line += (f"; {s.random.moves} random moves (seed {s.random.seed}), each carrying one of [{payloads}] kg, "
+                 "known to the controller")
+    return line
 
 
 def write_table(out_dir: Path, s: Scenario, summaries: Iterable[dict[str, Any]],
                 markdown: bool = True) -> list[Path]:
     """The study's table as CSV, streamed from ``summaries``, (``markdown``) as Markdown, with the scenario's
     title and fixed settings above it, and as Parquet where pyarrow is installed (the ``parquet`` extra)."""
-    files = write_markdown_csv(out_dir, f"{s.name}_table", TABLE_HEADER, map(table_row, summaries),
+    rows = (table_row(x, x.get("index", i)) for i, x in enumerate(summaries))
+    files = write_markdown_csv(out_dir, f"{s.name}_table", TABLE_HEADER, rows,
                                [f"## {s.name}: {s.description}", "", f"Fixed: {fixed_settings(s)}.", ""], markdown)
     parquet = write_parquet(files[0])
     return files if parquet is None else [*files, parquet]
 
 
-TEXT_COLUMNS = ("point", "error")  # the table's other columns are numbers (empty: none)
+TEXT_COLUMNS = ("point", "error")  # the table's other columns are numbers (empty: none; "#" an integer)
 
 
 def write_parquet(csv_path: Path) -> Path | None:
@@ -427,7 +458,8 @@ def write_parquet(csv_path: Path) -> Path | None:
         import pyarrow.parquet as pq
     except ImportError:
         return None
-    types = {name: pa.string() if name in TEXT_COLUMNS else pa.float64() for name in TABLE_HEADER}
+    types = {name: pa.string() if name in TEXT_COLUMNS else pa.int64() if name == "#" else pa.float64()
+             for name in TABLE_HEADER}
     options = pacsv.ConvertOptions(column_types=types, strings_can_be_null=False)
     path = csv_path.with_suffix(".parquet")
     with results.atomic(path, binary=True) as f:

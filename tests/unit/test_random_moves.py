@@ -5,10 +5,12 @@ from __future__ import annotations
 
 import importlib.util
 import math
+from dataclasses import replace
 
+import numpy as np
 import pytest
 
-from orchestrator import scenario, study
+from orchestrator import scenario, study, sweep
 from orchestrator.random_moves import RandomMoves, draw, moves
 from orchestrator.scenario import ScenarioError
 
@@ -101,7 +103,9 @@ def test_what_a_random_table_leaves_out_takes_the_documented_defaults(tmp_path) 
 
 def _three_summaries(fuel: float | None) -> list[dict]:
     """Three points' summaries as run_sweep gives them; the second refused (no metrics)."""
-    return [{"label": f"random.move={k}", "error": "refused" if k == 1 else None, "T_sync": 0.3,
+    move = {"q0_deg": [10.0, -20.0, 30.0], "q_target_deg": [15.0, -20.0, 60.0], "size_deg": 30.0,
+            "payload_carried_kg": 2.25, "payload_believed_kg": 2.25}
+    return [{"label": f"random.move={k}", "move": move, "error": "refused" if k == 1 else None, "T_sync": 0.3,
              "metrics": None if k == 1 else {"overshoot_pct": [1, 2, 3], "settling_time_2pct": 0.2,
                                               "settling_time_half_deg": 0.25, "time_to_rest": 0.3 + k,
                                               "fuel_to_rest": fuel, "cost_to_rest": 80.0,
@@ -109,8 +113,6 @@ def _three_summaries(fuel: float | None) -> list[dict]:
 
 
 def test_a_large_studys_table_is_the_same_csv_without_the_markdown(tmp_path) -> None:
-    from orchestrator import sweep
-
     s = scenario.load("random-200", ["random.moves=3"])
     points = _three_summaries(fuel=50.0)
     small = sweep.write_table(tmp_path / "small", s, points)
@@ -126,7 +128,6 @@ def test_a_studys_parquet_table_holds_the_csvs_rows_typed(tmp_path) -> None:
     pq = pytest.importorskip("pyarrow.parquet", reason="Parquet tables need the 'parquet' extra (CI installs it)")
     import csv
 
-    from orchestrator import sweep
 
     s = scenario.load("random-200", ["random.moves=3"])
     points = _three_summaries(fuel=None)
@@ -138,7 +139,11 @@ def test_a_studys_parquet_table_holds_the_csvs_rows_typed(tmp_path) -> None:
     assert [r["error"] for r in table] == ["", "refused", ""]
     assert table[2]["time to rest (s)"] == 2.3 and table[1]["time to rest (s)"] is None
     assert table[0]["fuel to rest (N m s)"] is None  # a metric the point did not have
-    assert all(isinstance(table[0][name], float) for name in sweep.TABLE_HEADER[1:-2] if "fuel" not in name)
+    optimum = {name for name, _ in sweep.OPTIMUM_COLUMNS}  # empty: this study did not solve the optimum
+    assert all(isinstance(table[0][name], float) for name in sweep.TABLE_HEADER[2:-1]
+               if "fuel" not in name and name not in optimum)
+    assert all(table[0][name] is None for name in optimum) and [r["#"] for r in table] == [0, 1, 2]
+    assert table[0]["q_target j3 (deg)"] == 60.0 and table[0]["payload carried (kg)"] == 2.25
 
 
 def test_progress_counts_failures_and_starts_afresh_for_the_next_study() -> None:
@@ -155,3 +160,45 @@ def test_progress_counts_failures_and_starts_afresh_for_the_next_study() -> None
     lines = out.getvalue().splitlines()
     assert [line.split(" points")[0] for line in lines] == ["0/3", "3/3", "0/1", "1/1"]
     assert p.failed == 1 and "1 failed" in lines[1]
+
+
+def _law_points(tmp_path) -> tuple[scenario.Scenario, list[dict]]:
+    path = tmp_path / "laws.toml"
+    path.write_text('name = "laws"\ndescription = "x"\n[random]\nmoves = 4\nseed = 1\n'
+                    '[sweep]\n"controller.law" = ["nmtf", "nmtf+"]\n')
+    s = scenario.load(path)
+    points = []
+    for i, (a, p) in enumerate(s.iter_points()):
+        plus = a["controller.law"] == "nmtf+"
+        t, j = (0.3 + 0.01 * i, 70.0 + i) if plus else (0.5 + 0.01 * i, 200.0 + 3 * i)
+        points.append({"index": i, "assignment": a, "label": scenario.point_label(a), "error": None,
+                       "move": sweep.move_of(p), "optimum": {"J_ratio": j / 65.0, "T_ratio": t / 0.25},
+                       "metrics": {"time_to_rest": t, "cost_to_rest": j, "fuel_to_rest": j - 100 * t,
+                                   "overshoot_pct": [1.0, 2.0, 3.0], "settling_time_2pct": t - 0.05,
+                                   "settling_time_half_deg": t - 0.02, "peak_torque_ratio": [1.0, 0.8, 0.5]}})
+    return s, points
+
+
+def test_a_study_that_sweeps_the_law_is_summarised_per_law_not_pooled(tmp_path) -> None:
+    """Issue 29: a pooled median of NMTF and NMTF+ (about 2.7 and 1.0) described neither."""
+    s, points = _law_points(tmp_path)
+    got = study.grouped(s, points)
+    assert (got["points"], got["grouped_by"]) == (8, ["controller.law"]) and "metrics" not in got
+    assert [g["label"] for g in got["groups"]] == ["controller.law=nmtf", "controller.law=nmtf+"]
+    for g in got["groups"]:
+        mine = [p for p in points if p["assignment"]["controller.law"] == g["group"]["controller.law"]]
+        assert g["points"] == 4
+        assert g["metrics"]["cost_to_rest"]["median"] == pytest.approx(
+            float(np.median([p["metrics"]["cost_to_rest"] for p in mine])))
+        assert g["against_the_optimum"]["J_ratio"]["worst"] == max(p["optimum"]["J_ratio"] for p in mine)
+    lines = study.comparison_lines(got)
+    assert "J/J_opt median" in lines[0] and lines[1].startswith("controller.law=nmtf ") and "4 / 4" in lines[1]
+    assert study.grouped(replace(s, sweep={}), points)["metrics"]["time_to_rest"]["count"] == 8  # no sweep: pooled
+
+
+def test_a_study_draws_per_group_cdfs_and_the_ratio_against_the_move_size(tmp_path) -> None:
+    s, points = _law_points(tmp_path)
+    files = study.write_study(tmp_path, s, points)
+    names = {p.name for p in files}
+    assert {"laws_cdf.png", "laws_scatter.png", "laws_distribution.png", "summary.json"} <= names
+    assert all((tmp_path / n).stat().st_size > 10_000 for n in names if n.endswith(".png"))
