@@ -128,7 +128,6 @@ def test_a_studys_parquet_table_holds_the_csvs_rows_typed(tmp_path) -> None:
     pq = pytest.importorskip("pyarrow.parquet", reason="Parquet tables need the 'parquet' extra (CI installs it)")
     import csv
 
-
     s = scenario.load("random-200", ["random.moves=3"])
     points = _three_summaries(fuel=None)
     csv_path, parquet_path = sweep.write_table(tmp_path, s, points, markdown=False)
