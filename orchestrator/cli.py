@@ -166,6 +166,39 @@ def _checked(s, assignment: dict | None = None):
     return s
 
 
+def study_point(s, index: int):
+    """Point ``index`` of the study ``s`` as (assignment, scenario): exactly the point ``nmtf sweep`` runs as row
+    ``index`` of its table."""
+    import itertools
+
+    if not s.is_study:
+        raise ValueError(f"--point: {s.name} is one run, not a study")
+    if not 0 <= index < s.n_points():
+        raise ValueError(f"--point {index}: {s.name} has points 0 to {s.n_points() - 1}")
+    return next(itertools.islice(s.iter_points(), index, None))
+
+
+MAX_FOLDER_NAME = 120  # characters: a longer override list is cut and given a digest, so names stay unique
+
+
+def default_out(name: str, args: argparse.Namespace) -> Path:
+    """``results/<name>``, or for a run with overrides (``NAME@LAM``, ``--set``, ``--point``) a folder named after
+    them, ``results/<name>@500,plant.payload_mass=2.25``, so that no override writes into another run's folder."""
+    import hashlib
+
+    from .scenario import split_lambda
+
+    _, lam = split_lambda(str(args.scenario))
+    parts = [*([f"{lam:g}"] if lam is not None else []), *(x.strip() for x in args.sets),
+             *([f"point={args.point}"] if getattr(args, "point", None) is not None else [])]
+    if not parts:
+        return Path("results") / name
+    tail = ",".join(parts).replace("/", "_").replace("\\", "_").replace(" ", "")
+    if len(tail) > MAX_FOLDER_NAME:
+        tail = f"{tail[:MAX_FOLDER_NAME - 13]}..{hashlib.sha256(tail.encode()).hexdigest()[:11]}"
+    return Path("results") / f"{name}@{tail}"
+
+
 def _writable(out: Path) -> Path:
     """``out`` as a folder this process can write into, made if missing; checked before anything runs."""
     import tempfile
@@ -215,7 +248,12 @@ def add_run(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                        epilog="scenario keys (TOML tables [move], [controller], [plant], [run]; --set TABLE.KEY=VALUE):"
                        "\n" + keys_help())
     _scenario_arg(p)
-    p.add_argument("--out", type=Path, metavar="DIR", help="results folder (default: results/<scenario>)")
+    p.add_argument("--out", type=Path, metavar="DIR",
+                   help="results folder (default: results/<scenario>, or results/<scenario>@<overrides> for a run "
+                   "with NAME@LAM, --set or --point)")
+    p.add_argument("--point", type=int, metavar="N",
+                   help="run point N of a study (a sweep or random moves) exactly as 'nmtf sweep' runs row N of its "
+                   "table, with its figures")
     p.add_argument("--force", action="store_true",
                    help="run even if the PI design fails its stability check (loudly; see 'nmtf design-pi') or the "
                    "run is longer than the scenario limits allow (recorded to disk as it goes)")
@@ -251,17 +289,23 @@ def _run(args: argparse.Namespace, renderer) -> int:
     from .cosim.fmu_cache import FmuCache
     from .design import design_for_scenario
     from .runner import require_law, run_scenario
-    from .scenario import load
+    from .scenario import load, point_label
 
     s = load(args.scenario, args.sets, force=args.force)
-    if s.is_study:
-        raise ValueError(f"{s.name} is a sweep: use 'nmtf sweep {args.scenario}'")
+    assignment = None
+    if args.point is not None:
+        assignment, s = study_point(s, args.point)
+    elif s.is_study:
+        raise ValueError(f"{s.name} is a study of {s.n_points()} points: use 'nmtf sweep {args.scenario}', or "
+                         f"'nmtf run {args.scenario} --point N' for one of them")
     require_law(s)
-    _checked(s)
+    _checked(s, assignment)
     pi = design_for_scenario(s)  # designed and checked before every run (README "PI design")
     if not pi.ok and not args.force:
         raise ValueError(f"PI check failed, run refused (--force runs it anyway): {pi.verdict()}")
-    out = _writable(args.out or Path("results") / s.name)  # a refused run writes nothing, not even its folder
+    out = _writable(args.out or default_out(s.name, args))  # a refused run writes nothing, not even its folder
+    if assignment is not None:
+        print(f"point {args.point} of {s.name}: {point_label(assignment)}")
     if not pi.ok:
         print(f"{PROG} run: WARNING: --force: running with PI gains that FAILED the stability check: "
               f"{pi.verdict()}", file=sys.stderr)
@@ -380,7 +424,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     _no_overridden_sets(s, args.sets)
     for assignment, point in s.iter_points():  # every point, before anything runs
         _checked(point, assignment)
-    out = _writable(args.out or Path("results") / s.name)
+    out = _writable(args.out or default_out(s.name, args))
     if args.force:
         print(f"{PROG} sweep: WARNING: --force: points whose PI check fails run anyway", file=sys.stderr)
     progress = StudyProgress()
