@@ -430,8 +430,14 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     progress = StudyProgress()
     if args.scheduler and args.backend != "dask":
         raise ValueError("--scheduler needs --backend dask")
-    summaries = run_sweep(s, out, _fmus(args), args.workers, progress, force=args.force, backend=args.backend,
-                          scheduler=args.scheduler, optimum=args.optimum)
+    try:
+        summaries = run_sweep(s, out, _fmus(args), args.workers, progress, force=args.force, backend=args.backend,
+                              scheduler=args.scheduler, optimum=args.optimum)
+    except KeyboardInterrupt as exc:  # the finished points are in their files: say so, and how to go on
+        progress.close()
+        why = str(exc) or "interrupted"
+        raise KeyboardInterrupt(f"{why}; {progress.done} of {s.n_points()} points kept in {out}; rerun the same "
+                                "command to resume") from None
     progress.close()
     files = write_study(out, s, summaries)
     print(f"{s.name}: {s.n_points()} points in {out}")
@@ -586,8 +592,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return args.func(args)
     except KeyboardInterrupt as exc:  # Ctrl-C: one line, status 130; a run writes its results only once complete
-        print(f"{PROG} {args.command}: {str(exc) or 'interrupted'}; no results written for the interrupted run",
-              file=sys.stderr)
+        text = str(exc) or "interrupted"
+        kept = "" if "points kept" in text else "; no results written for the interrupted run"
+        print(f"{PROG} {args.command}: {text}{kept}", file=sys.stderr)
         return 130
     except Exception as exc:
         if args.debug or os.environ.get("NMTF_TRACEBACK"):

@@ -23,6 +23,11 @@ class StudyProgress:
         self._last_line = 0.0
         self._total = self._done = 0
 
+    @property
+    def done(self) -> int:
+        """Points finished so far (resumed ones included)."""
+        return self._done
+
     def __call__(self, done: int, total: int, label: str) -> None:
         if self._first is not None and (total != self._total or done < self._done):
             self._restart()  # the next study of a command that runs several (``nmtf paper all``)

@@ -142,7 +142,7 @@ def test_sigterm_to_a_sweep_stops_its_workers_and_exits_within_5_s(fmus: dict[st
     _, err = proc.communicate(timeout=30)
     assert time.perf_counter() - sent < 5.0
     assert proc.returncode == 130, err[-2000:]
-    assert "nmtf sweep: terminated (SIGTERM)" in err
+    assert "nmtf sweep: terminated (SIGTERM)" in err and "points kept in" in err
     assert _group_gone(proc.pid, 5.0)  # no worker left running and writing
     import json
 
@@ -163,6 +163,8 @@ def test_ctrl_c_to_a_sweep_stops_it_and_its_workers_within_5_s(fmus: dict[str, P
     points = out / "points"
     kept = {p.name: p.stat().st_mtime_ns for p in points.glob("*/point-*.json")} if points.exists() else {}
     assert len(kept) < 6
+    assert f"{len(kept)} of 6 points kept in {out}; rerun the same command to resume" in err, err[-2000:]
+    assert "no results written" not in err  # what was said when finished points had been kept (issue 29)
 
 
 def _children(pid: int) -> list[int]:
