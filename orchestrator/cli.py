@@ -416,6 +416,7 @@ def add_sweep(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     from .progress import StudyProgress
+    from .report import replay_command
     from .scenario import load
     from .study import comparison_lines, write_study
     from .sweep import run_sweep
@@ -439,9 +440,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         raise KeyboardInterrupt(f"{why}; {progress.done} of {s.n_points()} points kept in {out}; rerun the same "
                                 "command to resume") from None
     progress.close()
-    files = write_study(out, s, summaries)
-    print(f"{s.name}: {s.n_points()} points in {out}")
-    print("\n".join(comparison_lines(json.loads((out / "summary.json").read_text(encoding="utf-8")))))
+    extra = []
     if "controller.lam" in s.sweep and s.random is None:
         from .plots import tradeoff_figure
 
@@ -450,7 +449,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         optimum = [(x["assignment"]["controller.lam"], x["optimum"]["T_opt"],
                     x["optimum"]["J_opt"] - x["assignment"]["controller.lam"] * x["optimum"]["T_opt"])
                    for x in summaries if x.get("optimum")]  # fuel = J - lambda T
-        files.append(tradeoff_figure(out / f"{s.name}_tradeoff.png", points, s.name, optimum))
+        extra.append(tradeoff_figure(out / f"{s.name}_tradeoff.png", points, s.name, optimum))
+    files = write_study(out, s, summaries, replay_command(args.scenario, args.sets), extra)
+    print(f"{s.name}: {s.n_points()} points in {out}")
+    print("\n".join(comparison_lines(json.loads((out / "summary.json").read_text(encoding="utf-8")))))
     for path in files:
         print(f"wrote {path}")
     failed = [x for x in summaries if x["error"]]

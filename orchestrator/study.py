@@ -149,19 +149,24 @@ def _num(v: Any) -> str:
     return "-" if v is None else f"{v:.4g}"
 
 
-def write_study(out_dir: Path, s: Scenario, summaries: list[dict[str, Any]]) -> list[Path]:
-    """The table (CSV, and Markdown for small studies), summary.json and the figures; the paths written.
+def write_study(out_dir: Path, s: Scenario, summaries: list[dict[str, Any]], replay: str | None = None,
+                extra_figures: Iterable[Path] = ()) -> list[Path]:
+    """The table (CSV, and Markdown for small studies), summary.json, the figures and ``report.html`` (its
+    worst points replayed by ``replay --point N``; default ``nmtf run <name>``); the paths written.
     ``summaries`` is :func:`orchestrator.sweep.run_sweep`'s list, or [] for a study too large to hold: then
     everything is streamed from the point files."""
+    from .report import write_report
     from .sweep import iter_summaries, write_table
 
     def again() -> Iterable[dict[str, Any]]:
         return summaries if summaries else iter_summaries(out_dir, s)
 
     files = write_table(out_dir, s, again(), markdown=s.n_points() <= MARKDOWN_MAX)
-    files.append(results.write_json(out_dir / "summary.json", grouped(s, again())))
-    if s.n_points() > 1:
-        files += _figures(out_dir, s, again())
+    summary = grouped(s, again())
+    files.append(results.write_json(out_dir / "summary.json", summary))
+    figures = [*(_figures(out_dir, s, again()) if s.n_points() > 1 else []), *extra_figures]
+    files += figures
+    files.append(write_report(out_dir, s, summary, again(), figures, replay or f"nmtf run {s.name}"))
     return files
 
 
