@@ -392,6 +392,10 @@ def _workers_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, metavar="N", help="parallel worker processes (default: all cores)")
 
 
+OPTIMUM_COST = ("each point also solves its move's coupled optimum, about 20 s of CPU a move (12-31 s measured on "
+                "random-200's first moves), once per move: later studies of the same moves find it cached")
+
+
 def add_sweep(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = sub.add_parser("sweep", help="run every point of a sweep scenario in parallel; resumable",
                        description="Run every point of a scenario's [sweep] in parallel and write one table. "
@@ -406,8 +410,8 @@ def add_sweep(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--backend", choices=("processes", "dask"), default="processes",
                    help="where the points run: local worker processes (default) or a Dask cluster (extra 'dask')")
     p.add_argument("--optimum", action="store_true",
-                   help="also solve each move's coupled time-fuel optimum (extra 'optimal'; cached per move): the "
-                   "summary gives J/J_opt and T/T_opt")
+                   help="also solve each move's coupled time-fuel optimum (extra 'optimal'; about 20 s of CPU a "
+                   "move, cached per move): the summary gives J/J_opt and T/T_opt per group")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="with --backend dask: a running Dask scheduler (tcp://host:8786); without it a LocalCluster "
                    "of --workers processes is started")
@@ -428,7 +432,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     out = _writable(args.out or default_out(s.name, args))
     if args.force:
         print(f"{PROG} sweep: WARNING: --force: points whose PI check fails run anyway", file=sys.stderr)
-    progress = StudyProgress()
+    progress = StudyProgress(working=OPTIMUM_COST if args.optimum else "")
+    if args.optimum:
+        print(f"{PROG} sweep: --optimum: {OPTIMUM_COST}", file=sys.stderr)
     if args.scheduler and args.backend != "dask":
         raise ValueError("--scheduler needs --backend dask")
     try:

@@ -56,7 +56,8 @@ def test_nmtf_plus_without_casadi_is_refused_before_anything_runs_in_one_line(mo
 @pytest.mark.parametrize("argv, expected", [
     (["run", "nope"], "unknown scenario 'nope'"),
     (["run", "missing.toml"], "no such scenario file"),
-    (["run", "lambda-sweep"], "is a sweep"),
+    (["run", "lambda-sweep"], "is a study of 4 points: use 'nmtf sweep lambda-sweep', or 'nmtf run lambda-sweep "
+     "--point N' for one of them"),
     # refused in the scenario's terms by what the FMUs declare, before anything is written (issue 32 D1, W1, W2)
     (["run", "case-ii@1e-300"], "controller.lam = 1e-300 N m is refused: the controller FMU's lambda"),
     (["run", "case-ii", "--set", "controller.sync_every=4294967297"], "controller.sync_every = 4294967297 is "

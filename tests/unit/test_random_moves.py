@@ -161,6 +161,28 @@ def test_progress_counts_failures_and_starts_afresh_for_the_next_study() -> None
     assert p.failed == 1 and "1 failed" in lines[1]
 
 
+def test_progress_keeps_moving_while_no_point_finishes(monkeypatch) -> None:
+    """Issue 29: with --optimum the bar sat at 0/20 for 80 s. The heartbeat says what is being worked on."""
+    import io
+    import time
+
+    from orchestrator import progress
+
+    monkeypatch.setattr(progress, "PLAIN_EVERY", 0.05)
+    monkeypatch.setattr(progress, "HEARTBEAT", 0.01)
+    out = io.StringIO()
+    p = progress.StudyProgress(out, working="solving the moves' optima")
+    p(0, 20, "start")
+    time.sleep(0.3)  # no point finishes meanwhile
+    p.close()
+    lines = out.getvalue().splitlines()
+    assert len(lines) >= 3 and all(line.startswith("0/20 points") for line in lines)
+    assert "(working: solving the moves' optima)" in lines[-1]
+    quiet = len(lines)
+    time.sleep(0.1)
+    assert len(out.getvalue().splitlines()) == quiet  # closed: nothing more
+
+
 def _law_points(tmp_path) -> tuple[scenario.Scenario, list[dict]]:
     path = tmp_path / "laws.toml"
     path.write_text('name = "laws"\ndescription = "x"\n[random]\nmoves = 4\nseed = 1\n'
