@@ -432,7 +432,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     out = _writable(args.out or default_out(s.name, args))
     if args.force:
         print(f"{PROG} sweep: WARNING: --force: points whose PI check fails run anyway", file=sys.stderr)
-    progress = StudyProgress(working=OPTIMUM_COST if args.optimum else "")
+    progress = StudyProgress(working="running points and solving their moves' optima" if args.optimum else "")
     if args.optimum:
         print(f"{PROG} sweep: --optimum: {OPTIMUM_COST}", file=sys.stderr)
     if args.scheduler and args.backend != "dask":

@@ -8,7 +8,7 @@ import contextlib
 import hashlib
 import importlib.metadata
 import importlib.util
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import IO, Any
 
@@ -42,3 +42,22 @@ def store(path: Path, write: Callable[[IO], None], binary: bool = False) -> None
     """``write`` the entry atomically; a cache that cannot be written is no error (the next run computes again)."""
     with contextlib.suppress(OSError), atomic(path, binary=binary) as f:
         write(f)
+
+
+@contextlib.contextmanager
+def exclusive(path: Path) -> Iterator[None]:
+    """Hold an advisory lock on ``path``'s entry while the block runs (``<path>.lock``, fcntl): the processes of a
+    study that need the same entry at once (two laws on one move want one optimum) compute it once, the others
+    wait and then read it. Where no lock can be taken (a read-only cache, no fcntl) the block just runs."""
+    try:
+        import fcntl
+
+        path.parent.mkdir(parents=True, exist_ok=True)
+        handle = open(path.with_name(path.name + ".lock"), "a")  # noqa: SIM115 (held across the yield)
+    except (ImportError, OSError):
+        yield
+        return
+    with handle:
+        with contextlib.suppress(OSError):
+            fcntl.flock(handle, fcntl.LOCK_EX)
+        yield

@@ -52,11 +52,12 @@ def optimum_figures(s: scenarios.Scenario, rec, m: MoveMetrics) -> dict[str, Any
     drive = mapping.plant_drive(s)
     key = (s.move, mapping.plant_arm(s), s.controller.lam, GRID) + (() if drive.rigid else (drive,))
     path = disk_cache.entry("optima", key, _code_digest(), ".json")
-    try:
-        found = json.loads(path.read_text())
-    except (OSError, ValueError):
-        found = _solve(s, rec, m)
-        disk_cache.store(path, lambda f: json.dump(found, f))
+    with disk_cache.exclusive(path):  # the points of one move (one per law, say) solve it once between them
+        try:
+            found = json.loads(path.read_text())
+        except (OSError, ValueError):
+            found = _solve(s, rec, m)
+            disk_cache.store(path, lambda f: json.dump(found, f))
     J, T = found["J_opt"], found["T_opt"]
     out = {**found, "J_ratio": m.cost_to_rest / J if math.isfinite(m.cost_to_rest) else math.nan,
            "T_ratio": m.time_to_rest / T if math.isfinite(m.time_to_rest) else math.nan}
