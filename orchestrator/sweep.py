@@ -271,6 +271,10 @@ def run_sweep(
                 queue = itertools.chain(((*t, False) for t in todo), ((*t, True) for t in points))
                 batch: list[tuple[int, dict[str, Any], Scenario, str]] = []
                 sizer = BatchSizer(engine.BATCH, total, n_workers)
+                # with the optimum, a move's points (one per combination of the swept values) go in one task, so
+                # that one worker solves the move's optimum and its other points find it cached, while the other
+                # workers solve other moves (apart, two workers would each wait on, or solve, the same one)
+                per_move = math.prod(len(v) for v in s.sweep.values()) if optimum and s.random else 1
 
                 def send() -> None:  # the batch as one task
                     pending[engine.submit([(p, a, i) for i, a, p, _ in batch], force, study)] = \
@@ -284,7 +288,7 @@ def run_sweep(
                             finish(i, done, "resumed")
                             continue
                         batch.append((i, a, p, print_))
-                        if len(batch) >= sizer.size(i):
+                        if len(batch) >= sizer.size(i) and (i + 1) % per_move == 0:
                             send()
                             if len(pending) >= IN_FLIGHT * n_workers:
                                 break

@@ -228,3 +228,18 @@ def test_a_study_grown_by_more_moves_runs_only_the_new_points(tmp_path, monkeypa
     engine.sizes.clear()
     summaries = sweep.run_sweep(scenario.load(path, ["random.moves=22"]), out, {}, 1)
     assert sum(engine.sizes) == 4 and len(summaries) == 44  # 2 new moves x 2 laws
+
+
+def test_with_the_optimum_a_moves_points_go_to_one_worker_together(tmp_path, monkeypatch) -> None:
+    """So that one worker solves the move's optimum and its other points find it cached (apart, both laws' points
+    of a move ran at once and the second waited for, or solved, the same optimum)."""
+    path = tmp_path / "laws.toml"
+    path.write_text('name = "laws"\ndescription = "x"\n[random]\nmoves = 5\nseed = 3\n'
+                    '[sweep]\n"controller.law" = ["nmtf", "nmtf+"]\n')
+    engine = _CountingEngine()
+    _run_on(engine, monkeypatch)
+    sweep.run_sweep(scenario.load(path), tmp_path / "out", {}, 2, optimum=True)
+    assert engine.sizes and all(n % 2 == 0 for n in engine.sizes) and sum(engine.sizes) == 10
+    engine.sizes.clear()
+    sweep.run_sweep(scenario.load(path), tmp_path / "plain", {}, 2)
+    assert engine.sizes == [1] * 10  # without it, one point a task (the processes engine's batch)
