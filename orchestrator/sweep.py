@@ -41,8 +41,7 @@ def _label(assignment: dict[str, Any]) -> str:
 def move_of(point: Scenario) -> dict[str, Any]:
     """Which move a point is: start and target (deg), its size (the largest joint change, deg), and the payload
     the arm carries and the one its controller believes (kg)."""
-    q0, qf = (math.degrees(v) for v in point.move.q0), (math.degrees(v) for v in point.move.q_target)
-    q0, qf = list(q0), list(qf)
+    q0, qf = [math.degrees(v) for v in point.move.q0], [math.degrees(v) for v in point.move.q_target]
     return {"q0_deg": q0, "q_target_deg": qf, "size_deg": max(abs(a - b) for a, b in zip(q0, qf, strict=True)),
             "payload_carried_kg": point.plant.payload_mass, "payload_believed_kg": point.controller.model_payload_mass}
 
