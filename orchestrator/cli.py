@@ -421,7 +421,7 @@ def add_sweep(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 def cmd_sweep(args: argparse.Namespace) -> int:
     from .progress import StudyProgress
     from .report import replay_command
-    from .scenario import load
+    from .scenario import load, point_label
     from .study import comparison_lines, write_study
     from .sweep import run_sweep
 
@@ -450,12 +450,16 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if "controller.lam" in s.sweep and s.random is None:
         from .plots import tradeoff_figure
 
-        points = [(x["assignment"]["controller.lam"], *((x["metrics"] or {}).get(k, math.nan)
-                                                        for k in ("time_to_rest", "fuel_to_rest"))) for x in summaries]
-        optimum = [(x["assignment"]["controller.lam"], x["optimum"]["T_opt"],
-                    x["optimum"]["J_opt"] - x["assignment"]["controller.lam"] * x["optimum"]["T_opt"])
-                   for x in summaries if x.get("optimum")]  # fuel = J - lambda T
-        extra.append(tradeoff_figure(out / f"{s.name}_tradeoff.png", points, s.name, optimum))
+        groups: dict[str, list[tuple[float, float, float]]] = {}
+        for x in summaries:  # a curve per combination of the other swept keys (each law, say)
+            others = {k: v for k, v in x["assignment"].items() if k != "controller.lam"}
+            label = point_label(others) or ("NMTF+" if s.controller.law == "nmtf+" else "NMTF")
+            groups.setdefault(label, []).append((x["assignment"]["controller.lam"], *(
+                (x["metrics"] or {}).get(k, math.nan) for k in ("time_to_rest", "fuel_to_rest"))))
+        optimum = sorted({(x["assignment"]["controller.lam"], x["optimum"]["T_opt"],
+                           x["optimum"]["J_opt"] - x["assignment"]["controller.lam"] * x["optimum"]["T_opt"])
+                          for x in summaries if x.get("optimum")})  # fuel = J - lambda T, once per lambda
+        extra.append(tradeoff_figure(out / f"{s.name}_tradeoff.png", groups, s.name, optimum))
     files = write_study(out, s, summaries, replay_command(args.scenario, args.sets), extra)
     print(f"{s.name}: {s.n_points()} points in {out}")
     print("\n".join(comparison_lines(json.loads((out / "summary.json").read_text(encoding="utf-8")))))

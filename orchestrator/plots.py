@@ -230,24 +230,27 @@ def pareto_front(points: Sequence[tuple[float, float]]) -> list[bool]:
     return [not any(t2 <= t and f2 <= f and (t2 < t or f2 < f) for t2, f2 in points) for t, f in points]
 
 
-def tradeoff_figure(path: Path, points: Sequence[tuple[float, float, float]], title: str,
+def tradeoff_figure(path: Path, groups: dict[str, Sequence[tuple[float, float, float]]], title: str,
                     optimum: Sequence[tuple[float, float, float]] = ()) -> Path:
-    """The time-fuel trade-off of a lambda sweep: (time to rest, fuel to rest) per lambda, labelled with it; the
-    Pareto-efficient lambdas filled, the dominated ones hollow; and, when it was computed (``--optimum``), the
-    coupled optimum's (T_opt, fuel) per lambda beside them."""
+    """The time-fuel trade-off of a lambda sweep, one curve per group (label -> (lambda, time to rest, fuel to
+    rest) per point; a group per combination of the other swept keys, such as each law): each point labelled with
+    its lambda, the Pareto-efficient ones (within their group) filled, the dominated ones hollow; and, when it was
+    computed (``--optimum``), the coupled optimum's (T_opt, fuel) per lambda beside them."""
     fig = _figure((6.5, 4.5))
     ax = fig.subplots()
-    done = sorted((lam, t, fuel) for lam, t, fuel in points if math.isfinite(t) and math.isfinite(fuel))
-    efficient = pareto_front([(t, fuel) for _, t, fuel in done])
-    ax.plot([t for _, t, _ in done], [fuel for _, _, fuel in done], "-", color=COLORS[0], linewidth=1, label="NMTF")
-    for (lam, t, fuel), best in zip(done, efficient, strict=True):
-        ax.plot([t], [fuel], "o", color=COLORS[0], markerfacecolor=COLORS[0] if best else "white")
-        ax.annotate(f"λ = {lam:g}", (t, fuel), textcoords="offset points", xytext=(5, 5), fontsize=8)
+    for i, (label, points) in enumerate(groups.items()):
+        color = COLORS[i % len(COLORS)] if i < 2 else f"C{i + 1}"  # COLORS[2] is the optimum's
+        done = sorted((lam, t, fuel) for lam, t, fuel in points if math.isfinite(t) and math.isfinite(fuel))
+        efficient = pareto_front([(t, fuel) for _, t, fuel in done])
+        ax.plot([t for _, t, _ in done], [fuel for _, _, fuel in done], "-", color=color, linewidth=1, label=label)
+        for (lam, t, fuel), best in zip(done, efficient, strict=True):
+            ax.plot([t], [fuel], "o", color=color, markerfacecolor=color if best else "white")
+            ax.annotate(f"λ = {lam:g}", (t, fuel), textcoords="offset points", xytext=(5, 5), fontsize=8)
     opt = sorted((lam, t, fuel) for lam, t, fuel in optimum if math.isfinite(t) and math.isfinite(fuel))
     if opt:
         ax.plot([t for _, t, _ in opt], [fuel for _, _, fuel in opt], "s--", color=COLORS[2], markersize=4,
                 label="coupled optimum")
-    ax.plot([], [], "o", color=COLORS[0], markerfacecolor="white", label="dominated (another λ is better in both)")
+    ax.plot([], [], "o", color="grey", markerfacecolor="white", label="dominated (another λ is better in both)")
     ax.legend(fontsize=8)
     ax.set_xlabel("time to rest (s)")
     ax.set_ylabel("fuel to rest, ∫Σ|u| dt (N m s)")

@@ -223,3 +223,12 @@ def test_a_study_draws_per_group_cdfs_and_the_ratio_against_the_move_size(tmp_pa
     names = {p.name for p in files}
     assert {"laws_cdf.png", "laws_scatter.png", "laws_distribution.png", "summary.json"} <= names
     assert all((tmp_path / n).stat().st_size > 10_000 for n in names if n.endswith(".png"))
+
+
+def test_a_lambda_sweep_under_two_laws_draws_one_trade_off_curve_per_law(tmp_path) -> None:
+    from orchestrator.plots import tradeoff_figure
+
+    groups = {"controller.law=nmtf": [(10.0, 0.43, 76.0), (100.0, 0.30, 53.0), (1000.0, 0.26, 83.0)],
+              "controller.law=nmtf+": [(10.0, 0.31, 39.0), (100.0, 0.22, 42.0), (1000.0, 0.16, 64.0)]}
+    path = tradeoff_figure(tmp_path / "t.png", groups, "lam-law", [(100.0, 0.21, 43.0)])
+    assert path.stat().st_size > 10_000
