@@ -29,11 +29,11 @@ from puma_plant.params import load_puma600
 import nmtf_controller
 from nmtf_controller import nmtf, pi, pi_design, pi_loop, plan, plus, switching
 
+MIN_SAMPLE_PERIOD = nmtf.MIN_SAMPLE_PERIOD
 PARAMS = load_puma600()
 VARIANTS = switching.VARIANTS  # values 0 and 1 of the `variant` parameter
 LAWS = {0: "nmtf", 1: "nmtf+"}  # values of the `law` parameter
 Q_INPUT, QD_INPUT = 10.0, 1000.0  # rad, rad/s: beyond these a measured input is no measurement of this arm
-MIN_SAMPLE_PERIOD = 1e-5  # s: the shortest sample_period accepted
 TORQUE_LIMIT = 1e5  # N m: the largest |u_min|, u_max accepted (the PUMA's are 165-400; the gain rule's searches
 # scale with the bound, and 1e300 kept exitInitializationMode busy for good: issue 32 H2)
 MAX_SAMPLES = 100_000  # samples one doStep may take (a few seconds of work at most): bounded work per call

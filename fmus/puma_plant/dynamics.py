@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from .params import Puma600
 
 Vec3 = tuple[float, float, float]
+MIN_STEP = 1e-6  # s: the shortest integration step the plant accepts (integrator.max_step, plant.max_step)
 Sym3 = tuple[float, float, float, float, float, float]  # (m11, m12, m13, m22, m23, m33)
 
 

@@ -24,6 +24,7 @@ from nmtf_fmi import (
 import puma_plant
 from puma_plant import actuator, drive
 from puma_plant.dynamics import (
+    MIN_STEP,
     ArmModel,
     clamp_to_range,
     forward_dynamics,
@@ -33,7 +34,6 @@ from puma_plant.dynamics import (
 )
 from puma_plant.params import load_puma600
 
-MIN_STEP = 1e-6  # s: the shortest integrator.max_step accepted
 MAX_SUBSTEPS = 100_000  # RK4 substeps one doStep may take (about 1 s of work here): bounded work per call
 PARAMS = load_puma600()
 _Q_MIN, _Q_MAX = PARAMS.q_min, PARAMS.q_max

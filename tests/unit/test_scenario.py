@@ -174,3 +174,14 @@ def test_every_sweep_point_is_checked_at_load(tmp_path):
     path.write_text(CASE_II + '\n[sweep]\n"plant.payload_mass" = [0.0, 30.0]\n')
     with pytest.raises(ScenarioError, match=re.escape("sweep point plant.payload_mass=30: plant.payload_mass = 30")):
         scenario.load(path)
+
+
+def test_loading_a_scenario_imports_no_fmi_code() -> None:
+    """Issue 30: scenario.py imported both FMU classes for two constants, so loading a TOML imported pythonfmu."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from orchestrator import scenario; scenario.load('case-ii'); "
+            "print(sorted(m for m in ('pythonfmu', 'fmpy', 'casadi', 'nmtf_fmi') if m in sys.modules))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stdout.strip() == "[]"
