@@ -47,6 +47,17 @@ def plant_drive(s: Scenario) -> Drive:
     return replace(base, **{k: v for k, v in given.items() if v is not None})
 
 
+def model_drive(s: Scenario) -> Drive:
+    """The friction and armature NMTF+'s model knows: its model preset's, with every item the scenario sets in its
+    place (the preset's lag and encoders are the plant's business: the model has none)."""
+    c = s.controller
+    base = load_drive_preset(c.model_preset)
+    given = {"viscous": c.model_viscous, "coulomb": c.model_coulomb, "armature": c.model_armature}
+    known = {k: v for k, v in given.items() if v is not None}
+    return Drive(viscous=known.get("viscous", base.viscous), coulomb=known.get("coulomb", base.coulomb),
+                 armature=known.get("armature", base.armature))
+
+
 def rest_counts(s: Scenario) -> Vec3 | None:
     """The encoder counts (rad) by which rest is judged where the plant reports the differenced velocity of
     quantised angles (``metrics.at_rest``); None where its velocities are exact."""
@@ -186,6 +197,10 @@ def controller_parameters(s: Scenario, gains: PIGains | None = None,
     if c.law == "nmtf+":
         out.update({"law": LAW_CODE[c.law], "replan_period": c.replan_period, "plan_starts": c.plan_starts,
                     "plan_max_iter": c.plan_max_iter, "estimate_payload": c.estimate_payload})
+        d = model_drive(s)
+        if not d.rigid:
+            out.update({**indexed("model.friction.viscous", d.viscous), **indexed("model.friction.coulomb", d.coulomb),
+                        **indexed("model.armature", d.armature)})
     b_p, b_v = box if box is not None else (c.b_p, c.b_v)
     if b_p is not None:
         out.update(indexed("b_p", b_p))
@@ -223,4 +238,4 @@ def plus_config(s: Scenario) -> plus.PlusConfig | None:
     if c.law != "nmtf+":
         return None
     return plus.PlusConfig(replan_period=c.replan_period, max_iter=c.plan_max_iter, starts=c.plan_starts,
-                           estimate_payload=c.estimate_payload, input_delay=input_delay(s))
+                           estimate_payload=c.estimate_payload, input_delay=input_delay(s), model_drive=model_drive(s))

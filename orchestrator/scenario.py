@@ -65,6 +65,10 @@ class ControllerSettings:
     plan_starts: int = 1  # NMTF+ only: starts of the first plan
     plan_max_iter: int = 15  # NMTF+ only: a re-plan's iteration budget
     estimate_payload: bool = True  # NMTF+ only
+    model_preset: str = "ideal"  # NMTF+ only: the drives its model knows, "ideal" or a plant preset's friction and
+    model_viscous: Vec3 | None = None  # armature; N m s/rad, None: the model preset's (likewise below)
+    model_coulomb: Vec3 | None = None  # N m
+    model_armature: Vec3 | None = None  # kg m^2
 
 
 @dataclass(frozen=True)
@@ -213,6 +217,9 @@ _SCHEMA: dict[str, dict[str, tuple[Any, _Rule | None, str]]] = {
         "plan_starts": (int, _Rule("in 1..3", lambda v: 1 <= v <= 3), ""),
         "plan_max_iter": (int, _AT_LEAST_ONE, "iterations"),
         "estimate_payload": (bool, None, ""),
+        "model_preset": (str, _one_of(DRIVE_PRESETS), ""),
+        "model_viscous": (_VEC, _ALL_NON_NEGATIVE, "N m s/rad"), "model_coulomb": (_VEC, _ALL_NON_NEGATIVE, "N m"),
+        "model_armature": (_VEC, _ALL_NON_NEGATIVE, "kg m^2"),
     },
     "plant": {"payload_mass": (float, _NON_NEGATIVE, "kg"), "payload_offset": (float, None, "m"),
               "max_step": (float, _Rule(f">= {MIN_STEP:g}", lambda v: v >= MIN_STEP), "s"),

@@ -23,6 +23,7 @@ from nmtf_fmi import (
     fmi_index,
     fmi_name,
 )
+from puma_plant import drive
 from puma_plant.dynamics import ArmModel, gravity
 from puma_plant.params import load_puma600
 
@@ -45,8 +46,9 @@ _step = nmtf.step
 _IN, _OUT, _PAR = Causality.input, Causality.output, Causality.parameter
 _CONT, _DISC, _FIXED = Variability.continuous, Variability.discrete, Variability.fixed
 _MODEL = ("model.payload_mass", "model.payload_offset")
+_MODEL_DRIVE = ("model.friction.viscous", "model.friction.coulomb", "model.armature")
 _FIRST_PLAN = ("q", "qd", "q_target", "qd_target", "lambda", "sample_period", "u_min", "u_max", *_MODEL, "law",
-               "plan_starts", "input_delay")
+               "plan_starts", "input_delay", *_MODEL_DRIVE)
 _GAIN_RULE = ("all twelve gains 0 at exitInitializationMode (their start values, set or not): derived by the "
               "gain rule pi_design.design_pi (the fastest decentralised sampled triple-pole bandwidths whose "
               "coupled loop, sampled at sample_period with input_delay, has gain margins 2 and phase margins "
@@ -101,6 +103,12 @@ def _at_least_one(_slave: object, _j: int, value: int) -> str | None:
 def _gain(name: str, unit: str, what: str) -> Variable:
     return Variable(name, _PAR, _FIXED, f"PI stage {what} gain of joint {{j}}, >= 0; {_GAIN_RULE}", unit=unit,
                     size=3, attr=f"_{name}", start=[0.0, 0.0, 0.0], min=0.0)
+
+
+def _model_drive(name: str, unit: str, what: str) -> Variable:
+    return Variable(f"model.{name}", _PAR, _FIXED, f"NMTF+ (law = 1): the {what} of joint {{j}} its model knows, "
+                    ">= 0 (0: none, the paper's ideal arm); law 0 does not use it", unit=unit, size=3,
+                    attr="_model_" + name.replace(".", "_"), start=[0.0, 0.0, 0.0], min=0.0, check=_non_negative)
 
 
 VARIABLES = (
@@ -198,6 +206,9 @@ VARIABLES = (
     Variable("model.payload_offset", _PAR, _FIXED, "position along z3 of the assumed payload", unit="m",
              attr="_payload_offset", start=PARAMS.payload.offset, min=PARAMS.payload_offset_range[0],
              max=PARAMS.payload_offset_range[1], on_set=lambda s: s.payload_changed()),
+    _model_drive("friction.viscous", "N.m.s/rad", "viscous friction"),
+    _model_drive("friction.coulomb", "N.m", "Coulomb friction"),
+    _model_drive("armature", "kg.m2", "motor inertia reflected through the gears (added to D's diagonal)"),
     Variable("end_game", _PAR, _FIXED, "NMTF's end game: true: a joint whose plan ends within the coming "
              "sample is stopped at its end (the full arm model, the other joints' torques of this sample), and "
              "the joints hand off to PI together once all are in their boxes; false: the paper's sampled law to "
@@ -252,10 +263,11 @@ class NmtfController(TableSlave):
                         "_u_max", "_b_p", "_b_v", "_kp", "_ki_p", "_ki_v", "_kd", "_payload_mass",
                         "_payload_offset", "_end_game", "_sync", "_sync_every", "_variant", "_law", "_replan_period",
                         "_plan_max_iter", "_plan_starts", "_input_delay", "_estimate_payload",
+                        "_model_friction_viscous", "_model_friction_coulomb", "_model_armature",
                         "_cfg", "_pcfg", "_state", "_origin")
     derived_attributes = ("_model", "_p_final", "_plus")
     state_classes = (nmtf.ControllerConfig, nmtf.NmtfState, pi.PIGains, plus.PlusConfig, plus.PlusState,
-                     plan.Plan)
+                     plan.Plan, drive.Drive)
 
     def __init__(self, **kwargs: object) -> None:
         super().__init__(**kwargs)
@@ -272,6 +284,8 @@ class NmtfController(TableSlave):
         self._replan_period = math.nan
         self._plan_max_iter = self._plan_starts = self._input_delay = 0
         self._estimate_payload = True
+        self._model_friction_viscous, self._model_friction_coulomb, self._model_armature = (
+            list(nan3), list(nan3), list(nan3))
         self._pcfg: plus.PlusConfig | None = None  # NMTF+ settings, built at initialization under law 1
         self._plus: plus.PlusContext | None = None  # NMTF+ models and solvers (derived from _cfg, _pcfg)
         self._cfg: nmtf.ControllerConfig | None = None  # built at initialization
@@ -318,7 +332,7 @@ class NmtfController(TableSlave):
             self._pcfg = plus.PlusConfig(replan_period=self._replan_period, max_iter=int(self._plan_max_iter),
                                          starts=int(self._plan_starts),
                                          estimate_payload=bool(self._estimate_payload),
-                                         input_delay=int(self._input_delay))
+                                         input_delay=int(self._input_delay), model_drive=self.model_drive())
             self._state = plus.first_plan(self.plus_context(), q, _vec(self._qd))
 
     def step(self, current_time: float, step_size: float) -> bool:
@@ -389,10 +403,15 @@ class NmtfController(TableSlave):
             self._model = ArmModel.from_params(PARAMS.with_payload(self._payload_mass, self._payload_offset))
         return self._model
 
+    def model_drive(self) -> drive.Drive:
+        """The friction and armature NMTF+'s model knows (``model.friction.*``, ``model.armature``)."""
+        return drive.Drive(viscous=_vec(self._model_friction_viscous), coulomb=_vec(self._model_friction_coulomb),
+                           armature=_vec(self._model_armature))
+
     def plus_context(self) -> plus.PlusContext:
         """NMTF+'s models and solvers for the configuration (the compiled problem is found or built here)."""
         if self._plus is None:
-            lib, why = plan.locate_library(compile_missing=False)
+            lib, why = plan.locate_library(compile_missing=False, drive=not self._pcfg.model_drive.rigid)
             if lib is None and plan.c_compiler() is not None:
                 self.log(f"NMTF+: {why}; compiling its problem for this machine, once (20-30 s; cached in "
                          f"{plan.cache_dir()})", Fmi2Status.ok)

@@ -15,6 +15,11 @@ cache keyed by a digest of this module, the dynamics, the CasADi version and the
 ships the library in the FMU so that a user's machine with the same CasADi version needs no compiler (another
 version or platform looks for, or compiles, its own). Without a library and a compiler the
 uncompiled problem is used (the same solutions within the solver's tolerance, several times slower).
+
+A model that knows a real arm's drives (``PlusConfig.model_drive``: viscous and Coulomb friction, motor inertia)
+is planned by a second problem, the same transcription on ``puma_plant.drive.smooth_rk4_step`` (the rigid-link code
+with the armature on D's diagonal and the Coulomb sign smoothed to tanh(q' / 0.01 rad/s)) with the drive's 9 values
+as its last parameters; it has its own library (``nmtf_plus_drive_*.so``), so the rigid arm's plans are unchanged.
 """
 
 from __future__ import annotations
@@ -39,6 +44,7 @@ from puma_plant import dynamics
 
 N = 20  # shooting intervals (30 gave J 0.1-0.3 % lower for 1.5 x the time per iteration)
 N_PARAM = 16 + 1 + 6 + 3 + 3 + 3  # model constants, lambda, x0, q_f, u_hi, |u_lo|
+N_DRIVE = 9  # the drive variant's further parameters: viscous, Coulomb friction and armature per joint
 T_BOUNDS = (1e-2, 5.0)  # s: the durations a plan may have
 MODEL_FIELDS = tuple(f.name for f in fields(dynamics.ArmModel))
 COMPILED_DIR = Path(__file__).with_name("_compiled")  # where build-fmus puts the library it ships
@@ -63,14 +69,15 @@ class Plan:
     iterations: int
     costate: tuple[float, ...] = ()  # (N + 1) * 6: dJ/dx at the nodes (the solver's multipliers), N m s per unit
 
-    def state_at(self, model: dynamics.ArmModel, t: float) -> tuple[float, ...]:
-        """The state the plan predicts at absolute time t in [t0, t_end]: from the node before t, one RK4 step of
-        the model under that interval's torque (the plan's own transcription, cut short)."""
+    def state_at(self, model: dynamics.ArmModel, t: float, step=dynamics.rk4_step) -> tuple[float, ...]:
+        """The state the plan predicts at absolute time t in [t0, t_end]: from the node before t, one RK4 step
+        (``step(model, x, u, h)``: the rigid arm's, or the drive's) of the model under that interval's torque (the
+        plan's own transcription, cut short)."""
         h = self.T / N
         i = min(max(int((t - self.t0) / h), 0), N - 1)
         node = tuple(self.x[6 * i:6 * i + 6])
         rest = t - (self.t0 + i * h)
-        return node if rest <= 0.0 else dynamics.rk4_step(model, node, self.torque(i), rest)
+        return node if rest <= 0.0 else step(model, node, self.torque(i), rest)
 
     def sensitivity_at(self, t: float) -> tuple[float, ...]:
         """dJ/dx of the cost to go at time t: the costate of the node before t (zeros where none was solved)."""
@@ -128,28 +135,44 @@ def model_vector(model: dynamics.ArmModel) -> list[float]:
     return [getattr(model, name) for name in MODEL_FIELDS]
 
 
-def _stage_function():
-    """x_{k+1} = F(x_k, w_k, p): one RK4 step of the plant's dynamics over T / N; x = (q, qd, T), w = (p, m)."""
+def n_param(drive: bool = False) -> int:
+    """The compiled problem's parameter count: the rigid arm's, or with the drive's friction and armature."""
+    return N_PARAM + (N_DRIVE if drive else 0)
+
+
+def _stage_function(drive: bool = False):
+    """x_{k+1} = F(x_k, w_k, p): one RK4 step of the plant's dynamics over T / N; x = (q, qd, T), w = (p, m).
+    ``drive``: of the arm with the drive's friction and armature (``puma_plant.drive.smooth_rk4_step``, the Coulomb
+    sign smoothed as the benchmark's optimum smooths it), their 9 values the last parameters."""
     import casadi as ca
     from puma_plant.rebound import casadi_dynamics
 
     sym = casadi_dynamics()
-    x, w, par = ca.SX.sym("x", 7), ca.SX.sym("w", 6), ca.SX.sym("p", N_PARAM)
+    x, w, par = ca.SX.sym("x", 7), ca.SX.sym("w", 6), ca.SX.sym("p", n_param(drive))
     model = types.SimpleNamespace(**{name: par[i] for i, name in enumerate(MODEL_FIELDS)})
     hi, lo = par[26:29], par[29:32]
     u = tuple(hi[j] * w[j] - lo[j] * w[3 + j] for j in range(3))
-    nxt = sym.rk4_step(model, tuple(x[i] for i in range(6)), u, x[6] / N)
+    if drive:
+        from puma_plant import drive as drives
+
+        d = types.SimpleNamespace(viscous=tuple(par[32 + j] for j in range(3)),
+                                  coulomb=tuple(par[35 + j] for j in range(3)),
+                                  armature=tuple(par[38 + j] for j in range(3)))
+        nxt = drives.smooth_rk4_step(model, d, tuple(x[i] for i in range(6)), u, x[6] / N, ca.tanh,
+                                     sym.mass_and_bias)
+    else:
+        nxt = sym.rk4_step(model, tuple(x[i] for i in range(6)), u, x[6] / N)
     fuel = sum(hi[j] * w[j] + lo[j] * w[3 + j] for j in range(3))
     stage_cost = x[6] / N * (par[16] + fuel)
     return ca.Function("F", [x, w, par], [ca.vertcat(*nxt, x[6]), stage_cost])
 
 
-def _nlp():
+def _nlp(drive: bool = False):
     """The transcription as an NLP dict and the constraint count (all equalities)."""
     import casadi as ca
 
-    F = _stage_function()
-    par = ca.MX.sym("p", N_PARAM)
+    F = _stage_function(drive)
+    par = ca.MX.sym("p", n_param(drive))
     xs = [ca.MX.sym(f"x{k}", 7) for k in range(N + 1)]
     ws = [ca.MX.sym(f"w{k}", 6) for k in range(N)]
     var, g, cost = [], [], 0
@@ -167,7 +190,7 @@ def _nlp():
 
 
 @functools.cache
-def _digest() -> str:
+def _digest(drive: bool = False) -> str:
     """Of the code the compiled problem comes from (fixed for a process: its modules are imported once); casadi's
     version is read from its metadata, so finding a compiled problem does not import casadi (90 ms)."""
     try:
@@ -178,12 +201,15 @@ def _digest() -> str:
     h = hashlib.sha256()
     for module in (sys.modules[__name__], dynamics):
         h.update(Path(module.__file__).read_bytes())
+    if drive:
+        h.update(Path(dynamics.__file__).with_name("drive.py").read_bytes())
     h.update(f"{version} N={N} {sys.platform} {platform.machine()}".encode())
     return h.hexdigest()[:16]
 
 
-def library_name() -> str:
-    return f"nmtf_plus_{_digest()}.so"
+def library_name(drive: bool = False) -> str:
+    """The compiled problem's file: the rigid arm's, or (``drive``) the one with friction and armature."""
+    return f"nmtf_plus_{'drive_' if drive else ''}{_digest(drive)}.so"
 
 
 def cache_dir() -> Path:
@@ -194,15 +220,15 @@ def cache_dir() -> Path:
     return Path(base) / "puma-nmtf"
 
 
-def compile_library(dest: Path) -> Path:
-    """Generate the problem's C code and compile it into ``dest`` (atomically), with its manifest (size and
-    SHA-256, :func:`verified`); needs a C compiler."""
+def compile_library(dest: Path, drive: bool = False) -> Path:
+    """Generate the problem's C code (``drive``: the variant with friction and armature) and compile it into
+    ``dest`` (atomically), with its manifest (size and SHA-256, :func:`verified`); needs a C compiler."""
     import casadi as ca
 
     compiler = c_compiler()
     if compiler is None:
         raise SolverUnavailable("no C compiler (cc or gcc, or $CC) to compile the NMTF+ problem")
-    nlp, n_g = _nlp()
+    nlp, n_g = _nlp(drive)
     solver = ca.nlpsol("gen", "fatrop", nlp, _options(n_g, 1))
     code = ca.CodeGenerator("nlp.c")
     code.add(solver.oracle())  # "nlp": (x, p) -> (f, g), and what nlpsol loads from a library with it:
@@ -245,10 +271,11 @@ def verified(library: Path) -> bool:
         return False
 
 
-def locate_library(compile_missing: bool = True) -> tuple[Path | None, str]:
-    """The compiled problem, verified: shipped beside this module, else in the machine's cache (compiled there
-    if missing, or rebuilt if it fails its check); else None and why, in words for a log."""
-    name = library_name()
+def locate_library(compile_missing: bool = True, drive: bool = False) -> tuple[Path | None, str]:
+    """The compiled problem (``drive``: its variant with friction and armature), verified: shipped beside this
+    module, else in the machine's cache (compiled there if missing, or rebuilt if it fails its check); else None
+    and why, in words for a log."""
+    name = library_name(drive)
     shipped, cached = COMPILED_DIR / name, cache_dir() / name
     why = f"no compiled problem {name} is shipped or cached in {cache_dir()}"
     if shipped.is_file():
@@ -265,7 +292,7 @@ def locate_library(compile_missing: bool = True) -> tuple[Path | None, str]:
     if not compile_missing:
         return None, why
     try:
-        return compile_library(cached), ""
+        return compile_library(cached, drive), ""
     except SolverUnavailable as exc:
         return None, f"{why}, and it cannot be compiled here: {exc}"
     except OSError as exc:
@@ -274,9 +301,9 @@ def locate_library(compile_missing: bool = True) -> tuple[Path | None, str]:
         return None, f"{why}, and compiling it failed: {(exc.stderr or b'').decode(errors='replace')[-300:]}"
 
 
-def find_library(compile_missing: bool = True) -> Path | None:
+def find_library(compile_missing: bool = True, drive: bool = False) -> Path | None:
     """:func:`locate_library`'s library, or None."""
-    return locate_library(compile_missing)[0]
+    return locate_library(compile_missing, drive)[0]
 
 
 COLD = {"fatrop.tol": 1e-5, "fatrop.mu_init": 1.0}  # a first plan from a rough start: 16 ms median, 22 worst
@@ -298,22 +325,24 @@ class Solver:
     """One NMTF+ problem solver with an iteration cap (the compiled library where there is one); ``cold``: tuned
     for starts far from the solution (the first plan), else for warm starts (re-plans)."""
 
-    def __init__(self, max_iter: int, library: Path | None, cold: bool = False) -> None:
+    def __init__(self, max_iter: int, library: Path | None, cold: bool = False, drive: bool = False) -> None:
         ca = casadi_module()
         n_g = 7 * N + 6 + 6
         self.compiled = library is not None
+        self.drive = drive  # the variant with friction and armature: solve() takes their values
         if library is not None:
             self._solver = ca.nlpsol("nmtf_plus", "fatrop", str(library), _options(n_g, max_iter, cold))
         else:
-            nlp, n_g = _nlp()
+            nlp, n_g = _nlp(drive)
             self._solver = ca.nlpsol("nmtf_plus", "fatrop", nlp, dict(_options(n_g, max_iter, cold), expand=True))
         self.max_iter = max_iter
         self.timings: list[tuple[int, float]] | None = None  # a benchmark sets a list: (iterations, s) per solve
 
     def solve(self, model: list[float], lam: float, x0: tuple[float, ...], q_f: Vec3, u_hi: Vec3, u_lo: Vec3,
-              q_min: Vec3, q_max: Vec3, guess: tuple[float, list[float], list[float]], t0: float
-              ) -> tuple[Plan, bool]:
-        """Solve from x0 (at absolute time t0) warm-started from ``guess`` = (T, node states, torques).
+              q_min: Vec3, q_max: Vec3, guess: tuple[float, list[float], list[float]], t0: float,
+              drive: tuple[float, ...] = ()) -> tuple[Plan, bool]:
+        """Solve from x0 (at absolute time t0) warm-started from ``guess`` = (T, node states, torques); ``drive``:
+        the 9 values (viscous, Coulomb, armature per joint) of a drive-variant solver.
 
         Returns (plan, converged); where the solver did not converge within its cap the plan is its last
         iterate, not to be applied (a warm start for the next try).
@@ -334,7 +363,9 @@ class Solver:
                 ubw += [1.0] * 6
         for i in range(6):  # the initial node as measured (inside the joint ranges for the interior point)
             w0[i] = x0[i] if i >= 3 else min(max(x0[i], q_min[i]), q_max[i])
-        par = [*model, lam, *x0, *q_f, *u_hi, *lo_abs]
+        if len(drive) != (N_DRIVE if self.drive else 0):
+            raise ValueError(f"this solver takes {N_DRIVE if self.drive else 0} drive values, got {len(drive)}")
+        par = [*model, lam, *x0, *q_f, *u_hi, *lo_abs, *drive]
         started = time.perf_counter()
         out = self._solver(x0=w0, lbx=lbw, ubx=ubw, lbg=0.0, ubg=0.0, p=par)
         seconds = time.perf_counter() - started

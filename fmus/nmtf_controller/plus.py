@@ -50,7 +50,9 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
+from puma_plant import drive as drives
 from puma_plant import dynamics
 from puma_plant.params import Puma600
 
@@ -84,6 +86,8 @@ class PlusConfig:
     stale_tolerance: float = 0.01  # re-plan at once when the prediction's error is worth this share of the plan's J
     distrust_after: int = 3  # surprises in a row, each at the first sample of the plan the one before asked for, after
     # which the model is not trusted for the rest of the move: the paper's law finishes it
+    model_drive: drives.Drive = drives.IDEAL  # the friction and armature the model knows (a drive's lag, encoders and
+    # velocity output are not modelled; the plans use the drive's smoothed Coulomb sign, puma_plant.drive)
 
 
 DEFAULTS = PlusConfig()
@@ -160,6 +164,8 @@ class PlusContext:
     unit: float = field(init=False)  # kg, the basis payload
     weights: Vec3 = field(init=False)  # the estimator's 1 / u_max^2 per joint
     every: int = field(init=False)  # samples per re-plan
+    dyn: Any = field(init=False, compare=False, repr=False)  # the model's dynamics: puma_plant.dynamics, or with
+    # the model's drive (puma_plant.drive.smoothed)
     _models: dict[float, tuple[dynamics.ArmModel, Vec3]] = field(init=False, default_factory=dict, compare=False,
                                                                  repr=False)
     _finals: dict[float, nmtf.JointParams] = field(init=False, default_factory=dict, compare=False, repr=False)
@@ -175,6 +181,7 @@ class PlusContext:
                                            dynamics.ArmModel.from_params(self.arm.with_payload(unit, off))))
         object.__setattr__(self, "every", replan_samples(self.pcfg.replan_period, self.cfg.sample_period,
                                                          self.pcfg.input_delay))
+        object.__setattr__(self, "dyn", drives.smoothed(self.pcfg.model_drive))
 
     def model(self, payload: float) -> dynamics.ArmModel:
         """The arm model carrying ``payload`` kg at the believed offset."""
@@ -219,27 +226,31 @@ def replan_samples(replan_period: float, sample_period: float, input_delay: int 
 
 
 def make_context(cfg: ControllerConfig, pcfg: PlusConfig, arm: Puma600) -> PlusContext:
-    """Solvers from the compiled problem (compiled on this machine once if it is not shipped)."""
-    lib, why = nlp.locate_library()
-    return PlusContext(cfg, pcfg, arm, _solver(pcfg.first_max_iter, lib, True), _solver(pcfg.max_iter, lib, False),
-                       _solver(pcfg.first_max_iter, lib, True, "rescue"), why)
+    """Solvers from the compiled problem (compiled on this machine once if it is not shipped): the rigid arm's, or
+    where the model knows a drive's friction or armature, that variant's."""
+    drive = not pcfg.model_drive.rigid
+    lib, why = nlp.locate_library(drive=drive)
+    return PlusContext(cfg, pcfg, arm, _solver(pcfg.first_max_iter, lib, True, drive=drive),
+                       _solver(pcfg.max_iter, lib, False, drive=drive),
+                       _solver(pcfg.first_max_iter, lib, True, "rescue", drive), why)
 
 
-_SOLVERS: dict[tuple[int, bool, str, str], nlp.Solver] = {}  # per process: loading the library takes ~20 ms
+_SOLVERS: dict[tuple[int, bool, str, str, bool], nlp.Solver] = {}  # per process: loading a library takes ~20 ms
 
 
-def _solver(max_iter: int, lib, cold: bool, role: str = "") -> nlp.Solver:
-    key = (max_iter, cold, str(lib), role)
+def _solver(max_iter: int, lib, cold: bool, role: str = "", drive: bool = False) -> nlp.Solver:
+    key = (max_iter, cold, str(lib), role, drive)
     if key not in _SOLVERS:
-        _SOLVERS[key] = nlp.Solver(max_iter, lib, cold)
+        _SOLVERS[key] = nlp.Solver(max_iter, lib, cold, drive)
     return _SOLVERS[key]
 
 
 # ---- plans -------------------------------------------------------------------------------------------------
 
-def straight_guess(model: dynamics.ArmModel, cfg: ControllerConfig, x0: tuple[float, ...], T: float
-                   ) -> tuple[float, list[float], list[float]]:
-    """A straight line in joint space with the smooth scaling 3s^2 - 2s^3 over T, its inverse-dynamics torques."""
+def straight_guess(model: dynamics.ArmModel, cfg: ControllerConfig, x0: tuple[float, ...], T: float,
+                   dyn=dynamics) -> tuple[float, list[float], list[float]]:
+    """A straight line in joint space with the smooth scaling 3s^2 - 2s^3 over T, its inverse-dynamics torques
+    (``dyn``: the model's dynamics, :attr:`PlusContext.dyn`)."""
     q0, qf = x0[:3], cfg.q_target
     xs, us = [], []
     for k in range(nlp.N + 1):
@@ -249,14 +260,14 @@ def straight_guess(model: dynamics.ArmModel, cfg: ControllerConfig, x0: tuple[fl
         qd = tuple((qf[j] - q0[j]) * vel for j in range(3))
         xs += [*q, *qd]
         if k < nlp.N:
-            u = dynamics.inverse_dynamics(model, q, qd, tuple((qf[j] - q0[j]) * acc for j in range(3)))
+            u = dyn.inverse_dynamics(model, q, qd, tuple((qf[j] - q0[j]) * acc for j in range(3)))
             us += [min(max(u[j], cfg.u_min[j]), cfg.u_max[j]) for j in range(3)]
     return T, xs, us
 
 
-def bang_time(model: dynamics.ArmModel, cfg: ControllerConfig, x0: tuple[float, ...]) -> float:
+def bang_time(model: dynamics.ArmModel, cfg: ControllerConfig, x0: tuple[float, ...], dyn=dynamics) -> float:
     """A rough duration: each joint's bang-bang time on half its authority at the start; the slowest."""
-    inv = dynamics.inverse_mass_matrix(model, x0[:3])
+    inv = dyn.inverse_mass_matrix(model, x0[:3])
     alpha = (inv[0], inv[3], inv[5])
     T = 0.05
     for j in range(3):
@@ -285,8 +296,10 @@ def _solve(ctx: PlusContext, solver: nlp.Solver, payload: float, x0: tuple[float
     qf = c.q_target  # the margin never cuts off the start or the target (a target next to a stop is reachable)
     q_min = tuple(min(v + RANGE_MARGIN, x0[j], qf[j]) for j, v in enumerate(ctx.arm.q_min))
     q_max = tuple(max(v - RANGE_MARGIN, x0[j], qf[j]) for j, v in enumerate(ctx.arm.q_max))
+    d = ctx.pcfg.model_drive
+    drive = () if d.rigid else (*d.viscous, *d.coulomb, *d.armature)
     return solver.solve(nlp.model_vector(ctx.model(payload)), c.lam, x0, c.q_target, c.u_max, c.u_min, q_min,
-                        q_max, guess, t0)
+                        q_max, guess, t0, drive)
 
 
 def first_plan(ctx: PlusContext, q0: Vec3, qd0: Vec3) -> PlusState:
@@ -299,13 +312,13 @@ def first_plan(ctx: PlusContext, q0: Vec3, qd0: Vec3) -> PlusState:
     hold = dynamics.gravity(model, q0)
     x0, t0 = (*q0, *qd0), ctx.pcfg.input_delay * ctx.cfg.sample_period
     if t0 > 0.0:  # a delayed plant holds the initial output g(q0) first: plan from where that leaves the arm
-        x0 = dynamics.rk4_step(model, x0, hold, t0)
-    T = bang_time(model, ctx.cfg, x0)
+        x0 = ctx.dyn.rk4_step(model, x0, hold, t0)
+    T = bang_time(model, ctx.cfg, x0, ctx.dyn)
     best = None
     for i, factor in enumerate(STARTS):
         if best is not None and i >= ctx.pcfg.starts:
             break  # the fallback starts are tried only where none of the configured ones converged
-        p, ok = _solve(ctx, ctx.first, payload, x0, straight_guess(model, ctx.cfg, x0, factor * T), t0)
+        p, ok = _solve(ctx, ctx.first, payload, x0, straight_guess(model, ctx.cfg, x0, factor * T, ctx.dyn), t0)
         if ok and (best is None or p.J < best.J):
             best = p
     if best is None:
@@ -340,8 +353,8 @@ def _estimate(ctx: PlusContext, state: PlusState, x: tuple[float, ...]) -> tuple
     qd = (0.5 * (xp[3] + x[3]), 0.5 * (xp[4] + x[4]), 0.5 * (xp[5] + x[5]))
     qdd = ((x[3] - xp[3]) / dt, (x[4] - xp[4]) / dt, (x[5] - xp[5]) / dt)
     m0, m1 = ctx.basis
-    t0 = dynamics.inverse_dynamics(m0, q, qd, qdd)
-    t1 = dynamics.inverse_dynamics(m1, q, qd, qdd)
+    t0 = ctx.dyn.inverse_dynamics(m0, q, qd, qdd)
+    t1 = ctx.dyn.inverse_dynamics(m1, q, qd, qdd)
     s_bb, s_br = state.s_bb, state.s_br
     held = state.u_prev2 if ctx.pcfg.input_delay else state.u_prev
     for j in range(3):
@@ -364,13 +377,13 @@ def brake(ctx: PlusContext, payload: float, q: Vec3, qd: Vec3) -> Vec3:
     period) on the model, gravity and coupling compensated; at rest it is the holding torque g(q). State feedback
     that stops the arm where it is while a plan is being made."""
     P = ctx.pcfg.replan_period
-    u = dynamics.inverse_dynamics(ctx.model(payload), q, qd, (-qd[0] / P, -qd[1] / P, -qd[2] / P))
+    u = ctx.dyn.inverse_dynamics(ctx.model(payload), q, qd, (-qd[0] / P, -qd[1] / P, -qd[2] / P))
     return _clipped(ctx.cfg, u)
 
 
 def line_from(ctx: PlusContext, payload: float, x: tuple[float, ...], t: float) -> Line:
     """The line a surprise at t would track from the measured state x: TRACK_FACTOR rough durations long."""
-    return Line(x[:3], t, TRACK_FACTOR * bang_time(ctx.model(payload), ctx.cfg, x))
+    return Line(x[:3], t, TRACK_FACTOR * bang_time(ctx.model(payload), ctx.cfg, x, ctx.dyn))
 
 
 def track(ctx: PlusContext, payload: float, line: Line, t: float, q: Vec3, qd: Vec3) -> Vec3:
@@ -387,7 +400,7 @@ def track(ctx: PlusContext, payload: float, line: Line, t: float, q: Vec3, qd: V
     for j in range(3):
         move = cfg.q_target[j] - line.q0[j]
         qdd.append(move * acc + w * w * (line.q0[j] + move * pos - q[j]) + 2.0 * w * (move * vel - qd[j]))
-    return _clipped(cfg, dynamics.inverse_dynamics(ctx.model(payload), q, qd, (qdd[0], qdd[1], qdd[2])))
+    return _clipped(cfg, ctx.dyn.inverse_dynamics(ctx.model(payload), q, qd, (qdd[0], qdd[1], qdd[2])))
 
 
 Output = Callable[[int, tuple[float, ...]], Vec3]  # (sample i of the period, state) -> the law's output
@@ -426,7 +439,7 @@ def predicted(ctx: PlusContext, payload: float, output: Output, x: tuple[float, 
     for i in range(ctx.every):
         u = output(i, x)
         held = sent if delay else u
-        x = dynamics.rk4_step(model, x, held, dt)
+        x = ctx.dyn.rk4_step(model, x, held, dt)
         cost += dt * (lam + abs(held[0]) + abs(held[1]) + abs(held[2]))
         sent = u
     return x, cost
@@ -446,7 +459,7 @@ def deviation_cost(ctx: PlusContext, state: PlusState, p: nlp.Plan, x: tuple[flo
     if state.k == 0 and state.origin is not None:
         ref, sens = state.origin, p.costate[:6] or (0.0,) * 6
     elif p.t0 - 1e-12 <= t <= p.t_end:
-        ref, sens = p.state_at(ctx.model(payload), t), p.sensitivity_at(t)
+        ref, sens = p.state_at(ctx.model(payload), t, ctx.dyn.rk4_step), p.sensitivity_at(t)
     else:
         return 0.0
     return sum(abs(sens[i]) * abs(x[i] - ref[i]) for i in range(6))
@@ -461,8 +474,8 @@ def _replan(ctx: PlusContext, payload: float, x_a: tuple[float, ...], t_a: float
         new, ok = _solve(ctx, ctx.replan, payload, x_a, resampled(warm, t_a), t_a)
     if not ok:
         model = ctx.model(payload)
-        cold, ok = _solve(ctx, ctx.rescue, payload, x_a, straight_guess(model, ctx.cfg, x_a,
-                                                                       bang_time(model, ctx.cfg, x_a)), t_a)
+        cold, ok = _solve(ctx, ctx.rescue, payload, x_a, straight_guess(
+            model, ctx.cfg, x_a, bang_time(model, ctx.cfg, x_a, ctx.dyn), ctx.dyn), t_a)
         new = cold if ok or new is None else new
     return new, ok
 

@@ -241,3 +241,33 @@ def smooth_rk4_step(model: dynamics.ArmModel, drive: Drive, x, tau, h, tanh=math
     k3 = rate(tuple(x[i] + 0.5 * h * k2[i] for i in range(6)))
     k4 = rate(tuple(x[i] + h * k3[i] for i in range(6)))
     return tuple(x[i] + h / 6.0 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]) for i in range(6))
+
+
+def smooth_inverse_dynamics(model: dynamics.ArmModel, drive: Drive, q, qd, qdd, tanh=math.tanh,
+                            mass_and_bias=dynamics.mass_and_bias, eps: float = SMOOTH_SPEED):
+    """The torque that gives q'' at (q, q') on :func:`smooth_acceleration`'s arm:
+    (D + diag(J_m)) q'' + h + g + b q' + F tanh(q' / eps)."""
+    d, f = mass_and_bias(model, q, qd)
+    jm = drive.armature
+    m = (d[0] + jm[0], d[1], d[2], d[3] + jm[1], d[4], d[5] + jm[2])
+    a = dynamics._matvec(m, qdd)
+    return tuple(a[j] + f[j] + drive.viscous[j] * qd[j] + drive.coulomb[j] * tanh(qd[j] / eps) for j in range(3))
+
+
+def smoothed(drive: Drive):
+    """The dynamics API a controller's model uses (``rk4_step``, ``inverse_dynamics``, ``inverse_mass_matrix``,
+    ``gravity``, each taking the ``ArmModel`` first, as ``puma_plant.dynamics``'s do), for the arm with ``drive``'s
+    friction and armature, smoothed as :func:`smooth_acceleration` says; ``dynamics`` itself for a rigid drive."""
+    import types
+
+    if drive.rigid:
+        return dynamics
+
+    def inverse_mass_matrix(model: dynamics.ArmModel, q):
+        d, jm = dynamics.mass_matrix(model, q), drive.armature
+        return dynamics.invert_symmetric((d[0] + jm[0], d[1], d[2], d[3] + jm[1], d[4], d[5] + jm[2]))
+
+    return types.SimpleNamespace(
+        rk4_step=lambda model, x, u, h: smooth_rk4_step(model, drive, x, u, h),
+        inverse_dynamics=lambda model, q, qd, qdd: smooth_inverse_dynamics(model, drive, q, qd, qdd),
+        inverse_mass_matrix=inverse_mass_matrix, gravity=dynamics.gravity)

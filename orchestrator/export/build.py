@@ -144,8 +144,9 @@ def build_digest(spec: FmuSpec) -> str:
     if spec.ships_nmtf_plus and importlib.util.find_spec("casadi") is not None:
         from nmtf_controller import plan
 
-        lib = plan.find_library(compile_missing=False)
-        h.update(f"casadi {importlib.metadata.version('casadi')} {lib.name if lib else 'none'}".encode())
+        libs = [plan.find_library(compile_missing=False, drive=drive) for drive in (False, True)]
+        h.update(f"casadi {importlib.metadata.version('casadi')} {[lib.name if lib else 'none' for lib in libs]}"
+                 .encode())
     return h.hexdigest()
 
 
@@ -230,32 +231,35 @@ def _stage(spec: FmuSpec, stage: Path) -> Path:
 
 
 def _stage_nmtf_plus(package: Path) -> None:
-    """Put NMTF+'s compiled problem (``nmtf_controller.plan``) into the staged package's ``_compiled/``.
+    """Put NMTF+'s compiled problems (``nmtf_controller.plan``: the rigid arm's, and the variant whose model knows a
+    drive's friction and armature) into the staged package's ``_compiled/``.
 
-    It is compiled here once per machine and cached; without CasADi (silently) or a C compiler (with a warning)
-    the FMU ships without it, and a host compiles it on first use of law = 1 (or runs the uncompiled problem),
+    They are compiled here once per machine and cached; without CasADi (silently) or a C compiler (with a warning)
+    the FMU ships without them, and a host compiles one on first use of law = 1 (or runs the uncompiled problem),
     which the FMU logs.
     """
     if importlib.util.find_spec("casadi") is None:
         return  # no NMTF+ here (nothing to say to a user of the paper's law); a host with casadi compiles it
     from nmtf_controller import plan
 
-    try:
-        lib = plan.find_library(compile_missing=False)
+    for drive in (False, True):
+        what = "NMTF+'s problem" + (" with a drive's friction and armature" if drive else "")
+        try:
+            lib = plan.find_library(compile_missing=False, drive=drive)
+            if lib is None:
+                logging.getLogger(__name__).warning("compiling %s for this machine, once (20-30 s; cached in %s)",
+                                                    what, plan.cache_dir())
+                lib = plan.find_library(drive=drive)
+        except plan.SolverUnavailable as exc:
+            logging.getLogger(__name__).warning("NmtfController.fmu ships no compiled %s: %s", what, exc)
+            return
         if lib is None:
-            logging.getLogger(__name__).warning("compiling NMTF+'s problem for this machine, once (20-30 s; "
-                                                "cached in %s)", plan.cache_dir())
-            lib = plan.find_library()
-    except plan.SolverUnavailable as exc:
-        logging.getLogger(__name__).warning("NmtfController.fmu ships no compiled NMTF+ problem: %s", exc)
-        return
-    if lib is None:
-        logging.getLogger(__name__).warning("NmtfController.fmu ships no compiled NMTF+ problem: no C compiler")
-        return
-    target = package / plan.COMPILED_DIR.name
-    target.mkdir(exist_ok=True)
-    shutil.copy2(lib, target / lib.name)  # verified by find_library; its manifest lets the FMU verify it again
-    shutil.copy2(plan.manifest_of(lib), target / plan.manifest_of(lib).name)
+            logging.getLogger(__name__).warning("NmtfController.fmu ships no compiled %s: no C compiler", what)
+            return
+        target = package / plan.COMPILED_DIR.name
+        target.mkdir(exist_ok=True)
+        shutil.copy2(lib, target / lib.name)  # verified by find_library; its manifest lets the FMU verify it again
+        shutil.copy2(plan.manifest_of(lib), target / plan.manifest_of(lib).name)
 
 
 def _documentation(spec: FmuSpec, stage: Path) -> Path | None:

@@ -712,7 +712,7 @@ def test_fmpy_s_vendor_repository_validator_validates_both_fmus(cross_check_dir:
                           capture_output=True, text=True, timeout=300, check=False)
     assert done.returncode == 0, done.stderr[-2000:]
     assert "0 problems found" in done.stdout and "Validated 2 FMUs" in done.stdout, done.stdout
-    assert crosscheck.model_dir(cross_check_dir, "PumaPlant").parts[-6:-1] == (
+    assert crosscheck.model_dir(cross_check_dir, "PumaPlant").parts[-7:-2] == (
         "fmus", "2.0", "cs", "linux64", "puma-nmtf")
 
 

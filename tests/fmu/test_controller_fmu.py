@@ -150,6 +150,9 @@ EXPECTED = {  # name: (type, causality, variability, initial, unit)
     **_rows("kd", ("Real", "parameter", "fixed", "exact", "N.m.s/rad")),
     "model.payload_mass": ("Real", "parameter", "fixed", "exact", "kg"),
     "model.payload_offset": ("Real", "parameter", "fixed", "exact", "m"),
+    **_rows("model.friction.viscous", ("Real", "parameter", "fixed", "exact", "N.m.s/rad")),
+    **_rows("model.friction.coulomb", ("Real", "parameter", "fixed", "exact", "N.m")),
+    **_rows("model.armature", ("Real", "parameter", "fixed", "exact", "kg.m2")),
     "end_game": ("Boolean", "parameter", "fixed", "exact", None),
     "sync": ("Boolean", "parameter", "fixed", "exact", None),
     "sync_every": ("Integer", "parameter", "fixed", "exact", None),
@@ -216,7 +219,8 @@ def test_initial_unknowns(controller_md) -> None:
         assert deps.pop(name) == sorted([*names("q"), "model.payload_mass", "model.payload_offset"])
     first_plan = sorted([*names("q"), *names("qd"), *names("q_target"), *names("qd_target"), "lambda",
                          "sample_period", *names("u_min"), *names("u_max"), "model.payload_mass",
-                         "model.payload_offset", "law", "plan_starts", "input_delay"])
+                         "model.payload_offset", "law", "plan_starts", "input_delay",
+                         *names("model.friction.viscous"), *names("model.friction.coulomb"), *names("model.armature")])
     assert deps.pop("plan_T") == deps.pop("plan_J") == first_plan
     assert deps.pop("payload_estimate") == ["law", "model.payload_mass"]
     assert all(d == [] for d in deps.values()), deps

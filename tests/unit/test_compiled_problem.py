@@ -52,7 +52,8 @@ def test_a_verified_entry_is_found_and_a_damaged_one_rebuilt(cache) -> None:
 def test_a_read_only_cache_says_it_cannot_be_written_not_that_there_is_no_compiler(cache, monkeypatch) -> None:
     cache.unlink()
 
-    def read_only(dest):  # what compile_library meets in a folder it may not write (root in CI may write anywhere)
+    def read_only(dest, drive=False):  # what compile_library meets in a folder it may not write (root in CI may
+        # write anywhere)
         raise PermissionError(13, "Permission denied", str(dest.parent))
 
     monkeypatch.setattr(plan, "compile_library", read_only)
