@@ -63,6 +63,14 @@ class TableSlave(Fmi2Slave):
     """Base class for our FMUs; see the module docstring for what a subclass declares."""
 
     variables: ClassVar[tuple[Variable, ...]] = ()
+    log_categories: ClassVar[dict[str, str]] = {  # FMI 2.0's standard categories (section 2.2.4) that we log under
+        "logEvents": "Events and information (fmi2OK): initialization, hand-offs, plans, faults starting and ending.",
+        "logStatusWarning": "Log messages with fmi2Warning status.",
+        "logStatusDiscard": "Log messages with fmi2Discard status (a refused step).",
+        "logStatusError": "Log messages with fmi2Error status.",
+        "logStatusFatal": "Log messages with fmi2Fatal status.",
+        "logAll": "All messages (a filter: every category above).",
+    }
     state_attributes: ClassVar[tuple[str, ...]] = ()
     derived_attributes: ClassVar[tuple[str, ...]] = ()
     state_classes: ClassVar[tuple[type, ...]] = ()  # classes allowed inside a serialized state
@@ -418,6 +426,8 @@ class TableSlave(Fmi2Slave):
         a message (it is no longer in the queue), those two references are released here, on the next log, doStep
         or terminate. Only under that wrapper (it asks for the queue: ``_get_log_queue``) and that version."""
         self._release_delivered()
+        if category is None:  # each message under the standard category of its status (fmi2OK: an event)
+            category = "logEvents" if status == Fmi2Status.ok else f"logStatus{status.name.capitalize()}"
         super().log(msg, status, category, debug)
         if self._wrapped:
             self._sent.append(self.log_queue[-1])

@@ -612,7 +612,7 @@ static void relay(fmi2ComponentEnvironment env, fmi2String name, fmi2Status stat
     Instance *in = (Instance *)env;
     if (status > in->worst && status <= fmi2Fatal) in->worst = status;
     if (in->host.logger && wanted(in, status, category))
-        in->host.logger(in->host.componentEnvironment, name, status, category ? category : "logAll", "%s",
+        in->host.logger(in->host.componentEnvironment, name, status, category ? category : "logEvents", "%s",
                         message ? message : "");
 }
 
@@ -686,7 +686,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
         return NULL;
     }
     if (*started_note && in->logging && in->host.logger)
-        in->host.logger(in->host.componentEnvironment, name, fmi2OK, "logAll", "%s", started_note);
+        in->host.logger(in->host.componentEnvironment, name, fmi2OK, "logEvents", "%s", started_note);
     return in;
 }
 

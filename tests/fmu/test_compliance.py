@@ -118,6 +118,30 @@ def test_the_archive_ships_only_the_tested_platform_and_says_who_made_it(case: C
     assert archive.content_guid(changed) != guid
 
 
+STANDARD_CATEGORIES = {"logEvents", "logSingularLinearSystems", "logNonlinearSystems", "logDynamicStateSelection",
+                       "logStatusWarning", "logStatusDiscard", "logStatusError", "logStatusFatal",
+                       "logStatusPending", "logAll"}  # FMI 2.0.x section 2.2.4
+
+
+def test_every_message_goes_out_under_the_standard_category_of_its_status(case: Case) -> None:
+    """Issue 31: every fmi2OK message went out as "logAll", a filter's name, not a category."""
+    from pythonfmu.enums import Fmi2Status
+
+    declared = {c.get("name") for c in case.root.find("LogCategories")}
+    assert "logEvents" in declared and declared <= STANDARD_CATEGORIES
+    from nmtf_controller.fmu import NmtfController
+    from puma_plant.fmu import PumaPlant
+
+    slave = {"plant": PumaPlant, "controller": NmtfController}[case.key](instance_name="categories")
+    slave.log_queue.clear()
+    for status in (Fmi2Status.ok, Fmi2Status.warning, Fmi2Status.discard, Fmi2Status.error):
+        slave.log("a message", status)
+    got = [(m.status, m.category) for m in slave.log_queue]
+    assert got == [(Fmi2Status.ok, "logEvents"), (Fmi2Status.warning, "logStatusWarning"),
+                   (Fmi2Status.discard, "logStatusDiscard"), (Fmi2Status.error, "logStatusError")]
+    assert {c for _, c in got} <= declared
+
+
 def test_causality_variability_initial_are_legal(case: Case) -> None:
     for _, sv, _ in variables(case.root):
         combo = (sv.get("causality", "local"), sv.get("variability", "continuous"))
