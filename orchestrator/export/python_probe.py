@@ -95,7 +95,23 @@ def problem(path):
     if not missing:
         return ""
     install = " ".join(f"'{line}'" for line, _, _ in wanted)
-    return f"{here} lacks {', '.join(missing)}; install with: {sys.executable or 'python'} -m pip install {install}"
+    python = sys.executable or "python"
+    if externally_managed():  # PEP 668: this Python's pip refuses ("externally-managed-environment")
+        return (f"{here} lacks {', '.join(missing)}; its packages are the system's (PEP 668), so install them from "
+                f"the distribution (Debian: apt install python3-numpy), or make a venv and point the FMU at it: "
+                f"{python} -m venv ENV && ENV/bin/pip install {install}, then NMTF_FMU_PYTHON=ENV/bin/python")
+    return f"{here} lacks {', '.join(missing)}; install with: {python} -m pip install {install}"
+
+
+def externally_managed():
+    """This interpreter's packages are managed by the system (PEP 668's EXTERNALLY-MANAGED marker, outside a venv):
+    its pip refuses to install into it."""
+    import os
+    import sysconfig
+
+    if sys.prefix != getattr(sys, "base_prefix", sys.prefix):
+        return False
+    return os.path.isfile(os.path.join(sysconfig.get_path("stdlib"), "EXTERNALLY-MANAGED"))
 
 
 def libpython():

@@ -163,3 +163,28 @@ def test_the_requirements_line_names_the_python_floor_and_every_requirement() ->
     assert line.startswith(f"runs in CPython >= {slave.MIN_PYTHON[0]}.{slave.MIN_PYTHON[1]} with numpy")
     assert "3.10" in line and all(r in line for r in NmtfController.requirements)
     assert all(f"{r} for {why}" in line for r, why in NmtfController.optional_requirements)
+
+
+def test_a_python_whose_pip_refuses_is_told_of_the_distributions_package_or_a_venv(tmp_path, monkeypatch) -> None:
+    """Issue 31: the advice '/usr/bin/python3 -m pip install ...' fails on Debian 12 (externally-managed-environment,
+    PEP 668). Such a Python is told to use the distribution's package or a venv, and how to point the FMU at it."""
+    from orchestrator.export import python_probe
+
+    needs = tmp_path / "requirements.txt"
+    needs.write_text("nmtf-no-such-package>=1\n")
+    monkeypatch.setattr(python_probe, "externally_managed", lambda: True)
+    said = python_probe.problem(str(needs))
+    assert "PEP 668" in said and "-m venv ENV && ENV/bin/pip install 'nmtf-no-such-package>=1'" in said
+    assert "NMTF_FMU_PYTHON=ENV/bin/python" in said and "apt install" in said
+    monkeypatch.setattr(python_probe, "externally_managed", lambda: False)
+    assert "-m pip install 'nmtf-no-such-package>=1'" in python_probe.problem(str(needs))
+
+
+def test_a_venv_is_never_externally_managed() -> None:
+    import sys
+
+    from orchestrator.export import python_probe
+
+    if sys.prefix == sys.base_prefix:
+        pytest.skip("this test runs where the tests run in a venv (CI's, and the README's)")
+    assert python_probe.externally_managed() is False
