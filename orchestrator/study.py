@@ -149,6 +149,43 @@ def _num(v: Any) -> str:
     return "-" if v is None else f"{v:.4g}"
 
 
+def _optimum_key(s: Scenario, summary: dict[str, Any]) -> str:
+    """What a point's optimum depends on: its move and the swept keys other than the controller's (lambda aside)."""
+    import json
+
+    shared = {k: v for k, v in summary.get("assignment", {}).items()
+              if k == "controller.lam" or not k.startswith("controller.")}
+    return json.dumps([summary.get("move"), shared], sort_keys=True)
+
+
+def best_optima(s: Scenario, summaries: Iterable[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Per optimum (:func:`_optimum_key`), the best one the study's points found: the solver is local, and the
+    points of one move (one per law) may each have settled in another."""
+    best: dict[str, dict[str, Any]] = {}
+    for x in summaries:
+        opt = x.get("optimum") or {}
+        if opt.get("success") and _finite(opt.get("J_opt")) is not None:
+            key = _optimum_key(s, x)
+            if key not in best or opt["J_opt"] < best[key]["J_opt"]:
+                best[key] = opt
+    return best
+
+
+def with_best_optimum(s: Scenario, summary: dict[str, Any], best: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """The point's summary against the best optimum its move has in the study (J_opt, T_opt and the ratios
+    recomputed where another point found a better one)."""
+    opt = summary.get("optimum")
+    b = best.get(_optimum_key(s, summary)) if opt else None
+    if b is None or not b["J_opt"] < opt.get("J_opt", math.inf):
+        return summary
+    m = summary.get("metrics") or {}
+    j, t = _finite(m.get("cost_to_rest")), _finite(m.get("time_to_rest"))
+    better = {**opt, "J_opt": b["J_opt"], "T_opt": b["T_opt"], "N": b.get("N"), "status": b.get("status"),
+              "J_ratio": j / b["J_opt"] if j is not None else math.nan,
+              "T_ratio": t / b["T_opt"] if t is not None else math.nan, "from_another_point": True}
+    return {**summary, "optimum": better}
+
+
 def write_study(out_dir: Path, s: Scenario, summaries: list[dict[str, Any]], replay: str | None = None,
                 extra_figures: Iterable[Path] = ()) -> list[Path]:
     """The table (CSV, and Markdown for small studies), summary.json, the figures and ``report.html`` (its
@@ -158,8 +195,13 @@ def write_study(out_dir: Path, s: Scenario, summaries: list[dict[str, Any]], rep
     from .report import write_report
     from .sweep import iter_summaries, write_table
 
-    def again() -> Iterable[dict[str, Any]]:
+    def read() -> Iterable[dict[str, Any]]:
         return summaries if summaries else iter_summaries(out_dir, s)
+
+    best = best_optima(s, read())
+
+    def again() -> Iterable[dict[str, Any]]:
+        return (with_best_optimum(s, x, best) for x in read())
 
     files = write_table(out_dir, s, again(), markdown=s.n_points() <= MARKDOWN_MAX)
     summary = grouped(s, again())

@@ -25,6 +25,7 @@ from . import scenario as scenarios
 from .metrics import MoveMetrics
 
 GRID = 100  # the optimum's coarse grid (the fine one is 2 GRID), as `nmtf bench`'s default
+BEATEN = 1e-3  # a run cheaper than the optimum by more than this share shows a local optimum: solve from the run
 
 
 def paper_figures(s: scenarios.Scenario) -> dict[str, Any] | None:
@@ -46,7 +47,9 @@ def _shipped(name: str) -> scenarios.Scenario | None:
 def optimum_figures(s: scenarios.Scenario, rec, m: MoveMetrics) -> dict[str, Any] | None:
     """The coupled optimum's J (N m s) and T (s) for this move and their ratios to the run's; None without casadi.
 
-    ``rec`` (a ``master.Recording``) warm-starts the solver on a cache miss."""
+    ``rec`` (a ``master.Recording``) warm-starts the solver on a cache miss, and again where the run costs less than
+    the optimum found so far (the solver is local: warm-started from one law's run it can settle in a worse optimum
+    than another law reaches); the better of the two is kept, so the cache holds the best optimum found."""
     if importlib.util.find_spec("casadi") is None:
         return None
     drive = mapping.plant_drive(s)
@@ -56,8 +59,14 @@ def optimum_figures(s: scenarios.Scenario, rec, m: MoveMetrics) -> dict[str, Any
         try:
             found = json.loads(path.read_text())
         except (OSError, ValueError):
-            found = _solve(s, rec, m)
-            disk_cache.store(path, lambda f: json.dump(found, f))
+            found = None
+        beaten = (found is not None and found["success"] and math.isfinite(m.cost_to_rest)
+                  and m.cost_to_rest < (1.0 - BEATEN) * found["J_opt"])
+        if found is None or beaten:
+            new = _solve(s, rec, m)
+            if found is None or (new["success"] and new["J_opt"] < found["J_opt"]):
+                found = new
+                disk_cache.store(path, lambda f: json.dump(found, f))
     J, T = found["J_opt"], found["T_opt"]
     out = {**found, "J_ratio": m.cost_to_rest / J if math.isfinite(m.cost_to_rest) else math.nan,
            "T_ratio": m.time_to_rest / T if math.isfinite(m.time_to_rest) else math.nan}

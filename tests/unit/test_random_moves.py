@@ -232,3 +232,18 @@ def test_a_lambda_sweep_under_two_laws_draws_one_trade_off_curve_per_law(tmp_pat
               "controller.law=nmtf+": [(10.0, 0.31, 39.0), (100.0, 0.22, 42.0), (1000.0, 0.16, 64.0)]}
     path = tradeoff_figure(tmp_path / "t.png", groups, "lam-law", [(100.0, 0.21, 43.0)])
     assert path.stat().st_size > 10_000
+
+
+def test_every_point_of_a_move_is_judged_against_the_best_optimum_its_study_found(tmp_path) -> None:
+    """The optimum solver is local: warm-started from NMTF's run it settled, on 18 of laws-random-200's moves, in an
+    optimum NMTF+ beat by up to a third. Each point is judged against the best optimum of its move in the study."""
+    s, points = _law_points(tmp_path)
+    points[0]["optimum"] = {"success": True, "J_opt": 100.0, "T_opt": 0.30, "J_ratio": 2.0, "T_ratio": 1.0}
+    points[1]["optimum"] = {"success": True, "J_opt": 60.0, "T_opt": 0.25, "J_ratio": 1.0, "T_ratio": 1.0}
+    best = study.best_optima(s, points)
+    nmtf, plus = (study.with_best_optimum(s, p, best) for p in points[:2])
+    assert nmtf["optimum"]["J_opt"] == plus["optimum"]["J_opt"] == 60.0 and nmtf["optimum"]["T_opt"] == 0.25
+    assert nmtf["optimum"]["J_ratio"] == pytest.approx(points[0]["metrics"]["cost_to_rest"] / 60.0)
+    assert nmtf["optimum"]["from_another_point"] and plus is points[1]  # the best one's own point is unchanged
+    other = study.with_best_optimum(s, points[2], best)  # another move: its own optimum
+    assert other is points[2]

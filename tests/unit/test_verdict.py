@@ -55,3 +55,30 @@ def test_without_casadi_the_verdict_says_how_to_get_the_optimum(monkeypatch):
     _, m = _record(s)
     text = "\n".join(verdict.lines(m, verdict.paper_figures(s), None))
     assert "pip install -e \".[optimal]\"" in text and "paper (Table IV)" in text and "0.19 s" in text
+
+
+def test_a_run_cheaper_than_the_cached_optimum_solves_it_again_and_keeps_the_better(tmp_path, monkeypatch) -> None:
+    """The cache holds the best optimum found: a run that beats it shows a local optimum, and the move is solved
+    again warm-started from that run."""
+    pytest.importorskip("casadi", reason="the optimum needs the 'optimal' extra (CI installs it)")
+    from types import SimpleNamespace
+
+    from orchestrator import scenario, verdict
+
+    monkeypatch.setenv("PUMA_NMTF_CACHE", str(tmp_path))
+    s = scenario.load("case-ii")
+    solves = []
+
+    def solve(_s, _rec, m):
+        solves.append(m.cost_to_rest)
+        return {"J_opt": 0.9 * m.cost_to_rest, "T_opt": 0.2, "N": 200, "success": True, "status": "ok"}
+
+    monkeypatch.setattr(verdict, "_solve", solve)
+    run = SimpleNamespace(t=None)
+    first = verdict.optimum_figures(s, run, SimpleNamespace(cost_to_rest=100.0, time_to_rest=0.3))
+    again = verdict.optimum_figures(s, run, SimpleNamespace(cost_to_rest=95.0, time_to_rest=0.3))  # not cheaper
+    cheaper = verdict.optimum_figures(s, run, SimpleNamespace(cost_to_rest=70.0, time_to_rest=0.3))
+    later = verdict.optimum_figures(s, run, SimpleNamespace(cost_to_rest=100.0, time_to_rest=0.3))
+    assert solves == [100.0, 70.0]
+    assert first["J_opt"] == again["J_opt"] == 90.0 and cheaper["J_opt"] == later["J_opt"] == 63.0
+    assert later["J_ratio"] == pytest.approx(100.0 / 63.0)
