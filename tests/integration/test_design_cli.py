@@ -100,7 +100,7 @@ def test_sweep_shows_the_refused_point(fmus, tmp_path, capsys):
     assert "error: controller.sample_period=0.005" not in err
     lines = (tmp_path / "out" / "upright-20ms_table.md").read_text().splitlines()
     assert lines[0].startswith("## upright-20ms: ") and lines[2].startswith("Fixed: controller.lam=")
-    rows = [line for line in lines if line.startswith("| controller.")]
+    rows = [line for line in lines if line.startswith(("| 0 | controller.", "| 1 | controller."))]
     assert "PI check failed" not in rows[0] and "PI check failed" in rows[1]
 
 
