@@ -95,9 +95,24 @@ def lagged(u_a: Vec3, u: Vec3, time_constant: Vec3, h: float) -> tuple[Vec3, Vec
     return (end[0], end[1], end[2]), (mean[0], mean[1], mean[2])
 
 
+def with_armature(d: dynamics.Sym3, armature: Vec3) -> dynamics.Sym3:
+    """D + diag(J_m), upper triangles (any number type)."""
+    return d[0] + armature[0], d[1], d[2], d[3] + armature[1], d[4], d[5] + armature[2]
+
+
 def _full(d: dynamics.Sym3, armature: Vec3) -> list[list[float]]:
-    d11, d12, d13, d22, d23, d33 = d
-    return [[d11 + armature[0], d12, d13], [d12, d22 + armature[1], d23], [d13, d23, d33 + armature[2]]]
+    d11, d12, d13, d22, d23, d33 = with_armature(d, armature)
+    return [[d11, d12, d13], [d12, d22, d23], [d13, d23, d33]]
+
+
+def _rk4(rate, x, h: float) -> list:
+    """The classical Runge-Kutta combination of ``rate(state)`` over h from x (the drive's substeps, exact or
+    smoothed; the rigid arm's own RK4 is ``dynamics.rk4_step``, written out for its hot path)."""
+    k1 = rate(x)
+    k2 = rate(tuple(x[i] + 0.5 * h * k1[i] for i in range(6)))
+    k3 = rate(tuple(x[i] + 0.5 * h * k2[i] for i in range(6)))
+    k4 = rate(tuple(x[i] + h * k3[i] for i in range(6)))
+    return [x[i] + h / 6.0 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]) for i in range(6)]
 
 
 def accelerations(model: dynamics.ArmModel, drive: Drive, x: State, tau: Vec3, signs: Vec3,
@@ -148,11 +163,7 @@ def substep(model: dynamics.ArmModel, drive: Drive, x: State, tau: Vec3, h: floa
         a, _ = accelerations(model, drive, s, tau, signs, stuck)
         return (s[3], s[4], s[5], a[0], a[1], a[2])
 
-    k1 = rate(x)
-    k2 = rate(tuple(x[i] + 0.5 * h * k1[i] for i in range(6)))  # type: ignore[arg-type]
-    k3 = rate(tuple(x[i] + 0.5 * h * k2[i] for i in range(6)))  # type: ignore[arg-type]
-    k4 = rate(tuple(x[i] + h * k3[i] for i in range(6)))  # type: ignore[arg-type]
-    out = [x[i] + h / 6.0 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]) for i in range(6)]
+    out = _rk4(rate, x, h)
     for j in range(3):
         if j in stuck:
             out[3 + j] = 0.0  # held exactly (RK4 of q'' = 0 from rest)
@@ -221,8 +232,7 @@ def smooth_acceleration(model: dynamics.ArmModel, drive: Drive, x, tau, tanh=mat
     (``tanh`` and ``mass_and_bias`` given for it: CasADi's and ``rebound``'s for symbols). Away from rest
     (|q'| >> eps) it is the plant's slipping motion; below eps the Coulomb torque fades to 0 instead of sticking."""
     d, f = mass_and_bias(model, x[:3], x[3:])
-    jm = drive.armature
-    inv = dynamics.invert_symmetric((d[0] + jm[0], d[1], d[2], d[3] + jm[1], d[4], d[5] + jm[2]))
+    inv = dynamics.invert_symmetric(with_armature(d, drive.armature))
     net = tuple(tau[j] - f[j] - drive.viscous[j] * x[3 + j] - drive.coulomb[j] * tanh(x[3 + j] / eps)
                 for j in range(3))
     return dynamics._matvec(inv, net)
@@ -236,11 +246,7 @@ def smooth_rk4_step(model: dynamics.ArmModel, drive: Drive, x, tau, h, tanh=math
         a = smooth_acceleration(model, drive, s, tau, tanh, mass_and_bias)
         return (s[3], s[4], s[5], a[0], a[1], a[2])
 
-    k1 = rate(x)
-    k2 = rate(tuple(x[i] + 0.5 * h * k1[i] for i in range(6)))
-    k3 = rate(tuple(x[i] + 0.5 * h * k2[i] for i in range(6)))
-    k4 = rate(tuple(x[i] + h * k3[i] for i in range(6)))
-    return tuple(x[i] + h / 6.0 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]) for i in range(6))
+    return tuple(_rk4(rate, x, h))
 
 
 def smooth_inverse_dynamics(model: dynamics.ArmModel, drive: Drive, q, qd, qdd, tanh=math.tanh,
@@ -248,9 +254,7 @@ def smooth_inverse_dynamics(model: dynamics.ArmModel, drive: Drive, q, qd, qdd, 
     """The torque that gives q'' at (q, q') on :func:`smooth_acceleration`'s arm:
     (D + diag(J_m)) q'' + h + g + b q' + F tanh(q' / eps)."""
     d, f = mass_and_bias(model, q, qd)
-    jm = drive.armature
-    m = (d[0] + jm[0], d[1], d[2], d[3] + jm[1], d[4], d[5] + jm[2])
-    a = dynamics._matvec(m, qdd)
+    a = dynamics._matvec(with_armature(d, drive.armature), qdd)
     return tuple(a[j] + f[j] + drive.viscous[j] * qd[j] + drive.coulomb[j] * tanh(qd[j] / eps) for j in range(3))
 
 
@@ -263,11 +267,9 @@ def smoothed(drive: Drive):
     if drive.rigid:
         return dynamics
 
-    def inverse_mass_matrix(model: dynamics.ArmModel, q):
-        d, jm = dynamics.mass_matrix(model, q), drive.armature
-        return dynamics.invert_symmetric((d[0] + jm[0], d[1], d[2], d[3] + jm[1], d[4], d[5] + jm[2]))
-
     return types.SimpleNamespace(
         rk4_step=lambda model, x, u, h: smooth_rk4_step(model, drive, x, u, h),
         inverse_dynamics=lambda model, q, qd, qdd: smooth_inverse_dynamics(model, drive, q, qd, qdd),
-        inverse_mass_matrix=inverse_mass_matrix, gravity=dynamics.gravity)
+        inverse_mass_matrix=lambda model, q: dynamics.invert_symmetric(
+            with_armature(dynamics.mass_matrix(model, q), drive.armature)),
+        gravity=dynamics.gravity)

@@ -37,8 +37,8 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from puma_plant import actuator, dynamics
 from puma_plant import drive as drives
-from puma_plant import dynamics
 from puma_plant.params import Puma600
 from puma_plant.rebound import casadi_dynamics
 
@@ -204,7 +204,7 @@ def replay(sol: Solution, max_step: float = PLANT_MAX_STEP, hold: float = 0.2, h
             ts.append((k * n_sub + i) * dt)
             xs.append(x)
             us.append(uk)
-            x, u_a = _advance(model, p.drive, x, u_a, uk, dt, dt)
+            x, u_a = actuator.advance(model, x, uk, 0.0, dt, dt, drive=p.drive, u_a=u_a)
     err = max(abs(x[j] - p.qf[j]) for j in range(3))
     speed = max(abs(v) for v in x[3:])
     g_f = dynamics.gravity(model, p.qf)
@@ -212,16 +212,9 @@ def replay(sol: Solution, max_step: float = PLANT_MAX_STEP, hold: float = 0.2, h
         ts.append(sol.T + i * hold_step)
         xs.append(x)
         us.append(g_f)
-        x, u_a = _advance(model, p.drive, x, u_a, g_f, hold_step, max_step)
+        x, u_a = actuator.advance(model, x, g_f, 0.0, hold_step, max_step, drive=p.drive, u_a=u_a)
     xa = np.array(xs)
     return Replay(np.array(ts), xa[:, :3], xa[:, 3:], np.array(us), math.degrees(err), math.degrees(speed))
-
-
-def _advance(model: dynamics.ArmModel, drive: drives.Drive, x, u_a, u, h: float, max_step: float):
-    """The plant's state (and applied torque) after h under u: the rigid links', or with the plant's drives."""
-    if drive.ideal_dynamics:
-        return dynamics.integrate(model, x, u, h, max_step), u
-    return drives.advance(model, drive, x, u_a, u, (0.0, 0.0, 0.0), h, max_step)
 
 
 @dataclass(frozen=True)
