@@ -139,12 +139,10 @@ def _scenario_arg(p: argparse.ArgumentParser) -> None:
                    "(plant.payload_mass=2.25, move.q_target_deg=[0,-60,200], controller.variant=paper)")
 
 
-RANDOM_KEYS = ("move.q0_deg", "move.q_target_deg", "plant.payload_mass", "controller.model_payload_mass")  # what a
-# [random] study draws for every point
-
-
 def _no_overridden_sets(s, sets) -> None:
     """ValueError where a --set names a key the study sets at every point (it would change nothing)."""
+    from .scenario import RANDOM_KEYS
+
     swept = set(s.sweep) | (set(RANDOM_KEYS) if s.random is not None else set())
     for item in sets:
         key = item.partition("=")[0].strip()

@@ -51,11 +51,9 @@ def model_drive(s: Scenario) -> Drive:
     """The friction and armature NMTF+'s model knows: its model preset's, with every item the scenario sets in its
     place (the preset's lag and encoders are the plant's business: the model has none)."""
     c = s.controller
-    base = load_drive_preset(c.model_preset)
     given = {"viscous": c.model_viscous, "coulomb": c.model_coulomb, "armature": c.model_armature}
-    known = {k: v for k, v in given.items() if v is not None}
-    return Drive(viscous=known.get("viscous", base.viscous), coulomb=known.get("coulomb", base.coulomb),
-                 armature=known.get("armature", base.armature))
+    known = replace(load_drive_preset(c.model_preset), **{k: v for k, v in given.items() if v is not None})
+    return Drive(viscous=known.viscous, coulomb=known.coulomb, armature=known.armature)
 
 
 def rest_counts(s: Scenario) -> Vec3 | None:

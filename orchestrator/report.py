@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from . import results
-from .scenario import Scenario, point_label
+from .scenario import Scenario
 
 WORST = 5  # points listed per group
 PACKAGES = ("puma-nmtf", "numpy", "fmpy", "pythonfmu", "casadi", "matplotlib", "distributed")
@@ -40,18 +40,14 @@ def _image(path: Path) -> str:
     return f'<figure><img alt="{html.escape(path.name)}" src="data:image/png;base64,{data}"></figure>'
 
 
-def _num(v: Any) -> str:
-    return "-" if not isinstance(v, int | float) or v != v else f"{v:.4g}"
-
-
 def worst_points(s: Scenario, summaries: Iterable[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
     """Per group, the ``WORST`` points by J/J_opt (by J where no optimum was solved; points that failed or never
     came to rest first)."""
-    from .study import group_of
+    from .study import group_label
 
     groups: dict[str, list[dict[str, Any]]] = {}
     for i, x in enumerate(summaries):
-        groups.setdefault(point_label(group_of(s, x)) or s.name, []).append({**x, "index": x.get("index", i)})
+        groups.setdefault(group_label(s, x), []).append({**x, "index": x.get("index", i)})
 
     def badness(x: dict[str, Any]) -> tuple[int, float]:
         m, opt = x.get("metrics") or {}, x.get("optimum") or {}
@@ -82,7 +78,7 @@ def write_report(out_dir: Path, s: Scenario, summary: dict[str, Any], summaries:
     """``out_dir/report.html`` for the study ``s``; ``replay`` is the command that names the study (``nmtf run
     <scenario> [--set ...]``), to which ``--point N`` replays a point."""
     from .study import comparison_rows
-    from .sweep import fixed_settings
+    from .sweep import fixed_settings, fmt
 
     header, rows = comparison_rows(summary)
     parts = [f"<h1>{html.escape(s.name)}</h1><p>{html.escape(s.description)}</p>",
@@ -95,8 +91,8 @@ def write_report(out_dir: Path, s: Scenario, summary: dict[str, Any], summaries:
         table_rows = []
         for x in points:
             m, opt, mv = x.get("metrics") or {}, x.get("optimum") or {}, x.get("move") or {}
-            table_rows.append([x["index"], x.get("label", ""), _num(mv.get("size_deg")), _num(opt.get("J_ratio")),
-                               _num(m.get("cost_to_rest")), _num(m.get("time_to_rest")), x.get("error") or "",
+            table_rows.append([x["index"], x.get("label", ""), fmt(mv.get("size_deg")), fmt(opt.get("J_ratio")),
+                               fmt(m.get("cost_to_rest")), fmt(m.get("time_to_rest")), x.get("error") or "",
                                f"{replay} --point {x['index']}"])
         parts += [f"<h3>{html.escape(label)}</h3>",
                   _table(["#", "point", "move (deg)", "J/J_opt", "J (N m s)", "time to rest (s)", "error",

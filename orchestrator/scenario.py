@@ -160,6 +160,10 @@ class Scenario:
         return list(self.iter_points())
 
 
+RANDOM_KEYS = ("move.q0_deg", "move.q_target_deg", "plant.payload_mass", "controller.model_payload_mass")  # what
+# each random move sets (_with_move): a study's [random] owns these keys
+
+
 def _with_move(s: Scenario, m: random_moves.DrawnMove) -> Scenario:
     """``s`` moving as random move ``m``: its start, target and payload (carried, and known to the controller)."""
     return replace(s, move=Move(q0=m.q0, q_target=m.q_target),

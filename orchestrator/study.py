@@ -95,6 +95,12 @@ def group_of(s: Scenario, summary: dict[str, Any]) -> dict[str, Any]:
     return {k: summary["assignment"][k] for k in s.sweep}
 
 
+def group_label(s: Scenario, summary: dict[str, Any]) -> str:
+    """:func:`group_of` as the label the summary, figures and report show (the study's name for a study that
+    sweeps nothing)."""
+    return point_label(group_of(s, summary)) or s.name
+
+
 def grouped(s: Scenario, summaries: Iterable[dict[str, Any]]) -> dict[str, Any]:
     """summary.json: for a study that sweeps keys, the totals and one entry per group (per combination of the swept
     keys' values, in the sweep's order), pooled distributions left out (a median over two laws describes neither);
@@ -104,10 +110,9 @@ def grouped(s: Scenario, summaries: Iterable[dict[str, Any]]) -> dict[str, Any]:
     tallies: dict[str, tuple[dict[str, Any], _Tally]] = {}
     total = _Tally()
     for x in summaries:
-        group = group_of(s, x)
-        label = point_label(group)
+        label = group_label(s, x)
         if label not in tallies:
-            tallies[label] = (group, _Tally())
+            tallies[label] = (group_of(s, x), _Tally())
         tallies[label][1].add(x)
         total.add(x)
     order = [point_label(dict(zip(s.sweep, combo, strict=True)))
@@ -121,6 +126,8 @@ def grouped(s: Scenario, summaries: Iterable[dict[str, Any]]) -> dict[str, Any]:
 def comparison_rows(summary: dict[str, Any]) -> tuple[list[str], list[list[str]]]:
     """The study's comparison (its end's first words): per group the points at rest, then the median, p90 and
     worst of J/J_opt (where the optimum was solved), time to rest and fuel."""
+    from .sweep import fmt
+
     groups = summary.get("groups") or [{"label": "all points", **summary}]
     with_opt = any("against_the_optimum" in g for g in groups)
     header = ["group", "at rest", *(["J/J_opt median", "p90", "worst"] if with_opt else []),
@@ -128,7 +135,7 @@ def comparison_rows(summary: dict[str, Any]) -> tuple[list[str], list[list[str]]
 
     def three(d: dict[str, Any] | None) -> list[str]:
         d = d or {}
-        return [_num(d.get(k)) for k in ("median", "p90", "worst")]
+        return [fmt(d.get(k)) for k in ("median", "p90", "worst")]
 
     rows = []
     for g in groups:
@@ -143,10 +150,6 @@ def comparison_lines(summary: dict[str, Any]) -> list[str]:
     header, rows = comparison_rows(summary)
     widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
     return ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip() for r in [header, *rows]]
-
-
-def _num(v: Any) -> str:
-    return "-" if v is None else f"{v:.4g}"
 
 
 def _optimum_key(s: Scenario, summary: dict[str, Any]) -> str:
@@ -178,11 +181,12 @@ def with_best_optimum(s: Scenario, summary: dict[str, Any], best: dict[str, dict
     b = best.get(_optimum_key(s, summary)) if opt else None
     if b is None or not b["J_opt"] < opt.get("J_opt", math.inf):
         return summary
+    from .verdict import ratios
+
     m = summary.get("metrics") or {}
-    j, t = _finite(m.get("cost_to_rest")), _finite(m.get("time_to_rest"))
     better = {**opt, "J_opt": b["J_opt"], "T_opt": b["T_opt"], "N": b.get("N"), "status": b.get("status"),
-              "J_ratio": j / b["J_opt"] if j is not None else math.nan,
-              "T_ratio": t / b["T_opt"] if t is not None else math.nan, "from_another_point": True}
+              **ratios(b, _finite(m.get("cost_to_rest")), _finite(m.get("time_to_rest"))),
+              "from_another_point": True}
     return {**summary, "optimum": better}
 
 
@@ -224,8 +228,7 @@ def _figures(out_dir: Path, s: Scenario, summaries: Iterable[dict[str, Any]]) ->
         t.append(_finite(m.get("time_to_rest")) or math.nan)
         j.append(_finite(m.get("cost_to_rest")) or math.nan)
         fuel.append(_finite(m.get("fuel_to_rest")) or math.nan)
-        label = point_label(group_of(s, x)) or s.name
-        g = groups.setdefault(label, {"J": [], "ratio": [], "time": [], "size": [], "index": []})
+        g = groups.setdefault(group_label(s, x), {"J": [], "ratio": [], "time": [], "size": [], "index": []})
         g["J"].append(j[-1])
         g["time"].append(t[-1])
         g["ratio"].append(_finite((x.get("optimum") or {}).get("J_ratio")) or math.nan)

@@ -29,7 +29,7 @@ from . import results
 from .batching import BatchSizer
 from .cosim.fmu_cache import FmuCache
 from .engines import StudyFolder, run_batch, write_files
-from .scenario import Scenario, point_label
+from .scenario import RANDOM_KEYS, Scenario, point_label
 
 ProgressFn = Callable[[int, int, str], None]  # (done, total, label)
 
@@ -389,7 +389,8 @@ TABLE_COLUMNS = (
 )
 
 
-def _fmt(v: Any) -> str:
+def fmt(v: Any) -> str:
+    """A table cell: a float to 4 significant digits, "-" for none or not finite."""
     if v is None or (isinstance(v, float) and not math.isfinite(v)):
         return "-"
     return f"{v:.4g}" if isinstance(v, float) else str(v)
@@ -418,7 +419,6 @@ def table_row(s: dict[str, Any], index: int) -> list[Any]:
 
 FIXED = ("controller.lam", "controller.sample_period", "controller.eta", "controller.variant", "controller.law",
          "controller.model_payload_mass", "plant.payload_mass", "run.coupling")  # shown above a sweep's table
-RANDOM_SET = ("controller.model_payload_mass", "plant.payload_mass")  # what each random move sets (and the move)
 
 
 def fixed_settings(s: Scenario) -> str:
@@ -426,7 +426,7 @@ def fixed_settings(s: Scenario) -> str:
     one the random moves set (their payloads are named instead)."""
     values: dict[str, Any] = {}
     for key in FIXED:
-        if key not in s.sweep and not (s.random is not None and key in RANDOM_SET):
+        if key not in s.sweep and not (s.random is not None and key in RANDOM_KEYS):
             table, _, name = key.partition(".")
             values[key] = getattr(getattr(s, table), name)
     line = point_label(values)
@@ -487,7 +487,7 @@ def write_markdown_csv(out_dir: Path, stem: str, header: list[str], rows: Iterab
         for r in rows:
             w.writerow(["" if v is None else v for v in r])
             if markdown:
-                lines.append("| " + " | ".join(_fmt(v) for v in r) + " |")
+                lines.append("| " + " | ".join(fmt(v) for v in r) + " |")
     if not markdown:
         return [csv_path]
     with results.atomic(md_path) as f:

@@ -67,15 +67,20 @@ def optimum_figures(s: scenarios.Scenario, rec, m: MoveMetrics) -> dict[str, Any
             if found is None or (new["success"] and new["J_opt"] < found["J_opt"]):
                 found = new
                 disk_cache.store(path, lambda f: json.dump(found, f))
-    J, T = found["J_opt"], found["T_opt"]
-    out = {**found, "J_ratio": m.cost_to_rest / J if math.isfinite(m.cost_to_rest) else math.nan,
-           "T_ratio": m.time_to_rest / T if math.isfinite(m.time_to_rest) else math.nan}
+    out = {**found, **ratios(found, m.cost_to_rest, m.time_to_rest)}
     if s.disturbed:
         out["hindsight"] = hindsight_figures(s, rec, m)
-    drive = mapping.plant_drive(s)
     out["rigid_plant"] = drive.ideal_dynamics
     out["lag_ignored"] = drive.time_constant != (0.0, 0.0, 0.0)
     return out
+
+
+def ratios(optimum: dict[str, Any], cost_to_rest: float | None, time_to_rest: float | None) -> dict[str, float]:
+    """A run's J / J_opt and T to rest / T_opt against ``optimum`` (NaN where the run has no such figure)."""
+    def ratio(v: float | None, ref: float) -> float:
+        return v / ref if v is not None and math.isfinite(v) else math.nan
+
+    return {"J_ratio": ratio(cost_to_rest, optimum["J_opt"]), "T_ratio": ratio(time_to_rest, optimum["T_opt"])}
 
 
 def hindsight_figures(s: scenarios.Scenario, rec, m: MoveMetrics) -> dict[str, Any]:
