@@ -3,38 +3,17 @@ chromium, driven through its chromedriver by selenium) with no console error and
 
 from __future__ import annotations
 
-import math
 import shutil
-from pathlib import Path
 
 import pytest
 
-from orchestrator import scenario, study, sweep
+from orchestrator import study
 
 CHROMIUM, DRIVER = shutil.which("chromium"), shutil.which("chromedriver")
 
 
-def _study(tmp_path: Path) -> tuple[scenario.Scenario, list[dict]]:
-    path = tmp_path / "laws.toml"
-    path.write_text('name = "laws"\ndescription = "NMTF against NMTF+"\n[random]\nmoves = 5\nseed = 1\n'
-                    'payload_mass = [0.0, 2.25]\n[sweep]\n"controller.law" = ["nmtf", "nmtf+"]\n')
-    s = scenario.load(path)
-    points = []
-    for i, (a, p) in enumerate(s.iter_points()):
-        plus = a["controller.law"] == "nmtf+"
-        t, j = (0.3 + 0.01 * i, 70.0 + i) if plus else (0.5 + 0.01 * i, 200.0 + 3 * i)
-        rest = math.nan if i == 4 else t  # one point that never came to rest
-        points.append({"index": i, "assignment": a, "label": scenario.point_label(a), "error": None,
-                       "move": sweep.move_of(p), "optimum": {"J_opt": 65.0, "T_opt": 0.25, "J_ratio": j / 65.0,
-                                                             "T_ratio": t / 0.25},
-                       "metrics": {"time_to_rest": rest, "cost_to_rest": j, "fuel_to_rest": j - 100 * t,
-                                   "overshoot_pct": [1.0, 2.0, 3.0], "settling_time_2pct": t - 0.05,
-                                   "settling_time_half_deg": t - 0.02, "peak_torque_ratio": [1.0, 0.8, 0.5]}})
-    return s, points
-
-
-def test_the_report_holds_the_comparison_the_worst_points_and_their_replay_commands(tmp_path) -> None:
-    s, points = _study(tmp_path)
+def test_the_report_holds_the_comparison_the_worst_points_and_their_replay_commands(law_study, tmp_path) -> None:
+    s, points = law_study(5, (0.0, 2.25), never_at_rest=(4,))
     files = study.write_study(tmp_path, s, points, "nmtf run laws.toml")
     page = (tmp_path / "report.html").read_text()
     assert tmp_path / "report.html" in files
@@ -46,11 +25,11 @@ def test_the_report_holds_the_comparison_the_worst_points_and_their_replay_comma
 
 @pytest.mark.skipif(not (CHROMIUM and DRIVER), reason="needs Debian's chromium and chromium-driver (apt-get "
                     "install chromium chromium-driver; .ci/run installs them)")
-def test_the_report_loads_in_headless_chromium_with_no_console_error_and_every_image(tmp_path) -> None:
+def test_the_report_loads_in_headless_chromium_with_no_console_error_and_every_image(law_study, tmp_path) -> None:
     from selenium import webdriver
     from selenium.webdriver.chrome.service import Service
 
-    s, points = _study(tmp_path)
+    s, points = law_study(5, (0.0, 2.25), never_at_rest=(4,))
     study.write_study(tmp_path, s, points, "nmtf run laws.toml")
     options = webdriver.ChromeOptions()
     options.binary_location = CHROMIUM

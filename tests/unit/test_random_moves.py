@@ -183,26 +183,9 @@ def test_progress_keeps_moving_while_no_point_finishes(monkeypatch) -> None:
     assert len(out.getvalue().splitlines()) == quiet  # closed: nothing more
 
 
-def _law_points(tmp_path) -> tuple[scenario.Scenario, list[dict]]:
-    path = tmp_path / "laws.toml"
-    path.write_text('name = "laws"\ndescription = "x"\n[random]\nmoves = 4\nseed = 1\n'
-                    '[sweep]\n"controller.law" = ["nmtf", "nmtf+"]\n')
-    s = scenario.load(path)
-    points = []
-    for i, (a, p) in enumerate(s.iter_points()):
-        plus = a["controller.law"] == "nmtf+"
-        t, j = (0.3 + 0.01 * i, 70.0 + i) if plus else (0.5 + 0.01 * i, 200.0 + 3 * i)
-        points.append({"index": i, "assignment": a, "label": scenario.point_label(a), "error": None,
-                       "move": sweep.move_of(p), "optimum": {"J_ratio": j / 65.0, "T_ratio": t / 0.25},
-                       "metrics": {"time_to_rest": t, "cost_to_rest": j, "fuel_to_rest": j - 100 * t,
-                                   "overshoot_pct": [1.0, 2.0, 3.0], "settling_time_2pct": t - 0.05,
-                                   "settling_time_half_deg": t - 0.02, "peak_torque_ratio": [1.0, 0.8, 0.5]}})
-    return s, points
-
-
-def test_a_study_that_sweeps_the_law_is_summarised_per_law_not_pooled(tmp_path) -> None:
+def test_a_study_that_sweeps_the_law_is_summarised_per_law_not_pooled(law_study) -> None:
     """Issue 29: a pooled median of NMTF and NMTF+ (about 2.7 and 1.0) described neither."""
-    s, points = _law_points(tmp_path)
+    s, points = law_study(4)
     got = study.grouped(s, points)
     assert (got["points"], got["grouped_by"]) == (8, ["controller.law"]) and "metrics" not in got
     assert [g["label"] for g in got["groups"]] == ["controller.law=nmtf", "controller.law=nmtf+"]
@@ -217,8 +200,8 @@ def test_a_study_that_sweeps_the_law_is_summarised_per_law_not_pooled(tmp_path) 
     assert study.grouped(replace(s, sweep={}), points)["metrics"]["time_to_rest"]["count"] == 8  # no sweep: pooled
 
 
-def test_a_study_draws_per_group_cdfs_and_the_ratio_against_the_move_size(tmp_path) -> None:
-    s, points = _law_points(tmp_path)
+def test_a_study_draws_per_group_cdfs_and_the_ratio_against_the_move_size(law_study, tmp_path) -> None:
+    s, points = law_study(4)
     files = study.write_study(tmp_path, s, points)
     names = {p.name for p in files}
     assert {"laws_cdf.png", "laws_scatter.png", "laws_distribution.png", "summary.json"} <= names
@@ -234,10 +217,10 @@ def test_a_lambda_sweep_under_two_laws_draws_one_trade_off_curve_per_law(tmp_pat
     assert path.stat().st_size > 10_000
 
 
-def test_every_point_of_a_move_is_judged_against_the_best_optimum_its_study_found(tmp_path) -> None:
+def test_every_point_of_a_move_is_judged_against_the_best_optimum_its_study_found(law_study) -> None:
     """The optimum solver is local: warm-started from NMTF's run it settled, on 18 of laws-random-200's moves, in an
     optimum NMTF+ beat by up to a third. Each point is judged against the best optimum of its move in the study."""
-    s, points = _law_points(tmp_path)
+    s, points = law_study(4)
     points[0]["optimum"] = {"success": True, "J_opt": 100.0, "T_opt": 0.30, "J_ratio": 2.0, "T_ratio": 1.0}
     points[1]["optimum"] = {"success": True, "J_opt": 60.0, "T_opt": 0.25, "J_ratio": 1.0, "T_ratio": 1.0}
     best = study.best_optima(s, points)
