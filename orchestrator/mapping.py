@@ -14,8 +14,7 @@ from typing import Any
 from nmtf_controller import nmtf, plus, switching
 from nmtf_controller.pi import PIGains
 from nmtf_controller.pi_loop import COUPLINGS
-from puma_plant.drive import VELOCITY_OUTPUTS, Drive
-from puma_plant.params import Puma600, load_drive_preset, load_puma600
+from puma_plant.params import VELOCITY_OUTPUTS, Drive, Puma600, load_drive_preset, load_puma600
 
 from .scenario import Scenario
 

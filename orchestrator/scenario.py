@@ -21,9 +21,8 @@ from nmtf_controller import switching
 from nmtf_controller.nmtf import MIN_SAMPLE_PERIOD
 from nmtf_controller.pi_loop import COUPLINGS
 from puma_plant.actuator import NO_FAULT, NO_PULSE, ActuatorFault, TorquePulse
-from puma_plant.drive import VELOCITY_OUTPUTS
 from puma_plant.dynamics import MIN_STEP
-from puma_plant.params import DRIVE_PRESETS, load_puma600
+from puma_plant.params import DRIVE_PRESETS, VELOCITY_OUTPUTS, load_puma600
 
 from . import random_moves
 from .cosim import INITIAL_INPUTS

@@ -23,9 +23,8 @@ from nmtf_fmi import (
     fmi_index,
     fmi_name,
 )
-from puma_plant import drive
 from puma_plant.dynamics import ArmModel, gravity
-from puma_plant.params import load_puma600
+from puma_plant.params import Drive, load_puma600
 
 import nmtf_controller
 from nmtf_controller import nmtf, pi, pi_design, pi_loop, plan, plus, switching
@@ -267,7 +266,7 @@ class NmtfController(TableSlave):
                         "_cfg", "_pcfg", "_state", "_origin")
     derived_attributes = ("_model", "_p_final", "_plus")
     state_classes = (nmtf.ControllerConfig, nmtf.NmtfState, pi.PIGains, plus.PlusConfig, plus.PlusState,
-                     plan.Plan, drive.Drive)
+                     plan.Plan, Drive)
 
     def __init__(self, **kwargs: object) -> None:
         super().__init__(**kwargs)
@@ -403,9 +402,9 @@ class NmtfController(TableSlave):
             self._model = ArmModel.from_params(PARAMS.with_payload(self._payload_mass, self._payload_offset))
         return self._model
 
-    def model_drive(self) -> drive.Drive:
+    def model_drive(self) -> Drive:
         """The friction and armature NMTF+'s model knows (``model.friction.*``, ``model.armature``)."""
-        return drive.Drive(viscous=_vec(self._model_friction_viscous), coulomb=_vec(self._model_friction_coulomb),
+        return Drive(viscous=_vec(self._model_friction_viscous), coulomb=_vec(self._model_friction_coulomb),
                            armature=_vec(self._model_armature))
 
     def plus_context(self) -> plus.PlusContext:

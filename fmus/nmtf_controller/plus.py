@@ -54,7 +54,7 @@ from typing import Any
 
 from puma_plant import drive as drives
 from puma_plant import dynamics
-from puma_plant.params import Puma600
+from puma_plant.params import IDEAL, Drive, Puma600
 
 from . import nmtf
 from . import plan as nlp
@@ -86,7 +86,7 @@ class PlusConfig:
     stale_tolerance: float = 0.01  # re-plan at once when the prediction's error is worth this share of the plan's J
     distrust_after: int = 3  # surprises in a row, each at the first sample of the plan the one before asked for, after
     # which the model is not trusted for the rest of the move: the paper's law finishes it
-    model_drive: drives.Drive = drives.IDEAL  # the friction and armature the model knows (a drive's lag, encoders and
+    model_drive: Drive = IDEAL  # the friction and armature the model knows (a drive's lag, encoders and
     # velocity output are not modelled; the plans use the drive's smoothed Coulomb sign, puma_plant.drive)
 
 

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 from . import drive as drives
 from . import dynamics
+from .params import IDEAL, Drive
 
 Vec3 = tuple[float, float, float]
 NO_TORQUE: Vec3 = (0.0, 0.0, 0.0)
@@ -88,7 +89,7 @@ def pieces(fault: ActuatorFault, t: float, h: float) -> list[tuple[float, float]
 
 
 def advance(model: dynamics.ArmModel, x: tuple[float, ...], u: Vec3, t: float, h: float, max_step: float,
-            fault: ActuatorFault = NO_FAULT, tau_ext: Vec3 = NO_TORQUE, drive: drives.Drive = drives.IDEAL,
+            fault: ActuatorFault = NO_FAULT, tau_ext: Vec3 = NO_TORQUE, drive: Drive = IDEAL,
             u_a: Vec3 = NO_TORQUE) -> tuple[tuple[float, ...], Vec3]:
     """Integrate the state over [t, t + h] under the saturated command u, the fault, tau_ext and the drive's
     friction, armature and actuator lag (``drive.advance``; ``u_a``: the applied torque at t, the lag's state).

@@ -33,51 +33,9 @@ backward difference of the quantised angle over the communication step as the ve
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 from . import dynamics
-
-Vec3 = tuple[float, float, float]
-State = tuple[float, float, float, float, float, float]
-ZERO: Vec3 = (0.0, 0.0, 0.0)
-VELOCITY_OUTPUTS = ("exact", "difference")  # the plant FMU's velocity_output, codes 0 and 1
-
-
-@dataclass(frozen=True, slots=True)
-class Drive:
-    """The drives of joints 1-3 (SI, link side); every item 0 is the ideal drive."""
-
-    viscous: Vec3 = ZERO  # N m s/rad
-    coulomb: Vec3 = ZERO  # N m, also the breakaway level
-    armature: Vec3 = ZERO  # kg m^2, motor inertia reflected through the gears
-    time_constant: Vec3 = ZERO  # s, first-order lag from the command to the applied torque
-    resolution: Vec3 = ZERO  # rad, the encoders' count (0: exact angles)
-    velocity_output: str = "exact"  # or "difference": q' reported as the backward difference of the quantised q
-
-    def __post_init__(self) -> None:
-        for name in ("viscous", "coulomb", "armature", "time_constant", "resolution"):
-            values = getattr(self, name)
-            if len(values) != 3 or not all(math.isfinite(v) and v >= 0.0 for v in values):
-                raise ValueError(f"{name} = {values!r} must be three finite values >= 0")
-        if self.velocity_output not in VELOCITY_OUTPUTS:
-            raise ValueError(f"velocity_output = {self.velocity_output!r} must be one of {', '.join(VELOCITY_OUTPUTS)}")
-
-    @property
-    def ideal_dynamics(self) -> bool:
-        """No friction, armature or lag: the rigid links' own integrator applies."""
-        return self.viscous == ZERO and self.coulomb == ZERO and self.armature == ZERO and self.time_constant == ZERO
-
-    @property
-    def rigid(self) -> bool:
-        """No friction and no armature: the accelerations are the rigid links' own."""
-        return self.viscous == ZERO and self.coulomb == ZERO and self.armature == ZERO
-
-    @property
-    def ideal(self) -> bool:
-        return self.ideal_dynamics and self.resolution == ZERO and self.velocity_output == "exact"
-
-
-IDEAL = Drive()
+from .params import ZERO, Drive, State, Vec3
 
 
 def lagged(u_a: Vec3, u: Vec3, time_constant: Vec3, h: float) -> tuple[Vec3, Vec3]:

@@ -32,7 +32,7 @@ from puma_plant.dynamics import (
     kinetic_energy,
     potential_energy,
 )
-from puma_plant.params import load_puma600
+from puma_plant.params import IDEAL, VELOCITY_OUTPUTS, Drive, load_puma600
 
 MAX_SUBSTEPS = 100_000  # RK4 substeps one doStep may take (about 1 s of work here): bounded work per call
 PARAMS = load_puma600()
@@ -162,7 +162,7 @@ class PumaPlant(TableSlave):
         self._friction_viscous, self._friction_coulomb, self._armature = [0.0] * 3, [0.0] * 3, [0.0] * 3
         self._actuator_time_constant, self._encoder_resolution = [0.0] * 3, [0.0] * 3
         self._velocity_output = 0
-        self._drive = drive.IDEAL  # the declared drive, built at initialization
+        self._drive = IDEAL  # the declared drive, built at initialization
         self._y = self._x  # the outputs q, qd: the state, or what the encoders and the drive report
         self._model: ArmModel | None = None
         self._qdd_cache: tuple | None = None
@@ -175,7 +175,7 @@ class PumaPlant(TableSlave):
         self._x = (*self._q0, *self._qd0)
         self._model = self.arm()
         self._drive = self.drive()
-        self._y = self._x if self._drive is drive.IDEAL else self._measured(self._x, None, 0.0)
+        self._y = self._x if self._drive is IDEAL else self._measured(self._x, None, 0.0)
         self._u_held = self._saturated(log=False)
         self._tau_held = tuple(self._tau_ext)
         self._fault, self._fault_was = self.fault(), False
@@ -201,7 +201,7 @@ class PumaPlant(TableSlave):
                                "one call: use shorter communication steps; step refused, state unchanged",
                                Fmi2Status.discard)
         fault, arm_drive = self._fault, self._drive
-        ideal = fault is actuator.NO_FAULT and arm_drive is drive.IDEAL
+        ideal = fault is actuator.NO_FAULT and arm_drive is IDEAL
         if ideal and e1 == 0.0 and e2 == 0.0 and e3 == 0.0:  # the ideal arm: the hot path
             x, applied = integrate(self._model, self._x, u, step_size, self._max_step), u
         else:
@@ -215,7 +215,7 @@ class PumaPlant(TableSlave):
             self._note_limits(hit, x, current_time + step_size)
         if fault is not actuator.NO_FAULT:
             self._note_fault(fault, current_time, step_size)
-        self._y = x if arm_drive is drive.IDEAL else self._measured(x, self._y, step_size)
+        self._y = x if arm_drive is IDEAL else self._measured(x, self._y, step_size)
         self._x = x
         self._u_held = applied
         self._tau_held = (e1, e2, e3)
@@ -227,7 +227,7 @@ class PumaPlant(TableSlave):
         self._model = self.arm()
         self._qdd_cache = None
         self._fault = self.fault() if self._initialized else actuator.NO_FAULT
-        self._drive = self.drive() if self._initialized else drive.IDEAL
+        self._drive = self.drive() if self._initialized else IDEAL
 
     # ---- values for the outputs and setters ------------------------------------------------------------------
 
@@ -237,12 +237,12 @@ class PumaPlant(TableSlave):
             self._model = ArmModel.from_params(PARAMS.with_payload(self._payload_mass, self._payload_offset))
         return self._model
 
-    def drive(self) -> drive.Drive:
-        """The drive the parameters declare (``drive.IDEAL`` itself for the ideal one)."""
-        d = drive.Drive(tuple(self._friction_viscous), tuple(self._friction_coulomb), tuple(self._armature),
+    def drive(self) -> Drive:
+        """The drive the parameters declare (``IDEAL`` itself for the ideal one)."""
+        d = Drive(tuple(self._friction_viscous), tuple(self._friction_coulomb), tuple(self._armature),
                         tuple(self._actuator_time_constant), tuple(self._encoder_resolution),
-                        drive.VELOCITY_OUTPUTS[int(self._velocity_output)])
-        return drive.IDEAL if d.ideal else d
+                        VELOCITY_OUTPUTS[int(self._velocity_output)])
+        return IDEAL if d.ideal else d
 
     def _measured(self, x: tuple[float, ...], before: tuple[float, ...] | None, h: float) -> tuple[float, ...]:
         """The outputs q, qd as the drive reports them (``drive.measured``)."""

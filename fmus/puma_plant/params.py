@@ -1,4 +1,5 @@
-"""PUMA 600 parameters loaded from ``puma600.toml``: the only place model numbers live.
+"""PUMA 600 parameters loaded from ``puma600.toml``, and a real drive's (:class:`Drive`, presets such as
+``puma560_like.toml``): the only place model numbers live. ``drive`` holds what a drive does with them.
 
 An FMU carries ``puma600.json`` beside it too, written from the TOML when the FMU is built (``export.build``):
 a host Python without ``tomllib`` (3.10) reads that copy.
@@ -143,15 +144,56 @@ def _radians(values: list, name: str) -> tuple[float, float, float]:
 _SHIPPED = _read(DATA_FILE)
 
 
+Vec3 = tuple[float, float, float]
+State = tuple[float, float, float, float, float, float]
+ZERO: Vec3 = (0.0, 0.0, 0.0)
+VELOCITY_OUTPUTS = ("exact", "difference")  # the plant FMU's velocity_output, codes 0 and 1
+
+
+@dataclass(frozen=True, slots=True)
+class Drive:
+    """The drives of joints 1-3 (SI, link side); every item 0 is the ideal drive."""
+
+    viscous: Vec3 = ZERO  # N m s/rad
+    coulomb: Vec3 = ZERO  # N m, also the breakaway level
+    armature: Vec3 = ZERO  # kg m^2, motor inertia reflected through the gears
+    time_constant: Vec3 = ZERO  # s, first-order lag from the command to the applied torque
+    resolution: Vec3 = ZERO  # rad, the encoders' count (0: exact angles)
+    velocity_output: str = "exact"  # or "difference": q' reported as the backward difference of the quantised q
+
+    def __post_init__(self) -> None:
+        for name in ("viscous", "coulomb", "armature", "time_constant", "resolution"):
+            values = getattr(self, name)
+            if len(values) != 3 or not all(math.isfinite(v) and v >= 0.0 for v in values):
+                raise ValueError(f"{name} = {values!r} must be three finite values >= 0")
+        if self.velocity_output not in VELOCITY_OUTPUTS:
+            raise ValueError(f"velocity_output = {self.velocity_output!r} must be one of {', '.join(VELOCITY_OUTPUTS)}")
+
+    @property
+    def ideal_dynamics(self) -> bool:
+        """No friction, armature or lag: the rigid links' own integrator applies."""
+        return self.viscous == ZERO and self.coulomb == ZERO and self.armature == ZERO and self.time_constant == ZERO
+
+    @property
+    def rigid(self) -> bool:
+        """No friction and no armature: the accelerations are the rigid links' own."""
+        return self.viscous == ZERO and self.coulomb == ZERO and self.armature == ZERO
+
+    @property
+    def ideal(self) -> bool:
+        return self.ideal_dynamics and self.resolution == ZERO and self.velocity_output == "exact"
+
+
+IDEAL = Drive()
+
+
 DRIVE_PRESETS = ("ideal", "puma560_like")  # the plant's drive presets (scenario key plant.preset)
 
 
-def load_drive_preset(name: str):
-    """The drive preset ``name`` (:data:`DRIVE_PRESETS`) as a ``drive.Drive``: ``ideal`` is the paper's arm,
+def load_drive_preset(name: str) -> Drive:
+    """The drive preset ``name`` (:data:`DRIVE_PRESETS`) as a :class:`Drive`: ``ideal`` is the paper's arm,
     ``puma560_like`` reads ``puma560_like.toml`` (friction, motor inertia, lag and encoders with provenance).
     Needs ``tomllib`` (Python 3.11+): the FMUs themselves take the drive as parameters and never call this."""
-    from .drive import IDEAL, Drive
-
     if name not in DRIVE_PRESETS:
         raise ValueError(f"unknown drive preset {name!r} (known: {', '.join(DRIVE_PRESETS)})")
     if name == "ideal":

@@ -39,7 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 from puma_plant import actuator, dynamics
 from puma_plant import drive as drives
-from puma_plant.params import Puma600
+from puma_plant.params import IDEAL, Drive, Puma600
 from puma_plant.rebound import casadi_dynamics
 
 Vec3 = tuple[float, float, float]
@@ -56,7 +56,7 @@ class Problem:
     qf: Vec3
     lam: float | None  # None: minimum time
     qd0: Vec3 = (0.0, 0.0, 0.0)
-    drive: drives.Drive = drives.IDEAL  # the plant's friction and armature (its lag and encoders are not modelled)
+    drive: Drive = IDEAL  # the plant's friction and armature (its lag and encoders are not modelled)
 
 
 @dataclass(frozen=True)
@@ -239,7 +239,7 @@ class Hindsight:
 
 
 def hindsight(arm: Puma600, qf: Vec3, lam: float, t: np.ndarray, q: np.ndarray, qd: np.ndarray, u: np.ndarray,
-              t_end: float, N: int, t_rest: float = math.nan, drive: drives.Drive = drives.IDEAL) -> Hindsight:
+              t_end: float, N: int, t_rest: float = math.nan, drive: Drive = IDEAL) -> Hindsight:
     """:class:`Hindsight` of a run recorded at t (u held over [t_k, t_k+1]) whose disturbance ended at ``t_end``.
 
     The optimum from the run's state at the first sample at or after t_end is warm-started from the run's own

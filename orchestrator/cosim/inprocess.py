@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from nmtf_controller import nmtf, plus
 from puma_plant import actuator, drive, dynamics
-from puma_plant.params import Puma600
+from puma_plant.params import IDEAL, Drive, Puma600
 
 
 @dataclass(frozen=True)
@@ -40,7 +40,7 @@ def run_inprocess(
     fault: actuator.ActuatorFault = actuator.NO_FAULT,
     pulse: actuator.TorquePulse = actuator.NO_PULSE,
     start_inputs: tuple[tuple[float, ...], tuple[float, ...]] | None = None,
-    arm_drive: drive.Drive = drive.IDEAL,
+    arm_drive: Drive = IDEAL,
 ) -> Record:
     """Simulate the sampled closed loop to t_end; ``believed`` is the controller's model of the arm.
 

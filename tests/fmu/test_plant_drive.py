@@ -7,7 +7,7 @@ import math
 
 import pytest
 from puma_plant import drive, dynamics
-from puma_plant.params import load_drive_preset, load_puma600
+from puma_plant.params import VELOCITY_OUTPUTS, Drive, load_drive_preset, load_puma600
 
 ARM = load_puma600()
 MODEL = dynamics.ArmModel.from_params(ARM)
@@ -20,16 +20,16 @@ def indexed(base: str, values) -> dict[str, float]:
     return {f"{base}[{j + 1}]": float(v) for j, v in enumerate(values)}
 
 
-def params(d: drive.Drive) -> dict[str, float | int]:
+def params(d: Drive) -> dict[str, float | int]:
     return {**indexed("q0", Q), **indexed("friction.viscous", d.viscous), **indexed("friction.coulomb", d.coulomb),
             **indexed("armature", d.armature), **indexed("actuator.time_constant", d.time_constant),
             **indexed("encoder.resolution", d.resolution),
-            "velocity_output": drive.VELOCITY_OUTPUTS.index(d.velocity_output)}
+            "velocity_output": VELOCITY_OUTPUTS.index(d.velocity_output)}
 
 
 def test_sticking_and_breakaway_on_joint_1_through_the_fmu(make_plant) -> None:
     g = dynamics.gravity(MODEL, Q)
-    d = drive.Drive(coulomb=(26.0, 1e5, 1e5), armature=(0.78, 0.0, 0.0))
+    d = Drive(coulomb=(26.0, 1e5, 1e5), armature=(0.78, 0.0, 0.0))
     inertia = dynamics.mass_matrix(MODEL, Q)[0] + 0.78
     for u1, moves in ((0.9 * 26.0, False), (1.5 * 26.0, True)):
         plant = make_plant()
@@ -47,7 +47,7 @@ def test_sticking_and_breakaway_on_joint_1_through_the_fmu(make_plant) -> None:
 
 def test_the_lag_s_step_response_through_the_fmu(make_plant) -> None:
     plant = make_plant()
-    plant.initialize(params(drive.Drive(time_constant=(0.02, 0.0, 0.01))))
+    plant.initialize(params(Drive(time_constant=(0.02, 0.0, 0.01))))
     for k in range(1, 41):
         plant.set({"u[1]": 100.0, "u[2]": 0.0, "u[3]": -50.0})
         plant.fmu.doStep((k - 1) * H, H)

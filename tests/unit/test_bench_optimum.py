@@ -11,7 +11,7 @@ from functools import cache
 import numpy as np
 import pytest
 from nmtf_controller import nmtf
-from puma_plant.params import load_puma600
+from puma_plant.params import Drive, load_drive_preset, load_puma600
 
 from orchestrator.cosim.inprocess import run_inprocess
 from orchestrator.metrics import move_metrics
@@ -82,9 +82,6 @@ def test_the_optimum_on_a_real_drive_is_reached_by_that_plant_and_costs_more() -
     """Issue 28: the optimum knows the plant's friction and motor inertia (``puma560_like``, Coulomb smoothed below
     0.01 rad/s, lag not modelled): its input, replayed open loop on the plant's own stick-slip drive, ends at the
     target, and it costs more and takes longer than the ideal arm's optimum of the same move."""
-    from puma_plant.drive import Drive
-    from puma_plant.params import load_drive_preset
-
     preset = load_drive_preset("puma560_like")
     real = Drive(viscous=preset.viscous, coulomb=preset.coulomb, armature=preset.armature)
     ideal = _solve(N)

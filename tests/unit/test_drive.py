@@ -12,7 +12,7 @@ import math
 
 import pytest
 from puma_plant import drive, dynamics
-from puma_plant.params import load_drive_preset, load_puma600
+from puma_plant.params import IDEAL, Drive, load_drive_preset, load_puma600
 
 ARM = load_puma600()
 MODEL = dynamics.ArmModel.from_params(ARM)
@@ -21,15 +21,15 @@ HELD = 1e5  # N m: Coulomb friction that keeps joints 2 and 3 at rest whatever j
 H = 1e-3
 
 
-def joint_1(viscous: float = 0.0, coulomb: float = 0.0, armature: float = 0.0) -> drive.Drive:
-    return drive.Drive(viscous=(viscous, 0.0, 0.0), coulomb=(coulomb, HELD, HELD), armature=(armature, 0.0, 0.0))
+def joint_1(viscous: float = 0.0, coulomb: float = 0.0, armature: float = 0.0) -> Drive:
+    return Drive(viscous=(viscous, 0.0, 0.0), coulomb=(coulomb, HELD, HELD), armature=(armature, 0.0, 0.0))
 
 
-def inertia_1(d: drive.Drive) -> float:
+def inertia_1(d: Drive) -> float:
     return dynamics.mass_matrix(MODEL, Q)[0] + d.armature[0]
 
 
-def run(d: drive.Drive, u1: float, steps: int, qd1: float = 0.0) -> list[tuple[float, ...]]:
+def run(d: Drive, u1: float, steps: int, qd1: float = 0.0) -> list[tuple[float, ...]]:
     g = dynamics.gravity(MODEL, Q)
     x, out = (*Q, qd1, 0.0, 0.0), []
     for _ in range(steps):
@@ -85,7 +85,7 @@ def test_the_lag_s_step_response_is_the_exponential() -> None:
 
 
 def test_encoder_angles_are_whole_multiples_of_the_resolution() -> None:
-    r = drive.Drive(resolution=(1e-4, 7.3e-5, 0.0)).resolution
+    r = Drive(resolution=(1e-4, 7.3e-5, 0.0)).resolution
     for q in ((0.123456789, -0.5000049, 2.1), (-2.0, 1e-9, -0.7), (0.00005, 0.0000365, 0.0)):
         got = drive.quantised(q, r)
         for j in range(2):
@@ -97,7 +97,7 @@ def test_encoder_angles_are_whole_multiples_of_the_resolution() -> None:
 
 
 def test_the_differenced_velocity_is_the_backward_difference_bit_for_bit() -> None:
-    d = drive.Drive(resolution=(1e-4, 1e-4, 1e-4), velocity_output="difference")
+    d = Drive(resolution=(1e-4, 1e-4, 1e-4), velocity_output="difference")
     x0 = (0.1, -0.2, 2.0, 0.3, -0.4, 0.5)
     first = drive.measured(d, x0, None, H, ARM.q_min, ARM.q_max)
     assert first[3:] == (0.0, 0.0, 0.0)  # nothing to difference yet
@@ -107,8 +107,8 @@ def test_the_differenced_velocity_is_the_backward_difference_bit_for_bit() -> No
 
 
 def test_the_ideal_drive_runs_nothing() -> None:
-    assert drive.IDEAL.ideal and drive.IDEAL.ideal_dynamics
-    assert not load_drive_preset("puma560_like").ideal and load_drive_preset("ideal") is drive.IDEAL
+    assert IDEAL.ideal and IDEAL.ideal_dynamics
+    assert not load_drive_preset("puma560_like").ideal and load_drive_preset("ideal") is IDEAL
 
 
 def test_the_preset_holds_the_published_link_side_values() -> None:
@@ -123,7 +123,7 @@ def test_the_preset_holds_the_published_link_side_values() -> None:
                                                 ({"velocity_output": "tacho"}, "velocity_output")])
 def test_a_drive_that_is_not_one_is_refused(kwargs, match) -> None:
     with pytest.raises(ValueError, match=match):
-        drive.Drive(**kwargs)
+        Drive(**kwargs)
 
 
 # ---- the drive smoothed for the benchmark's optimum -------------------------------------------------------------
@@ -133,7 +133,7 @@ PRESET = load_drive_preset("puma560_like")
 
 def test_the_smoothed_drive_without_friction_or_armature_is_the_rigid_arm() -> None:
     x, u = (0.2, -0.4, 2.1, 0.5, -1.0, 2.0), (30.0, -80.0, 20.0)
-    smooth = drive.smooth_rk4_step(MODEL, drive.IDEAL, x, u, 2e-3)
+    smooth = drive.smooth_rk4_step(MODEL, IDEAL, x, u, 2e-3)
     assert smooth == pytest.approx(dynamics.rk4_step(MODEL, x, u, 2e-3), rel=1e-12, abs=1e-12)
 
 
