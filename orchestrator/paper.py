@@ -2,24 +2,18 @@
 
 from __future__ import annotations
 
-import tomllib
 from collections.abc import Callable
 from dataclasses import replace
-from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from . import scenario as scenarios
+from . import verdict
 
 if TYPE_CHECKING:  # the sweep (and its process pool) is imported when a table is built, not by `nmtf --help`
     from .sweep import ProgressFn
 
 TABLES = ("table-iv", "table-v", "table-vi")
-
-
-def reference() -> dict[str, Any]:
-    """The paper's figures (``paper_results.toml``)."""
-    return tomllib.loads((resources.files("orchestrator") / "paper_results.toml").read_text())
 
 
 def _diff(ours: float | None, theirs: float) -> float | None:
@@ -40,7 +34,7 @@ _OS_HEADER = [f"{w} j{j}" for j in (1, 2, 3) for w in ("overshoot % ours", "pape
 def table_iv(out_dir: Path, fmus: dict[str, Path], workers: int | None, progress: ProgressFn | None):
     from .sweep import run_sweep, write_markdown_csv
 
-    ref = reference()["table-iv"]
+    ref = verdict.reference()["table-iv"]
     header = ["case", "settling 2% (s) ours", "paper", "diff", *_OS_HEADER, "time to rest (s)", "J (N m s)"]
     rows = []
     for name, ts, os_ in zip(ref["scenarios"], ref["settling_time"], ref["overshoot_pct"], strict=True):
@@ -58,7 +52,7 @@ def _sweep_table(key: str, label: str, without_end_game: bool = False) -> Callab
     def make(out_dir: Path, fmus: dict[str, Path], workers: int | None, progress: ProgressFn | None):
         from .sweep import run_sweep, write_markdown_csv
 
-        ref = reference()[key]
+        ref = verdict.reference()[key]
         s = scenarios.load(ref["scenario"])
         by_value = _by_value(run_sweep(s, out_dir / ref["scenario"], fmus, workers, progress), ref["key"])
         header = [label, *_OS_HEADER, "settling 2% (s)", "time to rest (s)", "J (N m s)"]

@@ -1,12 +1,12 @@
 """How good a run was: the paper's own figures for its cases, and the coupled optimum's J and T for any move.
 
-The optimum (``bench.optimum``: the three joints' time-fuel problem, free final time, the same bounds and cost,
+The optimum (``optimum``: the three joints' time-fuel problem, free final time, the same bounds and cost,
 grids of 100 and 200 intervals warm-started from the run itself) takes a few seconds; it is kept on disk
 (``<cache>/optima``) per move, payload, lambda and code, so a rerun reports it at once. It needs the ``optimal``
 extra (casadi); without it the verdict says how to get it.
 
 A disturbed run (an actuator fault or an external torque) is also judged against the hindsight bound
-(``bench.optimum.hindsight``): what the run spent until the disturbance ended plus the optimum from the state it
+(``optimum.hindsight``): what the run spent until the disturbance ended plus the optimum from the state it
 was then in, the honest reference for a controller that was not told of the disturbance.
 """
 
@@ -16,11 +16,13 @@ import functools
 import importlib.util
 import json
 import math
+import tomllib
+from importlib import resources
 from typing import Any
 
 import numpy as np
 
-from . import disk_cache, mapping, paper
+from . import disk_cache, mapping, optimum
 from . import scenario as scenarios
 from .metrics import MoveMetrics
 
@@ -28,9 +30,14 @@ GRID = 100  # the optimum's coarse grid (the fine one is 2 GRID), as `nmtf bench
 BEATEN = 1e-3  # a run cheaper than the optimum by more than this share shows a local optimum: solve from the run
 
 
+def reference() -> dict[str, Any]:
+    """The paper's figures (``paper_results.toml``): Tables IV-VI."""
+    return tomllib.loads((resources.files("orchestrator") / "paper_results.toml").read_text())
+
+
 def paper_figures(s: scenarios.Scenario) -> dict[str, Any] | None:
     """Table IV's settling time (s) and overshoot (%) for a shipped Table IV case run as shipped; else None."""
-    ref = paper.reference()["table-iv"]
+    ref = reference()["table-iv"]
     if s.name not in ref["scenarios"] or s != _shipped(s.name):
         return None
     i = ref["scenarios"].index(s.name)
@@ -85,8 +92,6 @@ def ratios(optimum: dict[str, Any], cost_to_rest: float | None, time_to_rest: fl
 
 def hindsight_figures(s: scenarios.Scenario, rec, m: MoveMetrics) -> dict[str, Any]:
     """The hindsight bound of a disturbed run (N m s, s) and the run's J against it."""
-    from .bench import optimum
-
     h = optimum.hindsight(mapping.plant_arm(s), s.move.q_target, s.controller.lam, rec.t, rec.column_block("q"),
                           rec.column_block("qd"), rec.column_block("u"), s.disturbance_end, GRID, m.time_to_rest,
                           mapping.plant_drive(s))
@@ -95,8 +100,6 @@ def hindsight_figures(s: scenarios.Scenario, rec, m: MoveMetrics) -> dict[str, A
 
 
 def _solve(s: scenarios.Scenario, rec, m: MoveMetrics) -> dict[str, Any]:
-    from .bench import optimum
-
     plant = mapping.plant_arm(s)
     t, q, qd, u = rec.t, rec.column_block("q"), rec.column_block("qd"), rec.column_block("u")
     t_warm = m.time_to_rest if math.isfinite(m.time_to_rest) else float(t[-1])
@@ -111,7 +114,7 @@ def _solve(s: scenarios.Scenario, rec, m: MoveMetrics) -> dict[str, Any]:
 @functools.cache
 def _code_digest() -> str:
     """Of the code and solver the optimum comes from."""
-    return disk_cache.code_digest(("orchestrator.bench.optimum", "puma_plant.dynamics", "puma_plant.rebound",
+    return disk_cache.code_digest(("orchestrator.optimum", "puma_plant.dynamics", "puma_plant.rebound",
                                    "puma_plant.drive"),
                                   dists=("casadi",))
 

@@ -8,7 +8,7 @@ max) and iterations are what must fit the re-plan period for the modelled one-pe
 
 Random moves: q0 and q_target uniform inside the joint ranges less a margin, the largest joint change at
 least ``min_move_deg``, every other move with the full load (known to the controllers), from one seed. Each
-move's optimum is the time-fuel problem of ``bench.optimum`` (exact substeps, the plant's joint ranges) solved
+move's optimum is the time-fuel problem of ``orchestrator.optimum`` (exact substeps, the plant's joint ranges) solved
 from several starts: on the 2N grid from NMTF's trajectory, from NMTF+'s and from NMTF+'s first plan, and on
 the first plan's own grid from it; the cheapest converged solution is kept. IPOPT is a local method and its
 default start leaves the bounds, so these land in different local optima (up to 6 % apart on some moves): the
@@ -28,6 +28,7 @@ from nmtf_controller import nmtf, plus
 from puma_plant import dynamics
 from puma_plant.params import Puma600, load_puma600
 
+from .. import optimum
 from .. import scenario as scenarios
 from ..cosim.inprocess import Record, run_inprocess
 from ..mapping import believed_arm, controller_config, plant_arm, plant_drive, plus_config, world
@@ -137,8 +138,6 @@ class MoveResult:
 
 def study(moves: list[scenarios.Scenario], grid: int, log=lambda _m: None) -> list[MoveResult]:
     """NMTF and NMTF+ against each move's best known optimum (module docstring)."""
-    from . import optimum
-
     out = []
     for i, s in enumerate(moves, start=1):
         log(f"random moves: {i}/{len(moves)}")

@@ -4,7 +4,7 @@ For each case (a shipped scenario or a .toml file, ``NAME@LAM`` overriding lambd
 
 - **NMTF**: ``orchestrator.cosim.inprocess.run_inprocess`` with the scenario's controller settings (equal to the FMU
   co-simulation bit for bit);
-- **optimum (time-fuel)** and **minimum time**: ``bench.optimum`` on grids N and 2N (needs the ``optimal``
+- **optimum (time-fuel)** and **minimum time**: ``orchestrator.optimum`` on grids N and 2N (needs the ``optimal``
   extra), the 2N solution replayed on the plant gives the row;
 - **trapezoid + CT**, **TOPP-RA + CT**, **Ruckig + CT**: ``bench.planners`` references tracked by
   ``bench.tracking`` at the scenario's sample period (TOPP-RA and Ruckig need the ``peers`` extra).

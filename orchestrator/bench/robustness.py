@@ -18,10 +18,10 @@ from typing import Any
 import numpy as np
 from puma_plant.actuator import ActuatorFault
 
+from .. import optimum
 from .. import scenario as scenarios
 from ..cosim.inprocess import run_inprocess
 from ..mapping import believed_arm, controller_config, plant_arm, plant_drive, world
-from . import optimum
 from .cases import metrics
 from .nmtf_plus import run_plus
 

@@ -11,6 +11,7 @@ import numpy as np
 from puma_plant import dynamics
 from puma_plant.params import Puma600, load_puma600
 
+from .. import optimum
 from .. import scenario as scenarios
 from ..cosim.inprocess import run_inprocess
 from ..mapping import believed_arm, controller_config, plant_arm, plant_drive
@@ -22,8 +23,6 @@ MIN_RECORD = 1.0  # s, every record is at least this long (and 0.5 s past a plan
 
 def _inverse_dynamics_guess(ref: planners.Reference, arm: Puma600, N: int):
     """A guess for the NLP from a planned reference: its states at the nodes, D q'' + h + g at mid-interval."""
-    from .optimum import Guess
-
     model = dynamics.ArmModel.from_params(arm)
     nodes = np.linspace(0.0, ref.duration, N + 1)
     x = np.array([np.concatenate(ref.sample(t)[:2]) for t in nodes])
@@ -34,7 +33,7 @@ def _inverse_dynamics_guess(ref: planners.Reference, arm: Puma600, N: int):
         tau = np.array([d11 * qdd[0] + d12 * qdd[1] + d13 * qdd[2], d12 * qdd[0] + d22 * qdd[1] + d23 * qdd[2],
                         d13 * qdd[0] + d23 * qdd[1] + d33 * qdd[2]]) + np.array(f)
         u[k] = np.clip(tau, -np.array(arm.u_max), np.array(arm.u_max))
-    return Guess(ref.duration, x, u)
+    return optimum.Guess(ref.duration, x, u)
 
 
 def _solution_info(sol) -> dict[str, Any]:
@@ -100,8 +99,6 @@ def run_case(case: BenchCase, grid: int = DEFAULT_GRID, optimal: bool = True, pe
 
 def _optimum_rows(result: CaseResult, plant: Puma600, s: scenarios.Scenario, rec, m_nmtf: dict, grid: int,
                   min_time_cache: dict | None, log: Log) -> None:
-    from . import optimum
-
     q0, qd0, qf, lam = s.move.q0, s.move.qd0, s.move.q_target, s.controller.lam
     t_warm = m_nmtf["time_to_rest"] if math.isfinite(m_nmtf["time_to_rest"]) else float(rec.t[-1])
     drive = plant_drive(s)

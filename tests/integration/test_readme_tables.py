@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestrator import mapping, paper, scenario
+from orchestrator import mapping, scenario, verdict
 from orchestrator.cosim.inprocess import run_inprocess
 from orchestrator.metrics import move_metrics
 
@@ -42,7 +42,7 @@ def _metrics(name: str):
 def test_the_readme_results_table_is_what_the_run_gives(row: str) -> None:
     cells = _table()[row]
     m = _metrics(ROWS[row])
-    ref = paper.reference()["table-iv"]
+    ref = verdict.reference()["table-iv"]
     settling, overshoot, rest, cost = cells
     assert re.match(rf"{m.settling_time_2pct:.3f}( s)? ", settling + " ")
     ours = ", ".join(f"{v:.1f}" for v in m.overshoot_pct)

@@ -18,7 +18,7 @@ from orchestrator.metrics import move_metrics
 
 pytest.importorskip("casadi", reason="the 'optimal' extra (CasADi) is not installed: pip install .[optimal]")
 
-from orchestrator.bench import optimum  # imported after the skip: it is only used with CasADi
+from orchestrator import optimum  # imported after the skip: it is only used with CasADi
 
 ARM = load_puma600()
 Q0 = tuple(math.radians(a) for a in (45.0, -30.0, 150.0))
