@@ -28,7 +28,7 @@ from orchestrator.cosim import master
 from orchestrator.cosim.fmu_cache import FmuCache
 from orchestrator.cosim.inprocess import run_inprocess
 from orchestrator.runner import build_fmus_into, setup_for
-from orchestrator.sweep import run_sweep
+from orchestrator.study.loop import run_sweep
 
 
 def _burn(n: int) -> float:

@@ -35,9 +35,10 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from orchestrator import engines, scenario
+from orchestrator import scenario
 from orchestrator.export.build import cached_fmus
-from orchestrator.sweep import run_sweep
+from orchestrator.study import point
+from orchestrator.study.loop import run_sweep
 
 
 def _spin(n: int) -> int:
@@ -78,7 +79,7 @@ def log_points(folder: Path) -> None:
     """Wrap the runner of one point, here and so in every worker forked from this process (both engines' local
     workers on Linux), to append each point's start and end (``perf_counter``: one clock for every process) and
     thread CPU to ``folder/<pid>``."""
-    inner = engines.run_point_files
+    inner = point.run_point_files
 
     def logged(*args: Any, **kwargs: Any) -> Any:
         started, cpu = time.perf_counter(), time.thread_time()
@@ -87,7 +88,7 @@ def log_points(folder: Path) -> None:
             log.write(f"{started} {time.perf_counter()} {time.thread_time() - cpu}\n")
         return out
 
-    engines.run_point_files = logged
+    point.run_point_files = logged
 
 
 def study_seconds(s: scenario.Scenario, fmus: dict, workers: int, backend: str, log: Path) -> Run:
@@ -114,20 +115,21 @@ def import_seconds(module: str, runs: int = 5) -> float:
         subprocess.run([sys.executable, "-c", code], check=True)
         return time.perf_counter() - started
 
-    base = "import orchestrator.runner, orchestrator.sweep"
+    base = "import orchestrator.runner, orchestrator.study.loop"
     return statistics.median(timed(f"{base}; import {module}") - timed(base) for _ in range(runs))
 
 
 _MEMORY = r"""
 import resource, sys
-from orchestrator import scenario, sweep
+from orchestrator import scenario
+from orchestrator.study import loop, point
 from orchestrator.export.build import cached_fmus
 s = scenario.load("random-200", ["random.moves=1000000", "run.end_time=0.05"])
 def stop(done, total, label):
     if done >= 1000:
         raise KeyboardInterrupt
 try:
-    sweep.run_sweep(s, __import__("pathlib").Path(sys.argv[1]), cached_fmus(), workers=2, progress=stop)
+    loop.run_sweep(s, __import__("pathlib").Path(sys.argv[1]), cached_fmus(), workers=2, progress=stop)
 except KeyboardInterrupt:
     pass
 print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)

@@ -417,11 +417,12 @@ def add_sweep(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from .progress import StudyProgress
-    from .report import replay_command
     from .scenario import load, point_label
-    from .study import comparison_lines, write_study
-    from .sweep import run_sweep
+    from .study.loop import run_sweep
+    from .study.progress import StudyProgress
+    from .study.report import replay_command
+    from .study.summary import comparison_lines
+    from .study.write import write_study
 
     s = load(args.scenario, args.sets, force=args.force)
     _no_overridden_sets(s, args.sets)
@@ -487,7 +488,7 @@ def add_paper(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 def cmd_paper(args: argparse.Namespace) -> int:
     from .paper import BUILDERS, TABLES
-    from .progress import StudyProgress
+    from .study.progress import StudyProgress
 
     which = TABLES if args.table == "all" else (args.table,)
     fmus = _fmus(args)

@@ -5,13 +5,12 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from . import scenario as scenarios
 from . import verdict
-
-if TYPE_CHECKING:  # the sweep (and its process pool) is imported when a table is built, not by `nmtf --help`
-    from .sweep import ProgressFn
+from .study.loop import ProgressFn, run_sweep
+from .study.tables import write_markdown_csv
 
 TABLES = ("table-iv", "table-v", "table-vi")
 
@@ -32,8 +31,6 @@ _OS_HEADER = [f"{w} j{j}" for j in (1, 2, 3) for w in ("overshoot % ours", "pape
 
 
 def table_iv(out_dir: Path, fmus: dict[str, Path], workers: int | None, progress: ProgressFn | None):
-    from .sweep import run_sweep, write_markdown_csv
-
     ref = verdict.reference()["table-iv"]
     header = ["case", "settling 2% (s) ours", "paper", "diff", *_OS_HEADER, "time to rest (s)", "J (N m s)"]
     rows = []
@@ -50,8 +47,6 @@ def _sweep_table(key: str, label: str, without_end_game: bool = False) -> Callab
     """A table over one scenario's sweep; ``without_end_game`` adds the overshoot of the same sweep run with the
     paper's sampled law to the end (``controller.end_game = false``)."""
     def make(out_dir: Path, fmus: dict[str, Path], workers: int | None, progress: ProgressFn | None):
-        from .sweep import run_sweep, write_markdown_csv
-
         ref = verdict.reference()[key]
         s = scenarios.load(ref["scenario"])
         by_value = _by_value(run_sweep(s, out_dir / ref["scenario"], fmus, workers, progress), ref["key"])

@@ -23,7 +23,8 @@ def law_study(tmp_path: Path) -> Callable[..., tuple]:
     """``make(moves, payload_mass=(0.0,), never_at_rest=())`` -> (scenario, summaries): NMTF against NMTF+ over
     ``moves`` random moves, each point's summary as ``run_sweep`` gives it, made up (NMTF+ cheaper and sooner),
     the optimum's J_opt 65 N m s and T_opt 0.25 s; the points ``never_at_rest`` did not come to rest."""
-    from orchestrator import scenario, sweep
+    from orchestrator import scenario
+    from orchestrator.study import point
 
     def make(moves: int, payload_mass: tuple[float, ...] = (0.0,), never_at_rest: tuple[int, ...] = ()) -> tuple:
         path = tmp_path / "laws.toml"
@@ -36,7 +37,7 @@ def law_study(tmp_path: Path) -> Callable[..., tuple]:
             plus = a["controller.law"] == "nmtf+"
             t, j = (0.3 + 0.01 * i, 70.0 + i) if plus else (0.5 + 0.01 * i, 200.0 + 3 * i)
             points.append({
-                "index": i, "assignment": a, "label": scenario.point_label(a), "error": None, "move": sweep.move_of(p),
+                "index": i, "assignment": a, "label": scenario.point_label(a), "error": None, "move": point.move_of(p),
                 "optimum": {"J_opt": 65.0, "T_opt": 0.25, "J_ratio": j / 65.0, "T_ratio": t / 0.25},
                 "metrics": {"time_to_rest": math.nan if i in never_at_rest else t, "cost_to_rest": j,
                             "fuel_to_rest": j - 100 * t, "overshoot_pct": [1.0, 2.0, 3.0],

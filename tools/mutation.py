@@ -37,7 +37,7 @@ TARGETS = {
     "dynamics": ("fmus/puma_plant/dynamics.py", ["tests/unit/test_dynamics.py"]),
     "slave": ("fmus/nmtf_fmi/slave.py",
               ["tests/unit/test_table_slave_paths.py", "tests/unit/test_hardening.py", "tests/fmu/test_compliance.py"]),
-    "sweep": ("orchestrator/sweep.py", ["tests/unit/test_sweep_resume.py", "tests/integration/test_cli.py"]),
+    "loop": ("orchestrator/study/loop.py", ["tests/unit/test_sweep_resume.py", "tests/integration/test_cli.py"]),
     "design": ("fmus/nmtf_controller/pi_loop.py", ["tests/unit/test_design.py"]),
     "master": ("orchestrator/cosim/master.py",
                ["tests/integration/test_cosim.py", "tests/integration/test_interrupt.py",

@@ -162,11 +162,12 @@ def test_paper_table_vi_comes_to_rest_in_every_row(fmus, tmp_path, capsys):
 def test_a_sweep_point_run_with_other_settings_is_run_again(fmus, tmp_path):
     from dataclasses import replace
 
-    from orchestrator import scenario, sweep
+    from orchestrator import scenario
+    from orchestrator.study import loop
 
     s = scenario.load("lambda-sweep")
-    first = sweep.run_sweep(s, tmp_path, fmus, workers=1)
-    changed = sweep.run_sweep(replace(s, run=replace(s.run, end_time=0.5)), tmp_path, fmus, workers=1)
+    first = loop.run_sweep(s, tmp_path, fmus, workers=1)
+    changed = loop.run_sweep(replace(s, run=replace(s.run, end_time=0.5)), tmp_path, fmus, workers=1)
     assert [p["metrics"]["fuel"] for p in first] != [p["metrics"]["fuel"] for p in changed]
 
 

@@ -11,7 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator import engines, results, scenario, sweep
+from orchestrator import results, scenario
+from orchestrator.study import dask_engine, folder, loop, point
 
 distributed = pytest.importorskip("distributed", reason="the Dask engine needs the 'dask' extra (CI installs it)")
 
@@ -40,29 +41,29 @@ def cluster():
 @pytest.fixture(scope="module")
 def processes_run(fmus, tmp_path_factory) -> tuple[Path, list]:
     out = tmp_path_factory.mktemp("processes")
-    return out, sweep.run_sweep(_study(out), out, fmus, workers=2)
+    return out, loop.run_sweep(_study(out), out, fmus, workers=2)
 
 
 def test_a_local_cluster_gives_the_processes_engines_files_bit_for_bit(fmus, tmp_path, processes_run) -> None:
     reference, summaries = processes_run
     out = tmp_path / "dask"
-    got = sweep.run_sweep(_study(out), out, fmus, workers=2, backend="dask")
+    got = loop.run_sweep(_study(out), out, fmus, workers=2, backend="dask")
     assert _same(got, summaries) and len(got) == 20
     assert _files(out) == _files(reference)
-    assert not (out / engines.StudyFolder.NAME).exists()  # the token lives as long as the study runs
+    assert not (out / folder.StudyFolder.NAME).exists()  # the token lives as long as the study runs
 
 
 def test_a_worker_that_cannot_see_the_studys_folder_sends_the_files_back(fmus, tmp_path) -> None:
     """On another machine the study's folder is not there, or is another folder of the same name (its token
     differs): the files travel back with the summary. Where the worker sees it, it writes them there itself."""
-    assignment, point = next(iter(_study(tmp_path, moves=1).iter_points()))
-    seen = engines.StudyFolder.create(tmp_path / "study")
-    elsewhere = engines.StudyFolder(seen.path, "another folder of the same name")
-    [(summary, files)] = engines.run_batch([(point, assignment, 7)], fmus, False, None, False, elsewhere)
-    folder = seen.point_folder(7)
-    assert "random-200.csv" in files and not folder.exists()
-    [(again, none)] = engines.run_batch([(point, assignment, 7)], fmus, False, None, False, seen)
-    assert none == {} and {f.name: f.read_bytes() for f in folder.iterdir()} == files
+    assignment, p = next(iter(_study(tmp_path, moves=1).iter_points()))
+    seen = folder.StudyFolder.create(tmp_path / "study")
+    elsewhere = folder.StudyFolder(seen.path, "another folder of the same name")
+    [(summary, files)] = point.run_batch([(p, assignment, 7)], fmus, False, None, False, elsewhere)
+    dest = seen.point_folder(7)
+    assert "random-200.csv" in files and not dest.exists()
+    [(again, none)] = point.run_batch([(p, assignment, 7)], fmus, False, None, False, seen)
+    assert none == {} and {f.name: f.read_bytes() for f in dest.iterdir()} == files
     assert _same([again], [summary])
 
 
@@ -79,7 +80,7 @@ def test_a_worker_that_dies_mid_study_loses_nothing_and_counts_nothing_twice(fmu
             os.kill(pids[0], signal.SIGKILL)  # the nanny starts another; its points run again elsewhere
 
     out = tmp_path / "killed"
-    got = sweep.run_sweep(_study(out), out, fmus, workers=2, progress=progress, backend="dask",
+    got = loop.run_sweep(_study(out), out, fmus, workers=2, progress=progress, backend="dask",
                           scheduler=c.scheduler_address)
     assert seen == list(range(21))  # start, then each point once
     assert _same(got, processes_run[1]) and _files(out) == _files(processes_run[0])
@@ -94,32 +95,33 @@ def test_an_interrupted_dask_study_resumes(fmus, tmp_path, cluster, processes_ru
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        sweep.run_sweep(_study(out), out, fmus, workers=2, progress=stop, backend="dask",
+        loop.run_sweep(_study(out), out, fmus, workers=2, progress=stop, backend="dask",
                         scheduler=c.scheduler_address)
     kept = len(list((out / "points").glob("*/point-*.json")))
     assert 5 <= kept < 20
     starts: list[tuple[int, str]] = []
-    got = sweep.run_sweep(_study(out), out, fmus, workers=2, backend="dask", scheduler=c.scheduler_address,
+    got = loop.run_sweep(_study(out), out, fmus, workers=2, backend="dask", scheduler=c.scheduler_address,
                           progress=lambda d, t, label: starts.append((d, label)))
     assert starts[0] == (kept, "resumed") and _same(got, processes_run[1])
 
 
 def test_a_worker_of_another_version_refuses_naming_both(fmus) -> None:
     blobs = {k: (Path(p).name, Path(p).read_bytes()) for k, p in fmus.items()}
-    with pytest.raises(engines.WorkerVersionError, match=f"has puma-nmtf {engines.VERSION}, the study needs 0.0.1"):
-        engines._dask_points(blobs, engines.blobs_digest(blobs), [], False, "0.0.1")
+    version = dask_engine.VERSION
+    with pytest.raises(dask_engine.WorkerVersionError, match=f"has puma-nmtf {version}, the study needs 0.0.1"):
+        dask_engine._dask_points(blobs, dask_engine.blobs_digest(blobs), [], False, "0.0.1")
 
 
 def _warm() -> tuple[bool, bool]:
     import sys
 
-    return "orchestrator.runner" in sys.modules, bool(engines._DASK_WORKER)
+    return "orchestrator.runner" in sys.modules, bool(dask_engine._DASK_WORKER)
 
 
 def test_a_local_clusters_workers_start_warm_with_batches_of_points(fmus) -> None:
     """The study's own LocalCluster forks its workers after the parent has imported the loop and unpacked the
     FMUs (so a worker's first point does not pay ~1 s of starting), and sends points in batches."""
-    with engines.dask_engine(fmus, 1, None) as engine:
+    with dask_engine.dask_engine(fmus, 1, None) as engine:
         assert list(engine.client.run(_warm).values()) == [(True, True)]
         s = _study(Path("."), moves=3)
         batch = [(p, a, i) for i, (a, p) in enumerate(s.iter_points())]
@@ -130,7 +132,7 @@ def test_a_local_clusters_workers_start_warm_with_batches_of_points(fmus) -> Non
 
 
 @pytest.mark.parametrize(("reply", "said"), [
-    (None, "no Dask scheduler answered within 2 s (engines.SCHEDULER_TIMEOUT) (no answer)"),
+    (None, "no Dask scheduler answered within 2 s (dask_engine.SCHEDULER_TIMEOUT) (no answer)"),
     (b"HTTP/1.1 400 Bad Request\r\nContent-Length: 0\r\n\r\n" + b"\xff" * 64, "is not a Dask scheduler"),
 ])
 def test_a_scheduler_address_that_is_not_a_scheduler_is_refused_in_bounded_time(monkeypatch, reply, said) -> None:
@@ -156,11 +158,11 @@ def test_a_scheduler_address_that_is_not_a_scheduler_is_refused_in_bounded_time(
                 conn.sendall(reply)
 
     threading.Thread(target=serve, daemon=True).start()
-    monkeypatch.setattr(engines, "SCHEDULER_TIMEOUT", 2.0)
+    monkeypatch.setattr(dask_engine, "SCHEDULER_TIMEOUT", 2.0)
     address = f"tcp://127.0.0.1:{server.getsockname()[1]}"
     try:
         with pytest.raises(RuntimeError, match=f"--scheduler {address}: .*{said.split(' (')[0]}"):
-            engines.connect_scheduler(distributed.Client, address)
+            dask_engine.connect_scheduler(distributed.Client, address)
     finally:
         server.close()
         for conn in held:

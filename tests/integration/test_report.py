@@ -7,14 +7,14 @@ import shutil
 
 import pytest
 
-from orchestrator import study
+from orchestrator.study import write
 
 CHROMIUM, DRIVER = shutil.which("chromium"), shutil.which("chromedriver")
 
 
 def test_the_report_holds_the_comparison_the_worst_points_and_their_replay_commands(law_study, tmp_path) -> None:
     s, points = law_study(5, (0.0, 2.25), never_at_rest=(4,))
-    files = study.write_study(tmp_path, s, points, "nmtf run laws.toml")
+    files = write.write_study(tmp_path, s, points, "nmtf run laws.toml")
     page = (tmp_path / "report.html").read_text()
     assert tmp_path / "report.html" in files
     assert page.count("<img ") == 3 and "src=\"data:image/png;base64," in page and "file:" not in page
@@ -30,7 +30,7 @@ def test_the_report_loads_in_headless_chromium_with_no_console_error_and_every_i
     from selenium.webdriver.chrome.service import Service
 
     s, points = law_study(5, (0.0, 2.25), never_at_rest=(4,))
-    study.write_study(tmp_path, s, points, "nmtf run laws.toml")
+    write.write_study(tmp_path, s, points, "nmtf run laws.toml")
     options = webdriver.ChromeOptions()
     options.binary_location = CHROMIUM
     for flag in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from orchestrator.cli import default_out, main
-from orchestrator.sweep import point_file
+from orchestrator.study.folder import point_file
 
 STUDY = ('name = "laws-tiny"\ndescription = "NMTF against NMTF+ on two random moves"\n'
          '[random]\nmoves = 2\nseed = 5\npayload_mass = [0.0, 2.25]\n[run]\nend_time = 0.8\n'

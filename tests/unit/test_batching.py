@@ -1,9 +1,9 @@
-"""A study's task size (``orchestrator.batching``): about a second of points at the rate seen, never more than the
+"""A study's task size (``orchestrator.study.batching``): about a second of points at the rate seen, never more than the
 engine allows, and single points towards the end."""
 
 from __future__ import annotations
 
-from orchestrator.batching import BatchSizer
+from orchestrator.study.batching import BatchSizer
 
 
 class _Clock:

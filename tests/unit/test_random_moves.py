@@ -10,9 +10,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from orchestrator import scenario, study, sweep
+from orchestrator import scenario
 from orchestrator.random_moves import RandomMoves, draw, moves
 from orchestrator.scenario import ScenarioError
+from orchestrator.study import summary, tables, write
 
 ARM = scenario._ARM
 # random-200's move 0: Python's Mersenne Twister from a string seed and float arithmetic, the same on any machine
@@ -78,7 +79,7 @@ def test_the_summary_counts_and_ranks_what_the_points_measured() -> None:
     points = [{"error": None, "metrics": {"time_to_rest": t, "cost_to_rest": 10 * t, "overshoot_pct": [1, 2, 3],
                                           "peak_torque_ratio": [0.5, 1.0, 0.2]}} for t in (0.1, 0.2, 0.3, 0.4)]
     points += [{"error": "refused", "metrics": None}, {"error": None, "metrics": {"time_to_rest": None}}]
-    got = study.summarize(points)
+    got = summary.summarize(points)
     assert (got["points"], got["failed"], got["reached_rest"]) == (6, 1, 4)
     t = got["metrics"]["time_to_rest"]
     assert t["count"] == 4 and t["median"] == pytest.approx(0.25) and t["p90"] == pytest.approx(0.37)
@@ -115,8 +116,8 @@ def _three_summaries(fuel: float | None) -> list[dict]:
 def test_a_large_studys_table_is_the_same_csv_without_the_markdown(tmp_path) -> None:
     s = scenario.load("random-200", ["random.moves=3"])
     points = _three_summaries(fuel=50.0)
-    small = sweep.write_table(tmp_path / "small", s, points)
-    large = sweep.write_table(tmp_path / "large", s, iter(points), markdown=False)  # streamed: read once
+    small = tables.write_table(tmp_path / "small", s, points)
+    large = tables.write_table(tmp_path / "large", s, iter(points), markdown=False)  # streamed: read once
     parquet = ["random-200_table.parquet"] if importlib.util.find_spec("pyarrow") else []
     assert [p.name for p in small] == ["random-200_table.csv", "random-200_table.md", *parquet]
     assert [p.name for p in large] == ["random-200_table.csv", *parquet]
@@ -130,7 +131,7 @@ def test_a_studys_parquet_table_holds_the_csvs_rows_typed(tmp_path) -> None:
 
     s = scenario.load("random-200", ["random.moves=3"])
     points = _three_summaries(fuel=None)
-    csv_path, parquet_path = sweep.write_table(tmp_path, s, points, markdown=False)
+    csv_path, parquet_path = tables.write_table(tmp_path, s, points, markdown=False)
     table = pq.read_table(parquet_path).to_pylist()
     with csv_path.open() as f:
         rows = list(csv.DictReader(f))
@@ -138,8 +139,8 @@ def test_a_studys_parquet_table_holds_the_csvs_rows_typed(tmp_path) -> None:
     assert [r["error"] for r in table] == ["", "refused", ""]
     assert table[2]["time to rest (s)"] == 2.3 and table[1]["time to rest (s)"] is None
     assert table[0]["fuel to rest (N m s)"] is None  # a metric the point did not have
-    optimum = {name for name, _ in sweep.OPTIMUM_COLUMNS}  # empty: this study did not solve the optimum
-    assert all(isinstance(table[0][name], float) for name in sweep.TABLE_HEADER[2:-1]
+    optimum = {name for name, _ in tables.OPTIMUM_COLUMNS}  # empty: this study did not solve the optimum
+    assert all(isinstance(table[0][name], float) for name in tables.TABLE_HEADER[2:-1]
                if "fuel" not in name and name not in optimum)
     assert all(table[0][name] is None for name in optimum) and [r["#"] for r in table] == [0, 1, 2]
     assert table[0]["q_target j3 (deg)"] == 60.0 and table[0]["payload carried (kg)"] == 2.25
@@ -148,7 +149,7 @@ def test_a_studys_parquet_table_holds_the_csvs_rows_typed(tmp_path) -> None:
 def test_progress_counts_failures_and_starts_afresh_for_the_next_study() -> None:
     import io
 
-    from orchestrator.progress import StudyProgress
+    from orchestrator.study.progress import StudyProgress
 
     out = io.StringIO()  # not a terminal: plain lines, at the start and the end of each study
     p = StudyProgress(out)
@@ -166,7 +167,7 @@ def test_progress_keeps_moving_while_no_point_finishes(monkeypatch) -> None:
     import io
     import time
 
-    from orchestrator import progress
+    from orchestrator.study import progress
 
     monkeypatch.setattr(progress, "PLAIN_EVERY", 0.05)
     monkeypatch.setattr(progress, "HEARTBEAT", 0.01)
@@ -186,7 +187,7 @@ def test_progress_keeps_moving_while_no_point_finishes(monkeypatch) -> None:
 def test_a_study_that_sweeps_the_law_is_summarised_per_law_not_pooled(law_study) -> None:
     """Issue 29: a pooled median of NMTF and NMTF+ (about 2.7 and 1.0) described neither."""
     s, points = law_study(4)
-    got = study.grouped(s, points)
+    got = summary.grouped(s, points)
     assert (got["points"], got["grouped_by"]) == (8, ["controller.law"]) and "metrics" not in got
     assert [g["label"] for g in got["groups"]] == ["controller.law=nmtf", "controller.law=nmtf+"]
     for g in got["groups"]:
@@ -195,14 +196,14 @@ def test_a_study_that_sweeps_the_law_is_summarised_per_law_not_pooled(law_study)
         assert g["metrics"]["cost_to_rest"]["median"] == pytest.approx(
             float(np.median([p["metrics"]["cost_to_rest"] for p in mine])))
         assert g["against_the_optimum"]["J_ratio"]["worst"] == max(p["optimum"]["J_ratio"] for p in mine)
-    lines = study.comparison_lines(got)
+    lines = summary.comparison_lines(got)
     assert "J/J_opt median" in lines[0] and lines[1].startswith("controller.law=nmtf ") and "4 / 4" in lines[1]
-    assert study.grouped(replace(s, sweep={}), points)["metrics"]["time_to_rest"]["count"] == 8  # no sweep: pooled
+    assert summary.grouped(replace(s, sweep={}), points)["metrics"]["time_to_rest"]["count"] == 8  # no sweep: pooled
 
 
 def test_a_study_draws_per_group_cdfs_and_the_ratio_against_the_move_size(law_study, tmp_path) -> None:
     s, points = law_study(4)
-    files = study.write_study(tmp_path, s, points)
+    files = write.write_study(tmp_path, s, points)
     names = {p.name for p in files}
     assert {"laws_cdf.png", "laws_scatter.png", "laws_distribution.png", "summary.json"} <= names
     assert all((tmp_path / n).stat().st_size > 10_000 for n in names if n.endswith(".png"))
@@ -223,10 +224,10 @@ def test_every_point_of_a_move_is_judged_against_the_best_optimum_its_study_foun
     s, points = law_study(4)
     points[0]["optimum"] = {"success": True, "J_opt": 100.0, "T_opt": 0.30, "J_ratio": 2.0, "T_ratio": 1.0}
     points[1]["optimum"] = {"success": True, "J_opt": 60.0, "T_opt": 0.25, "J_ratio": 1.0, "T_ratio": 1.0}
-    best = study.best_optima(s, points)
-    nmtf, plus = (study.with_best_optimum(s, p, best) for p in points[:2])
+    best = summary.best_optima(s, points)
+    nmtf, plus = (summary.with_best_optimum(s, p, best) for p in points[:2])
     assert nmtf["optimum"]["J_opt"] == plus["optimum"]["J_opt"] == 60.0 and nmtf["optimum"]["T_opt"] == 0.25
     assert nmtf["optimum"]["J_ratio"] == pytest.approx(points[0]["metrics"]["cost_to_rest"] / 60.0)
     assert nmtf["optimum"]["from_another_point"] and plus is points[1]  # the best one's own point is unchanged
-    other = study.with_best_optimum(s, points[2], best)  # another move: its own optimum
+    other = summary.with_best_optimum(s, points[2], best)  # another move: its own optimum
     assert other is points[2]

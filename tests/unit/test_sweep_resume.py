@@ -10,7 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator import scenario, sweep
+from orchestrator import scenario
+from orchestrator.study import folder, loop, point
 
 
 def _tiny_sweep(tmp_path: Path) -> scenario.Scenario:
@@ -29,21 +30,21 @@ def test_the_code_digest_follows_every_source_file(tmp_path, monkeypatch) -> Non
         (roots[package] / "a.py").write_text(f"# {package}\n")
     monkeypatch.setattr(importlib.util, "find_spec",
                         lambda name: types.SimpleNamespace(submodule_search_locations=[str(roots[name])]))
-    first = sweep.code_digest()
-    assert sweep.code_digest() == first
+    first = folder.code_digest()
+    assert folder.code_digest() == first
     (roots["nmtf_controller"] / "a.py").write_text("# changed\n")
-    second = sweep.code_digest()
+    second = folder.code_digest()
     (roots["orchestrator"] / "data.toml").write_text("x = 1\n")  # data files count too
-    third = sweep.code_digest()
+    third = folder.code_digest()
     (roots["orchestrator"] / "notes.txt").write_text("not code\n")
-    assert len({first, second, third}) == 3 and sweep.code_digest() == third
+    assert len({first, second, third}) == 3 and folder.code_digest() == third
 
 
 def test_the_fingerprint_is_of_the_point_and_the_code() -> None:
     a, b = scenario.load("case-ii"), scenario.load("case-ii", ["controller.lam=50"])
-    assert sweep.fingerprint(a, "code") == sweep.fingerprint(scenario.load("case-ii"), "code")
-    assert sweep.fingerprint(a, "code") != sweep.fingerprint(a, "other code")
-    assert sweep.fingerprint(a, "code") != sweep.fingerprint(b, "code")
+    assert folder.fingerprint(a, "code") == folder.fingerprint(scenario.load("case-ii"), "code")
+    assert folder.fingerprint(a, "code") != folder.fingerprint(a, "other code")
+    assert folder.fingerprint(a, "code") != folder.fingerprint(b, "code")
 
 
 @pytest.mark.parametrize(("change", "reused"), [
@@ -55,15 +56,15 @@ def test_the_fingerprint_is_of_the_point_and_the_code() -> None:
 def test_a_finished_point_is_reused_only_if_same_code_same_point_and_no_error(tmp_path, change, reused) -> None:
     summary = {"assignment": {"controller.lam": 100.0}, "fingerprint": "print", "error": None, "label": "x",
                "metrics": None}
-    path = sweep.point_file(tmp_path, 0)
+    path = folder.point_file(tmp_path, 0)
     assert path == tmp_path / "points" / "0000" / "point-0000000.json"
-    assert sweep.point_file(tmp_path, 1_234_567) == tmp_path / "points" / "1234" / "point-1234567.json"
+    assert folder.point_file(tmp_path, 1_234_567) == tmp_path / "points" / "1234" / "point-1234567.json"
     path.parent.mkdir(parents=True)
     path.write_text(json.dumps({**summary, **change}))
-    done = sweep.load_done(tmp_path, 0, {"controller.lam": 100.0}, "print")
+    done = folder.load_done(tmp_path, 0, {"controller.lam": 100.0}, "print")
     assert (done is not None) == reused
     path.write_text('{"assignment": ')  # cut short by a crash: runs again
-    assert sweep.load_done(tmp_path, 0, {"controller.lam": 100.0}, "print") is None
+    assert folder.load_done(tmp_path, 0, {"controller.lam": 100.0}, "print") is None
 
 
 @pytest.mark.parametrize(("text", "why"), [
@@ -74,10 +75,10 @@ def test_a_finished_point_is_reused_only_if_same_code_same_point_and_no_error(tm
 def test_a_point_file_that_is_not_one_is_named_and_its_point_runs_again(tmp_path, capsys, text, why) -> None:
     """Issue 32 P5: such a file gave "'list' object has no attribute 'get'" or "error: 'metrics'", and the study
     could not resume until the user found it."""
-    path = sweep.point_file(tmp_path, 0)
+    path = folder.point_file(tmp_path, 0)
     path.parent.mkdir(parents=True)
     path.write_bytes(text.encode("utf-8", "surrogateescape"))
-    assert sweep.load_done(tmp_path, 0, {"controller.lam": 100.0}, "print") is None
+    assert folder.load_done(tmp_path, 0, {"controller.lam": 100.0}, "print") is None
     err = capsys.readouterr().err
     assert f"{path}: not a point file ({why}" in err and "the point runs again" in err
 
@@ -90,10 +91,10 @@ def test_a_rerun_after_a_code_change_runs_every_point_again(fmus, tmp_path, monk
         if label in ("start", "resumed"):
             starts.append((done, label))
 
-    sweep.run_sweep(s, out, fmus, 1, progress)
-    sweep.run_sweep(s, out, fmus, 1, progress)
-    monkeypatch.setattr(sweep, "code_digest", lambda: "the code changed")
-    sweep.run_sweep(s, out, fmus, 1, progress)
+    loop.run_sweep(s, out, fmus, 1, progress)
+    loop.run_sweep(s, out, fmus, 1, progress)
+    monkeypatch.setattr(loop, "code_digest", lambda: "the code changed")
+    loop.run_sweep(s, out, fmus, 1, progress)
     assert starts == [(0, "start"), (2, "resumed"), (0, "start")]
 
 
@@ -141,7 +142,7 @@ def _run_on(engine: _CountingEngine, monkeypatch) -> list[tuple[int, int]]:
         asked.append((n_workers, len(todo)))  # todo: the points the warm-up looks at, up to WARM_SAMPLE
         yield engine
 
-    monkeypatch.setattr(sweep, "_engine", fake_engine)
+    monkeypatch.setattr(loop, "open_engine", fake_engine)
     return asked
 
 
@@ -152,24 +153,24 @@ def test_a_study_keeps_in_flight_workers_times_in_flight_points_and_no_more(tmp_
     engine = _CountingEngine()
     asked = _run_on(engine, monkeypatch)
     s = scenario.load("random-200", ["random.moves=40"])
-    got = sweep.run_sweep(s, tmp_path, {}, workers)
+    got = loop.run_sweep(s, tmp_path, {}, workers)
     assert asked == [(workers, 40)] and len(got) == 40
-    assert max(engine.queued) == sweep.IN_FLIGHT * workers
-    assert engine.queued.count(sweep.IN_FLIGHT * workers) >= 40 - sweep.IN_FLIGHT * workers
-    assert [json.loads(sweep.point_file(tmp_path, i).read_text())["assignment"] for i in range(40)] == \
+    assert max(engine.queued) == loop.IN_FLIGHT * workers
+    assert engine.queued.count(loop.IN_FLIGHT * workers) >= 40 - loop.IN_FLIGHT * workers
+    assert [json.loads(folder.point_file(tmp_path, i).read_text())["assignment"] for i in range(40)] == \
         [a for a, _ in s.iter_points()]
-    assert [x["assignment"] for x in sweep.iter_summaries(tmp_path, s)] == [a for a, _ in s.iter_points()]
+    assert [x["assignment"] for x in folder.iter_summaries(tmp_path, s)] == [a for a, _ in s.iter_points()]
 
 
 def test_a_study_larger_than_keep_holds_no_summaries_in_memory(tmp_path, monkeypatch) -> None:
     """Past KEEP points the summaries stay on disk only (run_sweep returns []), so memory does not grow."""
     _run_on(_CountingEngine(), monkeypatch)
-    monkeypatch.setattr(sweep, "KEEP", 10)
+    monkeypatch.setattr(loop, "KEEP", 10)
     s = scenario.load("random-200", ["random.moves=10"])
-    assert len(sweep.run_sweep(s, tmp_path / "at", {}, 1)) == 10
+    assert len(loop.run_sweep(s, tmp_path / "at", {}, 1)) == 10
     s = scenario.load("random-200", ["random.moves=11"])
-    assert sweep.run_sweep(s, tmp_path / "past", {}, 1) == []
-    assert len(list(sweep.iter_summaries(tmp_path / "past", s))) == 11
+    assert loop.run_sweep(s, tmp_path / "past", {}, 1) == []
+    assert len(list(folder.iter_summaries(tmp_path / "past", s))) == 11
 
 
 def test_the_warm_up_designs_only_what_several_points_share(monkeypatch) -> None:
@@ -182,7 +183,7 @@ def test_the_warm_up_designs_only_what_several_points_share(monkeypatch) -> None
     shared = scenario.load("lambda-sweep")  # its points differ in lambda only: one design for all
     alone = scenario.load("case-i")
     points = [p for _, p in shared.iter_points()] + [alone]
-    sweep.warm_up({}, points, None)
+    point.warm_up({}, points, None)
     assert designed == [mapping.design_inputs(shared)]
 
 
@@ -196,9 +197,9 @@ def test_batches_grow_to_the_engines_size_and_shrink_to_single_points_at_the_stu
     engine.BATCH = 4
     _run_on(engine, monkeypatch)
     s = scenario.load("random-200", [f"random.moves={moves}"])
-    assert len(sweep.run_sweep(s, tmp_path, {}, 2)) == moves
+    assert len(loop.run_sweep(s, tmp_path, {}, 2)) == moves
     assert sum(engine.sizes) == moves
-    first = sweep.IN_FLIGHT * 2
+    first = loop.IN_FLIGHT * 2
     assert engine.sizes[:first] == [1] * first and engine.sizes[-4:] == [1] * 4
     assert max(engine.sizes) == (4 if moves == 64 else 1)
 
@@ -206,12 +207,12 @@ def test_batches_grow_to_the_engines_size_and_shrink_to_single_points_at_the_stu
 def test_recording_a_point_clears_what_an_attempt_killed_mid_write_left(tmp_path) -> None:
     """A worker killed while writing a point's file leaves its hidden temporary; the attempt that finishes the
     point leaves the folder holding its files and nothing else."""
-    folder = sweep.point_folder(tmp_path, 3)
-    folder.mkdir(parents=True)
-    (folder / ".random-200.csv.k1ll3d").write_bytes(b"half a CS")
-    sweep._record(tmp_path, 3, {"assignment": {}, "error": None}, {"random-200.csv": b"a,b\n"})
-    assert sorted(p.name for p in folder.iterdir()) == ["random-200.csv"]
-    assert json.loads(sweep.point_file(tmp_path, 3).read_text())["error"] is None
+    dest = folder.point_folder(tmp_path, 3)
+    dest.mkdir(parents=True)
+    (dest / ".random-200.csv.k1ll3d").write_bytes(b"half a CS")
+    folder.record(tmp_path, 3, {"assignment": {}, "error": None}, {"random-200.csv": b"a,b\n"})
+    assert sorted(p.name for p in dest.iterdir()) == ["random-200.csv"]
+    assert json.loads(folder.point_file(tmp_path, 3).read_text())["error"] is None
 
 
 def test_a_study_grown_by_more_moves_runs_only_the_new_points(tmp_path, monkeypatch) -> None:
@@ -223,10 +224,10 @@ def test_a_study_grown_by_more_moves_runs_only_the_new_points(tmp_path, monkeypa
     engine = _CountingEngine()
     _run_on(engine, monkeypatch)
     out = tmp_path / "out"
-    sweep.run_sweep(scenario.load(path), out, {}, 1)
+    loop.run_sweep(scenario.load(path), out, {}, 1)
     assert sum(engine.sizes) == 40
     engine.sizes.clear()
-    summaries = sweep.run_sweep(scenario.load(path, ["random.moves=22"]), out, {}, 1)
+    summaries = loop.run_sweep(scenario.load(path, ["random.moves=22"]), out, {}, 1)
     assert sum(engine.sizes) == 4 and len(summaries) == 44  # 2 new moves x 2 laws
 
 
@@ -238,8 +239,8 @@ def test_with_the_optimum_a_moves_points_go_to_one_worker_together(tmp_path, mon
                     '[sweep]\n"controller.law" = ["nmtf", "nmtf+"]\n')
     engine = _CountingEngine()
     _run_on(engine, monkeypatch)
-    sweep.run_sweep(scenario.load(path), tmp_path / "out", {}, 2, optimum=True)
+    loop.run_sweep(scenario.load(path), tmp_path / "out", {}, 2, optimum=True)
     assert engine.sizes and all(n % 2 == 0 for n in engine.sizes) and sum(engine.sizes) == 10
     engine.sizes.clear()
-    sweep.run_sweep(scenario.load(path), tmp_path / "plain", {}, 2)
+    loop.run_sweep(scenario.load(path), tmp_path / "plain", {}, 2)
     assert engine.sizes == [1] * 10  # without it, one point a task (the processes engine's batch)

@@ -17,8 +17,10 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-from . import results
-from .scenario import Scenario
+from .. import results
+from ..scenario import Scenario
+from .summary import comparison_rows, group_label
+from .tables import fixed_settings, fmt
 
 WORST = 5  # points listed per group
 PACKAGES = ("puma-nmtf", "numpy", "fmpy", "pythonfmu", "casadi", "matplotlib", "distributed")
@@ -43,8 +45,6 @@ def _image(path: Path) -> str:
 def worst_points(s: Scenario, summaries: Iterable[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
     """Per group, the ``WORST`` points by J/J_opt (by J where no optimum was solved; points that failed or never
     came to rest first)."""
-    from .study import group_label
-
     groups: dict[str, list[dict[str, Any]]] = {}
     for i, x in enumerate(summaries):
         groups.setdefault(group_label(s, x), []).append({**x, "index": x.get("index", i)})
@@ -77,9 +77,6 @@ def write_report(out_dir: Path, s: Scenario, summary: dict[str, Any], summaries:
                  figures: Iterable[Path], replay: str) -> Path:
     """``out_dir/report.html`` for the study ``s``; ``replay`` is the command that names the study (``nmtf run
     <scenario> [--set ...]``), to which ``--point N`` replays a point."""
-    from .study import comparison_rows
-    from .sweep import fixed_settings, fmt
-
     header, rows = comparison_rows(summary)
     parts = [f"<h1>{html.escape(s.name)}</h1><p>{html.escape(s.description)}</p>",
              f"<p>{summary['points']} points, {summary['reached_rest']} at rest, {summary['failed']} failed.</p>",

@@ -15,7 +15,7 @@ HEARTBEAT = 1.0  # s between two refreshes while no point finishes
 
 
 class StudyProgress:
-    """A ``ProgressFn`` (done, total, label) for ``orchestrator.sweep.run_sweep``, for one study or several in turn;
+    """A ``ProgressFn`` (done, total, label) for :func:`.loop.run_sweep`, for one study or several in turn;
     ``failed`` counts the points whose label says ``(error)``."""
 
     def __init__(self, stream: Any = None, working: str = "") -> None:

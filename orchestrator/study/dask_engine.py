@@ -1,19 +1,11 @@
-"""Where a study's points run: local worker processes (``processes``, the default) or a Dask cluster (``dask``).
+"""Points on a Dask cluster (``--backend dask``; the ``dask`` extra).
 
-Both take a point (its scenario, assignment and index in the study) and give back its summary. The files its run
-wrote (a ``random-200`` point's CSV is ~135 kB) go straight into the point's folder from the worker that ran it
-when that worker sees the study's folder (:class:`StudyFolder`: always on this machine), else they travel back
-with the summary. The study runner (``orchestrator.sweep.run_sweep``) writes the summary, which marks the point
-done, so a point is recorded once, by the parent, whichever worker ran it and however often (Dask runs a point
-again elsewhere when its worker dies; each file is written whole or not at all). A point's run is a pure function
-of the point and the code, so both engines give the same results bit for bit.
-
-**Dask.** ``scheduler`` is the address of a running scheduler (``dask scheduler``, workers started with
+``scheduler`` is the address of a running scheduler (``dask scheduler``, workers started with
 ``dask worker ADDRESS`` on any machine that has puma-nmtf installed at the same version); without one a
 ``LocalCluster`` of ``workers`` processes is started and stopped with the study. The FMUs travel to the workers
 as bytes, once (scattered to every worker); a worker unpacks them into a folder of its own and keeps them and
 their loaded libraries for every point it runs. A worker of another puma-nmtf version refuses the point with
-one line naming both versions.
+one line naming both versions. Dask itself is imported when an engine is made (it is an optional extra).
 """
 
 from __future__ import annotations
@@ -21,14 +13,17 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import importlib.metadata
-import secrets
-import tempfile
+import logging
+import multiprocessing
+import threading
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-BACKENDS = ("processes", "dask")
+from ..cosim.fmu_cache import FmuCache
+from .folder import StudyFolder
+from .point import quiet_points, run_batch, warm_up
+
 MAX_RESCUES = 20  # times a study re-sends the FMUs' bytes after the cluster lost them, before it gives up
 VERSION = importlib.metadata.version("puma-nmtf")
 
@@ -36,96 +31,6 @@ VERSION = importlib.metadata.version("puma-nmtf")
 class WorkerVersionError(RuntimeError):
     """A Dask worker runs another puma-nmtf than the study."""
 
-
-@dataclass(frozen=True)
-class StudyFolder:
-    """A study's folder as the parent names it, and a token the parent wrote into it for this run. A worker that
-    reads the same token there sees the folder, and writes its points' files into it itself. Shipped back through
-    Dask instead, random-200's 27 MB of files made the Dask engine +10.6 % slower than the processes engine in one
-    A/B run here, against +4.1 % written by the workers (6 rounds each, on a noisy machine)."""
-
-    path: str
-    token: str
-
-    NAME = ".nmtf-study-token"  # in the study's folder while the study runs
-
-    @classmethod
-    def create(cls, out_dir: Path) -> StudyFolder:
-        token = secrets.token_hex(16)
-        out_dir.mkdir(parents=True, exist_ok=True)
-        (out_dir / cls.NAME).write_text(token)
-        return cls(str(out_dir.resolve()), token)
-
-    @classmethod
-    @contextlib.contextmanager
-    def during(cls, out_dir: Path) -> Iterator[StudyFolder]:
-        """The study's folder with its token, removed when the study ends however it ends."""
-        study = cls.create(out_dir)
-        try:
-            yield study
-        finally:
-            study.remove()
-
-    def remove(self) -> None:
-        with contextlib.suppress(OSError):
-            if (Path(self.path) / self.NAME).read_text() == self.token:
-                (Path(self.path) / self.NAME).unlink()
-
-    def visible(self) -> bool:
-        """Whether this process sees the folder (asked once per process and study)."""
-        if self not in _VISIBLE:
-            try:
-                _VISIBLE[self] = (Path(self.path) / self.NAME).read_text() == self.token
-            except OSError:
-                _VISIBLE[self] = False
-        return _VISIBLE[self]
-
-    def point_folder(self, index: int) -> Path:
-        from .sweep import point_folder
-
-        return point_folder(Path(self.path), index)
-
-
-_VISIBLE: dict[StudyFolder, bool] = {}
-
-
-def run_point_files(point: Any, assignment: dict[str, Any], fmus: dict[str, Path], force: bool,
-                    cache: Any, optimum: bool = False, dest: Path | None = None
-                    ) -> tuple[dict[str, Any], dict[str, bytes]]:
-    """Run one point in a scratch folder: (its summary, {file name: bytes} of what the run wrote), the files
-    written into ``dest`` instead where given (then {}). ``optimum``: also the coupled time-fuel optimum of its
-    move (``verdict.optimum_figures``: solved once per move, cached)."""
-    from .runner import run_scenario
-    from .sweep import summary_of
-
-    with tempfile.TemporaryDirectory(prefix="nmtf-point-") as tmp:
-        result = run_scenario(point, Path(tmp), fmus, figures=False, force=force, cache=cache, judge=optimum)
-        files = {p.name: p.read_bytes() for p in sorted(Path(tmp).iterdir()) if p.is_file()}
-    if dest is not None:
-        write_files(dest, files)
-        files = {}
-    return summary_of(assignment, result), files
-
-
-def write_files(folder: Path, files: dict[str, bytes]) -> None:
-    """A point's files into its folder, each whole or not at all (``results.write_bytes``: a hidden temporary
-    renamed into place)."""
-    from . import results
-
-    for name, data in files.items():
-        results.write_bytes(folder / name, data)
-
-
-def run_batch(batch: list[tuple[Any, dict[str, Any], int]], fmus: dict[str, Path], force: bool, cache: Any,
-              optimum: bool, study: StudyFolder | None) -> list[tuple[dict[str, Any], dict[str, bytes]]]:
-    """A task of either engine: each (point, assignment, index) of ``batch``, its files into ``study``'s folder
-    where this process sees it."""
-    folder = study.point_folder if study is not None and study.visible() else None
-    return [run_point_files(point, assignment, fmus, force, cache, optimum, folder(index) if folder else None)
-            for point, assignment, index in batch]
-
-
-# ---- Dask ---------------------------------------------------------------------------------------------------
 
 _DASK_WORKER: dict[str, Any] = {}  # in a Dask worker: digest of the FMU bytes -> (fmus, FmuCache)
 
@@ -138,8 +43,6 @@ def _dask_points(blobs: dict[str, tuple[str, bytes]], digest: str, batch: list[t
     if version != VERSION:
         raise WorkerVersionError(f"this Dask worker has puma-nmtf {VERSION}, the study needs {version}: install "
                                  "the same version on every worker")
-    from .sweep import quiet_points
-
     quiet_points()
     fmus, cache = _worker_fmus(blobs, digest)
     return run_batch(batch, fmus, force, cache, optimum, study)
@@ -147,8 +50,6 @@ def _dask_points(blobs: dict[str, tuple[str, bytes]], digest: str, batch: list[t
 
 def _worker_fmus(blobs: dict[str, tuple[str, bytes]], digest: str) -> tuple[dict[str, Path], Any]:
     """This process's copy of the FMUs ``blobs`` (key -> path) and the cache it runs them with, made once."""
-    from .cosim.fmu_cache import FmuCache
-
     if digest not in _DASK_WORKER:
         cache = FmuCache()
         folder = cache.scratch_folder()  # removed with the cache's copies when this process exits
@@ -166,8 +67,6 @@ def _quiet_logger(name: str) -> Iterator[None]:
     from one of its threads while the event loop thread runs: had that thread been writing a record through a
     handler (``silence_logs`` quiets only Dask's own handlers, not the root's of a host or of pytest), the
     child would inherit the stream's lock held, and hang at its own first record."""
-    import logging
-
     logger = logging.getLogger(name)
     level = logger.level
     logger.setLevel(logging.ERROR)
@@ -213,12 +112,10 @@ class DaskEngine:
     def _local_cluster(self, workers: int, todo: Sequence[Any]) -> Any:
         """A LocalCluster of ``workers`` processes, forked where the platform can fork, as the processes engine's
         workers are: after this process has done once what every worker would (imports, the FMUs unpacked and
-        loaded, the PI designs several of ``todo`` share; ``orchestrator.sweep.warm_up``). That saves each worker
+        loaded, the PI designs several of ``todo`` share; :func:`.point.warm_up`). That saves each worker
         about 1 s of starting here, where Dask's default (spawn) starts every worker afresh. The settings stay
         for the cluster's life, so a worker the nanny restarts is forked too."""
-        import multiprocessing
-
-        import dask
+        import dask  # the dask extra: imported when a Dask engine is made
         from distributed import LocalCluster
 
         settings: dict[str, Any] = {
@@ -237,8 +134,6 @@ class DaskEngine:
             "distributed.worker.memory.monitor-interval": "1s",
         }
         if "fork" in multiprocessing.get_all_start_methods():
-            from .sweep import warm_up
-
             fmus, cache = _worker_fmus(self._bytes, self._digest)
             warm_up(fmus, todo, cache)
             settings["distributed.worker.multiprocessing-method"] = "fork"
@@ -316,8 +211,6 @@ def connect_scheduler(client_class: Any, address: str) -> Any:
     """A Dask client of the scheduler at ``address``, or RuntimeError naming the address and the bound: a server
     that accepts and never answers hung the sweep for good, and an HTTP server gave "Unable to allocate 3.07 EiB"
     (its reply read as a frame length) (issue 32 H3, P4)."""
-    import threading
-
     got: dict[str, Any] = {}
 
     def attempt() -> None:  # Dask's own timeout covers the connect, not a handshake that never comes
@@ -333,7 +226,7 @@ def connect_scheduler(client_class: Any, address: str) -> Any:
     if worker.is_alive() or isinstance(exc, OSError | TimeoutError):
         detail = f": {type(exc).__name__}: {exc}" if exc is not None else " (no answer)"
         raise RuntimeError(f"--scheduler {address}: no Dask scheduler answered within {SCHEDULER_TIMEOUT:g} s "
-                           f"(engines.SCHEDULER_TIMEOUT){detail}")
+                           f"(dask_engine.SCHEDULER_TIMEOUT){detail}")
     if isinstance(exc, MemoryError | ValueError | TypeError | EOFError):  # what a non-Dask reply decodes to
         raise RuntimeError(f"--scheduler {address}: the server there is not a Dask scheduler (its reply could not "
                            f"be read: {type(exc).__name__})")

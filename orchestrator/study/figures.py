@@ -1,0 +1,42 @@
+"""A study's figures: histograms of time to rest and of J, fuel against time to rest (one dot per point), and per
+group the CDFs and, where the moves differ, J/J_opt against the move's size."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..plots import cdf_figure, scatter_figure, study_figure
+from ..scenario import Scenario
+from .summary import finite, group_label
+
+
+def write_figures(out_dir: Path, s: Scenario, summaries: Iterable[dict[str, Any]]) -> list[Path]:
+    """The distributions (histograms, all points), and per group the CDFs and, where the moves differ, J/J_opt
+    against the move's size."""
+    t, j, fuel = [], [], []
+    groups: dict[str, dict[str, list[float]]] = {}
+    for i, x in enumerate(summaries):
+        m = x.get("metrics") or {}
+        t.append(finite(m.get("time_to_rest")) or math.nan)
+        j.append(finite(m.get("cost_to_rest")) or math.nan)
+        fuel.append(finite(m.get("fuel_to_rest")) or math.nan)
+        g = groups.setdefault(group_label(s, x), {"J": [], "ratio": [], "time": [], "size": [], "index": []})
+        g["J"].append(j[-1])
+        g["time"].append(t[-1])
+        g["ratio"].append(finite((x.get("optimum") or {}).get("J_ratio")) or math.nan)
+        g["size"].append(finite((x.get("move") or {}).get("size_deg")) or math.nan)
+        g["index"].append(x.get("index", i))
+    arrays = {label: {k: np.array(v, dtype=float) for k, v in g.items()} for label, g in groups.items()}
+    title = f"{s.name}: {len(t)} points" + (f", by {', '.join(s.sweep)}" if s.sweep else "")
+    files = [study_figure(out_dir / f"{s.name}_distribution.png", np.array(t), np.array(j), np.array(fuel),
+                          f"{s.name}: {len(t)} points"),
+             cdf_figure(out_dir / f"{s.name}_cdf.png", arrays, title)]
+    sizes = np.concatenate([g["size"] for g in arrays.values()])
+    if np.isfinite(sizes).any() and np.nanmax(sizes) - np.nanmin(sizes) > 1e-9:
+        files.append(scatter_figure(out_dir / f"{s.name}_scatter.png", arrays, title))
+    return files

@@ -1,0 +1,146 @@
+"""A study's folder: where each point's summary and files lie, the fingerprint that tells a finished point from one
+to run again, and the token by which a worker knows it sees the folder itself.
+
+Each finished point is written at once to ``<out>/points/NNNN/point-NNNNNNN.json`` (with its assignment and a
+fingerprint of the point's scenario and of the code that ran it) and its run's files beside it, so an interrupted
+study keeps what it finished and a rerun into the same folder only runs what is missing; a point run with other
+settings or other code, or that failed, is run again.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import importlib.util
+import json
+import secrets
+import sys
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from .. import results
+from ..scenario import Scenario
+
+
+def code_digest() -> str:
+    """sha256 over the sources of the packages that make up the FMUs and the loop."""
+    h = hashlib.sha256()
+    for package in ("puma_plant", "nmtf_controller", "nmtf_fmi", "orchestrator"):
+        spec = importlib.util.find_spec(package)
+        root = Path(next(iter(spec.submodule_search_locations)))  # type: ignore[union-attr]
+        for path in sorted(root.rglob("*")):
+            if path.suffix in (".py", ".toml") and "__pycache__" not in path.parts:
+                h.update(str(path.relative_to(root)).encode())
+                h.update(path.read_bytes())
+    return h.hexdigest()
+
+
+def fingerprint(point: Scenario, code: str) -> str:
+    return hashlib.sha256(f"{point.identity()!r}|{code}".encode()).hexdigest()
+
+
+def point_file(out_dir: Path, index: int) -> Path:
+    """Point ``index``'s summary: ``points/<index // 1000>/point-<index>.json``, zero-padded so that a million
+    points sort and no folder holds more than a thousand."""
+    return out_dir / "points" / f"{index // 1000:04d}" / f"point-{index:07d}.json"
+
+
+def point_folder(out_dir: Path, index: int) -> Path:
+    """The folder of point ``index``'s run files, beside its summary (:func:`point_file`)."""
+    return point_file(out_dir, index).with_suffix("")
+
+
+def load_done(out_dir: Path, index: int, assignment: dict[str, Any], print_: str) -> dict[str, Any] | None:
+    """A finished point from an earlier run, if it is the same point, ran the same code and had no error."""
+    path = point_file(out_dir, index)
+    if not path.is_file():
+        return None
+    try:
+        done = json.loads(path.read_text())
+        problem = None if isinstance(done, dict) else f"it holds a JSON {type(done).__name__}, not a point's summary"
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        done, problem = None, f"it cannot be read ({type(exc).__name__}: {exc})"
+    if problem is None and not {"assignment", "fingerprint", "error", "metrics"} <= set(done):
+        problem = f"it lacks {', '.join(sorted({'assignment', 'fingerprint', 'error', 'metrics'} - set(done)))}"
+    if problem is not None:
+        print(f"nmtf sweep: warning: {path}: not a point file ({problem}); the point runs again", file=sys.stderr)
+        return None
+    same = done.get("assignment") == json.loads(json.dumps(assignment)) and done.get("fingerprint") == print_
+    return done if same and done.get("error") is None else None
+
+
+def record(out_dir: Path, index: int, summary: dict[str, Any], files: dict[str, bytes]) -> None:
+    """A finished point: the files its run wrote into its folder (those its worker did not write there itself),
+    then its summary (which marks it done). A temporary left by an attempt killed mid-write goes."""
+    folder = point_folder(out_dir, index)
+    write_files(folder, files)
+    for stray in folder.glob(".*"):
+        stray.unlink(missing_ok=True)
+    results.write_json(point_file(out_dir, index), summary)
+
+
+def iter_summaries(out_dir: Path, s: Scenario) -> Iterator[dict[str, Any]]:
+    """The summaries of a finished study, in study order, read one at a time from its point files."""
+    for i in range(s.n_points()):
+        path = point_file(out_dir, i)
+        if path.is_file():
+            yield json.loads(path.read_text())
+
+
+@dataclass(frozen=True)
+class StudyFolder:
+    """A study's folder as the parent names it, and a token the parent wrote into it for this run. A worker that
+    reads the same token there sees the folder, and writes its points' files into it itself. Shipped back through
+    Dask instead, random-200's 27 MB of files made the Dask engine +10.6 % slower than the processes engine in one
+    A/B run here, against +4.1 % written by the workers (6 rounds each, on a noisy machine)."""
+
+    path: str
+    token: str
+
+    NAME = ".nmtf-study-token"  # in the study's folder while the study runs
+
+    @classmethod
+    def create(cls, out_dir: Path) -> StudyFolder:
+        token = secrets.token_hex(16)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        (out_dir / cls.NAME).write_text(token)
+        return cls(str(out_dir.resolve()), token)
+
+    @classmethod
+    @contextlib.contextmanager
+    def during(cls, out_dir: Path) -> Iterator[StudyFolder]:
+        """The study's folder with its token, removed when the study ends however it ends."""
+        study = cls.create(out_dir)
+        try:
+            yield study
+        finally:
+            study.remove()
+
+    def remove(self) -> None:
+        with contextlib.suppress(OSError):
+            if (Path(self.path) / self.NAME).read_text() == self.token:
+                (Path(self.path) / self.NAME).unlink()
+
+    def visible(self) -> bool:
+        """Whether this process sees the folder (asked once per process and study)."""
+        if self not in _VISIBLE:
+            try:
+                _VISIBLE[self] = (Path(self.path) / self.NAME).read_text() == self.token
+            except OSError:
+                _VISIBLE[self] = False
+        return _VISIBLE[self]
+
+    def point_folder(self, index: int) -> Path:
+        return point_folder(Path(self.path), index)
+
+
+_VISIBLE: dict[StudyFolder, bool] = {}
+
+
+def write_files(folder: Path, files: dict[str, bytes]) -> None:
+    """A point's files into its folder, each whole or not at all (``results.write_bytes``: a hidden temporary
+    renamed into place)."""
+    for name, data in files.items():
+        results.write_bytes(folder / name, data)

@@ -1,0 +1,94 @@
+"""One point of a study, as a worker runs it: the run in a scratch folder, its summary (assignment, move, metrics,
+the optimum's figures), its files; and what is done once, before the workers start, that several points need."""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+import tempfile
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+from .. import design
+from ..cosim import master
+from ..cosim.fmu_cache import FmuCache
+from ..mapping import design_inputs
+from ..runner import run_scenario
+from ..scenario import Scenario, point_label
+from .folder import StudyFolder, write_files
+
+
+def _label(assignment: dict[str, Any]) -> str:
+    return point_label(assignment) or "base"
+
+
+def move_of(point: Scenario) -> dict[str, Any]:
+    """Which move a point is: start and target (deg), its size (the largest joint change, deg), and the payload
+    the arm carries and the one its controller believes (kg)."""
+    q0, qf = [math.degrees(v) for v in point.move.q0], [math.degrees(v) for v in point.move.q_target]
+    return {"q0_deg": q0, "q_target_deg": qf, "size_deg": max(abs(a - b) for a, b in zip(q0, qf, strict=True)),
+            "payload_carried_kg": point.plant.payload_mass, "payload_believed_kg": point.controller.model_payload_mass}
+
+
+def summary_of(assignment: dict[str, Any], result) -> dict[str, Any]:
+    """A point's summary: its assignment and label, its move, error, metrics, T_sync and PI check (and the
+    optimum's figures where the study asked for them)."""
+    m = result.metrics
+    return {
+        "assignment": assignment,
+        "label": _label(assignment),
+        "move": move_of(result.scenario),
+        "error": result.recording.error,
+        "metrics": m.as_dict() if m else None,
+        "T_sync": float(result.recording.columns["T_sync"][0]) if result.recording.t.size else None,
+        "pi_check": None if result.pi_design is None else ("passed" if result.pi_design.ok else "FAILED (forced)"),
+        **({"optimum": result.verdict.get("optimum")} if result.verdict else {}),
+    }
+
+
+def run_point_files(point: Any, assignment: dict[str, Any], fmus: dict[str, Path], force: bool,
+                    cache: Any, optimum: bool = False, dest: Path | None = None
+                    ) -> tuple[dict[str, Any], dict[str, bytes]]:
+    """Run one point in a scratch folder: (its summary, {file name: bytes} of what the run wrote), the files
+    written into ``dest`` instead where given (then {}). ``optimum``: also the coupled time-fuel optimum of its
+    move (``verdict.optimum_figures``: solved once per move, cached)."""
+    with tempfile.TemporaryDirectory(prefix="nmtf-point-") as tmp:
+        result = run_scenario(point, Path(tmp), fmus, figures=False, force=force, cache=cache, judge=optimum)
+        files = {p.name: p.read_bytes() for p in sorted(Path(tmp).iterdir()) if p.is_file()}
+    if dest is not None:
+        write_files(dest, files)
+        files = {}
+    return summary_of(assignment, result), files
+
+
+def run_batch(batch: list[tuple[Any, dict[str, Any], int]], fmus: dict[str, Path], force: bool, cache: Any,
+              optimum: bool, study: StudyFolder | None) -> list[tuple[dict[str, Any], dict[str, bytes]]]:
+    """A task of either engine: each (point, assignment, index) of ``batch``, its files into ``study``'s folder
+    where this process sees it."""
+    folder = study.point_folder if study is not None and study.visible() else None
+    return [run_point_files(point, assignment, fmus, force, cache, optimum, folder(index) if folder else None)
+            for point, assignment, index in batch]
+
+
+def quiet_points() -> None:
+    """In a study's worker: the FMUs' warnings stay out of the terminal (hundreds of points each warn of joint
+    limits and held torques); errors still show, and every point's summary carries its own. ``nmtf run`` on one
+    point shows its warnings."""
+    logging.getLogger("orchestrator.fmu").setLevel(logging.ERROR)
+
+
+def warm_up(fmus: dict[str, Path], todo: list[Scenario], cache: FmuCache) -> None:
+    """Do here, once, what several points would each do, before the workers start: forked workers (the
+    default on Linux) inherit it. That is importing what a point needs (about 1 s per worker here when the
+    caller had not imported the runner yet), unpacking the FMUs and importing their code, and every PI
+    design that more than one point needs (about 90 ms each; a design only one point needs is left to it).
+    The FMUs go into ``cache``, which the workers are given."""
+    with contextlib.suppress(Exception):  # only a head start: a point that fails reports it itself
+        master.preload(fmus, cache)
+    shared = Counter(design_inputs(p) for p in todo)
+    for inputs, count in shared.items():
+        if count > 1:
+            with contextlib.suppress(Exception):
+                design.design_pi(*inputs)
