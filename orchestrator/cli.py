@@ -6,13 +6,38 @@ To add a subcommand, write both functions and list the pair in :data:`SUBCOMMAND
 from __future__ import annotations
 
 import argparse
+import hashlib
+import itertools
 import json
 import math
 import os
 import sys
+import tempfile
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import NoReturn
+
+from . import verdict
+from .bench import DEFAULT_CASES, DEFAULT_GRID
+from .bench.report import run_bench
+from .cosim.fmu_cache import FmuCache
+from .design import design_for_scenario
+from .design.report import report_lines
+from .export.build import FMUS, build_fmus, cached_fmus, fmu_filename, fmu_problem
+from .export.crosscheck import write_cross_check
+from .export.ssp import export_ssp
+from .mapping import parameter_problems
+from .paper import BUILDERS, TABLES
+from .plots import Renderer, tradeoff_figure
+from .results import write_json
+from .runner import require_law, run_scenario
+from .scenario import RANDOM_KEYS, keys_help, load, point_label, shipped, split_lambda
+from .study.loop import run_sweep
+from .study.progress import StudyProgress
+from .study.report import replay_command
+from .study.summary import comparison_lines
+from .study.write import write_study
 
 PROG = "nmtf"
 EXAMPLES = """\
@@ -63,7 +88,6 @@ class _VersionAction(argparse.Action):
 
 def add_build_fmus(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Parser of ``nmtf build-fmus``."""
-    from .export.build import FMUS
 
     p = sub.add_parser("build-fmus", help="build the FMI 2.0 co-simulation FMUs with pythonfmu",
                        description="Build the FMUs (one .fmu per model) into a folder.")
@@ -78,15 +102,12 @@ def add_build_fmus(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 def cmd_build_fmus(args: argparse.Namespace) -> int:
     """Build the FMUs and print one path per line (then the cross-check files, if asked for)."""
-    from .export.build import FMUS, build_fmus
 
     which = args.fmu or tuple(FMUS)
     built = build_fmus(args.out, which)
     for path in built:
         print(path)
     if args.cross_check:
-        from .export.crosscheck import write_cross_check
-
         for path in write_cross_check(dict(zip(which, built, strict=True)), args.cross_check):
             print(path)
     return 0
@@ -109,9 +130,6 @@ def add_export_ssp(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def cmd_export_ssp(args: argparse.Namespace) -> int:
-    from .export.ssp import export_ssp
-    from .scenario import load
-
     s = _checked(load(args.scenario, args.sets))
     print(export_ssp(s, args.out, _fmus(args), design=not args.no_design))
     return 0
@@ -124,8 +142,6 @@ def add_list(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def cmd_list(_args: argparse.Namespace) -> int:
-    from .scenario import shipped
-
     for name, description in shipped().items():
         print(f"{name:20s} {description}")
     return 0
@@ -141,7 +157,6 @@ def _scenario_arg(p: argparse.ArgumentParser) -> None:
 
 def _no_overridden_sets(s, sets) -> None:
     """ValueError where a --set names a key the study sets at every point (it would change nothing)."""
-    from .scenario import RANDOM_KEYS
 
     swept = set(s.sweep) | (set(RANDOM_KEYS) if s.random is not None else set())
     for item in sets:
@@ -155,7 +170,6 @@ def _no_overridden_sets(s, sets) -> None:
 def _checked(s, assignment: dict | None = None):
     """``s``, or ValueError naming what its FMUs would refuse (``mapping.parameter_problems``): before anything
     is written or run."""
-    from .mapping import parameter_problems
 
     problems = parameter_problems(s)
     if problems:
@@ -167,7 +181,6 @@ def _checked(s, assignment: dict | None = None):
 def study_point(s, index: int):
     """Point ``index`` of the study ``s`` as (assignment, scenario): exactly the point ``nmtf sweep`` runs as row
     ``index`` of its table."""
-    import itertools
 
     if not s.is_study:
         raise ValueError(f"--point: {s.name} is one run, not a study")
@@ -182,9 +195,7 @@ MAX_FOLDER_NAME = 120  # characters: a longer override list is cut and given a d
 def default_out(name: str, args: argparse.Namespace) -> Path:
     """``results/<name>``, or for a run with overrides (``NAME@LAM``, ``--set``, ``--point``) a folder named after
     them, ``results/<name>@500,plant.payload_mass=2.25``, so that no override writes into another run's folder."""
-    import hashlib
 
-    from .scenario import split_lambda
 
     _, lam = split_lambda(str(args.scenario))
     parts = [*([f"{lam:g}"] if lam is not None else []), *(x.strip() for x in args.sets),
@@ -199,7 +210,6 @@ def default_out(name: str, args: argparse.Namespace) -> Path:
 
 def _writable(out: Path) -> Path:
     """``out`` as a folder this process can write into, made if missing; checked before anything runs."""
-    import tempfile
 
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -212,16 +222,12 @@ def _writable(out: Path) -> Path:
 
 def _fmus(args: argparse.Namespace) -> dict[str, Path]:
     """FMUs from --fmus DIR if given, else those built for this code and this machine (built once, cached)."""
-    from .export.build import cached_fmus
 
     if args.fmus:
-        from .export.build import fmu_filename
-
         found = {key: args.fmus / fmu_filename(key) for key in ("plant", "controller")}
         missing = [str(p) for p in found.values() if not p.is_file()]
         if missing:
             raise FileNotFoundError(f"no FMU at {', '.join(missing)} (build them with 'nmtf build-fmus')")
-        from .export.build import fmu_problem
 
         for path in found.values():
             problem = fmu_problem(path)
@@ -238,8 +244,6 @@ def _fmus_arg(p: argparse.ArgumentParser) -> None:
 
 
 def add_run(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    from .scenario import keys_help
-
     p = sub.add_parser("run", help="co-simulate one scenario and write its results",
                        description="Co-simulate one scenario: time series (CSV), metrics (JSON), figures (PNG).",
                        formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -277,18 +281,11 @@ def _metrics_lines(m) -> list[str]:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from .plots import Renderer
-
     with Renderer() as renderer:  # started first: it imports matplotlib while this process sets up and runs
         return _run(args, renderer)
 
 
 def _run(args: argparse.Namespace, renderer) -> int:
-    from .cosim.fmu_cache import FmuCache
-    from .design import design_for_scenario
-    from .runner import require_law, run_scenario
-    from .scenario import load, point_label
-
     s = load(args.scenario, args.sets, force=args.force)
     assignment = None
     if args.point is not None:
@@ -315,10 +312,8 @@ def _run(args: argparse.Namespace, renderer) -> int:
     print(f"PI design: omega {', '.join(f'{w:.3g}' for w in pi.omega)} rad/s, box b_p "
           f"{', '.join(f'{b:.3g}' for b in pi.b_p)} rad; {'check passed' if pi.ok else 'CHECK FAILED (forced)'}")
     if result.metrics:
-        from .verdict import lines
-
         print("\n".join(_metrics_lines(result.metrics)))
-        print("\n".join(lines(result.metrics, result.verdict["paper"], result.verdict["optimum"])))
+        print("\n".join(verdict.lines(result.metrics, result.verdict["paper"], result.verdict["optimum"])))
     if s.controller.law == "nmtf+" and result.recording.final:
         f = result.recording.final
         print(f"NMTF+                 plan ends at {f['plan_T']:.4g} s, predicted J {f['plan_J']:.4g} N m s; "
@@ -340,8 +335,6 @@ def _run(args: argparse.Namespace, renderer) -> int:
 # ---- design-pi -------------------------------------------------------------------------------------------------
 
 def _write_design(path: Path, design) -> Path:
-    from .results import write_json
-
     return write_json(path, design.as_dict())
 
 
@@ -360,11 +353,6 @@ def add_design_pi(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def cmd_design_pi(args: argparse.Namespace) -> int:
-    from dataclasses import replace
-
-    from .design import design_for_scenario
-    from .design.report import report_lines
-    from .scenario import load, point_label
 
     s = load(args.scenario, args.sets)
     if args.sample_period is not None and not args.sample_period > 0:
@@ -381,8 +369,8 @@ def cmd_design_pi(args: argparse.Namespace) -> int:
         print(f"wrote {_write_design(out / name, d)}")
         if not d.ok:
             refused.append((label or s.name, d.verdict()))
-    for label, verdict in refused:
-        print(f"{PROG} design-pi: error: {label}: {verdict}", file=sys.stderr)
+    for label, why in refused:
+        print(f"{PROG} design-pi: error: {label}: {why}", file=sys.stderr)
     return 1 if refused else 0
 
 
@@ -417,13 +405,6 @@ def add_sweep(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from .scenario import load, point_label
-    from .study.loop import run_sweep
-    from .study.progress import StudyProgress
-    from .study.report import replay_command
-    from .study.summary import comparison_lines
-    from .study.write import write_study
-
     s = load(args.scenario, args.sets, force=args.force)
     _no_overridden_sets(s, args.sets)
     for assignment, point in s.iter_points():  # every point, before anything runs
@@ -447,8 +428,6 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     progress.close()
     extra = []
     if "controller.lam" in s.sweep and s.random is None:
-        from .plots import tradeoff_figure
-
         groups: dict[str, list[tuple[float, float, float]]] = {}
         for x in summaries:  # a curve per combination of the other swept keys (each law, say)
             others = {k: v for k, v in x["assignment"].items() if k != "controller.lam"}
@@ -473,8 +452,6 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def add_paper(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    from .paper import TABLES
-
     p = sub.add_parser("paper", help="reproduce the paper's Tables IV-VI beside its numbers",
                        description="Reproduce the paper's tables by co-simulation; Markdown and CSV with the "
                        "paper's numbers, ours and the differences.")
@@ -487,9 +464,6 @@ def add_paper(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def cmd_paper(args: argparse.Namespace) -> int:
-    from .paper import BUILDERS, TABLES
-    from .study.progress import StudyProgress
-
     which = TABLES if args.table == "all" else (args.table,)
     fmus = _fmus(args)
     progress = StudyProgress()
@@ -505,7 +479,6 @@ def cmd_paper(args: argparse.Namespace) -> int:
 
 def add_bench(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Parser of ``nmtf bench``."""
-    from .bench import DEFAULT_CASES, DEFAULT_GRID
 
     p = sub.add_parser("bench", help="NMTF against the true optimum and the planners users pick (a report, "
                        "no pass/fail)",
@@ -537,16 +510,11 @@ def add_bench(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from .bench import DEFAULT_GRID
-    from .bench.report import run_bench
-
     random_moves = args.random
     if args.grid < 4 or args.episodes < 1 or random_moves < 0:
         raise ValueError("--grid must be >= 4, --episodes >= 1 and --random >= 0")
     fmu = None
     if args.fmus and not args.no_timing:
-        from .export.build import fmu_filename
-
         fmu = args.fmus / fmu_filename("controller")
         if not fmu.is_file():
             raise FileNotFoundError(f"no FMU at {fmu} (build it with 'nmtf build-fmus')")

@@ -12,12 +12,13 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import IO, Any
 
+from nmtf_controller.plan import cache_dir
+
 from .results import atomic
 
 
 def folder(kind: str) -> Path:
     """``<cache>/<kind>``, the cache being ``$PUMA_NMTF_CACHE`` or ``~/.cache/puma-nmtf``."""
-    from nmtf_controller.plan import cache_dir
 
     return cache_dir() / kind
 
@@ -50,7 +51,7 @@ def exclusive(path: Path) -> Iterator[None]:
     study that need the same entry at once (two laws on one move want one optimum) compute it once, the others
     wait and then read it. Where no lock can be taken (a read-only cache, no fcntl) the block just runs."""
     try:
-        import fcntl
+        import fcntl  # here: POSIX only; elsewhere the block runs unlocked (below)
 
         path.parent.mkdir(parents=True, exist_ok=True)
         handle = open(path.with_name(path.name + ".lock"), "a")  # noqa: SIM115 (held across the yield)

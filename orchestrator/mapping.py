@@ -127,9 +127,9 @@ def parameter_problems(s: Scenario) -> list[str]:
     """Every parameter of ``s`` that one of the FMUs would refuse by what it declares (type, 32-bit Integers,
     finite, min/max: ``nmtf_fmi.variables.declared_problem`` on the FMUs' own variable tables), in the scenario's
     terms. Checked before a run touches anything (issue 32: the scenario's checks and the FMUs' cannot drift)."""
-    from nmtf_controller.fmu import VARIABLES as CONTROLLER
-    from nmtf_fmi.variables import declared_problem, expand, parse_fmi_name
-    from puma_plant.fmu import VARIABLES as PLANT
+    from nmtf_controller.fmu import VARIABLES as CONTROLLER  # here: the FMU classes import pythonfmu, which a
+    from nmtf_fmi.variables import declared_problem, expand, parse_fmi_name  # scenario's mapping (the in-process
+    from puma_plant.fmu import VARIABLES as PLANT  # loop, the optimum) does not otherwise need
 
     problems = []
     for fmu, table, params in (("plant", PLANT, plant_parameters(s)), ("controller", CONTROLLER,

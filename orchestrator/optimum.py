@@ -108,7 +108,7 @@ def guess_from_solution(sol: Solution) -> Guess:
 
 
 def _transcription(problem: Problem, N: int, substeps: int):
-    import casadi as ca
+    import casadi as ca  # here: the optimal extra, needed to solve, not to import this module
 
     sym = casadi_dynamics()
     model = dynamics.ArmModel.from_params(problem.arm)

@@ -70,9 +70,7 @@ def _serve(pipe: int) -> None:
     without running the parent's exit handlers; exit status 0 only if every figure was drawn."""
     code = 1
     try:
-        import matplotlib.backends.backend_agg
-        import matplotlib.figure  # noqa: F401
-
+        _agg()  # matplotlib imported once, before the first figure arrives
         with os.fdopen(pipe, "rb") as f:
             data = f.read()
         draw(pickle.loads(data) if data else [])
@@ -176,8 +174,8 @@ def phase_plane_figure(
     box (b_p, b_v) to scale with the trajectory's end game."""
     fig = _figure((14, 4.8))
     axes = fig.subplots(1, 3)
-    from matplotlib.colors import ListedColormap
-    from matplotlib.patches import Rectangle
+    from matplotlib.colors import ListedColormap  # here: as in _agg (matplotlib is loaded by now)
+    from matplotlib.patches import Rectangle  # here: as in _agg
 
     cmap = ListedColormap(["#f4b6b6", "#f2f2f2", "#b6c8f4"])  # u_min, coast, u_max
     for j, ax in enumerate(axes):
@@ -351,11 +349,17 @@ def scatter_figure(path: Path, groups: GroupData, title: str, outliers: int = 3)
     return path
 
 
+def _agg() -> tuple[type, type]:
+    """matplotlib's Figure and its Agg canvas class."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg  # here: matplotlib takes 0.3 s to import, and a
+    from matplotlib.figure import Figure  # run without figures (a study's points) never needs it
+
+    return Figure, FigureCanvasAgg
+
+
 def _figure(size: tuple[float, float]) -> Figure:
     """A figure on the Agg canvas, without pyplot (no global figure registry, no GUI backend chosen)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=size)
-    FigureCanvasAgg(fig)
+    figure, canvas = _agg()
+    fig = figure(figsize=size)
+    canvas(fig)
     return fig

@@ -16,13 +16,15 @@ from pathlib import Path
 
 import numpy as np
 from nmtf_controller import nmtf
+from nmtf_controller.plan import SolverUnavailable, casadi_module
 from puma_plant import dynamics
 from puma_plant.params import load_puma600
 
-from . import mapping, plots, results
+from . import mapping, plots, results, verdict
 from .cosim import master
 from .cosim.fmu_cache import FmuCache
 from .design import Design, design_for_scenario
+from .export.build import build_fmus, cached_fmus
 from .metrics import MoveMetrics, move_metrics
 from .scenario import Scenario
 
@@ -32,8 +34,6 @@ Vec3 = tuple[float, float, float]
 def require_law(s: Scenario) -> None:
     """Refuse, before anything runs, a scenario whose law cannot run here (NMTF+ without casadi)."""
     if s.controller.law == "nmtf+":
-        from nmtf_controller.plan import SolverUnavailable, casadi_module
-
         try:
             casadi_module()
         except SolverUnavailable as exc:
@@ -73,7 +73,6 @@ class RunResult:
 
 def build_fmus_into(folder: Path) -> dict[str, Path]:
     """Both FMUs built afresh into ``folder`` (``export.build.cached_fmus`` reuses earlier builds)."""
-    from .export.build import build_fmus
 
     plant, controller = build_fmus(folder, ("plant", "controller"))
     return {"plant": plant, "controller": controller}
@@ -169,15 +168,11 @@ def run_scenario(
             return _refused(s, out_dir, pi_design)
         gains, box = pi_design.gains, (pi_design.b_p, pi_design.b_v)
     if fmus is None:
-        from .export.build import cached_fmus
-
         fmus = cached_fmus()
     rec = master.run(setup_for(s, fmus, gains, box), cache)
     m = compute_metrics(s, rec)
     judged = None
     if judge and m is not None:
-        from . import verdict
-
         judged = {"paper": verdict.paper_figures(s), "optimum": verdict.optimum_figures(s, rec, m)}
     files: tuple[Path, ...] = ()
     kept = out_dir is not None and rec.error is not None and has_results(out_dir, s.name)

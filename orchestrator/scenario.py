@@ -20,6 +20,7 @@ from typing import Any
 from nmtf_controller import switching
 from nmtf_controller.nmtf import MIN_SAMPLE_PERIOD
 from nmtf_controller.pi_loop import COUPLINGS
+from nmtf_controller.plus import replan_samples
 from puma_plant.actuator import NO_FAULT, NO_PULSE, ActuatorFault, TorquePulse
 from puma_plant.dynamics import MIN_STEP
 from puma_plant.params import DRIVE_PRESETS, VELOCITY_OUTPUTS, load_puma600
@@ -393,7 +394,6 @@ def _check_point(s: Scenario, where: str, force: bool = False) -> None:
 
 def _check_nmtf_plus(c: dict[str, Any], run: dict[str, Any], where: str) -> None:
     """NMTF+ re-plans at samples: the controller FMU's own rule (``plus.replan_samples``), checked on load."""
-    from nmtf_controller.plus import replan_samples
 
     defaults = ControllerSettings()
     if c.get("law", defaults.law) != "nmtf+":

@@ -40,7 +40,9 @@ import types
 from dataclasses import dataclass, fields
 from pathlib import Path
 
+from puma_plant import drive as drives
 from puma_plant import dynamics
+from puma_plant.rebound import casadi_dynamics
 
 N = 20  # shooting intervals (30 gave J 0.1-0.3 % lower for 1.5 x the time per iteration)
 N_PARAM = 16 + 1 + 6 + 3 + 3 + 3  # model constants, lambda, x0, q_f, u_hi, |u_lo|
@@ -121,7 +123,7 @@ class Plan:
 def casadi_module():
     """CasADi with its fatrop plugin, or SolverUnavailable naming what is missing."""
     try:
-        import casadi
+        import casadi  # here, not at the top: the paper's law runs without it, and it takes 0.3 s to import
     except ImportError as exc:
         raise SolverUnavailable("NMTF+ (law = 1) needs the Python package 'casadi' (pip install casadi) in the "
                                 f"host's Python: {exc}") from exc
@@ -144,8 +146,7 @@ def _stage_function(drive: bool = False):
     """x_{k+1} = F(x_k, w_k, p): one RK4 step of the plant's dynamics over T / N; x = (q, qd, T), w = (p, m).
     ``drive``: of the arm with the drive's friction and armature (``puma_plant.drive.smooth_rk4_step``, the Coulomb
     sign smoothed as the benchmark's optimum smooths it), their 9 values the last parameters."""
-    import casadi as ca
-    from puma_plant.rebound import casadi_dynamics
+    ca = casadi_module()
 
     sym = casadi_dynamics()
     x, w, par = ca.SX.sym("x", 7), ca.SX.sym("w", 6), ca.SX.sym("p", n_param(drive))
@@ -153,8 +154,6 @@ def _stage_function(drive: bool = False):
     hi, lo = par[26:29], par[29:32]
     u = tuple(hi[j] * w[j] - lo[j] * w[3 + j] for j in range(3))
     if drive:
-        from puma_plant import drive as drives
-
         d = types.SimpleNamespace(viscous=tuple(par[32 + j] for j in range(3)),
                                   coulomb=tuple(par[35 + j] for j in range(3)),
                                   armature=tuple(par[38 + j] for j in range(3)))
@@ -169,7 +168,7 @@ def _stage_function(drive: bool = False):
 
 def _nlp(drive: bool = False):
     """The transcription as an NLP dict and the constraint count (all equalities)."""
-    import casadi as ca
+    ca = casadi_module()
 
     F = _stage_function(drive)
     par = ca.MX.sym("p", n_param(drive))
@@ -223,7 +222,7 @@ def cache_dir() -> Path:
 def compile_library(dest: Path, drive: bool = False) -> Path:
     """Generate the problem's C code (``drive``: the variant with friction and armature) and compile it into
     ``dest`` (atomically), with its manifest (size and SHA-256, :func:`verified`); needs a C compiler."""
-    import casadi as ca
+    ca = casadi_module()
 
     compiler = c_compiler()
     if compiler is None:

@@ -33,6 +33,7 @@ backward difference of the quantised angle over the communication step as the ve
 from __future__ import annotations
 
 import math
+import types
 
 from . import dynamics
 from .params import ZERO, Drive, State, Vec3
@@ -220,7 +221,6 @@ def smoothed(drive: Drive):
     """The dynamics API a controller's model uses (``rk4_step``, ``inverse_dynamics``, ``inverse_mass_matrix``,
     ``gravity``, each taking the ``ArmModel`` first, as ``puma_plant.dynamics``'s do), for the arm with ``drive``'s
     friction and armature, smoothed as :func:`smooth_acceleration` says; ``dynamics`` itself for a rigid drive."""
-    import types
 
     if drive.rigid:
         return dynamics

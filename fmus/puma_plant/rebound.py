@@ -44,7 +44,7 @@ def rebound(sin, cos) -> types.SimpleNamespace:
 @cache
 def casadi_dynamics() -> types.SimpleNamespace:
     """``dynamics`` on CasADi SX/MX scalars (needs the ``optimal`` extra)."""
-    import casadi as ca
+    import casadi as ca  # here: the optimal extra, for the optimum and NMTF+ alone
 
     return rebound(ca.sin, ca.cos)
 
@@ -52,6 +52,6 @@ def casadi_dynamics() -> types.SimpleNamespace:
 @cache
 def numpy_dynamics() -> types.SimpleNamespace:
     """``dynamics`` on numpy arrays (element-wise): vectorised evaluation over grids of poses."""
-    import numpy as np
+    import numpy as np  # here: the plant FMU runs in hosts without numpy (tests/interop/test_python_hosts.py)
 
     return rebound(np.sin, np.cos)

@@ -31,6 +31,7 @@ the ``peers`` extra (``pip install .[peers]``: toppra, ruckig); the trapezoid ne
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from collections.abc import Callable
@@ -41,6 +42,11 @@ import numpy as np
 from puma_plant import dynamics
 from puma_plant.params import Puma600
 from puma_plant.rebound import numpy_dynamics
+
+try:  # the peers extra; the rows that need it are skipped without it (``cases.have``)
+    import ruckig
+except ImportError:
+    ruckig = None
 
 Vec3 = tuple[float, float, float]
 Sample = tuple[np.ndarray, np.ndarray, np.ndarray]  # q, q', q'' at one time
@@ -229,11 +235,7 @@ def best_global_limits(q0: Vec3, qf: Vec3, wc: WorstCase) -> GlobalLimits:
 
 def toppra_reference(q0: Vec3, qf: Vec3, arm: Puma600, segments: int = TOPPRA_SEGMENTS) -> Reference:
     """Time-optimal parametrisation of the straight line under the exact torque bounds (needs toppra)."""
-    import logging
-
-    import toppra as ta
-    import toppra.algorithm as algo
-    import toppra.constraint as constraint
+    import toppra as ta  # here: the peers extra, 1 s to import, for the TOPP-RA rows alone
 
     logging.getLogger("toppra").setLevel(logging.WARNING)
     model = dynamics.ArmModel.from_params(arm)
@@ -247,9 +249,9 @@ def toppra_reference(q0: Vec3, qf: Vec3, arm: Puma600, segments: int = TOPPRA_SE
     t_start = time.perf_counter()
     path = ta.SplineInterpolator([0.0, 1.0], np.array([q0, qf], float))
     u_max = np.array(arm.u_max)
-    torque = constraint.JointTorqueConstraint(inv_dyn, np.column_stack([-u_max, u_max]), np.zeros(3),
-                                              discretization_scheme=constraint.DiscretizationType.Interpolation)
-    instance = algo.TOPPRA([torque], path, gridpoints=np.linspace(0.0, 1.0, segments + 1),
+    torque = ta.constraint.JointTorqueConstraint(inv_dyn, np.column_stack([-u_max, u_max]), np.zeros(3),
+                                              discretization_scheme=ta.constraint.DiscretizationType.Interpolation)
+    instance = ta.algorithm.TOPPRA([torque], path, gridpoints=np.linspace(0.0, 1.0, segments + 1),
                            parametrizer="ParametrizeConstAccel")
     traj = instance.compute_trajectory(0.0, 0.0)
     if traj is None:
@@ -271,8 +273,6 @@ def toppra_reference(q0: Vec3, qf: Vec3, arm: Puma600, segments: int = TOPPRA_SE
 # ---- Ruckig --------------------------------------------------------------------------------------------------
 
 def _ruckig_input(q0: Vec3, qf: Vec3, limits: GlobalLimits, jerk_time: float):
-    import ruckig
-
     inp = ruckig.InputParameter(3)
     inp.current_position, inp.current_velocity, inp.current_acceleration = list(q0), [0.0] * 3, [0.0] * 3
     inp.target_position, inp.target_velocity, inp.target_acceleration = list(qf), [0.0] * 3, [0.0] * 3
@@ -284,8 +284,6 @@ def _ruckig_input(q0: Vec3, qf: Vec3, limits: GlobalLimits, jerk_time: float):
 
 def ruckig_reference(q0: Vec3, qf: Vec3, limits: GlobalLimits, jerk_time: float = JERK_TIME) -> Reference:
     """Ruckig's jerk-limited, time-synchronised profile under ``limits`` (needs ruckig)."""
-    import ruckig
-
     t_start = time.perf_counter()
     inp = _ruckig_input(q0, qf, limits, jerk_time)
     traj = ruckig.Trajectory(3)
@@ -310,8 +308,6 @@ def ruckig_update_seconds(q0: Vec3, qf: Vec3, limits: GlobalLimits, sample_perio
                           jerk_time: float = JERK_TIME) -> tuple[list[float], list[float]]:
     """Wall time of ``Ruckig.update`` run online, one call per sample, over the whole move: (calls that computed
     a trajectory, calls that only sampled it). Ruckig plans again only when its input changes."""
-    import ruckig
-
     otg = ruckig.Ruckig(3, sample_period)
     inp, out = _ruckig_input(q0, qf, limits, jerk_time), ruckig.OutputParameter(3)
     planned, sampled, result = [], [], ruckig.Result.Working
@@ -327,8 +323,6 @@ def ruckig_replan_seconds(q0: Vec3, qf: Vec3, limits: GlobalLimits, sample_perio
                           jerk_time: float = JERK_TIME) -> list[float]:
     """Wall time of ``Ruckig.calculate`` from the current state of the move at every sample: the cost of
     planning again each sample (a target that moves, a disturbance to react to)."""
-    import ruckig
-
     otg, inp = ruckig.Ruckig(3), _ruckig_input(q0, qf, limits, jerk_time)
     traj = ruckig.Trajectory(3)
     otg.calculate(inp, traj)

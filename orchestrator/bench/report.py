@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from ..results import json_ready
-from . import DEFAULT_GRID, nmtf_plus
+from . import DEFAULT_GRID, nmtf_plus, robustness
 from .cases import CaseResult, Log, cases_from_args, have
 from .machine import environment
 from .markdown import render, update_doc
@@ -64,8 +64,6 @@ def run_bench(args: Sequence[str], out_dir: Path, doc: Path | None = None, grid:
         random_lines = nmtf_plus.study_lines(study, RANDOM_SEED)
     robust_rows, robust_lines, start_study = [], None, []
     if robust and optimal and have("casadi"):
-        from . import robustness  # needs casadi
-
         robust_rows = robustness.study(grid, log)
         robust_lines = robustness.lines(robust_rows)
         if random_moves:

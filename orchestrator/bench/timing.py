@@ -16,12 +16,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
 from nmtf_controller import nmtf, plus
 from puma_plant import dynamics
 from puma_plant.params import Puma600, load_puma600
 
 from .. import scenario as scenarios
 from ..cosim.inprocess import run_inprocess
+from ..export.build import build_fmus
 from ..mapping import believed_arm, controller_config, plant_arm
 from . import planners, tracking
 from .cases import Log, have
@@ -94,10 +97,7 @@ def nmtf_fmu(fmu_path: Path | None, rec, episodes: int = 5, params: dict | None 
     The FMU runs with its default parameters (case II, lambda 100, 1 ms) plus Integer ``params`` (``law``):
     ``rec`` must be that case's in-process loop; every torque it returns is checked against the loop's.
     """
-    from fmpy import extract, read_model_description
-    from fmpy.fmi2 import FMU2Slave
 
-    from ..export.build import build_fmus
 
     inputs, modes = _inputs(rec)
     expected = rec.u.tolist()
@@ -150,9 +150,7 @@ def online_costs(fmu_path: Path | None = None, episodes: int = 5, with_fmu: bool
                  log: Log = lambda _m: None) -> list[dict[str, Any]]:
     """Per-sample cost of each controller on case II (lambda 100, 1 ms) and each planner's one-off cost."""
     if with_fmu and fmu_path is None:  # one build for every FMU timing, before any FMU is loaded here
-        import tempfile
 
-        from ..export.build import build_fmus
 
         with tempfile.TemporaryDirectory(prefix="nmtf_bench_fmu_") as tmp:
             (built,) = build_fmus(Path(tmp), which=("controller",))

@@ -21,13 +21,14 @@ from functools import cache
 from nmtf_controller.pi_design import Design
 
 from .. import disk_cache
+from ..mapping import design_inputs
 
 __all__ = ["Design", "design_for_scenario", "design_pi"]
 
 
 def design_pi(*args, **kwargs) -> Design:
     """:func:`.control_check.design_pi`: the rule's design with python-control's verification attached."""
-    from .control_check import design_pi as checked
+    from .control_check import design_pi as checked  # here: python-control takes 0.5 s, a cached design none
 
     return checked(*args, **kwargs)
 
@@ -41,7 +42,6 @@ def design_for_scenario(s, sample_period: float | None = None) -> Design:
         ``ok`` only if both the rule's check and python-control's pass; from the disk cache where these inputs
         were designed by this code before.
     """
-    from ..mapping import design_inputs
 
     inputs = design_inputs(s, sample_period)
     path = disk_cache.entry("designs", inputs, _code_digest(), ".pickle")

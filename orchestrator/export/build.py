@@ -34,6 +34,13 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+from nmtf_controller import plan
+from nmtf_controller.plan import cache_dir
+
+from ..results import write_bytes
+from . import archive, native_loader
+from .native_loader import add_native_loader
+
 _IGNORE = shutil.ignore_patterns("__pycache__", "*.pyc", "*.pyo", "_compiled")
 
 
@@ -98,7 +105,6 @@ def cached_fmus(which: Iterable[str] = ("plant", "controller"), root: Path | Non
     for (:func:`build_digest`), and kept in ``root`` (default ``<cache>/fmus``, the cache being
     ``$PUMA_NMTF_CACHE`` or ``~/.cache/puma-nmtf``): key -> ``.fmu`` path. A change to any shipped file, to the
     build code or to the Python that builds (the native loader embeds its paths) builds afresh."""
-    from nmtf_controller.plan import cache_dir
 
     root = Path(root) if root is not None else cache_dir() / "fmus"
     out = {}
@@ -125,7 +131,6 @@ def build_digest(spec: FmuSpec) -> str:
     """sha256 of everything a built FMU depends on: the files of the packages it ships, this build code and the
     native loader's source, pythonfmu's version, the building Python (executable, version) and
     machine, and NMTF+'s compiled problem where one would be shipped."""
-    from . import native_loader
 
     h = hashlib.sha256()
     for name in spec.ships:
@@ -142,8 +147,6 @@ def build_digest(spec: FmuSpec) -> str:
     h.update("|".join((importlib.metadata.version("pythonfmu"), sys.executable, sys.version, platform.machine(),
                        native_loader.unavailable() or "")).encode())
     if spec.ships_nmtf_plus and importlib.util.find_spec("casadi") is not None:
-        from nmtf_controller import plan
-
         libs = [plan.find_library(compile_missing=False, drive=drive) for drive in (False, True)]
         h.update(f"casadi {importlib.metadata.version('casadi')} {[lib.name if lib else 'none' for lib in libs]}"
                  .encode())
@@ -154,8 +157,6 @@ def build_one(spec: FmuSpec, out_dir: Path) -> Path:
     """Stage and build one FMU into ``out_dir`` (named ``<class_name>.fmu``)."""
     from pythonfmu import FmuBuilder  # imported here: `nmtf --help` should not pay for it
 
-    from ..results import write_bytes
-    from . import archive
 
     with tempfile.TemporaryDirectory(prefix=f"nmtf_{spec.key}_") as tmp:
         stage = Path(tmp)
@@ -191,7 +192,6 @@ def fmu_problem(fmu: Path) -> str | None:
 
 def _add_native_loader(fmu: Path, model_identifier: str) -> None:
     """Make the FMU loadable by non-Python hosts on this machine (see :mod:`.native_loader`); warn if not."""
-    from .native_loader import add_native_loader
 
     why = add_native_loader(fmu, model_identifier)
     if why is not None:
@@ -240,7 +240,6 @@ def _stage_nmtf_plus(package: Path) -> None:
     """
     if importlib.util.find_spec("casadi") is None:
         return  # no NMTF+ here (nothing to say to a user of the paper's law); a host with casadi compiles it
-    from nmtf_controller import plan
 
     for drive in (False, True):
         what = "NMTF+'s problem" + (" with a drive's friction and armature" if drive else "")

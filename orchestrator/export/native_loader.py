@@ -37,12 +37,13 @@ from importlib import resources
 from pathlib import Path
 from xml.etree import ElementTree
 
+import fmpy
+
 PLATFORM = "linux64"
 REAL_SUFFIX = ".pythonfmu.so"  # pythonfmu's binary, renamed, next to the loader
 
 def fmi2_headers() -> Path:
     """The FMI 2.0 headers fmpy ships (``fmpy/c-code``)."""
-    import fmpy
 
     return Path(fmpy.__file__).parent / "c-code"
 

@@ -15,9 +15,11 @@ It runs under whatever interpreter it is asked (possibly an old one, so that it 
 library only, no syntax newer than Python 3.6 (f-strings, no walrus).
 """
 
+import importlib.util
 import os
 import re
 import sys
+import sysconfig
 
 MIN_VERSION = (3, 10)
 _SPEC = re.compile(r"\s*(==|!=|<=|>=|<|>)\s*([0-9][0-9A-Za-z.]*)\s*$")
@@ -65,7 +67,7 @@ def _dotted(numbers):
 
 def _installed_version(name):
     try:
-        from importlib import metadata
+        from importlib import metadata  # here: Python >= 3.8 has it, and this runs in older ones too
     except ImportError:  # Python < 3.8: only presence can be checked
         return None
     try:
@@ -80,7 +82,6 @@ def problem(path):
     here = f"Python {_dotted(sys.version_info[:3])} ({sys.executable or 'embedded'})"
     if sys.version_info[:2] < MIN_VERSION:
         return f"{here} is too old: the FMU needs CPython >= {_dotted(MIN_VERSION)}"
-    import importlib.util
 
     wanted = requirements(path)
     missing = []
@@ -106,8 +107,6 @@ def problem(path):
 def externally_managed():
     """This interpreter's packages are managed by the system (PEP 668's EXTERNALLY-MANAGED marker, outside a venv):
     its pip refuses to install into it."""
-    import os
-    import sysconfig
 
     if sys.prefix != getattr(sys, "base_prefix", sys.prefix):
         return False
@@ -116,7 +115,6 @@ def externally_managed():
 
 def libpython():
     """The interpreter's shared libpython, or "" (a static build cannot be loaded by a C host)."""
-    import sysconfig
 
     if not sysconfig.get_config_var("Py_ENABLE_SHARED"):
         return ""

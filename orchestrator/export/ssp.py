@@ -31,6 +31,7 @@ from xml.etree.ElementTree import Element, SubElement, indent, register_namespac
 from fmpy import read_model_description
 from nmtf_controller import nmtf
 
+from ..design import design_for_scenario
 from ..mapping import controller_parameters, plant_parameters
 from ..scenario import Scenario
 from .build import cached_fmus, fmu_filename
@@ -74,8 +75,6 @@ def loop_parameters(s: Scenario, design: bool = True) -> tuple[dict[str, float],
     jacobi = as_jacobi(s)
     controller = controller_parameters(jacobi)
     if design:
-        from ..design import design_for_scenario
-
         d = design_for_scenario(jacobi)
         if not d.ok:
             raise ValueError(f"{s.name}: {d.verdict()} (export without the design to let the FMU derive its "

@@ -81,6 +81,15 @@ def blobs_digest(blobs: dict[str, tuple[str, bytes]]) -> str:
     return hashlib.sha256(b"".join(data for _, data in sorted(blobs.values()))).hexdigest()
 
 
+def _distributed() -> Any:
+    """``dask.distributed``, or RuntimeError saying how to install it."""
+    try:
+        import distributed  # here: the dask extra, loaded only when a Dask engine is made
+    except ImportError as exc:
+        raise RuntimeError("--backend dask needs Dask: pip install 'puma-nmtf[dask]' (dask.distributed)") from exc
+    return distributed
+
+
 class DaskEngine:
     """Points on a Dask cluster, up to ``BATCH`` to a task (about a second's worth: ``orchestrator.batching``):
     ``submit`` returns a distributed future; ``wait_any`` waits for one."""
@@ -91,20 +100,16 @@ class DaskEngine:
                  optimum: bool = False, todo: Sequence[Any] = ()) -> None:
         """``todo``: the first points to run, for the warm-up of a local cluster (see ``_local_cluster``)."""
         self._optimum = optimum
-        try:
-            from distributed import Client
-        except ImportError as exc:
-            raise RuntimeError("--backend dask needs Dask: pip install 'puma-nmtf[dask]' (dask.distributed)") \
-                from exc
+        distributed = _distributed()
         self._bytes = {key: (Path(path).name, Path(path).read_bytes()) for key, path in fmus.items()}
         self._digest = blobs_digest(self._bytes)
         self._stack = contextlib.ExitStack()
         self._cluster = None
         if scheduler is None:
             self._cluster = self._local_cluster(workers, todo)
-            self.client = Client(self._cluster)
+            self.client = distributed.Client(self._cluster)
         else:
-            self.client = connect_scheduler(Client, scheduler)
+            self.client = connect_scheduler(distributed.Client, scheduler)
         self._scatter()
         self._args: dict[Any, tuple[list, bool, StudyFolder | None]] = {}  # future -> what it runs, to run it again
         self._rescues = 0
@@ -115,8 +120,7 @@ class DaskEngine:
         loaded, the PI designs several of ``todo`` share; :func:`.point.warm_up`). That saves each worker
         about 1 s of starting here, where Dask's default (spawn) starts every worker afresh. The settings stay
         for the cluster's life, so a worker the nanny restarts is forked too."""
-        import dask  # the dask extra: imported when a Dask engine is made
-        from distributed import LocalCluster
+        import dask  # here: the dask extra (its configuration), loaded only when a Dask engine is made
 
         settings: dict[str, Any] = {
             # no statistical profiler in the workers: it samples every thread's stack each 10 ms, for a dashboard
@@ -139,8 +143,8 @@ class DaskEngine:
             settings["distributed.worker.multiprocessing-method"] = "fork"
             self._stack.enter_context(_quiet_logger("distributed"))
         self._stack.enter_context(dask.config.set(settings))
-        return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                            silence_logs=40)
+        return _distributed().LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                           dashboard_address=None, silence_logs=40)
 
     def _scatter(self) -> None:
         # hash=False: keys of this study's own (content-hashed keys are shared with an earlier study's client on
@@ -158,13 +162,11 @@ class DaskEngine:
         """The futures of ``pending`` that are done. A batch whose FMU bytes were lost with the workers that held
         them ("lost dependencies") is submitted again, the bytes scattered afresh: its entry in ``pending`` is
         moved to the new future."""
-        from distributed import wait
-        from distributed.client import FuturesCancelledError
-
+        distributed = _distributed()
         while True:
             try:
-                done = set(wait(list(pending), return_when="FIRST_COMPLETED").done)
-            except FuturesCancelledError:
+                done = set(distributed.wait(list(pending), return_when="FIRST_COMPLETED").done)
+            except distributed.client.FuturesCancelledError:
                 self._rescues += 1
                 if self._rescues > MAX_RESCUES:
                     raise RuntimeError(f"the Dask cluster lost the FMUs' bytes {MAX_RESCUES} times: is it losing "

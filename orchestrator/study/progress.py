@@ -10,6 +10,11 @@ import threading
 import time
 from typing import Any
 
+try:
+    from tqdm import tqdm
+except ImportError:  # a dependency, but a study without it shows plain lines
+    tqdm = None
+
 PLAIN_EVERY = 10.0  # s between two plain lines
 HEARTBEAT = 1.0  # s between two refreshes while no point finishes
 
@@ -97,8 +102,6 @@ class StudyProgress:
 
 
 def _tqdm(total: int, done: int, stream: Any) -> Any:
-    try:
-        from tqdm import tqdm
-    except ImportError:  # the plain lines, then
+    if tqdm is None:  # the plain lines, then
         return None
     return tqdm(total=total, initial=done, file=stream, unit="point", dynamic_ncols=True)

@@ -92,18 +92,17 @@ def write_parquet(csv_path: Path) -> Path | None:
     study size), typed: the point and error as text, every other column float64 with nulls where the CSV is
     empty. None when pyarrow is not installed."""
     try:
-        import pyarrow as pa
-        import pyarrow.csv as pacsv
-        import pyarrow.parquet as pq
+        import pyarrow.csv  # here: the parquet extra, loaded only for the table's Parquet copy
+        import pyarrow.parquet  # here: as the line above
     except ImportError:
         return None
-    types = {name: pa.string() if name in TEXT_COLUMNS else pa.int64() if name == "#" else pa.float64()
+    types = {name: pyarrow.string() if name in TEXT_COLUMNS else pyarrow.int64() if name == "#" else pyarrow.float64()
              for name in TABLE_HEADER}
-    options = pacsv.ConvertOptions(column_types=types, strings_can_be_null=False)
+    options = pyarrow.csv.ConvertOptions(column_types=types, strings_can_be_null=False)
     path = csv_path.with_suffix(".parquet")
     with results.atomic(path, binary=True) as f:
-        reader = pacsv.open_csv(csv_path, convert_options=options)
-        with pq.ParquetWriter(f, reader.schema) as writer:
+        reader = pyarrow.csv.open_csv(csv_path, convert_options=options)
+        with pyarrow.parquet.ParquetWriter(f, reader.schema) as writer:
             for batch in reader:
                 writer.write_batch(batch)
     return path
