@@ -18,6 +18,8 @@ from dataclasses import replace
 from pathlib import Path
 from typing import NoReturn
 
+from nmtf_controller.choices import NMTF_PLUS
+
 from . import verdict
 from .bench import DEFAULT_CASES, DEFAULT_GRID
 from .bench.report import run_bench
@@ -314,7 +316,7 @@ def _run(args: argparse.Namespace, renderer) -> int:
     if result.metrics:
         print("\n".join(_metrics_lines(result.metrics)))
         print("\n".join(verdict.lines(result.metrics, result.verdict["paper"], result.verdict["optimum"])))
-    if s.controller.law == "nmtf+" and result.recording.final:
+    if s.controller.law == NMTF_PLUS and result.recording.final:
         f = result.recording.final
         print(f"NMTF+                 plan ends at {f['plan_T']:.4g} s, predicted J {f['plan_J']:.4g} N m s; "
               f"{f['replans']:.0f} re-plans, {f['replans_missed']:.0f} missed their budget; payload estimate "
@@ -431,7 +433,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         groups: dict[str, list[tuple[float, float, float]]] = {}
         for x in summaries:  # a curve per combination of the other swept keys (each law, say)
             others = {k: v for k, v in x["assignment"].items() if k != "controller.lam"}
-            label = point_label(others) or ("NMTF+" if s.controller.law == "nmtf+" else "NMTF")
+            label = point_label(others) or ("NMTF+" if s.controller.law == NMTF_PLUS else "NMTF")
             groups.setdefault(label, []).append((x["assignment"]["controller.lam"], *(
                 (x["metrics"] or {}).get(k, math.nan) for k in ("time_to_rest", "fuel_to_rest"))))
         optimum = sorted({(x["assignment"]["controller.lam"], x["optimum"]["T_opt"],

@@ -11,15 +11,13 @@ import math
 from dataclasses import replace
 from typing import Any
 
-from nmtf_controller import nmtf, plus, switching
+from nmtf_controller import nmtf, plus
+from nmtf_controller.choices import COUPLINGS, LAWS, NMTF_PLUS, VARIANTS
 from nmtf_controller.pi import PIGains
-from nmtf_controller.pi_loop import COUPLINGS
 from puma_plant.params import VELOCITY_OUTPUTS, Drive, Puma600, load_drive_preset, load_puma600
 
 from .scenario import Scenario
 
-VARIANT_CODE = {name: code for code, name in enumerate(switching.VARIANTS)}  # the controller FMU's `variant`
-LAW_CODE = {"nmtf": 0, "nmtf+": 1}  # the controller FMU's `law`
 VELOCITY_CODE = {name: code for code, name in enumerate(VELOCITY_OUTPUTS)}  # the plant FMU's `velocity_output`
 GAIN_NAMES = ("kp", "ki_p", "ki_v", "kd")
 Vec3 = tuple[float, float, float]
@@ -185,14 +183,14 @@ def controller_parameters(s: Scenario, gains: PIGains | None = None,
         "sample_period": c.sample_period,
         "sync": c.sync,
         "sync_every": c.sync_every,
-        "variant": VARIANT_CODE[c.variant],
+        "variant": VARIANTS.index(c.variant),
         "end_game": c.end_game,
         "model.payload_mass": c.model_payload_mass,
         "model.payload_offset": c.model_payload_offset,
         "input_delay": input_delay(s),
     }
-    if c.law == "nmtf+":
-        out.update({"law": LAW_CODE[c.law], "replan_period": c.replan_period, "plan_starts": c.plan_starts,
+    if c.law == NMTF_PLUS:
+        out.update({"law": LAWS.index(c.law), "replan_period": c.replan_period, "plan_starts": c.plan_starts,
                     "plan_max_iter": c.plan_max_iter, "estimate_payload": c.estimate_payload})
         d = model_drive(s)
         if not d.rigid:
@@ -232,7 +230,7 @@ def controller_config(s: Scenario, gains: PIGains | None = None, box: Box | None
 def plus_config(s: Scenario) -> plus.PlusConfig | None:
     """NMTF+'s settings as the controller FMU builds them from its parameters; None for the paper's law."""
     c = s.controller
-    if c.law != "nmtf+":
+    if c.law != NMTF_PLUS:
         return None
     return plus.PlusConfig(replan_period=c.replan_period, max_iter=c.plan_max_iter, starts=c.plan_starts,
                            estimate_payload=c.estimate_payload, input_delay=input_delay(s), model_drive=model_drive(s))

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 from nmtf_controller import nmtf
+from nmtf_controller.choices import NMTF_PLUS
 from nmtf_controller.plan import SolverUnavailable, casadi_module
 from puma_plant import dynamics
 from puma_plant.params import load_puma600
@@ -33,7 +34,7 @@ Vec3 = tuple[float, float, float]
 
 def require_law(s: Scenario) -> None:
     """Refuse, before anything runs, a scenario whose law cannot run here (NMTF+ without casadi)."""
-    if s.controller.law == "nmtf+":
+    if s.controller.law == NMTF_PLUS:
         try:
             casadi_module()
         except SolverUnavailable as exc:
@@ -183,7 +184,7 @@ def run_scenario(
                    "T_sync": float(rec.columns["T_sync"][0]) if rec.t.size else None,
                    "pi_design": _design_summary(pi_design) if box is not None else None,
                    "law": s.controller.law,
-                   "nmtf_plus": rec.final if s.controller.law == "nmtf+" else None, "verdict": judged}
+                   "nmtf_plus": rec.final if s.controller.law == NMTF_PLUS else None, "verdict": judged}
         with staged(out_dir, s.name) as stage:
             written = [results.write_timeseries(stage / f"{s.name}.csv", rec.t, rec.columns),
                        results.write_json(stage / f"{s.name}_metrics.json", summary)]

@@ -17,9 +17,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from nmtf_controller import switching
-from nmtf_controller.nmtf import MIN_SAMPLE_PERIOD
-from nmtf_controller.pi_loop import COUPLINGS
+from nmtf_controller.choices import COUPLINGS, LAWS, MIN_SAMPLE_PERIOD, NMTF, NMTF_PLUS, VARIANTS
 from nmtf_controller.plus import replan_samples
 from puma_plant.actuator import NO_FAULT, NO_PULSE, ActuatorFault, TorquePulse
 from puma_plant.dynamics import MIN_STEP
@@ -32,8 +30,6 @@ from .random_moves import RandomMoves
 Vec3 = tuple[float, float, float]
 _ARM = load_puma600()  # the defaults below that are model numbers come from puma600.toml
 RECORDS = ("loop", "all")  # run.record: what the master records every sample
-VARIANTS = switching.VARIANTS
-LAWS = ("nmtf", "nmtf+")  # controller.law: the paper's law, or the re-planned coupled optimum (law 0 / 1 of the FMU)
 
 
 class ScenarioError(ValueError):
@@ -60,7 +56,7 @@ class ControllerSettings:
     b_v: Vec3 | None = None  # rad/s
     model_payload_mass: float = 0.0  # kg: what the controller believes
     model_payload_offset: float = _ARM.payload.offset  # m
-    law: str = "nmtf"  # or "nmtf+"
+    law: str = NMTF  # or NMTF_PLUS (choices.LAWS)
     replan_period: float = 0.02  # s, NMTF+ only
     plan_starts: int = 1  # NMTF+ only: starts of the first plan
     plan_max_iter: int = 15  # NMTF+ only: a re-plan's iteration budget
@@ -396,7 +392,7 @@ def _check_nmtf_plus(c: dict[str, Any], run: dict[str, Any], where: str) -> None
     """NMTF+ re-plans at samples: the controller FMU's own rule (``plus.replan_samples``), checked on load."""
 
     defaults = ControllerSettings()
-    if c.get("law", defaults.law) != "nmtf+":
+    if c.get("law", defaults.law) != NMTF_PLUS:
         return
     period, dt = c.get("replan_period", defaults.replan_period), c.get("sample_period", defaults.sample_period)
     try:

@@ -27,12 +27,10 @@ from puma_plant.dynamics import ArmModel, gravity
 from puma_plant.params import Drive, load_puma600
 
 import nmtf_controller
-from nmtf_controller import nmtf, pi, pi_design, pi_loop, plan, plus, switching
+from nmtf_controller import nmtf, pi, pi_design, plan, plus
+from nmtf_controller.choices import COUPLINGS, LAWS, MIN_SAMPLE_PERIOD, NMTF_PLUS, VARIANTS
 
-MIN_SAMPLE_PERIOD = nmtf.MIN_SAMPLE_PERIOD
 PARAMS = load_puma600()
-VARIANTS = switching.VARIANTS  # values 0 and 1 of the `variant` parameter
-LAWS = {0: "nmtf", 1: "nmtf+"}  # values of the `law` parameter
 Q_INPUT, QD_INPUT = 10.0, 1000.0  # rad, rad/s: beyond these a measured input is no measurement of this arm
 TORQUE_LIMIT = 1e5  # N m: the largest |u_min|, u_max accepted (the PUMA's are 165-400; the gain rule's searches
 # scale with the bound, and 1e300 kept exitInitializationMode busy for good: issue 32 H2)
@@ -79,11 +77,11 @@ def _non_negative_int(_slave: object, _j: int, value: int) -> str | None:
 
 
 def _variant_code(_slave: object, _j: int, value: int) -> str | None:
-    return None if value in (0, 1) else "must be 0 (stated) or 1 (paper)"
+    return None if 0 <= value < len(VARIANTS) else "must be 0 (stated) or 1 (paper)"
 
 
 def _law_code(_slave: object, _j: int, value: int) -> str | None:
-    return None if value in LAWS else "must be 0 (the paper's NMTF) or 1 (NMTF+)"
+    return None if 0 <= value < len(LAWS) else "must be 0 (the paper's NMTF) or 1 (NMTF+)"
 
 
 def _starts(_slave: object, _j: int, value: int) -> str | None:
@@ -303,7 +301,7 @@ class NmtfController(TableSlave):
         model = self.arm()
         q = (self._q[0], self._q[1], self._q[2])
         bad = [f"{fmi_name('q', j)} = {v!r} rad" for j, v in enumerate(q) if not _isfinite(v)]
-        if self._law == 1:
+        if LAWS[self._law] == NMTF_PLUS:
             bad += [f"{fmi_name('qd', j)} = {v!r} rad/s" for j, v in enumerate(self._qd) if not _isfinite(v)]
             moving = [f"{fmi_name('qd_target', j)} = {v!r} rad/s" for j, v in enumerate(self._qd_target) if v != 0.0]
             if moving:
@@ -327,7 +325,7 @@ class NmtfController(TableSlave):
             sample_period=self._sample_period, sync=bool(self._sync), sync_every=int(self._sync_every),
             variant=VARIANTS[self._variant], end_game=bool(self._end_game))
         self._p_final = nmtf.final_params(model, self._cfg)
-        if self._law == 1:
+        if LAWS[self._law] == NMTF_PLUS:
             self._pcfg = plus.PlusConfig(replan_period=self._replan_period, max_iter=int(self._plan_max_iter),
                                          starts=int(self._plan_starts),
                                          estimate_payload=bool(self._estimate_payload),
@@ -474,7 +472,7 @@ class NmtfController(TableSlave):
         if any(v != 0.0 for v in (*self._kp, *self._ki_p, *self._ki_v, *self._kd)):
             return pi.PIGains(_vec(self._kp), _vec(self._ki_p), _vec(self._ki_v), _vec(self._kd))
         arm = PARAMS.with_payload(self._payload_mass, self._payload_offset)
-        coupling = pi_loop.COUPLINGS[self._input_delay]
+        coupling = COUPLINGS[self._input_delay]
         try:
             d = pi_design.design_pi(arm, _vec(self._q_target), self._sample_period, coupling, _vec(self._b_p),
                                     _vec(self._b_v), pi_design.torque_bound(self._u_min, self._u_max))

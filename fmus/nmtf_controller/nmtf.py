@@ -37,7 +37,6 @@ from . import pi_design, switching
 from .pi import PIGains, pi_output, pi_update
 
 Vec3 = tuple[float, float, float]
-MIN_SAMPLE_PERIOD = 1e-5  # s: the shortest sample period the controller accepts (FMU and scenario alike)
 Sym3 = tuple[float, float, float, float, float, float]
 
 NMTF, PI = 0, 1  # values of the mode signal

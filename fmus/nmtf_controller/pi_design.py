@@ -52,9 +52,9 @@ from puma_plant import dynamics
 from puma_plant.params import Puma600
 
 from . import pi
+from .choices import COUPLINGS
 from .pi import PIGains
 from .pi_loop import (
-    COUPLINGS,
     GAIN_MARGIN,
     PHASE_MARGIN_DEG,
     TRANSIENT_BOX,

@@ -42,7 +42,6 @@ Vec3 = tuple[float, float, float]
 GAIN_MARGIN = 2.0  # required per loop, both ways (6 dB)
 PHASE_MARGIN_DEG = 30.0  # required per loop
 TRANSIENT_BOX = True  # also require the linear transient's peak from the box within u_max
-COUPLINGS = ("gauss-seidel", "jacobi")  # how a master couples the FMUs; index = the controller's input_delay
 
 
 # ---- the linearised plant ------------------------------------------------------------------------------------

@@ -27,7 +27,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
-VARIANTS = ("stated", "paper")  # the law's variants, in the order of the FMU's `variant` codes 0, 1
 _DELTA_CAP = 1e100  # delta- is infinite at beta = Lambda exactly; a huge finite value keeps 0 * delta = 0
 
 

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 from nmtf_controller import nmtf, plus
+from nmtf_controller.choices import NMTF_PLUS
 from puma_plant import dynamics
 from puma_plant.params import Puma600, load_puma600
 
@@ -69,7 +70,7 @@ class PlusRun:
 
 def with_plus(s: scenarios.Scenario) -> scenarios.Scenario:
     """The scenario under NMTF+ (its other NMTF+ settings as they are)."""
-    return replace(s, controller=replace(s.controller, law="nmtf+"))
+    return replace(s, controller=replace(s.controller, law=NMTF_PLUS))
 
 
 def run_plus(s: scenarios.Scenario, plant: Puma600, believed: Puma600, cfg: nmtf.ControllerConfig, t_end: float

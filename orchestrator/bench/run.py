@@ -8,6 +8,7 @@ import time
 from typing import Any
 
 import numpy as np
+from nmtf_controller.choices import NMTF_PLUS
 from puma_plant import dynamics
 from puma_plant.params import Puma600, load_puma600
 
@@ -63,7 +64,7 @@ def run_case(case: BenchCase, grid: int = DEFAULT_GRID, optimal: bool = True, pe
         log(f"{case.label}: NMTF+")
         try:
             p = nmtf_plus.run_plus(s, plant, believed, cfg, t_end)
-            rows.append(Row(f"NMTF+ (λ = {lam:g}, re-plan every {s.controller.replan_period * 1e3:g} ms)", "nmtf+",
+            rows.append(Row(f"NMTF+ (λ = {lam:g}, re-plan every {s.controller.replan_period * 1e3:g} ms)", NMTF_PLUS,
                             p.metrics,
                             lam, p.info()))
         except ValueError as exc:  # no first plan: reported, not hidden

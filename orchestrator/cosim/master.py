@@ -34,7 +34,7 @@ import numpy as np
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 from fmpy.logging import addLoggerProxy
-from nmtf_controller.pi_loop import COUPLINGS
+from nmtf_controller.choices import COUPLINGS
 from puma_plant.actuator import NO_PULSE, NO_TORQUE, TorquePulse
 
 from ..metrics import REST_ANGLE, REST_SPEED

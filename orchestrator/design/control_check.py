@@ -19,6 +19,7 @@ from dataclasses import replace
 import control as ct
 import numpy as np
 from nmtf_controller import pi_design, pi_loop
+from nmtf_controller.choices import COUPLINGS
 from nmtf_controller.pi import PIGains
 from nmtf_controller.pi_design import Design
 from nmtf_controller.pi_loop import Linearisation
@@ -40,8 +41,8 @@ def controller_system(gains: PIGains, dt: float) -> ct.StateSpace:
 
 def closed_loop(lin: Linearisation, gains: PIGains, dt: float, coupling: str = "gauss-seidel") -> ct.StateSpace:
     """The sampled coupled loop as python-control builds it: states (dq, dq', I) (+ the held u for jacobi)."""
-    if coupling not in pi_loop.COUPLINGS:
-        raise ValueError(f"coupling must be one of {', '.join(pi_loop.COUPLINGS)}, got {coupling!r}")
+    if coupling not in COUPLINGS:
+        raise ValueError(f"coupling must be one of {', '.join(COUPLINGS)}, got {coupling!r}")
     plant = ct.c2d(ct.ss(lin.A, lin.B, np.eye(6), np.zeros((6, 3))), dt, method="zoh")
     if coupling == "jacobi":
         plant = plant * ct.ss(np.zeros((3, 3)), np.eye(3), np.eye(3), np.zeros((3, 3)), dt)  # u held a sample late
