@@ -37,7 +37,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from puma_plant import actuator, dynamics
+from puma_plant import actuator, dynamics, time_grid
 from puma_plant import drive as drives
 from puma_plant.params import IDEAL, Drive, Puma600
 from puma_plant.rebound import casadi_dynamics
@@ -154,7 +154,7 @@ def solve(problem: Problem, N: int, guess: Guess, substeps: int | None = None) -
         guess = guess_from_samples(t, guess.x[:, :3], guess.x[:, 3:], np.vstack([guess.u, guess.u[-1:]]),
                                    guess.T, N)
     if substeps is None:
-        substeps = max(1, math.ceil(guess.T / N / PLANT_MAX_STEP - 1e-9))
+        substeps = time_grid.substeps(guess.T / N, PLANT_MAX_STEP)
     started = time.perf_counter()
     solver, lbw, ubw, u_max = _transcription(problem, N, substeps)
     scaled = np.clip(guess.u / u_max, -1.0, 1.0)
@@ -193,7 +193,7 @@ def replay(sol: Solution, max_step: float = PLANT_MAX_STEP, hold: float = 0.2, h
     """
     p = sol.problem
     model = dynamics.ArmModel.from_params(p.arm)
-    n_sub = max(1, math.ceil(sol.h / max_step - 1e-9))
+    n_sub = time_grid.substeps(sol.h, max_step)
     dt = sol.h / n_sub
     x = (*p.q0, *p.qd0)
     u_a = tuple(float(v) for v in sol.u[0])  # the lag's state (a drive with a lag starts from the first torque)

@@ -19,6 +19,7 @@ from typing import Any
 
 from nmtf_controller.choices import COUPLINGS, LAWS, MIN_SAMPLE_PERIOD, NMTF, NMTF_PLUS, VARIANTS
 from nmtf_controller.plus import replan_samples
+from puma_plant import time_grid
 from puma_plant.actuator import NO_FAULT, NO_PULSE, ActuatorFault, TorquePulse
 from puma_plant.dynamics import MIN_STEP
 from puma_plant.params import DRIVE_PRESETS, VELOCITY_OUTPUTS, load_puma600
@@ -378,8 +379,9 @@ def _check_point(s: Scenario, where: str, force: bool = False) -> None:
         if not lo <= offset <= hi:
             raise ScenarioError(f"{where}: {name}_offset = {offset:g} m is outside [{lo:g}, {hi:g}] m along z3")
     dt = s.controller.sample_period
-    samples = s.run.end_time / dt
-    per_sample = s.run.plant_steps_per_sample * math.ceil(dt / s.run.plant_steps_per_sample / s.plant.max_step - 1e-9)
+    samples = time_grid.samples(s.run.end_time, dt)
+    per_sample = s.run.plant_steps_per_sample * time_grid.substeps(dt / s.run.plant_steps_per_sample,
+                                                                   s.plant.max_step)
     if not force and (samples > MAX_SAMPLES or samples * per_sample > MAX_SUBSTEPS):
         raise ScenarioError(f"{where}: run.end_time = {s.run.end_time:g} s at controller.sample_period = {dt:g} s "
                             f"and plant.max_step = {s.plant.max_step:g} s is {samples:.3g} samples and "

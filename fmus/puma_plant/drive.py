@@ -35,7 +35,7 @@ from __future__ import annotations
 import math
 import types
 
-from . import dynamics
+from . import dynamics, time_grid
 from .params import ZERO, Drive, State, Vec3
 
 
@@ -136,7 +136,7 @@ def advance(model: dynamics.ArmModel, drive: Drive, x: State, u_a: Vec3, u: Vec3
             max_step: float) -> tuple[State, Vec3]:
     """The state and the applied (lagged) torque after h under the command u (already saturated and faulted) held
     from the applied torque u_a, in equal substeps of at most max_step."""
-    n = max(1, math.ceil(h / max_step - 1e-9))
+    n = time_grid.substeps(h, max_step)
     dt = h / n
     for _ in range(n):
         u_a, mean = lagged(u_a, u, drive.time_constant, dt)

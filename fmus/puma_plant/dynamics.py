@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from . import time_grid
 from .params import Puma600
 
 Vec3 = tuple[float, float, float]
@@ -347,7 +348,7 @@ def integrate(m: ArmModel, x: State, u: Vec3, h: float, max_step: float) -> Stat
     tuple of 6 float
         The state after h.
     """
-    n = max(1, math.ceil(h / max_step - 1e-9))
+    n = time_grid.substeps(h, max_step)
     dt = h / n
     for _ in range(n):
         x = rk4_step(m, x, u, dt)

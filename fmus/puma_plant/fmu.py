@@ -22,7 +22,7 @@ from nmtf_fmi import (
 )
 
 import puma_plant
-from puma_plant import actuator, drive
+from puma_plant import actuator, drive, time_grid
 from puma_plant.dynamics import (
     MIN_STEP,
     ArmModel,
@@ -195,7 +195,7 @@ class PumaPlant(TableSlave):
         within = -m1 <= u1 <= m1 and -m2 <= u2 <= m2 and -m3 <= u3 <= m3
         u = (u1, u2, u3) if within else self._saturated(log=True)
         if step_size > MAX_SUBSTEPS * self._max_step * (1.0 + 1e-9):  # a product, not integrate's division: hot path
-            substeps = math.ceil(step_size / self._max_step - 1e-9)
+            substeps = time_grid.substeps(step_size, self._max_step)
             return self.refuse(f"doStep at t = {current_time!r} s over {step_size!r} s would take {substeps} RK4 "
                                f"substeps of integrator.max_step = {self._max_step!r} s, more than {MAX_SUBSTEPS} in "
                                "one call: use shorter communication steps; step refused, state unchanged",

@@ -23,7 +23,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from puma_plant import dynamics
+from puma_plant import dynamics, time_grid
 from puma_plant.params import Puma600
 
 from .planners import Reference
@@ -74,7 +74,7 @@ def track(plant: Puma600, believed: Puma600, ref: Reference, q0: Vec3, qd0: Vec3
     plant_model = dynamics.ArmModel.from_params(plant)
     ctrl_model = dynamics.ArmModel.from_params(believed)
     dt = sample_period
-    n = round(t_end / dt) + 1
+    n = time_grid.samples(t_end, dt)
     t = np.arange(n) * dt
     q, qd, u = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
     sat = np.zeros((n, 3), dtype=bool)

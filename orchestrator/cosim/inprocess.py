@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from nmtf_controller import nmtf, plus
-from puma_plant import actuator, drive, dynamics
+from puma_plant import actuator, drive, dynamics, time_grid
 from puma_plant.params import IDEAL, Drive, Puma600
 
 
@@ -65,7 +65,7 @@ def run_inprocess(
         def law(state, q, qd):
             return plus.step(plus_ctx, state, q, qd)
     dt = cfg.sample_period
-    n = round(t_end / dt) + 1
+    n = time_grid.samples(t_end, dt)
     x = (*q0, *qd0)
     t = np.arange(n) * dt
     q, qd, u, mode = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3), dtype=int)

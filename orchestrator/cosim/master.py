@@ -35,6 +35,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 from fmpy.logging import addLoggerProxy
 from nmtf_controller.choices import COUPLINGS
+from puma_plant import time_grid
 from puma_plant.actuator import NO_PULSE, NO_TORQUE, TorquePulse
 
 from ..metrics import REST_ANGLE, REST_SPEED
@@ -260,7 +261,7 @@ def run(setup: CoSimSetup, cache: FmuCache | None = None) -> Recording:
     sigint = _SigintWatch()
     cache = cache or default_cache()
     h = setup.sample_period
-    n = math.floor(setup.end_time / h + 1e-9) + 1
+    n = time_grid.samples(setup.end_time, h)
     peers: dict[str, _Fmu] = {}
     plant = _Fmu("plant", Path(setup.plant_fmu), cache, peers)
     ctrl = _Fmu("controller", Path(setup.controller_fmu), cache, peers)

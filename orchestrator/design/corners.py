@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from nmtf_controller import pi
 from nmtf_controller.pi_design import Design
-from puma_plant import dynamics, rebound
+from puma_plant import dynamics, rebound, time_grid
 from puma_plant.params import Puma600
 
 from ..metrics import REST_ANGLE, REST_SPEED
@@ -74,7 +74,7 @@ def run_corners(d: Design, plant: Puma600, believed: Puma600) -> CornerRun:
     u_max = np.array(plant.u_max)[:, None]
     duration = max(1.0, SETTLE_TIME_CONSTANTS / min(d.omega))
     hold = max(HOLD_MIN, HOLD_TIME_CONSTANTS / min(d.omega))
-    steps, sub = math.ceil(duration / dt), math.ceil(dt / MAX_STEP - 1e-9)
+    steps, sub = math.ceil(duration / dt), time_grid.substeps(dt, MAX_STEP)
     if steps * sub > MAX_SUBSTEPS:
         return CornerRun((math.nan,) * 3, tuple(float(u) for u in plant.u_max), False, math.nan, 0.0,
                          f"the corner check would take {steps * sub:,} RK4 substeps ({duration:.3g} s of the loop at "
