@@ -15,9 +15,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from nmtf_controller import nmtf
+from nmtf_controller import nmtf, plan
 from nmtf_controller.choices import NMTF_PLUS
-from nmtf_controller.plan import SolverUnavailable, casadi_module
 from puma_plant import dynamics
 from puma_plant.params import load_puma600
 
@@ -36,9 +35,9 @@ def require_law(s: Scenario) -> None:
     """Refuse, before anything runs, a scenario whose law cannot run here (NMTF+ without casadi)."""
     if s.controller.law == NMTF_PLUS:
         try:
-            casadi_module()
-        except SolverUnavailable as exc:
-            raise SolverUnavailable(f"{s.name} uses controller.law = \"nmtf+\": {exc}") from None
+            plan.casadi_module()
+        except plan.SolverUnavailable as exc:
+            raise plan.SolverUnavailable(f"{s.name} uses controller.law = \"nmtf+\": {exc}") from None
 
 
 def setup_for(s: Scenario, fmus: dict[str, Path], gains: nmtf.PIGains | None = None,
