@@ -67,6 +67,12 @@ def first_time_for_good(t: np.ndarray, inside: np.ndarray) -> float:
     return float(t[0] if outside.size == 0 else t[outside[-1] + 1])
 
 
+def is_rest(error, speed):
+    """The rest predicate, element-wise on floats or arrays: |error| <= REST_ANGLE (rad) and |speed| <= REST_SPEED
+    (rad/s). The metrics, the master's early stop and the PI design's corner runs all ask it."""
+    return (abs(error) <= REST_ANGLE) & (abs(speed) <= REST_SPEED)
+
+
 def at_rest(t: np.ndarray, q: np.ndarray, qd: np.ndarray, q_target: np.ndarray,
             counts: np.ndarray | None = None) -> np.ndarray:
     """Per sample: every |q_j - q_f,j| <= REST_ANGLE and every joint's speed <= REST_SPEED.
@@ -77,7 +83,7 @@ def at_rest(t: np.ndarray, q: np.ndarray, qd: np.ndarray, q_target: np.ndarray,
     count of motion over it, |q_j[k] - q_j[k - n]| <= count. A joint that dithers between two counts is at rest
     in this sense (nothing finer can be measured), one that creeps faster than REST_SPEED is not.
     """
-    rest = np.all(np.abs(q - q_target) <= REST_ANGLE, axis=1)
+    rest = np.ones(q.shape[0], dtype=bool)
     h = float(t[1] - t[0]) if t.size > 1 else 0.0
     for j in range(q.shape[1]):
         count = 0.0 if counts is None else float(counts[j])
@@ -85,9 +91,10 @@ def at_rest(t: np.ndarray, q: np.ndarray, qd: np.ndarray, q_target: np.ndarray,
             n = max(1, math.ceil(count / (REST_SPEED * h) - 1e-9))
             before = np.full(q.shape[0], q[0, j])  # the angle n samples earlier (the first one before that)
             before[n:] = q[:-n, j][:max(q.shape[0] - n, 0)]
-            rest &= np.abs(q[:, j] - before) <= 1.5 * count  # one count, whatever the rounding of its multiples
+            moved = q[:, j] - before  # at most one count over the window, whatever the rounding of its multiples
+            rest &= is_rest(q[:, j] - q_target[j], 0.0) & (np.abs(moved) <= 1.5 * count)
         else:
-            rest &= np.abs(qd[:, j]) <= REST_SPEED
+            rest &= is_rest(q[:, j] - q_target[j], qd[:, j])
     return rest
 
 

@@ -38,7 +38,7 @@ from nmtf_controller.choices import COUPLINGS
 from puma_plant import time_grid
 from puma_plant.actuator import NO_PULSE, NO_TORQUE, TorquePulse
 
-from ..metrics import REST_ANGLE, REST_SPEED
+from ..metrics import is_rest
 from . import INITIAL_INPUTS
 from .fmu_cache import FmuCache, default_cache
 from .recorder import CHECK_EVERY, Recorder
@@ -402,11 +402,10 @@ def _initialise(f: _Fmu, params: Mapping[str, float | int | bool]) -> None:
 
 
 def _rest_test(q_target: tuple[float, float, float]):
-    """A test of (q1, q2, q3, qd1, qd2, qd3): every |q - q_target| <= REST_ANGLE and |qd| <= REST_SPEED."""
+    """A test of (q1, q2, q3, qd1, qd2, qd3): every joint at rest at q_target (``metrics.is_rest``)."""
     t1, t2, t3 = q_target
 
     def at_rest(q1: float, q2: float, q3: float, w1: float, w2: float, w3: float) -> bool:
-        return (abs(q1 - t1) <= REST_ANGLE and abs(q2 - t2) <= REST_ANGLE and abs(q3 - t3) <= REST_ANGLE
-                and abs(w1) <= REST_SPEED and abs(w2) <= REST_SPEED and abs(w3) <= REST_SPEED)
+        return is_rest(q1 - t1, w1) and is_rest(q2 - t2, w2) and is_rest(q3 - t3, w3)
 
     return at_rest

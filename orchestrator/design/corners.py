@@ -22,7 +22,7 @@ from nmtf_controller.pi_design import Design
 from puma_plant import dynamics, rebound, time_grid
 from puma_plant.params import Puma600
 
-from ..metrics import REST_ANGLE, REST_SPEED
+from ..metrics import is_rest
 
 SETTLE_TIME_CONSTANTS = 30.0  # the run lasts at most this many closed-loop time constants 1 / min(omega_j), >= 1 s
 HOLD_TIME_CONSTANTS = 5.0  # ... and ends once every corner has been at rest this long (at least HOLD_MIN)
@@ -100,7 +100,7 @@ def run_corners(d: Design, plant: Puma600, believed: Puma600) -> CornerRun:
         for _ in range(sub):
             x = f.rk4_step(model, x, tuple(applied), h)
         q, qd = np.array(x[:3]), np.array(x[3:])
-        rest = np.all(np.abs(q - qf) <= REST_ANGLE, axis=0) & np.all(np.abs(qd) <= REST_SPEED, axis=0)
+        rest = np.all(is_rest(q - qf, qd), axis=0)
         rest_since = np.where(rest, np.where(np.isnan(rest_since), (k + 1) * dt, rest_since), math.nan)
         if not np.any(np.isnan(rest_since)) and (k + 1) * dt - np.max(rest_since) >= hold:
             break
