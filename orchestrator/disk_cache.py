@@ -4,7 +4,9 @@ of both, so a change to either is a miss, never a stale hit; one that cannot be 
 
 from __future__ import annotations
 
+import ast
 import contextlib
+import functools
 import hashlib
 import importlib.metadata
 import importlib.util
@@ -23,13 +25,57 @@ def folder(kind: str) -> Path:
     return cache_dir() / kind
 
 
-def code_digest(modules: Sequence[str], data: Sequence[tuple[str, str]] = (), dists: Sequence[str] = ()) -> str:
-    """sha256 of the modules' sources, data files ((package, file name)) and installed distributions' versions."""
+OURS = ("orchestrator", "nmtf_controller", "puma_plant", "nmtf_fmi")  # the packages whose code a digest follows
+
+
+def import_closure(roots: Sequence[str]) -> list[str]:
+    """The modules of ours that ``roots`` import, directly or not, read from the sources (every import statement,
+    those inside functions too, and the packages above each module: their ``__init__`` runs first), sorted."""
+    seen: set[str] = set()
+    todo = list(roots)
+    while todo:
+        name = todo.pop()
+        if name in seen:
+            continue
+        try:
+            spec = importlib.util.find_spec(name)
+        except ModuleNotFoundError:  # ``from package.module import name``: the name is no module
+            spec = None
+        if spec is None or not spec.origin or not spec.origin.endswith(".py"):
+            continue
+        seen.add(name)
+        package = name if spec.submodule_search_locations else name.rpartition(".")[0]
+        for node in ast.walk(ast.parse(Path(spec.origin).read_bytes())):
+            if isinstance(node, ast.Import):
+                found = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                base = importlib.util.resolve_name("." * node.level + (node.module or ""), package) \
+                    if node.level else node.module or ""
+                found = [base, *(f"{base}.{a.name}" for a in node.names)]  # ``from . import x``: x may be a module
+            else:
+                continue
+            for module in found:
+                parts = module.split(".")
+                if parts[0] in OURS:
+                    todo += [".".join(parts[:i]) for i in range(1, len(parts) + 1)]
+    return sorted(seen)
+
+
+@functools.cache
+def code_digest(roots: tuple[str, ...], dists: tuple[str, ...] = ()) -> str:
+    """sha256 of the code ``roots`` run: the sources of their :func:`import_closure`, the data files (``*.toml``)
+    beside those modules, and the versions of the installed distributions ``dists``. Nothing is listed by hand,
+    so a module a result comes to depend on cannot be left out."""
     h = hashlib.sha256()
-    for module in modules:
-        h.update(Path(importlib.util.find_spec(module).origin).read_bytes())
-    for package, name in data:
-        h.update(Path(importlib.util.find_spec(package).submodule_search_locations[0], name).read_bytes())
+    folders: set[Path] = set()
+    for module in import_closure(roots):
+        path = Path(importlib.util.find_spec(module).origin)  # type: ignore[arg-type,union-attr]
+        folders.add(path.parent)
+        h.update(f"{module}\0".encode())
+        h.update(path.read_bytes())
+    for data in sorted(p for folder in folders for p in folder.glob("*.toml")):
+        h.update(f"{data.name}\0".encode())
+        h.update(data.read_bytes())
     h.update(" ".join(importlib.metadata.version(d) for d in dists).encode())
     return h.hexdigest()
 

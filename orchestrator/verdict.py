@@ -114,9 +114,7 @@ def _solve(s: scenarios.Scenario, rec, m: MoveMetrics) -> dict[str, Any]:
 @functools.cache
 def _code_digest() -> str:
     """Of the code and solver the optimum comes from."""
-    return disk_cache.code_digest(("orchestrator.optimum", "puma_plant.dynamics", "puma_plant.rebound",
-                                   "puma_plant.drive"),
-                                  dists=("casadi",))
+    return disk_cache.code_digest(("orchestrator.optimum",), ("casadi",))
 
 
 def lines(m: MoveMetrics, ours_paper: dict[str, Any] | None, opt: dict[str, Any] | None) -> list[str]:

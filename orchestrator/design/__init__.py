@@ -60,8 +60,4 @@ def design_for_scenario(s, sample_period: float | None = None) -> Design:
 @cache
 def _code_digest() -> str:
     """Of the code a checked design comes from, and of the numerical packages it runs on."""
-    return disk_cache.code_digest(
-        ("nmtf_controller.pi_design", "nmtf_controller.pi_loop", "nmtf_controller.pi", "puma_plant.dynamics",
-         "puma_plant.params", "orchestrator.design.control_check", "orchestrator.design.verification",
-         "orchestrator.mapping", "orchestrator.design.corners", "orchestrator.metrics", "puma_plant.rebound"),
-        (("puma_plant", "puma600.toml"),), ("control", "numpy", "scipy"))
+    return disk_cache.code_digest(("orchestrator.design.control_check",), ("control", "numpy", "scipy"))

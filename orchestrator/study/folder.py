@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
-import importlib.util
 import json
 import secrets
 import sys
@@ -20,21 +19,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .. import results
+from .. import disk_cache, results
 from ..scenario import Scenario
 
 
 def code_digest() -> str:
-    """sha256 over the sources of the packages that make up the FMUs and the loop."""
-    h = hashlib.sha256()
-    for package in ("puma_plant", "nmtf_controller", "nmtf_fmi", "orchestrator"):
-        spec = importlib.util.find_spec(package)
-        root = Path(next(iter(spec.submodule_search_locations)))  # type: ignore[union-attr]
-        for path in sorted(root.rglob("*")):
-            if path.suffix in (".py", ".toml") and "__pycache__" not in path.parts:
-                h.update(str(path.relative_to(root)).encode())
-                h.update(path.read_bytes())
-    return h.hexdigest()
+    """sha256 of the code a point runs: one point in a worker (the runner, the master, the verdict, ...) and both
+    FMUs' classes, each with what it imports (``disk_cache.code_digest``)."""
+    return disk_cache.code_digest(("orchestrator.study.point", "puma_plant.fmu", "nmtf_controller.fmu"))
 
 
 def fingerprint(point: Scenario, code: str) -> str:

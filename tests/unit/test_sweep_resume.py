@@ -3,14 +3,12 @@ same code, without an error. Everything else runs again."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import types
 from pathlib import Path
 
 import pytest
 
-from orchestrator import scenario
+from orchestrator import disk_cache, scenario
 from orchestrator.study import folder, loop, point
 
 
@@ -22,22 +20,36 @@ def _tiny_sweep(tmp_path: Path) -> scenario.Scenario:
     return scenario.load(path)
 
 
-def test_the_code_digest_follows_every_source_file(tmp_path, monkeypatch) -> None:
-    roots = {}
-    for package in ("puma_plant", "nmtf_controller", "nmtf_fmi", "orchestrator"):
-        roots[package] = tmp_path / package
-        roots[package].mkdir()
-        (roots[package] / "a.py").write_text(f"# {package}\n")
-    monkeypatch.setattr(importlib.util, "find_spec",
-                        lambda name: types.SimpleNamespace(submodule_search_locations=[str(roots[name])]))
-    first = folder.code_digest()
-    assert folder.code_digest() == first
-    (roots["nmtf_controller"] / "a.py").write_text("# changed\n")
-    second = folder.code_digest()
-    (roots["orchestrator"] / "data.toml").write_text("x = 1\n")  # data files count too
-    third = folder.code_digest()
-    (roots["orchestrator"] / "notes.txt").write_text("not code\n")
-    assert len({first, second, third}) == 3 and folder.code_digest() == third
+def test_the_code_digest_follows_what_the_code_imports_and_nothing_else(tmp_path, monkeypatch) -> None:
+    """Issue 30: one digest rule, over the import closure (no hand-listed modules to go stale): a module imported
+    inside a function counts, as does a data file beside the code; a module nobody imports does not."""
+    toy = tmp_path / "toy"
+    toy.mkdir()
+    (toy / "__init__.py").write_text("")
+    (toy / "a.py").write_text("from . import b\n\ndef f():\n    from toy.sub import c  # lazily\n")
+    (toy / "b.py").write_text("X = 1\n")
+    (toy / "sub").mkdir()
+    (toy / "sub" / "__init__.py").write_text("")
+    (toy / "sub" / "c.py").write_text("Y = 2\n")
+    (toy / "unused.py").write_text("Z = 3\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setattr(disk_cache, "OURS", ("toy",))
+    assert disk_cache.import_closure(("toy.a",)) == ["toy", "toy.a", "toy.b", "toy.sub", "toy.sub.c"]
+
+    def digest() -> str:
+        disk_cache.code_digest.cache_clear()
+        return disk_cache.code_digest(("toy.a",))
+
+    first = digest()
+    (toy / "unused.py").write_text("Z = 4\n")
+    (toy / "notes.txt").write_text("not code\n")
+    assert digest() == first
+    (toy / "sub" / "c.py").write_text("Y = 3\n")
+    second = digest()
+    (toy / "data.toml").write_text("x = 1\n")
+    third = digest()
+    assert len({first, second, third}) == 3
+    disk_cache.code_digest.cache_clear()
 
 
 def test_the_fingerprint_is_of_the_point_and_the_code() -> None:
