@@ -168,6 +168,20 @@ class CoSimSetup:
     disturbance: TorquePulse = NO_PULSE  # fed into the plant's tau_ext
     initial_inputs: str = "propagate"  # or "start-values": the controller's inputs are not set before its first step
 
+    def __post_init__(self) -> None:
+        """Refuse a loop that disagrees with the controller it runs: its communication interval is the controller's
+        ``sample_period`` and its coupling the one the controller's ``input_delay`` was designed for (where the
+        parameters set them; else the controller's start values hold, 1 ms and Gauss-Seidel)."""
+        period = self.controller_params.get("sample_period")
+        if period is not None and not math.isclose(float(period), self.sample_period, rel_tol=1e-12):
+            raise ValueError(f"sample_period = {self.sample_period!r} s, but the controller's parameters say "
+                             f"sample_period = {period!r} s: the loop must step at the controller's sample period")
+        delay = self.controller_params.get("input_delay")
+        if delay is not None and (self.coupling not in COUPLINGS or COUPLINGS.index(self.coupling) != int(delay)):
+            raise ValueError(f"coupling = {self.coupling!r}, but the controller's parameters say input_delay = "
+                             f"{delay!r} ({' or '.join(f'{i} for {c}' for i, c in enumerate(COUPLINGS))}): "
+                             "its PI stage was designed for the other coupling")
+
 
 @dataclass
 class Recording:

@@ -163,3 +163,15 @@ def test_fmu_messages_are_logged_at_the_level_of_their_status(caplog):
             f._log(None, b"", status, None, f"status {status}".encode())
     assert [r.levelno for r in caplog.records] == [logging.INFO, logging.WARNING, logging.WARNING, logging.ERROR,
                                                    logging.CRITICAL]
+
+
+@pytest.mark.parametrize(("change", "says"), [
+    ({"sample_period": 2e-3}, "the loop must step at the controller's sample period"),
+    ({"coupling": "jacobi"}, "input_delay = 0"),
+])
+def test_a_setup_that_disagrees_with_its_controller_is_refused(fmus, change, says) -> None:
+    """Issue 30: CoSimSetup carried the sample period and the coupling beside the controller's parameters that hold
+    them too, and nothing checked that they agree."""
+    full = setup_for(scenario.load("case-ii"), fmus)
+    with pytest.raises(ValueError, match=says):
+        master.CoSimSetup(**{**full.__dict__, **change})
