@@ -127,14 +127,12 @@ class DaskEngine:
             # this cluster does not have
             "distributed.worker.profile.enabled": False,
             # every server (scheduler, nannies, workers) wakes each 20 ms to time its own event loop, and each
-            # 0.5 s to poll psutil for the dashboard: 14 % of a core for an idle 2-worker cluster here, taken from
-            # the points on a machine with as many cores as workers. Dask's own tests tick every 0.5 s.
+            # 0.5 s to poll psutil for a dashboard: CPU taken from the points (docs/performance.md, "Dask")
             "distributed.admin.tick.interval": "1s",
             "distributed.admin.system-monitor.interval": "5s",
-            # a worker's memory monitor woke its event loop 10 times a second (~80 % of its wake-ups), each time
-            # taking the GIL from the point being run: random-200 on one worker took 1.077x the processes
-            # engine's time with it, 1.003x checking each second (median of 8 rotated rounds here). Spilling,
-            # pausing and the nanny's 95 % kill then act within a second instead of 0.1 s.
+            # a worker's memory monitor woke its event loop 10 times a second, each time taking the GIL from the
+            # point being run (docs/performance.md, "Dask"); spilling, pausing and the nanny's 95 % kill then act
+            # within a second instead of 0.1 s
             "distributed.worker.memory.monitor-interval": "1s",
         }
         if "fork" in multiprocessing.get_all_start_methods():

@@ -84,9 +84,8 @@ def iter_summaries(out_dir: Path, s: Scenario) -> Iterator[dict[str, Any]]:
 @dataclass(frozen=True)
 class StudyFolder:
     """A study's folder as the parent names it, and a token the parent wrote into it for this run. A worker that
-    reads the same token there sees the folder, and writes its points' files into it itself. Shipped back through
-    Dask instead, random-200's 27 MB of files made the Dask engine +10.6 % slower than the processes engine in one
-    A/B run here, against +4.1 % written by the workers (6 rounds each, on a noisy machine)."""
+    reads the same token there sees the folder, and writes its points' files into it itself, rather than send
+    them back through Dask (slower: docs/performance.md, "Dask")."""
 
     path: str
     token: str
