@@ -15,7 +15,7 @@ from orchestrator.random_moves import RandomMoves, draw, moves
 from orchestrator.scenario import ScenarioError
 from orchestrator.study import summary, tables, write
 
-ARM = scenario._ARM
+ARM = scenario.ARM
 # random-200's move 0: Python's Mersenne Twister from a string seed and float arithmetic, the same on any machine
 FIRST_Q0 = (-2.014260566388498, -0.47841445420327444, 0.041397053466903366)
 FIRST_QF = (0.17780907358547315, -1.8703341239251123, 3.0613694024934985)

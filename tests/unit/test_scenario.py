@@ -114,19 +114,19 @@ def test_name_at_lambda_and_sets_override_keys_with_the_files_checks(tmp_path):
     with pytest.raises(scenario.ScenarioError, match="lambda must be a finite number > 0"):
         scenario.load("case-ii@0")
     odd = tmp_path / "a@b.toml"  # an '@' that is not a lambda stays part of the path
-    odd.write_text((scenario._shipped_dir() / "case-ii.toml").read_text())
+    odd.write_text((scenario.shipped_dir() / "case-ii.toml").read_text())
     assert scenario.load(str(odd)).controller.lam == base.controller.lam
 
 
 def test_the_help_lists_every_key_with_its_unit_and_range():
     text = scenario.keys_help()
-    for table, keys in scenario._SCHEMA.items():
+    for table, keys in scenario.SCHEMA.items():
         for name in keys:
             assert f"{table}.{name} " in text
     assert "controller.lam" in text and "N m, > 0; default 100" in text and "plant.payload_mass" in text
 
 
-CASE_II = (scenario._shipped_dir() / "case-ii.toml").read_text()
+CASE_II = (scenario.shipped_dir() / "case-ii.toml").read_text()
 
 
 @pytest.mark.parametrize(("change", "words"), [
