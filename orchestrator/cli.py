@@ -298,7 +298,7 @@ def _run(args: argparse.Namespace, renderer) -> int:
                          f"'nmtf run {args.scenario} --point N' for one of them")
     require_law(s)
     _checked(s, assignment)
-    pi = design_for_scenario(s)  # designed and checked before every run (README "PI design")
+    pi = design_for_scenario(s)  # designed and checked before every run (docs/controller.md, "PI design")
     if not pi.ok and not args.force:
         raise ValueError(f"PI check failed, run refused (--force runs it anyway): {pi.verdict()}")
     out = _writable(args.out or default_out(s.name, args))  # a refused run writes nothing, not even its folder

@@ -5,7 +5,7 @@ The law runs at the sample instants t_s = k * sample_period (absolute simulation
 one ``nmtf.step`` for every sample instant in [t, t + h), on the inputs held over the step, and its outputs
 are those of the last sample taken (u is held until the next sample). The controller's model of the arm is
 ``puma_plant.dynamics.ArmModel`` for ``load_puma600().with_payload(model.payload_mass, model.payload_offset)``.
-See ``readme.md`` for the variable table and the rules (sampling, unset PI gains, refusals).
+The variable table and the rules (sampling, unset PI gains, refusals): the project's ``docs/fmus.md``.
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 Each doStep holds the (saturated) torque over the step and integrates with ``dynamics.integrate``
 (equal RK4 substeps <= ``integrator.max_step``); a joint past its range stops at the limit
 (``dynamics.clamp_to_range``). A declared actuator fault (``fault.*``) and the external torque ``tau_ext``
-act as ``actuator.advance`` says. See ``readme.md`` for the equations and the variable table.
+act as ``actuator.advance`` says. The equations and the variable table: the project's ``docs/fmus.md``.
 """
 
 from __future__ import annotations

@@ -34,6 +34,8 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+from .fmu_docs import fmu_documentation
+
 _IGNORE = shutil.ignore_patterns("__pycache__", "*.pyc", "*.pyo", "_compiled")
 
 
@@ -137,7 +139,7 @@ def build_digest(spec: FmuSpec) -> str:
                 h.update(path.read_bytes())
     loader = Path(native_loader.__file__)
     for path in (Path(__file__), loader, loader.with_name("loader.c"), loader.with_name("python_probe.py"),
-                 loader.with_name("archive.py")):
+                 loader.with_name("archive.py"), loader.with_name("fmu_docs.py")):
         h.update(path.read_bytes())
     h.update("|".join((importlib.metadata.version("pythonfmu"), sys.executable, sys.version, platform.machine(),
                        native_loader.unavailable() or "")).encode())
@@ -196,7 +198,7 @@ def _add_native_loader(fmu: Path, model_identifier: str) -> None:
     why = add_native_loader(fmu, model_identifier)
     if why is not None:
         logging.getLogger(__name__).warning("%s: no native loader (%s); a C/C++ host needs LD_PRELOAD, see "
-                                            "README 'Using the FMUs in another tool'", fmu.name, why)
+                                            "docs/fmus.md, 'The native loader'", fmu.name, why)
 
 
 _SCRIPT = '''"""{cls} FMU entry point, written by orchestrator.export.build: the class is {module}.{cls}.
@@ -263,12 +265,14 @@ def _stage_nmtf_plus(package: Path) -> None:
 
 
 def _documentation(spec: FmuSpec, stage: Path) -> Path | None:
+    """The FMU's ``documentation/``: its package's readme with the variable table rendered from the class."""
     readme = spec.package_dir() / spec.readme
     if not readme.is_file():
         return None
     doc = stage / "_documentation"  # inside the stage, but not shipped in resources/
     doc.mkdir()
-    shutil.copy2(readme, doc / readme.name)
+    text = fmu_documentation(readme.read_text(encoding="utf-8"), spec.package)
+    (doc / readme.name).write_text(text, encoding="utf-8")
     return doc
 
 

@@ -334,7 +334,7 @@ def test_default_experiment(case: Case) -> None:
     start, stop, step = (float(ex.get(a)) for a in ("startTime", "stopTime", "stepSize"))
     assert start < stop and 0.0 < step <= stop - start
     assert abs((stop - start) / step - round((stop - start) / step)) < 1e-9
-    md = case.md.defaultExperiment  # as fmpy reads it: 0-1 s at 1 ms, as the README says, for both FMUs
+    md = case.md.defaultExperiment  # as fmpy reads it: 0-1 s at 1 ms, as docs/fmus.md says, for both FMUs
     assert (float(md.startTime), float(md.stopTime), float(md.stepSize)) == (start, stop, step) == (0.0, 1.0, 1e-3)
 
 
@@ -343,7 +343,7 @@ HONOURED = {  # each true flag and the test here that shows it holds
     "canGetAndSetFMUstate": "test_fmu_state_of_the_closed_loop_replays_bit_identically",
     "canSerializeFMUstate": "test_fmu_state_of_the_closed_loop_replays_bit_identically",
     "canNotUseMemoryManagementFunctions": "(pythonfmu allocates nothing through the callbacks)",
-    "needsExecutionTool": "(the FMU runs Python: see README, Using the FMUs in another tool)",
+    "needsExecutionTool": "(the FMU runs Python: see docs/fmus.md, What a host machine needs)",
 }
 NOT_CLAIMED = ("canInterpolateInputs", "canRunAsynchronuously", "canBeInstantiatedOnlyOncePerProcess",
                "providesDirectionalDerivative")

@@ -1,4 +1,4 @@
-"""The README's fmpy example, run as a user would copy it: the same closed loop as `nmtf run case-ii`."""
+"""docs/fmus.md's fmpy example, run as a user would copy it: the same closed loop as `nmtf run case-ii`."""
 
 from __future__ import annotations
 
@@ -9,11 +9,11 @@ from pathlib import Path
 from orchestrator.cli import main
 from orchestrator.results import read_timeseries
 
-README = Path(__file__).resolve().parents[2] / "README.md"
+DOC = Path(__file__).resolve().parents[2] / "docs" / "fmus.md"  # the fmpy example
 
 
 def _example() -> str:
-    text = README.read_text()
+    text = DOC.read_text()
     start = text.index("```python\n", text.index("<!-- example: fmpy closed loop -->")) + len("```python\n")
     return text[start:text.index("```", start)]
 

@@ -1,7 +1,7 @@
 """The FMUs in another CPython than the one that built them, on a "machine" without the build Python: a fresh venv
 of CPython 3.10 or 3.12 with only what a Python host needs (numpy for the FMUs, fmpy as the host; no scipy, no
-pythonfmu), the build venv and CPython hidden (a private mount namespace, where this runs as root), and the README's
-fmpy example run there against `nmtf run`'s own numbers."""
+pythonfmu), the build venv and CPython hidden (a private mount namespace, where this runs as root), and the fmpy
+example of docs/fmus.md run there against `nmtf run`'s own numbers."""
 
 from __future__ import annotations
 
@@ -16,8 +16,8 @@ from hosts import can_hide, without_build_python
 from orchestrator.cli import main
 from orchestrator.results import read_timeseries
 
-README = Path(__file__).resolve().parents[2] / "README.md"
-HOST_NEEDS = ("numpy>=1.22", "fmpy")  # README: "What a Python host needs"
+DOC = Path(__file__).resolve().parents[2] / "docs" / "fmus.md"  # the fmpy example
+HOST_NEEDS = ("numpy>=1.22", "fmpy")  # docs/fmus.md, "What a host machine needs": Python hosts
 
 
 @pytest.fixture(scope="session", params=["3.10", "3.12"])
@@ -27,9 +27,17 @@ def host_python(request, make_venv) -> Path:
 
 
 def _example() -> str:
-    text = README.read_text()
+    text = DOC.read_text()
     start = text.index("```python\n", text.index("<!-- example: fmpy closed loop -->")) + len("```python\n")
     return text[start:text.index("```", start)]
+
+
+def test_the_python_host_docs_install_what_this_test_installs() -> None:
+    """docs/fmus.md's command for a Python host installs exactly HOST_NEEDS, the set these tests run the FMUs with."""
+    text = DOC.read_text()
+    block = text[text.index("```bash\n", text.index("*Python hosts*")):]
+    install = next(line for line in block.splitlines() if "pip install" in line)
+    assert install.split("pip install", 1)[1].split() == [f'"{n}"' if ">" in n else n for n in HOST_NEEDS]
 
 
 def _host_env() -> dict[str, str]:
