@@ -296,7 +296,19 @@ class NmtfController(TableSlave):
     # ---- FMI callbacks -------------------------------------------------------------------------------------
 
     def initialize(self) -> None:
-        """Build the configuration (deriving unset PI gains), p(final) and the state before the first sample."""
+        """Build the configuration (deriving unset PI gains), p(final) and the state before the first sample.
+
+        Called by exitInitializationMode, which logs what this raises; where the gain rule finds no gains the
+        refusal is kept pending instead (every doStep refuses).
+
+        Raises
+        ------
+        ValueError
+            A measured q not finite (under NMTF+ also qd), a qd_target not 0 under NMTF+, a replan_period that
+            is no whole multiple of sample_period, or no first NMTF+ plan.
+        plan.SolverUnavailable
+            NMTF+ without CasADi or its fatrop plugin.
+        """
         self._model = self._plus = self._pcfg = None
         model = self.arm()
         q = (self._q[0], self._q[1], self._q[2])
@@ -333,7 +345,21 @@ class NmtfController(TableSlave):
             self._state = plus.first_plan(self.plus_context(), q, _vec(self._qd))
 
     def step(self, current_time: float, step_size: float) -> bool:
-        """One ``nmtf.step`` per sample instant in [t, t + h), on the held inputs; the last sample's outputs."""
+        """One ``nmtf.step`` per sample instant in [t, t + h), on the held inputs; the last sample's outputs.
+
+        Parameters
+        ----------
+        current_time : float
+            The communication point t, s (doStep has checked it is finite and not in the past).
+        step_size : float
+            The communication step h, s (finite, > 0).
+
+        Returns
+        -------
+        bool
+            Step accepted; False (logged, state unchanged) for a measured input that is no measurement of this arm,
+            more than MAX_SAMPLES samples in the step, or a non-finite torque.
+        """
         q1, q2, q3 = self._q
         w1, w2, w3 = self._qd
         if not (-Q_INPUT < q1 < Q_INPUT and -Q_INPUT < q2 < Q_INPUT and -Q_INPUT < q3 < Q_INPUT
@@ -395,18 +421,43 @@ class NmtfController(TableSlave):
     # ---- values for the outputs and setters ------------------------------------------------------------------
 
     def arm(self) -> ArmModel:
-        """The controller's arm model for the assumed payload (built once, rebuilt after a payload change)."""
+        """The controller's arm model for the assumed payload (built once, rebuilt after a payload change).
+
+        Returns
+        -------
+        ArmModel
+            ``model.payload_mass`` (kg) at ``model.payload_offset`` (m).
+        """
         if self._model is None:
             self._model = ArmModel.from_params(PARAMS.with_payload(self._payload_mass, self._payload_offset))
         return self._model
 
     def model_drive(self) -> Drive:
-        """The friction and armature NMTF+'s model knows (``model.friction.*``, ``model.armature``)."""
+        """The friction and armature NMTF+'s model knows (``model.friction.*``, ``model.armature``).
+
+        Returns
+        -------
+        Drive
+            Viscous (N m s/rad), Coulomb (N m) and armature (kg m^2) per joint.
+        """
         return Drive(viscous=_vec(self._model_friction_viscous), coulomb=_vec(self._model_friction_coulomb),
                            armature=_vec(self._model_armature))
 
     def plus_context(self) -> plus.PlusContext:
-        """NMTF+'s models and solvers for the configuration (the compiled problem is found or built here)."""
+        """NMTF+'s models and solvers for the configuration (the compiled problem is found or built here).
+
+        Returns
+        -------
+        plus.PlusContext
+            Built on first use under law 1 (at initialization, or after a restored state), then remembered.
+
+        Raises
+        ------
+        plan.SolverUnavailable
+            CasADi or its fatrop plugin is missing.
+        ValueError
+            replan_period is no whole multiple of sample_period (longer than input_delay).
+        """
         if self._plus is None:
             lib, why = plan.locate_library(compile_missing=False, drive=not self._pcfg.model_drive.rigid)
             if lib is None and plan.c_compiler() is not None:
@@ -421,7 +472,18 @@ class NmtfController(TableSlave):
         return self._plus
 
     def plan_value(self, name: str) -> float:
-        """plan_T, plan_J (of the plan applied now) or payload_estimate; NaN under law 0."""
+        """plan_T, plan_J (of the plan applied now) or payload_estimate; NaN under law 0.
+
+        Parameters
+        ----------
+        name : str
+            ``"t_end"`` (plan_T), ``"J"`` (plan_J) or ``"payload"`` (payload_estimate).
+
+        Returns
+        -------
+        float
+            plan_T in s (host time), plan_J in N m s, payload_estimate in kg; NaN without a plan.
+        """
         state = self._state
         if not isinstance(state, plus.PlusState):
             return math.nan
@@ -432,15 +494,43 @@ class NmtfController(TableSlave):
         return self._origin + state.plan.t_end if name == "t_end" else getattr(state.plan, name)
 
     def plus_count(self, name: str) -> int:
-        """An NMTF+ counter (replans, missed, stale, bridged, replans_late); 0 under law 0."""
+        """An NMTF+ counter (replans, missed, stale, bridged, replans_late); 0 under law 0.
+
+        Parameters
+        ----------
+        name : str
+            The PlusState field.
+
+        Returns
+        -------
+        int
+            Its value, 0 under law 0.
+        """
         return getattr(self._state, name) if isinstance(self._state, plus.PlusState) else 0
 
     def plus_wall(self) -> float:
-        """replan_wall_max; 0 under law 0."""
+        """replan_wall_max; 0 under law 0.
+
+        Returns
+        -------
+        float
+            s of wall time.
+        """
         return self._state.replan_wall_max if isinstance(self._state, plus.PlusState) else 0.0
 
     def torque(self, j: int) -> float:
-        """u[j]: the last sample's torque; before initialization the holding torque of the current input q."""
+        """u[j]: the last sample's torque; before initialization the holding torque of the current input q.
+
+        Parameters
+        ----------
+        j : int
+            Joint, 0-based.
+
+        Returns
+        -------
+        float
+            N m.
+        """
         if self._initialized:
             return self._state.u_prev[j]
         return gravity(self.arm(), _vec(self._q))[j]

@@ -86,12 +86,42 @@ class NmtfState:
 
 
 def joint_params(model: dynamics.ArmModel, q: Vec3, qd: Vec3, u_prev: Vec3) -> JointParams:
-    """alpha_j, beta_j of eq. (12) at (q, q') with the other joints' previous torques."""
+    """alpha_j, beta_j of eq. (12) at (q, q') with the other joints' previous torques.
+
+    Parameters
+    ----------
+    model : dynamics.ArmModel
+        The controller's (believed) arm.
+    q, qd : tuple of 3 float
+        Angles (rad) and velocities (rad/s).
+    u_prev : tuple of 3 float
+        u(k-1), N m.
+
+    Returns
+    -------
+    JointParams
+        alpha (rad/s^2 per N m) and beta (rad/s^2) of each joint.
+    """
     return _params(*model_terms(model, q, qd), u_prev)
 
 
 def model_terms(model: dynamics.ArmModel, q: Vec3, qd: Vec3) -> tuple[Sym3, Vec3]:
-    """D(q)^-1 (upper triangle a11, a12, a13, a22, a23, a33) and f = h + g at (q, q')."""
+    """D(q)^-1 (upper triangle a11, a12, a13, a22, a23, a33) and f = h + g at (q, q').
+
+    Parameters
+    ----------
+    model : dynamics.ArmModel
+        The controller's (believed) arm.
+    q, qd : tuple of 3 float
+        Angles (rad) and velocities (rad/s).
+
+    Returns
+    -------
+    minv : tuple of 6 float
+        Upper triangle of D(q)^-1, 1/(kg m^2) (rad/s^2 per N m).
+    f : tuple of 3 float
+        h(q, q') + g(q), N m.
+    """
     d, f = dynamics.mass_and_bias(model, q, qd)
     return dynamics.invert_symmetric(d), f
 
@@ -110,12 +140,40 @@ def _params(minv: Sym3, f: Vec3, u_prev: Vec3) -> JointParams:
 
 
 def final_params(model: dynamics.ArmModel, cfg: ControllerConfig) -> JointParams:
-    """p_j(f): the parameters at the target with the static holding torque g(q_f) as input."""
+    """p_j(f): the parameters at the target with the static holding torque g(q_f) as input.
+
+    Parameters
+    ----------
+    model : dynamics.ArmModel
+        The controller's (believed) arm.
+    cfg : ControllerConfig
+        Its ``q_target`` (rad) and ``qd_target`` (rad/s) are used.
+
+    Returns
+    -------
+    JointParams
+        alpha (rad/s^2 per N m) and beta (rad/s^2) of each joint.
+    """
     return joint_params(model, cfg.q_target, cfg.qd_target, dynamics.gravity(model, cfg.q_target))
 
 
 def averaged(p_now: JointParams, p_final: JointParams, eta: float) -> JointParams:
-    """p = eta p(k) + (1 - eta) p(f) (eq. 20 with footnote 3)."""
+    """p = eta p(k) + (1 - eta) p(f) (eq. 20 with footnote 3).
+
+    Parameters
+    ----------
+    p_now : JointParams
+        p(k), at this sample.
+    p_final : JointParams
+        p(f), :func:`final_params`.
+    eta : float
+        Averaging weight, dimensionless (in [0, 1]).
+
+    Returns
+    -------
+    JointParams
+        alpha (rad/s^2 per N m) and beta (rad/s^2) of each joint.
+    """
     a, b, c = p_now.alpha, p_final.alpha, 1.0 - eta
     x, y = p_now.beta, p_final.beta
     return JointParams(
@@ -125,7 +183,24 @@ def averaged(p_now: JointParams, p_final: JointParams, eta: float) -> JointParam
 
 
 def joint_problem(cfg: ControllerConfig, p: JointParams, j: int, lam: float) -> switching.JointProblem:
-    """Joint j's constant-parameter problem (Problem 2) for the parameters p and weight lam."""
+    """Joint j's constant-parameter problem (Problem 2) for the parameters p and weight lam.
+
+    Parameters
+    ----------
+    cfg : ControllerConfig
+        Its torque bounds (N m) and variant are used.
+    p : JointParams
+        alpha (rad/s^2 per N m) and beta (rad/s^2).
+    j : int
+        Joint, 0-based.
+    lam : float
+        lambda_j, N m.
+
+    Returns
+    -------
+    switching.JointProblem
+        alpha_j, beta_j, joint j's bounds, lam and the variant.
+    """
     return switching.JointProblem(p.alpha[j], p.beta[j], cfg.u_min[j], cfg.u_max[j], lam, cfg.variant)
 
 
@@ -135,7 +210,31 @@ def _errors(cfg: ControllerConfig, q: Vec3, qd: Vec3, j: int) -> tuple[float, fl
 
 
 def final_time(cfg: ControllerConfig, p: JointParams, q: Vec3, qd: Vec3, j: int, lam: float) -> float:
-    """T_j(lambda_j) from the exact arc plan (inf when the drift beats the bound)."""
+    """T_j(lambda_j) from the exact arc plan (inf when the drift beats the bound).
+
+    Parameters
+    ----------
+    cfg : ControllerConfig
+        Target, bounds, box, gains, lambda, eta, sample period, synchronisation.
+    p : JointParams
+        alpha (rad/s^2 per N m) and beta (rad/s^2).
+    q, qd : tuple of 3 float
+        Angles (rad) and velocities (rad/s).
+    j : int
+        Joint, 0-based.
+    lam : float
+        lambda_j, N m.
+
+    Returns
+    -------
+    float
+        s, from now.
+
+    Raises
+    ------
+    ValueError
+        A joint's problem is invalid: not u_min < 0 < u_max and lambda > 0, or an unknown variant.
+    """
     z_p, z_v = _errors(cfg, q, qd, j)
     try:
         return switching.plan(z_p, z_v, joint_problem(cfg, p, j, lam)).final_time
@@ -152,6 +251,30 @@ def synchronise(
     bisection on log(lambda_j). Where even the smallest lambda_j leaves T_j < T (a joint riding a strong
     drift, cases B/C, where T_j(lambda_j) is flat) there is no root: lambda_j stays at that floor and the
     joint is reported (sync_ok False). Joints with no authority keep lam.
+
+    Parameters
+    ----------
+    cfg : ControllerConfig
+        Target, bounds, box, gains, lambda, eta, sample period, synchronisation.
+    p : JointParams
+        alpha (rad/s^2 per N m) and beta (rad/s^2).
+    q, qd : tuple of 3 float
+        Angles (rad) and velocities (rad/s).
+
+    Returns
+    -------
+    lambdas : tuple of 3 float
+        lambda_j, N m; where there is no root, the lambda_j at which Lambda = |beta_j| (the boundary of case A),
+        clipped to [lam * lambda_min_ratio, lam].
+    t_sync : float
+        T, s from now (nan where no joint has authority).
+    sync_ok : tuple of 3 bool
+        False where T_j(lambda_j) = T has no root or the joint has no authority.
+
+    Raises
+    ------
+    ValueError
+        A joint's problem is invalid: not u_min < 0 < u_max and lambda > 0, or an unknown variant.
     """
     times = [final_time(cfg, p, q, qd, j, cfg.lam) for j in range(3)]
     finite = [t for t in times if math.isfinite(t)]
@@ -202,10 +325,18 @@ def default_config(arm: Puma600, q_target: Vec3, sample_period: float = 1e-3, co
     **settings
         Any other ControllerConfig field (lam, eta, sync, variant, gains, b_p, b_v, u_min, u_max, ...).
 
+    Returns
+    -------
+    ControllerConfig
+        With the bounds, the box and the gains filled in where not given.
+
     Raises
     ------
     ValueError
-        No gains given and the rule finds no design that passes its check (the message is its verdict).
+        No gains given and the rule finds no design that passes its check (the message is its verdict), or
+        (no gains given) an unknown ``coupling`` or a sample period at which the sampled joint model overflows.
+    TypeError
+        A keyword of ``settings`` is no ControllerConfig field.
     """
     fields = {
         "q_target": tuple(q_target),
@@ -229,7 +360,20 @@ def default_config(arm: Puma600, q_target: Vec3, sample_period: float = 1e-3, co
 
 def initial_state(model: dynamics.ArmModel, q0: Vec3) -> NmtfState:
     """State before the first sample, output u = g(q0) (a host that reads u before the first sample gets the
-    holding torque); the first sample itself takes u(-1) = g(q) at the q it measures."""
+    holding torque); the first sample itself takes u(-1) = g(q) at the q it measures.
+
+    Parameters
+    ----------
+    model : dynamics.ArmModel
+        The controller's (believed) arm.
+    q0 : tuple of 3 float
+        Angles at initialisation, rad.
+
+    Returns
+    -------
+    NmtfState
+        u_prev = g(q0), N m; every other field at its start value.
+    """
     return NmtfState(u_prev=dynamics.gravity(model, q0))
 
 
@@ -240,6 +384,24 @@ def sample_params(
 
     u(k-1) at the first sample is the holding torque g(q): the arm is taken to have been held where it is
     measured now.
+
+    Parameters
+    ----------
+    model : dynamics.ArmModel
+        The controller's (believed) arm.
+    cfg : ControllerConfig
+        Target, bounds, box, gains, lambda, eta, sample period, synchronisation.
+    p_final : JointParams
+        :func:`final_params` of ``model`` and ``cfg``.
+    state : NmtfState
+        The state after the previous sample (its ``k`` and ``u_prev``, N m, are used).
+    q, qd : tuple of 3 float
+        Angles (rad) and velocities (rad/s).
+
+    Returns
+    -------
+    JointParams
+        alpha (rad/s^2 per N m) and beta (rad/s^2) of each joint.
     """
     return _sample_params(model, cfg, p_final, state, q, model_terms(model, q, qd))
 
@@ -273,7 +435,28 @@ def _stopping_torques(terms: tuple[Sym3, Vec3], u: list[float], stop: list[int],
 
 def pi_torque(cfg: ControllerConfig, j: int, e_p: float, e_v: float, integ: float) -> tuple[float, float]:
     """Joint j's PI stage (Section II-D): the saturated torque and the next integrator value for the errors
-    e_p = q_f - q, e_v = q_f' - q'; NMTF+ hands over to the same stage."""
+    e_p = q_f - q, e_v = q_f' - q'; NMTF+ hands over to the same stage.
+
+    Parameters
+    ----------
+    cfg : ControllerConfig
+        Its gains, torque bounds (N m) and sample period (s) are used.
+    j : int
+        Joint, 0-based.
+    e_p : float
+        q_f - q, rad.
+    e_v : float
+        q_f' - q', rad/s.
+    integ : float
+        The integrator, N m.
+
+    Returns
+    -------
+    u : float
+        Torque within [u_min, u_max], N m.
+    integ : float
+        The integrator's next value, N m.
+    """
     raw = pi_output(j, cfg.gains, e_p, e_v, integ)
     return pi_update(j, cfg.gains, e_p, e_v, integ, raw, cfg.u_min[j], cfg.u_max[j], cfg.sample_period)
 
@@ -307,6 +490,11 @@ def step(
         Torque to hold until the next sample, N m, within [u_min, u_max].
     state : NmtfState
         The next state (``state`` is not changed: it is immutable).
+
+    Raises
+    ------
+    ValueError
+        A joint's problem is invalid: not u_min < 0 < u_max and lambda > 0, or an unknown variant.
     """
     terms = model_terms(model, q, qd)
     p = _sample_params(model, cfg, p_final, state, q, terms)

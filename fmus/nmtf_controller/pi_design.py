@@ -95,7 +95,29 @@ PERIOD_HALVINGS = 8  # a refusal looks for a working sample period down to dT / 
 
 def joint_zoh(inertia: float, stiffness: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Exact ZOH sampling of inertia e'' + stiffness e = u (state (e, e')), closed form (equal to ``control.c2d``,
-    which the tests check; scipy's expm is needlessly slow on 3 x 3 matrices, and this runs in the design loop)."""
+    which the tests check; scipy's expm is needlessly slow on 3 x 3 matrices, and this runs in the design loop).
+
+    Parameters
+    ----------
+    inertia : float
+        D_jj, kg m^2.
+    stiffness : float
+        G_jj, N m/rad.
+    dt : float
+        Sample period, s.
+
+    Returns
+    -------
+    phi : numpy.ndarray
+        (2, 2) state transition over dt.
+    gamma : numpy.ndarray
+        (2, 1) input matrix, rad and rad/s per N m.
+
+    Raises
+    ------
+    OverflowError
+        stiffness < 0 and sqrt(-stiffness / inertia) dt too large for cosh (a period far too long).
+    """
     a, b = stiffness / inertia, 1.0 / inertia
     if abs(a) * dt * dt < 1e-10:
         return np.array([[1.0, dt], [0.0, 1.0]]), np.array([[b * dt * dt / 2.0], [b * dt]])
@@ -115,6 +137,27 @@ def joint_gains(inertia: float, stiffness: float, dt: float, omega: float) -> tu
     Joint model inertia e'' + stiffness e = u, ZOH at dt; the discrete PI u_k = -kp x_k - kd v_k - ki_p s_k with
     s_{k+1} = s_k + dt x_k (x = -e_p: the controller's integrator is I_k = g - ki_p s_k). Ackermann's formula
     (the tests hold it to ``control.acker``).
+
+    Parameters
+    ----------
+    inertia : float
+        D_jj, kg m^2.
+    stiffness : float
+        G_jj, N m/rad.
+    dt : float
+        Sample period, s.
+    omega : float
+        Closed-loop bandwidth, rad/s.
+
+    Returns
+    -------
+    tuple of 3 float
+        kp (N m/rad), ki_p (N m/(rad s)), kd (N m s/rad).
+
+    Raises
+    ------
+    OverflowError
+        stiffness < 0 and sqrt(-stiffness / inertia) dt too large for cosh (a period far too long).
     """
     kp, ki, kd = _joint_gains_batch(inertia, stiffness, dt, np.array([omega]))[0]
     return float(kp), float(ki), float(kd)
@@ -135,7 +178,27 @@ def _joint_gains_batch(inertia: float, stiffness: float, dt: float, omegas: np.n
 
 
 def design_gains(lin: Linearisation, dt: float, omega: Sequence[float]) -> PIGains:
-    """Decentralised gains for per-joint bandwidths omega (rad/s) on the joints' locked-others models."""
+    """Decentralised gains for per-joint bandwidths omega (rad/s) on the joints' locked-others models.
+
+    Parameters
+    ----------
+    lin : Linearisation
+        The plant at the target (its D_jj and G_jj are used).
+    dt : float
+        Sample period, s.
+    omega : sequence of 3 float
+        Bandwidth per joint, rad/s.
+
+    Returns
+    -------
+    PIGains
+        ki_v = 0.
+
+    Raises
+    ------
+    OverflowError
+        G_jj < 0 and sqrt(-G_jj / D_jj) dt too large for cosh (a period far too long).
+    """
     kp, ki, kd = zip(*(joint_gains(lin.inertia[j, j], lin.gravity_gradient[j, j], dt, omega[j]) for j in range(3)),
                      strict=True)
     return PIGains(kp=kp, ki_p=ki, ki_v=(0.0, 0.0, 0.0), kd=kd)  # type: ignore[arg-type]
@@ -163,14 +226,52 @@ def _screen(ab, kp: np.ndarray, ki_p: np.ndarray, ki_v: np.ndarray, kd: np.ndarr
 
 def hand_off_box(arm: Puma600, q_target: Sequence[float], sample_period: float,
                  u_bound: Sequence[float] | None = None) -> tuple[Vec3, Vec3]:
-    """(b_p, b_v) of the box rule before it is fitted to the gains: rad and rad/s per joint (module docstring)."""
+    """(b_p, b_v) of the box rule before it is fitted to the gains: rad and rad/s per joint (module docstring).
+
+    Parameters
+    ----------
+    arm : Puma600
+        The arm as the controller believes it (its payload is the believed payload).
+    q_target : sequence of 3 float
+        Target angles, rad.
+    sample_period : float
+        s.
+    u_bound : sequence of 3 float, optional
+        Torque magnitude per joint, N m (default ``arm.u_max``).
+
+    Returns
+    -------
+    b_p : tuple of 3 float
+        rad.
+    b_v : tuple of 3 float
+        rad/s.
+    """
     lin = linearise(dynamics.ArmModel.from_params(arm), tuple(float(v) for v in q_target))
     return _rule_box(lin, arm.u_max if u_bound is None else u_bound, float(sample_period))
 
 
 def requested_box(arm: Puma600, q_target: Vec3, sample_period: float, b_p: Sequence[float] | None,
                   b_v: Sequence[float] | None) -> tuple[Vec3, Vec3]:
-    """The box a design starts from: b_p, b_v as given, the box rule's where None (computed only then)."""
+    """The box a design starts from: b_p, b_v as given, the box rule's where None (computed only then).
+
+    Parameters
+    ----------
+    arm : Puma600
+        The arm as the controller believes it (its payload is the believed payload).
+    q_target : tuple of 3 float
+        Target angles, rad.
+    sample_period : float
+        s.
+    b_p, b_v : sequence of 3 float or None
+        The requested box, rad and rad/s.
+
+    Returns
+    -------
+    b_p : tuple of 3 float
+        rad.
+    b_v : tuple of 3 float
+        rad/s.
+    """
     rule = hand_off_box(arm, q_target, sample_period) if b_p is None or b_v is None else (None, None)
     return (tuple(float(v) for v in b_p) if b_p is not None else rule[0],  # type: ignore[return-value]
             tuple(float(v) for v in b_v) if b_v is not None else rule[1])
@@ -206,13 +307,34 @@ class Design:
 
     @property
     def ok(self) -> bool:
+        """The check passed, and the independent verification too where one was attached.
+
+        Returns
+        -------
+        bool
+            True where the gains and the box may be used.
+        """
         return self.check.ok and (self.verification is None or self.verification.ok)
 
     @property
     def problems(self) -> tuple[str, ...]:
+        """Why the design is refused: the check's problems, then the verification's.
+
+        Returns
+        -------
+        tuple of str
+            Empty where it passes.
+        """
         return self.check.problems + (() if self.verification is None else tuple(self.verification.problems))
 
     def verdict(self) -> str:
+        """The design in one sentence: STABLE with its margins, or NO STABLE DECENTRALISED PI DESIGN and why.
+
+        Returns
+        -------
+        str
+            For a log, a report or a refusal's message.
+        """
         if self.ok:
             c = self.check.believed
             return (f"STABLE: the sampled coupled loop ({self.coupling}, dT = {self.sample_period:g} s) has spectral "
@@ -226,18 +348,38 @@ class Design:
                 + (f"; {self.refusal_hint}" if self.refusal_hint else ""))
 
     def fmu_parameters(self) -> dict[str, float]:
-        """The controller FMU's parameters for these gains and this box (``kp[1]`` ... ``b_v[3]``)."""
+        """The controller FMU's parameters for these gains and this box (``kp[1]`` ... ``b_v[3]``).
+
+        Returns
+        -------
+        dict of str to float
+            Gains in N m/rad, N m/(rad s), N m/rad and N m s/rad; b_p in rad, b_v in rad/s.
+        """
         out = {}
         for name, values in self.parameter_lists().items():
             out.update({f"{name}[{j + 1}]": float(v) for j, v in enumerate(values)})
         return out
 
     def parameter_lists(self) -> dict[str, list[float]]:
+        """The gains and the box per name, three values each (joints 1-3).
+
+        Returns
+        -------
+        dict of str to list of 3 float
+            kp (N m/rad), ki_p (N m/(rad s)), ki_v (N m/rad), kd (N m s/rad), b_p (rad), b_v (rad/s).
+        """
         g = self.gains
         return {"kp": list(g.kp), "ki_p": list(g.ki_p), "ki_v": list(g.ki_v), "kd": list(g.kd),
                 "b_p": list(self.b_p), "b_v": list(self.b_v)}
 
     def as_dict(self) -> dict:
+        """The design, its rules and its check as plain data (JSON-ready; angles in deg where the key says so).
+
+        Returns
+        -------
+        dict
+            Plain values only: lists, floats, strings, None.
+        """
         return {
             "ok": self.ok, "verdict": self.verdict(),
             "q_target_deg": [math.degrees(v) for v in self.q_target], "sample_period": self.sample_period,
@@ -342,7 +484,31 @@ def largest_working_period(arm: Puma600, q_target: Vec3, sample_period: float, c
                            b_p: Sequence[float] | None, b_v: Sequence[float] | None) -> float | None:
     """The longest sample period below ``sample_period`` (within 5 %) at which the rule finds a design for this
     target and box (None: the box rule's at each period), or None if none down to sample_period / 2^8. For the
-    refusal: the sample period to ask for instead."""
+    refusal: the sample period to ask for instead.
+
+    Parameters
+    ----------
+    arm : Puma600
+        The arm as the controller believes it (its payload is the believed payload).
+    q_target : tuple of 3 float
+        Target angles, rad.
+    sample_period : float
+        The refused sample period, s.
+    coupling : str
+        ``"gauss-seidel"`` or ``"jacobi"``.
+    b_p, b_v : sequence of 3 float or None
+        The requested box, rad and rad/s.
+
+    Returns
+    -------
+    float or None
+        s.
+
+    Raises
+    ------
+    OverflowError
+        Half of ``sample_period`` is already a period at which the sampled joint model overflows.
+    """
     def ok(dt: float) -> bool:
         return _design(arm, q_target, dt, coupling, *requested_box(arm, q_target, dt, b_p, b_v)).ok
 
@@ -365,7 +531,23 @@ def _floats(row: np.ndarray) -> Vec3:
 
 
 def torque_bound(u_min: Sequence[float], u_max: Sequence[float]) -> Vec3:
-    """The torque magnitude available both ways per joint, min(-u_min, u_max), N m."""
+    """The torque magnitude available both ways per joint, min(-u_min, u_max), N m.
+
+    Parameters
+    ----------
+    u_min, u_max : sequence of 3 float
+        Torque bounds, N m.
+
+    Returns
+    -------
+    tuple of 3 float
+        N m.
+
+    Raises
+    ------
+    ValueError
+        u_min and u_max differ in length.
+    """
     return tuple(min(-lo, hi) for lo, hi in zip(u_min, u_max, strict=True))  # type: ignore[return-value]
 
 

@@ -59,7 +59,20 @@ class Linearisation:
 
 
 def linearise(model: dynamics.ArmModel, q_target: Sequence[float]) -> Linearisation:
-    """The analytic Jacobian of the dynamics at the target at rest under its holding torque (``pi.linearised``)."""
+    """The analytic Jacobian of the dynamics at the target at rest under its holding torque (``pi.linearised``).
+
+    Parameters
+    ----------
+    model : dynamics.ArmModel
+        The arm's lumped constants, payload included.
+    q_target : sequence of 3 float
+        Target angles q_f, rad.
+
+    Returns
+    -------
+    Linearisation
+        D (kg m^2), G (N m/rad), g(q_f) (N m) and (A, B) at q_f.
+    """
     q = tuple(float(v) for v in q_target)
     D, G, A, B = pi.linearised(model, q)  # type: ignore[arg-type]
     return Linearisation(q, D, G, np.array(dynamics.gravity(model, q)), A, B)  # type: ignore[arg-type]
@@ -68,7 +81,22 @@ def linearise(model: dynamics.ArmModel, q_target: Sequence[float]) -> Linearisat
 # ---- the loop that runs -----------------------------------------------------------------------------------
 
 def sampled_plant(lin: Linearisation, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """(Ad, Bd): the linearised plant under a zero-order hold at dt (exact, by the matrix exponential)."""
+    """(Ad, Bd): the linearised plant under a zero-order hold at dt (exact, by the matrix exponential).
+
+    Parameters
+    ----------
+    lin : Linearisation
+        The plant at the target (:func:`linearise`).
+    dt : float
+        Sample period, s.
+
+    Returns
+    -------
+    Ad : numpy.ndarray
+        (6, 6).
+    Bd : numpy.ndarray
+        (6, 3), rad and rad/s per N m.
+    """
     return _sampled_cached(lin.A.tobytes(), lin.B.tobytes(), float(dt))
 
 
@@ -85,7 +113,18 @@ _PADE6 = (1.0, 1.0 / 2.0, 5.0 / 44.0, 1.0 / 66.0, 1.0 / 792.0, 1.0 / 15840.0, 1.
 def expm(M: np.ndarray) -> np.ndarray:
     """exp(M) by scaling and squaring with the diagonal [6/6] Pade approximant (Golub & Van Loan, Alg. 11.3.1):
     M is scaled by 2^-s to a 1-norm <= 1/2, where the approximant's relative error is below 1e-17, then squared
-    s times. The tests hold it to scipy.linalg.expm; here so that the FMU does not need scipy."""
+    s times. The tests hold it to scipy.linalg.expm; here so that the FMU does not need scipy.
+
+    Parameters
+    ----------
+    M : numpy.ndarray
+        A square matrix.
+
+    Returns
+    -------
+    numpy.ndarray
+        exp(M), same shape; inf or nan where the squaring overflows (no warning).
+    """
     norm = float(np.linalg.norm(M, 1))
     s = math.ceil(math.log2(norm / 0.5)) if norm > 0.5 else 0
     X = M / 2.0**s
@@ -107,6 +146,24 @@ def loop_matrix(lin: Linearisation, gains: PIGains, dt: float, coupling: str = "
     """``pi.loop_matrix`` of the plant sampled at dt; joint j's output multiplied by scale[j].
 
     States (dq, dq', I) and, for jacobi, the torque deviation the plant holds (the output of the last sample).
+
+    Parameters
+    ----------
+    lin : Linearisation
+        The plant at the target (:func:`linearise`).
+    gains : PIGains
+        kp (N m/rad), ki_p (N m/(rad s)), ki_v (N m/rad), kd (N m s/rad).
+    dt : float
+        Sample period, s.
+    coupling : str
+        ``"gauss-seidel"``; anything else is taken as ``"jacobi"`` (the torque one sample late).
+    scale : sequence of 3 float or complex
+        Factor on each joint's controller output.
+
+    Returns
+    -------
+    numpy.ndarray
+        (9, 9) for gauss-seidel, (12, 12) for jacobi; complex where ``scale`` is.
     """
     Ad, Bd = sampled_plant(lin, dt)
     return pi.loop_matrix(Ad, Bd, gains, dt, coupling, scale)
@@ -115,7 +172,26 @@ def loop_matrix(lin: Linearisation, gains: PIGains, dt: float, coupling: str = "
 def loop_transfer(Ad: np.ndarray, Bd: np.ndarray, gains: PIGains, dt: float, coupling: str,
                   j: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """L_j(z) as discrete (A, B, C, D): broken at joint j's torque, the other loops closed; the loop closes as
-    1 + L_j = 0."""
+    1 + L_j = 0.
+
+    Parameters
+    ----------
+    Ad, Bd : numpy.ndarray
+        The plant sampled at dt, (6, 6) and (6, 3) (:func:`sampled_plant`).
+    gains : PIGains
+        kp (N m/rad), ki_p (N m/(rad s)), ki_v (N m/rad), kd (N m s/rad).
+    dt : float
+        Sample period, s.
+    coupling : str
+        ``"gauss-seidel"``; anything else is taken as ``"jacobi"`` (the torque one sample late).
+    j : int
+        Joint, 0-based.
+
+    Returns
+    -------
+    tuple of 4 numpy.ndarray
+        A (n, n), B (n, 1), C (1, n), D (1, 1), n = 9 (gauss-seidel) or 12; L_j is dimensionless (N m per N m).
+    """
     open_j = [1.0, 1.0, 1.0]
     open_j[j] = 0.0
     A = pi.loop_matrix(Ad, Bd, gains, dt, coupling, open_j)
@@ -140,6 +216,13 @@ class LoopMargins:
     crossover: float  # rad/s of the crossing that sets the phase margin (nan if none)
 
     def as_dict(self) -> dict:
+        """The margins as plain data, the gain margins also in dB.
+
+        Returns
+        -------
+        dict
+            Gain factors (and dB), the phase margin (deg) and its crossover (rad/s).
+        """
         return {"gain_margin_down": self.gain_down, "gain_margin_up": self.gain_up,
                 "gain_margin_down_dB": 20 * math.log10(self.gain_down) if self.gain_down > 0 else -math.inf,
                 "gain_margin_up_dB": 20 * math.log10(self.gain_up) if math.isfinite(self.gain_up) else math.inf,
@@ -165,7 +248,22 @@ def _gain_margin(stable, up: bool) -> float:
 
 
 def frequency_response(L: tuple[np.ndarray, ...], w: np.ndarray, dt: float) -> np.ndarray:
-    """L(exp(j w dt)) for a SISO discrete state-space system (A, B, C, D), batched."""
+    """L(exp(j w dt)) for a SISO discrete state-space system (A, B, C, D), batched.
+
+    Parameters
+    ----------
+    L : tuple of 4 numpy.ndarray
+        (A, B, C, D), as :func:`loop_transfer` gives.
+    w : numpy.ndarray
+        Frequencies, rad/s.
+    dt : float
+        Sample period, s.
+
+    Returns
+    -------
+    numpy.ndarray
+        Complex, one value per frequency.
+    """
     A, B, C, D = L
     z = np.exp(1j * np.asarray(w, dtype=float) * dt)
     M = z[:, None, None] * np.eye(A.shape[0]) - A
@@ -194,7 +292,24 @@ def _phase_margin(L: tuple[np.ndarray, ...], dt: float) -> tuple[float, float]:
 
 
 def loop_margins(lin: Linearisation, gains: PIGains, dt: float, coupling: str = "gauss-seidel") -> list[LoopMargins]:
-    """Gain and phase margins of each joint's loop with the other loops closed."""
+    """Gain and phase margins of each joint's loop with the other loops closed.
+
+    Parameters
+    ----------
+    lin : Linearisation
+        The plant at the target (:func:`linearise`).
+    gains : PIGains
+        kp (N m/rad), ki_p (N m/(rad s)), ki_v (N m/rad), kd (N m s/rad).
+    dt : float
+        Sample period, s.
+    coupling : str
+        ``"gauss-seidel"``; anything else is taken as ``"jacobi"`` (the torque one sample late).
+
+    Returns
+    -------
+    list of 3 LoopMargins
+        One per joint, joint 1 first.
+    """
     Ad, Bd = sampled_plant(lin, dt)
     out = []
     kp, ki_p, ki_v, kd = gain_arrays([gains])
@@ -211,13 +326,44 @@ def loop_margins(lin: Linearisation, gains: PIGains, dt: float, coupling: str = 
 
 
 def box_torque(gains: PIGains, b_p: Sequence[float], b_v: Sequence[float], holding: Sequence[float]) -> list[float]:
-    """The largest |u_j| the PI asks for at the hand-off from anywhere in the box (exact: see module docstring)."""
+    """The largest |u_j| the PI asks for at the hand-off from anywhere in the box (exact: see module docstring).
+
+    Parameters
+    ----------
+    gains : PIGains
+        kp (N m/rad), ki_p (N m/(rad s)), ki_v (N m/rad), kd (N m s/rad).
+    b_p : sequence of 3 float
+        rad.
+    b_v : sequence of 3 float
+        rad/s.
+    holding : sequence of 3 float
+        g(q_f), N m (the integrator's start).
+
+    Returns
+    -------
+    list of 3 float
+        N m.
+    """
     return [(abs(gains.kp[j]) + abs(gains.ki_v[j])) * b_p[j] + abs(gains.kd[j]) * b_v[j] + abs(holding[j])
             for j in range(3)]
 
 
 def peak_responses(M: np.ndarray, gains: PIGains) -> np.ndarray:
-    """|u deviation at sample k| per unit initial (dq, dq'), stacked over k: shape (steps, 3, 6)."""
+    """|u deviation at sample k| per unit initial (dq, dq'), stacked over k: shape (steps, 3, 6).
+
+    Parameters
+    ----------
+    M : numpy.ndarray
+        A stable loop matrix (spectral radius < 1: the callers check), :func:`loop_matrix`.
+    gains : PIGains
+        kp (N m/rad), ki_p (N m/(rad s)), ki_v (N m/rad), kd (N m s/rad).
+
+    Returns
+    -------
+    numpy.ndarray
+        (steps, 3, 6): N m per rad (dq columns) and per rad/s (dq' columns); steps until the slowest mode
+        decays to 1e-4, at most 20000.
+    """
     rho = pi.spectral_radius(M)
     K = np.hstack([np.diag(gains.kp), np.diag(gains.kd)])
     n = M.shape[0]
@@ -235,7 +381,28 @@ def peak_responses(M: np.ndarray, gains: PIGains) -> np.ndarray:
 def transient_peak(lin: Linearisation, gains: PIGains, dt: float, coupling: str, b_p: Sequence[float],
                    b_v: Sequence[float]) -> list[float]:
     """Worst |u_j - g_j(q_f)| over the linear transient with every joint in PI from anywhere in the box (|dq_j| <=
-    b_p, |dq'_j| <= b_v, integrators at the holding torque): exact for the linear loop; inf if it is unstable."""
+    b_p, |dq'_j| <= b_v, integrators at the holding torque): exact for the linear loop; inf if it is unstable.
+
+    Parameters
+    ----------
+    lin : Linearisation
+        The plant at the target (:func:`linearise`).
+    gains : PIGains
+        kp (N m/rad), ki_p (N m/(rad s)), ki_v (N m/rad), kd (N m s/rad).
+    dt : float
+        Sample period, s.
+    coupling : str
+        ``"gauss-seidel"``; anything else is taken as ``"jacobi"`` (the torque one sample late).
+    b_p : sequence of 3 float
+        rad.
+    b_v : sequence of 3 float
+        rad/s.
+
+    Returns
+    -------
+    list of 3 float
+        N m.
+    """
     M = loop_matrix(lin, gains, dt, coupling)
     if pi.spectral_radius(M) >= 1.0:
         return [math.inf] * 3
@@ -257,13 +424,34 @@ class LoopCheck:
 
     @property
     def stable(self) -> bool:
+        """The spectral radius is below 1.
+
+        Returns
+        -------
+        bool
+            The sampled loop is asymptotically stable.
+        """
         return self.spectral_radius < 1.0
 
     @property
     def min_damping(self) -> float:
+        """The least damping ratio zeta over the poles.
+
+        Returns
+        -------
+        float
+            Dimensionless (nan where a pole's damping is nan, e.g. z = 1).
+        """
         return float(np.min(self.damping))
 
     def as_dict(self) -> dict:
+        """The loop as plain data: poles as [re, im] pairs, damping, margins.
+
+        Returns
+        -------
+        dict
+            Plain values only (payload in kg).
+        """
         return {"payload_kg": self.payload, "stable": self.stable, "spectral_radius": self.spectral_radius,
                 "min_damping": self.min_damping,
                 "poles": [[float(p.real), float(p.imag)] for p in self.poles],
@@ -272,7 +460,20 @@ class LoopCheck:
 
 
 def damping(poles: np.ndarray, dt: float) -> np.ndarray:
-    """zeta of each z-plane pole, from s = log(z) / dT (as ``control.damp`` computes it)."""
+    """zeta of each z-plane pole, from s = log(z) / dT (as ``control.damp`` computes it).
+
+    Parameters
+    ----------
+    poles : numpy.ndarray
+        z-plane poles.
+    dt : float
+        Sample period, s.
+
+    Returns
+    -------
+    numpy.ndarray
+        zeta per pole, dimensionless (nan at z = 1).
+    """
     s = np.log(np.asarray(poles, dtype=complex)) / dt
     with np.errstate(invalid="ignore"):
         return -s.real / np.abs(s)
@@ -280,6 +481,28 @@ def damping(poles: np.ndarray, dt: float) -> np.ndarray:
 
 def check_loop(lin: Linearisation, gains: PIGains, dt: float, coupling: str, payload: float,
                margins: bool = True) -> LoopCheck:
+    """The sampled coupled loop on one plant: its poles, spectral radius, damping and (if asked) margins.
+
+    Parameters
+    ----------
+    lin : Linearisation
+        The plant at the target (:func:`linearise`).
+    gains : PIGains
+        kp (N m/rad), ki_p (N m/(rad s)), ki_v (N m/rad), kd (N m s/rad).
+    dt : float
+        Sample period, s.
+    coupling : str
+        ``"gauss-seidel"``; anything else is taken as ``"jacobi"`` (the torque one sample late).
+    payload : float
+        The plant's payload, kg (reported only).
+    margins : bool
+        Compute each joint's margins (only where the loop is stable).
+
+    Returns
+    -------
+    LoopCheck
+        ``margins`` None where not asked for or the loop is unstable.
+    """
     poles = np.linalg.eigvals(loop_matrix(lin, gains, dt, coupling))
     rho = float(np.max(np.abs(poles)))
     return LoopCheck(payload, poles, rho, damping(poles, dt),
@@ -302,9 +525,23 @@ class Check:
 
     @property
     def ok(self) -> bool:
+        """No problem was found.
+
+        Returns
+        -------
+        bool
+            The gains and the box pass.
+        """
         return not self.problems
 
     def as_dict(self) -> dict:
+        """The check as plain data (torques in N m).
+
+        Returns
+        -------
+        dict
+            Plain values only.
+        """
         return {"ok": self.ok, "problems": list(self.problems), "sample_period": self.sample_period,
                 "coupling": self.coupling, "believed": self.believed.as_dict(),
                 "extremes": [c.as_dict() for c in self.extremes],
@@ -314,25 +551,87 @@ class Check:
 
 def max_acceleration(lin: Linearisation, u_bound: Sequence[float]) -> np.ndarray:
     """a_max,j = (D^-1)_jj (u_bound_j + |g_j(q_f)|), rad/s^2: the joint's largest acceleration at the target
-    (alpha_j u_max,j + |beta_j| of eq. 12 there, the other joints holding)."""
+    (alpha_j u_max,j + |beta_j| of eq. 12 there, the other joints holding).
+
+    Parameters
+    ----------
+    lin : Linearisation
+        The plant at the target (:func:`linearise`).
+    u_bound : sequence of 3 float
+        Torque magnitude per joint, N m.
+
+    Returns
+    -------
+    numpy.ndarray
+        (3,), rad/s^2.
+    """
     return np.diag(np.linalg.inv(lin.inertia)) * (np.asarray(u_bound, dtype=float) + np.abs(lin.holding_torque))
 
 
 def end_game_reach(lin: Linearisation, u_bound: Sequence[float], dt: float) -> np.ndarray:
     """rad per joint: the position error the end game may leave at rest (a velocity-exact stop from a plan that
-    ends inside the sample leaves at most a_max dT^2 / 8); a box with a smaller b_p may never be entered."""
+    ends inside the sample leaves at most a_max dT^2 / 8); a box with a smaller b_p may never be entered.
+
+    Parameters
+    ----------
+    lin : Linearisation
+        The plant at the target (:func:`linearise`).
+    u_bound : sequence of 3 float
+        Torque magnitude per joint, N m.
+    dt : float
+        Sample period, s.
+
+    Returns
+    -------
+    numpy.ndarray
+        (3,), rad.
+    """
     return max_acceleration(lin, u_bound) * dt * dt / 8.0
 
 
 def payload_models(arm: Puma600) -> list[tuple[float, dynamics.ArmModel]]:
-    """(mass, model) of the plants the check also closes the loop on: no payload and the full load."""
+    """(mass, model) of the plants the check also closes the loop on: no payload and the full load.
+
+    Parameters
+    ----------
+    arm : Puma600
+        The arm (its payload offset is kept).
+
+    Returns
+    -------
+    list of 2 tuple of (float, dynamics.ArmModel)
+        Mass in kg and the arm model carrying it.
+    """
     return [(m, dynamics.ArmModel.from_params(arm.with_payload(m))) for m in (0.0, arm.full_load_mass)]
 
 
 def check_gains(arm: Puma600, q_target: Sequence[float], gains: PIGains, dt: float, coupling: str,
                 b_p: Sequence[float], b_v: Sequence[float]) -> Check:
     """Check a gain set and the hand-off box (b_p, b_v, rad and rad/s) for the controller's believed arm ``arm``
-    (its payload) at q_target."""
+    (its payload) at q_target.
+
+    Parameters
+    ----------
+    arm : Puma600
+        The arm as the controller believes it (its payload is the believed payload).
+    q_target : sequence of 3 float
+        Target angles, rad.
+    gains : PIGains
+        kp (N m/rad), ki_p (N m/(rad s)), ki_v (N m/rad), kd (N m s/rad).
+    dt : float
+        Sample period, s.
+    coupling : str
+        ``"gauss-seidel"``; anything else is taken as ``"jacobi"`` (the torque one sample late).
+    b_p : sequence of 3 float
+        rad.
+    b_v : sequence of 3 float
+        rad/s.
+
+    Returns
+    -------
+    Check
+        ``ok`` where ``problems`` is empty.
+    """
     lin = linearise(dynamics.ArmModel.from_params(arm), q_target)
     believed = check_loop(lin, gains, dt, coupling, arm.payload.mass)
     extremes = tuple(check_loop(linearise(m, q_target), gains, dt, coupling, mass)
@@ -371,7 +670,26 @@ def check_gains(arm: Puma600, q_target: Sequence[float], gains: PIGains, dt: flo
 
 def batch_matrices(Ad: np.ndarray, Bd: np.ndarray, kp: np.ndarray, ki_p: np.ndarray, ki_v: np.ndarray,
                     kd: np.ndarray, dt: float, coupling: str, scale: np.ndarray) -> np.ndarray:
-    """:func:`loop_matrix` for N gain sets and scales at once (arrays of shape (N, 3)): shape (N, n, n)."""
+    """:func:`loop_matrix` for N gain sets and scales at once (arrays of shape (N, 3)): shape (N, n, n).
+
+    Parameters
+    ----------
+    Ad, Bd : numpy.ndarray
+        The plant sampled at dt, (6, 6) and (6, 3) (:func:`sampled_plant`).
+    kp, ki_p, ki_v, kd : numpy.ndarray
+        (N, 3): N m/rad, N m/(rad s), N m/rad, N m s/rad.
+    dt : float
+        Sample period, s.
+    coupling : str
+        ``"gauss-seidel"``; anything else is taken as ``"jacobi"`` (the torque one sample late).
+    scale : numpy.ndarray
+        (N, 3) factors on each joint's controller output, float or complex.
+
+    Returns
+    -------
+    numpy.ndarray
+        (N, 9, 9) for gauss-seidel, (N, 12, 12) for jacobi.
+    """
     N = kp.shape[0]
     n = 9 if coupling == "gauss-seidel" else 12
     M = np.zeros((N, n, n), dtype=complex if np.iscomplexobj(scale) else float)
@@ -394,8 +712,32 @@ def batch_matrices(Ad: np.ndarray, Bd: np.ndarray, kp: np.ndarray, ki_p: np.ndar
 
 
 def batch_rho(M: np.ndarray) -> np.ndarray:
+    """The spectral radius of each matrix of a stack.
+
+    Parameters
+    ----------
+    M : numpy.ndarray
+        (N, n, n).
+
+    Returns
+    -------
+    numpy.ndarray
+        (N,).
+    """
     return np.max(np.abs(np.linalg.eigvals(M)), axis=-1)
 
 
 def gain_arrays(gains: Sequence[PIGains]) -> tuple[np.ndarray, ...]:
+    """The gain sets as the arrays :func:`batch_matrices` takes.
+
+    Parameters
+    ----------
+    gains : sequence of PIGains
+        N gain sets.
+
+    Returns
+    -------
+    tuple of 4 numpy.ndarray
+        kp, ki_p, ki_v, kd, each (N, 3).
+    """
     return tuple(np.array([getattr(g, name) for g in gains], dtype=float) for name in ("kp", "ki_p", "ki_v", "kd"))

@@ -74,7 +74,22 @@ class Plan:
     def state_at(self, model: dynamics.ArmModel, t: float, step=dynamics.rk4_step) -> tuple[float, ...]:
         """The state the plan predicts at absolute time t in [t0, t_end]: from the node before t, one RK4 step
         (``step(model, x, u, h)``: the rigid arm's, or the drive's) of the model under that interval's torque (the
-        plan's own transcription, cut short)."""
+        plan's own transcription, cut short).
+
+        Parameters
+        ----------
+        model : dynamics.ArmModel
+            The model the plan was made on.
+        t : float
+            Absolute time in [t0, t_end], s (before t0: the first node; past t_end: the last interval continued).
+        step : callable
+            ``step(model, x, u, h)``, default ``dynamics.rk4_step``.
+
+        Returns
+        -------
+        tuple of 6 float
+            (q, q'), rad and rad/s.
+        """
         h = self.T / N
         i = min(max(int((t - self.t0) / h), 0), N - 1)
         node = tuple(self.x[6 * i:6 * i + 6])
@@ -82,7 +97,18 @@ class Plan:
         return node if rest <= 0.0 else step(model, node, self.torque(i), rest)
 
     def sensitivity_at(self, t: float) -> tuple[float, ...]:
-        """dJ/dx of the cost to go at time t: the costate of the node before t (zeros where none was solved)."""
+        """dJ/dx of the cost to go at time t: the costate of the node before t (zeros where none was solved).
+
+        Parameters
+        ----------
+        t : float
+            Absolute time, s (clamped to the plan's nodes).
+
+        Returns
+        -------
+        tuple of 6 float
+            N m s per rad (q) and per rad/s (q').
+        """
         if not self.costate:
             return (0.0,) * 6
         i = min(max(int((t - self.t0) / (self.T / N)), 0), N)
@@ -90,14 +116,46 @@ class Plan:
 
     @property
     def t_end(self) -> float:
+        """The plan's end, t0 + T.
+
+        Returns
+        -------
+        float
+            Absolute time, s.
+        """
         return self.t0 + self.T
 
     def torque(self, i: int) -> Vec3:
+        """The torque held over interval i.
+
+        Parameters
+        ----------
+        i : int
+            Interval, 0 to N - 1.
+
+        Returns
+        -------
+        tuple of 3 float
+            N m.
+        """
         return self.u[3 * i], self.u[3 * i + 1], self.u[3 * i + 2]
 
     def mean_torque(self, t_a: float, t_b: float, after: Vec3) -> Vec3:
         """The plan's torque averaged over [t_a, t_b] (absolute): before t0 its first interval's, past its end
-        ``after`` (the holding torque at the target)."""
+        ``after`` (the holding torque at the target).
+
+        Parameters
+        ----------
+        t_a, t_b : float
+            Absolute times, s, t_a < t_b.
+        after : tuple of 3 float
+            Torque past the plan's end, N m.
+
+        Returns
+        -------
+        tuple of 3 float
+            N m.
+        """
         h = self.T / N
         acc = [0.0, 0.0, 0.0]
         end = self.t_end
@@ -121,7 +179,18 @@ class Plan:
 
 
 def casadi_module():
-    """CasADi with its fatrop plugin, or SolverUnavailable naming what is missing."""
+    """CasADi with its fatrop plugin, or SolverUnavailable naming what is missing.
+
+    Returns
+    -------
+    module
+        ``casadi``.
+
+    Raises
+    ------
+    SolverUnavailable
+        CasADi cannot be imported, or it has no fatrop plugin.
+    """
     try:
         import casadi  # here, not at the top: the paper's law runs without it, and it takes 0.3 s to import
     except ImportError as exc:
@@ -133,12 +202,34 @@ def casadi_module():
 
 
 def model_vector(model: dynamics.ArmModel) -> list[float]:
-    """The arm model's lumped constants in the order the compiled problem takes them."""
+    """The arm model's lumped constants in the order the compiled problem takes them.
+
+    Parameters
+    ----------
+    model : dynamics.ArmModel
+        The arm's lumped constants, payload included.
+
+    Returns
+    -------
+    list of 16 float
+        ``MODEL_FIELDS`` order: kg m^2 (inertial) and N m (gravity).
+    """
     return [getattr(model, name) for name in MODEL_FIELDS]
 
 
 def n_param(drive: bool = False) -> int:
-    """The compiled problem's parameter count: the rigid arm's, or with the drive's friction and armature."""
+    """The compiled problem's parameter count: the rigid arm's, or with the drive's friction and armature.
+
+    Parameters
+    ----------
+    drive : bool
+        The variant with the drive's friction and armature, else the rigid arm's.
+
+    Returns
+    -------
+    int
+        N_PARAM, plus N_DRIVE with ``drive``.
+    """
     return N_PARAM + (N_DRIVE if drive else 0)
 
 
@@ -207,11 +298,35 @@ def _digest(drive: bool = False) -> str:
 
 
 def library_name(drive: bool = False) -> str:
-    """The compiled problem's file: the rigid arm's, or (``drive``) the one with friction and armature."""
+    """The compiled problem's file: the rigid arm's, or (``drive``) the one with friction and armature.
+
+    Parameters
+    ----------
+    drive : bool
+        The variant with the drive's friction and armature, else the rigid arm's.
+
+    Returns
+    -------
+    str
+        ``nmtf_plus_[drive_]<digest>.so``.
+
+    Raises
+    ------
+    SolverUnavailable
+        CasADi is not installed (the library's name holds its version).
+    """
     return f"nmtf_plus_{'drive_' if drive else ''}{_digest(drive)}.so"
 
 
 def cache_dir() -> Path:
+    """The per-machine folder of compiled problems: ``$PUMA_NMTF_CACHE``, else ``$XDG_CACHE_HOME/puma-nmtf``, else
+    ``~/.cache/puma-nmtf``.
+
+    Returns
+    -------
+    Path
+        The folder (not created here).
+    """
     env = os.environ.get(CACHE_ENV)
     if env:
         return Path(env)
@@ -221,7 +336,29 @@ def cache_dir() -> Path:
 
 def compile_library(dest: Path, drive: bool = False) -> Path:
     """Generate the problem's C code (``drive``: the variant with friction and armature) and compile it into
-    ``dest`` (atomically), with its manifest (size and SHA-256, :func:`verified`); needs a C compiler."""
+    ``dest`` (atomically), with its manifest (size and SHA-256, :func:`verified`); needs a C compiler.
+
+    Parameters
+    ----------
+    dest : Path
+        The library to write (its folder is created).
+    drive : bool
+        The variant with the drive's friction and armature, else the rigid arm's.
+
+    Returns
+    -------
+    Path
+        ``dest``.
+
+    Raises
+    ------
+    SolverUnavailable
+        CasADi or its fatrop plugin is missing, or there is no C compiler.
+    subprocess.CalledProcessError
+        The compiler failed.
+    OSError
+        ``dest``'s folder cannot be written.
+    """
     ca = casadi_module()
 
     compiler = c_compiler()
@@ -247,12 +384,29 @@ def compile_library(dest: Path, drive: bool = False) -> Path:
 
 
 def c_compiler() -> str | None:
-    """``$CC``, else ``cc`` or ``gcc`` on PATH, else None."""
+    """``$CC``, else ``cc`` or ``gcc`` on PATH, else None.
+
+    Returns
+    -------
+    str or None
+        The compiler's command.
+    """
     return os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
 
 
 def manifest_of(library: Path) -> Path:
-    """Where a compiled library's size and digest are kept: beside it."""
+    """Where a compiled library's size and digest are kept: beside it.
+
+    Parameters
+    ----------
+    library : Path
+        The compiled library.
+
+    Returns
+    -------
+    Path
+        ``<library>.sha256``.
+    """
     return library.with_name(library.name + ".sha256")
 
 
@@ -263,7 +417,18 @@ def _fingerprint(path: Path) -> str:
 
 def verified(library: Path) -> bool:
     """The library is whole: its size and SHA-256 are those recorded when it was compiled. A truncated or
-    overwritten library must never be loaded (dlopen of a truncated one dies of SIGBUS) nor shipped."""
+    overwritten library must never be loaded (dlopen of a truncated one dies of SIGBUS) nor shipped.
+
+    Parameters
+    ----------
+    library : Path
+        The compiled library.
+
+    Returns
+    -------
+    bool
+        False also where the library or its manifest cannot be read.
+    """
     try:
         return manifest_of(library).read_text(encoding="utf-8").strip() == _fingerprint(library)
     except OSError:
@@ -273,7 +438,27 @@ def verified(library: Path) -> bool:
 def locate_library(compile_missing: bool = True, drive: bool = False) -> tuple[Path | None, str]:
     """The compiled problem (``drive``: its variant with friction and armature), verified: shipped beside this
     module, else in the machine's cache (compiled there if missing, or rebuilt if it fails its check); else None
-    and why, in words for a log."""
+    and why, in words for a log.
+
+    Parameters
+    ----------
+    compile_missing : bool
+        Compile the problem into the cache where no verified library is found.
+    drive : bool
+        The variant with the drive's friction and armature, else the rigid arm's.
+
+    Returns
+    -------
+    library : Path or None
+        The verified library, or None.
+    why : str
+        Why there is none ("" where there is one).
+
+    Raises
+    ------
+    SolverUnavailable
+        CasADi is not installed (the library's name holds its version).
+    """
     name = library_name(drive)
     shipped, cached = COMPILED_DIR / name, cache_dir() / name
     why = f"no compiled problem {name} is shipped or cached in {cache_dir()}"
@@ -301,7 +486,25 @@ def locate_library(compile_missing: bool = True, drive: bool = False) -> tuple[P
 
 
 def find_library(compile_missing: bool = True, drive: bool = False) -> Path | None:
-    """:func:`locate_library`'s library, or None."""
+    """:func:`locate_library`'s library, or None.
+
+    Parameters
+    ----------
+    compile_missing : bool
+        Compile the problem into the cache where no verified library is found.
+    drive : bool
+        The variant with the drive's friction and armature, else the rigid arm's.
+
+    Returns
+    -------
+    Path or None
+        The verified library, or None.
+
+    Raises
+    ------
+    SolverUnavailable
+        CasADi is not installed (the library's name holds its version).
+    """
     return locate_library(compile_missing, drive)[0]
 
 
@@ -343,8 +546,40 @@ class Solver:
         """Solve from x0 (at absolute time t0) warm-started from ``guess`` = (T, node states, torques); ``drive``:
         the 9 values (viscous, Coulomb, armature per joint) of a drive-variant solver.
 
-        Returns (plan, converged); where the solver did not converge within its cap the plan is its last
-        iterate, not to be applied (a warm start for the next try).
+        Parameters
+        ----------
+        model : list of 16 float
+            :func:`model_vector` of the arm model.
+        lam : float
+            lambda, N m.
+        x0 : tuple of 6 float
+            Start state (q, q'), rad and rad/s.
+        q_f : tuple of 3 float
+            Target angles, rad (reached at rest).
+        u_hi, u_lo : tuple of 3 float
+            Upper and lower torque bounds (u_lo < 0), N m.
+        q_min, q_max : tuple of 3 float
+            Joint ranges the nodes keep within, rad.
+        guess : tuple
+            (T in s, (N + 1) * 6 node states in rad and rad/s, N * 3 interval torques in N m).
+        t0 : float
+            Absolute time the plan starts at, s.
+        drive : tuple of float
+            Viscous (N m s/rad), Coulomb (N m) and armature (kg m^2) per joint: 9 values for a drive-variant
+            solver, none otherwise.
+
+        Returns
+        -------
+        plan : Plan
+            Where the solver did not converge within its cap, its last iterate, not to be applied (a warm start
+            for the next try).
+        converged : bool
+            The solver succeeded and every value is finite.
+
+        Raises
+        ------
+        ValueError
+            ``drive`` does not have the number of values this solver takes.
         """
         T, xg, ug = guess
         lo_abs = tuple(-v for v in u_lo)

@@ -138,14 +138,35 @@ class PlusState:
     # the paper law's outputs (lambda_j, T_sync, sync_ok) have no meaning here: their neutral values
     @property
     def lambdas(self) -> Vec3:
+        """The paper law's lambda_j output: none under NMTF+.
+
+        Returns
+        -------
+        tuple of 3 float
+            nan, nan, nan (N m).
+        """
         return _NAN3
 
     @property
     def t_sync(self) -> float:
+        """The paper law's T_sync output: none under NMTF+.
+
+        Returns
+        -------
+        float
+            nan (s).
+        """
         return math.nan
 
     @property
     def sync_ok(self) -> tuple[bool, bool, bool]:
+        """The paper law's sync_ok output: none under NMTF+.
+
+        Returns
+        -------
+        tuple of 3 bool
+            True, True, True.
+        """
         return (True, True, True)
 
 
@@ -184,15 +205,48 @@ class PlusContext:
         object.__setattr__(self, "dyn", drives.smoothed(self.pcfg.model_drive))
 
     def model(self, payload: float) -> dynamics.ArmModel:
-        """The arm model carrying ``payload`` kg at the believed offset."""
+        """The arm model carrying ``payload`` kg at the believed offset.
+
+        Parameters
+        ----------
+        payload : float
+            The payload the model carries, kg.
+
+        Returns
+        -------
+        dynamics.ArmModel
+            Remembered per payload.
+        """
         return self._model_and_holding(payload)[0]
 
     def holding(self, payload: float) -> Vec3:
-        """g(q_target) of that model: the torque that holds the arm at the target."""
+        """g(q_target) of that model: the torque that holds the arm at the target.
+
+        Parameters
+        ----------
+        payload : float
+            The payload the model carries, kg.
+
+        Returns
+        -------
+        tuple of 3 float
+            N m.
+        """
         return self._model_and_holding(payload)[1]
 
     def final_params(self, payload: float) -> nmtf.JointParams:
-        """The paper's p(final) on that model (for the paper's law when it bridges)."""
+        """The paper's p(final) on that model (for the paper's law when it bridges).
+
+        Parameters
+        ----------
+        payload : float
+            The payload the model carries, kg.
+
+        Returns
+        -------
+        nmtf.JointParams
+            alpha (rad/s^2 per N m) and beta (rad/s^2) at the target (:func:`.nmtf.final_params`).
+        """
         known = self._finals.get(payload)
         if known is None:
             if len(self._finals) > 64:
@@ -213,7 +267,27 @@ class PlusContext:
 
 def replan_samples(replan_period: float, sample_period: float, input_delay: int = 0) -> int:
     """Samples per re-plan; ValueError unless replan_period is a whole multiple of sample_period longer than
-    the input delay (0 or 1 samples)."""
+    the input delay (0 or 1 samples).
+
+    Parameters
+    ----------
+    replan_period : float
+        s.
+    sample_period : float
+        s.
+    input_delay : int
+        Samples, 0 or 1.
+
+    Returns
+    -------
+    int
+        replan_period / sample_period.
+
+    Raises
+    ------
+    ValueError
+        input_delay is not 0 or 1, or replan_period is no whole multiple of sample_period longer than the delay.
+    """
     if input_delay not in (0, 1):
         raise ValueError(f"input_delay must be 0 or 1 samples, got {input_delay!r}")
     ratio = replan_period / sample_period
@@ -227,7 +301,29 @@ def replan_samples(replan_period: float, sample_period: float, input_delay: int 
 
 def make_context(cfg: ControllerConfig, pcfg: PlusConfig, arm: Puma600) -> PlusContext:
     """Solvers from the compiled problem (compiled on this machine once if it is not shipped): the rigid arm's, or
-    where the model knows a drive's friction or armature, that variant's."""
+    where the model knows a drive's friction or armature, that variant's.
+
+    Parameters
+    ----------
+    cfg : ControllerConfig
+        The controller's settings (target, bounds, lambda, sample period, PI stage).
+    pcfg : PlusConfig
+        NMTF+'s settings.
+    arm : Puma600
+        The believed arm (its payload is the estimate's start).
+
+    Returns
+    -------
+    PlusContext
+        With the solvers of the first plan, the re-plans and the rescue.
+
+    Raises
+    ------
+    plan.SolverUnavailable
+        CasADi or its fatrop plugin is missing.
+    ValueError
+        ``pcfg.replan_period`` or ``pcfg.input_delay`` does not fit the sample period (:func:`replan_samples`).
+    """
     drive = not pcfg.model_drive.rigid
     lib, why = nlp.locate_library(drive=drive)
     return PlusContext(cfg, pcfg, arm, _solver(pcfg.first_max_iter, lib, True, drive=drive),
@@ -250,7 +346,30 @@ def _solver(max_iter: int, lib, cold: bool, role: str = "", drive: bool = False)
 def straight_guess(model: dynamics.ArmModel, cfg: ControllerConfig, x0: tuple[float, ...], T: float,
                    dyn=dynamics) -> tuple[float, list[float], list[float]]:
     """A straight line in joint space with the smooth scaling 3s^2 - 2s^3 over T, its inverse-dynamics torques
-    (``dyn``: the model's dynamics, :attr:`PlusContext.dyn`)."""
+    (``dyn``: the model's dynamics, :attr:`PlusContext.dyn`).
+
+    Parameters
+    ----------
+    model : dynamics.ArmModel
+        The model the torques are computed on.
+    cfg : ControllerConfig
+        Its target (rad) and torque bounds (N m) are used.
+    x0 : tuple of 6 float
+        Start state; only its angles (rad) are used (the line starts at rest).
+    T : float
+        Duration, s.
+    dyn : module
+        Dynamics with ``inverse_dynamics`` (default ``puma_plant.dynamics``).
+
+    Returns
+    -------
+    T : float
+        Duration, s.
+    xs : list of float
+        (N + 1) * 6 node states (q, q'), rad and rad/s.
+    us : list of float
+        N * 3 interval torques (inverse dynamics at each interval's first node, clipped to the bounds), N m.
+    """
     q0, qf = x0[:3], cfg.q_target
     xs, us = [], []
     for k in range(nlp.N + 1):
@@ -266,7 +385,24 @@ def straight_guess(model: dynamics.ArmModel, cfg: ControllerConfig, x0: tuple[fl
 
 
 def bang_time(model: dynamics.ArmModel, cfg: ControllerConfig, x0: tuple[float, ...], dyn=dynamics) -> float:
-    """A rough duration: each joint's bang-bang time on half its authority at the start; the slowest."""
+    """A rough duration: each joint's bang-bang time on half its authority at the start; the slowest.
+
+    Parameters
+    ----------
+    model : dynamics.ArmModel
+        The model whose D(q)^-1 gives the authority.
+    cfg : ControllerConfig
+        Its target (rad) and torque bounds (N m) are used.
+    x0 : tuple of 6 float
+        Start state; only its angles (rad) are used.
+    dyn : module
+        Dynamics with ``inverse_mass_matrix`` (default ``puma_plant.dynamics``).
+
+    Returns
+    -------
+    float
+        s, at least 0.05.
+    """
     inv = dyn.inverse_mass_matrix(model, x0[:3])
     alpha = (inv[0], inv[3], inv[5])
     T = 0.05
@@ -277,7 +413,24 @@ def bang_time(model: dynamics.ArmModel, cfg: ControllerConfig, x0: tuple[float, 
 
 
 def resampled(p: nlp.Plan, t_a: float) -> tuple[float, list[float], list[float]]:
-    """The rest of plan p from t_a on a fresh grid of N intervals: the warm start of a re-plan."""
+    """The rest of plan p from t_a on a fresh grid of N intervals: the warm start of a re-plan.
+
+    Parameters
+    ----------
+    p : plan.Plan
+        The plan to cut.
+    t_a : float
+        Absolute time the rest starts at, s.
+
+    Returns
+    -------
+    T : float
+        Duration, s.
+    xs : list of float
+        (N + 1) * 6 node states (q, q'), rad and rad/s.
+    us : list of float
+        N * 3 interval torques, N m.
+    """
     T = p.t_end - t_a
     h_old, h = p.T / nlp.N, T / nlp.N
     xs, us = [], []
@@ -305,7 +458,22 @@ def _solve(ctx: PlusContext, solver: nlp.Solver, payload: float, x0: tuple[float
 def first_plan(ctx: PlusContext, q0: Vec3, qd0: Vec3) -> PlusState:
     """The state before the first sample, with the first plan (from every start; the cheapest kept).
 
-    Raises ValueError where no start converges.
+    Parameters
+    ----------
+    ctx : PlusContext
+        Configuration, models and solvers (:func:`make_context`).
+    q0, qd0 : tuple of 3 float
+        The angles (rad) and velocities (rad/s) measured at initialisation.
+
+    Returns
+    -------
+    PlusState
+        The first plan, u_prev = g(q0) (N m) and the believed payload.
+
+    Raises
+    ------
+    ValueError
+        No start converges (the message is :func:`no_plan_reason`'s).
     """
     payload = ctx.arm.payload.mass
     model = ctx.model(payload)
@@ -327,7 +495,20 @@ def first_plan(ctx: PlusContext, q0: Vec3, qd0: Vec3) -> PlusState:
 
 
 def no_plan_reason(ctx: PlusContext, q0: Vec3) -> str:
-    """Why no first plan converged, in the FMU's terms: the move, the budget, and the cause where it is known."""
+    """Why no first plan converged, in the FMU's terms: the move, the budget, and the cause where it is known.
+
+    Parameters
+    ----------
+    ctx : PlusContext
+        Configuration, models and solvers (:func:`make_context`).
+    q0 : tuple of 3 float
+        The start angles, rad.
+
+    Returns
+    -------
+    str
+        The message of the first plan's ValueError.
+    """
     c = ctx.cfg
     deg = ", ".join(f"{math.degrees(v):.6g}" for v in q0), ", ".join(f"{math.degrees(v):.6g}" for v in c.q_target)
     text = (f"no NMTF+ plan from q = [{deg[0]}] deg to q_target = [{deg[1]}] deg converged within "
@@ -375,21 +556,72 @@ def _near_stop(arm: Puma600, x: tuple[float, ...]) -> bool:
 def brake(ctx: PlusContext, payload: float, q: Vec3, qd: Vec3) -> Vec3:
     """The brake: the torque (within the bounds) that decelerates every joint as q'' = -q' / P (P the re-plan
     period) on the model, gravity and coupling compensated; at rest it is the holding torque g(q). State feedback
-    that stops the arm where it is while a plan is being made."""
+    that stops the arm where it is while a plan is being made.
+
+    Parameters
+    ----------
+    ctx : PlusContext
+        Configuration, models and solvers (:func:`make_context`).
+    payload : float
+        The payload the model carries, kg.
+    q, qd : tuple of 3 float
+        The measured angles (rad) and velocities (rad/s).
+
+    Returns
+    -------
+    tuple of 3 float
+        N m, within the bounds.
+    """
     P = ctx.pcfg.replan_period
     u = ctx.dyn.inverse_dynamics(ctx.model(payload), q, qd, (-qd[0] / P, -qd[1] / P, -qd[2] / P))
     return _clipped(ctx.cfg, u)
 
 
 def line_from(ctx: PlusContext, payload: float, x: tuple[float, ...], t: float) -> Line:
-    """The line a surprise at t would track from the measured state x: TRACK_FACTOR rough durations long."""
+    """The line a surprise at t would track from the measured state x: TRACK_FACTOR rough durations long.
+
+    Parameters
+    ----------
+    ctx : PlusContext
+        Configuration, models and solvers (:func:`make_context`).
+    payload : float
+        The payload the model carries, kg.
+    x : tuple of 6 float
+        The measured state (q, q'), rad and rad/s.
+    t : float
+        The line's start, s.
+
+    Returns
+    -------
+    Line
+        From x's angles at t, TRACK_FACTOR times :func:`bang_time` long (s).
+    """
     return Line(x[:3], t, TRACK_FACTOR * bang_time(ctx.model(payload), ctx.cfg, x, ctx.dyn))
 
 
 def track(ctx: PlusContext, payload: float, line: Line, t: float, q: Vec3, qd: Vec3) -> Vec3:
     """The tracker: computed torque on the model (within the bounds) that follows ``line`` at time t, its errors
     closed critically damped at 1 / P rad/s (P the re-plan period). State feedback that starts the move the way a
-    plan would while the plan is being made."""
+    plan would while the plan is being made.
+
+    Parameters
+    ----------
+    ctx : PlusContext
+        Configuration, models and solvers (:func:`make_context`).
+    payload : float
+        The payload the model carries, kg.
+    line : Line
+        The line tracked.
+    t : float
+        Time the torque is held from, s.
+    q, qd : tuple of 3 float
+        The measured angles (rad) and velocities (rad/s).
+
+    Returns
+    -------
+    tuple of 3 float
+        N m, within the bounds.
+    """
     cfg, w = ctx.cfg, 1.0 / ctx.pcfg.replan_period
     s = (t - line.t0) / line.T
     if 0.0 <= s < 1.0:
@@ -433,7 +665,28 @@ def predicted(ctx: PlusContext, payload: float, output: Output, x: tuple[float, 
               ) -> tuple[tuple[float, ...], float]:
     """The state one re-plan period on, on the model carrying ``payload``, with the law ``output`` in charge (with
     an input delay the plant holds each output one sample late, first ``sent``, the output before this sample's),
-    and the cost int (lambda + sum |u|) dt incurred meanwhile."""
+    and the cost int (lambda + sum |u|) dt incurred meanwhile.
+
+    Parameters
+    ----------
+    ctx : PlusContext
+        Configuration, models and solvers (:func:`make_context`).
+    payload : float
+        The payload the model carries, kg.
+    output : callable
+        (sample i of the period, state) -> the law's output, N m.
+    x : tuple of 6 float
+        The measured state (q, q'), rad and rad/s.
+    sent : tuple of 3 float
+        The output before this sample's, N m.
+
+    Returns
+    -------
+    x : tuple of 6 float
+        The predicted state, rad and rad/s.
+    cost : float
+        N m s.
+    """
     dt, lam, model, delay = ctx.cfg.sample_period, ctx.cfg.lam, ctx.model(payload), ctx.pcfg.input_delay
     cost = 0.0
     for i in range(ctx.every):
@@ -455,7 +708,28 @@ def deviation_cost(ctx: PlusContext, state: PlusState, p: nlp.Plan, x: tuple[flo
     """What the measured state's departure from the plan's prediction for now is worth, N m s: the first-order
     change of the plan's cost to go, sum_i |dJ/dx_i| |x_i - x_plan,i| (the solver's costates), 0 where the plan
     predicts nothing for t (before its start, after its end). At the first sample the plan's prediction is the
-    state it was made from."""
+    state it was made from.
+
+    Parameters
+    ----------
+    ctx : PlusContext
+        Configuration, models and solvers (:func:`make_context`).
+    state : PlusState
+        The state after the previous sample (its ``k`` and ``origin`` are used).
+    p : plan.Plan
+        The plan applied now.
+    x : tuple of 6 float
+        The measured state (q, q'), rad and rad/s.
+    t : float
+        Now, s (the law's time).
+    payload : float
+        The payload the model carries, kg.
+
+    Returns
+    -------
+    float
+        N m s.
+    """
     if state.k == 0 and state.origin is not None:
         ref, sens = state.origin, p.costate[:6] or (0.0,) * 6
     elif p.t0 - 1e-12 <= t <= p.t_end:
@@ -513,6 +787,22 @@ def step(ctx: PlusContext, state: PlusState, q: Vec3, qd: Vec3) -> tuple[Vec3, P
     braking, tracking a straight line or handing over to the paper's law meanwhile, whichever completes cheapest
     on the model (item 7 of the module's docstring). A re-plan that misses its budget is tried again at once from a
     straight line; where that fails too, the law keeps what it applies (a plan still guarded, or the paper's law).
+
+    Parameters
+    ----------
+    ctx : PlusContext
+        Configuration, models and solvers (:func:`make_context`).
+    state : PlusState
+        The state after the previous sample (:func:`first_plan` before the first).
+    q, qd : tuple of 3 float
+        The measured angles (rad) and velocities (rad/s).
+
+    Returns
+    -------
+    u : tuple of 3 float
+        Torque to hold until the next sample, N m, within [u_min, u_max].
+    state : PlusState
+        The next state (``state`` is not changed: it is immutable).
     """
     cfg, pc, dt = ctx.cfg, ctx.pcfg, ctx.cfg.sample_period
     t = state.k * dt

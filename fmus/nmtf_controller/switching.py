@@ -67,12 +67,39 @@ class NoAuthorityError(ValueError):
 
 
 def authority_ok(p: JointProblem) -> bool:
-    """True when both alpha u_max + beta > 0 and alpha u_min + beta < 0."""
+    """True when both alpha u_max + beta > 0 and alpha u_min + beta < 0.
+
+    Parameters
+    ----------
+    p : JointProblem
+        alpha (rad/s^2 per N m), beta (rad/s^2), the torque bounds (N m), lambda (N m) and the law's variant.
+
+    Returns
+    -------
+    bool
+        Both bounds beat the drift (the law then raises no :class:`NoAuthorityError`).
+    """
     return p.alpha * p.u_max + p.beta > 0.0 > p.alpha * p.u_min + p.beta
 
 
 def time_weight(p: JointProblem) -> float:
-    """Lambda in rad/s^2: alpha lam for the stated cost, lam for the paper-literal law."""
+    """Lambda in rad/s^2: alpha lam for the stated cost, lam for the paper-literal law.
+
+    Parameters
+    ----------
+    p : JointProblem
+        alpha (rad/s^2 per N m), beta (rad/s^2), the torque bounds (N m), lambda (N m) and the law's variant.
+
+    Returns
+    -------
+    float
+        Lambda, rad/s^2 (the paper variant takes lam's value in N m as printed).
+
+    Raises
+    ------
+    ValueError
+        ``p.variant`` is neither "stated" nor "paper".
+    """
     if p.variant == "stated":
         return p.alpha * p.lam
     if p.variant == "paper":
@@ -82,7 +109,23 @@ def time_weight(p: JointProblem) -> float:
 
 def case(p: JointProblem) -> str:
     """'A' when Lambda > |beta| (Fig. 1), 'B' when beta >= Lambda (Fig. 2: the drift wins), 'C' when
-    -beta >= Lambda (case B mirrored). The law decides by this very function (:func:`_canon`)."""
+    -beta >= Lambda (case B mirrored). The law decides by this very function (:func:`_canon`).
+
+    Parameters
+    ----------
+    p : JointProblem
+        alpha (rad/s^2 per N m), beta (rad/s^2), the torque bounds (N m), lambda (N m) and the law's variant.
+
+    Returns
+    -------
+    str
+        "A", "B" or "C".
+
+    Raises
+    ------
+    ValueError
+        An unknown variant.
+    """
     return _case(p.beta, time_weight(p))
 
 
@@ -153,7 +196,27 @@ def _region_law(z: float, v: float, c: _Canon) -> int:
 
 
 def control(z_p: float, z_v: float, p: JointProblem) -> float:
-    """The continuous-time optimal feedback u(z_p, z_v) in {u_min, 0, u_max} (N m)."""
+    """The continuous-time optimal feedback u(z_p, z_v) in {u_min, 0, u_max} (N m).
+
+    Parameters
+    ----------
+    z_p, z_v : float
+        Position error q - q_f (rad) and velocity error q' - q_f' (rad/s).
+    p : JointProblem
+        alpha (rad/s^2 per N m), beta (rad/s^2), the torque bounds (N m), lambda (N m) and the law's variant.
+
+    Returns
+    -------
+    float
+        u_min, 0 or u_max, N m.
+
+    Raises
+    ------
+    NoAuthorityError
+        The drift beats the bound opposing it: no plan reaches the origin.
+    ValueError
+        Not alpha > 0, u_min < 0 < u_max and lambda > 0, or an unknown variant.
+    """
     c = _canon(p)
     k = _region_law(c.sign * z_p, c.sign * z_v, c)
     return _torque(k, c)
@@ -161,7 +224,27 @@ def control(z_p: float, z_v: float, p: JointProblem) -> float:
 
 def region_map(p: JointProblem, z_p: Sequence[float], z_v: Sequence[float]) -> list[list[int]]:
     """sign(:func:`control`) on the grid z_p x z_v (rows z_v): +1 u_max, 0 coast, -1 u_min; all 0 where the
-    drift beats the opposing bound. The law is canonicalised once, not per point (a figure's worth of points)."""
+    drift beats the opposing bound. The law is canonicalised once, not per point (a figure's worth of points).
+
+    Parameters
+    ----------
+    p : JointProblem
+        alpha (rad/s^2 per N m), beta (rad/s^2), the torque bounds (N m), lambda (N m) and the law's variant.
+    z_p : sequence of float
+        Position errors of the grid's columns, rad.
+    z_v : sequence of float
+        Velocity errors of the grid's rows, rad/s.
+
+    Returns
+    -------
+    list of list of int
+        ``len(z_v)`` rows of ``len(z_p)`` values in {-1, 0, 1}.
+
+    Raises
+    ------
+    ValueError
+        Not alpha > 0, u_min < 0 < u_max and lambda > 0, or an unknown variant.
+    """
     try:
         c = _canon(p)
     except NoAuthorityError:
@@ -255,6 +338,8 @@ def plan(z_p: float, z_v: float, p: JointProblem) -> Plan:
     ------
     NoAuthorityError
         The drift beats the bound opposing it: no plan reaches the origin.
+    ValueError
+        Not alpha > 0, u_min < 0 < u_max and lambda > 0, or an unknown variant.
     """
     c = _canon(p)
     arcs = []
@@ -277,6 +362,27 @@ def sampled_control(z_p: float, z_v: float, p: JointProblem, sample_period: floa
     can sustain a limit cycle across the curve when the correction rates on its two sides differ; coasting
     keeps the offset from the curve constant (coast trajectories are parallel to it) and below one sample's
     worth of correction. Near the target (the whole plan shorter than half a sample) the joint coasts too.
+
+    Parameters
+    ----------
+    z_p, z_v : float
+        Position error q - q_f (rad) and velocity error q' - q_f' (rad/s).
+    p : JointProblem
+        alpha (rad/s^2 per N m), beta (rad/s^2), the torque bounds (N m), lambda (N m) and the law's variant.
+    sample_period : float
+        s.
+
+    Returns
+    -------
+    float
+        Torque to hold over the coming sample: u_min, 0 or u_max, N m.
+
+    Raises
+    ------
+    NoAuthorityError
+        The drift beats the bound opposing it: no plan reaches the origin.
+    ValueError
+        Not alpha > 0, u_min < 0 < u_max and lambda > 0, or an unknown variant.
     """
     return sampled_step(z_p, z_v, p, sample_period)[0]
 
@@ -288,6 +394,29 @@ def sampled_step(z_p: float, z_v: float, p: JointProblem, sample_period: float) 
     bound torque over the whole sample follows it (the rule above rounds the last switch to a sample and leaves
     up to alpha u_max dT / 2 of velocity, the chatter near the target), so the controller holds instead the
     torque that stops the joint at the end of the sample, as the plan does.
+
+    Parameters
+    ----------
+    z_p, z_v : float
+        Position error q - q_f (rad) and velocity error q' - q_f' (rad/s).
+    p : JointProblem
+        alpha (rad/s^2 per N m), beta (rad/s^2), the torque bounds (N m), lambda (N m) and the law's variant.
+    sample_period : float
+        s.
+
+    Returns
+    -------
+    u : float
+        Torque to hold over the coming sample (:func:`sampled_control`), N m.
+    ends : bool
+        The exact plan reaches the target within ``sample_period`` (also True at the target).
+
+    Raises
+    ------
+    NoAuthorityError
+        The drift beats the bound opposing it: no plan reaches the origin.
+    ValueError
+        Not alpha > 0, u_min < 0 < u_max and lambda > 0, or an unknown variant.
     """
     c = _canon(p)
     arcs = [a for a in _canonical_arcs(c.sign * z_p, c.sign * z_v, c) if a[1] > 0.0]
