@@ -31,17 +31,40 @@ class BatchSizer:
         self._ran = 0
 
     def ran(self, points: int) -> None:
-        """``points`` more have come back from the workers."""
+        """``points`` more have come back from the workers.
+
+        Parameters
+        ----------
+        points : int
+            How many came back.
+        """
         self._ran += points
 
     def seconds_per_point(self) -> float | None:
-        """One worker's time per point so far (None before any came back)."""
+        """One worker's time per point so far (None before any came back).
+
+        Returns
+        -------
+        float or None
+            s.
+        """
         if not self._ran:
             return None
         return self._workers * (self._clock() - self._started) / self._ran
 
     def size(self, index: int) -> int:
-        """Points in a task that holds point ``index`` (0-based) of the study."""
+        """Points in a task that holds point ``index`` (0-based) of the study.
+
+        Parameters
+        ----------
+        index : int
+            A point of the task (the run loop asks with each point it adds).
+
+        Returns
+        -------
+        int
+            At least 1, at most ``most``.
+        """
         per_point = self.seconds_per_point()
         wanted = 1 if per_point is None else round(self._task_seconds / max(per_point, 1e-9))
         tail = (self._total - index) // (2 * self._workers)

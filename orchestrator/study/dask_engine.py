@@ -77,7 +77,18 @@ def _quiet_logger(name: str) -> Iterator[None]:
 
 
 def blobs_digest(blobs: dict[str, tuple[str, bytes]]) -> str:
-    """sha256 of the FMUs' bytes: which unpacked copy a worker uses."""
+    """sha256 of the FMUs' bytes: which unpacked copy a worker uses.
+
+    Parameters
+    ----------
+    blobs : dict of str to (str, bytes)
+        FMU key -> (file name, content).
+
+    Returns
+    -------
+    str
+        The hex digest.
+    """
     return hashlib.sha256(b"".join(data for _, data in sorted(blobs.values()))).hexdigest()
 
 
@@ -151,6 +162,22 @@ class DaskEngine:
 
     def submit(self, batch: list[tuple[Any, dict[str, Any], int]], force: bool,
                study: StudyFolder | None = None) -> Any:
+        """A Dask task of the points of ``batch`` on the scattered FMUs (its arguments kept, to send it again).
+
+        Parameters
+        ----------
+        batch : list of (Scenario, dict, int)
+            (point, assignment, index in the study) per point.
+        force : bool
+            Run a point even if its PI design fails its check.
+        study : StudyFolder, optional
+            The study's folder, into which a worker that sees it writes the points' files.
+
+        Returns
+        -------
+        distributed.Future
+            Of the batch's (summary, files) per point.
+        """
         fut = self.client.submit(_dask_points, self._blobs, self._digest, batch, force, VERSION, self._optimum,
                                  study, pure=False)
         self._args[fut] = (batch, force, study)
@@ -159,7 +186,23 @@ class DaskEngine:
     def wait_any(self, pending: dict[Any, Any]) -> set:
         """The futures of ``pending`` that are done. A batch whose FMU bytes were lost with the workers that held
         them ("lost dependencies") is submitted again, the bytes scattered afresh: its entry in ``pending`` is
-        moved to the new future."""
+        moved to the new future.
+
+        Parameters
+        ----------
+        pending : dict
+            Future -> what the run loop keeps for it; changed in place where a batch is sent again.
+
+        Returns
+        -------
+        set
+            The done futures.
+
+        Raises
+        ------
+        RuntimeError
+            The cluster lost the FMUs' bytes more than ``MAX_RESCUES`` times in the study.
+        """
         distributed = _distributed()
         while True:
             try:
@@ -177,7 +220,26 @@ class DaskEngine:
 
     def result(self, fut: Any) -> list[tuple[dict[str, Any], dict[str, bytes]]]:
         """A finished batch's (summary, files) per point. A result lost with its worker before it was gathered is
-        computed again (up to twice); an error of a point itself, or of the worker's version, is raised."""
+        computed again (up to twice); an error of a point itself, or of the worker's version, is raised.
+
+        Parameters
+        ----------
+        fut : distributed.Future
+            A done future of :meth:`submit`.
+
+        Returns
+        -------
+        list of (dict, dict of str to bytes)
+            Per point, in the batch's order.
+
+        Raises
+        ------
+        WorkerVersionError
+            The worker runs another puma-nmtf version than the study.
+        Exception
+            What a point raised, or the loss of the result a third time (the first time for a future whose batch
+            this engine does not hold).
+        """
         args = self._args.pop(fut, None)
         for attempt in range(3):
             try:
@@ -192,10 +254,18 @@ class DaskEngine:
         raise AssertionError("unreachable")
 
     def cancel(self, pending: Any) -> None:
+        """The futures of ``pending`` cancelled on the cluster (an error in doing so is ignored).
+
+        Parameters
+        ----------
+        pending : Any
+            The futures still pending.
+        """
         with contextlib.suppress(Exception):
             self.client.cancel(list(pending))
 
     def close(self) -> None:
+        """The client closed, then the LocalCluster this engine started (errors ignored); Dask's settings restored."""
         with contextlib.suppress(Exception):
             self.client.close()
         if self._cluster is not None:
@@ -210,7 +280,28 @@ SCHEDULER_TIMEOUT = 15.0  # s: to connect to a --scheduler and hear it answer as
 def connect_scheduler(client_class: Any, address: str) -> Any:
     """A Dask client of the scheduler at ``address``, or RuntimeError naming the address and the bound: a server
     that accepts and never answers hung the sweep for good, and an HTTP server gave "Unable to allocate 3.07 EiB"
-    (its reply read as a frame length) (issue 32 H3, P4)."""
+    (its reply read as a frame length) (issue 32 H3, P4).
+
+    Parameters
+    ----------
+    client_class : type
+        ``distributed.Client``, or a stand-in.
+    address : str
+        The scheduler's address (``tcp://host:8786``).
+
+    Returns
+    -------
+    distributed.Client
+        Connected to the scheduler.
+
+    Raises
+    ------
+    RuntimeError
+        No answer within ``SCHEDULER_TIMEOUT`` (15 s; an OSError or TimeoutError included), or a reply that is not
+        a Dask scheduler's.
+    Exception
+        Any other error of ``client_class``, as it was raised.
+    """
     got: dict[str, Any] = {}
 
     def attempt() -> None:  # Dask's own timeout covers the connect, not a handshake that never comes
@@ -238,6 +329,31 @@ def connect_scheduler(client_class: Any, address: str) -> Any:
 @contextlib.contextmanager
 def dask_engine(fmus: dict[str, Path], workers: int, scheduler: str | None, optimum: bool = False,
                 todo: Sequence[Any] = ()) -> Iterator[DaskEngine]:
+    """A :class:`DaskEngine`, closed when the study ends however it ends.
+
+    Parameters
+    ----------
+    fmus : dict of str to Path
+        ``{"plant": path, "controller": path}``.
+    workers : int
+        Processes of the LocalCluster (unused with a ``scheduler``).
+    scheduler : str or None
+        A running Dask scheduler's address; None: a LocalCluster.
+    optimum : bool
+        Each point also solves its move's coupled time-fuel optimum.
+    todo : sequence of Scenario
+        The first points to run, for the LocalCluster's warm-up.
+
+    Yields
+    ------
+    DaskEngine
+        Connected, the FMUs scattered to every worker.
+
+    Raises
+    ------
+    RuntimeError
+        Dask is not installed, or no Dask scheduler answers at ``scheduler`` (:func:`connect_scheduler`).
+    """
     engine = DaskEngine(fmus, workers, scheduler, optimum, todo)
     try:
         yield engine

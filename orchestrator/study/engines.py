@@ -42,15 +42,73 @@ class Engine(Protocol):
 
     BATCH: int
 
-    def submit(self, batch: Batch, force: bool, study: StudyFolder | None = None) -> Any: ...
+    def submit(self, batch: Batch, force: bool, study: StudyFolder | None = None) -> Any:
+        """A task of the points of ``batch``.
 
-    def wait_any(self, pending: dict[Any, Any]) -> set: ...
+        Parameters
+        ----------
+        batch : Batch
+            (point, assignment, index in the study) per point.
+        force : bool
+            Run a point even if its PI design fails its check.
+        study : StudyFolder, optional
+            The study's folder, into which a worker that sees it writes the points' files.
 
-    def result(self, fut: Any) -> Ran: ...
+        Returns
+        -------
+        Any
+            The task's future.
+        """
+        ...
 
-    def cancel(self, pending: Any) -> None: ...
+    def wait_any(self, pending: dict[Any, Any]) -> set:
+        """The tasks of ``pending`` that are done, after waiting for at least one.
 
-    def close(self) -> None: ...
+        Parameters
+        ----------
+        pending : dict
+            Future -> what the run loop keeps for it.
+
+        Returns
+        -------
+        set
+            The done futures.
+        """
+        ...
+
+    def result(self, fut: Any) -> Ran:
+        """A finished task's points.
+
+        Parameters
+        ----------
+        fut : Any
+            A done future of :meth:`submit`.
+
+        Returns
+        -------
+        Ran
+            (summary, files not yet written) per point, in the batch's order.
+
+        Raises
+        ------
+        Exception
+            What the task raised (a point's own failure is in its summary's ``error`` instead).
+        """
+        ...
+
+    def cancel(self, pending: Any) -> None:
+        """Stop the study's tasks: nothing queued starts, no running point goes on writing.
+
+        Parameters
+        ----------
+        pending : Any
+            The futures still pending.
+        """
+        ...
+
+    def close(self) -> None:
+        """Release the engine's workers at the study's end."""
+        ...
 
 
 _WORKER: list[FmuCache] = []  # in a worker process: the FMU cache it was started with (see _start_worker)
@@ -102,18 +160,76 @@ class ProcessEngine:
 
     def submit(self, batch: list[tuple[Scenario, dict[str, Any], int]], force: bool,
                study: StudyFolder | None = None) -> Any:
+        """A worker's task: the points of ``batch`` (:func:`.point.run_batch`).
+
+        Parameters
+        ----------
+        batch : list of (Scenario, dict, int)
+            (point, assignment, index in the study) per point.
+        force : bool
+            Run a point even if its PI design fails its check.
+        study : StudyFolder, optional
+            The study's folder, into which the worker writes the points' files where it sees it.
+
+        Returns
+        -------
+        concurrent.futures.Future
+            Of the batch's (summary, files) per point.
+
+        Raises
+        ------
+        concurrent.futures.process.BrokenProcessPool
+            A worker of the pool died earlier (the pool takes no more tasks).
+        """
         return self._pool.submit(_run_points, batch, self._fmus, force, self._optimum, study)
 
     @staticmethod
     def wait_any(pending: dict[Any, Any]) -> set:
+        """The futures of ``pending`` that are done, after waiting for the first.
+
+        Parameters
+        ----------
+        pending : dict
+            Future -> what the run loop keeps for it.
+
+        Returns
+        -------
+        set
+            The done futures.
+        """
         return wait(pending, return_when=FIRST_COMPLETED)[0]
 
     @staticmethod
     def result(fut: Any) -> list[tuple[dict[str, Any], dict[str, bytes]]]:
+        """A finished batch's (summary, files) per point, as its worker returned them.
+
+        Parameters
+        ----------
+        fut : concurrent.futures.Future
+            A done future of :meth:`submit`.
+
+        Returns
+        -------
+        list of (dict, dict of str to bytes)
+            Per point, in the batch's order.
+
+        Raises
+        ------
+        concurrent.futures.process.BrokenProcessPool
+            Its worker died (killed, or out of memory).
+        Exception
+            What the task raised in the worker (``SolverUnavailable`` for NMTF+ without casadi, say).
+        """
         return fut.result()
 
     def cancel(self, pending: Any) -> None:
-        """Nothing queued starts, and no running point goes on writing."""
+        """Nothing queued starts, and no running point goes on writing.
+
+        Parameters
+        ----------
+        pending : Any
+            Unused: the whole pool is shut down, and every child process of this one terminated.
+        """
         self._pool.shutdown(wait=False, cancel_futures=True)
         children = multiprocessing.active_children()
         for child in children:
@@ -124,6 +240,7 @@ class ProcessEngine:
                 child.kill()
 
     def close(self) -> None:
+        """Shut the pool down once the tasks already submitted are done."""
         self._pool.shutdown(wait=True)
 
 
@@ -131,7 +248,36 @@ class ProcessEngine:
 def open_engine(backend: str, fmus: dict[str, Path], workers: int, scheduler: str | None, todo: list,
                 optimum: bool) -> Iterator[Engine]:
     """The engine ``backend`` names (:data:`BACKENDS`), warmed up for the first points ``todo`` (index,
-    assignment, point, fingerprint), closed when the study ends."""
+    assignment, point, fingerprint), closed when the study ends.
+
+    Parameters
+    ----------
+    backend : str
+        ``"processes"`` or ``"dask"``.
+    fmus : dict of str to Path
+        ``{"plant": path, "controller": path}``.
+    workers : int
+        Worker processes (with ``dask``, of the LocalCluster; unused with a ``scheduler``).
+    scheduler : str or None
+        A running Dask scheduler's address (``dask`` only); None: a LocalCluster.
+    todo : list of (int, dict, Scenario, str)
+        The first points to run.
+    optimum : bool
+        Each point also solves its move's coupled time-fuel optimum (needs casadi).
+
+    Yields
+    ------
+    Engine
+        A ``ProcessEngine`` or a ``DaskEngine``.
+
+    Raises
+    ------
+    ValueError
+        An unknown ``backend``.
+    RuntimeError
+        ``optimum`` without casadi; with ``dask``, Dask not installed or no Dask scheduler answering at
+        ``scheduler`` (:func:`.dask_engine.connect_scheduler`).
+    """
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
     if optimum and importlib.util.find_spec("casadi") is None:

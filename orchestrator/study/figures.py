@@ -17,7 +17,22 @@ from .summary import finite, group_label
 
 def write_figures(out_dir: Path, s: Scenario, summaries: Iterable[dict[str, Any]]) -> list[Path]:
     """The distributions (histograms, all points), and per group the CDFs and, where the moves differ, J/J_opt
-    against the move's size."""
+    against the move's size.
+
+    Parameters
+    ----------
+    out_dir : Path
+        Where the figures go.
+    s : Scenario
+        The study (its name and swept keys name the files and titles).
+    summaries : iterable of dict
+        The points' summaries.
+
+    Returns
+    -------
+    list of Path
+        ``<name>_distribution.png``, ``<name>_cdf.png`` and, where the moves' sizes differ, ``<name>_scatter.png``.
+    """
     t, j, fuel = [], [], []
     groups: dict[str, dict[str, list[float]]] = {}
     for i, x in enumerate(summaries):

@@ -40,7 +40,51 @@ def run_sweep(
     ``out_dir`` write their points' files into it themselves (:class:`.folder.StudyFolder`).
     ``backend``: ``processes`` (local worker processes) or ``dask`` (:mod:`.dask_engine`; ``scheduler``: a
     running scheduler's address, else a LocalCluster of ``workers`` processes). ``optimum``: each point also gets
-    its move's coupled time-fuel optimum and the ratios J/J_opt, T/T_opt (extra ``optimal``; cached per move)."""
+    its move's coupled time-fuel optimum and the ratios J/J_opt, T/T_opt (extra ``optimal``; cached per move).
+
+    Parameters
+    ----------
+    s : Scenario
+        The study: a sweep, random moves, or both.
+    out_dir : Path
+        The study's folder (made if missing); the points go into ``points/``.
+    fmus : dict of str to Path
+        ``{"plant": path, "controller": path}``.
+    workers : int, optional
+        Worker processes (default: all cores), never more than the points to run.
+    progress : ProgressFn, optional
+        Called with (done, total, label) as points are resumed or finish.
+    force : bool
+        Run a point whose PI check fails.
+    backend : str
+        ``"processes"`` or ``"dask"``.
+    scheduler : str, optional
+        A running Dask scheduler's address (``dask`` only).
+    optimum : bool
+        Each point also gets its move's optimum (needs casadi).
+
+    Returns
+    -------
+    list of dict
+        Per point, in study order, its summary (``point.summary_of``, with its ``fingerprint`` and ``index``);
+        [] for a study of more than ``KEEP`` points.
+
+    Raises
+    ------
+    ValueError
+        An unknown ``backend``.
+    RuntimeError
+        ``optimum`` without casadi; with ``dask``, Dask not installed, no Dask scheduler answering at
+        ``scheduler``, or the FMUs' bytes lost by the cluster too often.
+    WorkerVersionError
+        A Dask worker runs another puma-nmtf version.
+    SolverUnavailable
+        A point's law is NMTF+ and casadi (with fatrop) is missing.
+    Terminated
+        SIGTERM, in the main thread; the finished points are kept.
+    KeyboardInterrupt
+        Ctrl-C; the finished points are kept.
+    """
     code = code_digest()
     total = s.n_points()
     tag = f"{code}|force={force}|optimum={optimum}"

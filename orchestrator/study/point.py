@@ -26,7 +26,19 @@ def _label(assignment: dict[str, Any]) -> str:
 
 def move_of(point: Scenario) -> dict[str, Any]:
     """Which move a point is: start and target (deg), its size (the largest joint change, deg), and the payload
-    the arm carries and the one its controller believes (kg)."""
+    the arm carries and the one its controller believes (kg).
+
+    Parameters
+    ----------
+    point : Scenario
+        One point of the study.
+
+    Returns
+    -------
+    dict
+        ``q0_deg`` and ``q_target_deg`` (3 floats each, deg), ``size_deg`` (deg), ``payload_carried_kg`` and
+        ``payload_believed_kg`` (kg).
+    """
     q0, qf = [math.degrees(v) for v in point.move.q0], [math.degrees(v) for v in point.move.q_target]
     return {"q0_deg": q0, "q_target_deg": qf, "size_deg": max(abs(a - b) for a, b in zip(q0, qf, strict=True)),
             "payload_carried_kg": point.plant.payload_mass, "payload_believed_kg": point.controller.model_payload_mass}
@@ -34,7 +46,22 @@ def move_of(point: Scenario) -> dict[str, Any]:
 
 def summary_of(assignment: dict[str, Any], result) -> dict[str, Any]:
     """A point's summary: its assignment and label, its move, error, metrics, T_sync and PI check (and the
-    optimum's figures where the study asked for them)."""
+    optimum's figures where the study asked for them).
+
+    Parameters
+    ----------
+    assignment : dict
+        The point's values of the swept keys (and its random move).
+    result : RunResult
+        The point's run (``runner.run_scenario``).
+
+    Returns
+    -------
+    dict
+        ``assignment``, ``label``, ``move`` (:func:`move_of`), ``error`` (None if it ran to the end), ``metrics``
+        (``MoveMetrics.as_dict``: times in s, J and fuel in N m s; None without samples), ``T_sync`` (s; None
+        without samples), ``pi_check`` (None without a design) and, with the optimum, ``optimum``.
+    """
     m = result.metrics
     return {
         "assignment": assignment,
@@ -53,7 +80,35 @@ def run_point_files(point: Any, assignment: dict[str, Any], fmus: dict[str, Path
                     ) -> tuple[dict[str, Any], dict[str, bytes]]:
     """Run one point in a scratch folder: (its summary, {file name: bytes} of what the run wrote), the files
     written into ``dest`` instead where given (then {}). ``optimum``: also the coupled time-fuel optimum of its
-    move (``verdict.optimum_figures``: solved once per move, cached)."""
+    move (``verdict.optimum_figures``: solved once per move, cached).
+
+    Parameters
+    ----------
+    point : Scenario
+        One point of the study (no sweep).
+    assignment : dict
+        The point's values of the swept keys (and its random move).
+    fmus : dict of str to Path
+        ``{"plant": path, "controller": path}``.
+    force : bool
+        Run the point even if its PI design fails its check.
+    cache : FmuCache or None
+        Unpacked FMUs and loaded libraries to reuse (None: the process's).
+    optimum : bool
+        Also solve the move's coupled time-fuel optimum.
+    dest : Path, optional
+        The point's folder, to write its files into.
+
+    Returns
+    -------
+    tuple of (dict, dict of str to bytes)
+        :func:`summary_of`, and file name -> content of the files not yet written.
+
+    Raises
+    ------
+    SolverUnavailable
+        The point's law is NMTF+ and casadi (with fatrop) is missing (``runner.run_scenario``).
+    """
     with tempfile.TemporaryDirectory(prefix="nmtf-point-") as tmp:
         result = run_scenario(point, Path(tmp), fmus, figures=False, force=force, cache=cache, judge=optimum)
         files = {p.name: p.read_bytes() for p in sorted(Path(tmp).iterdir()) if p.is_file()}
@@ -66,7 +121,33 @@ def run_point_files(point: Any, assignment: dict[str, Any], fmus: dict[str, Path
 def run_batch(batch: list[tuple[Any, dict[str, Any], int]], fmus: dict[str, Path], force: bool, cache: Any,
               optimum: bool, study: StudyFolder | None) -> list[tuple[dict[str, Any], dict[str, bytes]]]:
     """A task of either engine: each (point, assignment, index) of ``batch``, its files into ``study``'s folder
-    where this process sees it."""
+    where this process sees it.
+
+    Parameters
+    ----------
+    batch : list of (Scenario, dict, int)
+        (point, assignment, index in the study) per point.
+    fmus : dict of str to Path
+        ``{"plant": path, "controller": path}``.
+    force : bool
+        Run a point even if its PI design fails its check.
+    cache : FmuCache or None
+        Unpacked FMUs and loaded libraries to reuse (None: the process's).
+    optimum : bool
+        Also solve each move's coupled time-fuel optimum.
+    study : StudyFolder or None
+        The study's folder; None, or one this process does not see: the files come back with the summaries.
+
+    Returns
+    -------
+    list of (dict, dict of str to bytes)
+        Per point of ``batch``, in order: :func:`run_point_files`'s (summary, files).
+
+    Raises
+    ------
+    SolverUnavailable
+        A point's law is NMTF+ and casadi (with fatrop) is missing.
+    """
     folder = study.point_folder if study is not None and study.visible() else None
     return [run_point_files(point, assignment, fmus, force, cache, optimum, folder(index) if folder else None)
             for point, assignment, index in batch]
@@ -84,7 +165,17 @@ def warm_up(fmus: dict[str, Path], todo: list[Scenario], cache: FmuCache) -> Non
     default on Linux) inherit it. That is importing what a point needs (about 1 s per worker here when the
     caller had not imported the runner yet), unpacking the FMUs and importing their code, and every PI
     design that more than one point needs (about 90 ms each; a design only one point needs is left to it).
-    The FMUs go into ``cache``, which the workers are given."""
+    The FMUs go into ``cache``, which the workers are given.
+
+    Parameters
+    ----------
+    fmus : dict of str to Path
+        ``{"plant": path, "controller": path}``.
+    todo : list of Scenario
+        The first points to run.
+    cache : FmuCache
+        Where the FMUs go.
+    """
     with contextlib.suppress(Exception):  # only a head start: a point that fails reports it itself
         master.preload(fmus, cache)
     shared = Counter(design_inputs(p) for p in todo)

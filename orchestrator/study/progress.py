@@ -38,7 +38,13 @@ class StudyProgress:
 
     @property
     def done(self) -> int:
-        """Points finished so far (resumed ones included)."""
+        """Points finished so far (resumed ones included).
+
+        Returns
+        -------
+        int
+            The ``done`` of the latest call.
+        """
         return self._done
 
     def __call__(self, done: int, total: int, label: str) -> None:
@@ -94,6 +100,7 @@ class StudyProgress:
             self._bar.close()
 
     def close(self) -> None:
+        """The heartbeat stopped and the bar closed (plain lines need no closing)."""
         self._stop.set()
         if self._beat is not None:
             self._beat.join()

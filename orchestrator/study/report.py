@@ -44,7 +44,20 @@ def _image(path: Path) -> str:
 
 def worst_points(s: Scenario, summaries: Iterable[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
     """Per group, the ``WORST`` points by J/J_opt (by J where no optimum was solved; points that failed or never
-    came to rest first)."""
+    came to rest first).
+
+    Parameters
+    ----------
+    s : Scenario
+        The study.
+    summaries : iterable of dict
+        The points' summaries.
+
+    Returns
+    -------
+    dict of str to list of dict
+        Group label -> its worst points, worst first, each summary with its ``index``.
+    """
     groups: dict[str, list[dict[str, Any]]] = {}
     for i, x in enumerate(summaries):
         groups.setdefault(group_label(s, x), []).append({**x, "index": x.get("index", i)})
@@ -61,7 +74,14 @@ def worst_points(s: Scenario, summaries: Iterable[dict[str, Any]]) -> dict[str, 
 
 
 def machine() -> list[tuple[str, str]]:
-    """Where and with what the study ran."""
+    """Where and with what the study ran.
+
+    Returns
+    -------
+    list of (str, str)
+        (what, value): the time written (UTC), the system and its CPUs, Python's version, and each of
+        :data:`PACKAGES`' version ("not installed" where missing).
+    """
     rows = [("written", datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")),
             ("machine", f"{platform.system()} {platform.release()} {platform.machine()}, {os.cpu_count()} CPUs"),
             ("Python", sys.version.split()[0])]
@@ -76,7 +96,28 @@ def machine() -> list[tuple[str, str]]:
 def write_report(out_dir: Path, s: Scenario, summary: dict[str, Any], summaries: Iterable[dict[str, Any]],
                  figures: Iterable[Path], replay: str) -> Path:
     """``out_dir/report.html`` for the study ``s``; ``replay`` is the command that names the study (``nmtf run
-    <scenario> [--set ...]``), to which ``--point N`` replays a point."""
+    <scenario> [--set ...]``), to which ``--point N`` replays a point.
+
+    Parameters
+    ----------
+    out_dir : Path
+        Where the report goes.
+    s : Scenario
+        The study.
+    summary : dict
+        summary.json's content (``summary.grouped``).
+    summaries : iterable of dict
+        The points' summaries, for the worst points.
+    figures : iterable of Path
+        The figures to show inline (those that are PNG files that exist).
+    replay : str
+        The command that names the study.
+
+    Returns
+    -------
+    Path
+        ``out_dir/report.html``.
+    """
     header, rows = comparison_rows(summary)
     parts = [f"<h1>{html.escape(s.name)}</h1><p>{html.escape(s.description)}</p>",
              f"<p>{summary['points']} points, {summary['reached_rest']} at rest, {summary['failed']} failed.</p>",
@@ -107,5 +148,18 @@ def write_report(out_dir: Path, s: Scenario, summary: dict[str, Any], summaries:
 
 
 def replay_command(scenario_arg: str, sets: Iterable[str]) -> str:
-    """The ``nmtf run`` command that names the same study."""
+    """The ``nmtf run`` command that names the same study.
+
+    Parameters
+    ----------
+    scenario_arg : str
+        The scenario as named on the command line (a name or a path).
+    sets : iterable of str
+        Its ``--set KEY=VALUE`` overrides.
+
+    Returns
+    -------
+    str
+        The command, each argument quoted for a POSIX shell.
+    """
     return " ".join(["nmtf", "run", shlex.quote(scenario_arg), *(f"--set {shlex.quote(x)}" for x in sets)])

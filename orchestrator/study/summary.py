@@ -29,11 +29,34 @@ OPTIMUM_METRICS = ("J_ratio", "T_ratio")  # with --optimum: J / J_opt and T to r
 
 
 def finite(v: Any) -> float | None:
+    """``v`` as a float where it is a finite number, else None.
+
+    Parameters
+    ----------
+    v : Any
+        A value read from a summary (a number, NaN, None, ...).
+
+    Returns
+    -------
+    float or None
+        ``v``, in its own unit.
+    """
     return float(v) if isinstance(v, int | float) and math.isfinite(v) else None
 
 
 def distribution(values: Iterable[float]) -> dict[str, float | int | None]:
-    """count, median, p90 and worst (the largest) of ``values``."""
+    """count, median, p90 and worst (the largest) of ``values``.
+
+    Parameters
+    ----------
+    values : iterable of float
+        One metric's finite values.
+
+    Returns
+    -------
+    dict
+        ``count`` (int); ``median``, ``p90``, ``worst`` (float, in the values' unit; None without values).
+    """
     a = np.fromiter(values, dtype=float)
     if not a.size:
         return {"count": 0, "median": None, "p90": None, "worst": None}
@@ -50,6 +73,13 @@ class _Tally:
         self.points = self.failed = self.at_rest = self.solved = 0
 
     def add(self, s: dict[str, Any]) -> None:
+        """Count one more point.
+
+        Parameters
+        ----------
+        s : dict
+            The point's summary.
+        """
         self.points += 1
         self.failed += bool(s.get("error"))
         m = s.get("metrics") or {}
@@ -67,6 +97,14 @@ class _Tally:
                     self.ratios[key].append(v)
 
     def result(self) -> dict[str, Any]:
+        """The counts and distributions so far.
+
+        Returns
+        -------
+        dict
+            ``points``, ``failed``, ``reached_rest``, ``metrics`` and, where optima were solved,
+            ``against_the_optimum`` (:func:`summarize`).
+        """
         out = {"points": self.points, "failed": self.failed, "reached_rest": self.at_rest,
                "metrics": {k: distribution(v) for k, v in self.columns.items()}}
         if self.solved:
@@ -77,7 +115,20 @@ class _Tally:
 
 def summarize(summaries: Iterable[dict[str, Any]]) -> dict[str, Any]:
     """summary.json's content for one set of points: points, failed, at rest, and each metric's distribution over
-    the points with it (with the optimum: J/J_opt and T/T_opt's)."""
+    the points with it (with the optimum: J/J_opt and T/T_opt's).
+
+    Parameters
+    ----------
+    summaries : iterable of dict
+        The points' summaries.
+
+    Returns
+    -------
+    dict
+        ``points``, ``failed``, ``reached_rest`` (int); ``metrics``: per :data:`SUMMARY_METRICS` key its
+        :func:`distribution` (times in s, J and fuel in N m s, overshoot in %); with the optimum also
+        ``against_the_optimum``: its ``points`` and the distributions of ``J_ratio`` and ``T_ratio``.
+    """
     tally = _Tally()
     for s in summaries:
         tally.add(s)
@@ -85,20 +136,60 @@ def summarize(summaries: Iterable[dict[str, Any]]) -> dict[str, Any]:
 
 
 def group_of(s: Scenario, summary: dict[str, Any]) -> dict[str, Any]:
-    """The point's group: its values of the swept keys (not its random move)."""
+    """The point's group: its values of the swept keys (not its random move).
+
+    Parameters
+    ----------
+    s : Scenario
+        The study.
+    summary : dict
+        The point's summary.
+
+    Returns
+    -------
+    dict
+        Swept key -> the point's value, in the sweep's order ({} for a study that sweeps nothing).
+    """
     return {k: summary["assignment"][k] for k in s.sweep}
 
 
 def group_label(s: Scenario, summary: dict[str, Any]) -> str:
     """:func:`group_of` as the label the summary, figures and report show (the study's name for a study that
-    sweeps nothing)."""
+    sweeps nothing).
+
+    Parameters
+    ----------
+    s : Scenario
+        The study.
+    summary : dict
+        The point's summary.
+
+    Returns
+    -------
+    str
+        ``key=value, ...`` or the study's name.
+    """
     return point_label(group_of(s, summary)) or s.name
 
 
 def grouped(s: Scenario, summaries: Iterable[dict[str, Any]]) -> dict[str, Any]:
     """summary.json: for a study that sweeps keys, the totals and one entry per group (per combination of the swept
     keys' values, in the sweep's order), pooled distributions left out (a median over two laws describes neither);
-    for a study that sweeps nothing (random moves only), the one set's :func:`summarize`."""
+    for a study that sweeps nothing (random moves only), the one set's :func:`summarize`.
+
+    Parameters
+    ----------
+    s : Scenario
+        The study.
+    summaries : iterable of dict
+        The points' summaries.
+
+    Returns
+    -------
+    dict
+        Sweeping: ``points``, ``failed``, ``reached_rest``, ``grouped_by`` (the swept keys) and ``groups`` (each
+        its ``group``, ``label`` and :func:`summarize`); else :func:`summarize`.
+    """
     if not s.sweep:
         return summarize(summaries)
     tallies: dict[str, tuple[dict[str, Any], _Tally]] = {}
@@ -119,7 +210,19 @@ def grouped(s: Scenario, summaries: Iterable[dict[str, Any]]) -> dict[str, Any]:
 
 def comparison_rows(summary: dict[str, Any]) -> tuple[list[str], list[list[str]]]:
     """The study's comparison (its end's first words): per group the points at rest, then the median, p90 and
-    worst of J/J_opt (where the optimum was solved), time to rest and fuel."""
+    worst of J/J_opt (where the optimum was solved), time to rest and fuel.
+
+    Parameters
+    ----------
+    summary : dict
+        :func:`grouped`'s.
+
+    Returns
+    -------
+    tuple of (list of str, list of list of str)
+        The header (time to rest in s, fuel in N m s) and one row per group ("all points" for a study without
+        groups), the numbers as :func:`.tables.fmt` writes them.
+    """
     groups = summary.get("groups") or [{"label": "all points", **summary}]
     with_opt = any("against_the_optimum" in g for g in groups)
     header = ["group", "at rest", *(["J/J_opt median", "p90", "worst"] if with_opt else []),
@@ -138,7 +241,18 @@ def comparison_rows(summary: dict[str, Any]) -> tuple[list[str], list[list[str]]
 
 
 def comparison_lines(summary: dict[str, Any]) -> list[str]:
-    """:func:`comparison_rows` as aligned text for the terminal."""
+    """:func:`comparison_rows` as aligned text for the terminal.
+
+    Parameters
+    ----------
+    summary : dict
+        :func:`grouped`'s.
+
+    Returns
+    -------
+    list of str
+        The header's line, then one per group.
+    """
     header, rows = comparison_rows(summary)
     widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
     return ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip() for r in [header, *rows]]
@@ -153,7 +267,20 @@ def _optimum_key(s: Scenario, summary: dict[str, Any]) -> str:
 
 def best_optima(s: Scenario, summaries: Iterable[dict[str, Any]]) -> dict[str, dict[str, Any]]:
     """Per optimum (:func:`_optimum_key`), the best one the study's points found: the solver is local, and the
-    points of one move (one per law) may each have settled in another."""
+    points of one move (one per law) may each have settled in another.
+
+    Parameters
+    ----------
+    s : Scenario
+        The study.
+    summaries : iterable of dict
+        The points' summaries.
+
+    Returns
+    -------
+    dict of str to dict
+        Optimum key -> the successful optimum of least J_opt (N m s) among the points that share it.
+    """
     best: dict[str, dict[str, Any]] = {}
     for x in summaries:
         opt = x.get("optimum") or {}
@@ -166,7 +293,23 @@ def best_optima(s: Scenario, summaries: Iterable[dict[str, Any]]) -> dict[str, d
 
 def with_best_optimum(s: Scenario, summary: dict[str, Any], best: dict[str, dict[str, Any]]) -> dict[str, Any]:
     """The point's summary against the best optimum its move has in the study (J_opt, T_opt and the ratios
-    recomputed where another point found a better one)."""
+    recomputed where another point found a better one).
+
+    Parameters
+    ----------
+    s : Scenario
+        The study.
+    summary : dict
+        The point's summary.
+    best : dict of str to dict
+        :func:`best_optima`'s.
+
+    Returns
+    -------
+    dict
+        ``summary`` itself where its optimum is the best (or it has none), else a copy whose ``optimum`` has the
+        better J_opt (N m s), T_opt (s), N and status, the ratios recomputed, and ``from_another_point``.
+    """
     opt = summary.get("optimum")
     b = best.get(_optimum_key(s, summary)) if opt else None
     if b is None or not b["J_opt"] < opt.get("J_opt", math.inf):

@@ -29,7 +29,26 @@ def write_study(out_dir: Path, s: Scenario, summaries: list[dict[str, Any]], rep
     """The table (CSV, and Markdown for small studies), summary.json, the figures and ``report.html`` (its
     worst points replayed by ``replay --point N``; default ``nmtf run <name>``); the paths written.
     ``summaries`` is :func:`.loop.run_sweep`'s list, or [] for a study too large to hold: then
-    everything is streamed from the point files."""
+    everything is streamed from the point files.
+
+    Parameters
+    ----------
+    out_dir : Path
+        The study's folder.
+    s : Scenario
+        The study.
+    summaries : list of dict
+        :func:`.loop.run_sweep`'s, or [].
+    replay : str, optional
+        The command that names the study (default: ``nmtf run <name>``).
+    extra_figures : iterable of Path
+        More figures, shown in the report and among the paths written.
+
+    Returns
+    -------
+    list of Path
+        The tables, ``summary.json``, the figures (the extra ones last) and ``report.html``.
+    """
     def read() -> Iterable[dict[str, Any]]:
         return summaries if summaries else iter_summaries(out_dir, s)
 
