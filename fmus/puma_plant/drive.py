@@ -41,7 +41,26 @@ from .params import ZERO, Drive, State, Vec3
 
 def lagged(u_a: Vec3, u: Vec3, time_constant: Vec3, h: float) -> tuple[Vec3, Vec3]:
     """The applied torque after h and its mean over [0, h] for the command u held from the applied torque u_a
-    (exact solution of T u_a' = u - u_a; T = 0: the command itself)."""
+    (exact solution of T u_a' = u - u_a; T = 0: the command itself).
+
+    Parameters
+    ----------
+    u_a : tuple of 3 float
+        The applied torque at the start, N m.
+    u : tuple of 3 float
+        The command held over [0, h], N m.
+    time_constant : tuple of 3 float
+        Each joint's lag T, s (0: none).
+    h : float
+        s, > 0.
+
+    Returns
+    -------
+    end : tuple of 3 float
+        The applied torque after h, N m.
+    mean : tuple of 3 float
+        Its mean over [0, h], N m.
+    """
     end, mean = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
     for j in range(3):
         T = time_constant[j]
@@ -55,7 +74,20 @@ def lagged(u_a: Vec3, u: Vec3, time_constant: Vec3, h: float) -> tuple[Vec3, Vec
 
 
 def with_armature(d: dynamics.Sym3, armature: Vec3) -> dynamics.Sym3:
-    """D + diag(J_m), upper triangles (any number type)."""
+    """D + diag(J_m), upper triangles (any number type).
+
+    Parameters
+    ----------
+    d : tuple of 6
+        Upper triangle (d11, d12, d13, d22, d23, d33) of D(q), kg m^2.
+    armature : tuple of 3 float
+        Each joint's motor inertia reflected through the gears, kg m^2.
+
+    Returns
+    -------
+    tuple of 6
+        Upper triangle of D + diag(J_m), kg m^2.
+    """
     return d[0] + armature[0], d[1], d[2], d[3] + armature[1], d[4], d[5] + armature[2]
 
 
@@ -77,7 +109,30 @@ def _rk4(rate, x, h: float) -> list:
 def accelerations(model: dynamics.ArmModel, drive: Drive, x: State, tau: Vec3, signs: Vec3,
                   stuck: tuple[int, ...]) -> tuple[Vec3, list[float]]:
     """q'' with the ``stuck`` joints held and the others slipping (Coulomb torque -F_j signs_j, viscous -b_j q_j'),
-    and the torque needed to hold each joint (its friction; 0 for those slipping)."""
+    and the torque needed to hold each joint (its friction; 0 for those slipping).
+
+    Parameters
+    ----------
+    model : dynamics.ArmModel
+        The arm's lumped constants (``ArmModel.from_params``), payload included.
+    drive : Drive
+        Each joint's friction (viscous b, Coulomb F) and armature J_m.
+    x : tuple of 6 float
+        (q1, q2, q3, qd1, qd2, qd3), rad and rad/s.
+    tau : tuple of 3 float
+        Joint torque (actuator + external), N m.
+    signs : tuple of 3 float
+        Each joint's Coulomb sign over the substep: -1, 0 or 1.
+    stuck : tuple of int
+        The joints held, 0-based.
+
+    Returns
+    -------
+    qdd : tuple of 3 float
+        rad/s^2; 0 for the stuck joints.
+    holding : list of 3 float
+        The friction torque that holds each stuck joint, N m; 0 for those slipping.
+    """
     d, f = dynamics.mass_and_bias(model, x[:3], x[3:])
     m = _full(d, drive.armature)
     net = [tau[j] - f[j] - drive.viscous[j] * x[3 + j] - drive.coulomb[j] * signs[j] for j in range(3)]
@@ -109,13 +164,49 @@ def _stick_or_slip(model: dynamics.ArmModel, drive: Drive, x: State, tau: Vec3) 
 
 
 def acceleration(model: dynamics.ArmModel, drive: Drive, x: State, tau: Vec3) -> Vec3:
-    """q'' at the state x under the joint torque tau, friction and armature included (a stuck joint's is 0)."""
+    """q'' at the state x under the joint torque tau, friction and armature included (a stuck joint's is 0).
+
+    Parameters
+    ----------
+    model : dynamics.ArmModel
+        The arm's lumped constants (``ArmModel.from_params``), payload included.
+    drive : Drive
+        Each joint's friction (viscous b, Coulomb F) and armature J_m.
+    x : tuple of 6 float
+        (q1, q2, q3, qd1, qd2, qd3), rad and rad/s.
+    tau : tuple of 3 float
+        Joint torque (actuator + external), N m.
+
+    Returns
+    -------
+    tuple of 3 float
+        rad/s^2.
+    """
     signs, stuck = _stick_or_slip(model, drive, x, tau)
     return accelerations(model, drive, x, tau, signs, stuck)[0]
 
 
 def substep(model: dynamics.ArmModel, drive: Drive, x: State, tau: Vec3, h: float) -> State:
-    """One RK4 substep of the arm with friction and armature under the joint torque tau (actuator + external)."""
+    """One RK4 substep of the arm with friction and armature under the joint torque tau (actuator + external).
+
+    Parameters
+    ----------
+    model : dynamics.ArmModel
+        The arm's lumped constants (``ArmModel.from_params``), payload included.
+    drive : Drive
+        Each joint's friction (viscous b, Coulomb F) and armature J_m.
+    x : tuple of 6 float
+        (q1, q2, q3, qd1, qd2, qd3), rad and rad/s.
+    tau : tuple of 3 float
+        Joint torque held over the substep, N m.
+    h : float
+        The substep, s.
+
+    Returns
+    -------
+    tuple of 6 float
+        The state after h: a stuck joint held exactly, one whose velocity reversed at rest.
+    """
     signs, stuck = _stick_or_slip(model, drive, x, tau)
 
     def rate(s: State) -> State:
@@ -135,7 +226,32 @@ def substep(model: dynamics.ArmModel, drive: Drive, x: State, tau: Vec3, h: floa
 def advance(model: dynamics.ArmModel, drive: Drive, x: State, u_a: Vec3, u: Vec3, tau_ext: Vec3, h: float,
             max_step: float) -> tuple[State, Vec3]:
     """The state and the applied (lagged) torque after h under the command u (already saturated and faulted) held
-    from the applied torque u_a, in equal substeps of at most max_step."""
+    from the applied torque u_a, in equal substeps of at most max_step.
+
+    Parameters
+    ----------
+    model : dynamics.ArmModel
+        The arm's lumped constants (``ArmModel.from_params``), payload included.
+    drive : Drive
+        Each joint's friction, armature and actuator lag.
+    x : tuple of 6 float
+        (q1, q2, q3, qd1, qd2, qd3), rad and rad/s.
+    u_a : tuple of 3 float
+        The applied torque at the start (the lag's state), N m.
+    u : tuple of 3 float
+        The command, N m.
+    tau_ext : tuple of 3 float
+        External joint torque held over h, N m.
+    h, max_step : float
+        The step and the longest substep, s.
+
+    Returns
+    -------
+    x : tuple of 6 float
+        The state after h.
+    u_a : tuple of 3 float
+        The applied torque after h, N m.
+    """
     n = time_grid.substeps(h, max_step)
     dt = h / n
     for _ in range(n):
@@ -146,7 +262,22 @@ def advance(model: dynamics.ArmModel, drive: Drive, x: State, u_a: Vec3, u: Vec3
 
 def quantised(q: Vec3, resolution: Vec3, q_min: Vec3 | None = None, q_max: Vec3 | None = None) -> Vec3:
     """The encoders' angles: the nearest whole multiple of each resolution (0: exact), within [q_min, q_max] where
-    given (at an end stop, the nearest multiple inside the range)."""
+    given (at an end stop, the nearest multiple inside the range).
+
+    Parameters
+    ----------
+    q : tuple of 3 float
+        Joint angles, rad.
+    resolution : tuple of 3 float
+        Each encoder's count, rad (0: exact).
+    q_min, q_max : tuple of 3 float, optional
+        The joint ranges, rad; None: no bound on that side.
+
+    Returns
+    -------
+    tuple of 3 float
+        rad.
+    """
     out = []
     for j in range(3):
         r = resolution[j]
@@ -163,7 +294,20 @@ def quantised(q: Vec3, resolution: Vec3, q_min: Vec3 | None = None, q_max: Vec3 
 
 
 def differenced(q_now: Vec3, q_before: Vec3, h: float) -> Vec3:
-    """The velocity a drive without tachometer reports: (q_k - q_(k-1)) / h of its (quantised) readings."""
+    """The velocity a drive without tachometer reports: (q_k - q_(k-1)) / h of its (quantised) readings.
+
+    Parameters
+    ----------
+    q_now, q_before : tuple of 3 float
+        The readings now and one communication step before, rad.
+    h : float
+        The communication step, s.
+
+    Returns
+    -------
+    tuple of 3 float
+        rad/s.
+    """
     return (q_now[0] - q_before[0]) / h, (q_now[1] - q_before[1]) / h, (q_now[2] - q_before[2]) / h
 
 
@@ -171,7 +315,26 @@ def measured(drive: Drive, x: State, before: tuple[float, ...] | None, h: float,
              ) -> State:
     """What the drive reports for the state x: the encoders' angles (within the joint ranges) and the exact
     velocity, or the backward difference of the angles over h from the report ``before`` (0 where there is none
-    yet, as at power-up)."""
+    yet, as at power-up).
+
+    Parameters
+    ----------
+    drive : Drive
+        The encoders' resolution and the velocity output.
+    x : tuple of 6 float
+        (q1, q2, q3, qd1, qd2, qd3), rad and rad/s.
+    before : tuple of float or None
+        The previous report (its angles first, rad); None at power-up.
+    h : float
+        The communication step, s (for the difference only).
+    q_min, q_max : tuple of 3 float
+        The joint ranges, rad.
+
+    Returns
+    -------
+    tuple of 6 float
+        The reported (q1, q2, q3, qd1, qd2, qd3), rad and rad/s.
+    """
     q = quantised(x[:3], drive.resolution, q_min, q_max)
     if drive.velocity_output == "exact":
         return (q[0], q[1], q[2], x[3], x[4], x[5])
@@ -189,7 +352,30 @@ def smooth_acceleration(model: dynamics.ArmModel, drive: Drive, x, tau, tanh=mat
     """q'' of the arm with friction and armature, the Coulomb sign smoothed to tanh(q' / eps), for a solver that
     needs derivatives: (D + diag(J_m)) q'' = tau - h - g - b q' - F tanh(q' / eps). Written for any number type
     (``tanh`` and ``mass_and_bias`` given for it: CasADi's and ``rebound``'s for symbols). Away from rest
-    (|q'| >> eps) it is the plant's slipping motion; below eps the Coulomb torque fades to 0 instead of sticking."""
+    (|q'| >> eps) it is the plant's slipping motion; below eps the Coulomb torque fades to 0 instead of sticking.
+
+    Parameters
+    ----------
+    model : dynamics.ArmModel
+        The arm's lumped constants (``ArmModel.from_params``), payload included.
+    drive : Drive
+        Each joint's friction and armature (its lag and encoders play no part).
+    x : sequence of 6
+        (q1, q2, q3, qd1, qd2, qd3), rad and rad/s, of any number type.
+    tau : sequence of 3
+        Joint torque, N m.
+    tanh : callable, optional
+        tanh for the number type; default ``math.tanh``.
+    mass_and_bias : callable, optional
+        ``dynamics.mass_and_bias`` for the number type; default the float one.
+    eps : float, optional
+        The smoothing speed, rad/s; default ``SMOOTH_SPEED`` (0.01 rad/s).
+
+    Returns
+    -------
+    tuple of 3
+        q'', rad/s^2.
+    """
     d, f = mass_and_bias(model, x[:3], x[3:])
     inv = dynamics.invert_symmetric(with_armature(d, drive.armature))
     net = tuple(tau[j] - f[j] - drive.viscous[j] * x[3 + j] - drive.coulomb[j] * tanh(x[3 + j] / eps)
@@ -199,7 +385,30 @@ def smooth_acceleration(model: dynamics.ArmModel, drive: Drive, x, tau, tanh=mat
 
 def smooth_rk4_step(model: dynamics.ArmModel, drive: Drive, x, tau, h, tanh=math.tanh,
                     mass_and_bias=dynamics.mass_and_bias):
-    """One RK4 step of :func:`smooth_acceleration`'s arm under the torque tau held over h."""
+    """One RK4 step of :func:`smooth_acceleration`'s arm under the torque tau held over h.
+
+    Parameters
+    ----------
+    model : dynamics.ArmModel
+        The arm's lumped constants (``ArmModel.from_params``), payload included.
+    drive : Drive
+        Each joint's friction and armature (its lag and encoders play no part).
+    x : sequence of 6
+        (q1, q2, q3, qd1, qd2, qd3), rad and rad/s, of any number type.
+    tau : sequence of 3
+        Joint torque, N m.
+    h : float
+        The step, s.
+    tanh : callable, optional
+        tanh for the number type; default ``math.tanh``.
+    mass_and_bias : callable, optional
+        ``dynamics.mass_and_bias`` for the number type; default the float one.
+
+    Returns
+    -------
+    tuple of 6
+        The state after h (the Coulomb sign smoothed with eps = ``SMOOTH_SPEED``).
+    """
 
     def rate(s):
         a = smooth_acceleration(model, drive, s, tau, tanh, mass_and_bias)
@@ -211,7 +420,28 @@ def smooth_rk4_step(model: dynamics.ArmModel, drive: Drive, x, tau, h, tanh=math
 def smooth_inverse_dynamics(model: dynamics.ArmModel, drive: Drive, q, qd, qdd, tanh=math.tanh,
                             mass_and_bias=dynamics.mass_and_bias, eps: float = SMOOTH_SPEED):
     """The torque that gives q'' at (q, q') on :func:`smooth_acceleration`'s arm:
-    (D + diag(J_m)) q'' + h + g + b q' + F tanh(q' / eps)."""
+    (D + diag(J_m)) q'' + h + g + b q' + F tanh(q' / eps).
+
+    Parameters
+    ----------
+    model : dynamics.ArmModel
+        The arm's lumped constants (``ArmModel.from_params``), payload included.
+    drive : Drive
+        Each joint's friction and armature (its lag and encoders play no part).
+    q, qd, qdd : sequence of 3
+        Angles (rad), velocities (rad/s) and accelerations (rad/s^2), of any number type.
+    tanh : callable, optional
+        tanh for the number type; default ``math.tanh``.
+    mass_and_bias : callable, optional
+        ``dynamics.mass_and_bias`` for the number type; default the float one.
+    eps : float, optional
+        The smoothing speed, rad/s; default ``SMOOTH_SPEED`` (0.01 rad/s).
+
+    Returns
+    -------
+    tuple of 3
+        N m.
+    """
     d, f = mass_and_bias(model, q, qd)
     a = dynamics._matvec(with_armature(d, drive.armature), qdd)
     return tuple(a[j] + f[j] + drive.viscous[j] * qd[j] + drive.coulomb[j] * tanh(qd[j] / eps) for j in range(3))
@@ -220,7 +450,18 @@ def smooth_inverse_dynamics(model: dynamics.ArmModel, drive: Drive, q, qd, qdd, 
 def smoothed(drive: Drive):
     """The dynamics API a controller's model uses (``rk4_step``, ``inverse_dynamics``, ``inverse_mass_matrix``,
     ``gravity``, each taking the ``ArmModel`` first, as ``puma_plant.dynamics``'s do), for the arm with ``drive``'s
-    friction and armature, smoothed as :func:`smooth_acceleration` says; ``dynamics`` itself for a rigid drive."""
+    friction and armature, smoothed as :func:`smooth_acceleration` says; ``dynamics`` itself for a rigid drive.
+
+    Parameters
+    ----------
+    drive : Drive
+        The arm's drive.
+
+    Returns
+    -------
+    module or types.SimpleNamespace
+        ``dynamics`` where ``drive.rigid``; else a namespace of those four functions.
+    """
 
     if drive.rigid:
         return dynamics

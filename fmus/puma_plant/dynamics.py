@@ -46,7 +46,18 @@ class ArmModel:
 
     @classmethod
     def from_params(cls, p: Puma600) -> ArmModel:
-        """Lump the link data (and the point-mass payload on z3) into the closed-form constants."""
+        """Lump the link data (and the point-mass payload on z3) into the closed-form constants.
+
+        Parameters
+        ----------
+        p : Puma600
+            The arm's parameters (``params.load_puma600``) with the payload it carries.
+
+        Returns
+        -------
+        ArmModel
+            The constants: kg m^2 for the inertia terms (c0 .. f1), N m for the gravity ones (g2c .. g3s).
+        """
         l1, l2, l3 = p.links
         d2, a2 = l2.d, l2.a
         jxx1, _, jzz1 = l1.second_moments
@@ -120,7 +131,18 @@ def _terms(m: ArmModel, q2: float, q3: float, w1: float, w2: float, w3: float) -
 
 
 def invert_symmetric(d: Sym3) -> Sym3:
-    """Inverse of a symmetric 3x3 matrix given and returned as its upper triangle."""
+    """Inverse of a symmetric 3x3 matrix given and returned as its upper triangle.
+
+    Parameters
+    ----------
+    d : tuple of 6 float
+        Upper triangle (d11, d12, d13, d22, d23, d33) of a nonsingular matrix (D(q): kg m^2).
+
+    Returns
+    -------
+    tuple of 6 float
+        Upper triangle of its inverse, in the inverse unit (for D: 1/(kg m^2)).
+    """
     d11, d12, d13, d22, d23, d33 = d
     a11 = d22 * d33 - d23 * d23
     a12 = d13 * d23 - d12 * d33
@@ -132,7 +154,20 @@ def invert_symmetric(d: Sym3) -> Sym3:
 
 def solve_spd(a: list[list[float]], b: list[float]) -> list[float]:
     """x of a x = b for a small symmetric positive definite a (n <= 3: a principal block of D or of D^-1), by
-    Gaussian elimination without pivoting."""
+    Gaussian elimination without pivoting.
+
+    Parameters
+    ----------
+    a : list of n list of n float
+        The matrix (not modified).
+    b : list of n float
+        The right-hand side (not modified).
+
+    Returns
+    -------
+    list of n float
+        x, in the unit of b over that of a (for D and a torque: rad/s^2).
+    """
     n = len(b)
     a = [row[:] for row in a]
     b = b[:]
@@ -173,7 +208,20 @@ def mass_matrix(m: ArmModel, q: Vec3) -> Sym3:
 
 
 def inverse_mass_matrix(m: ArmModel, q: Vec3) -> Sym3:
-    """Upper triangle of D(q)^-1."""
+    """Upper triangle of D(q)^-1.
+
+    Parameters
+    ----------
+    m : ArmModel
+        The arm's lumped constants (``ArmModel.from_params``), payload included.
+    q : tuple of 3 float
+        Joint angles, rad.
+
+    Returns
+    -------
+    tuple of 6 float
+        (a11, a12, a13, a22, a23, a33), 1/(kg m^2).
+    """
     return invert_symmetric(mass_matrix(m, q))
 
 
@@ -196,7 +244,20 @@ def gravity(m: ArmModel, q: Vec3) -> Vec3:
 
 
 def gravity_gradient(m: ArmModel, q: Vec3) -> tuple[Vec3, Vec3, Vec3]:
-    """G = dg/dq (N m/rad), rows i = dg_i/dq: the gravity stiffness, symmetric (g is a gradient), zero for q1."""
+    """G = dg/dq (N m/rad), rows i = dg_i/dq: the gravity stiffness, symmetric (g is a gradient), zero for q1.
+
+    Parameters
+    ----------
+    m : ArmModel
+        The arm's lumped constants (``ArmModel.from_params``), payload included.
+    q : tuple of 3 float
+        Joint angles, rad.
+
+    Returns
+    -------
+    tuple of 3 tuple of 3 float
+        Row i is (dg_i/dq1, dg_i/dq2, dg_i/dq3), N m/rad; row 1 and column 1 are 0.
+    """
     s2, c2 = math.sin(q[1]), math.cos(q[1])
     s23, c23 = math.sin(q[1] + q[2]), math.cos(q[1] + q[2])
     p3 = -m.g3c * s23 + m.g3s * c23
@@ -205,18 +266,59 @@ def gravity_gradient(m: ArmModel, q: Vec3) -> tuple[Vec3, Vec3, Vec3]:
 
 
 def bias(m: ArmModel, q: Vec3, qd: Vec3) -> Vec3:
-    """f(q, q') = h(q, q') + g(q), N m."""
+    """f(q, q') = h(q, q') + g(q), N m.
+
+    Parameters
+    ----------
+    m : ArmModel
+        The arm's lumped constants (``ArmModel.from_params``), payload included.
+    q, qd : tuple of 3 float
+        Angles (rad) and velocities (rad/s).
+
+    Returns
+    -------
+    tuple of 3 float
+        N m.
+    """
     return _terms(m, q[1], q[2], qd[0], qd[1], qd[2])[6:]  # type: ignore[return-value]
 
 
 def coriolis(m: ArmModel, q: Vec3, qd: Vec3) -> Vec3:
-    """h(q, q'), N m: Coriolis and centrifugal torques."""
+    """h(q, q'), N m: Coriolis and centrifugal torques.
+
+    Parameters
+    ----------
+    m : ArmModel
+        The arm's lumped constants (``ArmModel.from_params``), payload included.
+    q, qd : tuple of 3 float
+        Angles (rad) and velocities (rad/s).
+
+    Returns
+    -------
+    tuple of 3 float
+        N m.
+    """
     f, g = bias(m, q, qd), gravity(m, q)
     return f[0] - g[0], f[1] - g[1], f[2] - g[2]
 
 
 def mass_and_bias(m: ArmModel, q: Vec3, qd: Vec3) -> tuple[Sym3, Vec3]:
-    """D(q) and f(q, q') = h + g in one pass over the trigonometry."""
+    """D(q) and f(q, q') = h + g in one pass over the trigonometry.
+
+    Parameters
+    ----------
+    m : ArmModel
+        The arm's lumped constants (``ArmModel.from_params``), payload included.
+    q, qd : tuple of 3 float
+        Angles (rad) and velocities (rad/s).
+
+    Returns
+    -------
+    d : tuple of 6 float
+        Upper triangle (d11, d12, d13, d22, d23, d33) of D(q), kg m^2.
+    f : tuple of 3 float
+        h(q, q') + g(q), N m.
+    """
     t = _terms(m, q[1], q[2], qd[0], qd[1], qd[2])
     return t[:6], t[6:]  # type: ignore[return-value]
 
@@ -275,14 +377,40 @@ def _accel(m: ArmModel, q2: float, q3: float, w1: float, w2: float, w3: float, u
 
 
 def potential_energy(m: ArmModel, q: Vec3) -> float:
-    """Gravitational potential energy (J) up to a constant; g(q) is its gradient."""
+    """Gravitational potential energy (J) up to a constant; g(q) is its gradient.
+
+    Parameters
+    ----------
+    m : ArmModel
+        The arm's lumped constants (``ArmModel.from_params``), payload included.
+    q : tuple of 3 float
+        Joint angles, rad.
+
+    Returns
+    -------
+    float
+        J, with z measured from the shoulder height (frame 0's origin): the plant's ``energy.potential``.
+    """
     s2, c2 = math.sin(q[1]), math.cos(q[1])
     s23, c23 = math.sin(q[1] + q[2]), math.cos(q[1] + q[2])
     return m.g2c * s2 - m.g2s * c2 + m.g3c * s23 - m.g3s * c23
 
 
 def kinetic_energy(m: ArmModel, q: Vec3, qd: Vec3) -> float:
-    """1/2 q'^T D(q) q', J."""
+    """1/2 q'^T D(q) q', J.
+
+    Parameters
+    ----------
+    m : ArmModel
+        The arm's lumped constants (``ArmModel.from_params``), payload included.
+    q, qd : tuple of 3 float
+        Angles (rad) and velocities (rad/s).
+
+    Returns
+    -------
+    float
+        J.
+    """
     w = _matvec(mass_matrix(m, q), qd)
     return 0.5 * (w[0] * qd[0] + w[1] * qd[1] + w[2] * qd[2])
 
@@ -356,7 +484,22 @@ def integrate(m: ArmModel, x: State, u: Vec3, h: float, max_step: float) -> Stat
 
 
 def clamp_to_range(x: State, q_min: Vec3, q_max: Vec3) -> tuple[State, tuple[int, ...]]:
-    """Stop any joint past its range at the limit (inelastic end stop); return the joints (0-based) hit."""
+    """Stop any joint past its range at the limit (inelastic end stop); return the joints (0-based) hit.
+
+    Parameters
+    ----------
+    x : tuple of 6 float
+        (q1, q2, q3, qd1, qd2, qd3), rad and rad/s.
+    q_min, q_max : tuple of 3 float
+        The joint ranges, rad.
+
+    Returns
+    -------
+    x : tuple of 6 float
+        The state with each joint hit at its limit and its velocity 0 (``x`` itself where none is hit).
+    hit : tuple of int
+        The joints hit, 0-based, ascending; () for none.
+    """
     q, qd, hit = list(x[:3]), list(x[3:]), []
     for j in range(3):
         if q[j] < q_min[j] or q[j] > q_max[j]:

@@ -184,7 +184,21 @@ class PumaPlant(TableSlave):
                      Fmi2Status.warning)
 
     def step(self, current_time: float, step_size: float) -> bool:
-        """Hold the saturated torque over the step, integrate, stop joints at their limits."""
+        """Hold the saturated torque over the step, integrate, stop joints at their limits.
+
+        Parameters
+        ----------
+        current_time : float
+            The communication point the step starts at, s.
+        step_size : float
+            The communication step, s (> 0 and finite: ``do_step`` checked it).
+
+        Returns
+        -------
+        bool
+            Whether the step was accepted. False: refused with a logged reason and the state unchanged (a non-finite u,
+            tau_ext or resulting state; more than ``MAX_SUBSTEPS`` RK4 substeps, logged as a discard).
+        """
         u1, u2, u3 = self._u
         if not (_isfinite(u1) and _isfinite(u2) and _isfinite(u3)):
             return self._refuse_torque(current_time)
@@ -232,13 +246,26 @@ class PumaPlant(TableSlave):
     # ---- values for the outputs and setters ------------------------------------------------------------------
 
     def arm(self) -> ArmModel:
-        """The lumped arm model for the current payload (built once, rebuilt after a payload change)."""
+        """The lumped arm model for the current payload (built once, rebuilt after a payload change).
+
+        Returns
+        -------
+        ArmModel
+            For ``payload.mass`` and ``payload.offset``.
+        """
         if self._model is None:
             self._model = ArmModel.from_params(PARAMS.with_payload(self._payload_mass, self._payload_offset))
         return self._model
 
     def drive(self) -> Drive:
-        """The drive the parameters declare (``IDEAL`` itself for the ideal one)."""
+        """The drive the parameters declare (``IDEAL`` itself for the ideal one).
+
+        Returns
+        -------
+        Drive
+            From ``friction.*``, ``armature``, ``actuator.time_constant``, ``encoder.resolution`` and
+            ``velocity_output``.
+        """
         d = Drive(tuple(self._friction_viscous), tuple(self._friction_coulomb), tuple(self._armature),
                         tuple(self._actuator_time_constant), tuple(self._encoder_resolution),
                         VELOCITY_OUTPUTS[int(self._velocity_output)])
@@ -249,17 +276,35 @@ class PumaPlant(TableSlave):
         return drive.measured(self._drive, x, before, h, _Q_MIN, _Q_MAX)
 
     def fault(self) -> actuator.ActuatorFault:
-        """The declared actuator fault (``actuator.NO_FAULT`` itself where the parameters declare none)."""
+        """The declared actuator fault (``actuator.NO_FAULT`` itself where the parameters declare none).
+
+        Returns
+        -------
+        actuator.ActuatorFault
+            From ``fault.joint``, ``fault.start``, ``fault.duration`` and ``fault.scale``.
+        """
         f = actuator.ActuatorFault(int(self._fault_joint), self._fault_start, self._fault_duration,
                                    self._fault_scale)
         return f if f.declared else actuator.NO_FAULT
 
     def applied_torque(self) -> tuple[float, float, float]:
-        """Torque held over the last step; before initialization, the saturated current input."""
+        """Torque held over the last step; before initialization, the saturated current input.
+
+        Returns
+        -------
+        tuple of 3 float
+            The output ``u_applied``, N m.
+        """
         return self._u_held if self._initialized else self._saturated(log=False)
 
     def acceleration(self) -> tuple[float, float, float]:
-        """qdd at the current state under :meth:`applied_torque` (cached per step)."""
+        """qdd at the current state under :meth:`applied_torque` (cached per step).
+
+        Returns
+        -------
+        tuple of 3 float
+            The output ``qdd`` (under ``u_applied`` + ``tau_ext``), rad/s^2.
+        """
         x, u, c = self._x, self.applied_torque(), self._qdd_cache
         e = self._tau_held if self._initialized else tuple(self._tau_ext)
         if c is None or c[0] is not x or c[1] is not u or c[2] != e:

@@ -61,14 +61,46 @@ class Puma600:
 
     @property
     def q_min(self) -> tuple[float, float, float]:
+        """The lower joint limits.
+
+        Returns
+        -------
+        tuple of 3 float
+            rad.
+        """
         return tuple(link.q_min for link in self.links)  # type: ignore[return-value]
 
     @property
     def q_max(self) -> tuple[float, float, float]:
+        """The upper joint limits.
+
+        Returns
+        -------
+        tuple of 3 float
+            rad.
+        """
         return tuple(link.q_max for link in self.links)  # type: ignore[return-value]
 
     def with_payload(self, mass: float, offset: float | None = None) -> Puma600:
-        """The same arm carrying another payload (kg, m)."""
+        """The same arm carrying another payload (kg, m).
+
+        Parameters
+        ----------
+        mass : float
+            The payload's mass, kg, in [0, ``payload_mass_max``].
+        offset : float, optional
+            Its position along z3 from the frame-3 origin, m, within ``payload_offset_range``; default: the current one.
+
+        Returns
+        -------
+        Puma600
+            A copy with the new payload.
+
+        Raises
+        ------
+        ValueError
+            A mass or an offset that is not finite or outside its range.
+        """
         if not (math.isfinite(mass) and 0.0 <= mass <= self.payload_mass_max):
             raise ValueError(f"payload mass must be in [0, {self.payload_mass_max}] kg, got {mass!r}")
         off = self.payload.offset if offset is None else offset
@@ -90,6 +122,22 @@ def load_puma600(path: Path | str | None = None) -> Puma600:
     The shipped file is read once, when this module is imported, and the same frozen object is returned after:
     pythonfmu re-runs an FMU's script for every instance, and by then the folder this module was imported
     from may be gone (a deleted unpacked FMU).
+
+    Parameters
+    ----------
+    path : Path or str, optional
+        A data file of the same layout (on Python 3.10: its ``.json`` copy beside it).
+
+    Returns
+    -------
+    Puma600
+        SI, angles in rad.
+
+    Raises
+    ------
+    ValueError
+        A file the closed-form dynamics do not fit: not 3 links, another DH structure (alpha, or d, a of links 1
+        and 3), or a vector without 3 entries.
     """
     if path is None:
         return _SHIPPED
@@ -171,16 +219,34 @@ class Drive:
 
     @property
     def ideal_dynamics(self) -> bool:
-        """No friction, armature or lag: the rigid links' own integrator applies."""
+        """No friction, armature or lag: the rigid links' own integrator applies.
+
+        Returns
+        -------
+        bool
+            viscous, coulomb, armature and time_constant all 0.
+        """
         return self.viscous == ZERO and self.coulomb == ZERO and self.armature == ZERO and self.time_constant == ZERO
 
     @property
     def rigid(self) -> bool:
-        """No friction and no armature: the accelerations are the rigid links' own."""
+        """No friction and no armature: the accelerations are the rigid links' own.
+
+        Returns
+        -------
+        bool
+            viscous, coulomb and armature all 0.
+        """
         return self.viscous == ZERO and self.coulomb == ZERO and self.armature == ZERO
 
     @property
     def ideal(self) -> bool:
+        """Ideal in every item: ideal dynamics, exact angles and exact velocities (the paper's arm).
+
+        Returns
+        -------
+        bool
+        """
         return self.ideal_dynamics and self.resolution == ZERO and self.velocity_output == "exact"
 
 
@@ -193,7 +259,23 @@ DRIVE_PRESETS = ("ideal", "puma560_like")  # the plant's drive presets (scenario
 def load_drive_preset(name: str) -> Drive:
     """The drive preset ``name`` (:data:`DRIVE_PRESETS`) as a :class:`Drive`: ``ideal`` is the paper's arm,
     ``puma560_like`` reads ``puma560_like.toml`` (friction, motor inertia, lag and encoders with provenance).
-    Needs ``tomllib`` (Python 3.11+): the FMUs themselves take the drive as parameters and never call this."""
+    Needs ``tomllib`` (Python 3.11+): the FMUs themselves take the drive as parameters and never call this.
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`DRIVE_PRESETS`.
+
+    Returns
+    -------
+    Drive
+        :data:`IDEAL` itself for ``ideal``.
+
+    Raises
+    ------
+    ValueError
+        An unknown name, or a preset file whose values a :class:`Drive` refuses.
+    """
     if name not in DRIVE_PRESETS:
         raise ValueError(f"unknown drive preset {name!r} (known: {', '.join(DRIVE_PRESETS)})")
     if name == "ideal":

@@ -31,7 +31,18 @@ class _MathLike:
 
 
 def rebound(sin, cos) -> types.SimpleNamespace:
-    """The dynamics functions (``_FUNCTIONS``) with ``math.sin``/``math.cos`` replaced by ``sin``/``cos``."""
+    """The dynamics functions (``_FUNCTIONS``) with ``math.sin``/``math.cos`` replaced by ``sin``/``cos``.
+
+    Parameters
+    ----------
+    sin, cos : callable
+        Sine and cosine of the number type (e.g. ``casadi.sin``, ``numpy.cos``).
+
+    Returns
+    -------
+    types.SimpleNamespace
+        One function per name of ``_FUNCTIONS``, with the signatures and units of ``dynamics``'s.
+    """
     scope = dict(vars(dynamics))
     scope["math"] = _MathLike(sin, cos)
     out = {}
@@ -43,7 +54,13 @@ def rebound(sin, cos) -> types.SimpleNamespace:
 
 @cache
 def casadi_dynamics() -> types.SimpleNamespace:
-    """``dynamics`` on CasADi SX/MX scalars (needs the ``optimal`` extra)."""
+    """``dynamics`` on CasADi SX/MX scalars (needs the ``optimal`` extra).
+
+    Returns
+    -------
+    types.SimpleNamespace
+        :func:`rebound` on ``casadi.sin`` and ``casadi.cos`` (made once).
+    """
     import casadi as ca  # here: the optimal extra, for the optimum and NMTF+ alone
 
     return rebound(ca.sin, ca.cos)
@@ -51,7 +68,13 @@ def casadi_dynamics() -> types.SimpleNamespace:
 
 @cache
 def numpy_dynamics() -> types.SimpleNamespace:
-    """``dynamics`` on numpy arrays (element-wise): vectorised evaluation over grids of poses."""
+    """``dynamics`` on numpy arrays (element-wise): vectorised evaluation over grids of poses.
+
+    Returns
+    -------
+    types.SimpleNamespace
+        :func:`rebound` on ``numpy.sin`` and ``numpy.cos`` (made once).
+    """
     import numpy as np  # here: the plant FMU runs in hosts without numpy (tests/interop/test_python_hosts.py)
 
     return rebound(np.sin, np.cos)

@@ -60,7 +60,25 @@ class FmuCache:
         """The FMU at ``path`` unpacked and its model description read (and validated by fmpy), once.
 
         Keyed by the file's path, size, modification time (ns) and inode: a rebuilt or replaced FMU is unpacked
-        again."""
+        again.
+
+        Parameters
+        ----------
+        path : Path
+            The .fmu file.
+
+        Returns
+        -------
+        Unpacked
+            Its copy's folder, GUID and model identifier, and each variable's value reference and type by name.
+
+        Raises
+        ------
+        FileNotFoundError
+            No file at ``path``.
+        fmpy.model_description.ValidationError
+            A model description that fails fmpy's schema validation.
+        """
         path = Path(path).resolve()
         st = path.stat()
         key = (str(path), st.st_size, st.st_mtime_ns, st.st_ino)
@@ -80,7 +98,22 @@ class FmuCache:
         instantiated with ``callbacks`` (fmpy's ``fmi2CallbackFunctions``, kept alive here with the instance).
 
         Resetting costs nothing that stays: a fresh ``fmi2Instantiate`` leaves about 1 kB behind in pythonfmu's
-        wrapper every time (measured with tracemalloc: 1.1 kB per instantiate-and-free, 11 B per reset)."""
+        wrapper every time (measured with tracemalloc: 1.1 kB per instantiate-and-free, 11 B per reset).
+
+        Parameters
+        ----------
+        u : Unpacked
+            The FMU (:meth:`unpacked`).
+        label : str
+            The instance name ("plant", "controller").
+        callbacks : fmi2CallbackFunctions
+            For a new instance (a reused one keeps those it was instantiated with).
+
+        Returns
+        -------
+        FMU2Slave
+            Instantiated, not yet initialized.
+        """
         idle = self._idle.get((u.unzipdir, label))
         if idle:
             fmu, kept = idle.pop()
@@ -95,7 +128,17 @@ class FmuCache:
 
     def release(self, fmu: FMU2Slave, u: Unpacked, label: str) -> None:
         """Take back ``fmu`` (terminated or not): kept instantiated for the next run where the FMU allows its
-        library to stay loaded, else freed and its library unloaded."""
+        library to stay loaded, else freed and its library unloaded.
+
+        Parameters
+        ----------
+        fmu : FMU2Slave
+            An instance :meth:`instance` gave.
+        u : Unpacked
+            Its FMU.
+        label : str
+            Its instance name.
+        """
         callbacks = self._callbacks.pop(id(fmu), None)
         if keeps_library(fmu):
             self._idle.setdefault((u.unzipdir, label), []).append((fmu, callbacks))
@@ -104,12 +147,23 @@ class FmuCache:
 
     @property
     def idle_libraries(self) -> int:
-        """Instances (with their libraries) loaded and waiting for the next run."""
+        """Instances (with their libraries) loaded and waiting for the next run.
+
+        Returns
+        -------
+        int
+        """
         return sum(len(v) for v in self._idle.values())
 
     def scratch_folder(self) -> Path:
         """A folder of this cache's own, removed with its copies when the process that made it exits (where FMU
-        files received as bytes can be written)."""
+        files received as bytes can be written).
+
+        Returns
+        -------
+        Path
+            A new empty folder.
+        """
         return Path(tempfile.mkdtemp(dir=self._own_folder()))
 
     def _own_folder(self) -> Path:
@@ -127,14 +181,30 @@ def default_cache() -> FmuCache:
     """The cache of callers that do not manage one (``master.run(setup)``): one per process, made on first use.
 
     A loaded library that our native loader marks is never unloaded (see the module docstring), so every cache
-    keeps its own copy loaded: make one per process and reuse it, rather than one per run."""
+    keeps its own copy loaded: make one per process and reuse it, rather than one per run.
+
+    Returns
+    -------
+    FmuCache
+    """
     if not _DEFAULT:
         _DEFAULT.append(FmuCache())
     return _DEFAULT[0]
 
 
 def keeps_library(fmu: FMU2Slave) -> bool:
-    """Does this FMU's loaded binary say that it may stay loaded until the process exits?"""
+    """Does this FMU's loaded binary say that it may stay loaded until the process exits?
+
+    Parameters
+    ----------
+    fmu : FMU2Slave
+        An instance (its library loaded).
+
+    Returns
+    -------
+    bool
+        Whether the library exports ``nmtf_native_loader`` (:data:`LOADER_MARKER`).
+    """
     return hasattr(fmu.dll, LOADER_MARKER)
 
 

@@ -49,6 +49,38 @@ def run_inprocess(
     controller measures at initialisation (a host that does not propagate the plant's initial outputs gives it
     the inputs' start values); None: the plant's initial state. ``arm_drive``: the plant's friction, motor inertia,
     actuator lag and encoders (``puma_plant.drive``); the controller reads what the drive reports.
+
+    Parameters
+    ----------
+    plant : Puma600
+        The simulated arm, payload included.
+    believed : Puma600
+        The controller's model of the arm.
+    cfg : nmtf.ControllerConfig
+        The controller; its ``sample_period`` (s) is the loop's step dt.
+    q0 : tuple of 3 float
+        The plant's initial angles, rad.
+    qd0 : tuple of 3 float
+        Its initial velocities, rad/s.
+    t_end : float
+        The end time, s: samples at t_k = k dt <= t_end.
+    max_step : float, optional
+        The plant's longest RK4 substep, s.
+    plus_ctx : plus.PlusContext, optional
+        NMTF+; None: the paper's law.
+    fault : actuator.ActuatorFault, optional
+        The plant's actuator fault; default none.
+    pulse : actuator.TorquePulse, optional
+        The external torque fed into tau_ext, held over each sample that starts inside its window; default none.
+    start_inputs : tuple of 2 tuple of 3 float, optional
+        (q, qd), rad and rad/s.
+    arm_drive : Drive, optional
+        Default: the ideal drive.
+
+    Returns
+    -------
+    Record
+        One row per sample t_k, and the controller's final state.
     """
     q_init, qd_init = start_inputs if start_inputs is not None else (q0, qd0)
     plant_model = dynamics.ArmModel.from_params(plant)

@@ -80,7 +80,15 @@ class Interrupted(KeyboardInterrupt):
 
 def preload(fmus: Mapping[str, Path], cache: FmuCache) -> None:
     """Unpack each FMU and instantiate it once into ``cache``, so that this process has its code imported and its
-    library loaded; a process forked afterwards (a sweep's workers) inherits both. ``fmus``: label -> .fmu path."""
+    library loaded; a process forked afterwards (a sweep's workers) inherits both. ``fmus``: label -> .fmu path.
+
+    Parameters
+    ----------
+    fmus : Mapping of str to Path
+        Label -> .fmu file.
+    cache : FmuCache
+        Where they are unpacked and kept loaded.
+    """
     for label, path in fmus.items():
         f = _Fmu(label, Path(path), cache)
         f.open()
@@ -105,6 +113,7 @@ class _Fmu:
         self.fmu: FMU2Slave | None = None
 
     def open(self) -> None:
+        """Instantiate the FMU (or take back an idle instance), fmpy's logger proxy calling this run's log."""
         addLoggerProxy(byref(self._callbacks))  # fmpy's proxy now calls this run's _log, whatever callbacks an
         # instance reused from an earlier run was instantiated with
         self.fmu = self.cache.instance(self.unpacked, self.label, self._callbacks)
@@ -112,7 +121,18 @@ class _Fmu:
     def raw(self, name: str):
         """``name`` from the FMU's library as a bare C function returning int: the hot loop passes ctypes objects
         of the right types itself, which skips a conversion of every argument on every call (public ctypes: a
-        prototype called on the function's address)."""
+        prototype called on the function's address).
+
+        Parameters
+        ----------
+        name : str
+            An FMI function, e.g. "fmi2DoStep".
+
+        Returns
+        -------
+        ctypes function
+            Returning the int fmi2Status.
+        """
         return _RAW(cast(getattr(self.fmu.dll, name), c_void_p).value)
 
     def _log(self, _env, name: bytes, status: int, _category, message: bytes) -> None:
@@ -122,6 +142,22 @@ class _Fmu:
         LOG.log(_LEVELS.get(status, logging.ERROR), "%s: %s", target.label, text)
 
     def refs(self, names: list[str]) -> list[int]:
+        """The value references of ``names``.
+
+        Parameters
+        ----------
+        names : list of str
+            Variable names.
+
+        Returns
+        -------
+        list of int
+
+        Raises
+        ------
+        CoSimError
+            A name the FMU does not have.
+        """
         vr = self.unpacked.vr
         missing = [n for n in names if n not in vr]
         if missing:
@@ -129,7 +165,20 @@ class _Fmu:
         return [vr[n] for n in names]
 
     def set_values(self, values: Mapping[str, float | int | bool]) -> None:
-        """Set parameters by name, batched per type."""
+        """Set parameters by name, batched per type.
+
+        Parameters
+        ----------
+        values : Mapping of str to float, int or bool
+            Name -> value, in the variables' units.
+
+        Raises
+        ------
+        CoSimError
+            A name the FMU does not have.
+        FMICallException
+            The FMU refused a value (fmpy: status Discard or worse).
+        """
         by_type: dict[str, tuple[list[int], list]] = {}
         for name, value in values.items():
             kind = self.unpacked.types.get(name)
@@ -143,10 +192,18 @@ class _Fmu:
             setter(refs, vals)
 
     def reason(self) -> str:
+        """The last message the FMU logged with status Discard or worse.
+
+        Returns
+        -------
+        str
+            "no message logged" where there is none.
+        """
         errors = [m for s, m in self.messages if s >= 2]
         return errors[-1] if errors else "no message logged"
 
     def close(self) -> None:
+        """Terminate the instance (a refusal ignored) and give it back to the cache."""
         with contextlib.suppress(FMICallException):
             self.fmu.terminate()
         self.cache.release(self.fmu, self.unpacked, self.label)
@@ -194,6 +251,18 @@ class Recording:
     setup_time: float = math.nan  # s of wall time before the first sample: unpacking, loading, initialising
 
     def column_block(self, base: str) -> np.ndarray:
+        """The columns ``base[1]``, ``base[2]``, ``base[3]`` side by side.
+
+        Parameters
+        ----------
+        base : str
+            A vector variable's name, e.g. "q", "qd" or "u".
+
+        Returns
+        -------
+        np.ndarray
+            Shape (samples, 3), in the variable's unit (q: rad, qd: rad/s, u: N m).
+        """
         return np.column_stack([self.columns[f"{base}[{j}]"] for j in (1, 2, 3)])
 
 
@@ -215,19 +284,59 @@ class _Port:
         self._get, self._set = f.raw(f"fmi2Get{kind}"), f.raw(f"fmi2Set{kind}")
 
     def view(self, names: list[str]):
-        """The values of ``names`` (consecutive in this port) as a ctypes array sharing this port's buffer."""
+        """The values of ``names`` (consecutive in this port) as a ctypes array sharing this port's buffer.
+
+        Parameters
+        ----------
+        names : list of str
+            Consecutive names of this port.
+
+        Returns
+        -------
+        ctypes array
+            Of this port's type, len(names) long.
+
+        Raises
+        ------
+        ValueError
+            ``names`` not consecutive in this port.
+        """
         i = self.names.index(names[0])
         if self.names[i:i + len(names)] != list(names):
             raise ValueError(f"{names} are not consecutive in {self.names}")
         return (self.ctype * len(names)).from_buffer(self.values, i * sizeof(self.ctype))
 
     def get(self):
+        """Read the port's values into its buffer (one fmi2Get call).
+
+        Returns
+        -------
+        ctypes array
+            The buffer itself, overwritten by the next get.
+
+        Raises
+        ------
+        FMICallException
+            Status Discard or worse.
+        """
         status = self._get(self.c, self.vr, self.n, self.values)
         if status > 1:
             raise FMICallException(f"fmi2Get{self.kind}", status)
         return self.values
 
     def set(self, values) -> None:
+        """Write ``values`` to the port's variables (one fmi2Set call).
+
+        Parameters
+        ----------
+        values : ctypes array
+            Of the port's type, one per name, in its order.
+
+        Raises
+        ------
+        FMICallException
+            Status Discard or worse.
+        """
         status = self._set(self.c, self.vr, self.n, values)
         if status > 1:
             raise FMICallException(f"fmi2Set{self.kind}", status)
@@ -265,7 +374,11 @@ def run(setup: CoSimSetup, cache: FmuCache | None = None) -> Recording:
     Raises
     ------
     ValueError
-        An unknown coupling.
+        An unknown coupling or initial_inputs.
+    CoSimError
+        An FMU without a variable the loop reads or writes, or that the parameters name.
+    Interrupted
+        Ctrl-C during the run, once both FMUs are freed.
     """
     if setup.coupling not in COUPLINGS:
         raise ValueError(f"coupling must be one of {', '.join(COUPLINGS)}, got {setup.coupling!r}")
@@ -388,6 +501,7 @@ class _SigintWatch:
         signal.default_int_handler(signum, frame)
 
     def restore(self) -> None:
+        """Put back the SIGINT handler it replaced, once."""
         if self._previous is not None:
             signal.signal(signal.SIGINT, self._previous)
             self._previous = None

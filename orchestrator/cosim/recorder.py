@@ -31,14 +31,32 @@ class Recorder:
         self._cleanup: weakref.finalize | None = None
 
     def block(self, names: list[str], ctype: type) -> bytearray:
-        """A new block of columns ``names`` holding ``ctype`` values (c_double or c_int); append to it."""
+        """A new block of columns ``names`` holding ``ctype`` values (c_double or c_int); append to it.
+
+        Parameters
+        ----------
+        names : list of str
+            Its columns, in the order of a sample's values.
+        ctype : type
+            c_double or c_int (any other is read as c_int).
+
+        Returns
+        -------
+        bytearray
+            The block: ``+=`` one sample's ctypes array of len(names) values.
+        """
         buf = bytearray()
         self._blocks.append((list(names), ctype, buf))
         return buf
 
     @property
     def on_disk(self) -> bool:
-        """Whether part of the recording has been written to disk."""
+        """Whether part of the recording has been written to disk.
+
+        Returns
+        -------
+        bool
+        """
         return self._folder is not None
 
     def maybe_spill(self) -> None:
@@ -57,7 +75,13 @@ class Recorder:
 
     def columns(self) -> dict[str, np.ndarray]:
         """Every column as float64, in block order, over the samples every block has (on disk: mapped, not
-        read)."""
+        read).
+
+        Returns
+        -------
+        dict of str to np.ndarray
+            Name -> one float64 value per sample (the fewest samples any block has).
+        """
         if self._folder is not None:
             self._spill()
         arrays = []
