@@ -41,19 +41,17 @@ _isfinite, _floor = math.isfinite, math.floor
 _step = nmtf.step
 
 _IN, _OUT, _PAR = Causality.input, Causality.output, Causality.parameter
+_CALC = Causality.calculatedParameter
 _CONT, _DISC, _FIXED = Variability.continuous, Variability.discrete, Variability.fixed
 _MODEL = ("model.payload_mass", "model.payload_offset")
 _MODEL_DRIVE = ("model.friction.viscous", "model.friction.coulomb", "model.armature")
 _FIRST_PLAN = ("q", "qd", "q_target", "qd_target", "lambda", "sample_period", "u_min", "u_max", *_MODEL, "law",
                "plan_starts", "input_delay", *_MODEL_DRIVE)
-_GAIN_RULE = ("all twelve gains 0 at exitInitializationMode (their start values, set or not): derived by the "
-              "gain rule pi_design.design_pi (the fastest decentralised sampled triple-pole bandwidths whose "
-              "coupled loop, sampled at sample_period with input_delay, has gain margins 2 and phase margins "
-              "30 deg, stays stable with no payload and the full load, and fits the hand-off box within u_max, "
-              "b_p shrunk where needed) and written here and into b_p; if any gain is not 0, every gain is "
-              "used as it is")
-_BOX_RULE = ("0 (the start value): sized at exitInitializationMode by the box rule pi_design.hand_off_box from "
-             "sample_period and the arm at q_target, and written here; > 0: as given")
+_GAIN_RULE = "all twelve 0 (their start values): the gain rule's, in {name}_used (docs/fmus.md)"
+_BOX_RULE = "0 (the start value): the box rule's, in {name}_used (docs/fmus.md)"
+# what the gain rule and the box rule depend on (InitialUnknowns of the *_used calculated parameters)
+_RULE_INPUTS = ("q_target", "sample_period", "u_min", "u_max", "b_p", "b_v", "kp", "ki_p", "ki_v", "kd",
+                "model.payload_mass", "model.payload_offset", "input_delay")
 
 
 def _non_negative(_slave: object, _j: int, value: float) -> str | None:
@@ -98,8 +96,15 @@ def _at_least_one(_slave: object, _j: int, value: int) -> str | None:
 
 
 def _gain(name: str, unit: str, what: str) -> Variable:
-    return Variable(name, _PAR, _FIXED, f"PI stage {what} gain of joint {{j}}, >= 0; {_GAIN_RULE}", unit=unit,
-                    size=3, attr=f"_{name}", start=[0.0, 0.0, 0.0], min=0.0)
+    return Variable(name, _PAR, _FIXED, f"PI stage {what} gain of joint {{j}}, >= 0; {_GAIN_RULE.format(name=name)}",
+                    unit=unit, size=3, attr=f"_{name}", start=[0.0, 0.0, 0.0], min=0.0)
+
+
+def _used(name: str, unit: str, what: str, display_unit: str | None = None) -> Variable:
+    """The value of ``name`` the controller runs with: as set, or the rule's (a calculated parameter)."""
+    return Variable(f"{name}_used", _CALC, _FIXED, f"the {what} of joint {{j}} in use: {name} as set, or the "
+                    "rule's where it was left at 0; set at exitInitializationMode", unit=unit,
+                    display_unit=display_unit, size=3, attr=f"_{name}_used", initial_depends_on=_RULE_INPUTS)
 
 
 def _model_drive(name: str, unit: str, what: str) -> Variable:
@@ -187,16 +192,21 @@ VARIABLES = (
     Variable("u_max", _PAR, _FIXED, f"upper torque bound of joint {{j}} used by the law, > 0 and <= {TORQUE_LIMIT:g}",
              unit="N.m", size=3, attr="_u_max", start=list(PARAMS.u_max), max=TORQUE_LIMIT, check=_above_zero),
     Variable("b_p", _PAR, _FIXED, "hand-off box of joint {j}: PI once |q - q_target| < b_p (and the velocity "
-             f"test); {_BOX_RULE}; where the gain rule derives the gains it may shrink b_p (logged) and writes it "
-             "here", unit="rad", display_unit="deg", size=3, attr="_b_p", start=[0.0] * 3, min=0.0,
-             check=_non_negative),
+             f"test); {_BOX_RULE.format(name='b_p')}", unit="rad", display_unit="deg", size=3, attr="_b_p",
+             start=[0.0] * 3, min=0.0, check=_non_negative),
     Variable("b_v", _PAR, _FIXED, "hand-off box of joint {j}: PI once |qd - qd_target| < b_v (and the angle "
-             f"test); {_BOX_RULE}", unit="rad/s", display_unit="deg/s", size=3, attr="_b_v", start=[0.0] * 3,
-             min=0.0, check=_non_negative),
+             f"test); {_BOX_RULE.format(name='b_v')}", unit="rad/s", display_unit="deg/s", size=3, attr="_b_v",
+             start=[0.0] * 3, min=0.0, check=_non_negative),
     _gain("kp", "N.m/rad", "proportional (position error)"),
     _gain("ki_p", "N.m/(rad.s)", "integral (position error)"),
     _gain("ki_v", "N.m/rad", "integral (velocity error)"),
     _gain("kd", "N.m.s/rad", "derivative (velocity error)"),
+    _used("b_p", "rad", "hand-off box in angle", "deg"),
+    _used("b_v", "rad/s", "hand-off box in speed", "deg/s"),
+    _used("kp", "N.m/rad", "proportional gain"),
+    _used("ki_p", "N.m/(rad.s)", "integral gain (position error)"),
+    _used("ki_v", "N.m/rad", "integral gain (velocity error)"),
+    _used("kd", "N.m.s/rad", "derivative gain"),
     Variable("model.payload_mass", _PAR, _FIXED, "payload the controller's arm model assumes on the forearm "
              "axis z3", unit="kg", attr="_payload_mass", start=0.0, min=0.0, max=PARAMS.payload_mass_max,
              on_set=lambda s: s.payload_changed()),
@@ -257,7 +267,8 @@ class NmtfController(TableSlave):
     variables = VARIABLES
     shipped_modules = ("puma_plant", "nmtf_controller", "nmtf_fmi")
     state_attributes = ("_q", "_qd", "_q_target", "_qd_target", "_lam", "_eta", "_sample_period", "_u_min",
-                        "_u_max", "_b_p", "_b_v", "_kp", "_ki_p", "_ki_v", "_kd", "_payload_mass",
+                        "_u_max", "_b_p", "_b_v", "_kp", "_ki_p", "_ki_v", "_kd", "_b_p_used", "_b_v_used",
+                        "_kp_used", "_ki_p_used", "_ki_v_used", "_kd_used", "_payload_mass",
                         "_payload_offset", "_end_game", "_sync", "_sync_every", "_variant", "_law", "_replan_period",
                         "_plan_max_iter", "_plan_starts", "_input_delay", "_estimate_payload",
                         "_model_friction_viscous", "_model_friction_coulomb", "_model_armature",
@@ -273,6 +284,8 @@ class NmtfController(TableSlave):
         self._lam = self._eta = self._sample_period = math.nan
         self._u_min, self._u_max, self._b_p, self._b_v = list(nan3), list(nan3), list(nan3), list(nan3)
         self._kp, self._ki_p, self._ki_v, self._kd = list(nan3), list(nan3), list(nan3), list(nan3)
+        self._b_p_used, self._b_v_used = [0.0] * 3, [0.0] * 3  # what runs: set at exitInitializationMode
+        self._kp_used, self._ki_p_used, self._ki_v_used, self._kd_used = [0.0] * 3, [0.0] * 3, [0.0] * 3, [0.0] * 3
         self._payload_mass = self._payload_offset = math.nan
         self._end_game = self._sync = True
         self._sync_every = 0
@@ -332,8 +345,9 @@ class NmtfController(TableSlave):
         if gains is None:
             return  # refused: every doStep says why
         self._cfg = nmtf.ControllerConfig(
-            q_target=_vec(self._q_target), u_min=_vec(self._u_min), u_max=_vec(self._u_max), b_p=_vec(self._b_p),
-            b_v=_vec(self._b_v), gains=gains, qd_target=_vec(self._qd_target), lam=self._lam, eta=self._eta,
+            q_target=_vec(self._q_target), u_min=_vec(self._u_min), u_max=_vec(self._u_max),
+            b_p=_vec(self._b_p_used), b_v=_vec(self._b_v_used), gains=gains, qd_target=_vec(self._qd_target),
+            lam=self._lam, eta=self._eta,
             sample_period=self._sample_period, sync=bool(self._sync), sync_every=int(self._sync_every),
             variant=VARIANTS[self._variant], end_game=bool(self._end_game))
         self._p_final = nmtf.final_params(model, self._cfg)
@@ -542,46 +556,49 @@ class NmtfController(TableSlave):
     # ---- helpers ---------------------------------------------------------------------------------------------
 
     def _size_box(self) -> None:
-        """b_p[j], b_v[j] left at 0: the box rule's, written back (and logged)."""
+        """b_p_used, b_v_used: b_p[j], b_v[j] as set, or (left at 0) the box rule's (logged)."""
+        self._b_p_used, self._b_v_used = list(self._b_p), list(self._b_v)
         if all(v > 0.0 for v in (*self._b_p, *self._b_v)):
             return
         arm = PARAMS.with_payload(self._payload_mass, self._payload_offset)
         rule = pi_design.hand_off_box(arm, _vec(self._q_target), self._sample_period,
                                       pi_design.torque_bound(self._u_min, self._u_max))
-        for name, values, sized in (("b_p", self._b_p, rule[0]), ("b_v", self._b_v, rule[1])):
+        for name, values, sized in (("b_p", self._b_p_used, rule[0]), ("b_v", self._b_v_used, rule[1])):
             for j in range(3):
                 if values[j] == 0.0:
                     values[j] = sized[j]
-                    self.log(f"{fmi_name(name, j)} = {sized[j]!r} (the box rule at sample_period = "
+                    self.log(f"{fmi_name(name + '_used', j)} = {sized[j]!r} (the box rule at sample_period = "
                              f"{self._sample_period!r} s)", Fmi2Status.ok)
 
     def _gains(self) -> pi.PIGains | None:
-        """The gains as they are, or (all twelve 0: their start values) the gain rule's, written into kp..kd and
-        b_p; None (and refused) if the rule finds no design. Setting every gain to its start value is setting none
-        (FMI 2.0: a start value is the default)."""
+        """The gains as set, or (all twelve 0: their start values) the gain rule's, into kp_used .. kd_used (and
+        the box it fits into b_p_used); None (and refused) if the rule finds no design. Setting every gain to its
+        start value is setting none (FMI 2.0: a start value is the default); the parameters keep what was set."""
         if any(v != 0.0 for v in (*self._kp, *self._ki_p, *self._ki_v, *self._kd)):
-            return pi.PIGains(_vec(self._kp), _vec(self._ki_p), _vec(self._ki_v), _vec(self._kd))
-        arm = PARAMS.with_payload(self._payload_mass, self._payload_offset)
-        coupling = COUPLINGS[self._input_delay]
-        try:
-            d = pi_design.design_pi(arm, _vec(self._q_target), self._sample_period, coupling, _vec(self._b_p),
-                                    _vec(self._b_v), pi_design.torque_bound(self._u_min, self._u_max))
-            problem = None if d.ok else d.verdict()
-        except BaseException as exc:  # anything unexpected (an interrupt too) is reported the same way
-            problem = f"{exc} ({type(exc).__name__})"
-        if problem is not None:
-            self.reject("PI gains", f"no PI gain was set and the gain rule found none: {problem}; every doStep is "
-                        "refused. Set kp, ki_p, ki_v and kd explicitly, or use a shorter sample_period or another "
-                        "q_target, after fmi2Reset")
-            return None
-        gains = d.gains
-        self._kp, self._ki_p, self._ki_v, self._kd = (list(gains.kp), list(gains.ki_p), list(gains.ki_v),
-                                                      list(gains.kd))
-        for j in range(3):
-            if d.b_p[j] < self._b_p[j]:
-                self.log(f"the gain rule shrank {fmi_name('b_p', j)} from {self._b_p[j]!r} to {d.b_p[j]!r} rad so "
-                         "the PI does not saturate in the hand-off box", Fmi2Status.ok)
-        self._b_p = list(d.b_p)
+            gains = pi.PIGains(_vec(self._kp), _vec(self._ki_p), _vec(self._ki_v), _vec(self._kd))
+        else:
+            arm = PARAMS.with_payload(self._payload_mass, self._payload_offset)
+            coupling = COUPLINGS[self._input_delay]
+            try:
+                d = pi_design.design_pi(arm, _vec(self._q_target), self._sample_period, coupling,
+                                        _vec(self._b_p_used), _vec(self._b_v_used),
+                                        pi_design.torque_bound(self._u_min, self._u_max))
+                problem = None if d.ok else d.verdict()
+            except BaseException as exc:  # anything unexpected (an interrupt too) is reported the same way
+                problem = f"{exc} ({type(exc).__name__})"
+            if problem is not None:
+                self.reject("PI gains", f"no PI gain was set and the gain rule found none: {problem}; every doStep "
+                            "is refused. Set kp, ki_p, ki_v and kd explicitly, or use a shorter sample_period or "
+                            "another q_target, after fmi2Reset")
+                return None
+            gains = d.gains
+            for j in range(3):
+                if d.b_p[j] < self._b_p_used[j]:
+                    self.log(f"the gain rule shrank {fmi_name('b_p_used', j)} from {self._b_p_used[j]!r} to "
+                             f"{d.b_p[j]!r} rad so the PI does not saturate in the hand-off box", Fmi2Status.ok)
+            self._b_p_used = list(d.b_p)
+        self._kp_used, self._ki_p_used, self._ki_v_used, self._kd_used = (
+            list(gains.kp), list(gains.ki_p), list(gains.ki_v), list(gains.kd))
         return gains
 
     def _refuse_measurement(self, t: float) -> bool:

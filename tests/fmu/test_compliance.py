@@ -411,6 +411,25 @@ def _start(h: FmuHarness, key: str, params: Mapping[str, Any] | None = None) -> 
     return h
 
 
+def test_after_initialisation_every_parameter_reads_back_what_was_set(case: Case) -> None:
+    """Issue 31: a derived value goes into a calculatedParameter, never into a parameter the host set (or left at
+    its start value, as here): a host or an SSP tool that caches parameters must never show a stale value."""
+    params = [v for v in case.md.modelVariables if v.causality == "parameter"]
+    h = _start(case.make(), case.key)
+    get = {"Real": h.fmu.getReal, "Integer": h.fmu.getInteger, "Boolean": h.fmu.getBoolean}
+    start = {"Real": float, "Integer": int, "Boolean": lambda text: text == "true"}
+    got = {v.name: get[v.type]([v.valueReference])[0] for v in params}
+    assert got == {v.name: start[v.type](v.start) for v in params}
+    derived = [v for v in case.md.modelVariables if v.causality == "calculatedParameter"]
+    assert all(math.isfinite(float(x)) for x in _read(h, derived))
+    if case.key == "controller":  # the gains and the box in use, derived by the rules from the start values 0
+        assert {v.name.split("[")[0] for v in derived} == {f"{n}_used" for n in ("kp", "ki_p", "ki_v", "kd",
+                                                                                    "b_p", "b_v")}
+        used = dict(zip((v.name for v in derived), h.fmu.getReal([v.valueReference for v in derived]), strict=True))
+        assert all(used[f"{n}[{j}]"] > 0 for n in ("kp_used", "ki_p_used", "kd_used", "b_p_used", "b_v_used")
+                   for j in (1, 2, 3))  # (the rule's ki_v is 0)
+
+
 def test_lifecycle_terminate_reset_rerun_is_bit_identical(case: Case) -> None:
     h = _start(case.make(), case.key)
     first, first_log = _drive(h, case.key, 150), list(h.messages)

@@ -51,6 +51,7 @@ U, MODE, LAM, SYNC_OK = names("u"), names("mode"), names("lambda_j"), names("syn
 REAL_OUT = [*U, *LAM, "T_sync"]
 INT_OUT = [*MODE, "samples"]
 GAINS = names("kp") + names("ki_p") + names("ki_v") + names("kd")
+USED_GAINS = names("kp_used") + names("ki_p_used") + names("ki_v_used") + names("kd_used")
 Row = tuple  # (u1, u2, u3, lambda_1..3, T_sync, mode1..3, samples, sync_ok1..3)
 
 
@@ -148,6 +149,12 @@ EXPECTED = {  # name: (type, causality, variability, initial, unit)
     **_rows("ki_p", ("Real", "parameter", "fixed", "exact", "N.m/(rad.s)")),
     **_rows("ki_v", ("Real", "parameter", "fixed", "exact", "N.m/rad")),
     **_rows("kd", ("Real", "parameter", "fixed", "exact", "N.m.s/rad")),
+    **_rows("b_p_used", ("Real", "calculatedParameter", "fixed", "calculated", "rad")),
+    **_rows("b_v_used", ("Real", "calculatedParameter", "fixed", "calculated", "rad/s")),
+    **_rows("kp_used", ("Real", "calculatedParameter", "fixed", "calculated", "N.m/rad")),
+    **_rows("ki_p_used", ("Real", "calculatedParameter", "fixed", "calculated", "N.m/(rad.s)")),
+    **_rows("ki_v_used", ("Real", "calculatedParameter", "fixed", "calculated", "N.m/rad")),
+    **_rows("kd_used", ("Real", "calculatedParameter", "fixed", "calculated", "N.m.s/rad")),
     "model.payload_mass": ("Real", "parameter", "fixed", "exact", "kg"),
     "model.payload_offset": ("Real", "parameter", "fixed", "exact", "m"),
     **_rows("model.friction.viscous", ("Real", "parameter", "fixed", "exact", "N.m.s/rad")),
@@ -186,7 +193,10 @@ def test_every_real_has_a_defined_unit_and_every_variable_a_description(controll
         assert v.type != "Real" or v.unit in units, v.name
         assert v.description, v.name
     gain = next(v for v in controller_md.modelVariables if v.name == "kp[2]")
-    assert "pi_design.design_pi" in gain.description and "gain margins 2" in gain.description
+    assert "kp_used" in gain.description and "docs/fmus.md" in gain.description  # short, the rule in the docs:
+    docs = (Path(__file__).resolve().parents[2] / "docs" / "fmus.md").read_text()
+    assert "pi_design.design_pi" in docs and "gain margins of 2" in docs
+    assert max(len(v.description) for v in controller_md.modelVariables) < 400  # no 600-character copies
 
 
 def test_parameter_start_values(controller_md) -> None:
@@ -214,7 +224,12 @@ def test_no_output_depends_directly_on_an_input(controller_md) -> None:
 
 def test_initial_unknowns(controller_md) -> None:
     deps = {u.variable.name: sorted(d.name for d in u.dependencies) for u in controller_md.initialUnknowns}
-    assert set(deps) == {v.name for v in controller_md.modelVariables if v.causality == "output"}
+    assert set(deps) == {v.name for v in controller_md.modelVariables
+                         if v.causality in ("output", "calculatedParameter")}
+    rules = sorted([*names("q_target"), "sample_period", *names("u_min"), *names("u_max"), *names("b_p"),
+                    *names("b_v"), *GAINS, "model.payload_mass", "model.payload_offset", "input_delay"])
+    for name in [*USED_GAINS, *names("b_p_used"), *names("b_v_used")]:  # issue 31: derived values, and from what
+        assert deps.pop(name) == rules, name
     for name in U:
         assert deps.pop(name) == sorted([*names("q"), "model.payload_mass", "model.payload_offset"])
     first_plan = sorted([*names("q"), *names("qd"), *names("q_target"), *names("qd_target"), "lambda",
@@ -249,7 +264,7 @@ def test_outputs_before_the_first_sample(make_controller: Make) -> None:
 def test_case_ii_closed_loop_equals_run_inprocess_bit_for_bit(make_controller: Make) -> None:
     ctrl = started(make_controller)
     derived = pi_design.design_pi(P, QF_II, H).gains
-    assert ctrl.get(GAINS) == [*derived.kp, *derived.ki_p, *derived.ki_v, *derived.kd]
+    assert ctrl.get(USED_GAINS) == [*derived.kp, *derived.ki_p, *derived.ki_v, *derived.kd]
     rec = reference(config(), X0_II, 401)  # 0.4 s
     rows, _ = closed_loop(ctrl, X0_II, 401)
     assert torques(rows) == [tuple(u) for u in rec.u.tolist()]
@@ -370,7 +385,7 @@ def test_fmu_state_and_serialized_state_replay_bit_identically(make_controller: 
     other = started(make_controller, {"lambda": 50.0, "q_target[1]": 0.3, "kp[1]": 1.0}, x0=(*Q0_I, 0, 0, 0))
     other.fmu.setFMUstate(other.fmu.deSerializeFMUstate(blob))
     derived = pi_design.design_pi(P, QF_II, H).gains
-    assert other.get(["lambda", "q_target[1]", "kp[1]"]) == [100.0, QF_II[0], derived.kp[0]]
+    assert other.get(["lambda", "q_target[1]", "kp_used[1]"]) == [100.0, QF_II[0], derived.kp[0]]
     other.messages.clear()
     assert closed_loop(other, x, 300 - checkpoint, k0=checkpoint)[0] == first
     assert other.messages == first_log
@@ -413,10 +428,11 @@ def test_standalone_default_gains_converge_from_inside_the_hand_off_box(make_con
     x0 = (QF_II[0] + 0.8 * d.b_p[0], QF_II[1] - 0.8 * d.b_p[1], QF_II[2] + 0.8 * d.b_p[2], 0.0, 0.0, 0.0)  # at rest
     ctrl = started(make_controller, x0=x0)  # q_target and sample_period only: box and gains are the rules'
     derived = d.gains
-    assert ctrl.get(GAINS) == [*derived.kp, *derived.ki_p, *derived.ki_v, *derived.kd]
-    assert ctrl.get(names("b_p")) == list(d.b_p) and ctrl.get(names("b_v")) == list(d.b_v)  # written back, and said
-    assert any(m.startswith("b_v[3] = ") and "box rule" in m for m in ctrl.logged(OK))
-    assert any("the gain rule shrank b_p[1]" in m for m in ctrl.logged(OK))
+    assert ctrl.get(USED_GAINS) == [*derived.kp, *derived.ki_p, *derived.ki_v, *derived.kd]
+    assert ctrl.get(names("b_p_used")) == list(d.b_p) and ctrl.get(names("b_v_used")) == list(d.b_v)  # and said:
+    assert any(m.startswith("b_v_used[3] = ") and "box rule" in m for m in ctrl.logged(OK))
+    assert any("the gain rule shrank b_p_used[1]" in m for m in ctrl.logged(OK))
+    assert ctrl.get([*GAINS, *names("b_p"), *names("b_v")]) == [0.0] * 18  # the parameters keep what was set
     rows, x = closed_loop(ctrl, x0, 1000)
     assert modes(rows)[0] == (1, 1, 1)  # PI from the first sample
     assert torques(rows) == [tuple(u) for u in reference(config(QF_II), x0, 1000).u.tolist()]
@@ -427,11 +443,12 @@ def test_standalone_default_gains_converge_from_inside_the_hand_off_box(make_con
 @pytest.mark.parametrize("dt", [1e-3, 2e-3, 5e-3, 1e-2, 2e-2])  # Table VI's sample periods
 def test_a_host_that_sets_only_target_and_sample_period_comes_to_rest(make_controller: Make, dt: float) -> None:
     """Case II through the FMU with nothing set but q_target (its start value) and sample_period: the box rule's
-    box and the gain rule's gains are written back, every joint hands off at once, and the arm comes to rest."""
+    box and the gain rule's gains are in use (b_p_used ..), every joint hands off at once, and the arm comes to
+    rest."""
     ctrl = started(make_controller, {"sample_period": dt})
     _rule_p, rule_v = pi_design.hand_off_box(P, QF_II, dt)
     d = pi_design.design_pi(P, QF_II, dt)
-    assert ctrl.get(names("b_v")) == list(rule_v) and ctrl.get(names("b_p")) == list(d.b_p)
+    assert ctrl.get(names("b_v_used")) == list(rule_v) and ctrl.get(names("b_p_used")) == list(d.b_p)
     rows, x = closed_loop(ctrl, X0_II, round((0.5 if dt <= 5e-3 else 1.0) / dt), h=dt)
     first = next(i for i, m in enumerate(modes(rows)) if m != (0, 0, 0))
     assert modes(rows)[first] == (1, 1, 1)  # together
