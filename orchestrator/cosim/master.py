@@ -19,21 +19,17 @@ Nothing here prints; the FMUs' log messages go to the ``orchestrator.fmu`` logge
 
 from __future__ import annotations
 
-import contextlib
-import logging
 import math
 import signal
 import threading
 import time
 from collections.abc import Mapping
-from ctypes import CFUNCTYPE, byref, c_double, c_int, c_size_t, c_uint, c_void_p, cast, sizeof
+from ctypes import c_double, c_int
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
-from fmpy.logging import addLoggerProxy
 from nmtf_controller.choices import COUPLINGS
 from puma_plant import time_grid
 from puma_plant.actuator import NO_PULSE, NO_TORQUE, TorquePulse
@@ -41,12 +37,8 @@ from puma_plant.actuator import NO_PULSE, NO_TORQUE, TorquePulse
 from ..metrics import is_rest
 from . import INITIAL_INPUTS
 from .fmu_cache import FmuCache, default_cache
+from .instance import STATUS, FmuInstance, Port, initialise, stepper
 from .recorder import CHECK_EVERY, Recorder
-
-LOG = logging.getLogger("orchestrator.fmu")
-_LEVELS = {0: logging.INFO, 1: logging.WARNING, 2: logging.WARNING, 3: logging.ERROR, 4: logging.CRITICAL}
-STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
-_RAW = CFUNCTYPE(c_int)  # a C function returning fmi2Status, arguments as given
 
 PLANT_OUT = [f"q[{j}]" for j in (1, 2, 3)] + [f"qd[{j}]" for j in (1, 2, 3)]
 U = [f"u[{j}]" for j in (1, 2, 3)]
@@ -63,10 +55,6 @@ CTRL_MORE_INT = ["samples"]
 MORE_COLUMNS = [*PLANT_MORE, *CTRL_MORE_BOOL, *CTRL_MORE_INT]
 CTRL_FINAL_REAL = ["plan_T", "plan_J", "payload_estimate", "replan_wall_max"]  # read once, at the end of a run (NMTF+)
 CTRL_FINAL_INT = ["replans", "replans_missed", "replans_surprised", "bridged_samples", "replans_late"]
-
-
-class CoSimError(RuntimeError):
-    """An FMU refused a call: names the FMU, the simulation time and the FMU's own logged reason."""
 
 
 class Interrupted(KeyboardInterrupt):
@@ -90,123 +78,9 @@ def preload(fmus: Mapping[str, Path], cache: FmuCache) -> None:
         Where they are unpacked and kept loaded.
     """
     for label, path in fmus.items():
-        f = _Fmu(label, Path(path), cache)
+        f = FmuInstance(label, Path(path), cache)
         f.open()
         f.close()
-
-
-class _Fmu:
-    """One FMU instance of a run: its library from the cache, its value references and its log."""
-
-    def __init__(self, label: str, path: Path, cache: FmuCache, peers: dict[str, _Fmu] | None = None):
-        self.label, self.path, self.cache = label, path, cache
-        self.messages: list[tuple[int, str]] = []
-        # fmpy's logger proxy is one per process: the last instance to register it gets every FMU's messages,
-        # so each message goes to the instance it names (the instance name is the label)
-        self.peers = peers if peers is not None else {}
-        self.peers[label] = self
-        self.unpacked = cache.unpacked(path)
-        self._callbacks = fmi2CallbackFunctions()  # must outlive the instance
-        self._callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
-        self._callbacks.allocateMemory = defaultCallbacks.allocateMemory
-        self._callbacks.freeMemory = defaultCallbacks.freeMemory
-        self.fmu: FMU2Slave | None = None
-
-    def open(self) -> None:
-        """Instantiate the FMU (or take back an idle instance), fmpy's logger proxy calling this run's log."""
-        addLoggerProxy(byref(self._callbacks))  # fmpy's proxy now calls this run's _log, whatever callbacks an
-        # instance reused from an earlier run was instantiated with
-        self.fmu = self.cache.instance(self.unpacked, self.label, self._callbacks)
-
-    def raw(self, name: str):
-        """``name`` from the FMU's library as a bare C function returning int: the hot loop passes ctypes objects
-        of the right types itself, which skips a conversion of every argument on every call (public ctypes: a
-        prototype called on the function's address).
-
-        Parameters
-        ----------
-        name : str
-            An FMI function, e.g. "fmi2DoStep".
-
-        Returns
-        -------
-        ctypes function
-            Returning the int fmi2Status.
-        """
-        return _RAW(cast(getattr(self.fmu.dll, name), c_void_p).value)
-
-    def _log(self, _env, name: bytes, status: int, _category, message: bytes) -> None:
-        text = message.decode("utf-8", "replace")
-        target = self.peers.get(name.decode("utf-8", "replace") if name else "", self)
-        target.messages.append((status, text))
-        LOG.log(_LEVELS.get(status, logging.ERROR), "%s: %s", target.label, text)
-
-    def refs(self, names: list[str]) -> list[int]:
-        """The value references of ``names``.
-
-        Parameters
-        ----------
-        names : list of str
-            Variable names.
-
-        Returns
-        -------
-        list of int
-
-        Raises
-        ------
-        CoSimError
-            A name the FMU does not have.
-        """
-        vr = self.unpacked.vr
-        missing = [n for n in names if n not in vr]
-        if missing:
-            raise CoSimError(f"{self.label} ({self.path.name}) has no variable {', '.join(missing)}")
-        return [vr[n] for n in names]
-
-    def set_values(self, values: Mapping[str, float | int | bool]) -> None:
-        """Set parameters by name, batched per type.
-
-        Parameters
-        ----------
-        values : Mapping of str to float, int or bool
-            Name -> value, in the variables' units.
-
-        Raises
-        ------
-        CoSimError
-            A name the FMU does not have.
-        FMICallException
-            The FMU refused a value (fmpy: status Discard or worse).
-        """
-        by_type: dict[str, tuple[list[int], list]] = {}
-        for name, value in values.items():
-            kind = self.unpacked.types.get(name)
-            if kind is None:
-                raise CoSimError(f"{self.label} ({self.path.name}) has no variable {name}")
-            refs, vals = by_type.setdefault(kind, ([], []))
-            refs.append(self.unpacked.vr[name])
-            vals.append(value)
-        for kind, (refs, vals) in by_type.items():
-            setter = {"Real": self.fmu.setReal, "Integer": self.fmu.setInteger, "Boolean": self.fmu.setBoolean}[kind]
-            setter(refs, vals)
-
-    def reason(self) -> str:
-        """The last message the FMU logged with status Discard or worse.
-
-        Returns
-        -------
-        str
-            "no message logged" where there is none.
-        """
-        errors = [m for s, m in self.messages if s >= 2]
-        return errors[-1] if errors else "no message logged"
-
-    def close(self) -> None:
-        """Terminate the instance (a refusal ignored) and give it back to the cache."""
-        with contextlib.suppress(FMICallException):
-            self.fmu.terminate()
-        self.cache.release(self.fmu, self.unpacked, self.label)
 
 
 @dataclass(frozen=True)
@@ -266,93 +140,6 @@ class Recording:
         return np.column_stack([self.columns[f"{base}[{j}]"] for j in (1, 2, 3)])
 
 
-class _Port:
-    """Raw fmi2 calls on preallocated ctypes buffers: the hot loop's get/set, batched per FMU.
-
-    fmpy's list API allocates ctypes arrays and logs on every call; here value references and buffers are
-    made once, the library's functions are called without argument conversion, and the status is checked
-    inline.
-    """
-
-    def __init__(self, f: _Fmu, names: list[str], kind: str = "Real"):
-        refs = f.refs(names)
-        self.names, self.n, self.kind = list(names), c_size_t(len(refs)), kind
-        self.ctype = c_double if kind == "Real" else c_int  # fmi2Integer and fmi2Boolean are C ints
-        self.vr = (c_uint * len(refs))(*refs)
-        self.values = (self.ctype * len(refs))()
-        self.c = c_void_p(f.fmu.component)
-        self._get, self._set = f.raw(f"fmi2Get{kind}"), f.raw(f"fmi2Set{kind}")
-
-    def view(self, names: list[str]):
-        """The values of ``names`` (consecutive in this port) as a ctypes array sharing this port's buffer.
-
-        Parameters
-        ----------
-        names : list of str
-            Consecutive names of this port.
-
-        Returns
-        -------
-        ctypes array
-            Of this port's type, len(names) long.
-
-        Raises
-        ------
-        ValueError
-            ``names`` not consecutive in this port.
-        """
-        i = self.names.index(names[0])
-        if self.names[i:i + len(names)] != list(names):
-            raise ValueError(f"{names} are not consecutive in {self.names}")
-        return (self.ctype * len(names)).from_buffer(self.values, i * sizeof(self.ctype))
-
-    def get(self):
-        """Read the port's values into its buffer (one fmi2Get call).
-
-        Returns
-        -------
-        ctypes array
-            The buffer itself, overwritten by the next get.
-
-        Raises
-        ------
-        FMICallException
-            Status Discard or worse.
-        """
-        status = self._get(self.c, self.vr, self.n, self.values)
-        if status > 1:
-            raise FMICallException(f"fmi2Get{self.kind}", status)
-        return self.values
-
-    def set(self, values) -> None:
-        """Write ``values`` to the port's variables (one fmi2Set call).
-
-        Parameters
-        ----------
-        values : ctypes array
-            Of the port's type, one per name, in its order.
-
-        Raises
-        ------
-        FMICallException
-            Status Discard or worse.
-        """
-        status = self._set(self.c, self.vr, self.n, values)
-        if status > 1:
-            raise FMICallException(f"fmi2Set{self.kind}", status)
-
-
-def _stepper(f: _Fmu):
-    do_step, c = f.raw("fmi2DoStep"), c_void_p(f.fmu.component)
-
-    def step(t: float, h: float) -> None:
-        status = do_step(c, c_double(t), c_double(h), 1)
-        if status > 1:
-            raise FMICallException("fmi2DoStep", status)
-
-    return step
-
-
 def run(setup: CoSimSetup, cache: FmuCache | None = None) -> Recording:
     """Run the closed loop of two FMUs.
 
@@ -389,9 +176,9 @@ def run(setup: CoSimSetup, cache: FmuCache | None = None) -> Recording:
     cache = cache or default_cache()
     h = setup.sample_period
     n = time_grid.samples(setup.end_time, h)
-    peers: dict[str, _Fmu] = {}
-    plant = _Fmu("plant", Path(setup.plant_fmu), cache, peers)
-    ctrl = _Fmu("controller", Path(setup.controller_fmu), cache, peers)
+    peers: dict[str, FmuInstance] = {}
+    plant = FmuInstance("plant", Path(setup.plant_fmu), cache, peers)
+    ctrl = FmuInstance("controller", Path(setup.controller_fmu), cache, peers)
     recorder = Recorder()  # the recorded blocks, in the order of COLUMNS (and MORE_COLUMNS)
     rec_y, rec_u = recorder.block(PLANT_OUT, c_double), recorder.block(U, c_double)
     rec_mode, rec_tail = recorder.block(CTRL_OUT_INT, c_int), recorder.block(SYNC_OUT, c_double)
@@ -399,27 +186,27 @@ def run(setup: CoSimSetup, cache: FmuCache | None = None) -> Recording:
         rec_more = [recorder.block(PLANT_MORE, c_double), recorder.block(CTRL_MORE_BOOL, c_int),
                     recorder.block(CTRL_MORE_INT, c_int)]
     error, setup_time, interrupted = None, math.nan, False
-    opened: list[_Fmu] = []
+    opened: list[FmuInstance] = []
     current, t = plant, 0.0  # the FMU being called and the time, for the error message
     try:
         for f in (plant, ctrl):
             current = f
             f.open()
             opened.append(f)
-        y, u_in = _Port(plant, PLANT_OUT), _Port(plant, U)
-        c_in, c_out = _Port(ctrl, PLANT_OUT), _Port(ctrl, CTRL_OUT_REAL)
-        c_mode = _Port(ctrl, CTRL_OUT_INT, "Integer")
+        y, u_in = Port(plant, PLANT_OUT), Port(plant, U)
+        c_in, c_out = Port(ctrl, PLANT_OUT), Port(ctrl, CTRL_OUT_REAL)
+        c_mode = Port(ctrl, CTRL_OUT_INT, "Integer")
         more = _more_ports(plant, ctrl) if setup.record_all else None
         pulse = setup.disturbance
-        ext = _Port(plant, TAU_EXT) if pulse.joint else None
+        ext = Port(plant, TAU_EXT) if pulse.joint else None
         ext_now = NO_TORQUE
-        plant_step, ctrl_step = _stepper(plant), _stepper(ctrl)
+        plant_step, ctrl_step = stepper(plant), stepper(ctrl)
         # initialise the plant first, then the controller with the plant's initial outputs as its inputs
         current = plant
-        _initialise(plant, setup.plant_params)
+        initialise(plant, setup.plant_params)
         current = ctrl
         start_inputs = {} if setup.initial_inputs == "start-values" else dict(zip(PLANT_OUT, y.get(), strict=True))
-        _initialise(ctrl, {**start_inputs, **setup.controller_params})
+        initialise(ctrl, {**start_inputs, **setup.controller_params})
         u_view, tail = c_out.view(U), c_out.view(SYNC_OUT)
         held = (c_double * 3)(*c_out.get()[:3])  # jacobi: what the plant holds over the first sample
         gauss_seidel, sub, m = setup.coupling == "gauss-seidel", h / setup.plant_steps, setup.plant_steps
@@ -507,7 +294,7 @@ class _SigintWatch:
             self._previous = None
 
 
-def _final_outputs(ctrl: _Fmu) -> dict[str, float]:
+def _final_outputs(ctrl: FmuInstance) -> dict[str, float]:
     """The controller's run summary outputs (plan_T, replans, ...), once after the loop; {} for a controller
     FMU that has none (built before NMTF+)."""
     if not all(name in ctrl.unpacked.vr for name in (*CTRL_FINAL_REAL, *CTRL_FINAL_INT)):
@@ -517,16 +304,8 @@ def _final_outputs(ctrl: _Fmu) -> dict[str, float]:
     return {**reals, **{k: float(v) for k, v in ints.items()}}
 
 
-def _more_ports(plant: _Fmu, ctrl: _Fmu) -> tuple[_Port, _Port, _Port]:
-    return (_Port(plant, PLANT_MORE), _Port(ctrl, CTRL_MORE_BOOL, "Boolean"), _Port(ctrl, CTRL_MORE_INT, "Integer"))
-
-
-def _initialise(f: _Fmu, params: Mapping[str, float | int | bool]) -> None:
-    f.fmu.setupExperiment(startTime=0.0)
-    f.fmu.enterInitializationMode()
-    if params:
-        f.set_values(params)
-    f.fmu.exitInitializationMode()
+def _more_ports(plant: FmuInstance, ctrl: FmuInstance) -> tuple[Port, Port, Port]:
+    return (Port(plant, PLANT_MORE), Port(ctrl, CTRL_MORE_BOOL, "Boolean"), Port(ctrl, CTRL_MORE_INT, "Integer"))
 
 
 def _rest_test(q_target: tuple[float, float, float]):

@@ -11,7 +11,7 @@ from nmtf_controller import nmtf
 from puma_plant.params import load_puma600
 
 from orchestrator import scenario
-from orchestrator.cosim import master
+from orchestrator.cosim import instance, master
 from orchestrator.cosim.inprocess import run_inprocess
 from orchestrator.runner import run_scenario, setup_for
 
@@ -129,7 +129,7 @@ class _FakeFmu:
 def test_a_port_takes_fmi2ok_and_fmi2warning_as_done_and_worse_as_failure(status, fails) -> None:
     """fmi2Warning means the call was carried out (FMI 2.0, 2.1.3): a master that gave up on it would stop a run
     another tool finishes; fmi2Discard, Error and Fatal are failures."""
-    port = master._Port(_FakeFmu(status), ["a", "b"])
+    port = instance.Port(_FakeFmu(status), ["a", "b"])
     for call in (port.get, lambda: port.set(port.values)):
         if fails:
             with pytest.raises(master.FMICallException):
@@ -146,7 +146,7 @@ def test_a_setup_made_by_hand_records_the_loop_only_and_names_the_last_error(fmu
     own = master.CoSimSetup(full.plant_fmu, full.controller_fmu, full.plant_params, full.controller_params,
                             full.sample_period, 0.01)
     assert list(master.run(own).columns) == master.COLUMNS
-    f = object.__new__(master._Fmu)
+    f = object.__new__(instance.FmuInstance)
     f.messages = [(3, "first"), (0, "fine"), (3, "last"), (1, "a warning")]
     assert f.reason() == "last"
     f.messages = [(0, "fine")]
@@ -156,7 +156,7 @@ def test_a_setup_made_by_hand_records_the_loop_only_and_names_the_last_error(fmu
 def test_fmu_messages_are_logged_at_the_level_of_their_status(caplog):
     import logging
 
-    f = object.__new__(master._Fmu)
+    f = object.__new__(instance.FmuInstance)
     f.label, f.messages, f.peers = "plant", [], {}
     with caplog.at_level(logging.DEBUG, logger="orchestrator.fmu"):
         for status in range(5):
