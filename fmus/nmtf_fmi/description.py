@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from xml.etree.ElementTree import Element, SubElement
 
-from .units import unit_definitions
+from .units import type_definitions, type_name, unit_definitions
 from .variables import Causality, Initial, Scalar, Variable
 
 # fmiModelDescription children in schema order (FMI 2.0, fmi2ModelDescription.xsd)
@@ -33,6 +33,15 @@ def complete_model_description(root: Element, scalars: Sequence[Scalar],
     table = {s.row.name: s.row for s in scalars}
     index = _annotate_variables(root, by_name, starts or {})
     insert_in_schema_order(root, unit_definitions({s.row.unit for s in scalars if s.row.unit}))
+    typed = {(s.row.unit, s.row.display_unit) for s in scalars if s.row.type == "Real" and s.row.unit}
+    types = type_definitions(typed)
+    if types is not None:
+        insert_in_schema_order(root, types)
+        for sv in root.find("ModelVariables"):
+            s = by_name[sv.get("name")]
+            declared = type_name(s.row.unit, s.row.display_unit, typed) if s.row.type == "Real" else None
+            if declared is not None:
+                sv[0].set("declaredType", declared)
     old = root.find("ModelStructure")
     if old is not None:
         root.remove(old)

@@ -206,6 +206,23 @@ def test_every_unit_is_defined_once_with_its_si_base_and_display_units(case: Cas
     assert used == set(units), f"units defined but never used: {set(units) - used}"
 
 
+def test_every_physical_real_declares_its_quantity_through_a_type_definition(case: Case) -> None:
+    """Issue 31: TypeDefinitions with quantities, as the Reference FMUs have: each Real in a physical unit names a
+    SimpleType (``declaredType``) of that quantity, unit and display unit, and every type is used."""
+    types = {t.get("name"): t.find("Real") for t in case.root.find("TypeDefinitions")}
+    used = set()
+    for _, sv, typed in variables(case.root):
+        if typed.tag != "Real" or typed.get("unit") == "1":
+            assert typed.get("declaredType") is None, sv.get("name")
+            continue
+        declared = types[typed.get("declaredType")]
+        used.add(typed.get("declaredType"))
+        assert declared.get("quantity"), sv.get("name")
+        assert (declared.get("unit"), declared.get("displayUnit")) == (typed.get("unit"), typed.get("displayUnit"))
+    assert used == set(types)
+    assert {"Angle", "Torque", "Time"} <= {t.get("quantity") for t in types.values()}
+
+
 # FMI 2.0 section 2.2.9, variableNamingConvention = "structured" (no der(): co-simulation only)
 _B_NAME = r"(?:[A-Za-z_][A-Za-z0-9_]*|'(?:[^'\\]|\\['\"?\\abfnrtv])+')"
 _STRUCTURED = re.compile(rf"{_B_NAME}(?:\[\d+(?:,\d+)*\])?(?:\.{_B_NAME}(?:\[\d+(?:,\d+)*\])?)*")
