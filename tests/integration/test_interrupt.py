@@ -78,10 +78,15 @@ def test_nmtf_run_stops_on_ctrl_c_within_a_second_with_status_130(fmus: dict[str
     long.write_text('name = "long"\ndescription = "a long hold"\n[move]\nq0_deg = [45.0, -30.0, 150.0]\n'
                     'q_target_deg = [0.0, -60.0, 210.0]\n[run]\nend_time = 300.0\n')
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "run", str(long), "--out", str(out),
-                             "--fmus", str(fmus["plant"].parent)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, start_new_session=True, preexec_fn=_as_in_a_terminal)
-    time.sleep(4.0)  # well inside the 300 s simulation
+    command = [sys.executable, "-m", "orchestrator.cli", "run", str(long), "--out", str(out), "--fmus",
+               str(fmus["plant"].parent)]
+    started = time.perf_counter()  # how long this machine, as loaded now, takes to start a run and finish a tiny one
+    subprocess.run([*command[:4], f"{long}", "--set", "run.end_time=0.01", "--out", str(tmp_path / "tiny"),
+                    *command[-2:]], check=True, capture_output=True, timeout=120)
+    startup = time.perf_counter() - started
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True, preexec_fn=_as_in_a_terminal)
+    time.sleep(startup + 3.0)  # inside the 300 s simulation (tens of seconds of wall time), past its start
     sent = time.perf_counter()
     os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C reaches the whole process group
     _, err = proc.communicate(timeout=30)
