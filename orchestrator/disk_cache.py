@@ -28,24 +28,36 @@ def folder(kind: str) -> Path:
 OURS = ("orchestrator", "nmtf_controller", "puma_plant", "nmtf_fmi")  # the packages whose code a digest follows
 
 
+def source_of(module: str) -> Path | None:
+    """The source file of ``module`` (a package's ``__init__.py``), found without importing anything; None where
+    the dotted name is no module of ours (``package.module.name``: a name inside a module)."""
+    parts = module.split(".")
+    if parts[0] not in OURS:
+        return None
+    spec = importlib.util.find_spec(parts[0])  # a top-level name: located, not imported
+    if spec is None or not spec.submodule_search_locations:
+        return None
+    path = Path(next(iter(spec.submodule_search_locations))).joinpath(*parts[1:])
+    candidates = [path / "__init__.py"] if len(parts) == 1 else [path.with_suffix(".py"), path / "__init__.py"]
+    return next((c for c in candidates if c.is_file()), None)
+
+
 def import_closure(roots: Sequence[str]) -> list[str]:
     """The modules of ours that ``roots`` import, directly or not, read from the sources (every import statement,
-    those inside functions too, and the packages above each module: their ``__init__`` runs first), sorted."""
-    seen: set[str] = set()
+    those inside functions too, and the packages above each module: their ``__init__`` runs first), sorted.
+    Nothing is imported to find them."""
+    seen: dict[str, Path] = {}
     todo = list(roots)
     while todo:
         name = todo.pop()
         if name in seen:
             continue
-        try:
-            spec = importlib.util.find_spec(name)
-        except ModuleNotFoundError:  # ``from package.module import name``: the name is no module
-            spec = None
-        if spec is None or not spec.origin or not spec.origin.endswith(".py"):
+        path = source_of(name)
+        if path is None:
             continue
-        seen.add(name)
-        package = name if spec.submodule_search_locations else name.rpartition(".")[0]
-        for node in ast.walk(ast.parse(Path(spec.origin).read_bytes())):
+        seen[name] = path
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        for node in ast.walk(ast.parse(path.read_bytes())):
             if isinstance(node, ast.Import):
                 found = [a.name for a in node.names]
             elif isinstance(node, ast.ImportFrom):
@@ -56,8 +68,7 @@ def import_closure(roots: Sequence[str]) -> list[str]:
                 continue
             for module in found:
                 parts = module.split(".")
-                if parts[0] in OURS:
-                    todo += [".".join(parts[:i]) for i in range(1, len(parts) + 1)]
+                todo += [".".join(parts[:i]) for i in range(1, len(parts) + 1)]
     return sorted(seen)
 
 
@@ -69,7 +80,8 @@ def code_digest(roots: tuple[str, ...], dists: tuple[str, ...] = ()) -> str:
     h = hashlib.sha256()
     folders: set[Path] = set()
     for module in import_closure(roots):
-        path = Path(importlib.util.find_spec(module).origin)  # type: ignore[arg-type,union-attr]
+        path = source_of(module)
+        assert path is not None  # import_closure names only modules with a source
         folders.add(path.parent)
         h.update(f"{module}\0".encode())
         h.update(path.read_bytes())
