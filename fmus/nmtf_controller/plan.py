@@ -10,11 +10,17 @@ problem.
 
 Everything that changes between solves is a parameter of the one compiled problem: the arm model's 16 lumped
 constants (so a payload, believed or estimated, never means a new compile), lambda, x0, q_f and the bounds.
-The problem's functions are generated as C and compiled once per machine (about 30 s with ``cc -O1``) into a
-cache keyed by a digest of this module, the dynamics, the CasADi version and the platform; ``nmtf build-fmus``
-ships the library in the FMU so that a user's machine with the same CasADi version needs no compiler (another
-version or platform looks for, or compiles, its own). Without a library and a compiler the
-uncompiled problem is used (the same solutions within the solver's tolerance, several times slower).
+The problem's functions are generated as C and compiled once per machine (20-45 s with ``cc -O1``) into a
+cache keyed by a digest of what the generated code depends on: this module, the dynamics, N and the platform.
+Not CasADi's version: the library calls nothing of CasADi's (its only imports are libm's and libc's), and CasADi
+loads it through the C API of its generated code (``nlp_n_in``, ``nlp_sparsity_in``, ``nlp_work``, ...), which
+CasADi 3.6.6 (the first PyPI wheel with fatrop), 3.7.0, 3.7.2 and 3.8.2 write and read alike: a library generated
+by any, loaded by any, gives the same plans bit for bit as the loader's own (``benchmarks/casadi_abi.py``). NMTF+
+takes CasADi from 3.7 on (:data:`MIN_CASADI`). ``nmtf build-fmus`` ships the library in the FMU, so a user's machine
+needs no compiler whatever CasADi it has. Each library is checked when it is found (:func:`check_library`: that
+API, and the problem's sizes) and when CasADi loads it (:class:`Solver`); one that fails is refused with the
+reason, never loaded blind. Without a library and a compiler the uncompiled problem is used (the same solutions
+within the solver's tolerance, several times slower).
 
 A model that knows a real arm's drives (``PlusConfig.model_drive``: viscous and Coulomb friction, motor inertia)
 is planned by a second problem, the same transcription on ``puma_plant.drive.smooth_rk4_step`` (the rigid-link code
@@ -25,12 +31,14 @@ as its last parameters; it has its own library (``nmtf_plus_drive_*.so``), so th
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import functools
 import hashlib
-import importlib.metadata
+import itertools
 import math
 import os
 import platform
+import shlex
 import shutil
 import subprocess
 import sys
@@ -51,12 +59,23 @@ T_BOUNDS = (1e-2, 5.0)  # s: the durations a plan may have
 MODEL_FIELDS = tuple(f.name for f in fields(dynamics.ArmModel))
 COMPILED_DIR = Path(__file__).with_name("_compiled")  # where build-fmus puts the library it ships
 CACHE_ENV = "PUMA_NMTF_CACHE"  # overrides the per-machine cache folder
+MIN_CASADI = (3, 7)  # PyPI's casadi has fatrop from 3.6.6 on, but 3.6.6 and 3.6.7's writes nlp_hess_l.casadi into the
+# working folder whenever a solver is made, and fails in a read-only one (a sandboxed host's)
+FUNCTIONS = ("nlp", "nlp_f", "nlp_g", "nlp_grad", "nlp_grad_f", "nlp_hess_l", "nlp_jac_g")  # what a library holds:
+# the oracle and the functions fatrop asks of it (the same list in CasADi 3.6.6 to 3.8.2)
+API = ("", "_n_in", "_n_out", "_name_in", "_name_out", "_sparsity_in", "_sparsity_out", "_work", "_incref",
+       "_decref", "_checkout", "_release")  # each function's entry points in CasADi's generated C
 
 Vec3 = tuple[float, float, float]
 
 
 class SolverUnavailable(RuntimeError):
     """NMTF+ cannot run here: CasADi (or its fatrop plugin) is missing."""
+
+
+class LibraryRefused(RuntimeError):
+    """A compiled problem that this CasADi cannot load, or whose functions are not this problem's (the message
+    says which and why); the uncompiled problem runs instead."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -179,7 +198,7 @@ class Plan:
 
 
 def casadi_module():
-    """CasADi with its fatrop plugin, or SolverUnavailable naming what is missing.
+    """CasADi (:data:`MIN_CASADI` or newer) with its fatrop plugin, or SolverUnavailable naming what is missing.
 
     Returns
     -------
@@ -189,16 +208,34 @@ def casadi_module():
     Raises
     ------
     SolverUnavailable
-        CasADi cannot be imported, or it has no fatrop plugin.
+        CasADi cannot be imported, is older than :data:`MIN_CASADI`, or has no fatrop plugin.
     """
     try:
         import casadi  # here, not at the top: the paper's law runs without it, and it takes 0.3 s to import
     except ImportError as exc:
         raise SolverUnavailable("NMTF+ (law = 1) needs the Python package 'casadi' (pip install casadi) in the "
                                 f"host's Python: {exc}") from exc
+    if _release(casadi.__version__) < MIN_CASADI:
+        raise SolverUnavailable(f"NMTF+ (law = 1) needs casadi >= {'.'.join(map(str, MIN_CASADI))} in the host's "
+                                f"Python; this one is casadi {casadi.__version__}, "
+                                + ("whose fatrop writes nlp_hess_l.casadi into the working folder at each solver's "
+                                   "construction, and fails where that folder cannot be written"
+                                   if casadi.has_nlpsol("fatrop") else "which has no fatrop solver plugin"))
     if not casadi.has_nlpsol("fatrop"):
-        raise SolverUnavailable("NMTF+ (law = 1) needs CasADi's fatrop solver plugin (casadi >= 3.6)")
+        raise SolverUnavailable(f"NMTF+ (law = 1) needs CasADi's fatrop solver plugin, which this casadi "
+                                f"{casadi.__version__} lacks")
     return casadi
+
+
+def _release(version: str) -> tuple[int, ...]:
+    """``"3.7.2"`` -> (3, 7, 2); the leading numbers of a version string."""
+    parts = []
+    for part in version.split("."):
+        digits = "".join(itertools.takewhile(str.isdigit, part))
+        if not digits:
+            break
+        parts.append(int(digits))
+    return tuple(parts)
 
 
 def model_vector(model: dynamics.ArmModel) -> list[float]:
@@ -281,19 +318,15 @@ def _nlp(drive: bool = False):
 
 @functools.cache
 def _digest(drive: bool = False) -> str:
-    """Of the code the compiled problem comes from (fixed for a process: its modules are imported once); casadi's
-    version is read from its metadata, so finding a compiled problem does not import casadi (90 ms)."""
-    try:
-        version = importlib.metadata.version("casadi")
-    except importlib.metadata.PackageNotFoundError:
-        casadi_module()  # raises SolverUnavailable, with the reason
-        raise
+    """Of what the compiled problem's code depends on (fixed for a process: its modules are imported once): the
+    problem's source, N and the platform. Not CasADi's version (the module's docstring says why), and finding a
+    compiled problem imports no casadi (90 ms)."""
     h = hashlib.sha256()
     for module in (sys.modules[__name__], dynamics):
         h.update(Path(module.__file__).read_bytes())
     if drive:
         h.update(Path(dynamics.__file__).with_name("drive.py").read_bytes())
-    h.update(f"{version} N={N} {sys.platform} {platform.machine()}".encode())
+    h.update(f"N={N} {sys.platform} {platform.machine()}".encode())
     return h.hexdigest()[:16]
 
 
@@ -308,12 +341,7 @@ def library_name(drive: bool = False) -> str:
     Returns
     -------
     str
-        ``nmtf_plus_[drive_]<digest>.so``.
-
-    Raises
-    ------
-    SolverUnavailable
-        CasADi is not installed (the library's name holds its version).
+        ``nmtf_plus_[drive_]<digest>.so``: the same for every CasADi version.
     """
     return f"nmtf_plus_{'drive_' if drive else ''}{_digest(drive)}.so"
 
@@ -336,7 +364,8 @@ def cache_dir() -> Path:
 
 def compile_library(dest: Path, drive: bool = False) -> Path:
     """Generate the problem's C code (``drive``: the variant with friction and armature) and compile it into
-    ``dest`` (atomically), with its manifest (size and SHA-256, :func:`verified`); needs a C compiler.
+    ``dest`` (atomically), with its manifest (size and SHA-256, :func:`verified`, and the CasADi version that
+    generated it, :func:`built_with`); needs a C compiler.
 
     Parameters
     ----------
@@ -363,7 +392,7 @@ def compile_library(dest: Path, drive: bool = False) -> Path:
 
     compiler = c_compiler()
     if compiler is None:
-        raise SolverUnavailable("no C compiler (cc or gcc, or $CC) to compile the NMTF+ problem")
+        raise SolverUnavailable(_no_compiler())
     nlp, n_g = _nlp(drive)
     solver = ca.nlpsol("gen", "fatrop", nlp, _options(n_g, 1))
     code = ca.CodeGenerator("nlp.c")
@@ -374,24 +403,40 @@ def compile_library(dest: Path, drive: bool = False) -> Path:
     with tempfile.TemporaryDirectory(dir=dest.parent) as tmp:
         source = Path(code.generate(f"{tmp}{os.sep}"))
         out = Path(tmp) / dest.name
-        subprocess.run([compiler, "-O1", "-fPIC", "-shared", str(source), "-o", str(out), "-lm"], check=True,
-                       capture_output=True)
+        try:
+            subprocess.run([*shlex.split(compiler), "-O1", "-fPIC", "-shared", str(source), "-o", str(out), "-lm"],
+                           check=True, capture_output=True)
+        except FileNotFoundError as exc:  # the compiler went away since c_compiler() found it
+            raise SolverUnavailable(f"the C compiler {compiler!r} cannot be run: {exc.strerror or exc}") from exc
         manifest = Path(tmp) / manifest_of(dest).name
-        manifest.write_text(_fingerprint(out) + "\n", encoding="utf-8")
+        manifest.write_text(f"{_fingerprint(out)}\ncasadi {ca.__version__}\n", encoding="utf-8")
         os.replace(out, dest)
         os.replace(manifest, manifest_of(dest))
     return dest
 
 
 def c_compiler() -> str | None:
-    """``$CC``, else ``cc`` or ``gcc`` on PATH, else None.
+    """``$CC`` where its program is found, else ``cc`` or ``gcc`` on PATH, else None (a ``$CC`` that names no
+    program found is no compiler: it is not tried).
 
     Returns
     -------
     str or None
-        The compiler's command.
+        The compiler's command (``$CC`` as set, which may hold options).
     """
-    return os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    cc = os.environ.get("CC", "").strip()
+    if cc:
+        try:
+            program = shlex.split(cc)[0]
+        except (ValueError, IndexError):
+            return None
+        return cc if shutil.which(program) else None
+    return shutil.which("cc") or shutil.which("gcc")
+
+
+def _no_compiler() -> str:
+    cc = os.environ.get("CC", "").strip()
+    return "no C compiler (cc or gcc on PATH, or $CC)" + (f": $CC = {cc!r} is not found" if cc else "")
 
 
 def manifest_of(library: Path) -> Path:
@@ -416,8 +461,9 @@ def _fingerprint(path: Path) -> str:
 
 
 def verified(library: Path) -> bool:
-    """The library is whole: its size and SHA-256 are those recorded when it was compiled. A truncated or
-    overwritten library must never be loaded (dlopen of a truncated one dies of SIGBUS) nor shipped.
+    """The library is whole: its size and SHA-256 are those recorded when it was compiled (the manifest's first
+    line). A truncated or overwritten library must never be loaded (dlopen of a truncated one dies of SIGBUS) nor
+    shipped.
 
     Parameters
     ----------
@@ -430,15 +476,102 @@ def verified(library: Path) -> bool:
         False also where the library or its manifest cannot be read.
     """
     try:
-        return manifest_of(library).read_text(encoding="utf-8").strip() == _fingerprint(library)
+        lines = manifest_of(library).read_text(encoding="utf-8").splitlines()
+        return bool(lines) and lines[0].strip() == _fingerprint(library)
     except OSError:
         return False
 
 
+def built_with(library: Path) -> str | None:
+    """The CasADi version that generated the library's code, as its manifest records it.
+
+    Parameters
+    ----------
+    library : Path
+        The compiled library.
+
+    Returns
+    -------
+    str or None
+        For example ``"3.8.2"``; None where the manifest names none (written before it did) or cannot be read.
+    """
+    try:
+        lines = manifest_of(library).read_text(encoding="utf-8").splitlines()
+    except OSError:
+        return None
+    return next((line.split()[1] for line in lines[1:] if line.startswith("casadi ") and len(line.split()) == 2),
+                None)
+
+
+def check_library(library: Path, drive: bool = False) -> str:
+    """Why a verified library is not this problem's as CasADi's generated C presents it, or "" where it is: every
+    function of :data:`FUNCTIONS` with the entry points of :data:`API`, ``casadi_int`` and ``casadi_real`` of the
+    width CasADi's wheels read (8 bytes; the library says so where it can, from CasADi 3.7's code on), and ``nlp``
+    taking (x, p) and giving (f, g) of this problem's sizes. Read with ctypes, without CasADi, and unloaded again:
+    a library that fails is refused with this reason instead of being handed to CasADi, which would read its
+    sparsity patterns at the wrong width or solve another problem.
+
+    Parameters
+    ----------
+    library : Path
+        A verified library (:func:`verified`: it is never one that a dlopen would crash on).
+    drive : bool
+        The variant with the drive's friction and armature, else the rigid arm's.
+
+    Returns
+    -------
+    str
+        "" where the library fits, else why not, in words for a log.
+    """
+    try:
+        lib = ctypes.CDLL(str(library))
+    except OSError as exc:
+        return f"it cannot be loaded: {exc}"
+    try:
+        return _check_loaded(lib, drive)
+    finally:
+        with contextlib.suppress(Exception):
+            import _ctypes  # POSIX: dlclose (CasADi dlopens the file again for itself)
+
+            _ctypes.dlclose(lib._handle)
+
+
+def _check_loaded(lib: ctypes.CDLL, drive: bool) -> str:
+    missing = [f + suffix for f in FUNCTIONS for suffix in API if not hasattr(lib, f + suffix)]
+    if missing:
+        return (f"it lacks {', '.join(missing[:3])}{' and more' if len(missing) > 3 else ''} of CasADi's generated-"
+                "code API")
+    for what, size in (("int", ctypes.sizeof(ctypes.c_longlong)), ("real", ctypes.sizeof(ctypes.c_double))):
+        if hasattr(lib, f"nlp_casadi_{what}_size"):
+            width = getattr(lib, f"nlp_casadi_{what}_size")
+            width.restype, width.argtypes = ctypes.c_int, []
+            if width() != size:
+                return f"its casadi_{what} is {width()} bytes wide, CasADi's wheels read {size}"
+    ci = ctypes.c_longlong
+    want = {"in": (("x", 13 * N + 7), ("p", n_param(drive))), "out": (("f", 1), ("g", 7 * N + 12))}
+    for io, args in want.items():
+        count, name, sparsity = (getattr(lib, f"nlp_{what}_{io}") for what in ("n", "name", "sparsity"))
+        count.restype, count.argtypes = ci, []
+        name.restype, name.argtypes = ctypes.c_char_p, [ci]
+        sparsity.restype, sparsity.argtypes = ctypes.POINTER(ci), [ci]
+        n = count()
+        if n != len(args):
+            return f"its nlp has {n} {io}puts, this problem {len(args)}"
+        for i, (label, rows) in enumerate(args):
+            got = (name(i) or b"").decode(errors="replace")
+            sp = sparsity(i)
+            shape = (sp[0], sp[1]) if sp else None
+            if got != label or shape != (rows, 1):
+                return (f"its nlp's {io}put {i} is {got!r} of shape {shape}, this problem's {label!r} of shape "
+                        f"{(rows, 1)}")
+    return ""
+
+
 def locate_library(compile_missing: bool = True, drive: bool = False) -> tuple[Path | None, str]:
-    """The compiled problem (``drive``: its variant with friction and armature), verified: shipped beside this
-    module, else in the machine's cache (compiled there if missing, or rebuilt if it fails its check); else None
-    and why, in words for a log.
+    """The compiled problem (``drive``: its variant with friction and armature), verified and checked
+    (:func:`verified`, :func:`check_library`): shipped beside this module, else in the machine's cache (compiled
+    there if missing, or rebuilt if it fails either check); else None and why, in words for a log. The shipped
+    library serves whatever CasADi is installed (its name holds no CasADi version).
 
     Parameters
     ----------
@@ -453,26 +586,30 @@ def locate_library(compile_missing: bool = True, drive: bool = False) -> tuple[P
         The verified library, or None.
     why : str
         Why there is none ("" where there is one).
-
-    Raises
-    ------
-    SolverUnavailable
-        CasADi is not installed (the library's name holds its version).
     """
     name = library_name(drive)
     shipped, cached = COMPILED_DIR / name, cache_dir() / name
-    why = f"no compiled problem {name} is shipped or cached in {cache_dir()}"
+    reasons = []
     if shipped.is_file():
-        if verified(shipped):
-            return shipped, ""
-        why = f"the shipped {shipped} fails its size and digest check"
+        if not verified(shipped):
+            reasons.append(f"the shipped {shipped} fails its size and digest check")
+        else:
+            refused = check_library(shipped, drive)
+            if not refused:
+                return shipped, ""
+            reasons.append(f"the shipped {shipped} is refused: {refused}")
     if cached.is_file():
-        if verified(cached):
-            return cached, ""
-        why = f"the cached {cached} failed its size and digest check (removed)"
+        if not verified(cached):
+            reasons.append(f"the cached {cached} failed its size and digest check (removed)")
+        else:
+            refused = check_library(cached, drive)
+            if not refused:
+                return cached, ""
+            reasons.append(f"the cached {cached} was refused: {refused} (removed)")
         for stale in (cached, manifest_of(cached)):  # never loaded: a damaged file would crash the process
             with contextlib.suppress(OSError):
                 stale.unlink()
+    why = "; ".join(reasons) or f"no compiled problem {name} is shipped or cached in {cache_dir()}"
     if not compile_missing:
         return None, why
     try:
@@ -482,7 +619,9 @@ def locate_library(compile_missing: bool = True, drive: bool = False) -> tuple[P
     except OSError as exc:
         return None, f"{why}, and it cannot be compiled into {cache_dir()}: {exc.strerror or exc}"
     except subprocess.CalledProcessError as exc:
-        return None, f"{why}, and compiling it failed: {(exc.stderr or b'').decode(errors='replace')[-300:]}"
+        said = (exc.stderr or b"").decode(errors="replace").strip()[-300:]
+        return None, f"{why}, and compiling it failed: " + (
+            said or f"{exc.cmd[0]} exited with status {exc.returncode} and said nothing")
 
 
 def find_library(compile_missing: bool = True, drive: bool = False) -> Path | None:
@@ -499,11 +638,6 @@ def find_library(compile_missing: bool = True, drive: bool = False) -> Path | No
     -------
     Path or None
         The verified library, or None.
-
-    Raises
-    ------
-    SolverUnavailable
-        CasADi is not installed (the library's name holds its version).
     """
     return locate_library(compile_missing, drive)[0]
 
@@ -525,15 +659,29 @@ def _options(n_g: int, max_iter: int, cold: bool = False) -> dict:
 
 class Solver:
     """One NMTF+ problem solver with an iteration cap (the compiled library where there is one); ``cold``: tuned
-    for starts far from the solution (the first plan), else for warm starts (re-plans)."""
+    for starts far from the solution (the first plan), else for warm starts (re-plans).
+
+    Raises LibraryRefused where CasADi cannot load the library, or the solver it makes of it does not take this
+    problem's sizes (the message names the library, the CasADi that generated it and this one)."""
 
     def __init__(self, max_iter: int, library: Path | None, cold: bool = False, drive: bool = False) -> None:
         ca = casadi_module()
         n_g = 7 * N + 6 + 6
         self.compiled = library is not None
+        self.library = library
         self.drive = drive  # the variant with friction and armature: solve() takes their values
         if library is not None:
-            self._solver = ca.nlpsol("nmtf_plus", "fatrop", str(library), _options(n_g, max_iter, cold))
+            origin = f"generated by CasADi {built_with(library) or '(version not recorded)'}"
+            try:
+                self._solver = ca.nlpsol("nmtf_plus", "fatrop", str(library), _options(n_g, max_iter, cold))
+            except RuntimeError as exc:
+                lines = [line for line in str(exc).splitlines() if line.strip()]
+                raise LibraryRefused(f"CasADi {ca.__version__} cannot load the compiled problem {library} "
+                                     f"({origin}): {lines[-1] if lines else exc}") from exc
+            sizes = (self._solver.size_in("x0"), self._solver.size_in("p"), self._solver.size_out("g"))
+            if sizes != ((13 * N + 7, 1), (n_param(drive), 1), (n_g, 1)):
+                raise LibraryRefused(f"the compiled problem {library} ({origin}) has x, p, g of shapes {sizes}, "
+                                     f"not this problem's")
         else:
             nlp, n_g = _nlp(drive)
             self._solver = ca.nlpsol("nmtf_plus", "fatrop", nlp, dict(_options(n_g, max_iter, cold), expand=True))

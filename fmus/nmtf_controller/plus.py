@@ -301,7 +301,8 @@ def replan_samples(replan_period: float, sample_period: float, input_delay: int 
 
 def make_context(cfg: ControllerConfig, pcfg: PlusConfig, arm: Puma600) -> PlusContext:
     """Solvers from the compiled problem (compiled on this machine once if it is not shipped): the rigid arm's, or
-    where the model knows a drive's friction or armature, that variant's.
+    where the model knows a drive's friction or armature, that variant's; the uncompiled problem where there is
+    none or this CasADi refuses it (``missing`` says why).
 
     Parameters
     ----------
@@ -326,9 +327,17 @@ def make_context(cfg: ControllerConfig, pcfg: PlusConfig, arm: Puma600) -> PlusC
     """
     drive = not pcfg.model_drive.rigid
     lib, why = nlp.locate_library(drive=drive)
-    return PlusContext(cfg, pcfg, arm, _solver(pcfg.first_max_iter, lib, True, drive=drive),
-                       _solver(pcfg.max_iter, lib, False, drive=drive),
-                       _solver(pcfg.first_max_iter, lib, True, "rescue", drive), why)
+    try:
+        solvers = _solvers(pcfg, lib, drive)
+    except nlp.LibraryRefused as exc:  # this CasADi cannot load it: the uncompiled problem, and why
+        lib, why = None, str(exc)
+        solvers = _solvers(pcfg, lib, drive)
+    return PlusContext(cfg, pcfg, arm, *solvers, why)
+
+
+def _solvers(pcfg: PlusConfig, lib, drive: bool) -> tuple[nlp.Solver, nlp.Solver, nlp.Solver]:
+    return (_solver(pcfg.first_max_iter, lib, True, drive=drive), _solver(pcfg.max_iter, lib, False, drive=drive),
+            _solver(pcfg.first_max_iter, lib, True, "rescue", drive))
 
 
 _SOLVERS: dict[tuple[int, bool, str, str, bool], nlp.Solver] = {}  # per process: loading a library takes ~20 ms

@@ -149,8 +149,8 @@ def build_digest(spec: FmuSpec) -> str:
                        native_loader.unavailable() or "")).encode())
     if spec.ships_nmtf_plus and importlib.util.find_spec("casadi") is not None:
         libs = [plan.find_library(compile_missing=False, drive=drive) for drive in (False, True)]
-        h.update(f"casadi {importlib.metadata.version('casadi')} {[lib.name if lib else 'none' for lib in libs]}"
-                 .encode())
+        h.update(repr([(lib.name, plan.manifest_of(lib).read_text(encoding="utf-8")) if lib else "none"
+                       for lib in libs]).encode())  # what is shipped (not the CasADi here: any one loads it)
     return h.hexdigest()
 
 
@@ -235,26 +235,23 @@ def _stage_nmtf_plus(package: Path) -> None:
     """Put NMTF+'s compiled problems (``nmtf_controller.plan``: the rigid arm's, and the variant whose model knows a
     drive's friction and armature) into the staged package's ``_compiled/``.
 
-    They are compiled here once per machine and cached; without CasADi (silently) or a C compiler (with a warning)
-    the FMU ships without them, and a host compiles one on first use of law = 1 (or runs the uncompiled problem),
-    which the FMU logs.
+    They are compiled here once per machine and cached, and serve a host with any CasADi (``plan``'s docstring says
+    why); without CasADi (silently) or a C compiler (with a warning) the FMU ships without them, and a host
+    compiles one on first use of law = 1 (or runs the uncompiled problem), which the FMU logs.
     """
     if importlib.util.find_spec("casadi") is None:
         return  # no NMTF+ here (nothing to say to a user of the paper's law); a host with casadi compiles it
 
     for drive in (False, True):
         what = "NMTF+'s problem" + (" with a drive's friction and armature" if drive else "")
-        try:
-            lib = plan.find_library(compile_missing=False, drive=drive)
-            if lib is None:
-                logging.getLogger(__name__).warning("compiling %s for this machine, once (20-30 s; cached in %s)",
-                                                    what, plan.cache_dir())
-                lib = plan.find_library(drive=drive)
-        except plan.SolverUnavailable as exc:
-            logging.getLogger(__name__).warning("NmtfController.fmu ships no compiled %s: %s", what, exc)
-            return
+        lib, why = plan.locate_library(compile_missing=False, drive=drive)
         if lib is None:
-            logging.getLogger(__name__).warning("NmtfController.fmu ships no compiled %s: no C compiler", what)
+            if plan.c_compiler() is not None:  # said only where it will be tried
+                logging.getLogger(__name__).warning("%s; compiling %s for this machine, once (20-45 s; cached in "
+                                                    "%s)", why, what, plan.cache_dir())
+            lib, why = plan.locate_library(drive=drive)
+        if lib is None:
+            logging.getLogger(__name__).warning("NmtfController.fmu ships no compiled %s: %s", what, why)
             return
         target = package / plan.COMPILED_DIR.name
         target.mkdir(exist_ok=True)
