@@ -8,4 +8,5 @@ NMTF, NMTF_PLUS = LAWS
 VARIANTS = ("stated", "paper")  # the FMU's `variant` codes 0 and 1: the law optimal for its cost, or as printed
 COUPLINGS = ("gauss-seidel", "jacobi")  # how a master couples the FMUs; index = the controller's `input_delay`
 MIN_SAMPLE_PERIOD = 1e-5  # s: the shortest sample period (and re-plan period) the controller accepts
+SAMPLE_PERIOD = 1e-3  # s: the default sample period (the paper's 1 ms), of the FMU, the scenario and the law
 

@@ -29,7 +29,7 @@ from puma_plant.params import Drive, load_puma600
 
 import nmtf_controller
 from nmtf_controller import nmtf, pi, pi_design, plan, plus
-from nmtf_controller.choices import COUPLINGS, LAWS, MIN_SAMPLE_PERIOD, NMTF_PLUS, VARIANTS
+from nmtf_controller.choices import COUPLINGS, LAWS, MIN_SAMPLE_PERIOD, NMTF_PLUS, SAMPLE_PERIOD, VARIANTS
 
 PARAMS = load_puma600()
 Q_INPUT, QD_INPUT = 10.0, 1000.0  # rad, rad/s: beyond these a measured input is no measurement of this arm
@@ -186,7 +186,7 @@ VARIABLES = (
              attr="_eta", start=0.5, min=0.0, max=1.0),
     Variable("sample_period", _PAR, _FIXED, "the law updates u only at t = k * sample_period, whatever the "
              f"communication step; >= {MIN_SAMPLE_PERIOD} s, at most {MAX_SAMPLES} samples per doStep", unit="s",
-             attr="_sample_period", start=1e-3, min=MIN_SAMPLE_PERIOD, check=_positive),
+             attr="_sample_period", start=SAMPLE_PERIOD, min=MIN_SAMPLE_PERIOD, check=_positive),
     Variable("u_min", _PAR, _FIXED, f"lower torque bound of joint {{j}} used by the law, < 0 and >= {-TORQUE_LIMIT:g}",
              unit="N.m", size=3, attr="_u_min", start=[-v for v in PARAMS.u_max], min=-TORQUE_LIMIT,
              check=_below_zero),
@@ -262,7 +262,7 @@ class NmtfController(TableSlave):
                    "replan_period")
     version = nmtf_controller.__version__
     license = "MIT"
-    default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=1e-3)
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=SAMPLE_PERIOD)
     optional_requirements = (("casadi>=3.7", "law = 1 (NMTF+)"),)
 
     variables = VARIABLES

@@ -34,6 +34,7 @@ from puma_plant import dynamics
 from puma_plant.params import Puma600
 
 from . import pi_design, switching
+from .choices import SAMPLE_PERIOD
 from .pi import PIGains, pi_output, pi_update
 
 Vec3 = tuple[float, float, float]
@@ -55,7 +56,7 @@ class ControllerConfig:
     qd_target: Vec3 = (0.0, 0.0, 0.0)
     lam: float = 100.0
     eta: float = 0.5
-    sample_period: float = 1e-3
+    sample_period: float = SAMPLE_PERIOD
     sync: bool = True
     sync_every: int = 0  # 0: synchronise once, at the first sample (the paper's practice)
     lambda_min_ratio: float = 1e-3  # lambda_j is never driven below lam * this
@@ -305,7 +306,7 @@ def synchronise(
     return tuple(lambdas), t_sync, tuple(ok)  # type: ignore[return-value]
 
 
-def default_config(arm: Puma600, q_target: Vec3, sample_period: float = 1e-3, coupling: str = "gauss-seidel",
+def default_config(arm: Puma600, q_target: Vec3, sample_period: float = SAMPLE_PERIOD, coupling: str = "gauss-seidel",
                    **settings) -> ControllerConfig:
     """A configuration with the arm's torque bounds and, unless given, the hand-off box of the box rule
     (:func:`.pi_design.hand_off_box`) and the PI gains of the one gain rule (:func:`.pi_design.design_pi`, which

@@ -9,7 +9,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-from nmtf_controller.choices import NMTF
+from nmtf_controller.choices import NMTF, SAMPLE_PERIOD
 from puma_plant.actuator import NO_FAULT, NO_PULSE, ActuatorFault, TorquePulse
 from puma_plant.params import load_puma600
 
@@ -40,7 +40,7 @@ class Move:
 class ControllerSettings:
     lam: float = 100.0  # N m
     eta: float = 0.5
-    sample_period: float = 1e-3  # s
+    sample_period: float = SAMPLE_PERIOD  # s
     sync: bool = True
     sync_every: int = 0
     variant: str = "stated"
