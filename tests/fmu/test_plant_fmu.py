@@ -494,8 +494,11 @@ def test_cli_version(capsys: pytest.CaptureFixture[str]) -> None:
 
 
 def test_build_leaves_no_staging_modules_behind(tmp_path: Path) -> None:
-    path_before, script_before = list(sys.path), sys.modules.get("puma_plant_fmu")
+    path_before, modules_before = list(sys.path), dict(sys.modules)
+    script_before = modules_before.get("puma_plant_fmu")
     build_fmus(tmp_path)
     assert sys.path == path_before and sys.modules.get("puma_plant_fmu") is script_before
-    files = [getattr(m, "__file__", None) for m in list(sys.modules.values())]
+    # what the build imported or replaced (not what an earlier test left: the cross-check fixture's in-process
+    # replay leaves the FMUs' scripts imported from its deleted folder, and only later FMU tests re-import them)
+    files = [getattr(m, "__file__", None) for n, m in list(sys.modules.items()) if modules_before.get(n) is not m]
     assert all(Path(f).exists() for f in files if f), "a module was left imported from the deleted staging folder"
