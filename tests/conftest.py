@@ -51,9 +51,8 @@ TIERS: dict[str, tuple[str, str]] = {
         ("slow", "runs in a Python of its own"),
     "tests/fmu/test_controller_plus_fmu.py::"
     "test_every_nmtf_plus_scenario_key_reaches_the_fmu_and_the_in_process_law_alike": ("slow", "3 NMTF+ moves, 1 s"),
-    "tests/fmu/test_controller_plus_fmu.py::"
-    "test_without_library_or_compiler_the_fmu_says_so_and_runs_the_uncompiled_problem":
-        ("slow", "a Python of its own solves NMTF+ uncompiled, 5 s"),
+    "tests/fmu/test_controller_plus_fmu.py::test_the_fmu_logs_which_compiled_problem_it_solves_or_why_none":
+        ("slow", "each situation a Python of its own, one compiles the problem"),
     "tests/fmu/test_plant_fmu.py::test_cli_builds_a_valid_plant_fmu": ("slow", "builds its own plant FMU"),
     "tests/fmu/test_plant_fmu.py::test_build_leaves_no_staging_modules_behind": ("slow", "builds its own FMUs"),
     "tests/fmu/test_start_values.py::test_every_declared_bound_is_accepted_and_just_outside_it_refused":
