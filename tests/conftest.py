@@ -52,7 +52,7 @@ TIERS: dict[str, tuple[str, str]] = {
     "tests/fmu/test_controller_plus_fmu.py::"
     "test_every_nmtf_plus_scenario_key_reaches_the_fmu_and_the_in_process_law_alike": ("slow", "3 NMTF+ moves, 1 s"),
     "tests/fmu/test_controller_plus_fmu.py::test_the_fmu_logs_which_compiled_problem_it_solves_or_why_none":
-        ("slow", "each situation a Python of its own, one compiles the problem"),
+        ("slow", "each runs in a Python of its own, which may solve NMTF+ uncompiled: up to 7 s"),
     "tests/fmu/test_plant_fmu.py::test_cli_builds_a_valid_plant_fmu": ("slow", "builds its own plant FMU"),
     "tests/fmu/test_plant_fmu.py::test_build_leaves_no_staging_modules_behind": ("slow", "builds its own FMUs"),
     "tests/fmu/test_start_values.py::test_every_declared_bound_is_accepted_and_just_outside_it_refused":
@@ -122,6 +122,9 @@ TIERS: dict[str, tuple[str, str]] = {
     "tests/unit/test_bench_report.py::test_bench_command_on_a_short_move": ("slow", "all of nmtf bench, 45 s"),
     "tests/unit/test_compiled_problem.py::test_a_verified_entry_is_found_and_a_damaged_one_rebuilt":
         ("slow", "compiles NMTF+'s problem, 15 s"),
+    "tests/unit/test_compiled_problem.py::"
+    "test_a_library_casadi_cannot_load_or_of_other_sizes_is_refused_and_the_uncompiled_problem_runs":
+        ("slow", "solves NMTF+ uncompiled, 2.4 s"),
     "tests/unit/test_design.py::test_designed_gains_give_a_stable_sampled_coupled_loop":
         ("slow", "18 designs checked, up to 2 s each"),
     "tests/unit/test_design.py::test_nonlinear_arm_started_in_the_box_comes_to_rest_without_saturating":
