@@ -45,7 +45,8 @@ class FmuCache:
     copy, and a later FMU that ships the same modules is checked against that copy (``nmtf_fmi.shipping``).
     """
 
-    def __init__(self) -> None:
+    def __init__(self, reuse_instances: bool = True) -> None:
+        self.reuse_instances = reuse_instances  # False: every run instantiates afresh and frees (a host that does)
         self._unpacked: dict[tuple, Unpacked] = {}  # the file's path and stat identity -> its copy
         self._idle: dict[tuple[str, str], list[tuple[FMU2Slave, Any]]] = {}  # (unzipdir, instance name) ->
         # instances waiting for the next run, with the callbacks they were instantiated with
@@ -54,7 +55,7 @@ class FmuCache:
 
     def __reduce__(self):
         """A cache travels to another process (a spawned worker) empty: what it holds is this process's."""
-        return (FmuCache, ())
+        return (FmuCache, (self.reuse_instances,))
 
     def unpacked(self, path: Path) -> Unpacked:
         """The FMU at ``path`` unpacked and its model description read (and validated by fmpy), once.
@@ -95,9 +96,9 @@ class FmuCache:
 
     def release(self, fmu: FMU2Slave, u: Unpacked, label: str) -> None:
         """Take back ``fmu`` (terminated or not): kept instantiated for the next run where the FMU allows its
-        library to stay loaded, else freed and its library unloaded."""
+        library to stay loaded (and the cache reuses instances), else freed and its library unloaded."""
         callbacks = self._callbacks.pop(id(fmu), None)
-        if keeps_library(fmu):
+        if self.reuse_instances and keeps_library(fmu):
             self._idle.setdefault((u.unzipdir, label), []).append((fmu, callbacks))
         else:
             fmu.freeInstance()  # and unload the library
