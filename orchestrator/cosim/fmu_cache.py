@@ -80,8 +80,9 @@ class FmuCache:
         """An instantiated FMU2Slave for ``u``: one an earlier run released, reset (``fmi2Reset``), or a new one
         instantiated with ``callbacks`` (fmpy's ``fmi2CallbackFunctions``, kept alive here with the instance).
 
-        Resetting costs nothing that stays: a fresh ``fmi2Instantiate`` leaves about 1 kB behind in pythonfmu's
-        wrapper every time (measured with tracemalloc: 1.1 kB per instantiate-and-free, 11 B per reset)."""
+        Resetting saves an FMU2Slave and a library load per run. (pythonfmu's ``fmi2Instantiate`` leaves about 1 kB
+        behind every time; our native loader avoids that where a host frees and instantiates again: see
+        ``orchestrator/export/loader.c``, ``Core``.)"""
         idle = self._idle.get((u.unzipdir, label))
         if idle:
             fmu, kept = idle.pop()

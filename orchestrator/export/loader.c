@@ -7,6 +7,7 @@
 #include <dlfcn.h>
 #include <errno.h>
 #include <limits.h>
+#include <math.h> /* NAN (a constant: no libm) */
 #include <poll.h>
 #include <pthread.h>
 #include <signal.h>
@@ -73,6 +74,8 @@ static int python_ready;         /* the FMU's requirements were found in the Pyt
 static int started_failed;       /* a Python was loaded and did not start: final for this process */
 static pthread_mutex_t lock = PTHREAD_MUTEX_INITIALIZER;
 static void (*release_state)(void);
+static int reloaded; /* pythonfmu's binary was loaded already: this library was unloaded since, and loaded again */
+static int pinned;   /* this library stays loaded until the process exits */
 
 #define POINTERS(X) X(fmi2SetDebugLogging) X(fmi2Instantiate) X(fmi2FreeInstance) X(fmi2SetupExperiment) \
     X(fmi2EnterInitializationMode) X(fmi2ExitInitializationMode) X(fmi2Terminate) X(fmi2Reset) \
@@ -365,6 +368,18 @@ static int here(char *dir, size_t size) {
     return 1;
 }
 
+/* Keep this library loaded until the process exits, as pythonfmu's binary (which it never unloads) and the Python in
+   it stay: then the instances kept below are not lost, and the requirements are not checked again at every load.
+   Only for a folder the host comes back to (see Core): a host that unpacks every instance into a folder of its own
+   loads a library per instance, and each would stay (about 60 kB) for nothing. 1 where it is pinned. */
+static int pin(void) {
+    Dl_info self;
+    if (!pinned && dladdr((void *)&here, &self) && self.dli_fname &&
+        dlopen(self.dli_fname, RTLD_NOW | RTLD_LOCAL | RTLD_NOLOAD | RTLD_NODELETE))
+        pinned = 1; /* that handle is never closed */
+    return pinned;
+}
+
 /* Once per process (under `lock`): a Python that can run the FMU, then pythonfmu's binary. */
 static int ready(void) {
     if (real && python_ready) return 1;
@@ -390,6 +405,13 @@ static int ready(void) {
     }
     if (real) return 1;
     snprintf(path, sizeof path, "%s%s", dir, NMTF_REAL_BINARY);
+    void *before = dlopen(path, RTLD_NOW | RTLD_LOCAL | RTLD_NOLOAD); /* this library never unloads it */
+    if (before) {
+        reloaded = 1;
+        dlclose(before);
+    } else {
+        (void)dlerror(); /* not loaded yet: no error to leave pending */
+    }
     void *handle = dlopen(path, RTLD_NOW | RTLD_LOCAL);
     if (!handle) {
         fail(NMTF_MODEL ": cannot load pythonfmu's binary %s: %s", path, dlerror());
@@ -408,25 +430,61 @@ static int ready(void) {
     release_state = (void (*)(void))dlsym(handle, "finalizePythonInterpreter");
     if (release_state) atexit(release_python_state);
     real = handle;
+    if (reloaded) pin(); /* a host that unloads the library after each fmi2FreeInstance (fmpy does) comes back */
     return 1;
 }
 
 /* ---- instances: the host's logger, and statuses that say what was logged ---------------------------------- */
 
-/* Our component: pythonfmu's, and the host's callbacks. pythonfmu's instance always logs (it forwards nothing
-   otherwise); the relay passes a message on when the host asked for its category, and errors always. A call
+/* Our component: pythonfmu's (a Core), and the host's callbacks. pythonfmu's instance always logs (it forwards
+   nothing otherwise); the relay passes a message on when the host asked for its category, and errors always. A call
    during which the FMU logged an error returns fmi2Error (pythonfmu returns OK or Discard there): a refused
    value, a configuration error, an unknown value reference. */
+typedef struct Core Core;
 typedef struct Instance {
-    fmi2Component real;
-    fmi2CallbackFunctions host, ours;
+    fmi2Component real;    /* pythonfmu's instance (core->real) */
+    Core *core;
+    fmi2CallbackFunctions host;
     fmi2Status worst; /* the worst status logged during the current call */
     int logging;      /* the host's loggingOn */
+    int muted;        /* the fmi2Reset that readies a kept pythonfmu instance is running: nothing is the host's */
+    int reused;       /* pythonfmu's instance was kept from an earlier fmi2Instantiate (see Core) */
+    int stepped;      /* a doStep completed (OK or Discard): pythonfmu's last successful time is this instance's */
+    int discarded;    /* a doStep returned fmi2Discard: pythonfmu's fmi2Terminated status (it never clears it) */
+    int broken;       /* pythonfmu raised (fmi2Fatal) or refused to start: its instance is freed, never kept */
     size_t ncategories;
     char **categories;
     char *name;            /* the host's instanceName, for the messages this library logs itself */
     struct Instance *next; /* the live instances, a list (alive()) */
 } Instance;
+
+/* pythonfmu's instance, and the callbacks it was given (its logger keeps their address): they outlive the host's
+   instance when fmi2FreeInstance keeps them for the next fmi2Instantiate of the same resources and name.
+
+   pythonfmu 0.7's fmi2Instantiate leaks about 1 kB of Python objects every time (it inserts the resources folder
+   into sys.path and never releases its string; it runs the FMU script again and keeps, for every class the script
+   defines, a list of its MRO and the repr and UTF-8 bytes of every class in it), and its fmi2FreeInstance gives
+   none of it back. A host that instantiates and frees each run (fmpy's FMU2Slave, say) grew by that much per run.
+   So fmi2FreeInstance keeps pythonfmu's instance (at most KEPT_MAX of them, the oldest freed first), and an
+   fmi2Instantiate with the same resource folder, instanceName and visible flag takes it back through pythonfmu's
+   fmi2Reset, which builds a new instance of the slave class with exactly the arguments fmi2Instantiate gives it;
+   pythonfmu's script, sys.path and class lookup are then not touched. Only pythonfmu's two status values are its
+   own and not reset: fmi2GetRealStatus(fmi2LastSuccessfulTime) and fmi2GetBooleanStatus(fmi2Terminated) are
+   answered here for a kept instance as a new one answers them (NaN before the first step, fmi2False until a step
+   was discarded). An instance is kept only where the host is seen to come back: the same folder and name were
+   instantiated and freed once before while this library stayed loaded; the library then stays loaded (pin()),
+   and it is kept loaded at once where it is loaded again for a folder it was unloaded from (a host that unloads
+   the library after each run, as fmpy does). A host that unpacks every instance into a folder of its own
+   (libcosim) never comes back to one, and keeping its instance (100-200 kB of Python objects) or this library
+   would only cost memory; nor are instances kept for a host that names every instance anew. */
+struct Core {
+    fmi2Component real;
+    fmi2CallbackFunctions ours; /* relay, with componentEnvironment = this Core */
+    Instance *owner;            /* the host's instance using it; NULL while kept (nothing is relayed then) */
+    char *folder, *name;
+    int visible;
+    Core *next; /* in the list of kept ones */
+};
 
 /* Every instance this library made and has not freed. A host that frees an instance twice, or calls into one
    it freed, gets fmi2Error (or nothing, for the free) instead of a crash inside pythonfmu; the check costs one
@@ -504,6 +562,107 @@ static int delist_state(fmi2FMUstate s) { /* 1 where s was known */
         }
     pthread_mutex_unlock(&live_lock);
     return found;
+}
+
+/* ---- pythonfmu's instances kept between fmi2FreeInstance and fmi2Instantiate (see Core) ------------------- */
+
+#define KEPT_MAX 8 /* pythonfmu instances kept per loaded library */
+#define SEEN_MAX 16 /* folder and name pairs remembered as freed once */
+static Core *kept;
+static int nkept;
+static char *seen[SEEN_MAX]; /* "visible folder\nname" of the pythonfmu instances freed once */
+static int nseen;
+static pthread_mutex_t kept_lock = PTHREAD_MUTEX_INITIALIZER;
+
+static int same_key(const Core *c, const char *folder, const char *name, int visible) {
+    return c->visible == visible && !strcmp(c->folder, folder) && !strcmp(c->name, name);
+}
+
+/* A kept pythonfmu instance for this folder, name and visible flag (taken out of the list), or NULL. */
+static Core *take_kept(const char *folder, const char *name, int visible) {
+    Core *found = NULL;
+    pthread_mutex_lock(&kept_lock);
+    for (Core **i = &kept; *i; i = &(*i)->next)
+        if (same_key(*i, folder, name, visible)) {
+            found = *i;
+            *i = found->next;
+            found->next = NULL;
+            nkept--;
+            break;
+        }
+    pthread_mutex_unlock(&kept_lock);
+    return found;
+}
+
+static void core_free(Core *c) {
+    if (c->real && p_fmi2FreeInstance) p_fmi2FreeInstance(c->real);
+    free(c->folder);
+    free(c->name);
+    free(c);
+}
+
+/* Has this folder and name been freed before (remembered now if not)? Under kept_lock. */
+static int freed_before(const Core *c) {
+    size_t n = strlen(c->folder) + strlen(c->name) + 4;
+    char *key = malloc(n);
+    if (!key) return 0;
+    snprintf(key, n, "%d%s\n%s", c->visible, c->folder, c->name);
+    for (int i = 0; i < nseen; i++)
+        if (!strcmp(seen[i], key)) {
+            free(key);
+            return 1;
+        }
+    if (nseen == SEEN_MAX) { /* forget the oldest */
+        free(seen[0]);
+        memmove(seen, seen + 1, (SEEN_MAX - 1) * sizeof *seen);
+        nseen--;
+    }
+    seen[nseen++] = key;
+    return 0;
+}
+
+/* The host freed its instance: keep pythonfmu's (its messages were delivered) if it may be asked for again, freeing
+   the oldest kept one beyond KEPT_MAX; else free it. */
+static void keep_or_free(Core *c, int keepable) {
+    Core *evicted = NULL;
+    c->owner = NULL;
+    pthread_mutex_lock(&kept_lock);
+    int keep = keepable && p_fmi2Reset && freed_before(c) && pin();
+    if (keep) {
+        c->next = kept;
+        kept = c;
+        if (++nkept > KEPT_MAX) {
+            Core **last = &kept;
+            while ((*last)->next) last = &(*last)->next;
+            evicted = *last;
+            *last = NULL;
+            nkept--;
+        }
+    }
+    pthread_mutex_unlock(&kept_lock);
+    if (!keep) core_free(c);
+    if (evicted) core_free(evicted);
+}
+
+/* Ready a kept pythonfmu instance for `in`: pythonfmu's fmi2Reset makes a new slave instance, as its
+   fmi2Instantiate would. 0 where that failed: pythonfmu's state after a Python exception must not be touched again,
+   so that instance (and its callbacks, which its logger holds) is left as it is, and a new one is instantiated. */
+static int reuse(Instance *in, Core *c) {
+    c->owner = in;
+    in->core = c;
+    in->real = c->real;
+    in->muted = 1;
+    fmi2Status status = p_fmi2Reset(c->real);
+    in->muted = 0;
+    in->worst = fmi2OK;
+    if (status <= fmi2Warning) {
+        in->reused = 1;
+        return 1;
+    }
+    c->owner = NULL;
+    in->core = NULL;
+    in->real = NULL;
+    return 0;
 }
 
 /* ---- the resource location: RFC 3986 file URIs, decoded and checked before pythonfmu sees them ------------- */
@@ -609,7 +768,8 @@ static int wanted(const Instance *in, fmi2Status status, const char *category) {
 /* pythonfmu passes each message as the format with no arguments: it is forwarded verbatim (as "%s"). */
 static void relay(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
                   fmi2String message, ...) {
-    Instance *in = (Instance *)env;
+    Instance *in = ((Core *)env)->owner;
+    if (!in || in->muted) return;
     if (status > in->worst && status <= fmi2Fatal) in->worst = status;
     if (in->host.logger && wanted(in, status, category))
         in->host.logger(in->host.componentEnvironment, name, status, category ? category : "logEvents", "%s",
@@ -666,22 +826,39 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     Instance *in = calloc(1, sizeof *in);
     if (!in) return NULL;
     if (functions) in->host = *functions;
-    in->ours = in->host;
-    in->ours.logger = relay;
-    in->ours.componentEnvironment = in;
-    if (!in->ours.allocateMemory || !in->ours.freeMemory) in->ours.allocateMemory = host_alloc,
-                                                          in->ours.freeMemory = host_free;
     in->logging = loggingOn ? 1 : 0;
     in->name = strdup(name);
-    in->real = p_fmi2Instantiate(name, type, guid, uri, &in->ours, visible, fmi2True);
-    if (!in->real) {
-        free(in->name);
-        free(in);
-        return NULL;
+    int shown = visible ? 1 : 0;
+    Core *core = take_kept(folder, name, shown);
+    if (core && !reuse(in, core)) core = NULL;
+    if (!core) {
+        core = calloc(1, sizeof *core);
+        if (core) {
+            core->folder = strdup(folder);
+            core->name = strdup(name);
+        }
+        if (core && core->folder && core->name) {
+            core->ours.logger = relay; /* pythonfmu calls none of the host's functions but the logger */
+            core->ours.allocateMemory = host_alloc;
+            core->ours.freeMemory = host_free;
+            core->ours.componentEnvironment = core;
+            core->owner = in;
+            core->visible = shown;
+            core->real = p_fmi2Instantiate(name, type, guid, uri, &core->ours, visible, fmi2True);
+        }
+        if (!core || !core->real) {
+            if (core) core_free(core); /* pythonfmu made no instance: its logger is gone with it */
+            free(in->name);
+            free(in);
+            return NULL;
+        }
+        in->core = core;
+        in->real = core->real;
     }
     enlist(in);
     flush(in);
     if (in->worst >= fmi2Error) { /* the FMU said it cannot run (its shipped code is not what was imported) */
+        in->broken = 1;
         fmi2FreeInstance(in);
         return NULL;
     }
@@ -691,6 +868,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
 }
 
 static fmi2Status mapped(Instance *in, fmi2Status status) {
+    if (status == fmi2Fatal || in->worst == fmi2Fatal) in->broken = 1; /* pythonfmu raised: never kept */
     if (status < fmi2Error && in->worst >= fmi2Error) return fmi2Error;
     if (status == fmi2OK && in->worst == fmi2Warning) return fmi2Warning;
     return status;
@@ -729,7 +907,8 @@ void fmi2FreeInstance(fmi2Component c) {
     Instance *in = (Instance *)c;
     if (!in || !delist(in)) return; /* NULL, freed already, or never ours */
     flush(in);
-    if (p_fmi2FreeInstance) p_fmi2FreeInstance(in->real);
+    if (in->worst == fmi2Fatal) in->broken = 1;
+    keep_or_free(in->core, !in->broken);
     for (size_t i = 0; i < in->ncategories; i++) free(in->categories[i]);
     free(in->categories);
     free(in->name);
@@ -818,14 +997,33 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReferenc
                                         const fmi2Integer order[], fmi2Real v[]) {
     CALL(fmi2GetRealOutputDerivatives, vr, n, order, v); }
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean discard) {
-    CALL(fmi2DoStep, t, h, discard); }
+    Instance *in = (Instance *)c;
+    if (!in || !p_fmi2DoStep || !alive(in)) return fmi2Error;
+    in->worst = fmi2OK;
+    fmi2Status status = p_fmi2DoStep(in->real, t, h, discard);
+    if (status == fmi2OK || status == fmi2Discard) in->stepped = 1;
+    if (status == fmi2Discard) in->discarded = 1;
+    return mapped(in, status);
+}
 fmi2Status fmi2CancelStep(fmi2Component c) { CALL0(fmi2CancelStep); }
 fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind k, fmi2Status *v) { CALL(fmi2GetStatus, k, v); }
+/* A kept pythonfmu instance still holds its earlier run's last successful time and terminated flag: this
+   instance's are answered here (as pythonfmu answers for a new one). */
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind k, fmi2Real *v) {
+    Instance *in = (Instance *)c;
+    if (in && v && k == fmi2LastSuccessfulTime && alive(in) && in->reused && !in->stepped) {
+        *v = NAN;
+        return fmi2OK;
+    }
     CALL(fmi2GetRealStatus, k, v); }
 fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind k, fmi2Integer *v) {
     CALL(fmi2GetIntegerStatus, k, v); }
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v) {
+    Instance *in = (Instance *)c;
+    if (in && v && k == fmi2Terminated && alive(in) && in->reused) {
+        *v = in->discarded ? fmi2True : fmi2False;
+        return fmi2OK;
+    }
     CALL(fmi2GetBooleanStatus, k, v); }
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind k, fmi2String *v) {
     CALL(fmi2GetStringStatus, k, v); }

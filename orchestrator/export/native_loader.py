@@ -21,7 +21,13 @@ returns NULL. The loader also owns the instance's logger: pythonfmu's instance a
 messages on as the host asked (``loggingOn``, ``fmi2SetDebugLogging`` categories; errors always, verbatim even
 when they contain ``%``). A call during which the FMU logged an error returns fmi2Error (pythonfmu would return
 OK, or Discard from doStep): a refused value, a configuration error, an unknown value reference. A doStep that
-asks for more work than one step allows is still fmi2Discard (a shorter step would be accepted). Nothing is done
+asks for more work than one step allows is still fmi2Discard (a shorter step would be accepted).
+
+pythonfmu 0.7's ``fmi2Instantiate`` leaks about 1 kB of Python objects every time. Where a host comes back to a
+folder and instance name it freed before (fmpy's FMU2Slave per run unloads and loads the library each time), the
+loader keeps pythonfmu's instance at ``fmi2FreeInstance`` and hands it out again through pythonfmu's ``fmi2Reset``,
+which makes the slave instance afresh (``Core`` in ``loader.c`` says what else that takes); the library then stays
+loaded until the process exits, as pythonfmu's binary and the Python in it always did. Nothing is done
 (pythonfmu's binary is kept as is) when there is no C compiler or the platform is not linux64.
 """
 
