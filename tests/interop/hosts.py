@@ -1,5 +1,5 @@
-"""Other machines and other Pythons, for the interoperability tests: pyenv's CPythons, and a way to run a
-command as on a machine that never had the build Python."""
+"""Other machines and other Pythons, for the interoperability tests: pyenv's CPythons, a way to run a command as
+on a machine that never had the build Python, and what an SSP archive binds to each FMU."""
 
 from __future__ import annotations
 
@@ -45,3 +45,12 @@ def without_build_python(cmd: Sequence[str]) -> list[str]:
     mounts = " && ".join(f"{mount} -t tmpfs tmpfs {shlex.quote(p)}" for p in build_python_paths())
     return [shutil.which("unshare") or "unshare", "-m", "/bin/sh", "-c", f'{mounts} && exec "$@"', "sh",
             *map(str, cmd)]
+
+
+def ssp_bindings(ssd, component: str) -> dict[str, float | int | bool]:
+    """The parameter values an SSP system description (fmpy's ``read_ssd``) binds to ``component``, typed."""
+    comp = next(e for e in ssd.system.elements if e.name == component)
+    (binding,) = comp.parameterBindings
+    (pset,) = binding.parameterValues
+    convert = {"Real": float, "Integer": int, "Boolean": lambda v: v == "true"}
+    return {p.name: convert[p.type](p.value) for p in pset.parameters}

@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from fmpy.ssp.ssd import read_ssd
+from hosts import ssp_bindings
 
 from orchestrator import scenario
 from orchestrator.cli import main
@@ -73,14 +74,6 @@ def ecospy():
         yield ecos
 
 
-def _bindings(ssd, component: str) -> dict[str, float | int | bool]:
-    comp = next(e for e in ssd.system.elements if e.name == component)
-    (binding,) = comp.parameterBindings
-    (pset,) = binding.parameterValues
-    convert = {"Real": float, "Integer": int, "Boolean": lambda v: v == "true"}
-    return {p.name: convert[p.type](p.value) for p in pset.parameters}
-
-
 def _proxied(ssp: Path) -> Path:
     """A copy of ``ssp`` whose components name their FMUs ``proxyfmu://localhost?file=resources/...``."""
     out = ssp.with_name(f"{ssp.stem}-proxyfmu.ssp")
@@ -111,7 +104,8 @@ def loop(request: pytest.FixtureRequest, fmus: dict[str, Path], tmp_path_factory
                  .get("baseStepSize"))
     (pset,) = {p.get("name") for p in root.iterfind(".//ssv:ParameterSet", NS)}
     setup = master.CoSimSetup(plant_fmu=fmus["plant"], controller_fmu=fmus["controller"],
-                              plant_params=_bindings(ssd, "plant"), controller_params=_bindings(ssd, "controller"),
+                              plant_params=ssp_bindings(ssd, "plant"),
+                              controller_params=ssp_bindings(ssd, "controller"),
                               sample_period=step, end_time=end, coupling="jacobi")
     rec = master.run(setup)
     assert rec.error is None

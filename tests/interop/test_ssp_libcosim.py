@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from fmpy.ssp.ssd import read_ssd
+from hosts import ssp_bindings
 from puma_plant import dynamics
 from puma_plant.params import load_puma600
 
@@ -54,19 +55,12 @@ def ssp(fmus: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> Path
     return out
 
 
-def _bindings(ssd, component: str) -> dict[str, float | int | bool]:
-    comp = next(e for e in ssd.system.elements if e.name == component)
-    (binding,) = comp.parameterBindings
-    (pset,) = binding.parameterValues
-    convert = {"Real": float, "Integer": int, "Boolean": lambda v: v == "true"}
-    return {p.name: convert[p.type](p.value) for p in pset.parameters}
-
-
 def _master_run(ssd, fmus: dict[str, Path]) -> master.Recording:
     """Our orchestrator's jacobi run with exactly the parameters the SSP binds."""
     s = _scenario()
     setup = master.CoSimSetup(plant_fmu=fmus["plant"], controller_fmu=fmus["controller"],
-                              plant_params=_bindings(ssd, "plant"), controller_params=_bindings(ssd, "controller"),
+                              plant_params=ssp_bindings(ssd, "plant"),
+                              controller_params=ssp_bindings(ssd, "controller"),
                               sample_period=s.controller.sample_period, end_time=END_TIME, coupling="jacobi")
     rec = master.run(setup)
     assert rec.error is None
@@ -90,7 +84,7 @@ def test_the_archive_is_valid_ssp_with_units_bindings_and_the_osp_annotation(ssp
     assert {("q[1]", "output"), ("u[2]", "input"), ("q0[3]", "parameter"), ("kp[1]", "parameter")} <= kinds
 
     s = _scenario()
-    plant, controller = _bindings(ssd, "plant"), _bindings(ssd, "controller")
+    plant, controller = ssp_bindings(ssd, "plant"), ssp_bindings(ssd, "controller")
     assert [plant[f"q0[{j}]"] for j in (1, 2, 3)] == list(s.move.q0)
     assert [controller[f"q_target[{j}]"] for j in (1, 2, 3)] == list(s.move.q_target)
     assert controller["lambda"] == s.controller.lam and controller["variant"] == 1 and controller["sync"] is True
@@ -170,7 +164,7 @@ def test_the_same_loop_through_libcosims_connection_api(ssp: Path, fmus: dict[st
                "Boolean": execution.boolean_initial_value}
     kinds = {0: "Real", 1: "Integer", 3: "Boolean"}
     for name in index:
-        for pname, value in _bindings(ssd, name).items():
+        for pname, value in ssp_bindings(ssd, name).items():
             v = variables[name][pname]
             assert setters[kinds[int(v.type)]](index[name], v.reference, value), pname
     qs, us = _libcosim_loop(execution, rec.t.size - 1)
@@ -197,7 +191,8 @@ def test_plant_substeps_become_the_base_step_and_a_controller_step_hint(fmus: di
     step = root.find("ssd:DefaultExperiment/ssd:Annotations/ssc:Annotation/osp:Algorithm/osp:FixedStepAlgorithm", NS)
     assert float(step.get("baseStepSize")) == s.controller.sample_period / 4
     setup = master.CoSimSetup(plant_fmu=fmus["plant"], controller_fmu=fmus["controller"],
-                              plant_params=_bindings(ssd, "plant"), controller_params=_bindings(ssd, "controller"),
+                              plant_params=ssp_bindings(ssd, "plant"),
+                              controller_params=ssp_bindings(ssd, "controller"),
                               sample_period=s.controller.sample_period, end_time=0.1, coupling="jacobi",
                               plant_steps=4)
     rec = master.run(setup)
@@ -225,10 +220,10 @@ def test_libcosim_runs_nmtf_plus_from_nmtf_export_ssp(fmus: dict[str, Path], tmp
     out = tmp_path / "plus.ssp"
     assert main(["export-ssp", "case-ii-plus", "--out", str(out), "--fmus", str(Path(fmus["plant"]).parent)]) == 0
     ssd = read_ssd(str(out))
-    controller = _bindings(ssd, "controller")
+    controller = ssp_bindings(ssd, "controller")
     assert controller["law"] == 1 and controller["input_delay"] == 1 and controller["replan_period"] == 0.02
     setup = master.CoSimSetup(plant_fmu=fmus["plant"], controller_fmu=fmus["controller"],
-                              plant_params=_bindings(ssd, "plant"), controller_params=controller,
+                              plant_params=ssp_bindings(ssd, "plant"), controller_params=controller,
                               sample_period=1e-3, end_time=0.3, coupling="jacobi")
     rec = master.run(setup)
     assert rec.error is None and rec.final["replans"] > 0
