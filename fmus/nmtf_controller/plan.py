@@ -270,28 +270,77 @@ def n_param(drive: bool = False) -> int:
     return N_PARAM + (N_DRIVE if drive else 0)
 
 
-def _stage_function(drive: bool = False):
-    """x_{k+1} = F(x_k, w_k, p): one RK4 step of the plant's dynamics over T / N; x = (q, qd, T), w = (p, m).
+def _stage_dynamics(x, u, par, drive: bool):
+    """The next (q, q') from x = (q, q', T) under the torque u over T / N: one RK4 step of the plant's dynamics,
     ``drive``: of the arm with the drive's friction and armature (``puma_plant.drive.smooth_rk4_step``, the Coulomb
     sign smoothed as the benchmark's optimum smooths it), their 9 values the last parameters."""
     ca = casadi_module()
-
     sym = casadi_dynamics()
-    x, w, par = ca.SX.sym("x", 7), ca.SX.sym("w", 6), ca.SX.sym("p", n_param(drive))
     model = types.SimpleNamespace(**{name: par[i] for i, name in enumerate(MODEL_FIELDS)})
-    hi, lo = par[26:29], par[29:32]
-    u = tuple(hi[j] * w[j] - lo[j] * w[3 + j] for j in range(3))
     if drive:
         d = types.SimpleNamespace(viscous=tuple(par[32 + j] for j in range(3)),
                                   coulomb=tuple(par[35 + j] for j in range(3)),
                                   armature=tuple(par[38 + j] for j in range(3)))
-        nxt = drives.smooth_rk4_step(model, d, tuple(x[i] for i in range(6)), u, x[6] / N, ca.tanh,
-                                     sym.mass_and_bias)
-    else:
-        nxt = sym.rk4_step(model, tuple(x[i] for i in range(6)), u, x[6] / N)
+        return drives.smooth_rk4_step(model, d, tuple(x[i] for i in range(6)), u, x[6] / N, ca.tanh,
+                                      sym.mass_and_bias)
+    return sym.rk4_step(model, tuple(x[i] for i in range(6)), u, x[6] / N)
+
+
+def _stage_function(drive: bool = False):
+    """x_{k+1} = F(x_k, w_k, p) and the stage's cost: :func:`_stage_dynamics` of u = u_hi p - |u_lo| m, with
+    x = (q, qd, T) and w = (p, m)."""
+    ca = casadi_module()
+    x, w, par = ca.SX.sym("x", 7), ca.SX.sym("w", 6), ca.SX.sym("p", n_param(drive))
+    hi, lo = par[26:29], par[29:32]
+    u = tuple(hi[j] * w[j] - lo[j] * w[3 + j] for j in range(3))
+    nxt = _stage_dynamics(x, u, par, drive)
     fuel = sum(hi[j] * w[j] + lo[j] * w[3 + j] for j in range(3))
     stage_cost = x[6] / N * (par[16] + fuel)
     return ca.Function("F", [x, w, par], [ca.vertcat(*nxt, x[6]), stage_cost])
+
+
+def _stage_hessian(drive: bool = False):
+    """H_k(x_k, w_k, p, mu_k, lam_f): one stage's block of the Lagrangian's Hessian, lam_f c_k - mu_k' F(x_k, w_k).
+
+    The dynamics see w = (p, m) only through u = A w, A = [diag(u_hi), -diag(|u_lo|)], so their Hessian is
+    differentiated in (x, u), 10 directions, and mapped to (x, w) as B' H B with B = diag(I, A): the same matrix as
+    differentiating in the 13 of (x, w), for 58 % of the work (380 against 650 us an evaluation, compiled). The
+    cost is bilinear in T and w."""
+    ca = casadi_module()
+    x, w, u = ca.SX.sym("x", 7), ca.SX.sym("w", 6), ca.SX.sym("u", 3)
+    par, mu, lam_f = ca.SX.sym("p", n_param(drive)), ca.SX.sym("mu", 7), ca.SX.sym("lam_f")
+    nxt = ca.vertcat(*_stage_dynamics(x, tuple(u[j] for j in range(3)), par, drive))
+    hess_y = ca.hessian(-ca.dot(mu[:6], nxt), ca.vertcat(x, u))[0]  # mu[6] multiplies T's copy: linear
+    hi, lo = par[26:29], par[29:32]
+    a = ca.horzcat(ca.diag(hi), -ca.diag(lo))
+    b = ca.diagcat(ca.SX.eye(7), a)
+    h = ca.substitute(b.T @ hess_y @ b, u, a @ w)
+    dc = lam_f / N * ca.vertcat(hi, lo)  # d2 c / dT dw
+    h[6, 7:13] += dc.T
+    h[7:13, 6] += dc
+    return ca.Function("H", [x, w, par, mu, lam_f], [h])
+
+
+def _hessian_of_lagrangian(solver, drive: bool = False):
+    """The NLP's ``nlp_hess_l`` assembled from :func:`_stage_hessian` (block diagonal: the gap constraints are
+    linear in x_{k+1}, the initial and final ones in their node): the same inputs, outputs and sparsity as CasADi's
+    own ``solver.get_function("nlp_hess_l")``, and the same values to rounding (``tests/unit/test_plan_hessian.py``).
+    """
+    ca = casadi_module()
+    own = solver.get_function("nlp_hess_l")
+    x, par = ca.MX.sym("x", 13 * N + 7), ca.MX.sym("p", n_param(drive))
+    lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", own.size1_in(3))
+    xs = ca.horzcat(*[x[13 * k:13 * k + 7] for k in range(N)])
+    ws = ca.horzcat(*[x[13 * k + 7:13 * k + 13] for k in range(N)])
+    # g: [x_1 - F(x_0) (7), x_0 - x0 (6), x_2 - F(x_1) (7), ...]: stage k's gap multipliers
+    mus = ca.horzcat(lam_g[0:7], *[lam_g[13 + 7 * (k - 1):13 + 7 * k] for k in range(1, N)])
+    blocks = ca.horzsplit(_stage_hessian(drive).map(N)(xs, ws, par, mus, lam_f), 13)
+    hess = ca.project(ca.diagcat(*blocks, ca.MX(7, 7)), own.sparsity_out(1))
+    grad = solver.get_function("nlp_grad")(x, par, lam_f, lam_g)[2]
+    mine = ca.Function("nlp_hess_l", [x, par, lam_f, lam_g], [grad, hess], own.name_in(), own.name_out())
+    if mine.sparsity_out(1) != own.sparsity_out(1) or mine.sparsity_out(0) != own.sparsity_out(0):
+        raise AssertionError("the assembled Hessian's sparsity is not CasADi's")
+    return mine
 
 
 def _nlp(drive: bool = False):
@@ -397,8 +446,8 @@ def compile_library(dest: Path, drive: bool = False) -> Path:
     solver = ca.nlpsol("gen", "fatrop", nlp, _options(n_g, 1))
     code = ca.CodeGenerator("nlp.c")
     code.add(solver.oracle())  # "nlp": (x, p) -> (f, g), and what nlpsol loads from a library with it:
-    for name in solver.get_function():  # nlp_f, nlp_g and their derivatives
-        code.add(solver.get_function(name))
+    for name in solver.get_function():  # nlp_f, nlp_g and their derivatives, the Hessian our own
+        code.add(_hessian_of_lagrangian(solver, drive) if name == "nlp_hess_l" else solver.get_function(name))
     dest.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=dest.parent) as tmp:
         source = Path(code.generate(f"{tmp}{os.sep}"))
