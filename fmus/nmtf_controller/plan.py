@@ -48,6 +48,7 @@ import types
 from dataclasses import dataclass, fields
 from pathlib import Path
 
+import numpy as np
 from puma_plant import drive as drives
 from puma_plant import dynamics
 from puma_plant.rebound import casadi_dynamics
@@ -321,6 +322,44 @@ def _stage_hessian(drive: bool = False):
     return ca.Function("H", [x, w, par, mu, lam_f], [h])
 
 
+def _stage_jacobian(drive: bool = False):
+    """-dF/d(x_k, w_k)(x_k, w_k, p), 7 x 13: one stage's block of the gap constraints' Jacobian, differentiated in
+    (x, u) and mapped to w through u = A w as :func:`_stage_hessian` does (180 against 290 us an evaluation of the
+    whole Jacobian, compiled)."""
+    ca = casadi_module()
+    x, w, u, par = ca.SX.sym("x", 7), ca.SX.sym("w", 6), ca.SX.sym("u", 3), ca.SX.sym("p", n_param(drive))
+    nxt = ca.vertcat(*_stage_dynamics(x, tuple(u[j] for j in range(3)), par, drive), x[6])
+    hi, lo = par[26:29], par[29:32]
+    a = ca.horzcat(ca.diag(hi), -ca.diag(lo))
+    jac_y = ca.jacobian(nxt, ca.vertcat(x, u))
+    return ca.Function("J", [x, w, par], [-ca.substitute(ca.horzcat(jac_y[:, :7], jac_y[:, 7:] @ a), u, a @ w)])
+
+
+def _jacobian_of_constraints(solver, drive: bool = False):
+    """The NLP's ``nlp_jac_g`` assembled from :func:`_stage_jacobian`: row blocks [.. -dF/d(x_k, w_k), I ..] for
+    the gaps and identities for the initial and final nodes, in the order of :func:`_nlp`'s g. The same inputs,
+    outputs and sparsity as CasADi's own, the same values to rounding (``tests/unit/test_plan_hessian.py``)."""
+    ca = casadi_module()
+    own = solver.get_function("nlp_jac_g")
+    n = 13 * N + 7
+    x, par = ca.MX.sym("x", n), ca.MX.sym("p", n_param(drive))
+    xs = ca.horzcat(*[x[13 * k:13 * k + 7] for k in range(N)])
+    ws = ca.horzcat(*[x[13 * k + 7:13 * k + 13] for k in range(N)])
+    blocks = ca.horzsplit(_stage_jacobian(drive).map(N)(xs, ws, par), 13)
+    rows = []
+    for k in range(N):
+        rows.append(ca.horzcat(ca.MX(7, 13 * k), blocks[k], ca.MX.eye(7), ca.MX(7, n - 13 * k - 20)))
+        if k == 0:
+            rows.append(ca.horzcat(ca.MX.eye(6), ca.MX(6, n - 6)))
+    rows.append(ca.horzcat(ca.MX(6, 13 * N), ca.MX.eye(6), ca.MX(6, 1)))
+    jac = ca.project(ca.vertcat(*rows), own.sparsity_out(1))
+    g = solver.get_function("nlp_g")(x, par)
+    mine = ca.Function("nlp_jac_g", [x, par], [g, jac], own.name_in(), own.name_out())
+    if mine.sparsity_out(1) != own.sparsity_out(1):
+        raise AssertionError("the assembled Jacobian's sparsity is not CasADi's")
+    return mine
+
+
 def _hessian_of_lagrangian(solver, drive: bool = False):
     """The NLP's ``nlp_hess_l`` assembled from :func:`_stage_hessian` (block diagonal: the gap constraints are
     linear in x_{k+1}, the initial and final ones in their node): the same inputs, outputs and sparsity as CasADi's
@@ -446,8 +485,9 @@ def compile_library(dest: Path, drive: bool = False) -> Path:
     solver = ca.nlpsol("gen", "fatrop", nlp, _options(n_g, 1))
     code = ca.CodeGenerator("nlp.c")
     code.add(solver.oracle())  # "nlp": (x, p) -> (f, g), and what nlpsol loads from a library with it:
-    for name in solver.get_function():  # nlp_f, nlp_g and their derivatives, the Hessian our own
-        code.add(_hessian_of_lagrangian(solver, drive) if name == "nlp_hess_l" else solver.get_function(name))
+    own = {"nlp_hess_l": _hessian_of_lagrangian, "nlp_jac_g": _jacobian_of_constraints}
+    for name in solver.get_function():  # nlp_f, nlp_g and their derivatives, the Hessian and Jacobian our own
+        code.add(own[name](solver, drive) if name in own else solver.get_function(name))
     dest.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=dest.parent) as tmp:
         source = Path(code.generate(f"{tmp}{os.sep}"))
@@ -735,6 +775,7 @@ class Solver:
             nlp, n_g = _nlp(drive)
             self._solver = ca.nlpsol("nmtf_plus", "fatrop", nlp, dict(_options(n_g, max_iter, cold), expand=True))
         self.max_iter = max_iter
+        self._bounds_of: dict[tuple[Vec3, Vec3], tuple[np.ndarray, np.ndarray]] = {}
         self.timings: list[tuple[int, float]] | None = None  # a benchmark sets a list: (iterations, s) per solve
 
     def solve(self, model: list[float], lam: float, x0: tuple[float, ...], q_f: Vec3, u_hi: Vec3, u_lo: Vec3,
@@ -780,22 +821,22 @@ class Solver:
         """
         T, xg, ug = guess
         lo_abs = tuple(-v for v in u_lo)
-        w0, lbw, ubw = [], [], []
-        for k in range(N + 1):
-            w0 += [*xg[6 * k:6 * k + 6], min(max(T, T_BOUNDS[0]), T_BOUNDS[1])]
-            lbw += [*q_min, -math.inf, -math.inf, -math.inf, T_BOUNDS[0]]
-            ubw += [*q_max, math.inf, math.inf, math.inf, T_BOUNDS[1]]
-            if k < N:
-                u = ug[3 * k:3 * k + 3]
-                p = [min(max(u[j] / u_hi[j], 0.0), 1.0) for j in range(3)]
-                m = [min(max(-u[j] / lo_abs[j], 0.0), 1.0) for j in range(3)]
-                w0 += [*p, *m]
-                lbw += [0.0] * 6
-                ubw += [1.0] * 6
-        for i in range(6):  # the initial node as measured (inside the joint ranges for the interior point)
-            w0[i] = x0[i] if i >= 3 else min(max(x0[i], q_min[i]), q_max[i])
         if len(drive) != (N_DRIVE if self.drive else 0):
             raise ValueError(f"this solver takes {N_DRIVE if self.drive else 0} drive values, got {len(drive)}")
+        # the nodes [q, q', T, p, m] x N and [q, q', T]: arrays, as a re-plan's 0.6 ms of Python lists cost 0.1 here
+        hi, lo = np.asarray(u_hi, dtype=float), np.asarray(lo_abs, dtype=float)
+        w0 = np.empty(13 * N + 7)
+        stages = w0[:13 * N].reshape(N, 13)
+        stages[:, :6] = np.reshape(xg[:6 * N], (N, 6))
+        stages[:, 6] = min(max(T, T_BOUNDS[0]), T_BOUNDS[1])
+        u = np.reshape(ug, (N, 3))
+        stages[:, 7:10] = np.clip(u / hi, 0.0, 1.0)
+        stages[:, 10:13] = np.clip(-u / lo, 0.0, 1.0)
+        w0[13 * N:13 * N + 6] = xg[6 * N:6 * N + 6]
+        w0[13 * N + 6] = stages[0, 6]
+        w0[:3] = np.clip(x0[:3], q_min, q_max)  # the initial node as measured (inside the joint ranges for the
+        w0[3:6] = x0[3:6]  # interior point)
+        lbw, ubw = self._bounds(q_min, q_max)
         par = [*model, lam, *x0, *q_f, *u_hi, *lo_abs, *drive]
         started = time.perf_counter()
         out = self._solver(x0=w0, lbx=lbw, ubx=ubw, lbg=0.0, ubg=0.0, p=par)
@@ -804,18 +845,27 @@ class Solver:
         iterations = int(stats.get("iter_count", self.max_iter))
         if self.timings is not None:
             self.timings.append((iterations, seconds))
-        w = out["x"].full().ravel().tolist()
-        xs, us = [], []
-        for k in range(N + 1):
-            base = 13 * k
-            xs += w[base:base + 6]
-            if k < N:
-                pm = [min(max(v, 0.0), 1.0) for v in w[base + 7:base + 13]]  # the solver relaxes bounds by ~1e-8
-                us += [u_hi[j] * pm[j] - lo_abs[j] * pm[3 + j] for j in range(3)]
-        lam = out["lam_g"].full().ravel().tolist()  # g: [x_1 - F(x_0) (7), x_0 - x0 (6), x_2 - F(x_1) (7), ...]
-        costate = [-v for v in lam[7:13]]  # dJ/dx0 = -(multiplier of x_0 = x0)
-        for k in range(1, N + 1):  # dJ/dx_k = -(multiplier of x_k - F(x_{k-1}) = 0)
-            base = 0 if k == 1 else 13 + 7 * (k - 2)
-            costate += [-v for v in lam[base:base + 6]]
-        plan = Plan(t0, w[6], tuple(xs), tuple(us), float(out["f"]), iterations, tuple(costate))
-        return plan, bool(stats.get("success", False)) and all(math.isfinite(v) for v in w)
+        w = out["x"].full().ravel()
+        stages = w[:13 * N].reshape(N, 13)
+        pm = np.clip(stages[:, 7:13], 0.0, 1.0)  # the solver relaxes bounds by ~1e-8
+        us = hi * pm[:, :3] - lo * pm[:, 3:]
+        xs = np.concatenate((stages[:, :6].ravel(), w[13 * N:13 * N + 6]))
+        mult = -out["lam_g"].full().ravel()  # g: [x_1 - F(x_0) (7), x_0 - x0 (6), x_2 - F(x_1) (7), ...]
+        # dJ/dx0 = -(multiplier of x_0 = x0); dJ/dx_k = -(multiplier of x_k - F(x_{k-1}) = 0)
+        gaps = np.concatenate((mult[:7], mult[13:13 + 7 * (N - 1)])).reshape(N, 7)
+        costate = np.concatenate((mult[7:13], gaps[:, :6].ravel()))
+        plan = Plan(t0, float(w[6]), tuple(xs.tolist()), tuple(us.ravel().tolist()), float(out["f"]), iterations,
+                    tuple(costate.tolist()))
+        return plan, bool(stats.get("success", False)) and bool(np.isfinite(w).all())
+
+    def _bounds(self, q_min: Vec3, q_max: Vec3) -> tuple[np.ndarray, np.ndarray]:
+        """The nodes' bounds for these joint ranges (the same for every solve of a run: kept)."""
+        key = (tuple(q_min), tuple(q_max))
+        if key not in self._bounds_of:
+            lbw, ubw = np.zeros(13 * N + 7), np.ones(13 * N + 7)
+            for lb, ub in ((lbw[:13 * N].reshape(N, 13), ubw[:13 * N].reshape(N, 13)), (lbw[13 * N:], ubw[13 * N:])):
+                lb[..., :3], ub[..., :3] = q_min, q_max
+                lb[..., 3:6], ub[..., 3:6] = -math.inf, math.inf
+                lb[..., 6], ub[..., 6] = T_BOUNDS
+            self._bounds_of = {key: (lbw, ubw)}
+        return self._bounds_of[key]
