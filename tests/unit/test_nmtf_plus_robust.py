@@ -8,6 +8,7 @@ from dataclasses import replace
 
 import pytest
 from nmtf_controller import nmtf, plan, plus
+from nmtf_controller.plus import actions, planning
 from puma_plant import actuator, dynamics
 from puma_plant.params import load_puma600
 
@@ -177,7 +178,7 @@ def test_the_tracker_follows_its_line_to_the_target_and_starts_on_its_feedforwar
     line = plus.line_from(ctx, 0.0, x, 0.0)
     assert plus.TRACK_FACTOR * plus.bang_time(MODEL, CFG, x) == line.T
     acc = tuple(6.0 * (QF[j] - Q0[j]) / line.T ** 2 for j in range(3))
-    expected = plus._clipped(CFG, dynamics.inverse_dynamics(MODEL, Q0, (0.0, 0.0, 0.0), acc))
+    expected = actions._clipped(CFG, dynamics.inverse_dynamics(MODEL, Q0, (0.0, 0.0, 0.0), acc))
     assert plus.track(ctx, 0.0, line, 0.0, Q0, (0.0, 0.0, 0.0)) == pytest.approx(expected, rel=1e-12)
     for k in range(round(line.T / DT) + 100):
         x = dynamics.rk4_step(MODEL, x, plus.track(ctx, 0.0, line, k * DT, x[:3], x[3:]), DT)
@@ -193,9 +194,9 @@ def test_a_surprise_takes_the_action_that_completes_cheapest_on_the_model() -> N
     x = (*Q0, 0.0, 0.0, 0.0)
     costs, line = {}, plus.line_from(ctx, 0.0, x, 0.0)
     for action in ("brake", "paper", "track"):
-        law = plus._law(ctx, 0.0, action, state.plan, 0.0, line=line)
+        law = actions._law(ctx, 0.0, action, state.plan, 0.0, line=line)
         x_a, spent = plus.predicted(ctx, 0.0, law, x, state.u_prev)
-        new, ok = plus._replan(ctx, 0.0, x_a, 0.02, state.plan)
+        new, ok = planning._replan(ctx, 0.0, x_a, 0.02, state.plan)
         assert ok
         costs[action] = spent + new.J
     _, after = plus.step(ctx, state, x[:3], x[3:])
@@ -229,12 +230,12 @@ def test_with_an_input_delay_a_prediction_holds_every_output_one_sample_late(act
     state = plus.first_plan(ctx, Q0, (0.0, 0.0, 0.0))
     x0, sent = (*Q0, 0.2, -0.3, 0.1), (5.0, -80.0, 20.0)
     line = plus.line_from(ctx, 0.0, x0, DT)
-    law = plus._law(ctx, 0.0, action, state.plan, 0.0, line=line)
+    law = actions._law(ctx, 0.0, action, state.plan, 0.0, line=line)
     x, held, cost = x0, sent, 0.0
     for i in range(20):
         out = law(i, x)
         x = dynamics.rk4_step(MODEL, x, held, DT)
         cost += DT * (LAM + sum(abs(v) for v in held))
         held = out
-    got = plus.predicted(ctx, 0.0, plus._law(ctx, 0.0, action, state.plan, 0.0, line=line), x0, sent)
+    got = plus.predicted(ctx, 0.0, actions._law(ctx, 0.0, action, state.plan, 0.0, line=line), x0, sent)
     assert got == (x, pytest.approx(cost, rel=1e-12))

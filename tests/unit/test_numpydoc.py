@@ -11,7 +11,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-PACKAGES = ("fmus/puma_plant", "fmus/nmtf_controller", "orchestrator/cosim", "orchestrator/study")
+PACKAGES = ("fmus/puma_plant", "fmus/nmtf_controller", "fmus/nmtf_controller/plus", "orchestrator/cosim",
+            "orchestrator/study")
 FILES = sorted(p for folder in PACKAGES for p in (ROOT / folder).glob("*.py"))
 
 
