@@ -114,6 +114,8 @@ class FmuInstance:
             kind = self.unpacked.types.get(name)
             if kind is None:
                 raise CoSimError(f"{self.label} ({self.path.name}) has no variable {name}")
+            if kind == "Enumeration":  # FMI 2.0 sets an Enumeration's value with fmi2SetInteger
+                kind = "Integer"
             refs, vals = by_type.setdefault(kind, ([], []))
             refs.append(self.unpacked.vr[name])
             vals.append(value)

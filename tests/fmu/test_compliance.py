@@ -40,8 +40,9 @@ from fmpy.fmi2 import fmi2Error as ERROR
 from fmpy.logging import addLoggerProxy
 from fmpy.util import read_csv, read_ref_opt_file
 from nmtf_controller import nmtf
+from nmtf_controller.choices import COUPLINGS, LAWS, VARIANTS
 from puma_plant import dynamics
-from puma_plant.params import load_puma600
+from puma_plant.params import VELOCITY_OUTPUTS, load_puma600
 
 from orchestrator.cli import main
 from orchestrator.cosim.inprocess import run_inprocess
@@ -221,6 +222,25 @@ def test_every_physical_real_declares_its_quantity_through_a_type_definition(cas
         assert (declared.get("unit"), declared.get("displayUnit")) == (typed.get("unit"), typed.get("displayUnit"))
     assert used == set(types)
     assert {"Angle", "Torque", "Time"} <= {t.get("quantity") for t in types.values()}
+
+
+# the coded parameters: FMU key -> name -> its choices, code k = choices[k] (the codes are the interface)
+CODED = {"controller": {"law": LAWS, "variant": VARIANTS, "input_delay": COUPLINGS},
+         "plant": {"velocity_output": VELOCITY_OUTPUTS}}
+
+
+def test_coded_parameters_are_integers_whose_range_is_their_choices(case: Case) -> None:
+    """Issue 31 asked for Enumerations here; libcosim and Ecos drop an FMI 2.0 Enumeration, so these stay Integers
+    (docs/fmus.md, "Coded parameters"; tests/interop/test_enumerations.py runs them as Enumerations in each host).
+    Without an importer's drop-down, the declared range is exactly the codes and the description names each
+    choice."""
+    by_name = {sv.get("name"): (sv, typed) for _, sv, typed in variables(case.root)}
+    for name, choices in CODED[case.key].items():
+        sv, typed = by_name[name]
+        assert typed.tag == "Integer" and typed.get("declaredType") is None, name
+        assert (typed.get("min"), typed.get("max"), typed.get("start")) == ("0", str(len(choices) - 1), "0"), name
+        text = sv.get("description").lower()
+        assert all(choice in text for choice in choices), (name, choices, text)
 
 
 # FMI 2.0 section 2.2.9, variableNamingConvention = "structured" (no der(): co-simulation only)

@@ -1,9 +1,11 @@
 """Fixtures for the interoperability tests: a C host compiled once, fresh extractions, virtual environments of
-other CPythons, and a way to hide the build Python (the FMUs: tests/conftest.py)."""
+other CPythons, a way to hide the build Python, and Ecos (the FMUs: tests/conftest.py)."""
 
 from __future__ import annotations
 
 import functools
+import os
+import stat
 import subprocess
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -67,3 +69,35 @@ def make_venv(tmp_path_factory: pytest.TempPathFactory) -> Callable[[str, Sequen
         return python
 
     return lambda version, packages: make(version, tuple(packages))
+
+
+@pytest.fixture(scope="module")
+def ecospy():
+    """The ``ecospy`` module, its proxy binary runnable; the tests that use it skip only where it is not installed."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("PATH", os.environ.get("PATH", ""))  # ecospy prepends its binaries to PATH at import: undone after
+        broken = None
+        try:
+            ecos = pytest.importorskip("ecospy", reason="Ecos is in the test extra: pip install -e '.[test]'")
+        except OSError as exc:  # ecospy loads its engine (libecosc.so) at import
+            broken = exc
+        if broken is not None:
+            pytest.fail(f"ecospy is installed but its engine does not load ({broken}); on Debian it needs libtbb12: "
+                        "apt-get install libtbb12", pytrace=False)
+        binaries = Path(ecos.__file__).parent / "binaries"
+        # ecospy 0.7.2's wheel stores binaries/proxyfmu with mode 0644, so pip installs it without the execute bit
+        # and every proxyfmu:// model fails with "Unable to create/bind proxyfmu process!". Ecos has no setting for
+        # the binary's path (it tries ./proxyfmu, then proxyfmu beside the process's executable, then PATH, to which
+        # ecospy prepends this folder), so the honest fix is the installed file's own mode: add the execute bits
+        # wherever it is readable, as the wheel should have installed it.
+        proxyfmu = binaries / "proxyfmu"
+        if not os.access(proxyfmu, os.X_OK):
+            mode = proxyfmu.stat().st_mode
+            try:
+                proxyfmu.chmod(mode | (mode & 0o444) >> 2 | stat.S_IXUSR)
+            except OSError as exc:
+                pytest.fail(f"{proxyfmu} is not executable and cannot be made so ({exc}): chmod +x it", pytrace=False)
+        mp.setenv("PATH", str(binaries), prepend=os.pathsep)  # where Ecos finds proxyfmu, also on a second import
+        mp.delenv("NMTF_FMU_PYTHON", raising=False)  # the proxies' loader starts the build Python, this one
+        ecos.EcosLib.set_log_level("warn")
+        yield ecos

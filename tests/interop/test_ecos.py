@@ -21,8 +21,6 @@ the values, never just a status.
 from __future__ import annotations
 
 import math
-import os
-import stat
 import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
@@ -40,38 +38,6 @@ from orchestrator.export.ssp import NS
 TOL = 1e-12  # rad and N m, absolute
 PROXY = "proxyfmu://localhost?file="
 MODES = ("in-process", "proxyfmu")
-
-
-@pytest.fixture(scope="module")
-def ecospy():
-    """The ``ecospy`` module, its proxy binary runnable; this module's tests skip only where it is not installed."""
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("PATH", os.environ.get("PATH", ""))  # ecospy prepends its binaries to PATH at import: undone after
-        broken = None
-        try:
-            ecos = pytest.importorskip("ecospy", reason="Ecos is in the test extra: pip install -e '.[test]'")
-        except OSError as exc:  # ecospy loads its engine (libecosc.so) at import
-            broken = exc
-        if broken is not None:
-            pytest.fail(f"ecospy is installed but its engine does not load ({broken}); on Debian it needs libtbb12: "
-                        "apt-get install libtbb12", pytrace=False)
-        binaries = Path(ecos.__file__).parent / "binaries"
-        # ecospy 0.7.2's wheel stores binaries/proxyfmu with mode 0644, so pip installs it without the execute bit
-        # and every proxyfmu:// model fails with "Unable to create/bind proxyfmu process!". Ecos has no setting for
-        # the binary's path (it tries ./proxyfmu, then proxyfmu beside the process's executable, then PATH, to which
-        # ecospy prepends this folder), so the honest fix is the installed file's own mode: add the execute bits
-        # wherever it is readable, as the wheel should have installed it.
-        proxyfmu = binaries / "proxyfmu"
-        if not os.access(proxyfmu, os.X_OK):
-            mode = proxyfmu.stat().st_mode
-            try:
-                proxyfmu.chmod(mode | (mode & 0o444) >> 2 | stat.S_IXUSR)
-            except OSError as exc:
-                pytest.fail(f"{proxyfmu} is not executable and cannot be made so ({exc}): chmod +x it", pytrace=False)
-        mp.setenv("PATH", str(binaries), prepend=os.pathsep)  # where Ecos finds proxyfmu, also on a second import
-        mp.delenv("NMTF_FMU_PYTHON", raising=False)  # the proxies' loader starts the build Python, this one
-        ecos.EcosLib.set_log_level("warn")
-        yield ecos
 
 
 def _proxied(ssp: Path) -> Path:
