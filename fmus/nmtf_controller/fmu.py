@@ -275,7 +275,7 @@ class NmtfController(TableSlave):
                         "_model_friction_viscous", "_model_friction_coulomb", "_model_armature",
                         "_cfg", "_pcfg", "_state", "_origin")
     derived_attributes = ("_model", "_p_final", "_plus")
-    state_classes = (nmtf.ControllerConfig, nmtf.NmtfState, pi.PIGains, plus.PlusConfig, plus.PlusState,
+    state_classes = (nmtf.ControllerConfig, nmtf.NmtfState, pi.PIGains, plus.PlusConfig, plus.PlusState, plus.Line,
                      plan.Plan, Drive)
 
     def __init__(self, **kwargs: object) -> None:

@@ -404,16 +404,22 @@ def _nlp(drive: bool = False):
     return {"x": ca.vertcat(*var), "f": cost, "g": gg, "p": par}, gg.numel()
 
 
+# The sources the compiled problem is made of, read once at import: a host may delete the unpacked FMU's files
+# after loading it (fmpy's simulate_fmu does, after each run), and the digest is first asked for later.
+_SOURCES = (Path(__file__).read_bytes(), Path(dynamics.__file__).read_bytes())
+_DRIVE_SOURCE = Path(drives.__file__).read_bytes()
+
+
 @functools.cache
 def _digest(drive: bool = False) -> str:
-    """Of what the compiled problem's code depends on (fixed for a process: its modules are imported once): the
-    problem's source, N and the platform. Not CasADi's version (the module's docstring says why), and finding a
-    compiled problem imports no casadi (90 ms)."""
+    """Of what the compiled problem's code depends on (read at import, :data:`_SOURCES`): the problem's source, N
+    and the platform. Not CasADi's version (the module's docstring says why), and finding a compiled problem
+    imports no casadi (90 ms)."""
     h = hashlib.sha256()
-    for module in (sys.modules[__name__], dynamics):
-        h.update(Path(module.__file__).read_bytes())
+    for source in _SOURCES:
+        h.update(source)
     if drive:
-        h.update(Path(dynamics.__file__).with_name("drive.py").read_bytes())
+        h.update(_DRIVE_SOURCE)
     h.update(f"N={N} {sys.platform} {platform.machine()}".encode())
     return h.hexdigest()[:16]
 

@@ -392,6 +392,33 @@ def test_fmu_state_and_serialized_state_replay_bit_identically(make_controller: 
     ctrl.fmu.freeFMUstate(state)
 
 
+def _state_types(cls: type, seen: set[type]) -> set[type]:
+    """The project's classes a state of type ``cls`` can hold, through its fields' annotations (recursively)."""
+    import dataclasses
+    import typing
+
+    for hint in typing.get_type_hints(cls).values():
+        stack = [hint]
+        while stack:
+            t = stack.pop()
+            stack += typing.get_args(t)
+            if dataclasses.is_dataclass(t) and t.__module__.split(".")[0] in ("nmtf_controller", "puma_plant") \
+                    and t not in seen:
+                seen.add(t)
+                _state_types(t, seen)
+    return seen
+
+
+def test_every_class_a_controller_state_holds_may_be_restored() -> None:
+    """setFMUstate refuses a class not in ``state_classes``: a state taken while NMTF+'s tracker was in charge
+    (its ``Line``) was refused before."""
+    from nmtf_controller.fmu import NmtfController
+    from nmtf_controller.plus import PlusState
+
+    held = _state_types(PlusState, {PlusState}) | _state_types(nmtf.NmtfState, {nmtf.NmtfState})
+    assert held - set(NmtfController.state_classes) == set()
+
+
 def test_reset_gives_a_bit_identical_rerun(make_controller: Make) -> None:
     params = {"lambda": 80.0, "eta": 0.3, "sync_every": 50}
     ctrl = started(make_controller, params)

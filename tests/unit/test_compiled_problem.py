@@ -193,3 +193,16 @@ def test_casadi_before_3_7_is_refused_naming_why(monkeypatch, version: str, refu
             plan.casadi_module()
     else:
         assert plan.casadi_module() is casadi
+
+
+def test_the_library_s_name_needs_no_source_file_after_import(monkeypatch) -> None:
+    """fmpy's simulate_fmu deletes the unpacked FMU after each run: a later run's first NMTF+ plan in the same
+    process asked the digest of plan.py there and failed with FileNotFoundError."""
+    names = plan.library_name(), plan.library_name(drive=True)
+    plan._digest.cache_clear()
+
+    def gone(self):
+        raise FileNotFoundError(2, "No such file or directory", str(self))
+
+    monkeypatch.setattr(plan.Path, "read_bytes", gone)
+    assert (plan.library_name(), plan.library_name(drive=True)) == names
