@@ -45,12 +45,14 @@ def plant_drive(s: Scenario) -> Drive:
 
 
 def model_drive(s: Scenario) -> Drive:
-    """The friction and armature NMTF+'s model knows: its model preset's, with every item the scenario sets in its
-    place (the preset's lag and encoders are the plant's business: the model has none)."""
+    """The friction, armature and actuator lag NMTF+'s model knows: its model preset's, with every item the scenario
+    sets in its place (the preset's encoders are the plant's business: the model has none)."""
     c = s.controller
-    given = {"viscous": c.model_viscous, "coulomb": c.model_coulomb, "armature": c.model_armature}
+    given = {"viscous": c.model_viscous, "coulomb": c.model_coulomb, "armature": c.model_armature,
+             "time_constant": c.model_time_constant}
     known = replace(load_drive_preset(c.model_preset), **{k: v for k, v in given.items() if v is not None})
-    return Drive(viscous=known.viscous, coulomb=known.coulomb, armature=known.armature)
+    return Drive(viscous=known.viscous, coulomb=known.coulomb, armature=known.armature,
+                 time_constant=known.time_constant)
 
 
 def rest_counts(s: Scenario) -> Vec3 | None:
@@ -196,6 +198,8 @@ def controller_parameters(s: Scenario, gains: PIGains | None = None,
         if not d.rigid:
             out.update({**indexed("model.friction.viscous", d.viscous), **indexed("model.friction.coulomb", d.coulomb),
                         **indexed("model.armature", d.armature)})
+        if any(d.time_constant):
+            out.update(indexed("model.actuator.time_constant", d.time_constant))
     b_p, b_v = box if box is not None else (c.b_p, c.b_v)
     if b_p is not None:
         out.update(indexed("b_p", b_p))

@@ -45,7 +45,7 @@ _IN, _OUT, _PAR = Causality.input, Causality.output, Causality.parameter
 _CALC = Causality.calculatedParameter
 _CONT, _DISC, _FIXED = Variability.continuous, Variability.discrete, Variability.fixed
 _MODEL = ("model.payload_mass", "model.payload_offset")
-_MODEL_DRIVE = ("model.friction.viscous", "model.friction.coulomb", "model.armature")
+_MODEL_DRIVE = ("model.friction.viscous", "model.friction.coulomb", "model.armature")  # what the plans know
 _FIRST_PLAN = ("q", "qd", "q_target", "qd_target", "lambda", "sample_period", "u_min", "u_max", *_MODEL, "law",
                "plan_starts", "input_delay", *_MODEL_DRIVE)
 _GAIN_RULE = "all twelve 0 (their start values): the gain rule's, in {name}_used (docs/fmus.md)"
@@ -217,6 +217,8 @@ VARIABLES = (
     _model_drive("friction.viscous", "N.m.s/rad", "viscous friction"),
     _model_drive("friction.coulomb", "N.m", "Coulomb friction"),
     _model_drive("armature", "kg.m2", "motor inertia reflected through the gears (added to D's diagonal)"),
+    _model_drive("actuator.time_constant", "s", "first-order lag from the commanded to the applied torque (in the "
+                 "predictions, the guard and the payload estimate; not in the plans)"),
     Variable("end_game", _PAR, _FIXED, "NMTF's end game: true: a joint whose plan ends within the coming "
              "sample is stopped at its end (the full arm model, the other joints' torques of this sample), and "
              "the joints hand off to PI together once all are in their boxes; false: the paper's sampled law to "
@@ -273,7 +275,7 @@ class NmtfController(TableSlave):
                         "_payload_offset", "_end_game", "_sync", "_sync_every", "_variant", "_law", "_replan_period",
                         "_plan_max_iter", "_plan_starts", "_input_delay", "_estimate_payload",
                         "_model_friction_viscous", "_model_friction_coulomb", "_model_armature",
-                        "_cfg", "_pcfg", "_state", "_origin")
+                        "_model_actuator_time_constant", "_cfg", "_pcfg", "_state", "_origin")
     derived_attributes = ("_model", "_p_final", "_plus")
     state_classes = (nmtf.ControllerConfig, nmtf.NmtfState, pi.PIGains, plus.PlusConfig, plus.PlusState, plus.Line,
                      plan.Plan, Drive)
@@ -297,6 +299,7 @@ class NmtfController(TableSlave):
         self._estimate_payload = True
         self._model_friction_viscous, self._model_friction_coulomb, self._model_armature = (
             list(nan3), list(nan3), list(nan3))
+        self._model_actuator_time_constant = list(nan3)
         self._pcfg: plus.PlusConfig | None = None  # NMTF+ settings, built at initialization under law 1
         self._plus: plus.PlusContext | None = None  # NMTF+ models and solvers (derived from _cfg, _pcfg)
         self._cfg: nmtf.ControllerConfig | None = None  # built at initialization
@@ -448,15 +451,16 @@ class NmtfController(TableSlave):
         return self._model
 
     def model_drive(self) -> Drive:
-        """The friction and armature NMTF+'s model knows (``model.friction.*``, ``model.armature``).
+        """The friction, armature and actuator lag NMTF+'s model knows (``model.friction.*``, ``model.armature``,
+        ``model.actuator.time_constant``).
 
         Returns
         -------
         Drive
-            Viscous (N m s/rad), Coulomb (N m) and armature (kg m^2) per joint.
+            Viscous (N m s/rad), Coulomb (N m), armature (kg m^2) and lag (s) per joint.
         """
         return Drive(viscous=_vec(self._model_friction_viscous), coulomb=_vec(self._model_friction_coulomb),
-                           armature=_vec(self._model_armature))
+                     armature=_vec(self._model_armature), time_constant=_vec(self._model_actuator_time_constant))
 
     def plus_context(self) -> plus.PlusContext:
         """NMTF+'s models and solvers for the configuration (the compiled problem is found here, or compiled where

@@ -54,10 +54,11 @@ class ControllerSettings:
     plan_starts: int = 1  # NMTF+ only: starts of the first plan
     plan_max_iter: int = 15  # NMTF+ only: a re-plan's iteration budget
     estimate_payload: bool = True  # NMTF+ only
-    model_preset: str = "ideal"  # NMTF+ only: the drives its model knows, "ideal" or a plant preset's friction and
-    model_viscous: Vec3 | None = None  # armature; N m s/rad, None: the model preset's (likewise below)
+    model_preset: str = "ideal"  # NMTF+ only: the drives its model knows, "ideal" or a plant preset's friction,
+    model_viscous: Vec3 | None = None  # armature and lag; N m s/rad, None: the model preset's (likewise below)
     model_coulomb: Vec3 | None = None  # N m
     model_armature: Vec3 | None = None  # kg m^2
+    model_time_constant: Vec3 | None = None  # s: the actuators' lag
 
 
 @dataclass(frozen=True)

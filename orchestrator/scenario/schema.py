@@ -89,7 +89,7 @@ SCHEMA: dict[str, dict[str, tuple[Any, _Rule | None, str]]] = {
         "estimate_payload": (bool, None, ""),
         "model_preset": (str, _one_of(DRIVE_PRESETS), ""),
         "model_viscous": (_VEC, _ALL_NON_NEGATIVE, "N m s/rad"), "model_coulomb": (_VEC, _ALL_NON_NEGATIVE, "N m"),
-        "model_armature": (_VEC, _ALL_NON_NEGATIVE, "kg m^2"),
+        "model_armature": (_VEC, _ALL_NON_NEGATIVE, "kg m^2"), "model_time_constant": (_VEC, _ALL_NON_NEGATIVE, "s"),
     },
     "plant": {"payload_mass": (float, _NON_NEGATIVE, "kg"), "payload_offset": (float, None, "m"),
               "max_step": (float, _Rule(f">= {MIN_STEP:g}", lambda v: v >= MIN_STEP), "s"),

@@ -160,6 +160,7 @@ EXPECTED = {  # name: (type, causality, variability, initial, unit)
     **_rows("model.friction.viscous", ("Real", "parameter", "fixed", "exact", "N.m.s/rad")),
     **_rows("model.friction.coulomb", ("Real", "parameter", "fixed", "exact", "N.m")),
     **_rows("model.armature", ("Real", "parameter", "fixed", "exact", "kg.m2")),
+    **_rows("model.actuator.time_constant", ("Real", "parameter", "fixed", "exact", "s")),
     "end_game": ("Boolean", "parameter", "fixed", "exact", None),
     "sync": ("Boolean", "parameter", "fixed", "exact", None),
     "sync_every": ("Integer", "parameter", "fixed", "exact", None),

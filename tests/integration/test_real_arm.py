@@ -36,7 +36,22 @@ def test_both_laws_come_to_rest_on_the_real_arm(name: str) -> None:
 
 
 KNOWN = ["controller.model_preset=puma560_like", "plant.actuator_time_constant=[0, 0, 0]",
-         "plant.encoder_resolution_deg=[0, 0, 0]", "plant.velocity_output=exact"]
+         "controller.model_time_constant=[0, 0, 0]", "plant.encoder_resolution_deg=[0, 0, 0]",
+         "plant.velocity_output=exact"]
+LAG = ["controller.model_preset=puma560_like", "plant.encoder_resolution_deg=[0, 0, 0]", "plant.velocity_output=exact"]
+
+
+def test_nmtf_plus_told_the_actuator_lag_follows_its_plans_through_it() -> None:
+    """Issue 28: told the 1 ms lag (``model.actuator.time_constant``, here by its model preset), NMTF+ predicts,
+    guards and estimates through it: on case III no surprise and a cheaper move than told friction and armature
+    only, whose guard reads the lag as departures from the plan (measured 140.9 against 144.4 N m s, 3
+    surprises)."""
+    pytest.importorskip("casadi", reason="NMTF+ needs the optimal extra (casadi)")
+    told, m_told = real_run("case-iii", "nmtf+", LAG)
+    blind, m_blind = real_run("case-iii", "nmtf+", [*LAG, "controller.model_time_constant=[0, 0, 0]"])
+    assert told.final_state.stale == 0 and blind.final_state.stale > 0
+    assert math.isfinite(m_told["time_to_rest"])
+    assert m_told["cost_to_rest"] < 0.99 * m_blind["cost_to_rest"]
 
 
 def test_nmtf_plus_whose_model_knows_the_friction_and_motor_inertia_reaches_that_arms_optimum() -> None:

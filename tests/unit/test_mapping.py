@@ -44,7 +44,8 @@ CONTROLLER_CASES = {  # every controller key, moved off its default (and the mov
     "estimate_payload": {"law": "nmtf+", "estimate_payload": False},
     "model_preset": {"law": "nmtf+", "model_preset": "puma560_like"},
     "model drive items": {"law": "nmtf+", "model_preset": "puma560_like", "model_viscous": (1.0, 2.0, 3.0),
-                          "model_coulomb": (4.0, 5.0, 6.0), "model_armature": (0.1, 0.2, 0.3)},
+                          "model_coulomb": (4.0, 5.0, 6.0), "model_armature": (0.1, 0.2, 0.3),
+                          "model_time_constant": (1e-3, 2e-3, 0.0)},
 }
 assert set(ControllerSettings.__dataclass_fields__) <= {k for c in CONTROLLER_CASES.values() for k in c}
 OTHER_CASES = {

@@ -42,6 +42,14 @@ The law (``law = 1`` of the controller FMU), as pure functions over an immutable
    law then stops planning and the paper's law, pure state feedback that needs no prediction, finishes the move
    (logged as a warning by the FMU). Without this, on ``puma560_like`` the guard fired every period to the end
    and the arm stuck short of its target.
+9. **An actuator lag the model knows** (``model_drive.time_constant``, the FMU's ``model.actuator.time_constant``):
+   the plans do not hold the lag (three more states a stage; a lag of 1 ms against moves of 90-500 ms), but
+   everything that predicts does, with the plant's own solution of T u_a' = u - u_a (``puma_plant.drive.lagged``)
+   from the applied torque the law keeps from its own outputs: the state one period on (the re-plans' start),
+   the torque the estimator pairs with each interval, and the guard's reference, which is the applied plan
+   followed sample by sample through the lag from its start (``PlusState.shadow``) instead of the plan's own
+   nodes. Without it the guard reads the lag's lost impulse at every switch (about u_max T) as a departure: on
+   ``puma560_like``'s 1 ms lag, case III had 3 surprises and cost 144.4 N m s; told, none and 140.9.
 
 The code, from the ground up: ``state`` (the settings, the hidden state, the context that holds the models and the
 solvers), ``planning`` (the first plan and the re-plans), ``estimate`` (the payload), ``actions`` (what the arm

@@ -124,8 +124,8 @@ def _law(ctx: PlusContext, payload: float, action: str, p: nlp.Plan | None, t: f
     return paper
 
 
-def predicted(ctx: PlusContext, payload: float, output: Output, x: tuple[float, ...], sent: Vec3
-              ) -> tuple[tuple[float, ...], float]:
+def predicted(ctx: PlusContext, payload: float, output: Output, x: tuple[float, ...], sent: Vec3,
+              applied: Vec3 = (0.0, 0.0, 0.0)) -> tuple[tuple[float, ...], float]:
     """The state one re-plan period on, on the model carrying ``payload``, with the law ``output`` in charge (with
     an input delay the plant holds each output one sample late, first ``sent``, the output before this sample's),
     and the cost int (lambda + sum |u|) dt incurred meanwhile.
@@ -142,6 +142,9 @@ def predicted(ctx: PlusContext, payload: float, output: Output, x: tuple[float, 
         The measured state (q, q'), rad and rad/s.
     sent : tuple of 3 float
         The output before this sample's, N m.
+    applied : tuple of 3 float
+        The torque the plant applies now (where the model knows a lag: each sample moves the arm under the lagged
+        torque's mean), N m.
 
     Returns
     -------
@@ -155,7 +158,11 @@ def predicted(ctx: PlusContext, payload: float, output: Output, x: tuple[float, 
     for i in range(ctx.every):
         u = output(i, x)
         held = sent if delay else u
-        x = ctx.dyn.rk4_step(model, x, held, dt)
+        if ctx.lag:
+            applied, mean = ctx.applied(applied, held)
+            x = ctx.dyn.rk4_step(model, x, mean, dt)
+        else:
+            x = ctx.dyn.rk4_step(model, x, held, dt)
         cost += dt * (lam + abs(held[0]) + abs(held[1]) + abs(held[2]))
         sent = u
     return x, cost

@@ -16,7 +16,8 @@ NEAR_STOP = math.radians(0.1)  # the estimator skips intervals that end this clo
 
 def _estimate(ctx: PlusContext, state: PlusState, x: tuple[float, ...]) -> tuple[float, float, float]:
     """The estimator sums and the payload after the interval from state.x_prev to x under the torque the
-    plant held over it (the last output, or the one before it with an input delay)."""
+    plant held over it (the last output, or the one before it with an input delay; through the lag where the model
+    knows one)."""
     if (state.x_prev is None or not ctx.pcfg.estimate_payload or state.mode == (PI, PI, PI)
             or _near_stop(ctx.arm, x)):
         return state.s_bb, state.s_br, state.payload  # after the hand-off nothing uses the estimate
@@ -28,7 +29,7 @@ def _estimate(ctx: PlusContext, state: PlusState, x: tuple[float, ...]) -> tuple
     t0 = ctx.dyn.inverse_dynamics(m0, q, qd, qdd)
     t1 = ctx.dyn.inverse_dynamics(m1, q, qd, qdd)
     s_bb, s_br = state.s_bb, state.s_br
-    held = state.u_prev2 if ctx.pcfg.input_delay else state.u_prev
+    held = state.applied_mean if ctx.lag else state.u_prev2 if ctx.pcfg.input_delay else state.u_prev
     for j in range(3):
         w = ctx.weights[j]
         b = (t1[j] - t0[j]) / ctx.unit

@@ -14,7 +14,7 @@ def deviation_cost(ctx: PlusContext, state: PlusState, p: nlp.Plan, x: tuple[flo
     """What the measured state's departure from the plan's prediction for now is worth, N m s: the first-order
     change of the plan's cost to go, sum_i |dJ/dx_i| |x_i - x_plan,i| (the solver's costates), 0 where the plan
     predicts nothing for t (before its start, after its end). At the first sample the plan's prediction is the
-    state it was made from.
+    state it was made from; where the model knows a lag, the plan followed through it (``state.shadow``).
 
     Parameters
     ----------
@@ -39,14 +39,17 @@ def deviation_cost(ctx: PlusContext, state: PlusState, p: nlp.Plan, x: tuple[flo
     if state.k == 0 and state.origin is not None:
         ref, sens = state.origin, p.costate[:6] or (0.0,) * 6
     elif p.t0 - 1e-12 <= t <= p.t_end:
-        ref, sens = p.state_at(ctx.model(payload), t, ctx.dyn.rk4_step), p.sensitivity_at(t)
+        ref = state.shadow if ctx.lag and state.shadow is not None and state.shadow_t0 == p.t0 else \
+            p.state_at(ctx.model(payload), t, ctx.dyn.rk4_step)
+        sens = p.sensitivity_at(t)
     else:
         return 0.0
     return sum(abs(sens[i]) * abs(x[i] - ref[i]) for i in range(6))
 
 
 def _surprise(ctx: PlusContext, payload: float, p: nlp.Plan, x: tuple[float, ...], t: float, t_a: float,
-              sent: Vec3, hopeless: bool, line: Line) -> tuple[str, nlp.Plan | None, bool]:
+              sent: Vec3, hopeless: bool, line: Line, applied: Vec3 = (0.0, 0.0, 0.0)
+              ) -> tuple[str, nlp.Plan | None, bool]:
     """The action for the coming period and the plan from where it leaves the arm: every action's end state
     predicted on the model, a re-plan from each, the cheapest completion (cost over the period plus the plan's J)
     among those that converged; the paper's law where none did. ``hopeless``: the departure is worth more than
@@ -56,7 +59,7 @@ def _surprise(ctx: PlusContext, payload: float, p: nlp.Plan, x: tuple[float, ...
     for action in ACTIONS:
         if action == "keep" and hopeless:
             continue
-        x_a, spent = predicted(ctx, payload, _law(ctx, payload, action, p, t, line=line), x, sent)
+        x_a, spent = predicted(ctx, payload, _law(ctx, payload, action, p, t, line=line), x, sent, applied)
         new, ok = _replan(ctx, payload, x_a, t_a, p)
         if ok and (best is None or spent + new.J < best[0]):
             best = (spent + new.J, action, new)

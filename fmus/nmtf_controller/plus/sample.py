@@ -3,6 +3,7 @@ the PI stage."""
 
 from __future__ import annotations
 
+import math
 import time
 
 from .. import nmtf
@@ -72,7 +73,8 @@ def step(ctx: PlusContext, state: PlusState, q: Vec3, qd: Vec3) -> tuple[Vec3, P
         started = time.perf_counter()
         if surprised:  # act on the measured state (package docstring, item 7)
             line = line_from(ctx, payload, x, t + lead)
-            action, new, ok = _surprise(ctx, payload, plan, x, t, t_a, state.u_prev, cost > plan.J, line)
+            action, new, ok = _surprise(ctx, payload, plan, x, t, t_a, state.u_prev, cost > plan.J, line,
+                                         state.applied)
             if action != "keep":
                 plan, bridge, braking = None, NmtfState() if action == "paper" else None, action == "brake"
             line = line if action == "track" else None
@@ -80,7 +82,8 @@ def step(ctx: PlusContext, state: PlusState, q: Vec3, qd: Vec3) -> tuple[Vec3, P
         else:
             action = ("paper" if bridge is not None else "brake" if braking else "track" if line is not None
                       else "keep")
-            x_a, _ = predicted(ctx, payload, _law(ctx, payload, action, plan, t, bridge, line), x, state.u_prev)
+            x_a, _ = predicted(ctx, payload, _law(ctx, payload, action, plan, t, bridge, line), x, state.u_prev,
+                               state.applied)
             new, ok = _replan(ctx, payload, x_a, t_a, draft if draft is not None else plan)
         wall = time.perf_counter() - started
         wall_max, late = max(wall_max, wall), late + (wall > pc.replan_period)
@@ -95,6 +98,8 @@ def step(ctx: PlusContext, state: PlusState, q: Vec3, qd: Vec3) -> tuple[Vec3, P
         next_replan = state.k + ctx.every
     mode, integ = list(state.mode), list(state.integ)
     g_f = ctx.holding(payload)
+    following = (bridge is None and not braking and line is None and moving and plan is not None
+                 and t + lead < plan.t_end - HANDOFF_TOLERANCE * dt)
     if bridge is not None:
         u, bridge = nmtf.step(ctx.model(payload), cfg, ctx.final_params(payload), bridge, q, qd)
         mode, bridged = list(bridge.mode), bridged + 1
@@ -102,7 +107,7 @@ def step(ctx: PlusContext, state: PlusState, q: Vec3, qd: Vec3) -> tuple[Vec3, P
         u, bridged = brake(ctx, payload, q, qd), bridged + 1
     elif line is not None:
         u, bridged = track(ctx, payload, line, t + lead, q, qd), bridged + 1
-    elif moving and plan is not None and t + lead < plan.t_end - HANDOFF_TOLERANCE * dt:
+    elif following:
         u = _clipped(cfg, plan.mean_torque(t + lead, t + lead + dt, g_f))
     else:
         if mode != [PI, PI, PI]:
@@ -114,10 +119,18 @@ def step(ctx: PlusContext, state: PlusState, q: Vec3, qd: Vec3) -> tuple[Vec3, P
             u_j, integ[j] = pi_torque(cfg, j, cfg.q_target[j] - q[j], cfg.qd_target[j] - qd[j], integ[j])
             out.append(u_j)
         u = (out[0], out[1], out[2])
+    applied, applied_mean, shadow, shadow_t0 = state.applied, state.applied_mean, None, math.nan
+    if ctx.lag:  # the torque the plant applies over this sample, through the model's lag, and the plan followed so
+        applied, applied_mean = ctx.applied(state.applied, state.u_prev if pc.input_delay else u)
+        if following:
+            base = state.shadow if state.shadow is not None and state.shadow_t0 == plan.t0 else \
+                plan.state_at(ctx.model(payload), t, ctx.dyn.rk4_step)
+            shadow, shadow_t0 = ctx.dyn.rk4_step(ctx.model(payload), base, applied_mean, dt), plan.t0
     new_state = PlusState(k=state.k + 1, u_prev=u, u_prev2=state.u_prev, mode=(mode[0], mode[1], mode[2]),
                           integ=(integ[0], integ[1], integ[2]), plan=plan, pending=pending, draft=draft,
                           replans=replans, missed=missed, x_prev=x, s_bb=s_bb, s_br=s_br, payload=payload,
                           bridge=bridge, braking=braking, line=line, stale=stale, bridged=bridged,
                           next_replan=next_replan, forced=forced, replan_wall_max=wall_max, replans_late=late,
-                          streak=streak, last_surprise=last_surprise, distrusted=distrusted)
+                          streak=streak, last_surprise=last_surprise, distrusted=distrusted, applied=applied,
+                          applied_mean=applied_mean, shadow=shadow, shadow_t0=shadow_t0)
     return u, new_state

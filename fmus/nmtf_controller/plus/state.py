@@ -34,8 +34,9 @@ class PlusConfig:
     stale_tolerance: float = 0.01  # re-plan at once when the prediction's error is worth this share of the plan's J
     distrust_after: int = 3  # surprises in a row, each at the first sample of the plan the one before asked for, after
     # which the model is not trusted for the rest of the move: the paper's law finishes it
-    model_drive: Drive = IDEAL  # the friction and armature the model knows (a drive's lag, encoders and
-    # velocity output are not modelled; the plans use the drive's smoothed Coulomb sign, puma_plant.drive)
+    model_drive: Drive = IDEAL  # the friction, armature and actuator lag the model knows (encoders and the
+    # velocity output are not modelled; the plans use the drive's smoothed Coulomb sign, puma_plant.drive; the lag
+    # is in the predictions, the guard and the estimate, not in the plans: item 9 of the package's docstring)
 
 
 DEFAULTS = PlusConfig()
@@ -82,6 +83,10 @@ class PlusState:
     streak: int = 0  # surprises in a row, each at the first sample of the plan the one before asked for
     last_surprise: int = -(2 ** 31)  # the sample of the last surprise
     distrusted: bool = False  # the model failed `distrust_after` plans in a row: the paper's law finishes the move
+    applied: Vec3 = (0.0, 0.0, 0.0)  # N m: the torque the plant applies now, as the model's lag has it (with a lag)
+    applied_mean: Vec3 = (0.0, 0.0, 0.0)  # N m: its mean over the last sample (with a lag)
+    shadow: tuple[float, ...] | None = None  # with a lag: the plan's prediction for now, followed with the lag
+    shadow_t0: float = math.nan  # s: the start of the plan `shadow` follows
 
     # the paper law's outputs (lambda_j, T_sync, sync_ok) have no meaning here: their neutral values
     @property
@@ -135,6 +140,7 @@ class PlusContext:
     every: int = field(init=False)  # samples per re-plan
     dyn: Any = field(init=False, compare=False, repr=False)  # the model's dynamics: puma_plant.dynamics, or with
     # the model's drive (puma_plant.drive.smoothed)
+    lag: bool = field(init=False)  # the model knows an actuator lag (model_drive.time_constant)
     _models: dict[float, tuple[dynamics.ArmModel, Vec3]] = field(init=False, default_factory=dict, compare=False,
                                                                  repr=False)
     _finals: dict[float, nmtf.JointParams] = field(init=False, default_factory=dict, compare=False, repr=False)
@@ -151,6 +157,27 @@ class PlusContext:
         object.__setattr__(self, "every", replan_samples(self.pcfg.replan_period, self.cfg.sample_period,
                                                          self.pcfg.input_delay))
         object.__setattr__(self, "dyn", drives.smoothed(self.pcfg.model_drive))
+        object.__setattr__(self, "lag", any(v > 0.0 for v in self.pcfg.model_drive.time_constant))
+
+    def applied(self, u_a: Vec3, held: Vec3) -> tuple[Vec3, Vec3]:
+        """The applied torque one sample on and its mean over the sample, from the applied ``u_a`` under the command
+        ``held`` (the model's lag: ``puma_plant.drive.lagged``, the plant's own; without one, ``held`` twice).
+
+        Parameters
+        ----------
+        u_a : tuple of 3 float
+            The applied torque now, N m.
+        held : tuple of 3 float
+            The command the plant holds over the sample, N m.
+
+        Returns
+        -------
+        end, mean : tuple of 3 float
+            N m.
+        """
+        if not self.lag:
+            return held, held
+        return drives.lagged(u_a, held, self.pcfg.model_drive.time_constant, self.cfg.sample_period)
 
     def model(self, payload: float) -> dynamics.ArmModel:
         """The arm model carrying ``payload`` kg at the believed offset.
