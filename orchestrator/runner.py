@@ -69,6 +69,7 @@ class RunResult:
     pi_design: Design | None = None  # the PI design the run used (None: gains given, or the FMU ran the rule)
     verdict: dict | None = None  # {"paper": Table IV's figures or None, "optimum": J_opt, T_opt, ratios or None}
     kept_earlier: bool = False  # the run failed, and the earlier results in its folder were left as they were
+    refused: bool = False  # its PI design failed the check and it was not forced: nothing was simulated
 
 
 def build_fmus_into(folder: Path) -> dict[str, Path]:
@@ -243,4 +244,4 @@ def _refused(s: Scenario, out_dir: Path | None, d: Design) -> RunResult:
                    "lambda_j": None, "T_sync": None, "pi_design": _design_summary(d)}
         with staged(out_dir, s.name) as stage:
             files = (out_dir / results.write_json(stage / f"{s.name}_metrics.json", summary).name,)
-    return RunResult(s, rec, None, files, d, None, kept)
+    return RunResult(s, rec, None, files, d, None, kept, refused=True)

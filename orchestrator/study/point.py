@@ -44,6 +44,15 @@ def move_of(point: Scenario) -> dict[str, Any]:
             "payload_carried_kg": point.plant.payload_mass, "payload_believed_kg": point.controller.model_payload_mass}
 
 
+def _pi_check(result) -> str | None:
+    """What became of the point's PI design: None without one, else passed, or failed and refused or forced."""
+    if result.pi_design is None:
+        return None
+    if result.pi_design.ok:
+        return "passed"
+    return "FAILED (refused)" if result.refused else "FAILED (forced)"
+
+
 def summary_of(assignment: dict[str, Any], result) -> dict[str, Any]:
     """A point's summary: its assignment and label, its move, error, metrics, T_sync and PI check (and the
     optimum's figures where the study asked for them).
@@ -60,7 +69,8 @@ def summary_of(assignment: dict[str, Any], result) -> dict[str, Any]:
     dict
         ``assignment``, ``label``, ``move`` (:func:`move_of`), ``error`` (None if it ran to the end), ``metrics``
         (``MoveMetrics.as_dict``: times in s, J and fuel in N m s; None without samples), ``T_sync`` (s; None
-        without samples), ``pi_check`` (None without a design) and, with the optimum, ``optimum``.
+        without samples), ``pi_check`` (None without a design; ``"passed"``; ``"FAILED (refused)"``: not run;
+        ``"FAILED (forced)"``: run anyway, ``--force``) and, with the optimum, ``optimum``.
     """
     m = result.metrics
     return {
@@ -70,7 +80,7 @@ def summary_of(assignment: dict[str, Any], result) -> dict[str, Any]:
         "error": result.recording.error,
         "metrics": m.as_dict() if m else None,
         "T_sync": float(result.recording.columns["T_sync"][0]) if result.recording.t.size else None,
-        "pi_check": None if result.pi_design is None else ("passed" if result.pi_design.ok else "FAILED (forced)"),
+        "pi_check": _pi_check(result),
         **({"optimum": result.verdict.get("optimum")} if result.verdict else {}),
     }
 
