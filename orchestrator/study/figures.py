@@ -15,6 +15,12 @@ from ..scenario import Scenario
 from .summary import finite, group_label
 
 
+def _value(v: Any) -> float:
+    """``v`` where it is a finite number (0.0 included), else NaN: what the figures leave out."""
+    f = finite(v)
+    return math.nan if f is None else f
+
+
 def write_figures(out_dir: Path, s: Scenario, summaries: Iterable[dict[str, Any]]) -> list[Path]:
     """The distributions (histograms, all points), and per group the CDFs and, where the moves differ, J/J_opt
     against the move's size.
@@ -37,14 +43,14 @@ def write_figures(out_dir: Path, s: Scenario, summaries: Iterable[dict[str, Any]
     groups: dict[str, dict[str, list[float]]] = {}
     for i, x in enumerate(summaries):
         m = x.get("metrics") or {}
-        t.append(finite(m.get("time_to_rest")) or math.nan)
-        j.append(finite(m.get("cost_to_rest")) or math.nan)
-        fuel.append(finite(m.get("fuel_to_rest")) or math.nan)
+        t.append(_value(m.get("time_to_rest")))
+        j.append(_value(m.get("cost_to_rest")))
+        fuel.append(_value(m.get("fuel_to_rest")))
         g = groups.setdefault(group_label(s, x), {"J": [], "ratio": [], "time": [], "size": [], "index": []})
         g["J"].append(j[-1])
         g["time"].append(t[-1])
-        g["ratio"].append(finite((x.get("optimum") or {}).get("J_ratio")) or math.nan)
-        g["size"].append(finite((x.get("move") or {}).get("size_deg")) or math.nan)
+        g["ratio"].append(_value((x.get("optimum") or {}).get("J_ratio")))
+        g["size"].append(_value((x.get("move") or {}).get("size_deg")))
         g["index"].append(x.get("index", i))
     arrays = {label: {k: np.array(v, dtype=float) for k, v in g.items()} for label, g in groups.items()}
     title = f"{s.name}: {len(t)} points" + (f", by {', '.join(s.sweep)}" if s.sweep else "")

@@ -209,6 +209,33 @@ def test_a_study_draws_per_group_cdfs_and_the_ratio_against_the_move_size(law_st
     assert all((tmp_path / n).stat().st_size > 10_000 for n in names if n.endswith(".png"))
 
 
+def test_a_studys_figures_keep_a_zero_as_zero(law_study, tmp_path, monkeypatch) -> None:
+    """A time, fuel or move size of exactly 0 is a value, not a missing one: ``finite(v) or nan`` made it NaN (0.0
+    is falsy), so the figures left it out; a point with no such figure is still NaN."""
+    from orchestrator.study import figures
+
+    s, points = law_study(2)
+    points[0]["metrics"].update(time_to_rest=0.0, cost_to_rest=0.0, fuel_to_rest=0.0)
+    points[0]["move"] = {**points[0]["move"], "size_deg": 0.0}
+    points[0]["optimum"] = {**points[0]["optimum"], "J_ratio": 0.0}
+    points[1]["metrics"]["time_to_rest"] = None
+    drawn: dict[str, tuple] = {}
+
+    def keep(name):
+        def draw(path, *args):
+            drawn[name] = args
+            return path
+        return draw
+
+    for name in ("study_figure", "cdf_figure", "scatter_figure"):
+        monkeypatch.setattr(figures, name, keep(name))
+    figures.write_figures(tmp_path, s, points)
+    t, j, fuel, _ = drawn["study_figure"]
+    assert t[0] == j[0] == fuel[0] == 0.0 and np.isnan(t[1]) and np.isfinite(t[2:]).all()
+    group = drawn["cdf_figure"][0][summary.group_label(s, points[0])]
+    assert group["time"][0] == group["J"][0] == group["size"][0] == group["ratio"][0] == 0.0
+
+
 def test_a_lambda_sweep_under_two_laws_draws_one_trade_off_curve_per_law(tmp_path) -> None:
     from orchestrator.plots import tradeoff_figure
 
