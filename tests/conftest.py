@@ -104,6 +104,8 @@ TIERS: dict[str, tuple[str, str]] = {
         ("slow", "forks workers, 6 s"),
     "tests/integration/test_interrupt.py::test_the_workers_of_a_killed_sweep_die_with_it":
         ("slow", "forks workers, 2.5 s"),
+    "tests/integration/test_interrupt.py::test_cancelling_a_study_stops_its_pool_workers_and_no_other_child_process":
+        ("slow", "forks workers"),
     "tests/integration/test_readme_tables.py::test_the_readme_shows_what_nmtf_run_case_ii_prints":
         ("slow", "nmtf run, 1 s"),
     "tests/integration/test_reuse_in_one_process.py::test_the_unpacked_copies_are_removed_when_the_process_exits":

@@ -16,7 +16,6 @@ import contextlib
 import ctypes
 import ctypes.util
 import importlib.util
-import multiprocessing
 import os
 import signal
 import sys
@@ -228,10 +227,13 @@ class ProcessEngine:
         Parameters
         ----------
         pending : Any
-            Unused: the whole pool is shut down, and every child process of this one terminated.
+            Unused: the whole pool is shut down, and its worker processes terminated (only those: another child
+            process of this one, a Dask LocalCluster's worker, say, is left alone).
         """
+        # the pool's own workers, taken before shutdown() drops its table of them (a private attribute, there since
+        # Python 3.2; there is no public way to reach a pool's processes)
+        children = list((getattr(self._pool, "_processes", None) or {}).values())
         self._pool.shutdown(wait=False, cancel_futures=True)
-        children = multiprocessing.active_children()
         for child in children:
             child.terminate()
         for child in children:

@@ -206,3 +206,29 @@ def test_the_workers_of_a_killed_sweep_die_with_it(tmp_path) -> None:
     alive = [w for w in workers if Path(f"/proc/{w}").exists()
              and "Z" not in (Path(f"/proc/{w}/stat").read_text().rsplit(")", 1)[1].split()[0])]
     assert alive == [], f"workers {alive} outlived their killed parent"
+
+
+def test_cancelling_a_study_stops_its_pool_workers_and_no_other_child_process() -> None:
+    """ProcessEngine.cancel terminated every child process of the caller (multiprocessing.active_children): a
+    process the caller had started for itself died with the study's workers."""
+    import multiprocessing
+
+    from orchestrator.cosim.fmu_cache import FmuCache
+    from orchestrator.study.engines import ProcessEngine
+
+    bystander = multiprocessing.get_context("fork").Process(target=time.sleep, args=(60.0,), daemon=True)
+    bystander.start()
+    try:
+        engine = ProcessEngine({}, 2, FmuCache())
+        running = [engine._pool.submit(time.sleep, 60.0) for _ in range(2)]
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not all(f.running() for f in running):
+            time.sleep(0.05)
+        workers = list(engine._pool._processes.values())
+        assert len(workers) == 2 and all(w.is_alive() for w in workers)
+        engine.cancel(running)
+        assert not any(w.is_alive() for w in workers)
+        assert bystander.is_alive()
+    finally:
+        bystander.kill()
+        bystander.join(5.0)
