@@ -119,8 +119,10 @@ class DaskEngine:
         if scheduler is None:
             self._cluster = self._local_cluster(workers, todo)
             self.client = distributed.Client(self._cluster)
+            self.slots = workers  # tasks at once: the LocalCluster's processes, one thread each
         else:
             self.client = connect_scheduler(distributed.Client, scheduler)
+            self.slots = cluster_threads(self.client)  # the cluster's, not this machine's cores
         self._scatter()
         self._args: dict[Any, tuple[list, bool, StudyFolder | None]] = {}  # future -> what it runs, to run it again
         self._rescues = 0
@@ -272,6 +274,23 @@ class DaskEngine:
             with contextlib.suppress(Exception):
                 self._cluster.close()
         self._stack.close()
+
+
+def cluster_threads(client: Any) -> int:
+    """The threads of the workers connected to ``client``'s scheduler now: how many tasks the cluster runs at once
+    (at least 1: a cluster whose workers have not joined yet counts as one).
+
+    Parameters
+    ----------
+    client : distributed.Client
+        Connected to the scheduler.
+
+    Returns
+    -------
+    int
+        The sum of the workers' ``nthreads``, at least 1.
+    """
+    return max(1, sum(client.nthreads().values()))
 
 
 SCHEDULER_TIMEOUT = 15.0  # s: to connect to a --scheduler and hear it answer as one

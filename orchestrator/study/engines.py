@@ -37,9 +37,11 @@ Ran = list[tuple[dict[str, Any], dict[str, bytes]]]  # per point: (summary, {fil
 
 
 class Engine(Protocol):
-    """What the run loop needs of an engine: tasks of up to ``BATCH`` points, submitted, waited for, collected."""
+    """What the run loop needs of an engine: tasks of up to ``BATCH`` points, submitted, waited for, collected;
+    ``slots`` tasks run at once (the loop keeps ``loop.IN_FLIGHT`` per slot queued)."""
 
     BATCH: int
+    slots: int
 
     def submit(self, batch: Batch, force: bool, study: StudyFolder | None = None) -> Any:
         """A task of the points of ``batch``.
@@ -155,6 +157,7 @@ class ProcessEngine:
 
     def __init__(self, fmus: dict[str, Path], workers: int, cache: FmuCache, optimum: bool = False) -> None:
         self._fmus, self._optimum = fmus, optimum
+        self.slots = workers  # tasks at once: one per worker process
         self._pool = ProcessPoolExecutor(max_workers=workers, initializer=_start_worker, initargs=(cache,))
 
     def submit(self, batch: list[tuple[Scenario, dict[str, Any], int]], force: bool,

@@ -21,7 +21,8 @@ from .folder import StudyFolder, code_digest, fingerprint, load_done, record
 
 ProgressFn = Callable[[int, int, str], None]  # (done, total, label)
 
-IN_FLIGHT = 4  # tasks (batches of points) queued per worker: the study is made as it runs, never all at once
+IN_FLIGHT = 4  # tasks (batches of points) queued per engine slot (a worker process, or a Dask worker thread): the
+# study is made as it runs, never all at once
 WARM_SAMPLE = 256  # points looked at before the workers start, for the designs several of them share
 KEEP = 10_000  # studies up to this many points return their summaries; larger ones are read from the files
 
@@ -35,7 +36,8 @@ def run_sweep(
     study order (for a study of more than ``KEEP`` points: [] — read them with :func:`iter_summaries`).
 
     Points are made lazily and at most ``IN_FLIGHT`` tasks (each of up to the engine's ``BATCH`` points, about a
-    second of work: :mod:`.batching`) per worker are queued, so memory stays flat whatever the study's size. A
+    second of work: :mod:`.batching`) per worker are queued, so memory stays flat whatever the study's size (with a
+    ``scheduler``, per thread of the cluster's workers when the study starts, not per core of this machine). A
     point whose PI check fails is refused (its summary carries the error) unless ``force``. Workers that see
     ``out_dir`` write their points' files into it themselves (:class:`.folder.StudyFolder`).
     ``backend``: ``processes`` (local worker processes) or ``dask`` (:mod:`.dask_engine`; ``scheduler``: a
@@ -118,7 +120,8 @@ def run_sweep(
             try:
                 queue = itertools.chain(((*t, False) for t in todo), ((*t, True) for t in points))
                 batch: list[tuple[int, dict[str, Any], Scenario, str]] = []
-                sizer = BatchSizer(engine.BATCH, total, n_workers)
+                slots = engine.slots  # tasks it runs at once: n_workers, or a --scheduler's cluster's threads
+                sizer = BatchSizer(engine.BATCH, total, slots)
                 # with the optimum, a move's points (one per combination of the swept values) go in one task, so
                 # that one worker solves the move's optimum and its other points find it cached, while the other
                 # workers solve other moves (apart, two workers would each wait on, or solve, the same one)
@@ -138,7 +141,7 @@ def run_sweep(
                         batch.append((i, a, p, print_))
                         if len(batch) >= sizer.size(i) and (i + 1) % per_move == 0:
                             send()
-                            if len(pending) >= IN_FLIGHT * n_workers:
+                            if len(pending) >= IN_FLIGHT * slots:
                                 break
                     if batch:  # the study's last points
                         send()

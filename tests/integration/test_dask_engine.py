@@ -131,6 +131,19 @@ def test_a_local_clusters_workers_start_warm_with_batches_of_points(fmus) -> Non
     assert all(files for _, files in got)  # no study folder given: the files come back
 
 
+def test_on_a_scheduler_the_engine_runs_as_many_tasks_at_once_as_the_cluster_has_threads(fmus) -> None:
+    """The study's queue is IN_FLIGHT tasks per slot: on a --scheduler, the cluster's worker threads (here 2 x 3),
+    not this machine's cores nor --workers. (Before the tests of addresses that are not schedulers: the Dask client
+    each of those leaves half-made, closed whenever the garbage collector gets to it, hung the start of a cluster
+    made after them here, inside Dask's loop runner.)"""
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=3, processes=False, dashboard_address=None,
+                                  silence_logs=40) as c, \
+            dask_engine.dask_engine(fmus, 1, c.scheduler_address) as engine:
+        assert engine.slots == 6
+    with dask_engine.dask_engine(fmus, 2, None) as engine:  # the study's own LocalCluster: one thread a worker
+        assert engine.slots == 2
+
+
 @pytest.mark.parametrize(("reply", "said"), [
     (None, "no Dask scheduler answered within 2 s (dask_engine.SCHEDULER_TIMEOUT) (no answer)"),
     (b"HTTP/1.1 400 Bad Request\r\nContent-Length: 0\r\n\r\n" + b"\xff" * 64, "is not a Dask scheduler"),

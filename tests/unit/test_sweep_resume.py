@@ -116,7 +116,8 @@ class _CountingEngine:
 
     BATCH = 1
 
-    def __init__(self) -> None:
+    def __init__(self, slots: int | None = None) -> None:
+        self.slots = slots  # tasks at once; None: the workers the study asks for (as the processes engine's)
         self.queued: list[int] = []
         self.sizes: list[int] = []
         self._pending: set = set()
@@ -152,6 +153,8 @@ def _run_on(engine: _CountingEngine, monkeypatch) -> list[tuple[int, int]]:
     @contextlib.contextmanager
     def fake_engine(backend, fmus, n_workers, scheduler, todo, optimum):
         asked.append((n_workers, len(todo)))  # todo: the points the warm-up looks at, up to WARM_SAMPLE
+        if engine.slots is None:
+            engine.slots = n_workers
         yield engine
 
     monkeypatch.setattr(loop, "open_engine", fake_engine)
@@ -172,6 +175,18 @@ def test_a_study_keeps_in_flight_workers_times_in_flight_points_and_no_more(tmp_
     assert [json.loads(folder.point_file(tmp_path, i).read_text())["assignment"] for i in range(40)] == \
         [a for a, _ in s.iter_points()]
     assert [x["assignment"] for x in folder.iter_summaries(tmp_path, s)] == [a for a, _ in s.iter_points()]
+
+
+def test_the_queue_is_sized_by_the_engines_slots_not_the_local_cores(tmp_path, monkeypatch) -> None:
+    """With --scheduler the workers are the cluster's: a study on 10 threads kept IN_FLIGHT tasks per core of this
+    machine queued (os.cpu_count, 2 here), not per thread of the cluster."""
+    engine = _CountingEngine(slots=10)
+    asked = _run_on(engine, monkeypatch)
+    monkeypatch.setattr(loop.os, "cpu_count", lambda: 2)
+    s = scenario.load("random-200", ["random.moves=60"])
+    assert len(loop.run_sweep(s, tmp_path, {}, None, backend="dask", scheduler="tcp://cluster:8786")) == 60
+    assert asked == [(2, 60)]  # what the engine is asked for: a scheduler's cluster ignores it
+    assert max(engine.queued) == loop.IN_FLIGHT * 10
 
 
 def test_a_study_larger_than_keep_holds_no_summaries_in_memory(tmp_path, monkeypatch) -> None:
