@@ -308,11 +308,13 @@ def with_best_optimum(s: Scenario, summary: dict[str, Any], best: dict[str, dict
     -------
     dict
         ``summary`` itself where its optimum is the best (or it has none), else a copy whose ``optimum`` has the
-        better J_opt (N m s), T_opt (s), N and status, the ratios recomputed, and ``from_another_point``.
+        better J_opt (N m s), T_opt (s), N and status, the ratios recomputed, and ``from_another_point`` (an
+        optimum of its own without a finite J_opt, one whose solve failed, is beaten by any).
     """
     opt = summary.get("optimum")
     b = best.get(_optimum_key(s, summary)) if opt else None
-    if b is None or not b["J_opt"] < opt.get("J_opt", math.inf):
+    own = finite(opt.get("J_opt")) if opt else None  # a failed solve's NaN, or None once read back from its file
+    if b is None or not b["J_opt"] < (math.inf if own is None else own):
         return summary
     m = summary.get("metrics") or {}
     better = {**opt, "J_opt": b["J_opt"], "T_opt": b["T_opt"], "N": b.get("N"), "status": b.get("status"),

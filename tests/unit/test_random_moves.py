@@ -209,6 +209,21 @@ def test_a_study_draws_per_group_cdfs_and_the_ratio_against_the_move_size(law_st
     assert all((tmp_path / n).stat().st_size > 10_000 for n in names if n.endswith(".png"))
 
 
+@pytest.mark.parametrize("failed", [None, math.nan], ids=["read back from its file", "as solved"])
+def test_a_point_whose_optimum_failed_is_judged_against_its_moves_best(law_study, failed) -> None:
+    """A failed solve's J_opt is NaN, written as null: on a resume (or a study too large to hold, read back from
+    its files) with_best_optimum compared the best J_opt with None and raised TypeError; as solved, NaN kept the
+    failed optimum though another point of the move had found one."""
+    s, points = law_study(4)
+    points[0]["optimum"] = {"success": False, "J_opt": failed, "T_opt": failed, "J_ratio": failed, "T_ratio": failed}
+    points[1]["optimum"] = {"success": True, "J_opt": 60.0, "T_opt": 0.25, "J_ratio": 1.0, "T_ratio": 1.0}
+    best = summary.best_optima(s, points)
+    got = summary.with_best_optimum(s, points[0], best)
+    assert got["optimum"]["J_opt"] == 60.0 and got["optimum"]["T_opt"] == 0.25 and got["optimum"]["from_another_point"]
+    assert got["optimum"]["J_ratio"] == pytest.approx(points[0]["metrics"]["cost_to_rest"] / 60.0)
+    assert summary.with_best_optimum(s, points[1], best) is points[1]
+
+
 def test_a_studys_figures_keep_a_zero_as_zero(law_study, tmp_path, monkeypatch) -> None:
     """A time, fuel or move size of exactly 0 is a value, not a missing one: ``finite(v) or nan`` made it NaN (0.0
     is falsy), so the figures left it out; a point with no such figure is still NaN."""
