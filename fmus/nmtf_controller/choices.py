@@ -10,3 +10,25 @@ COUPLINGS = ("gauss-seidel", "jacobi")  # how a master couples the FMUs; index =
 MIN_SAMPLE_PERIOD = 1e-5  # s: the shortest sample period (and re-plan period) the controller accepts
 SAMPLE_PERIOD = 1e-3  # s: the default sample period (the paper's 1 ms), of the FMU, the scenario and the law
 
+
+def check_coupling(coupling: str) -> str:
+    """``coupling`` if it is one of :data:`COUPLINGS`, else ValueError naming it.
+
+    Parameters
+    ----------
+    coupling : str
+        How the master couples the FMUs: ``"gauss-seidel"`` or ``"jacobi"``.
+
+    Returns
+    -------
+    str
+        ``coupling``.
+
+    Raises
+    ------
+    ValueError
+        ``coupling`` is not one of :data:`COUPLINGS`.
+    """
+    if coupling not in COUPLINGS:
+        raise ValueError(f"coupling must be one of {', '.join(COUPLINGS)}, got {coupling!r}")
+    return coupling

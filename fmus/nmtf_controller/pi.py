@@ -16,6 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 from puma_plant import dynamics
 
+from .choices import check_coupling
+
 Vec3 = tuple[float, float, float]
 
 @dataclass(frozen=True, slots=True)
@@ -154,7 +156,7 @@ def loop_matrix(Ad: np.ndarray, Bd: np.ndarray, g: PIGains, dt: float, coupling:
     dt : float
         Sample period, s.
     coupling : str
-        ``"gauss-seidel"``; anything else is taken as ``"jacobi"`` (the torque one sample late).
+        ``"gauss-seidel"`` or ``"jacobi"`` (the torque one sample late) (``choices.COUPLINGS``).
     scale : sequence of 3 float or complex
         Factor on each joint's controller output.
 
@@ -162,7 +164,13 @@ def loop_matrix(Ad: np.ndarray, Bd: np.ndarray, g: PIGains, dt: float, coupling:
     -------
     numpy.ndarray
         (9, 9) for gauss-seidel, (12, 12) for jacobi; complex where ``scale`` is.
+
+    Raises
+    ------
+    ValueError
+        ``coupling`` is not one of ``choices.COUPLINGS``.
     """
+    check_coupling(coupling)
     K = np.zeros((3, 6))
     K[:, :3], K[:, 3:] = np.diag(g.kp), np.diag(g.kd)  # u = -K x + I  (e = -x)
     Ki = np.zeros((3, 6))

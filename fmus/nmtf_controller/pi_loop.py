@@ -35,6 +35,7 @@ from puma_plant import dynamics
 from puma_plant.params import Puma600
 
 from . import pi
+from .choices import check_coupling
 from .pi import PIGains
 
 Vec3 = tuple[float, float, float]
@@ -156,7 +157,7 @@ def loop_matrix(lin: Linearisation, gains: PIGains, dt: float, coupling: str = "
     dt : float
         Sample period, s.
     coupling : str
-        ``"gauss-seidel"``; anything else is taken as ``"jacobi"`` (the torque one sample late).
+        ``"gauss-seidel"`` or ``"jacobi"`` (the torque one sample late) (``choices.COUPLINGS``).
     scale : sequence of 3 float or complex
         Factor on each joint's controller output.
 
@@ -164,6 +165,11 @@ def loop_matrix(lin: Linearisation, gains: PIGains, dt: float, coupling: str = "
     -------
     numpy.ndarray
         (9, 9) for gauss-seidel, (12, 12) for jacobi; complex where ``scale`` is.
+
+    Raises
+    ------
+    ValueError
+        ``coupling`` is not one of ``choices.COUPLINGS``.
     """
     Ad, Bd = sampled_plant(lin, dt)
     return pi.loop_matrix(Ad, Bd, gains, dt, coupling, scale)
@@ -183,7 +189,7 @@ def loop_transfer(Ad: np.ndarray, Bd: np.ndarray, gains: PIGains, dt: float, cou
     dt : float
         Sample period, s.
     coupling : str
-        ``"gauss-seidel"``; anything else is taken as ``"jacobi"`` (the torque one sample late).
+        ``"gauss-seidel"`` or ``"jacobi"`` (the torque one sample late) (``choices.COUPLINGS``).
     j : int
         Joint, 0-based.
 
@@ -191,7 +197,13 @@ def loop_transfer(Ad: np.ndarray, Bd: np.ndarray, gains: PIGains, dt: float, cou
     -------
     tuple of 4 numpy.ndarray
         A (n, n), B (n, 1), C (1, n), D (1, 1), n = 9 (gauss-seidel) or 12; L_j is dimensionless (N m per N m).
+
+    Raises
+    ------
+    ValueError
+        ``coupling`` is not one of ``choices.COUPLINGS``.
     """
+    check_coupling(coupling)
     open_j = [1.0, 1.0, 1.0]
     open_j[j] = 0.0
     A = pi.loop_matrix(Ad, Bd, gains, dt, coupling, open_j)
@@ -303,12 +315,17 @@ def loop_margins(lin: Linearisation, gains: PIGains, dt: float, coupling: str = 
     dt : float
         Sample period, s.
     coupling : str
-        ``"gauss-seidel"``; anything else is taken as ``"jacobi"`` (the torque one sample late).
+        ``"gauss-seidel"`` or ``"jacobi"`` (the torque one sample late) (``choices.COUPLINGS``).
 
     Returns
     -------
     list of 3 LoopMargins
         One per joint, joint 1 first.
+
+    Raises
+    ------
+    ValueError
+        ``coupling`` is not one of ``choices.COUPLINGS``.
     """
     Ad, Bd = sampled_plant(lin, dt)
     out = []
@@ -392,7 +409,7 @@ def transient_peak(lin: Linearisation, gains: PIGains, dt: float, coupling: str,
     dt : float
         Sample period, s.
     coupling : str
-        ``"gauss-seidel"``; anything else is taken as ``"jacobi"`` (the torque one sample late).
+        ``"gauss-seidel"`` or ``"jacobi"`` (the torque one sample late) (``choices.COUPLINGS``).
     b_p : sequence of 3 float
         rad.
     b_v : sequence of 3 float
@@ -402,6 +419,11 @@ def transient_peak(lin: Linearisation, gains: PIGains, dt: float, coupling: str,
     -------
     list of 3 float
         N m.
+
+    Raises
+    ------
+    ValueError
+        ``coupling`` is not one of ``choices.COUPLINGS``.
     """
     M = loop_matrix(lin, gains, dt, coupling)
     if pi.spectral_radius(M) >= 1.0:
@@ -492,7 +514,7 @@ def check_loop(lin: Linearisation, gains: PIGains, dt: float, coupling: str, pay
     dt : float
         Sample period, s.
     coupling : str
-        ``"gauss-seidel"``; anything else is taken as ``"jacobi"`` (the torque one sample late).
+        ``"gauss-seidel"`` or ``"jacobi"`` (the torque one sample late) (``choices.COUPLINGS``).
     payload : float
         The plant's payload, kg (reported only).
     margins : bool
@@ -502,6 +524,11 @@ def check_loop(lin: Linearisation, gains: PIGains, dt: float, coupling: str, pay
     -------
     LoopCheck
         ``margins`` None where not asked for or the loop is unstable.
+
+    Raises
+    ------
+    ValueError
+        ``coupling`` is not one of ``choices.COUPLINGS``.
     """
     poles = np.linalg.eigvals(loop_matrix(lin, gains, dt, coupling))
     rho = float(np.max(np.abs(poles)))
@@ -621,7 +648,7 @@ def check_gains(arm: Puma600, q_target: Sequence[float], gains: PIGains, dt: flo
     dt : float
         Sample period, s.
     coupling : str
-        ``"gauss-seidel"``; anything else is taken as ``"jacobi"`` (the torque one sample late).
+        ``"gauss-seidel"`` or ``"jacobi"`` (the torque one sample late) (``choices.COUPLINGS``).
     b_p : sequence of 3 float
         rad.
     b_v : sequence of 3 float
@@ -631,6 +658,11 @@ def check_gains(arm: Puma600, q_target: Sequence[float], gains: PIGains, dt: flo
     -------
     Check
         ``ok`` where ``problems`` is empty.
+
+    Raises
+    ------
+    ValueError
+        ``coupling`` is not one of ``choices.COUPLINGS``.
     """
     lin = linearise(dynamics.ArmModel.from_params(arm), q_target)
     believed = check_loop(lin, gains, dt, coupling, arm.payload.mass)
@@ -681,7 +713,7 @@ def batch_matrices(Ad: np.ndarray, Bd: np.ndarray, kp: np.ndarray, ki_p: np.ndar
     dt : float
         Sample period, s.
     coupling : str
-        ``"gauss-seidel"``; anything else is taken as ``"jacobi"`` (the torque one sample late).
+        ``"gauss-seidel"`` or ``"jacobi"`` (the torque one sample late) (``choices.COUPLINGS``).
     scale : numpy.ndarray
         (N, 3) factors on each joint's controller output, float or complex.
 
@@ -689,9 +721,14 @@ def batch_matrices(Ad: np.ndarray, Bd: np.ndarray, kp: np.ndarray, ki_p: np.ndar
     -------
     numpy.ndarray
         (N, 9, 9) for gauss-seidel, (N, 12, 12) for jacobi.
+
+    Raises
+    ------
+    ValueError
+        ``coupling`` is not one of ``choices.COUPLINGS``.
     """
     N = kp.shape[0]
-    n = 9 if coupling == "gauss-seidel" else 12
+    n = 9 if check_coupling(coupling) == "gauss-seidel" else 12
     M = np.zeros((N, n, n), dtype=complex if np.iscomplexobj(scale) else float)
     idx = np.arange(3)
     if coupling == "gauss-seidel":

@@ -89,6 +89,42 @@ def test_a_bad_gain_set_is_reported_unstable_and_is():
     assert err[-10:].max() < err[0]
 
 
+def _coupling_calls() -> dict:
+    """Each function of the loop that takes a coupling, called with one at case I's target at 1 ms."""
+    arm = load_puma600()
+    qf = _rad(TARGETS_DEG["case-i"])
+    lin = pi_loop.linearise(dynamics.ArmModel.from_params(arm), qf)
+    gains = pi_design.design_gains(lin, 1e-3, (20.0, 20.0, 20.0))
+    Ad, Bd = pi_loop.sampled_plant(lin, 1e-3)
+    kp, ki_p, ki_v, kd = pi_loop.gain_arrays([gains])
+    box = ((0.01, 0.01, 0.01), (0.1, 0.1, 0.1))
+    return {
+        "pi.loop_matrix": lambda c: pi.loop_matrix(Ad, Bd, gains, 1e-3, c),
+        "loop_matrix": lambda c: pi_loop.loop_matrix(lin, gains, 1e-3, c),
+        "loop_transfer": lambda c: pi_loop.loop_transfer(Ad, Bd, gains, 1e-3, c, 0),
+        "loop_margins": lambda c: pi_loop.loop_margins(lin, gains, 1e-3, c),
+        "transient_peak": lambda c: pi_loop.transient_peak(lin, gains, 1e-3, c, *box),
+        "check_loop": lambda c: pi_loop.check_loop(lin, gains, 1e-3, c, 0.0, margins=False),
+        "check_gains": lambda c: pi_loop.check_gains(arm, qf, gains, 1e-3, c, *box),
+        "batch_matrices": lambda c: pi_loop.batch_matrices(Ad, Bd, kp, ki_p, ki_v, kd, 1e-3, c, np.ones((1, 3))),
+    }
+
+
+@pytest.mark.parametrize("name", ["pi.loop_matrix", "loop_matrix", "loop_transfer", "loop_margins", "transient_peak",
+                                  "check_loop", "check_gains", "batch_matrices"])
+@pytest.mark.parametrize("bad", ["Jacobi", "gauss_seidel", ""])
+def test_a_coupling_that_is_not_one_of_the_couplings_is_refused_naming_it(name, bad):
+    """These functions took any string but "gauss-seidel" for jacobi: a misspelt coupling was checked, silently,
+    as the delayed loop."""
+    from nmtf_controller.choices import COUPLINGS
+
+    call = _coupling_calls()[name]
+    with pytest.raises(ValueError, match=f"coupling must be one of gauss-seidel, jacobi, got {bad!r}"):
+        call(bad)
+    if name in ("pi.loop_matrix", "loop_matrix", "batch_matrices"):
+        assert [call(c).shape[-1] for c in COUPLINGS] == [9, 12]  # the known ones as before
+
+
 def test_anti_windup_holds_the_integrator_while_saturated():
     g = pi.PIGains(kp=(1e4,) * 3, ki_p=(1e5,) * 3, ki_v=(0.0,) * 3, kd=(0.0,) * 3)
     raw = pi.pi_output(0, g, 0.1, 0.0, 50.0)
