@@ -462,7 +462,7 @@ class LoopCheck:
         Returns
         -------
         float
-            Dimensionless (nan where a pole's damping is nan, e.g. z = 1).
+            Dimensionless (:func:`damping`: 0 where a pole is at z = 1).
         """
         return float(np.min(self.damping))
 
@@ -482,7 +482,12 @@ class LoopCheck:
 
 
 def damping(poles: np.ndarray, dt: float) -> np.ndarray:
-    """zeta of each z-plane pole, from s = log(z) / dT (as ``control.damp`` computes it).
+    """zeta of each z-plane pole, -Re(s) / |s| with s = log(z) / dT (as ``control.damp`` computes it), except at the
+    two poles where that is inf/inf or 0/0 (``control.damp`` gives nan there, and so did this):
+
+    - z = 0, a deadbeat pole (gone after one sample): s -> -inf, and zeta -> 1 from every direction: 1;
+    - z = 1, an integrator that neither decays nor grows (s = 0, marginally stable): 0, as everywhere else on the
+      unit circle (there is no one limit here: it is 1 from inside along the real axis, -1 from outside).
 
     Parameters
     ----------
@@ -494,11 +499,16 @@ def damping(poles: np.ndarray, dt: float) -> np.ndarray:
     Returns
     -------
     numpy.ndarray
-        zeta per pole, dimensionless (nan at z = 1).
+        zeta per pole, dimensionless (1 at z = 0, 0 at z = 1; never nan for finite poles).
     """
-    s = np.log(np.asarray(poles, dtype=complex)) / dt
-    with np.errstate(invalid="ignore"):
-        return -s.real / np.abs(s)
+    z = np.asarray(poles, dtype=complex)
+    out = np.empty(z.shape)
+    deadbeat, marginal = z == 0, z == 1
+    rest = ~(deadbeat | marginal)
+    s = np.log(z[rest]) / dt
+    out[rest] = -s.real / np.abs(s)
+    out[deadbeat], out[marginal] = 1.0, 0.0
+    return out
 
 
 def check_loop(lin: Linearisation, gains: PIGains, dt: float, coupling: str, payload: float,

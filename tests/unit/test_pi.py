@@ -125,6 +125,22 @@ def test_a_coupling_that_is_not_one_of_the_couplings_is_refused_naming_it(name, 
         assert [call(c).shape[-1] for c in COUPLINGS] == [9, 12]  # the known ones as before
 
 
+def test_damping_is_defined_at_a_deadbeat_pole_and_at_z_1(recwarn):
+    """-Re(s)/|s| with s = log(z)/dT is inf/inf at z = 0 and 0/0 at z = 1: both gave NaN (with a divide warning at
+    z = 0), and a loop's min_damping with them. A deadbeat pole has zeta 1 (its limit from every direction); an
+    integrator at z = 1 neither decays nor grows: 0, as on the rest of the unit circle. Elsewhere unchanged."""
+    dt = 1e-3
+    others = np.array([0.5, -0.5, 0.9 * np.exp(0.3j), np.exp(0.3j), 1.0 + 1e-9, 1e-300])
+    got = pi_loop.damping(np.array([0.0, 1.0, *others]), dt)
+    assert got[0] == 1.0 and got[1] == 0.0
+    s = np.log(others.astype(complex)) / dt
+    assert np.allclose(got[2:], -s.real / np.abs(s), rtol=1e-12, atol=1e-12)
+    assert not recwarn.list
+    check = pi_loop.LoopCheck(0.0, np.array([0.0, 1.0, 0.5]), 1.0, pi_loop.damping(np.array([0.0, 1.0, 0.5]), dt),
+                              None)
+    assert check.min_damping == 0.0
+
+
 def test_anti_windup_holds_the_integrator_while_saturated():
     g = pi.PIGains(kp=(1e4,) * 3, ki_p=(1e5,) * 3, ki_v=(0.0,) * 3, kd=(0.0,) * 3)
     raw = pi.pi_output(0, g, 0.1, 0.0, 50.0)
