@@ -248,10 +248,14 @@ def synchronise(
 ) -> tuple[Vec3, float, tuple[bool, bool, bool]]:
     """lambda_j giving every joint the slowest joint's final time T (Section II-C).
 
-    T_j is non-increasing in lambda_j, so each lambda_j in [lam * lambda_min_ratio, lam] is found by
-    bisection on log(lambda_j). Where even the smallest lambda_j leaves T_j < T (a joint riding a strong
-    drift, cases B/C, where T_j(lambda_j) is flat) there is no root: lambda_j stays at that floor and the
-    joint is reported (sync_ok False). Joints with no authority keep lam.
+    T = max T_j(lam) over the joints with authority. T_j is non-increasing in lambda_j, so each other joint's
+    lambda_j in [lam * lambda_min_ratio, lam] is found by bisection on log(lambda_j) (the largest one found with
+    T_j(lambda_j) >= T). Where even that floor leaves T_j < T (a joint riding a strong drift, cases B/C, where
+    T_j(lambda_j) is flat, or one already at its target) there is no root: lambda_j is set to the knee, the
+    lambda_j at which Lambda = |beta_j| (the boundary of case A: |beta_j| / alpha_j for the stated variant,
+    |beta_j| for the paper's), clipped to [lam * lambda_min_ratio, lam] (so it is the floor only where the knee
+    is below it), and the joint is reported (sync_ok False). The slowest joint, every joint where T <= 0, and
+    the joints with no authority (T_j infinite; sync_ok False) keep lam.
 
     Parameters
     ----------
@@ -266,7 +270,7 @@ def synchronise(
     -------
     lambdas : tuple of 3 float
         lambda_j, N m; where there is no root, the lambda_j at which Lambda = |beta_j| (the boundary of case A),
-        clipped to [lam * lambda_min_ratio, lam].
+        clipped to [lam * lambda_min_ratio, lam]; lam for the slowest joint and those with no authority.
     t_sync : float
         T, s from now (nan where no joint has authority).
     sync_ok : tuple of 3 bool

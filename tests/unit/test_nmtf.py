@@ -112,6 +112,25 @@ def test_a_joint_that_cannot_be_slowed_keeps_lambda_at_its_case_knee():
         assert lambdas[j] != pytest.approx(abs(p.beta[j]), rel=1e-3)  # not the paper variant's knee
 
 
+def test_synchronise_does_what_its_docstring_says_where_there_is_no_root():
+    """Its docstring said lambda_j "stays at that floor" (lam * lambda_min_ratio) where T_j(lambda_j) = T has no
+    root; the code sets the knee (Lambda = |beta_j|: |beta_j| / alpha_j stated, |beta_j| as printed) clipped to
+    [floor, lam], so the floor only where the knee is below it, as for a joint already at its target."""
+    gains = pi.PIGains((1.0,) * 3, (1.0,) * 3, (0.0,) * 3, (1.0,) * 3)
+    cfg = nmtf.ControllerConfig(q_target=(0.0, 0.0, 0.0), u_min=(-10.0,) * 3, u_max=(10.0,) * 3, b_p=(1e-3,) * 3,
+                                b_v=(1e-2,) * 3, gains=gains, lam=100.0)
+    floor = cfg.lam * cfg.lambda_min_ratio
+    q, qd = (1.0, 0.01, 0.0), (0.0, 0.0, 0.0)  # joint 1 is the slowest; joint 2 rides its drift; joint 3 is there
+    p = nmtf.JointParams((1.0, 2.0, 1.0), (0.0, 8.0, 0.0))
+    assert nmtf.synchronise(cfg, p, q, qd)[0] == (cfg.lam, 4.0, floor)  # |beta| / alpha = 4 rad/s^2 / 2
+    assert nmtf.synchronise(replace(cfg, variant="paper"), p, q, qd)[0] == (cfg.lam, 8.0, floor)  # |beta| = 8
+    weak = nmtf.JointParams((1.0, 1.0, 1.0), (0.0, 0.05, 0.0))  # its knee, 0.05, is below the floor
+    lambdas, _, ok = nmtf.synchronise(cfg, weak, q, qd)
+    assert lambdas == (cfg.lam, floor, floor) and ok == (True, False, False)
+    doc = " ".join(nmtf.synchronise.__doc__.split())
+    assert "stays at that floor" not in doc and "lambda_j is set to the knee" in doc
+
+
 JOINT3_LONGEST_Q0 = (CASE_II_QF[0] + 0.05, CASE_II_QF[1], CASE_II_QF[2] - 1.0)  # joint 3 moves most
 
 
