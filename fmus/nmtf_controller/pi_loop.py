@@ -35,6 +35,7 @@ from puma_plant import dynamics
 from puma_plant.params import Puma600
 
 from . import pi
+from .choices import check_coupling
 from .pi import PIGains
 
 Vec3 = tuple[float, float, float]
@@ -156,7 +157,7 @@ def loop_matrix(lin: Linearisation, gains: PIGains, dt: float, coupling: str = "
     dt : float
         Sample period, s.
     coupling : str
-        ``"gauss-seidel"``; anything else is taken as ``"jacobi"`` (the torque one sample late).
+        ``"gauss-seidel"`` or ``"jacobi"`` (the torque one sample late) (``choices.COUPLINGS``).
     scale : sequence of 3 float or complex
         Factor on each joint's controller output.
 
@@ -164,6 +165,11 @@ def loop_matrix(lin: Linearisation, gains: PIGains, dt: float, coupling: str = "
     -------
     numpy.ndarray
         (9, 9) for gauss-seidel, (12, 12) for jacobi; complex where ``scale`` is.
+
+    Raises
+    ------
+    ValueError
+        ``coupling`` is not one of ``choices.COUPLINGS``.
     """
     Ad, Bd = sampled_plant(lin, dt)
     return pi.loop_matrix(Ad, Bd, gains, dt, coupling, scale)
@@ -183,7 +189,7 @@ def loop_transfer(Ad: np.ndarray, Bd: np.ndarray, gains: PIGains, dt: float, cou
     dt : float
         Sample period, s.
     coupling : str
-        ``"gauss-seidel"``; anything else is taken as ``"jacobi"`` (the torque one sample late).
+        ``"gauss-seidel"`` or ``"jacobi"`` (the torque one sample late) (``choices.COUPLINGS``).
     j : int
         Joint, 0-based.
 
@@ -191,7 +197,13 @@ def loop_transfer(Ad: np.ndarray, Bd: np.ndarray, gains: PIGains, dt: float, cou
     -------
     tuple of 4 numpy.ndarray
         A (n, n), B (n, 1), C (1, n), D (1, 1), n = 9 (gauss-seidel) or 12; L_j is dimensionless (N m per N m).
+
+    Raises
+    ------
+    ValueError
+        ``coupling`` is not one of ``choices.COUPLINGS``.
     """
+    check_coupling(coupling)
     open_j = [1.0, 1.0, 1.0]
     open_j[j] = 0.0
     A = pi.loop_matrix(Ad, Bd, gains, dt, coupling, open_j)
@@ -303,12 +315,17 @@ def loop_margins(lin: Linearisation, gains: PIGains, dt: float, coupling: str = 
     dt : float
         Sample period, s.
     coupling : str
-        ``"gauss-seidel"``; anything else is taken as ``"jacobi"`` (the torque one sample late).
+        ``"gauss-seidel"`` or ``"jacobi"`` (the torque one sample late) (``choices.COUPLINGS``).
 
     Returns
     -------
     list of 3 LoopMargins
         One per joint, joint 1 first.
+
+    Raises
+    ------
+    ValueError
+        ``coupling`` is not one of ``choices.COUPLINGS``.
     """
     Ad, Bd = sampled_plant(lin, dt)
     out = []
@@ -392,7 +409,7 @@ def transient_peak(lin: Linearisation, gains: PIGains, dt: float, coupling: str,
     dt : float
         Sample period, s.
     coupling : str
-        ``"gauss-seidel"``; anything else is taken as ``"jacobi"`` (the torque one sample late).
+        ``"gauss-seidel"`` or ``"jacobi"`` (the torque one sample late) (``choices.COUPLINGS``).
     b_p : sequence of 3 float
         rad.
     b_v : sequence of 3 float
@@ -402,6 +419,11 @@ def transient_peak(lin: Linearisation, gains: PIGains, dt: float, coupling: str,
     -------
     list of 3 float
         N m.
+
+    Raises
+    ------
+    ValueError
+        ``coupling`` is not one of ``choices.COUPLINGS``.
     """
     M = loop_matrix(lin, gains, dt, coupling)
     if pi.spectral_radius(M) >= 1.0:
@@ -440,7 +462,7 @@ class LoopCheck:
         Returns
         -------
         float
-            Dimensionless (nan where a pole's damping is nan, e.g. z = 1).
+            Dimensionless (:func:`damping`: 0 where a pole is at z = 1).
         """
         return float(np.min(self.damping))
 
@@ -460,7 +482,12 @@ class LoopCheck:
 
 
 def damping(poles: np.ndarray, dt: float) -> np.ndarray:
-    """zeta of each z-plane pole, from s = log(z) / dT (as ``control.damp`` computes it).
+    """zeta of each z-plane pole, -Re(s) / |s| with s = log(z) / dT (as ``control.damp`` computes it), except at the
+    two poles where that is inf/inf or 0/0 (``control.damp`` gives nan there, and so did this):
+
+    - z = 0, a deadbeat pole (gone after one sample): s -> -inf, and zeta -> 1 from every direction: 1;
+    - z = 1, an integrator that neither decays nor grows (s = 0, marginally stable): 0, as everywhere else on the
+      unit circle (there is no one limit here: it is 1 from inside along the real axis, -1 from outside).
 
     Parameters
     ----------
@@ -472,11 +499,16 @@ def damping(poles: np.ndarray, dt: float) -> np.ndarray:
     Returns
     -------
     numpy.ndarray
-        zeta per pole, dimensionless (nan at z = 1).
+        zeta per pole, dimensionless (1 at z = 0, 0 at z = 1; never nan for finite poles).
     """
-    s = np.log(np.asarray(poles, dtype=complex)) / dt
-    with np.errstate(invalid="ignore"):
-        return -s.real / np.abs(s)
+    z = np.asarray(poles, dtype=complex)
+    out = np.empty(z.shape)
+    deadbeat, marginal = z == 0, z == 1
+    rest = ~(deadbeat | marginal)
+    s = np.log(z[rest]) / dt
+    out[rest] = -s.real / np.abs(s)
+    out[deadbeat], out[marginal] = 1.0, 0.0
+    return out
 
 
 def check_loop(lin: Linearisation, gains: PIGains, dt: float, coupling: str, payload: float,
@@ -492,7 +524,7 @@ def check_loop(lin: Linearisation, gains: PIGains, dt: float, coupling: str, pay
     dt : float
         Sample period, s.
     coupling : str
-        ``"gauss-seidel"``; anything else is taken as ``"jacobi"`` (the torque one sample late).
+        ``"gauss-seidel"`` or ``"jacobi"`` (the torque one sample late) (``choices.COUPLINGS``).
     payload : float
         The plant's payload, kg (reported only).
     margins : bool
@@ -502,6 +534,11 @@ def check_loop(lin: Linearisation, gains: PIGains, dt: float, coupling: str, pay
     -------
     LoopCheck
         ``margins`` None where not asked for or the loop is unstable.
+
+    Raises
+    ------
+    ValueError
+        ``coupling`` is not one of ``choices.COUPLINGS``.
     """
     poles = np.linalg.eigvals(loop_matrix(lin, gains, dt, coupling))
     rho = float(np.max(np.abs(poles)))
@@ -621,7 +658,7 @@ def check_gains(arm: Puma600, q_target: Sequence[float], gains: PIGains, dt: flo
     dt : float
         Sample period, s.
     coupling : str
-        ``"gauss-seidel"``; anything else is taken as ``"jacobi"`` (the torque one sample late).
+        ``"gauss-seidel"`` or ``"jacobi"`` (the torque one sample late) (``choices.COUPLINGS``).
     b_p : sequence of 3 float
         rad.
     b_v : sequence of 3 float
@@ -631,6 +668,11 @@ def check_gains(arm: Puma600, q_target: Sequence[float], gains: PIGains, dt: flo
     -------
     Check
         ``ok`` where ``problems`` is empty.
+
+    Raises
+    ------
+    ValueError
+        ``coupling`` is not one of ``choices.COUPLINGS``.
     """
     lin = linearise(dynamics.ArmModel.from_params(arm), q_target)
     believed = check_loop(lin, gains, dt, coupling, arm.payload.mass)
@@ -681,7 +723,7 @@ def batch_matrices(Ad: np.ndarray, Bd: np.ndarray, kp: np.ndarray, ki_p: np.ndar
     dt : float
         Sample period, s.
     coupling : str
-        ``"gauss-seidel"``; anything else is taken as ``"jacobi"`` (the torque one sample late).
+        ``"gauss-seidel"`` or ``"jacobi"`` (the torque one sample late) (``choices.COUPLINGS``).
     scale : numpy.ndarray
         (N, 3) factors on each joint's controller output, float or complex.
 
@@ -689,9 +731,14 @@ def batch_matrices(Ad: np.ndarray, Bd: np.ndarray, kp: np.ndarray, ki_p: np.ndar
     -------
     numpy.ndarray
         (N, 9, 9) for gauss-seidel, (N, 12, 12) for jacobi.
+
+    Raises
+    ------
+    ValueError
+        ``coupling`` is not one of ``choices.COUPLINGS``.
     """
     N = kp.shape[0]
-    n = 9 if coupling == "gauss-seidel" else 12
+    n = 9 if check_coupling(coupling) == "gauss-seidel" else 12
     M = np.zeros((N, n, n), dtype=complex if np.iscomplexobj(scale) else float)
     idx = np.arange(3)
     if coupling == "gauss-seidel":

@@ -16,7 +16,6 @@ import contextlib
 import ctypes
 import ctypes.util
 import importlib.util
-import multiprocessing
 import os
 import signal
 import sys
@@ -38,9 +37,11 @@ Ran = list[tuple[dict[str, Any], dict[str, bytes]]]  # per point: (summary, {fil
 
 
 class Engine(Protocol):
-    """What the run loop needs of an engine: tasks of up to ``BATCH`` points, submitted, waited for, collected."""
+    """What the run loop needs of an engine: tasks of up to ``BATCH`` points, submitted, waited for, collected;
+    ``slots`` tasks run at once (the loop keeps ``loop.IN_FLIGHT`` per slot queued)."""
 
     BATCH: int
+    slots: int
 
     def submit(self, batch: Batch, force: bool, study: StudyFolder | None = None) -> Any:
         """A task of the points of ``batch``.
@@ -156,6 +157,7 @@ class ProcessEngine:
 
     def __init__(self, fmus: dict[str, Path], workers: int, cache: FmuCache, optimum: bool = False) -> None:
         self._fmus, self._optimum = fmus, optimum
+        self.slots = workers  # tasks at once: one per worker process
         self._pool = ProcessPoolExecutor(max_workers=workers, initializer=_start_worker, initargs=(cache,))
 
     def submit(self, batch: list[tuple[Scenario, dict[str, Any], int]], force: bool,
@@ -228,10 +230,13 @@ class ProcessEngine:
         Parameters
         ----------
         pending : Any
-            Unused: the whole pool is shut down, and every child process of this one terminated.
+            Unused: the whole pool is shut down, and its worker processes terminated (only those: another child
+            process of this one, a Dask LocalCluster's worker, say, is left alone).
         """
+        # the pool's own workers, taken before shutdown() drops its table of them (a private attribute, there since
+        # Python 3.2; there is no public way to reach a pool's processes)
+        children = list((getattr(self._pool, "_processes", None) or {}).values())
         self._pool.shutdown(wait=False, cancel_futures=True)
-        children = multiprocessing.active_children()
         for child in children:
             child.terminate()
         for child in children:
