@@ -135,7 +135,8 @@ VARIABLES = (
              "joint's T_j), measured from that sample; NaN before the first sample", unit="s",
              get=lambda s, _: s._state.t_sync, depends_on=(), initial_depends_on=()),
     Variable("sync_ok", _OUT, _DISC, "false where joint {j}'s final time could not be matched to T_sync "
-             "(lambda_j left at its floor) or the joint has no authority; true before the first sample",
+             "(lambda_j then at its knee, where the switching's Lambda = |beta_j|, clipped to [floor, lambda]) "
+             "or the joint has no authority; true before the first sample",
              type="Boolean", size=3, get=lambda s, j: s._state.sync_ok[j], depends_on=(),
              initial_depends_on=()),
     Variable("samples", _OUT, _DISC, "sample instants since the start time so far (under NMTF+ including any "
