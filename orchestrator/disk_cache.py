@@ -14,7 +14,7 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import IO, Any
 
-from nmtf_controller.plan import cache_dir
+from nmtf_controller.library import cache_dir
 
 from .results import atomic
 

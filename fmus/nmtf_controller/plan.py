@@ -10,39 +10,21 @@ problem.
 
 Everything that changes between solves is a parameter of the one compiled problem: the arm model's 16 lumped
 constants (so a payload, believed or estimated, never means a new compile), lambda, x0, q_f and the bounds.
-The problem's functions are generated as C and compiled once per machine (20-45 s with ``cc -O1``) into a
-cache keyed by a digest of what the generated code depends on: this module, the dynamics, N and the platform.
-Not CasADi's version: the library calls nothing of CasADi's (its only imports are libm's and libc's), and CasADi
-loads it through the C API of its generated code (``nlp_n_in``, ``nlp_sparsity_in``, ``nlp_work``, ...), which
-CasADi 3.6.6 (the first PyPI wheel with fatrop), 3.7.0, 3.7.2 and 3.8.2 write and read alike: a library generated
-by any, loaded by any, gives the same plans bit for bit as the loader's own (``benchmarks/casadi_abi.py``). NMTF+
-takes CasADi from 3.7 on (:data:`MIN_CASADI`). ``nmtf build-fmus`` ships the library in the FMU, so a user's machine
-needs no compiler whatever CasADi it has. Each library is checked when it is found (:func:`check_library`: that
-API, and the problem's sizes) and when CasADi loads it (:class:`Solver`); one that fails is refused with the
-reason, never loaded blind. Without a library and a compiler the uncompiled problem is used (the same solutions
-within the solver's tolerance, several times slower).
+The problem's functions are generated as C and compiled once per machine, and found, by ``nmtf_controller.library``;
+the :class:`Solver` takes the library it is given (checked again as CasADi loads it: one that fails is refused with
+the reason), or none, and then solves the uncompiled problem (the same solutions within the solver's tolerance,
+several times slower). NMTF+ takes CasADi from 3.7 on (:data:`MIN_CASADI`).
 
 A model that knows a real arm's drives (``PlusConfig.model_drive``: viscous and Coulomb friction, motor inertia)
 is planned by a second problem, the same transcription on ``puma_plant.drive.smooth_rk4_step`` (the rigid-link code
 with the armature on D's diagonal and the Coulomb sign smoothed to tanh(q' / 0.01 rad/s)) with the drive's 9 values
-as its last parameters; it has its own library (``nmtf_plus_drive_*.so``), so the rigid arm's plans are unchanged.
+as its last parameters; it has its own compiled library, so the rigid arm's plans are unchanged.
 """
 
 from __future__ import annotations
 
-import contextlib
-import ctypes
-import functools
-import hashlib
 import itertools
 import math
-import os
-import platform
-import shlex
-import shutil
-import subprocess
-import sys
-import tempfile
 import time
 import types
 from dataclasses import dataclass, fields
@@ -53,19 +35,15 @@ from puma_plant import drive as drives
 from puma_plant import dynamics
 from puma_plant.rebound import casadi_dynamics
 
+from .manifest import built_with
+
 N = 20  # shooting intervals (30 gave J 0.1-0.3 % lower for 1.5 x the time per iteration)
 N_PARAM = 16 + 1 + 6 + 3 + 3 + 3  # model constants, lambda, x0, q_f, u_hi, |u_lo|
 N_DRIVE = 9  # the drive variant's further parameters: viscous, Coulomb friction and armature per joint
 T_BOUNDS = (1e-2, 5.0)  # s: the durations a plan may have
 MODEL_FIELDS = tuple(f.name for f in fields(dynamics.ArmModel))
-COMPILED_DIR = Path(__file__).with_name("_compiled")  # where build-fmus puts the library it ships
-CACHE_ENV = "PUMA_NMTF_CACHE"  # overrides the per-machine cache folder
 MIN_CASADI = (3, 7)  # PyPI's casadi has fatrop from 3.6.6 on, but 3.6.6 and 3.6.7's writes nlp_hess_l.casadi into the
 # working folder whenever a solver is made, and fails in a read-only one (a sandboxed host's)
-FUNCTIONS = ("nlp", "nlp_f", "nlp_g", "nlp_grad", "nlp_grad_f", "nlp_hess_l", "nlp_jac_g")  # what a library holds:
-# the oracle and the functions fatrop asks of it (the same list in CasADi 3.6.6 to 3.8.2)
-API = ("", "_n_in", "_n_out", "_name_in", "_name_out", "_sparsity_in", "_sparsity_out", "_work", "_incref",
-       "_decref", "_checkout", "_release")  # each function's entry points in CasADi's generated C
 
 Vec3 = tuple[float, float, float]
 
@@ -402,339 +380,6 @@ def _nlp(drive: bool = False):
     g.append(xs[N][:6] - ca.vertcat(par[23:26], 0, 0, 0))
     gg = ca.vertcat(*g)
     return {"x": ca.vertcat(*var), "f": cost, "g": gg, "p": par}, gg.numel()
-
-
-# The sources the compiled problem is made of, read once at import: a host may delete the unpacked FMU's files
-# after loading it (fmpy's simulate_fmu does, after each run), and the digest is first asked for later.
-_SOURCES = (Path(__file__).read_bytes(), Path(dynamics.__file__).read_bytes())
-_DRIVE_SOURCE = Path(drives.__file__).read_bytes()
-
-
-@functools.cache
-def _digest(drive: bool = False) -> str:
-    """Of what the compiled problem's code depends on (read at import, :data:`_SOURCES`): the problem's source, N
-    and the platform. Not CasADi's version (the module's docstring says why), and finding a compiled problem
-    imports no casadi (90 ms)."""
-    h = hashlib.sha256()
-    for source in _SOURCES:
-        h.update(source)
-    if drive:
-        h.update(_DRIVE_SOURCE)
-    h.update(f"N={N} {sys.platform} {platform.machine()}".encode())
-    return h.hexdigest()[:16]
-
-
-def library_name(drive: bool = False) -> str:
-    """The compiled problem's file: the rigid arm's, or (``drive``) the one with friction and armature.
-
-    Parameters
-    ----------
-    drive : bool
-        The variant with the drive's friction and armature, else the rigid arm's.
-
-    Returns
-    -------
-    str
-        ``nmtf_plus_[drive_]<digest>.so``: the same for every CasADi version.
-    """
-    return f"nmtf_plus_{'drive_' if drive else ''}{_digest(drive)}.so"
-
-
-def cache_dir() -> Path:
-    """The per-machine folder of compiled problems: ``$PUMA_NMTF_CACHE``, else ``$XDG_CACHE_HOME/puma-nmtf``, else
-    ``~/.cache/puma-nmtf``.
-
-    Returns
-    -------
-    Path
-        The folder (not created here).
-    """
-    env = os.environ.get(CACHE_ENV)
-    if env:
-        return Path(env)
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "puma-nmtf"
-
-
-def compile_library(dest: Path, drive: bool = False) -> Path:
-    """Generate the problem's C code (``drive``: the variant with friction and armature) and compile it into
-    ``dest`` (atomically), with its manifest (size and SHA-256, :func:`verified`, and the CasADi version that
-    generated it, :func:`built_with`); needs a C compiler.
-
-    Parameters
-    ----------
-    dest : Path
-        The library to write (its folder is created).
-    drive : bool
-        The variant with the drive's friction and armature, else the rigid arm's.
-
-    Returns
-    -------
-    Path
-        ``dest``.
-
-    Raises
-    ------
-    SolverUnavailable
-        CasADi or its fatrop plugin is missing, or there is no C compiler.
-    subprocess.CalledProcessError
-        The compiler failed.
-    OSError
-        ``dest``'s folder cannot be written.
-    """
-    ca = casadi_module()
-
-    compiler = c_compiler()
-    if compiler is None:
-        raise SolverUnavailable(_no_compiler())
-    nlp, n_g = _nlp(drive)
-    solver = ca.nlpsol("gen", "fatrop", nlp, _options(n_g, 1))
-    code = ca.CodeGenerator("nlp.c")
-    code.add(solver.oracle())  # "nlp": (x, p) -> (f, g), and what nlpsol loads from a library with it:
-    own = {"nlp_hess_l": _hessian_of_lagrangian, "nlp_jac_g": _jacobian_of_constraints}
-    for name in solver.get_function():  # nlp_f, nlp_g and their derivatives, the Hessian and Jacobian our own
-        code.add(own[name](solver, drive) if name in own else solver.get_function(name))
-    dest.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=dest.parent) as tmp:
-        source = Path(code.generate(f"{tmp}{os.sep}"))
-        out = Path(tmp) / dest.name
-        try:
-            subprocess.run([*shlex.split(compiler), "-O1", "-fPIC", "-shared", str(source), "-o", str(out), "-lm"],
-                           check=True, capture_output=True)
-        except FileNotFoundError as exc:  # the compiler went away since c_compiler() found it
-            raise SolverUnavailable(f"the C compiler {compiler!r} cannot be run: {exc.strerror or exc}") from exc
-        manifest = Path(tmp) / manifest_of(dest).name
-        manifest.write_text(f"{_fingerprint(out)}\ncasadi {ca.__version__}\n", encoding="utf-8")
-        os.replace(out, dest)
-        os.replace(manifest, manifest_of(dest))
-    return dest
-
-
-def c_compiler() -> str | None:
-    """``$CC`` where its program is found, else ``cc`` or ``gcc`` on PATH, else None (a ``$CC`` that names no
-    program found is no compiler: it is not tried).
-
-    Returns
-    -------
-    str or None
-        The compiler's command (``$CC`` as set, which may hold options).
-    """
-    cc = os.environ.get("CC", "").strip()
-    if cc:
-        try:
-            program = shlex.split(cc)[0]
-        except (ValueError, IndexError):
-            return None
-        return cc if shutil.which(program) else None
-    return shutil.which("cc") or shutil.which("gcc")
-
-
-def _no_compiler() -> str:
-    cc = os.environ.get("CC", "").strip()
-    return "no C compiler (cc or gcc on PATH, or $CC)" + (f": $CC = {cc!r} is not found" if cc else "")
-
-
-def manifest_of(library: Path) -> Path:
-    """Where a compiled library's size and digest are kept: beside it.
-
-    Parameters
-    ----------
-    library : Path
-        The compiled library.
-
-    Returns
-    -------
-    Path
-        ``<library>.sha256``.
-    """
-    return library.with_name(library.name + ".sha256")
-
-
-def _fingerprint(path: Path) -> str:
-    data = path.read_bytes()
-    return f"{hashlib.sha256(data).hexdigest()} {len(data)}"
-
-
-def verified(library: Path) -> bool:
-    """The library is whole: its size and SHA-256 are those recorded when it was compiled (the manifest's first
-    line). A truncated or overwritten library must never be loaded (dlopen of a truncated one dies of SIGBUS) nor
-    shipped.
-
-    Parameters
-    ----------
-    library : Path
-        The compiled library.
-
-    Returns
-    -------
-    bool
-        False also where the library or its manifest cannot be read.
-    """
-    try:
-        lines = manifest_of(library).read_text(encoding="utf-8").splitlines()
-        return bool(lines) and lines[0].strip() == _fingerprint(library)
-    except OSError:
-        return False
-
-
-def built_with(library: Path) -> str | None:
-    """The CasADi version that generated the library's code, as its manifest records it.
-
-    Parameters
-    ----------
-    library : Path
-        The compiled library.
-
-    Returns
-    -------
-    str or None
-        For example ``"3.8.2"``; None where the manifest names none (written before it did) or cannot be read.
-    """
-    try:
-        lines = manifest_of(library).read_text(encoding="utf-8").splitlines()
-    except OSError:
-        return None
-    return next((line.split()[1] for line in lines[1:] if line.startswith("casadi ") and len(line.split()) == 2),
-                None)
-
-
-def check_library(library: Path, drive: bool = False) -> str:
-    """Why a verified library is not this problem's as CasADi's generated C presents it, or "" where it is: every
-    function of :data:`FUNCTIONS` with the entry points of :data:`API`, ``casadi_int`` and ``casadi_real`` of the
-    width CasADi's wheels read (8 bytes; the library says so where it can, from CasADi 3.7's code on), and ``nlp``
-    taking (x, p) and giving (f, g) of this problem's sizes. Read with ctypes, without CasADi, and unloaded again:
-    a library that fails is refused with this reason instead of being handed to CasADi, which would read its
-    sparsity patterns at the wrong width or solve another problem.
-
-    Parameters
-    ----------
-    library : Path
-        A verified library (:func:`verified`: it is never one that a dlopen would crash on).
-    drive : bool
-        The variant with the drive's friction and armature, else the rigid arm's.
-
-    Returns
-    -------
-    str
-        "" where the library fits, else why not, in words for a log.
-    """
-    try:
-        lib = ctypes.CDLL(str(library))
-    except OSError as exc:
-        return f"it cannot be loaded: {exc}"
-    try:
-        return _check_loaded(lib, drive)
-    finally:
-        with contextlib.suppress(Exception):
-            import _ctypes  # POSIX: dlclose (CasADi dlopens the file again for itself)
-
-            _ctypes.dlclose(lib._handle)
-
-
-def _check_loaded(lib: ctypes.CDLL, drive: bool) -> str:
-    missing = [f + suffix for f in FUNCTIONS for suffix in API if not hasattr(lib, f + suffix)]
-    if missing:
-        return (f"it lacks {', '.join(missing[:3])}{' and more' if len(missing) > 3 else ''} of CasADi's generated-"
-                "code API")
-    for what, size in (("int", ctypes.sizeof(ctypes.c_longlong)), ("real", ctypes.sizeof(ctypes.c_double))):
-        if hasattr(lib, f"nlp_casadi_{what}_size"):
-            width = getattr(lib, f"nlp_casadi_{what}_size")
-            width.restype, width.argtypes = ctypes.c_int, []
-            if width() != size:
-                return f"its casadi_{what} is {width()} bytes wide, CasADi's wheels read {size}"
-    ci = ctypes.c_longlong
-    want = {"in": (("x", 13 * N + 7), ("p", n_param(drive))), "out": (("f", 1), ("g", 7 * N + 12))}
-    for io, args in want.items():
-        count, name, sparsity = (getattr(lib, f"nlp_{what}_{io}") for what in ("n", "name", "sparsity"))
-        count.restype, count.argtypes = ci, []
-        name.restype, name.argtypes = ctypes.c_char_p, [ci]
-        sparsity.restype, sparsity.argtypes = ctypes.POINTER(ci), [ci]
-        n = count()
-        if n != len(args):
-            return f"its nlp has {n} {io}puts, this problem {len(args)}"
-        for i, (label, rows) in enumerate(args):
-            got = (name(i) or b"").decode(errors="replace")
-            sp = sparsity(i)
-            shape = (sp[0], sp[1]) if sp else None
-            if got != label or shape != (rows, 1):
-                return (f"its nlp's {io}put {i} is {got!r} of shape {shape}, this problem's {label!r} of shape "
-                        f"{(rows, 1)}")
-    return ""
-
-
-def locate_library(compile_missing: bool = True, drive: bool = False) -> tuple[Path | None, str]:
-    """The compiled problem (``drive``: its variant with friction and armature), verified and checked
-    (:func:`verified`, :func:`check_library`): shipped beside this module, else in the machine's cache (compiled
-    there if missing, or rebuilt if it fails either check); else None and why, in words for a log. The shipped
-    library serves whatever CasADi is installed (its name holds no CasADi version).
-
-    Parameters
-    ----------
-    compile_missing : bool
-        Compile the problem into the cache where no verified library is found.
-    drive : bool
-        The variant with the drive's friction and armature, else the rigid arm's.
-
-    Returns
-    -------
-    library : Path or None
-        The verified library, or None.
-    why : str
-        Why there is none ("" where there is one).
-    """
-    name = library_name(drive)
-    shipped, cached = COMPILED_DIR / name, cache_dir() / name
-    reasons = []
-    if shipped.is_file():
-        if not verified(shipped):
-            reasons.append(f"the shipped {shipped} fails its size and digest check")
-        else:
-            refused = check_library(shipped, drive)
-            if not refused:
-                return shipped, ""
-            reasons.append(f"the shipped {shipped} is refused: {refused}")
-    if cached.is_file():
-        if not verified(cached):
-            reasons.append(f"the cached {cached} failed its size and digest check (removed)")
-        else:
-            refused = check_library(cached, drive)
-            if not refused:
-                return cached, ""
-            reasons.append(f"the cached {cached} was refused: {refused} (removed)")
-        for stale in (cached, manifest_of(cached)):  # never loaded: a damaged file would crash the process
-            with contextlib.suppress(OSError):
-                stale.unlink()
-    why = "; ".join(reasons) or f"no compiled problem {name} is shipped or cached in {cache_dir()}"
-    if not compile_missing:
-        return None, why
-    try:
-        return compile_library(cached, drive), ""
-    except SolverUnavailable as exc:
-        return None, f"{why}, and it cannot be compiled here: {exc}"
-    except OSError as exc:
-        return None, f"{why}, and it cannot be compiled into {cache_dir()}: {exc.strerror or exc}"
-    except subprocess.CalledProcessError as exc:
-        said = (exc.stderr or b"").decode(errors="replace").strip()[-300:]
-        return None, f"{why}, and compiling it failed: " + (
-            said or f"{exc.cmd[0]} exited with status {exc.returncode} and said nothing")
-
-
-def find_library(compile_missing: bool = True, drive: bool = False) -> Path | None:
-    """:func:`locate_library`'s library, or None.
-
-    Parameters
-    ----------
-    compile_missing : bool
-        Compile the problem into the cache where no verified library is found.
-    drive : bool
-        The variant with the drive's friction and armature, else the rigid arm's.
-
-    Returns
-    -------
-    Path or None
-        The verified library, or None.
-    """
-    return locate_library(compile_missing, drive)[0]
 
 
 COLD = {"fatrop.tol": 1e-5, "fatrop.mu_init": 1.0}  # a first plan from a rough start: 16 ms median, 22 worst

@@ -34,8 +34,9 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-from nmtf_controller import plan
-from nmtf_controller.plan import cache_dir
+from nmtf_controller import library
+from nmtf_controller.library import cache_dir
+from nmtf_controller.manifest import manifest_of
 
 from ..results import write_bytes
 from . import archive, native_loader
@@ -148,8 +149,8 @@ def build_digest(spec: FmuSpec) -> str:
     h.update("|".join((importlib.metadata.version("pythonfmu"), sys.executable, sys.version, platform.machine(),
                        native_loader.unavailable() or "")).encode())
     if spec.ships_nmtf_plus and importlib.util.find_spec("casadi") is not None:
-        libs = [plan.find_library(compile_missing=False, drive=drive) for drive in (False, True)]
-        h.update(repr([(lib.name, plan.manifest_of(lib).read_text(encoding="utf-8")) if lib else "none"
+        libs = [library.find_library(compile_missing=False, drive=drive) for drive in (False, True)]
+        h.update(repr([(lib.name, manifest_of(lib).read_text(encoding="utf-8")) if lib else "none"
                        for lib in libs]).encode())  # what is shipped (not the CasADi here: any one loads it)
     return h.hexdigest()
 
@@ -232,10 +233,10 @@ def _stage(spec: FmuSpec, stage: Path) -> Path:
 
 
 def _stage_nmtf_plus(package: Path) -> None:
-    """Put NMTF+'s compiled problems (``nmtf_controller.plan``: the rigid arm's, and the variant whose model knows a
+    """Put NMTF+'s compiled problems (``nmtf_controller.library``: the rigid arm's, and the variant whose model knows a
     drive's friction and armature) into the staged package's ``_compiled/``.
 
-    They are compiled here once per machine and cached, and serve a host with any CasADi (``plan``'s docstring says
+    They are compiled here once per machine and cached, and serve a host with any CasADi (``library``'s docstring says
     why); without CasADi (silently) or a C compiler (with a warning) the FMU ships without them, and a host
     compiles one on first use of law = 1 (or runs the uncompiled problem), which the FMU logs.
     """
@@ -244,19 +245,19 @@ def _stage_nmtf_plus(package: Path) -> None:
 
     for drive in (False, True):
         what = "NMTF+'s problem" + (" with a drive's friction and armature" if drive else "")
-        lib, why = plan.locate_library(compile_missing=False, drive=drive)
+        lib, why = library.locate_library(compile_missing=False, drive=drive)
         if lib is None:
-            if plan.c_compiler() is not None:  # said only where it will be tried
+            if library.c_compiler() is not None:  # said only where it will be tried
                 logging.getLogger(__name__).warning("%s; compiling %s for this machine, once (20-45 s; cached in "
-                                                    "%s)", why, what, plan.cache_dir())
-            lib, why = plan.locate_library(drive=drive)
+                                                    "%s)", why, what, library.cache_dir())
+            lib, why = library.locate_library(drive=drive)
         if lib is None:
             logging.getLogger(__name__).warning("NmtfController.fmu ships no compiled %s: %s", what, why)
             return
-        target = package / plan.COMPILED_DIR.name
+        target = package / library.COMPILED_DIR.name
         target.mkdir(exist_ok=True)
         shutil.copy2(lib, target / lib.name)  # verified by find_library; its manifest lets the FMU verify it again
-        shutil.copy2(plan.manifest_of(lib), target / plan.manifest_of(lib).name)
+        shutil.copy2(manifest_of(lib), target / manifest_of(lib).name)
 
 
 def _documentation(spec: FmuSpec, stage: Path) -> Path | None:

@@ -230,7 +230,8 @@ def test_the_fmu_logs_which_compiled_problem_it_solves_or_why_none(controller_fm
     the uncompiled problem. Each situation is one line about the library, at the status it is."""
     import shutil
 
-    from nmtf_controller import plan
+    from nmtf_controller import library
+    from nmtf_controller.manifest import manifest_of
 
     unpacked = tmp_path / "fmu"
     with zipfile.ZipFile(controller_fmu) as zf:
@@ -245,10 +246,10 @@ def test_the_fmu_logs_which_compiled_problem_it_solves_or_why_none(controller_fm
         for lib in shipped.glob("*.so"):
             lib.unlink()
     if situation == "no library, the machine's cache":
-        good = plan.find_library()
+        good = library.find_library()
         cache.mkdir()
         shutil.copy2(good, cache / good.name)
-        shutil.copy2(plan.manifest_of(good), cache / plan.manifest_of(good).name)
+        shutil.copy2(manifest_of(good), cache / manifest_of(good).name)
     elif situation == "no library, a failing compiler":
         env["CC"] = "/bin/false"
     elif situation == "no library, no compiler":

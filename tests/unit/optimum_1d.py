@@ -528,7 +528,7 @@ def _remembered(args: tuple) -> Optimum:
     import json
     import os
 
-    from nmtf_controller.plan import cache_dir
+    from nmtf_controller.library import cache_dir
 
     key = hashlib.sha256(_SOURCE + repr(args).encode()).hexdigest()[:32]
     path = cache_dir() / "oracle" / f"{key}.json"

@@ -7,7 +7,7 @@ from __future__ import annotations
 import shutil
 
 import pytest
-from nmtf_controller import plan
+from nmtf_controller import library, manifest, plan
 
 pytest.importorskip("casadi", reason="the compiled problem needs the optimal extra (casadi)")
 
@@ -15,14 +15,14 @@ pytest.importorskip("casadi", reason="the compiled problem needs the optimal ext
 @pytest.fixture()
 def cache(tmp_path, monkeypatch):
     """An empty cache of its own holding a copy of this machine's verified library (and no shipped one)."""
-    good = plan.find_library()
-    assert good is not None and plan.verified(good)
-    monkeypatch.setenv(plan.CACHE_ENV, str(tmp_path / "cache"))
-    monkeypatch.setattr(plan, "COMPILED_DIR", tmp_path / "shipped")
-    lib = plan.cache_dir() / plan.library_name()
+    good = library.find_library()
+    assert good is not None and manifest.verified(good)
+    monkeypatch.setenv(library.CACHE_ENV, str(tmp_path / "cache"))
+    monkeypatch.setattr(library, "COMPILED_DIR", tmp_path / "shipped")
+    lib = library.cache_dir() / library.library_name()
     lib.parent.mkdir(parents=True)
     shutil.copy2(good, lib)
-    shutil.copy2(plan.manifest_of(good), plan.manifest_of(lib))
+    shutil.copy2(manifest.manifest_of(good), manifest.manifest_of(lib))
     return lib
 
 
@@ -34,19 +34,19 @@ def test_a_damaged_cache_entry_is_never_loaded_and_is_removed(cache, damage: str
     elif damage == "random bytes":
         cache.write_bytes(bytes(range(256)) * 400)
     elif damage == "no manifest":
-        plan.manifest_of(cache).unlink()
+        manifest.manifest_of(cache).unlink()
     else:
-        plan.manifest_of(cache).write_text("0" * 64 + f" {len(data)}\n")
-    lib, why = plan.locate_library(compile_missing=False)
+        manifest.manifest_of(cache).write_text("0" * 64 + f" {len(data)}\n")
+    lib, why = library.locate_library(compile_missing=False)
     assert lib is None and f"the cached {cache} failed its size and digest check (removed)" in why
-    assert not cache.exists() and not plan.manifest_of(cache).exists()
+    assert not cache.exists() and not manifest.manifest_of(cache).exists()
 
 
 def test_a_verified_entry_is_found_and_a_damaged_one_rebuilt(cache) -> None:
-    assert plan.locate_library(compile_missing=False) == (cache, "")
+    assert library.locate_library(compile_missing=False) == (cache, "")
     cache.write_bytes(cache.read_bytes()[:100_000])
-    lib, why = plan.locate_library()  # compiles (about 15-30 s)
-    assert lib == cache and why == "" and plan.verified(cache)
+    lib, why = library.locate_library()  # compiles (about 15-30 s)
+    assert lib == cache and why == "" and manifest.verified(cache)
 
 
 def test_a_read_only_cache_says_it_cannot_be_written_not_that_there_is_no_compiler(cache, monkeypatch) -> None:
@@ -56,8 +56,8 @@ def test_a_read_only_cache_says_it_cannot_be_written_not_that_there_is_no_compil
         # write anywhere)
         raise PermissionError(13, "Permission denied", str(dest.parent))
 
-    monkeypatch.setattr(plan, "compile_library", read_only)
-    lib, why = plan.locate_library()
+    monkeypatch.setattr(library, "compile_library", read_only)
+    lib, why = library.locate_library()
     assert lib is None and "cannot be compiled into" in why and "Permission denied" in why
 
 
@@ -73,28 +73,28 @@ def test_the_library_s_name_does_not_depend_on_casadi(monkeypatch) -> None:
     import importlib.metadata
     import sys
 
-    names = (plan.library_name(), plan.library_name(drive=True))
-    plan._digest.cache_clear()
+    names = (library.library_name(), library.library_name(drive=True))
+    library._digest.cache_clear()
     try:
         monkeypatch.setitem(sys.modules, "casadi", None)  # `import casadi` raises ImportError
         monkeypatch.setattr(importlib.metadata, "version", lambda _name: "9.9.9")
-        assert (plan.library_name(), plan.library_name(drive=True)) == names
+        assert (library.library_name(), library.library_name(drive=True)) == names
     finally:
-        plan._digest.cache_clear()
+        library._digest.cache_clear()
 
 
 def test_a_library_generated_by_another_casadi_is_found_and_used_not_rebuilt(cache) -> None:
     import casadi
 
-    assert plan.built_with(cache) == casadi.__version__  # recorded at compile time
-    first = plan.manifest_of(cache).read_text().splitlines()[0]
-    plan.manifest_of(cache).write_text(f"{first}\ncasadi 3.7.0\n")
-    assert plan.locate_library(compile_missing=False) == (cache, "")
-    assert plan.built_with(cache) == "3.7.0"
+    assert manifest.built_with(cache) == casadi.__version__  # recorded at compile time
+    first = manifest.manifest_of(cache).read_text().splitlines()[0]
+    manifest.manifest_of(cache).write_text(f"{first}\ncasadi 3.7.0\n")
+    assert library.locate_library(compile_missing=False) == (cache, "")
+    assert manifest.built_with(cache) == "3.7.0"
     solver = plan.Solver(5, cache)
     assert solver.compiled and solver.library == cache
-    plan.manifest_of(cache).write_text(f"{first}\n")  # a manifest from before it recorded the version
-    assert plan.locate_library(compile_missing=False) == (cache, "") and plan.built_with(cache) is None
+    manifest.manifest_of(cache).write_text(f"{first}\n")  # a manifest from before it recorded the version
+    assert library.locate_library(compile_missing=False) == (cache, "") and manifest.built_with(cache) is None
 
 
 def _toy_library(tmp_path, kind: str):
@@ -105,7 +105,7 @@ def _toy_library(tmp_path, kind: str):
 
     import casadi as ca
 
-    compiler = plan.c_compiler()
+    compiler = library.c_compiler()
     if compiler is None:
         pytest.skip("needs a C compiler")
     out = tmp_path / f"toy_{kind.replace(' ', '_')}.so"
@@ -122,7 +122,7 @@ def _toy_library(tmp_path, kind: str):
             code.add(solver.get_function(name))
         source = code.generate(f"{tmp_path}{os.sep}")
     subprocess.run([compiler, "-O0", "-fPIC", "-shared", str(source), "-o", str(out), "-lm"], check=True)
-    plan.manifest_of(out).write_text(plan._fingerprint(out) + "\n")
+    manifest.write_manifest(out)
     return out
 
 
@@ -134,16 +134,16 @@ def _toy_library(tmp_path, kind: str):
 def test_a_library_that_is_not_this_problem_s_is_refused_with_the_reason(cache, tmp_path, kind: str,
                                                                          reason: str) -> None:
     toy = _toy_library(tmp_path, kind)
-    assert plan.verified(toy) and plan.check_library(toy) == reason
-    assert plan.check_library(cache) == ""  # the real one passes
+    assert manifest.verified(toy) and library.check_library(toy) == reason
+    assert library.check_library(cache) == ""  # the real one passes
     shutil.copy2(toy, cache)  # in the cache, under this problem's name, with a manifest that fits it
-    plan.manifest_of(cache).write_text(plan._fingerprint(cache) + "\n")
-    lib, why = plan.locate_library(compile_missing=False)
+    manifest.write_manifest(cache)
+    lib, why = library.locate_library(compile_missing=False)
     assert lib is None and why == f"the cached {cache} was refused: {reason} (removed)" and not cache.exists()
 
 
 def test_the_drive_variant_and_the_rigid_arm_s_libraries_are_not_taken_for_each_other(cache) -> None:
-    assert plan.check_library(cache, drive=True) == ("its nlp's input 1 is 'p' of shape (32, 1), this problem's "
+    assert library.check_library(cache, drive=True) == ("its nlp's input 1 is 'p' of shape (32, 1), this problem's "
                                                      "'p' of shape (41, 1)")
 
 
@@ -160,7 +160,7 @@ def test_a_library_casadi_cannot_load_or_of_other_sizes_is_refused_and_the_uncom
     with pytest.raises(plan.LibraryRefused, match=r'cannot load the compiled problem .*: "equality" option has '
                                                   r"wrong length\. Expected 1 elements, but got 152 instead"):
         plan.Solver(5, other)  # CasADi's own check, before the solver's of x, p and g
-    monkeypatch.setattr(plan, "locate_library", lambda compile_missing=True, drive=False: (oracle, ""))
+    monkeypatch.setattr(library, "locate_library", lambda compile_missing=True, drive=False: (oracle, ""))
     arm = load_puma600()
     ctx = plus.make_context(nmtf.default_config(arm, (0.0, -1.0, 3.5), 1e-3), plus.PlusConfig(), arm)
     assert not ctx.first.compiled and ctx.first.library is None and "cannot load the compiled problem" in ctx.missing
@@ -168,15 +168,15 @@ def test_a_library_casadi_cannot_load_or_of_other_sizes_is_refused_and_the_uncom
 
 def test_a_cc_that_is_not_found_is_no_compiler_and_is_said_so(cache, monkeypatch) -> None:
     monkeypatch.setenv("CC", "/nonexistent/cc -O2")
-    assert plan.c_compiler() is None
+    assert library.c_compiler() is None
     cache.unlink()
-    lib, why = plan.locate_library()
+    lib, why = library.locate_library()
     assert lib is None and why.endswith("cannot be compiled here: no C compiler (cc or gcc on PATH, or $CC): "
                                         "$CC = '/nonexistent/cc -O2' is not found")
     monkeypatch.setenv("CC", "gcc -O2")
-    assert plan.c_compiler() == ("gcc -O2" if shutil.which("gcc") else None)
+    assert library.c_compiler() == ("gcc -O2" if shutil.which("gcc") else None)
     monkeypatch.delenv("CC")
-    assert plan.c_compiler() == (shutil.which("cc") or shutil.which("gcc"))
+    assert library.c_compiler() == (shutil.which("cc") or shutil.which("gcc"))
 
 
 @pytest.mark.parametrize(("version", "refused"), [("3.6.6", True), ("3.6.7", True), ("3.7.0", False),
@@ -198,11 +198,11 @@ def test_casadi_before_3_7_is_refused_naming_why(monkeypatch, version: str, refu
 def test_the_library_s_name_needs_no_source_file_after_import(monkeypatch) -> None:
     """fmpy's simulate_fmu deletes the unpacked FMU after each run: a later run's first NMTF+ plan in the same
     process asked the digest of plan.py there and failed with FileNotFoundError."""
-    names = plan.library_name(), plan.library_name(drive=True)
-    plan._digest.cache_clear()
+    names = library.library_name(), library.library_name(drive=True)
+    library._digest.cache_clear()
 
     def gone(self):
         raise FileNotFoundError(2, "No such file or directory", str(self))
 
-    monkeypatch.setattr(plan.Path, "read_bytes", gone)
-    assert (plan.library_name(), plan.library_name(drive=True)) == names
+    monkeypatch.setattr(library.Path, "read_bytes", gone)
+    assert (library.library_name(), library.library_name(drive=True)) == names

@@ -9,7 +9,7 @@ import dataclasses
 import math
 
 import pytest
-from nmtf_controller import nmtf, plan, plus
+from nmtf_controller import library, nmtf, plan, plus
 from puma_plant import dynamics
 from puma_plant.params import load_puma600
 
@@ -141,7 +141,7 @@ def test_a_re_plan_that_misses_its_budget_is_tried_again_at_once_from_a_straight
 
 def starved(ctx: plus.PlusContext) -> plus.PlusContext:
     """The context with re-plans that never converge (one iteration for the warm try and for the retry)."""
-    lib = plan.find_library()
+    lib = library.find_library()
     return plus.PlusContext(ctx.cfg, ctx.pcfg, ARM, ctx.first, plan.Solver(1, lib), plan.Solver(1, lib, cold=True))
 
 

@@ -7,7 +7,7 @@ import math
 from dataclasses import replace
 
 import pytest
-from nmtf_controller import nmtf, plan, plus
+from nmtf_controller import library, nmtf, plan, plus
 from nmtf_controller.plus import actions, planning
 from puma_plant import actuator, dynamics
 from puma_plant.params import load_puma600
@@ -97,7 +97,7 @@ def test_a_first_sample_unlike_the_first_plan_s_start_re_plans_from_it() -> None
 def test_a_missed_re_plan_never_leaves_the_arm_on_a_diverged_plan() -> None:
     """Re-plans that never converge: at the knock the plan is dropped for the paper's law, which is pure state
     feedback, and the arm comes to rest all the same."""
-    lib = plan.find_library()
+    lib = library.find_library()
     ctx = context()
     starved = plus.PlusContext(ctx.cfg, ctx.pcfg, ARM, ctx.first, plan.Solver(1, lib), plan.Solver(1, lib, cold=True))
     cost, x, states, outputs = run(starved, knock=KNOCK)
@@ -210,7 +210,7 @@ def test_a_surprise_takes_the_action_that_completes_cheapest_on_the_model() -> N
 def test_a_brake_or_tracker_whose_re_plan_fails_hands_over_to_the_paper_s_law(action: str) -> None:
     """The arm never waits away from its target on a feedback meant for one period: braking or tracking, a failed
     re-plan brings in the paper's law."""
-    lib = plan.find_library()
+    lib = library.find_library()
     ctx = context()
     starved = plus.PlusContext(ctx.cfg, ctx.pcfg, ARM, ctx.first, plan.Solver(1, lib), plan.Solver(1, lib, cold=True))
     holding = (dict(braking=True) if action == "brake"

@@ -12,7 +12,7 @@ from puma_plant import drive as drives
 from puma_plant import dynamics
 from puma_plant.params import IDEAL, Drive, Puma600
 
-from .. import nmtf
+from .. import library, nmtf
 from .. import plan as nlp
 from ..nmtf import NMTF, ControllerConfig, NmtfState
 
@@ -301,7 +301,7 @@ def make_context(cfg: ControllerConfig, pcfg: PlusConfig, arm: Puma600) -> PlusC
         ``pcfg.replan_period`` or ``pcfg.input_delay`` does not fit the sample period (:func:`replan_samples`).
     """
     drive = not pcfg.model_drive.rigid
-    lib, why = nlp.locate_library(drive=drive)
+    lib, why = library.locate_library(drive=drive)
     try:
         solvers = _solvers(pcfg, lib, drive)
     except nlp.LibraryRefused as exc:  # this CasADi cannot load it: the uncompiled problem, and why
