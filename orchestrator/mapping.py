@@ -60,6 +60,15 @@ def rest_counts(s: Scenario) -> Vec3 | None:
     return drive.resolution if drive.velocity_output == "difference" else None
 
 
+def told_encoder(s: Scenario) -> Vec3 | None:
+    """The encoder counts (rad) the paper's law is told (``controller.model_encoder_resolution``); None where it is
+    told none (every count 0) or runs NMTF+, which does not use them."""
+    c = s.controller
+    if c.law == NMTF_PLUS or c.model_encoder_resolution is None or not any(v > 0.0 for v in c.model_encoder_resolution):
+        return None
+    return tuple(float(v) for v in c.model_encoder_resolution)  # type: ignore[return-value]
+
+
 def believed_arm(s: Scenario) -> Puma600:
     """The arm as the controller believes it (``controller.model_payload_*``)."""
     return load_puma600().with_payload(s.controller.model_payload_mass, s.controller.model_payload_offset)
@@ -74,7 +83,8 @@ def design_inputs(s: Scenario, sample_period: float | None = None) -> tuple:
     """The arguments of the PI gain rule (``design_pi``) for a scenario: equal inputs, the same design."""
     c = s.controller
     box = tuple(None if b is None else tuple(b) for b in (c.b_p, c.b_v))
-    return (believed_arm(s), tuple(s.move.q_target), sample_period or c.sample_period, s.run.coupling, *box)
+    return (believed_arm(s), tuple(s.move.q_target), sample_period or c.sample_period, s.run.coupling, *box,
+            told_encoder(s))
 
 
 def plant_parameters(s: Scenario) -> dict[str, float]:
@@ -118,6 +128,7 @@ SCENARIO_KEYS: dict[str, tuple[str, float, str]] = {
     "replan_period": ("controller.replan_period", 1.0, "s"), "plan_starts": ("controller.plan_starts", 1.0, ""),
     "plan_max_iter": ("controller.plan_max_iter", 1.0, ""),
     "b_p": ("controller.b_p_deg", _DEG, "deg"), "b_v": ("controller.b_v_deg_s", _DEG, "deg/s"),
+    "model.encoder.resolution": ("controller.model_encoder_resolution_deg", _DEG, "deg"),
 }
 
 
@@ -189,6 +200,8 @@ def controller_parameters(s: Scenario, gains: PIGains | None = None,
         "model.payload_offset": c.model_payload_offset,
         "input_delay": input_delay(s),
     }
+    if c.model_encoder_resolution is not None and any(v > 0.0 for v in c.model_encoder_resolution):
+        out.update(indexed("model.encoder.resolution", c.model_encoder_resolution))
     if c.law == NMTF_PLUS:
         out.update({"law": LAWS.index(c.law), "replan_period": c.replan_period, "plan_starts": c.plan_starts,
                     "plan_max_iter": c.plan_max_iter, "estimate_payload": c.estimate_payload})
@@ -222,6 +235,9 @@ def controller_config(s: Scenario, gains: PIGains | None = None, box: Box | None
         extra["b_p"] = tuple(b_p)
     if b_v is not None:
         extra["b_v"] = tuple(b_v)
+    told = told_encoder(s)
+    if told is not None:
+        extra["encoder"] = told
     return nmtf.default_config(believed_arm(s), s.move.q_target, c.sample_period, s.run.coupling, lam=c.lam,
                                eta=c.eta, sync=c.sync, sync_every=c.sync_every, variant=c.variant,
                                end_game=c.end_game, **extra)

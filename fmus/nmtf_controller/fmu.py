@@ -52,7 +52,7 @@ _GAIN_RULE = "all twelve 0 (their start values): the gain rule's, in {name}_used
 _BOX_RULE = "0 (the start value): the box rule's, in {name}_used (docs/fmus.md)"
 # what the gain rule and the box rule depend on (InitialUnknowns of the *_used calculated parameters)
 _RULE_INPUTS = ("q_target", "sample_period", "u_min", "u_max", "b_p", "b_v", "kp", "ki_p", "ki_v", "kd",
-                "model.payload_mass", "model.payload_offset", "input_delay")
+                "model.payload_mass", "model.payload_offset", "input_delay", "law", "model.encoder.resolution")
 
 
 def _non_negative(_slave: object, _j: int, value: float) -> str | None:
@@ -69,6 +69,10 @@ def _below_zero(_slave: object, j: int, value: float) -> str | None:
 
 def _above_zero(_slave: object, j: int, value: float) -> str | None:
     return None if value > 0.0 else f"must be > 0 N.m (the law needs u_min[{fmi_index(j)}] < 0 < u_max[{fmi_index(j)}])"
+
+
+def _count(_slave: object, _j: int, value: float) -> str | None:
+    return None if value >= 0.0 else "must be >= 0 rad (0: exact angles and velocities)"
 
 
 def _non_negative_int(_slave: object, _j: int, value: int) -> str | None:
@@ -125,7 +129,8 @@ VARIABLES = (
              unit="N.m", size=3, get=lambda s, j: s.torque(j), depends_on=(),
              initial_depends_on=("q", *_MODEL)),
     Variable("mode", _OUT, _DISC, "law of joint {j} at the last sample: 0 NMTF, 1 PI (latched once "
-             "|q - q_target| < b_p and |qd - qd_target| < b_v); 0 before the first sample", type="Integer",
+             "|q - q_target| < b_p and |qd - qd_target| < b_v, qd as estimated where model.encoder.resolution is "
+             "set); 0 before the first sample", type="Integer",
              size=3, get=lambda s, j: s._state.mode[j], min=0, max=1, depends_on=(),
              initial_depends_on=()),
     Variable("lambda_j", _OUT, _DISC, "weight of time of joint {j} after synchronisation (lambda where it is "
@@ -217,6 +222,12 @@ VARIABLES = (
     _model_drive("friction.viscous", "N.m.s/rad", "viscous friction"),
     _model_drive("friction.coulomb", "N.m", "Coulomb friction"),
     _model_drive("armature", "kg.m2", "motor inertia reflected through the gears (added to D's diagonal)"),
+    Variable("model.encoder.resolution", _PAR, _FIXED, "law 0: the encoder count joint {j}'s angle q comes in, >= 0; "
+             "0 (the default): q and qd are exact, the law as without encoders. > 0: the law estimates the velocity "
+             "from the counts (adaptive windowing, qd kept for the PI's D term), holds a joint once its end game "
+             "begins, freezes the PI integrator within one count, and the gain rule keeps one count of qd noise "
+             "below 0.01 rad/s through kd (docs/controller.md); NMTF+ (law = 1) does not use it", unit="rad",
+             size=3, attr="_model_encoder_resolution", start=[0.0, 0.0, 0.0], min=0.0, check=_count),
     Variable("end_game", _PAR, _FIXED, "NMTF's end game: true: a joint whose plan ends within the coming "
              "sample is stopped at its end (the full arm model, the other joints' torques of this sample), and "
              "the joints hand off to PI together once all are in their boxes; false: the paper's sampled law to "
@@ -273,7 +284,7 @@ class NmtfController(TableSlave):
                         "_payload_offset", "_end_game", "_sync", "_sync_every", "_variant", "_law", "_replan_period",
                         "_plan_max_iter", "_plan_starts", "_input_delay", "_estimate_payload",
                         "_model_friction_viscous", "_model_friction_coulomb", "_model_armature",
-                        "_cfg", "_pcfg", "_state", "_origin")
+                        "_model_encoder_resolution", "_cfg", "_pcfg", "_state", "_origin")
     derived_attributes = ("_model", "_p_final", "_plus")
     state_classes = (nmtf.ControllerConfig, nmtf.NmtfState, pi.PIGains, plus.PlusConfig, plus.PlusState,
                      plan.Plan, Drive)
@@ -297,6 +308,7 @@ class NmtfController(TableSlave):
         self._estimate_payload = True
         self._model_friction_viscous, self._model_friction_coulomb, self._model_armature = (
             list(nan3), list(nan3), list(nan3))
+        self._model_encoder_resolution = list(nan3)
         self._pcfg: plus.PlusConfig | None = None  # NMTF+ settings, built at initialization under law 1
         self._plus: plus.PlusContext | None = None  # NMTF+ models and solvers (derived from _cfg, _pcfg)
         self._cfg: nmtf.ControllerConfig | None = None  # built at initialization
@@ -350,7 +362,7 @@ class NmtfController(TableSlave):
             b_p=_vec(self._b_p_used), b_v=_vec(self._b_v_used), gains=gains, qd_target=_vec(self._qd_target),
             lam=self._lam, eta=self._eta,
             sample_period=self._sample_period, sync=bool(self._sync), sync_every=int(self._sync_every),
-            variant=VARIANTS[self._variant], end_game=bool(self._end_game))
+            variant=VARIANTS[self._variant], end_game=bool(self._end_game), encoder=self.encoder())
         self._p_final = nmtf.final_params(model, self._cfg)
         if LAWS[self._law] == NMTF_PLUS:
             self._pcfg = plus.PlusConfig(replan_period=self._replan_period, max_iter=int(self._plan_max_iter),
@@ -457,6 +469,17 @@ class NmtfController(TableSlave):
         """
         return Drive(viscous=_vec(self._model_friction_viscous), coulomb=_vec(self._model_friction_coulomb),
                            armature=_vec(self._model_armature))
+
+    def encoder(self) -> tuple[float, float, float]:
+        """The encoder counts the paper's law is told (``model.encoder.resolution``); 0 under NMTF+, which does not
+        use them.
+
+        Returns
+        -------
+        tuple of 3 float
+            rad.
+        """
+        return (0.0, 0.0, 0.0) if LAWS[self._law] == NMTF_PLUS else _vec(self._model_encoder_resolution)
 
     def plus_context(self) -> plus.PlusContext:
         """NMTF+'s models and solvers for the configuration (the compiled problem is found here, or compiled where
@@ -597,8 +620,10 @@ class NmtfController(TableSlave):
             arm = PARAMS.with_payload(self._payload_mass, self._payload_offset)
             coupling = COUPLINGS[self._input_delay]
             try:
+                told = self.encoder()
                 d = pi_design.design_pi(arm, _vec(self._q_target), self._sample_period, coupling,
                                         _vec(self._b_p_used), _vec(self._b_v_used),
+                                        told if any(c > 0.0 for c in told) else None,
                                         pi_design.torque_bound(self._u_min, self._u_max))
                 problem = None if d.ok else d.verdict()
             except BaseException as exc:  # anything unexpected (an interrupt too) is reported the same way

@@ -21,6 +21,20 @@ The end game (``end_game``, on by default; off, the law is the paper's as printe
   torque through the coupling (without the end game the PI saturated after the hand-off in 8 of 30 random moves
   at 1 ms: ``benchmarks/bench_end_game.py``).
 
+With encoders (``encoder``, the counts the law is told; all 0 by default, and then nothing below runs):
+- the law (its averaged dynamics, switching, end game and hand-off test) uses the velocity that
+  :func:`.sensing.estimate` makes of the counts instead of the measured one, a backward difference of counts
+  that is 0 or at least a count per sample (0.1 rad/s at 1e-4 rad and 1 ms);
+- a joint whose end game has begun is held at the target from the next sample on by a critically damped loop
+  through the same full model, q'' = -2 omega_h e_v - omega_h^2 e_p (:func:`.sensing.hold_rate`), until the
+  hand-off or until it leaves its box: a target between two counts has no plan that ends in a sample, and a
+  velocity known to a count per sample cannot be stopped in one, so re-deciding every sample flipped the joint
+  between the bounds;
+- the PI stage keeps the measured velocity (a difference over one sample, whose lag the gains can take: longer
+  windows made them hunt) and freezes its integrator while |e_p| <= one count, the best the encoder resolves;
+  the gain rule (``pi_design``) picks gains whose D term turns one count of velocity noise into at most
+  :data:`.sensing.RESOLVED_SPEED` of motion.
+
 Everything is plain floats; :class:`NmtfState` is immutable and holds every bit of hidden state, so an FMU
 can save, restore and serialise it.
 """
@@ -33,7 +47,7 @@ from dataclasses import dataclass
 from puma_plant import dynamics
 from puma_plant.params import Puma600
 
-from . import pi_design, switching
+from . import pi_design, sensing, switching
 from .choices import SAMPLE_PERIOD
 from .pi import PIGains, pi_output, pi_update
 
@@ -62,6 +76,9 @@ class ControllerConfig:
     lambda_min_ratio: float = 1e-3  # lambda_j is never driven below lam * this
     variant: str = "stated"  # or "paper": the printed law (see switching.py)
     end_game: bool = True  # stop each joint within the sample its plan ends in; all joints hand off together
+    encoder: Vec3 = (0.0, 0.0, 0.0)  # rad: each joint's encoder count the law is told (0: exact angles and
+    # velocities, the law as it always was); > 0: the law estimates that joint's velocity from the counts, holds it
+    # once its end game begins and freezes its PI integrator within one count (see ``sensing``)
 
 
 @dataclass(frozen=True, slots=True)
@@ -84,6 +101,8 @@ class NmtfState:
     t_sync: float = math.nan  # synchronised final time T, s
     sync_ok: tuple[bool, bool, bool] = (True, True, True)  # False where T_j(lambda_j) = T has no root
     no_authority: tuple[bool, bool, bool] = (False, False, False)  # drift beat the bound at the last sample
+    angles: tuple[Vec3, ...] = ()  # with encoders: the angles read at the last samples, the newest first
+    held: tuple[bool, bool, bool] = (False, False, False)  # with encoders: the end game holds the joint
 
 
 def joint_params(model: dynamics.ArmModel, q: Vec3, qd: Vec3, u_prev: Vec3) -> JointParams:
@@ -352,7 +371,7 @@ def default_config(arm: Puma600, q_target: Vec3, sample_period: float = SAMPLE_P
     fields.setdefault("b_v", rule_v)
     if "gains" not in fields:
         d = pi_design.design_pi(arm, fields["q_target"], sample_period, coupling, fields["b_p"], fields["b_v"],
-                                u_bound=u_bound)
+                                u_bound=u_bound, counts=fields.get("encoder"))
         if not d.ok:
             raise ValueError(d.verdict())
         fields["gains"], fields["b_p"] = d.gains, d.b_p
@@ -456,10 +475,11 @@ def pi_torque(cfg: ControllerConfig, j: int, e_p: float, e_v: float, integ: floa
     u : float
         Torque within [u_min, u_max], N m.
     integ : float
-        The integrator's next value, N m.
+        The integrator's next value, N m (unchanged while |e_p| <= the joint's encoder count, where one is told).
     """
     raw = pi_output(j, cfg.gains, e_p, e_v, integ)
-    return pi_update(j, cfg.gains, e_p, e_v, integ, raw, cfg.u_min[j], cfg.u_max[j], cfg.sample_period)
+    return pi_update(j, cfg.gains, e_p, e_v, integ, raw, cfg.u_min[j], cfg.u_max[j], cfg.sample_period,
+                     cfg.encoder[j])
 
 
 def step(
@@ -497,6 +517,14 @@ def step(
     ValueError
         A joint's problem is invalid: not u_min < 0 < u_max and lambda > 0, or an unknown variant.
     """
+    enc = cfg.encoder
+    counted = enc[0] > 0.0 or enc[1] > 0.0 or enc[2] > 0.0
+    angles, held, measured = state.angles, state.held, qd
+    if counted:
+        dt = cfg.sample_period
+        angles = sensing.remember(enc, dt, angles, q)
+        qd = sensing.estimate(enc, dt, angles, qd)
+        held = list(held)
     terms = model_terms(model, q, qd)
     p = _sample_params(model, cfg, p_final, state, q, terms)
     lambdas, t_sync, sync_ok = state.lambdas, state.t_sync, state.sync_ok
@@ -523,8 +551,16 @@ def step(
                 g_final = dynamics.gravity(model, cfg.q_target)
             integ[j] = g_final[j]  # bumpless: start from the holding torque, not the last bang
         if mode[j] == PI:
-            u[j], integ[j] = pi_torque(cfg, j, -z_p, -z_v, integ[j])
+            e_v = -z_v if not counted else vf[j] - measured[j]
+            u[j], integ[j] = pi_torque(cfg, j, -z_p, e_v, integ[j])
             continue
+        if counted and held[j]:
+            if cfg.end_game and abs(z_p) < b_p[j]:
+                w = sensing.hold_rate(enc[j], cfg.sample_period)
+                stop.append(j)
+                accel.append(-2.0 * w * z_v - w * w * z_p)
+                continue
+            held[j] = False  # pushed out of its box: the law brings it back
         prob = joint_problem(cfg, p, j, lambdas[j])
         try:
             u[j], ends = switching.sampled_step(z_p, z_v, prob, cfg.sample_period)
@@ -535,10 +571,13 @@ def step(
         if cfg.end_game and ends:
             stop.append(j)
             accel.append(-z_v / cfg.sample_period)
+            if counted and enc[j] > 0.0:
+                held[j] = True
     if stop:
         _stopping_torques(terms, u, stop, accel, cfg)
     u_out = (u[0], u[1], u[2])
     new = NmtfState(k=state.k + 1, u_prev=u_out, mode=(mode[0], mode[1], mode[2]),
                     integ=(integ[0], integ[1], integ[2]), lambdas=lambdas, t_sync=t_sync, sync_ok=sync_ok,
-                    no_authority=(no_auth[0], no_auth[1], no_auth[2]))
+                    no_authority=(no_auth[0], no_auth[1], no_auth[2]),
+                    angles=angles, held=(held[0], held[1], held[2]))
     return u_out, new

@@ -53,9 +53,11 @@ def pi_output(j: int, g: PIGains, e_p: float, e_v: float, integ: float) -> float
 
 
 def pi_update(
-    j: int, g: PIGains, e_p: float, e_v: float, integ: float, u_raw: float, u_min: float, u_max: float, dt: float
+    j: int, g: PIGains, e_p: float, e_v: float, integ: float, u_raw: float, u_min: float, u_max: float, dt: float,
+    dead_band: float = 0.0,
 ) -> tuple[float, float]:
-    """Saturated torque and the next integrator value (clamped while winding further into saturation).
+    """Saturated torque and the next integrator value (clamped while winding further into saturation, and held
+    while |e_p| <= ``dead_band``).
 
     Parameters
     ----------
@@ -75,6 +77,9 @@ def pi_update(
         Torque bounds, N m.
     dt : float
         Sample period, s.
+    dead_band : float, optional
+        rad: the integrator holds while |e_p| <= this (an encoder's count: an angle within it is the best the
+        encoder resolves, and integrating the count's rounding only hunts); 0 (the default): never.
 
     Returns
     -------
@@ -85,7 +90,8 @@ def pi_update(
     """
     u = min(max(u_raw, u_min), u_max)
     rate = g.ki_p[j] * e_p + g.ki_v[j] * e_v
-    if (u_raw >= u_max and rate > 0.0) or (u_raw <= u_min and rate < 0.0):
+    if ((u_raw >= u_max and rate > 0.0) or (u_raw <= u_min and rate < 0.0)
+            or (dead_band > 0.0 and abs(e_p) <= dead_band)):
         rate = 0.0
     return u, min(max(integ + dt * rate, u_min), u_max)
 

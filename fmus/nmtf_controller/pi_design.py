@@ -35,6 +35,16 @@ end game's reach (a_max dT^2 / 4) nor 3 b_v dT (so the sampled trajectory cannot
 does not fit, the bandwidth is lowered. ``orchestrator.design.corners`` runs the sampled nonlinear loop from every
 corner of the box before every run, and the tests do for every shipped scenario.
 
+**Encoders** (``counts``: the encoder resolution per joint the controller is told; none by default, and then
+nothing here changes). A drive without a tachometer differences its counts, so the PI's velocity error carries a
+count per sample of noise (r / dT: 0.1 rad/s at 1e-4 rad and 1 ms), which the D term holds for a sample: it changes
+the joint's velocity by kd r / D_jj. A candidate passes only where that is at most
+:data:`.sensing.RESOLVED_SPEED` (0.01 rad/s) for every joint with a count, kd_j <= 0.01 D_jj / r_j, so that one
+count of noise moves the joint no faster than rest: about omega <= 33 rad/s at 1e-4 rad (0.01 / (3 r), kd being
+about 3 omega D_jj). At the default omega of 100 rad/s the kicks were 60-80 N m a count and the joints hunted
+over several counts; the loop itself is checked as without encoders (its margins cover the difference's half
+sample of lag at these bandwidths).
+
 The loop it is designed against and the check a design must pass are in :mod:`.pi_loop`.
 """
 
@@ -51,7 +61,7 @@ import numpy as np
 from puma_plant import dynamics
 from puma_plant.params import Puma600
 
-from . import pi
+from . import pi, sensing
 from .choices import COUPLINGS
 from .pi import PIGains
 from .pi_loop import (
@@ -87,6 +97,8 @@ B_V_MIN = 0.15  # rad/s: its smallest b_v
 BOX_P = 0.5  # b_p = max(B_P_MIN, BOX_P a_max dT^2) before the fit
 BOX_V = 0.05  # b_v = max(B_V_MIN, BOX_V a_max dT)
 REACH_P = 0.25  # b_p is never fitted below REACH_P a_max dT^2 (twice the end game's position error)
+QUIET_SPEED = sensing.RESOLVED_SPEED  # rad/s: with encoders, the most one count of velocity noise may change a joint's
+# velocity through kd (kd r / D_jj): no faster than rest
 SCREEN_CHUNK = 16  # candidates screened per batch
 PERIOD_HALVINGS = 8  # a refusal looks for a working sample period down to dT / 2^8
 
@@ -304,6 +316,8 @@ class Design:
     refusal_hint: str = ""  # refused: the sample period that works instead (:func:`largest_working_period`)
     verification: Any = None  # an independent check of this design (``.ok``, ``.problems``, ``.as_dict()``):
     # orchestrator.design attaches python-control's; None where none was run (inside the FMU)
+    counts: Vec3 = (0.0, 0.0, 0.0)  # rad: the encoder counts it was designed for (0: exact sensing)
+    quiet: bool = True  # its D term keeps one count of velocity noise below rest speed (always, without counts)
 
     @property
     def ok(self) -> bool:
@@ -314,7 +328,7 @@ class Design:
         bool
             True where the gains and the box may be used.
         """
-        return self.check.ok and (self.verification is None or self.verification.ok)
+        return self.check.ok and self.quiet and (self.verification is None or self.verification.ok)
 
     @property
     def problems(self) -> tuple[str, ...]:
@@ -325,7 +339,10 @@ class Design:
         tuple of str
             Empty where it passes.
         """
-        return self.check.problems + (() if self.verification is None else tuple(self.verification.problems))
+        noisy = () if self.quiet else (
+            f"no candidate's D term keeps one count of velocity noise (encoder counts {list(self.counts)} rad) below "
+            f"{sensing.RESOLVED_SPEED:g} rad/s: kd r / D_jj is too large even at the slowest bandwidth",)
+        return self.check.problems + noisy + (() if self.verification is None else tuple(self.verification.problems))
 
     def verdict(self) -> str:
         """The design in one sentence: STABLE with its margins, or NO STABLE DECENTRALISED PI DESIGN and why.
@@ -389,6 +406,9 @@ class Design:
             "bandwidth_rule": (f"largest common omega <= min({OMEGA_MAX:g} rad/s, {SAMPLING_RULE:g} / dT) passing "
                                f"the check; b_p shrunk so the box torque and the transient peak <= {TORQUE_USE:g} "
                                f"u_max, b_p >= {BOX_SAMPLES:g} b_v dT and >= {REACH_P:g} a_max dT^2"),
+            "encoder_counts_rad": list(self.counts),
+            "encoder_rule": (f"kd_j r_j / D_jj <= {sensing.RESOLVED_SPEED:g} rad/s for every joint with an encoder "
+                             "count r_j > 0" if any(c > 0.0 for c in self.counts) else "none: exact sensing"),
             "box_rule": (f"b_p = max({B_P_MIN:g} rad, {BOX_P:g} a_max dT^2), b_v = max({B_V_MIN:g} rad/s, "
                          f"{BOX_V:g} a_max dT), a_max = (D^-1)_jj (u_max + |g_j(q_f)|)"),
             "omega_rad_s": list(self.omega), "omega_cap_rad_s": self.omega_cap,
@@ -432,7 +452,7 @@ def _fit_box(lin: Linearisation, gains: PIGains, b_p0: Vec3, b_v0: Vec3, u_max: 
 
 def design_pi(arm: Puma600, q_target: Sequence[float], sample_period: float, coupling: str = "gauss-seidel",
               b_p: Sequence[float] | None = None, b_v: Sequence[float] | None = None,
-              u_bound: Sequence[float] | None = None) -> Design:
+              counts: Sequence[float] | None = None, u_bound: Sequence[float] | None = None) -> Design:
     """Design and check the PI stage for the controller's believed arm: the one gain rule.
 
     Parameters
@@ -448,6 +468,9 @@ def design_pi(arm: Puma600, q_target: Sequence[float], sample_period: float, cou
     b_p, b_v : sequence of 3 float, optional
         The requested hand-off box, rad and rad/s (default: :func:`hand_off_box`, the box rule); b_p may be
         shrunk so the PI does not saturate in it.
+    counts : sequence of 3 float, optional
+        The encoder resolution per joint the controller is told, rad (default none: exact sensing); a joint with
+        a count > 0 gets a kd with kd r / D_jj <= ``sensing.RESOLVED_SPEED`` (module docstring).
     u_bound : sequence of 3 float, optional
         Torque magnitude the PI may use per joint, N m (default ``arm.u_max``).
 
@@ -467,21 +490,23 @@ def design_pi(arm: Puma600, q_target: Sequence[float], sample_period: float, cou
     if u_bound is not None:
         arm = replace(arm, u_max=tuple(float(u) for u in u_bound))
     qf, dt = tuple(float(v) for v in q_target), float(sample_period)
+    told = _counts(counts)
     try:
-        d = _design(arm, qf, dt, coupling, *requested_box(arm, qf, dt, b_p, b_v))
+        d = _design(arm, qf, dt, coupling, *requested_box(arm, qf, dt, b_p, b_v), told)
     except OverflowError:  # cosh(w dT) of the sampled joint model: a period far beyond any design
         raise ValueError(f"sample_period = {dt!r} s: the joints' sampled model overflows at this period (no PI "
                          "design can hold the arm sampled this slowly); try one of a few ms") from None
     if d.ok:
         return d
-    works = largest_working_period(arm, qf, dt, coupling, b_p, b_v)
+    works = largest_working_period(arm, qf, dt, coupling, b_p, b_v, told)
     hint = (f"a sample_period of {works:.3g} s works here" if works else
             f"no sample_period down to {dt / 2.0**PERIOD_HALVINGS:.3g} s works here with this box and these bounds")
     return replace(d, refusal_hint=hint)
 
 
 def largest_working_period(arm: Puma600, q_target: Vec3, sample_period: float, coupling: str,
-                           b_p: Sequence[float] | None, b_v: Sequence[float] | None) -> float | None:
+                           b_p: Sequence[float] | None, b_v: Sequence[float] | None,
+                           counts: Sequence[float] | None = None) -> float | None:
     """The longest sample period below ``sample_period`` (within 5 %) at which the rule finds a design for this
     target and box (None: the box rule's at each period), or None if none down to sample_period / 2^8. For the
     refusal: the sample period to ask for instead.
@@ -498,6 +523,8 @@ def largest_working_period(arm: Puma600, q_target: Vec3, sample_period: float, c
         ``"gauss-seidel"`` or ``"jacobi"``.
     b_p, b_v : sequence of 3 float or None
         The requested box, rad and rad/s.
+    counts : sequence of 3 float, optional
+        The encoder resolution per joint, rad (default none: exact sensing).
 
     Returns
     -------
@@ -509,8 +536,10 @@ def largest_working_period(arm: Puma600, q_target: Vec3, sample_period: float, c
     OverflowError
         Half of ``sample_period`` is already a period at which the sampled joint model overflows.
     """
+    told = _counts(counts)
+
     def ok(dt: float) -> bool:
-        return _design(arm, q_target, dt, coupling, *requested_box(arm, q_target, dt, b_p, b_v)).ok
+        return _design(arm, q_target, dt, coupling, *requested_box(arm, q_target, dt, b_p, b_v), told).ok
 
     hi = sample_period
     for _ in range(PERIOD_HALVINGS):
@@ -528,6 +557,10 @@ def largest_working_period(arm: Puma600, q_target: Vec3, sample_period: float, c
 
 def _floats(row: np.ndarray) -> Vec3:
     return float(row[0]), float(row[1]), float(row[2])
+
+
+def _counts(counts: Sequence[float] | None) -> Vec3:
+    return (0.0, 0.0, 0.0) if counts is None else _floats(np.asarray(counts, dtype=float))
 
 
 def torque_bound(u_min: Sequence[float], u_max: Sequence[float]) -> Vec3:
@@ -552,7 +585,8 @@ def torque_bound(u_min: Sequence[float], u_max: Sequence[float]) -> Vec3:
 
 
 @functools.lru_cache(maxsize=64)
-def _design(arm: Puma600, qf: Vec3, dt: float, coupling: str, b_p0: Vec3, b_v0: Vec3) -> Design:
+def _design(arm: Puma600, qf: Vec3, dt: float, coupling: str, b_p0: Vec3, b_v0: Vec3,
+            counts: Vec3 = (0.0, 0.0, 0.0)) -> Design:
     """:func:`design_pi` on normalised arguments, remembered per process: a design is a pure function of
     them, and the points of a lambda sweep (or the repeated runs of one scenario) all need the same one
     (about 90 ms each here)."""
@@ -566,6 +600,10 @@ def _design(arm: Puma600, qf: Vec3, dt: float, coupling: str, b_p0: Vec3, b_v0: 
     per_joint = [_joint_gains_batch(lin.inertia[j, j], lin.gravity_gradient[j, j], dt, table[:, j]) for j in range(3)]
     kp, ki, kd = (np.stack([per_joint[j][:, c] for j in range(3)], axis=1) for c in range(3))
     kiv = np.zeros_like(kp)
+    quiet = np.ones(len(pool), dtype=bool)  # one count of velocity noise moves no joint faster than rest
+    for j in range(3):
+        if counts[j] > 0.0:
+            quiet &= kd[:, j] * counts[j] <= QUIET_SPEED * lin.inertia[j, j]
 
     def gains_at(i: int) -> PIGains:
         return PIGains(kp=_floats(kp[i]), ki_p=_floats(ki[i]), ki_v=(0.0, 0.0, 0.0), kd=_floats(kd[i]))  # type: ignore[arg-type]
@@ -576,7 +614,7 @@ def _design(arm: Puma600, qf: Vec3, dt: float, coupling: str, b_p0: Vec3, b_v0: 
         notes = [f"joint {j + 1}: b_p shrunk from {b_p0[j]:.4g} to {box_p[j]:.4g} rad so the PI does not saturate "
                  "in the hand-off box" for j in range(3) if box_p[j] < b_p0[j]]
         return Design(qf, dt, coupling, arm.payload.mass, pool[i], cap, gains, box_p, b_v0, b_p0,  # type: ignore[arg-type]
-                      b_v0, check, tuple(notes))  # type: ignore[arg-type]
+                      b_v0, check, tuple(notes), counts=counts, quiet=bool(quiet[i]))  # type: ignore[arg-type]
 
     def rho(idx, A, B) -> np.ndarray:
         ones = np.ones((len(idx), 3))
@@ -586,7 +624,7 @@ def _design(arm: Puma600, qf: Vec3, dt: float, coupling: str, b_p0: Vec3, b_v0: 
     rhos = rho(np.arange(len(pool)), *ab[0])
     ranked = []
     for i, omegas in enumerate(pool):
-        if rhos[i] < 1.0:
+        if rhos[i] < 1.0 and quiet[i]:
             decay = -math.log(max(float(rhos[i]), 1e-300)) / dt  # rad/s, of the slowest mode
             ranked.append((-round(math.log(decay) / math.log(1.0 + RATE_BIN)), -math.prod(omegas), i))
     ranked.sort()
@@ -608,8 +646,8 @@ def _design(arm: Puma600, qf: Vec3, dt: float, coupling: str, b_p0: Vec3, b_v0: 
             if d.ok:
                 return d
     # refused: report the candidate whose worst spectral radius over the payloads is smallest
-    every = np.arange(len(pool))
-    i = int(np.argmin(np.max([rhos, *(rho(every, A, B) for A, B in ab[1:])], axis=0)))
+    every = np.flatnonzero(quiet) if quiet.any() else np.arange(len(pool))
+    i = int(every[np.argmin(np.max([rhos[every], *(rho(every, A, B) for A, B in ab[1:])], axis=0))])
     box_p, _ = _fit_box(lin, gains_at(i), b_p0, b_v0, arm.u_max, dt, coupling)
     d = make(i, tuple(max(b, 1e-6) for b in box_p))  # type: ignore[arg-type]
     if d.ok:  # passed after all (it failed only the quick screen's corners, which the full check does not use)

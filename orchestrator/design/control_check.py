@@ -86,7 +86,8 @@ def verify(d: Design, arm: Puma600) -> ControlVerification:
 
 
 def design_pi(arm: Puma600, q_target: Sequence[float], sample_period: float, coupling: str = "gauss-seidel",
-              b_p: Sequence[float] | None = None, b_v: Sequence[float] | None = None) -> Design:
+              b_p: Sequence[float] | None = None, b_v: Sequence[float] | None = None,
+              counts: Sequence[float] | None = None) -> Design:
     """The rule's design (``nmtf_controller.pi_design.design_pi``) with python-control's verification attached.
 
     Returns
@@ -95,10 +96,11 @@ def design_pi(arm: Puma600, q_target: Sequence[float], sample_period: float, cou
         ``ok`` only if both the rule's check and python-control's pass. Remembered per process.
     """
     qf, dt = tuple(float(v) for v in q_target), float(sample_period)
-    return _verified(arm, qf, dt, coupling, *pi_design.requested_box(arm, qf, dt, b_p, b_v))
+    told = None if counts is None else tuple(float(c) for c in counts)
+    return _verified(arm, qf, dt, coupling, *pi_design.requested_box(arm, qf, dt, b_p, b_v), told)
 
 
 @functools.lru_cache(maxsize=32)
-def _verified(arm, q_target, sample_period, coupling, b_p, b_v) -> Design:
-    d = pi_design.design_pi(arm, q_target, sample_period, coupling, b_p, b_v)
+def _verified(arm, q_target, sample_period, coupling, b_p, b_v, counts=None) -> Design:
+    d = pi_design.design_pi(arm, q_target, sample_period, coupling, b_p, b_v, counts=counts)
     return replace(d, verification=verify(d, arm))

@@ -58,6 +58,8 @@ class ControllerSettings:
     model_viscous: Vec3 | None = None  # armature; N m s/rad, None: the model preset's (likewise below)
     model_coulomb: Vec3 | None = None  # N m
     model_armature: Vec3 | None = None  # kg m^2
+    model_encoder_resolution: Vec3 | None = None  # rad, the paper's law only: the encoder counts it is told (None
+    # or 0: exact angles and velocities; the plant's own are plant.encoder_resolution)
 
 
 @dataclass(frozen=True)

@@ -90,6 +90,7 @@ SCHEMA: dict[str, dict[str, tuple[Any, _Rule | None, str]]] = {
         "model_preset": (str, _one_of(DRIVE_PRESETS), ""),
         "model_viscous": (_VEC, _ALL_NON_NEGATIVE, "N m s/rad"), "model_coulomb": (_VEC, _ALL_NON_NEGATIVE, "N m"),
         "model_armature": (_VEC, _ALL_NON_NEGATIVE, "kg m^2"),
+        "model_encoder_resolution_deg": (_VEC, _ALL_NON_NEGATIVE, "deg"),
     },
     "plant": {"payload_mass": (float, _NON_NEGATIVE, "kg"), "payload_offset": (float, None, "m"),
               "max_step": (float, _Rule(f">= {MIN_STEP:g}", lambda v: v >= MIN_STEP), "s"),
@@ -206,6 +207,8 @@ def parse(raw: dict, where: str, force: bool = False) -> Scenario:
         c["b_p"] = _rad(c.pop("b_p_deg"))
     if "b_v_deg_s" in c:
         c["b_v"] = _rad(c.pop("b_v_deg_s"))
+    if "model_encoder_resolution_deg" in c:
+        c["model_encoder_resolution"] = _rad(c.pop("model_encoder_resolution_deg"))
     _check_nmtf_plus(c, tables["run"], where)
     if not NAME.fullmatch(raw["name"]) or raw["name"] in (".", ".."):
         raise ScenarioError(f"{where}: name = {raw['name']!r}: a scenario's name names its output files, so it must "
