@@ -29,7 +29,7 @@ from .design.report import report_lines
 from .export.build import FMUS, build_fmus, cached_fmus, fmu_filename, fmu_problem
 from .export.crosscheck import write_cross_check
 from .export.ssp import export_ssp
-from .mapping import parameter_problems
+from .mapping import parameter_problems, rest_counts
 from .paper import BUILDERS, TABLES
 from .plots import Renderer, tradeoff_figure
 from .results import write_json
@@ -265,14 +265,17 @@ def add_run(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     return p
 
 
-def _metrics_lines(m) -> list[str]:
+def _metrics_lines(m, counts=None) -> list[str]:
     def f(v: float, unit: str = "") -> str:
         return "-" if v != v else f"{v:.4g}{unit}"
+
+    speed = ("|q'| <= 0.01 rad/s" if counts is None else
+             "moved <= 1 count over the window 0.01 rad/s takes per count: the velocities are differenced counts")
 
     return [
         "overshoot (%)         " + "  ".join(f(v) for v in m.overshoot_pct),
         f"settling 2 % band     {f(m.settling_time_2pct, ' s')}   0.5 deg band {f(m.settling_time_half_deg, ' s')}",
-        f"time to rest          {f(m.time_to_rest, ' s')}   (every |q - q_f| <= 0.05 deg, |q'| <= 0.01 rad/s)",
+        f"time to rest          {f(m.time_to_rest, ' s')}   (every |q - q_f| <= 0.05 deg, {speed})",
         f"fuel to rest          {f(m.fuel_to_rest, ' N m s')}   (int sum |u| dt until at rest)",
         f"J to rest             {f(m.cost_to_rest, ' N m s')}   (int (lambda + sum |u|) dt until at rest)",
         "peak |u|/u_max        " + "  ".join(f(v) for v in m.peak_torque_ratio),
@@ -314,7 +317,7 @@ def _run(args: argparse.Namespace, renderer) -> int:
     print(f"PI design: omega {', '.join(f'{w:.3g}' for w in pi.omega)} rad/s, box b_p "
           f"{', '.join(f'{b:.3g}' for b in pi.b_p)} rad; {'check passed' if pi.ok else 'CHECK FAILED (forced)'}")
     if result.metrics:
-        print("\n".join(_metrics_lines(result.metrics)))
+        print("\n".join(_metrics_lines(result.metrics, rest_counts(s))))
         print("\n".join(verdict.lines(result.metrics, result.verdict["paper"], result.verdict["optimum"])))
     if s.controller.law == NMTF_PLUS and result.recording.final:
         f = result.recording.final

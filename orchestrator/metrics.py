@@ -8,12 +8,15 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections import deque
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
 REST_ANGLE = math.radians(0.05)  # rad: "at rest" means every |e| <= 0.05 deg ...
 REST_SPEED = 0.01  # rad/s: ... and every |q'| <= 0.01 rad/s
+REST_MOTION = 1.5  # counts: with encoders, "at most one count of motion" over the rest window, whatever the rounding
 
 
 @dataclass(frozen=True)
@@ -73,6 +76,36 @@ def is_rest(error, speed):
     return (abs(error) <= REST_ANGLE) & (abs(speed) <= REST_SPEED)
 
 
+def rest_window(count: float, h: float) -> int:
+    """n, the samples over which REST_SPEED moves one encoder count: ceil(count / (REST_SPEED h)), at least 1 (10 at
+    1e-4 rad and 1 ms)."""
+    return max(1, math.ceil(count / (REST_SPEED * h) - 1e-9))
+
+
+def rest_test(q_target: Sequence[float], counts: Sequence[float] | None, h: float) -> Callable[..., bool]:
+    """A test of one sample (q1, q2, q3, qd1, qd2, qd3) after another: every joint at rest at q_target as
+    :func:`at_rest` judges the last sample of the record so far (a joint with a count by the angle over its rest
+    window, the others by ``is_rest``). For the master's early stop (``run.rest_hold``): it stops on what the
+    metrics will call rest."""
+    target = tuple(float(v) for v in q_target)
+    told = [0.0, 0.0, 0.0] if counts is None else [float(c) if h > 0.0 else 0.0 for c in counts]
+    windows = [rest_window(c, h) if c > 0.0 else 0 for c in told]
+    past: list[deque] = [deque(maxlen=n + 1) for n in windows]
+
+    def at_rest_now(*sample: float) -> bool:
+        rest = True
+        for j in range(3):
+            e = sample[j] - target[j]
+            if told[j] > 0.0:
+                past[j].append(sample[j])  # the first sample stands for the ones before it, as in at_rest
+                rest = rest and is_rest(e, 0.0) and abs(sample[j] - past[j][0]) <= REST_MOTION * told[j]
+            else:
+                rest = rest and is_rest(e, sample[3 + j])
+        return bool(rest)
+
+    return at_rest_now
+
+
 def at_rest(t: np.ndarray, q: np.ndarray, qd: np.ndarray, q_target: np.ndarray,
             counts: np.ndarray | None = None) -> np.ndarray:
     """Per sample: every |q_j - q_f,j| <= REST_ANGLE and every joint's speed <= REST_SPEED.
@@ -88,11 +121,11 @@ def at_rest(t: np.ndarray, q: np.ndarray, qd: np.ndarray, q_target: np.ndarray,
     for j in range(q.shape[1]):
         count = 0.0 if counts is None else float(counts[j])
         if count > 0.0 and h > 0.0:
-            n = max(1, math.ceil(count / (REST_SPEED * h) - 1e-9))
+            n = rest_window(count, h)
             before = np.full(q.shape[0], q[0, j])  # the angle n samples earlier (the first one before that)
             before[n:] = q[:-n, j][:max(q.shape[0] - n, 0)]
             moved = q[:, j] - before  # at most one count over the window, whatever the rounding of its multiples
-            rest &= is_rest(q[:, j] - q_target[j], 0.0) & (np.abs(moved) <= 1.5 * count)
+            rest &= is_rest(q[:, j] - q_target[j], 0.0) & (np.abs(moved) <= REST_MOTION * count)
         else:
             rest &= is_rest(q[:, j] - q_target[j], qd[:, j])
     return rest

@@ -54,6 +54,7 @@ def setup_for(s: Scenario, fmus: dict[str, Path], gains: nmtf.PIGains | None = N
         plant_steps=s.run.plant_steps_per_sample,
         rest_hold=s.run.rest_hold,
         q_target=s.move.q_target,
+        rest_counts=mapping.rest_counts(s),
         record_all=s.run.record == "all",
         disturbance=s.disturbance,
         initial_inputs=s.run.initial_inputs,

@@ -222,11 +222,10 @@ VARIABLES = (
     _model_drive("friction.viscous", "N.m.s/rad", "viscous friction"),
     _model_drive("friction.coulomb", "N.m", "Coulomb friction"),
     _model_drive("armature", "kg.m2", "motor inertia reflected through the gears (added to D's diagonal)"),
-    Variable("model.encoder.resolution", _PAR, _FIXED, "law 0: the encoder count joint {j}'s angle q comes in, >= 0; "
-             "0 (the default): q and qd are exact, the law as without encoders. > 0: the law estimates the velocity "
-             "from the counts (adaptive windowing, qd kept for the PI's D term), holds a joint once its end game "
-             "begins, freezes the PI integrator within one count, and the gain rule keeps one count of qd noise "
-             "below 0.01 rad/s through kd (docs/controller.md); NMTF+ (law = 1) does not use it", unit="rad",
+    Variable("model.encoder.resolution", _PAR, _FIXED, "law 0: the encoder count joint {j}'s q comes in, >= 0; "
+             "0 (the default): q and qd are exact. > 0: the law estimates the velocity from the counts, holds the "
+             "joint once its end game begins, freezes its PI integrator within one count and the gain rule bounds "
+             "kd (docs/fmus.md); NMTF+ (law = 1) does not use it", unit="rad",
              size=3, attr="_model_encoder_resolution", start=[0.0, 0.0, 0.0], min=0.0, check=_count),
     Variable("end_game", _PAR, _FIXED, "NMTF's end game: true: a joint whose plan ends within the coming "
              "sample is stopped at its end (the full arm model, the other joints' torques of this sample), and "

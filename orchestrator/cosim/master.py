@@ -34,7 +34,7 @@ from nmtf_controller.choices import COUPLINGS
 from puma_plant import time_grid
 from puma_plant.actuator import NO_PULSE, NO_TORQUE, TorquePulse
 
-from ..metrics import is_rest
+from ..metrics import rest_test
 from . import INITIAL_INPUTS
 from .fmu_cache import FmuCache, default_cache
 from .instance import STATUS, FmuInstance, Port, initialise, stepper
@@ -95,6 +95,8 @@ class CoSimSetup:
     plant_steps: int = 1
     rest_hold: float = 0.0  # s; > 0: stop once every joint is at rest at q_target for this long
     q_target: tuple[float, float, float] | None = None  # rad, for the rest test
+    rest_counts: tuple[float, float, float] | None = None  # rad: the encoder counts of a plant that differences its
+    # velocities, by which the rest test judges speed (``metrics.rest_test``); None: by the velocities
     record_all: bool = False  # also record MORE_COLUMNS (two more FMI calls and the plant's qdd per sample)
     disturbance: TorquePulse = NO_PULSE  # fed into the plant's tau_ext
     initial_inputs: str = "propagate"  # or "start-values": the controller's inputs are not set before its first step
@@ -210,7 +212,8 @@ def run(setup: CoSimSetup, cache: FmuCache | None = None) -> Recording:
         u_view, tail = c_out.view(U), c_out.view(SYNC_OUT)
         held = (c_double * 3)(*c_out.get()[:3])  # jacobi: what the plant holds over the first sample
         gauss_seidel, sub, m = setup.coupling == "gauss-seidel", h / setup.plant_steps, setup.plant_steps
-        at_rest = _rest_test(setup.q_target) if setup.rest_hold > 0 and setup.q_target is not None else None
+        at_rest = (rest_test(setup.q_target, setup.rest_counts, h) if setup.rest_hold > 0 and setup.q_target is not None
+                   else None)
         rest_since = None
         setup_time = time.perf_counter() - started
         for k in range(n):
@@ -306,13 +309,3 @@ def _final_outputs(ctrl: FmuInstance) -> dict[str, float]:
 
 def _more_ports(plant: FmuInstance, ctrl: FmuInstance) -> tuple[Port, Port, Port]:
     return (Port(plant, PLANT_MORE), Port(ctrl, CTRL_MORE_BOOL, "Boolean"), Port(ctrl, CTRL_MORE_INT, "Integer"))
-
-
-def _rest_test(q_target: tuple[float, float, float]):
-    """A test of (q1, q2, q3, qd1, qd2, qd3): every joint at rest at q_target (``metrics.is_rest``)."""
-    t1, t2, t3 = q_target
-
-    def at_rest(q1: float, q2: float, q3: float, w1: float, w2: float, w3: float) -> bool:
-        return is_rest(q1 - t1, w1) and is_rest(q2 - t2, w2) and is_rest(q3 - t3, w3)
-
-    return at_rest

@@ -160,6 +160,7 @@ EXPECTED = {  # name: (type, causality, variability, initial, unit)
     **_rows("model.friction.viscous", ("Real", "parameter", "fixed", "exact", "N.m.s/rad")),
     **_rows("model.friction.coulomb", ("Real", "parameter", "fixed", "exact", "N.m")),
     **_rows("model.armature", ("Real", "parameter", "fixed", "exact", "kg.m2")),
+    **_rows("model.encoder.resolution", ("Real", "parameter", "fixed", "exact", "rad")),
     "end_game": ("Boolean", "parameter", "fixed", "exact", None),
     "sync": ("Boolean", "parameter", "fixed", "exact", None),
     "sync_every": ("Integer", "parameter", "fixed", "exact", None),
@@ -227,7 +228,8 @@ def test_initial_unknowns(controller_md) -> None:
     assert set(deps) == {v.name for v in controller_md.modelVariables
                          if v.causality in ("output", "calculatedParameter")}
     rules = sorted([*names("q_target"), "sample_period", *names("u_min"), *names("u_max"), *names("b_p"),
-                    *names("b_v"), *GAINS, "model.payload_mass", "model.payload_offset", "input_delay"])
+                    *names("b_v"), *GAINS, "model.payload_mass", "model.payload_offset", "input_delay", "law",
+                    *names("model.encoder.resolution")])
     for name in [*USED_GAINS, *names("b_p_used"), *names("b_v_used")]:  # issue 31: derived values, and from what
         assert deps.pop(name) == rules, name
     for name in U:

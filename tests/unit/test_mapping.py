@@ -45,6 +45,8 @@ CONTROLLER_CASES = {  # every controller key, moved off its default (and the mov
     "model_preset": {"law": "nmtf+", "model_preset": "puma560_like"},
     "model drive items": {"law": "nmtf+", "model_preset": "puma560_like", "model_viscous": (1.0, 2.0, 3.0),
                           "model_coulomb": (4.0, 5.0, 6.0), "model_armature": (0.1, 0.2, 0.3)},
+    "model_encoder_resolution": {"model_encoder_resolution": (1e-4, 2e-4, 0.0)},
+    "model_encoder_resolution under nmtf+": {"law": "nmtf+", "model_encoder_resolution": (1e-4, 1e-4, 1e-4)},
 }
 assert set(ControllerSettings.__dataclass_fields__) <= {k for c in CONTROLLER_CASES.values() for k in c}
 OTHER_CASES = {
