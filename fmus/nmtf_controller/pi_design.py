@@ -38,12 +38,14 @@ corner of the box before every run, and the tests do for every shipped scenario.
 **Encoders** (``counts``: the encoder resolution per joint the controller is told; none by default, and then
 nothing here changes). A drive without a tachometer differences its counts, so the PI's velocity error carries a
 count per sample of noise (r / dT: 0.1 rad/s at 1e-4 rad and 1 ms), which the D term holds for a sample: it changes
-the joint's velocity by kd r / D_jj. A candidate passes only where that is at most
-:data:`.sensing.RESOLVED_SPEED` (0.01 rad/s) for every joint with a count, kd_j <= 0.01 D_jj / r_j, so that one
-count of noise moves the joint no faster than rest: about omega <= 33 rad/s at 1e-4 rad (0.01 / (3 r), kd being
-about 3 omega D_jj). At the default omega of 100 rad/s the kicks were 60-80 N m a count and the joints hunted
-over several counts; the loop itself is checked as without encoders (its margins cover the difference's half
-sample of lag at these bandwidths).
+the joint's velocity by kd r / D_jj. A candidate passes only where that is at most :data:`QUIET_SPEED` (the rest
+speed, 0.01 rad/s) for every joint with a count, kd_j <= 0.01 D_jj / r_j, so that a count of noise moves the joint
+no faster than rest: about omega <= 33 rad/s at 1e-4 rad (0.01 / (3 r), kd being about 3 omega D_jj). At the
+unbounded rule's omega (up to 100 rad/s) a count kicked a joint by 60-80 N m and at 0.03 rad/s, and the joints
+hunted over several counts; half the bound (0.005 rad/s) left joints with Coulomb friction stuck outside the rest
+band for seconds (the integrator, ki about omega^3 D_jj, builds the breakaway torque too slowly). The loop is
+checked as without encoders: its margins (gain 2, phase 30 deg) cover the difference's half sample of lag, 0.5 deg
+at these bandwidths.
 
 The loop it is designed against and the check a design must pass are in :mod:`.pi_loop`.
 """
@@ -341,7 +343,7 @@ class Design:
         """
         noisy = () if self.quiet else (
             f"no candidate's D term keeps one count of velocity noise (encoder counts {list(self.counts)} rad) below "
-            f"{sensing.RESOLVED_SPEED:g} rad/s: kd r / D_jj is too large even at the slowest bandwidth",)
+            f"{QUIET_SPEED:g} rad/s: kd r / D_jj is too large even at the slowest bandwidth",)
         return self.check.problems + noisy + (() if self.verification is None else tuple(self.verification.problems))
 
     def verdict(self) -> str:
@@ -407,7 +409,7 @@ class Design:
                                f"the check; b_p shrunk so the box torque and the transient peak <= {TORQUE_USE:g} "
                                f"u_max, b_p >= {BOX_SAMPLES:g} b_v dT and >= {REACH_P:g} a_max dT^2"),
             "encoder_counts_rad": list(self.counts),
-            "encoder_rule": (f"kd_j r_j / D_jj <= {sensing.RESOLVED_SPEED:g} rad/s for every joint with an encoder "
+            "encoder_rule": (f"kd_j r_j / D_jj <= {QUIET_SPEED:g} rad/s for every joint with an encoder "
                              "count r_j > 0" if any(c > 0.0 for c in self.counts) else "none: exact sensing"),
             "box_rule": (f"b_p = max({B_P_MIN:g} rad, {BOX_P:g} a_max dT^2), b_v = max({B_V_MIN:g} rad/s, "
                          f"{BOX_V:g} a_max dT), a_max = (D^-1)_jj (u_max + |g_j(q_f)|)"),
@@ -470,7 +472,7 @@ def design_pi(arm: Puma600, q_target: Sequence[float], sample_period: float, cou
         shrunk so the PI does not saturate in it.
     counts : sequence of 3 float, optional
         The encoder resolution per joint the controller is told, rad (default none: exact sensing); a joint with
-        a count > 0 gets a kd with kd r / D_jj <= ``sensing.RESOLVED_SPEED`` (module docstring).
+        a count > 0 gets a kd with kd r / D_jj <= ``QUIET_SPEED`` (module docstring).
     u_bound : sequence of 3 float, optional
         Torque magnitude the PI may use per joint, N m (default ``arm.u_max``).
 
