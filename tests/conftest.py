@@ -60,6 +60,8 @@ TIERS: dict[str, tuple[str, str]] = {
     # ---- integration -----------------------------------------------------------------------------------------
     "tests/integration/test_readme_example.py": ("slow", "runs the README's script in a Python of its own, 2.5 s"),
     "tests/integration/test_real_arm.py": ("slow", "both laws on the real arm, 0.5-1 s a run"),
+    "tests/integration/test_encoders.py::test_the_papers_cases_with_encoders_told_come_to_rest_without_chatter":
+        ("slow", "two 2 s runs each, told and untold, 0.8 s"),
     "tests/integration/test_report.py": ("slow", "a study's report: its figures (1 s), then chromium (2 s)"),
     "tests/integration/test_study_optimum.py": ("slow", "forks workers, solves each move's optimum"),
     "tests/integration/test_cli.py::test_run_writes_series_metrics_and_figures": ("slow", "nmtf run, 1 s"),

@@ -32,7 +32,7 @@ from puma_plant.params import Puma600, load_puma600
 from .. import optimum
 from .. import scenario as scenarios
 from ..cosim.inprocess import Record, run_inprocess
-from ..mapping import believed_arm, controller_config, plant_arm, plant_drive, plus_config, world
+from ..mapping import believed_arm, controller_config, plant_arm, plant_drive, plus_config, rest_counts, world
 from .cases import metrics
 
 REST_WITHIN = 2.0  # s: every random move must be at rest by then
@@ -88,7 +88,7 @@ def run_plus(s: scenarios.Scenario, plant: Puma600, believed: Puma600, cfg: nmtf
     ctx.first.timings = ctx.replan.timings = ctx.rescue.timings = None
     first_plan = plus.first_plan(ctx, s.move.q0, s.move.qd0).plan  # the same (deterministic) plan, untimed
     lam = s.controller.lam
-    m = metrics(rec.t, rec.q, rec.qd, rec.u, s.move.q_target, lam, plant.u_max)
+    m = metrics(rec.t, rec.q, rec.qd, rec.u, s.move.q_target, lam, plant.u_max, rest_counts(s))
     t_dead = sum(sec for _, sec in first)
     g0 = dynamics.gravity(dynamics.ArmModel.from_params(plant), s.move.q0)
     return PlusRun(rec, m, t_dead, sum(it for it, _ in first), tuple(replans), tuple(it for it, _ in iterations),
@@ -146,7 +146,7 @@ def study(moves: list[scenarios.Scenario], grid: int, log=lambda _m: None) -> li
         cfg = controller_config(s)
         lam, qf = s.controller.lam, s.move.q_target
         rec = run_inprocess(plant, believed, cfg, s.move.q0, s.move.qd0, REST_WITHIN, s.plant.max_step, **world(s))
-        m = metrics(rec.t, rec.q, rec.qd, rec.u, qf, lam, plant.u_max)
+        m = metrics(rec.t, rec.q, rec.qd, rec.u, qf, lam, plant.u_max, rest_counts(s))
         p = run_plus(s, plant, believed, cfg, REST_WITHIN)
         problem = optimum.Problem(plant, s.move.q0, qf, lam, s.move.qd0, plant_drive(s))
         guesses = []

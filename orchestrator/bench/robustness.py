@@ -21,7 +21,7 @@ from puma_plant.actuator import ActuatorFault
 from .. import optimum
 from .. import scenario as scenarios
 from ..cosim.inprocess import run_inprocess
-from ..mapping import believed_arm, controller_config, plant_arm, plant_drive, world
+from ..mapping import believed_arm, controller_config, plant_arm, plant_drive, rest_counts, world
 from .cases import metrics
 from .nmtf_plus import run_plus
 
@@ -78,7 +78,7 @@ def run_row(name: str, what: str, joint: int, grid: int) -> Row:
     plant, believed, cfg = plant_arm(s), believed_arm(s), controller_config(s)
     qf, lam = s.move.q_target, s.controller.lam
     rec = run_inprocess(plant, believed, cfg, s.move.q0, s.move.qd0, RECORD, s.plant.max_step, **world(s))
-    m = metrics(rec.t, rec.q, rec.qd, rec.u, qf, lam, plant.u_max)
+    m = metrics(rec.t, rec.q, rec.qd, rec.u, qf, lam, plant.u_max, rest_counts(s))
     ref = _judge(s, rec.t, rec.q, rec.qd, rec.u, m, grid)
     law0 = LawRun(m["cost_to_rest"], m["time_to_rest"], *ref)
     p = run_plus(s, plant, believed, cfg, RECORD)

@@ -95,3 +95,23 @@ def test_rest_with_encoders_is_judged_over_the_window_one_count_takes_at_the_res
     m = move_metrics(t, q[:, [0, 2, 2]], qd[:, [0, 2, 2]], np.zeros((400, 3)), np.zeros(3), 100.0,
                      np.array([1.0, 1.0, 1.0]), counts=counts)
     assert m.time_to_rest == 0.0
+
+
+def test_the_masters_rest_test_sample_by_sample_is_the_metrics_rest_rule():
+    """``rest_test`` (the master's early stop, ``run.rest_hold``) judges each sample as ``at_rest`` judges it in the
+    whole record, with encoders (by the angle over the rest window) and without (by the velocities)."""
+    from orchestrator.metrics import REST_SPEED, at_rest, rest_test, rest_window
+
+    assert rest_window(1e-4, 1e-3) == 10 and rest_window(1e-4, 0.02) == 1
+    count, t = 1e-4, np.arange(600) * 1e-3
+    rng = np.random.default_rng(3)
+    true = np.column_stack([np.where(np.arange(600) % 3 == 0, 0.6, -0.4) * count,  # a dither: at rest
+                            -4e-4 + 2 * REST_SPEED * t,  # a creep: never at rest
+                            3e-4 * np.exp(-t / 0.05) + rng.uniform(-0.2, 0.2, 600) * count])  # settling, noisy
+    q, qd = _encoded(t, true, count)
+    target = np.zeros(3)
+    for counts in (np.array([count, count, count]), np.array([count, 0.0, count]), None):
+        expected = at_rest(t, q, qd, target, counts)
+        test = rest_test(target, None if counts is None else tuple(counts), 1e-3)
+        got = np.array([test(*q[k], *qd[k]) for k in range(t.size)])
+        assert (got == expected).all()
