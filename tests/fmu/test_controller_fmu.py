@@ -394,6 +394,44 @@ def test_fmu_state_and_serialized_state_replay_bit_identically(make_controller: 
     ctrl.fmu.freeFMUstate(state)
 
 
+def test_told_its_encoders_the_fmu_runs_the_in_process_law_and_replays_its_state(make_controller: Make) -> None:
+    """model.encoder.resolution (1e-4 rad) on angles read through encoders and differenced velocities: the FMU's
+    torques are those of ``nmtf.step`` with ``encoder`` set, and an FMU state taken mid-move (the law's last angles
+    and held joints in it) replays bit for bit."""
+    from puma_plant import drive
+    from puma_plant.params import Drive
+
+    counts = (1e-4, 1e-4, 1e-4)
+    sensor = Drive(resolution=counts, velocity_output="difference")
+    ctrl = started(make_controller, {f"model.encoder.resolution[{j + 1}]": c for j, c in enumerate(counts)})
+    assert ctrl.get(names("model.encoder.resolution")) == list(counts)
+    cfg = config(encoder=counts)
+    assert ctrl.get(names("kd_used")) == list(cfg.gains.kd)  # the gain rule told the counts
+    p_final, state = nmtf.final_params(MODEL, cfg), nmtf.initial_state(MODEL, Q0_II)
+
+    def run(x, y, k0, n, law_state):
+        rows = []
+        for k in range(k0, k0 + n):
+            ctrl.set(dict(zip(IN, y, strict=True)))
+            ctrl.fmu.doStep(k * H, H)
+            rows.append(tuple(ctrl.get(U)))
+            if law_state is not None:
+                u, law_state = nmtf.step(MODEL, cfg, p_final, law_state, y[:3], y[3:])
+                assert rows[-1] == u, k
+            x = plant_step(x, rows[-1], H)
+            y = drive.measured(sensor, x, y, H, P.q_min, P.q_max)
+        return rows, x, y, law_state
+
+    x = X0_II
+    y = drive.measured(sensor, x, None, H, P.q_min, P.q_max)
+    _, x, y, state = run(x, y, 0, 240, state)
+    assert any(state.held) and state.angles
+    saved = ctrl.fmu.serializeFMUstate(ctrl.fmu.getFMUstate())
+    first, *_ = run(x, y, 240, 60, state)
+    ctrl.fmu.setFMUstate(ctrl.fmu.deSerializeFMUstate(saved))
+    assert run(x, y, 240, 60, None)[0] == first
+
+
 def test_reset_gives_a_bit_identical_rerun(make_controller: Make) -> None:
     params = {"lambda": 80.0, "eta": 0.3, "sync_every": 50}
     ctrl = started(make_controller, params)
