@@ -59,6 +59,8 @@ class ControllerSettings:
     model_coulomb: Vec3 | None = None  # N m
     model_armature: Vec3 | None = None  # kg m^2
     model_time_constant: Vec3 | None = None  # s: the actuators' lag
+    model_encoder_resolution: Vec3 | None = None  # rad, the paper's law only: the encoder counts it is told (None
+    # or 0: exact angles and velocities; the plant's own are plant.encoder_resolution)
 
 
 @dataclass(frozen=True)
