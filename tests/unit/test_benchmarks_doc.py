@@ -58,13 +58,11 @@ def cited(text: str) -> tuple[list[str], set[str]]:
     missing, settings = [], set()
     for number, unit in _numbers(prose):
         key = _key(number, unit)
-        if key in figures:
-            continue
         setting = key if key in SETTINGS else number if unit == "" and number in SETTINGS else None
-        if setting is None:
-            missing.append(key)
-        else:
+        if setting is not None:  # a setting first: a table may hold the same number by chance (0.98 did)
             settings.add(setting)
+        elif key not in figures:
+            missing.append(key)
     return missing, settings
 
 
