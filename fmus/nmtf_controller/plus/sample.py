@@ -120,7 +120,7 @@ def step(ctx: PlusContext, state: PlusState, q: Vec3, qd: Vec3) -> tuple[Vec3, P
             out.append(u_j)
         u = (out[0], out[1], out[2])
     applied, applied_mean, shadow, shadow_t0 = state.applied, state.applied_mean, None, math.nan
-    if ctx.lag:  # the torque the plant applies over this sample, through the model's lag, and the plan followed so
+    if ctx.lag:  # the torque the plant applies over this sample (the model's lag), and the plan followed through it
         applied, applied_mean = ctx.applied(state.applied, state.u_prev if pc.input_delay else u)
         if following:
             base = state.shadow if state.shadow is not None and state.shadow_t0 == plan.t0 else \
