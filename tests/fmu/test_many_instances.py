@@ -102,7 +102,9 @@ def test_logged_messages_are_not_leaked_by_the_wrapper(fmus: dict[str, Path]) ->
     done = subprocess.run([sys.executable, "-c", _SOAK, str(fmus["plant"].parent)], capture_output=True, text=True,
                           timeout=600, check=False)
     assert done.returncode == 0, done.stderr[-3000:]
-    assert int(done.stdout.split()[-1]) < 60, done.stdout  # 600 (2 notes per run) without the release
+    # 600 (2 notes per run) without the release; what stays is bounded, not per run: the attributes of the instances
+    # the loader keeps (62 after 300 runs and 59 after 900, with the lag and encoder parameters)
+    assert int(done.stdout.split()[-1]) < 100, done.stdout
 
 
 # argv: the .fmu, the warm-up cycles, the cycles per window. Instantiates, runs 10 steps and frees (fmpy's
