@@ -278,6 +278,19 @@ def _stage_function(drive: bool = False):
     return ca.Function("F", [x, w, par], [ca.vertcat(*nxt, x[6]), stage_cost])
 
 
+def _torque_map(par):
+    """A = [diag(u_hi), -diag(|u_lo|)], 3 x 6: u = A w, the (p, m) split's torque (the parameters' bounds)."""
+    ca = casadi_module()
+    return ca.horzcat(ca.diag(par[26:29]), -ca.diag(par[29:32]))
+
+
+def _stage_columns(x):
+    """The nodes x_k (7 x N) and the splits w_k (6 x N) of the NLP's variables [x_0, w_0, x_1, w_1, ..., x_N]."""
+    ca = casadi_module()
+    return (ca.horzcat(*[x[13 * k:13 * k + 7] for k in range(N)]),
+            ca.horzcat(*[x[13 * k + 7:13 * k + 13] for k in range(N)]))
+
+
 def _stage_hessian(drive: bool = False):
     """H_k(x_k, w_k, p, mu_k, lam_f): one stage's block of the Lagrangian's Hessian, lam_f c_k - mu_k' F(x_k, w_k).
 
@@ -290,11 +303,10 @@ def _stage_hessian(drive: bool = False):
     par, mu, lam_f = ca.SX.sym("p", n_param(drive)), ca.SX.sym("mu", 7), ca.SX.sym("lam_f")
     nxt = ca.vertcat(*_stage_dynamics(x, tuple(u[j] for j in range(3)), par, drive))
     hess_y = ca.hessian(-ca.dot(mu[:6], nxt), ca.vertcat(x, u))[0]  # mu[6] multiplies T's copy: linear
-    hi, lo = par[26:29], par[29:32]
-    a = ca.horzcat(ca.diag(hi), -ca.diag(lo))
+    a = _torque_map(par)
     b = ca.diagcat(ca.SX.eye(7), a)
     h = ca.substitute(b.T @ hess_y @ b, u, a @ w)
-    dc = lam_f / N * ca.vertcat(hi, lo)  # d2 c / dT dw
+    dc = lam_f / N * ca.vertcat(par[26:29], par[29:32])  # d2 c / dT dw
     h[6, 7:13] += dc.T
     h[7:13, 6] += dc
     return ca.Function("H", [x, w, par, mu, lam_f], [h])
@@ -307,8 +319,7 @@ def _stage_jacobian(drive: bool = False):
     ca = casadi_module()
     x, w, u, par = ca.SX.sym("x", 7), ca.SX.sym("w", 6), ca.SX.sym("u", 3), ca.SX.sym("p", n_param(drive))
     nxt = ca.vertcat(*_stage_dynamics(x, tuple(u[j] for j in range(3)), par, drive), x[6])
-    hi, lo = par[26:29], par[29:32]
-    a = ca.horzcat(ca.diag(hi), -ca.diag(lo))
+    a = _torque_map(par)
     jac_y = ca.jacobian(nxt, ca.vertcat(x, u))
     return ca.Function("J", [x, w, par], [-ca.substitute(ca.horzcat(jac_y[:, :7], jac_y[:, 7:] @ a), u, a @ w)])
 
@@ -321,8 +332,7 @@ def _jacobian_of_constraints(solver, drive: bool = False):
     own = solver.get_function("nlp_jac_g")
     n = 13 * N + 7
     x, par = ca.MX.sym("x", n), ca.MX.sym("p", n_param(drive))
-    xs = ca.horzcat(*[x[13 * k:13 * k + 7] for k in range(N)])
-    ws = ca.horzcat(*[x[13 * k + 7:13 * k + 13] for k in range(N)])
+    xs, ws = _stage_columns(x)
     blocks = ca.horzsplit(_stage_jacobian(drive).map(N)(xs, ws, par), 13)
     rows = []
     for k in range(N):
@@ -347,8 +357,7 @@ def _hessian_of_lagrangian(solver, drive: bool = False):
     own = solver.get_function("nlp_hess_l")
     x, par = ca.MX.sym("x", 13 * N + 7), ca.MX.sym("p", n_param(drive))
     lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", own.size1_in(3))
-    xs = ca.horzcat(*[x[13 * k:13 * k + 7] for k in range(N)])
-    ws = ca.horzcat(*[x[13 * k + 7:13 * k + 13] for k in range(N)])
+    xs, ws = _stage_columns(x)
     # g: [x_1 - F(x_0) (7), x_0 - x0 (6), x_2 - F(x_1) (7), ...]: stage k's gap multipliers
     mus = ca.horzcat(lam_g[0:7], *[lam_g[13 + 7 * (k - 1):13 + 7 * k] for k in range(1, N)])
     blocks = ca.horzsplit(_stage_hessian(drive).map(N)(xs, ws, par, mus, lam_f), 13)

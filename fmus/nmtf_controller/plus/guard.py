@@ -39,12 +39,37 @@ def deviation_cost(ctx: PlusContext, state: PlusState, p: nlp.Plan, x: tuple[flo
     if state.k == 0 and state.origin is not None:
         ref, sens = state.origin, p.costate[:6] or (0.0,) * 6
     elif p.t0 - 1e-12 <= t <= p.t_end:
-        ref = state.shadow if ctx.lag and state.shadow is not None and state.shadow_t0 == p.t0 else \
-            p.state_at(ctx.model(payload), t, ctx.dyn.rk4_step)
-        sens = p.sensitivity_at(t)
+        ref, sens = predicted_now(ctx, state, p, t, payload), p.sensitivity_at(t)
     else:
         return 0.0
     return sum(abs(sens[i]) * abs(x[i] - ref[i]) for i in range(6))
+
+
+def predicted_now(ctx: PlusContext, state: PlusState, p: nlp.Plan, t: float, payload: float) -> tuple[float, ...]:
+    """The state the applied plan ``p`` predicts for t: where the model knows a lag, the plan followed through it
+    (``state.shadow``, once it follows ``p``), else the plan's own transcription (:meth:`plan.Plan.state_at`).
+
+    Parameters
+    ----------
+    ctx : PlusContext
+        Configuration, models and solvers (:func:`make_context`).
+    state : PlusState
+        The state after the previous sample.
+    p : plan.Plan
+        The plan applied now.
+    t : float
+        Now, s.
+    payload : float
+        The payload the model carries, kg.
+
+    Returns
+    -------
+    tuple of 6 float
+        (q, q'), rad and rad/s.
+    """
+    if ctx.lag and state.shadow is not None and state.shadow_t0 == p.t0:
+        return state.shadow
+    return p.state_at(ctx.model(payload), t, ctx.dyn.rk4_step)
 
 
 def _surprise(ctx: PlusContext, payload: float, p: nlp.Plan, x: tuple[float, ...], t: float, t_a: float,

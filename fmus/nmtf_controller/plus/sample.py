@@ -10,7 +10,7 @@ from .. import nmtf
 from ..nmtf import NMTF, PI, NmtfState, pi_torque
 from .actions import _clipped, _law, brake, line_from, predicted, track
 from .estimate import _estimate
-from .guard import _surprise, deviation_cost
+from .guard import _surprise, deviation_cost, predicted_now
 from .planning import _replan
 from .state import PlusContext, PlusState, Vec3
 
@@ -123,8 +123,7 @@ def step(ctx: PlusContext, state: PlusState, q: Vec3, qd: Vec3) -> tuple[Vec3, P
     if ctx.lag:  # the torque the plant applies over this sample (the model's lag), and the plan followed through it
         applied, applied_mean = ctx.applied(state.applied, state.u_prev if pc.input_delay else u)
         if following:
-            base = state.shadow if state.shadow is not None and state.shadow_t0 == plan.t0 else \
-                plan.state_at(ctx.model(payload), t, ctx.dyn.rk4_step)
+            base = predicted_now(ctx, state, plan, t, payload)
             shadow, shadow_t0 = ctx.dyn.rk4_step(ctx.model(payload), base, applied_mean, dt), plan.t0
     new_state = PlusState(k=state.k + 1, u_prev=u, u_prev2=state.u_prev, mode=(mode[0], mode[1], mode[2]),
                           integ=(integ[0], integ[1], integ[2]), plan=plan, pending=pending, draft=draft,
